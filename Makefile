@@ -5,11 +5,12 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: book test lint fetch lab lock clean help
+.PHONY: book test lint fetch data-from-shared lab lock clean help
 help:
-	@echo "make book   execute and build the book into _build/html (fetches recordings if it can)"
+	@echo "make book   execute and build the book into _build/html (fetches the data if it can)"
 	@echo "make test   run the whole test suite, the executed chapters and a strict book build"
 	@echo "make fetch  download and verify the authors' recordings into data/recordings"
+	@echo "make data-from-shared  fill the cache from ../shared (recordings and BROAD), verified"
 	@echo "make lab    open the chapters as notebooks in JupyterLab (jupytext)"
 	@echo "make lock   re-resolve environment.lock from requirements.in (needs uv)"
 
@@ -21,7 +22,8 @@ $(STAMP): environment.lock pyproject.toml
 	touch $(STAMP)
 
 book: $(STAMP)
-	@$(BIN)/imututorial fetch --retries 1 --no-progress || echo "*** Could not fetch the recordings (offline?): building the book on what is available."
+	@$(BIN)/imututorial fetch --all --retries 1 --no-progress || echo "*** Could not fetch every data set (offline?): building the book on what is available."
+	@$(BIN)/imututorial fetch --check || echo "*** The sections listed above will be skipped in this build."
 	$(BIN)/jupyter-book build . --all
 	@echo ""
 	@echo "The book is in $(CURDIR)/_build/html: open file://$(CURDIR)/_build/html/index.html"
@@ -36,6 +38,13 @@ test: $(STAMP)
 
 fetch: $(STAMP)
 	$(BIN)/imututorial fetch
+
+# Fill the cache from the reference copies beside the checkout (developers' and CI machines), so
+# that a build with IMUTUTORIAL_REFERENCE_DATA= reads every data set from the cache, as a reader's.
+SHARED ?= ../shared
+data-from-shared: $(STAMP)
+	@if [ -d $(SHARED)/data ]; then $(BIN)/imututorial fetch --from-dir $(SHARED)/data; else echo "no $(SHARED)/data"; fi
+	@if [ -d $(SHARED)/datasets/broad ]; then $(BIN)/imututorial fetch broad --from-dir $(SHARED)/datasets/broad; else echo "no $(SHARED)/datasets/broad"; fi
 
 lab: $(STAMP)
 	$(BIN)/jupyter lab book/

@@ -48,10 +48,9 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from imututorial import broad
+from imututorial import broad, datasets
 from imututorial.errors import ImututorialError
 
-DEFAULT_ROOT = Path(__file__).resolve().parents[2] / "shared" / "datasets" / "broad"
 COLUMNS = ("total_deg", "heading_deg", "inclination_deg")
 
 #: A tuning axis: value label → the parameters that value sets.
@@ -353,7 +352,11 @@ def tune_main(args: argparse.Namespace, root: Path) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--root", type=Path, default=DEFAULT_ROOT, help=f"default {DEFAULT_ROOT}")
+    p.add_argument(
+        "--root",
+        type=Path,
+        help="BROAD folder (default: datasets.find('broad'): the cache, then ../shared)",
+    )
     p.add_argument("--trials", nargs="+", help="trial numbers or names (default: all available)")
     p.add_argument("--estimators", nargs="+", help="names or unique prefixes (default: all)")
     p.add_argument(
@@ -384,7 +387,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--jobs", type=int, default=2, help="with --tune: processes (default 2)")
     args = p.parse_args(argv)
 
-    root: Path = args.root
+    root = args.root or datasets.find("broad")
+    if root is None:
+        print(f"error: {datasets.explain_missing('broad')}, or pass --root", file=sys.stderr)
+        return 2
     if not (root / "data_hdf5").is_dir() and not (root / "data_mat").is_dir():
         print(
             f"error: BROAD dataset not found at {root} (expected data_hdf5/ and data_mat/); "

@@ -3,7 +3,9 @@
 BROAD (Laidig, Caruso, Cereatti, Seel, *Data* 6(7):72, 2021, doi:10.3390/data6070072, data
 CC BY 4.0) records one IMU (gyroscope, accelerometer, magnetometer at 285.714 Hz) together with
 an optical reference orientation in an **East-North-Up** earth frame. The folder layout and the
-evaluation follow the dataset's README (``/work/shared/datasets/broad/README.md``)::
+evaluation follow the dataset's README (``README.md`` of github.com/dlaidig/broad). The data is
+fetched and verified by ``imututorial fetch broad`` and found by
+``imututorial.datasets.find("broad")`` (the cache, then a reference copy beside the checkout)::
 
     root/data_hdf5/*.hdf5      one trial per file (h5py), plus trials.json (groups)
     root/data_mat/*.mat        the same schema as MATLAB v5 files (scipy.io.loadmat)

@@ -70,29 +70,128 @@ def cmd_paper_tables(args: argparse.Namespace) -> int:
     return 0
 
 
+def _fetch_plan(args: argparse.Namespace) -> list[tuple[str, list[str] | None]]:
+    """(data set key, names or None) for each data set ``imututorial fetch`` was asked for."""
+    from imututorial import datasets
+    from imututorial.errors import ConfigurationError
+
+    keys = [n for n in args.names if n in datasets.DATASETS]
+    files = [n for n in args.names if n not in datasets.DATASETS]
+    if args.all:
+        keys = list(datasets.DATASETS)
+    if (args.trials or args.all_trials or args.format != "hdf5") and "broad" not in keys:
+        raise ConfigurationError("--trials, --all-trials and --format apply to 'broad'")
+    if args.trials and args.all_trials:
+        raise ConfigurationError("--trials and --all-trials exclude each other")
+    plan: list[tuple[str, list[str] | None]] = []
+    if files or not keys:
+        plan.append(("recordings", files or None))
+    for key in keys:
+        if key == "recordings":
+            if not files:
+                plan.append(("recordings", None))
+        elif key == "broad":
+            formats = ("hdf5", "mat") if args.format == "both" else (args.format,)
+            if args.from_dir and not (args.trials or args.all_trials):
+                plan.append(("broad", None))  # every BROAD file the folder holds
+            else:
+                trials = None if args.all_trials else (args.trials or datasets.BROAD_BOOK_TRIALS)
+                plan.append(("broad", datasets.broad_names(trials, formats=formats)))
+    if len(plan) > 1 and (args.mirror or args.from_dir):
+        raise ConfigurationError(
+            "--mirror and --from-dir apply to one data set at a time: name it "
+            "(`imututorial fetch broad --from-dir DIR`)"
+        )
+    if args.source == "zenodo" and [k for k, _ in plan] != ["recordings"]:
+        raise ConfigurationError("--source zenodo holds the recordings only, not BROAD")
+    return plan
+
+
+def _print_check() -> int:
+    """Print what the book finds, and which of its sections will be skipped; 0 if all found."""
+    from imututorial import datasets
+
+    missing = 0
+    for need in datasets.BOOK_NEEDS:
+        found = datasets.find(need.name, trials=need.trials)
+        if found is not None:
+            print(f"found {need.label}: {found}")
+            continue
+        missing += 1
+        print(f"MISSING {need.label}: {datasets.explain_missing(need.name, trials=need.trials)}")
+        print("  these sections of the book will be skipped: " + "; ".join(need.sections))
+    if missing == 0:
+        print("Every data set the book uses is available: no section will be skipped.")
+    return 0 if missing == 0 else 1
+
+
 def cmd_fetch(args: argparse.Namespace) -> int:
     from imututorial import datasets
 
-    names = args.names or None
-    if args.from_dir:
-        report = datasets.import_from_dir(args.from_dir, names, cache=args.cache)
+    if args.check:
+        return _print_check()
+    failed = 0
+    plan = _fetch_plan(args)
+    for key, names in plan:
+        try:
+            _fetch_one(args, datasets.DATASETS[key], names)
+        except ImututorialError as exc:
+            if len(plan) == 1:
+                raise
+            failed += 1  # go on with the other data sets
+            print(f"imututorial: error: {key}: {exc}", file=sys.stderr)
+    return 2 if failed else 0
+
+
+def _fetch_one(args: argparse.Namespace, dataset, names: list[str] | None) -> None:
+    from imututorial import datasets
+
+    if args.source == "zenodo":
+        report = datasets.fetch_zenodo(
+            names,
+            cache=args.cache,
+            api=args.zenodo_api,
+            record=args.record,
+            retries=args.retries,
+            progress=not args.no_progress,
+        )
+        print(f"Zenodo record {report.record.id}: {report.record.title} ({report.record.url})")
+    elif args.from_dir:
+        report = datasets.import_from_dir(args.from_dir, names, cache=args.cache, dataset=dataset)
     else:
+        if dataset.licence:
+            print(dataset.notice().rstrip())
         report = datasets.fetch(
             names,
             cache=args.cache,
             base_url=args.mirror,
             retries=args.retries,
             progress=not args.no_progress,
+            dataset=dataset,
         )
     for name, p in report.items():
         how = "downloaded" if name in report.downloaded else "already cached"
+        if args.from_dir and name in report.downloaded:
+            how = "imported"
         print(f"{name}: {how}, verified: {p}")
-    for name, p in getattr(report, "moved_aside", {}).items():
+    for name, p in report.moved_aside.items():
         print(f"{name}: the file that was in the cache did not verify; kept as {p}")
-    for name in report.missing:
-        print(f"{name}: not found in {args.from_dir}")
-    print(f"cache: {datasets.cache_dir(args.cache)}")
-    return 0
+    where = args.from_dir or "the Zenodo record"
+    if len(report.missing) > 5:
+        print(
+            f"{len(report.missing)} files of the registry are not in {where}, e.g. "
+            + ", ".join(report.missing[:3])
+        )
+    else:
+        for name in report.missing:
+            print(f"{name}: not found in {where}")
+    for name in report.unregistered:
+        print(f"{name}: in the Zenodo record but not in our registry; not fetched")
+    if dataset.licence and args.from_dir and len(report):
+        print(dataset.notice().rstrip())
+    if report.notice is not None:
+        print(f"Source, licence and citation written to {report.notice}")
+    print(f"{dataset.key}: {len(report)} files verified in {report.root}")
 
 
 def _parse_value(text: str, current):
@@ -279,13 +378,44 @@ def build_parser() -> argparse.ArgumentParser:
     )
     t.set_defaults(func=cmd_paper_tables)
 
-    f = sub.add_parser("fetch", help="download and verify the authors' recordings")
-    f.add_argument("names", nargs="*", help="files to fetch (default: all), e.g. UpS10.mat")
+    f = sub.add_parser(
+        "fetch",
+        help="download and verify the data sets: the authors' recordings and BROAD",
+        description="Download the data sets into the cache and verify every file against the "
+        "git blob SHA-1 of its pinned commit. NAMES: 'recordings' (the default), 'broad' "
+        "(the BROAD trials the book uses; --trials/--all-trials for others) or recording files "
+        "such as UpS10.mat. --check only reports what the book will find.",
+    )
+    f.add_argument(
+        "names", nargs="*", help="'recordings', 'broad' or files (default: the recordings)"
+    )
+    f.add_argument("--all", action="store_true", help="every data set (recordings and BROAD)")
+    f.add_argument("--trials", nargs="+", metavar="N", help="BROAD trials, e.g. 2 7 16")
+    f.add_argument("--all-trials", action="store_true", help="all 39 BROAD trials")
+    f.add_argument(
+        "--format",
+        choices=("hdf5", "mat", "both"),
+        default="hdf5",
+        help="BROAD trial format (default hdf5)",
+    )
     f.add_argument("--cache", help="cache folder (default: $IMUTUTORIAL_DATA or data/recordings)")
     f.add_argument("--mirror", metavar="URL", help="another base URL laid out like the repository")
     f.add_argument("--from-dir", metavar="DIR", help="import files you already have (verified)")
+    f.add_argument(
+        "--source",
+        choices=("github", "zenodo"),
+        default="github",
+        help="where the recordings come from (default: the pinned GitHub commit)",
+    )
+    f.add_argument("--zenodo-api", metavar="URL", help="Zenodo API base (default: zenodo.org)")
+    f.add_argument("--record", metavar="ID", help="the Zenodo record to use, if several match")
     f.add_argument("--retries", type=int, default=3, help="retries per file (default 3)")
     f.add_argument("--no-progress", action="store_true", help="no progress bar")
+    f.add_argument(
+        "--check",
+        action="store_true",
+        help="download nothing; say what the book finds and which sections it would skip",
+    )
     f.set_defaults(func=cmd_fetch)
 
     rp = sub.add_parser(
