@@ -1467,6 +1467,12 @@ def _parse_record(hit: Mapping[str, Any], where: str) -> ZenodoRecord:
         raise _bad_answer(where, "hits", f"unexpected record layout ({exc})") from exc
 
 
+def _zenodo_query(doi: str) -> str:
+    """Search for records that reference ``doi``: the field of today's API (InvenioRDM) and
+    the legacy one; the answer is filtered on ``metadata.related_identifiers`` anyway."""
+    return f'metadata.related_identifiers.identifier:"{doi}" OR related.identifier:"{doi}"'
+
+
 def _references(hit: Mapping[str, Any], doi: str) -> bool:
     metadata = hit.get("metadata", {}) or {}
     related = metadata.get("related_identifiers", []) or []
@@ -1521,7 +1527,7 @@ def zenodo_record(
         url = f"{base}/records/{record}"
         return _parse_record(_get_json(url, None, timeout), url)
     url = f"{base}/records"
-    answer = _get_json(url, {"q": f'related.identifier:"{wanted}"', "size": "100"}, timeout)
+    answer = _get_json(url, {"q": _zenodo_query(wanted), "size": "100"}, timeout)
     try:
         hits = list(answer["hits"]["hits"])
     except (KeyError, TypeError) as exc:
