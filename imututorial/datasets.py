@@ -964,34 +964,37 @@ def fetch(
     directory = _dataset_dir(cache, source)
     report = FetchReport()
     report.root = directory
-    report.notice = _write_notice(directory, source)
-    for remote in selected:
-        target = directory / remote.name
-        if _matches(target, remote):
-            logger.info("%s: already in the cache (%s)", remote.name, target)
+    try:
+        for remote in selected:
+            target = directory / remote.name
+            if _matches(target, remote):
+                logger.info("%s: already in the cache (%s)", remote.name, target)
+                report[remote.name] = target
+                report.cached.append(remote.name)
+                continue
+            url = remote.url(source.base_url if base_url is None else base_url)
+            tmp = _temp_path(directory, remote.name)
+            try:
+                _download(
+                    remote,
+                    url,
+                    tmp,
+                    retries=retries,
+                    retry_wait=retry_wait,
+                    progress=progress,
+                    timeout=timeout,
+                )
+                problem = _problem(tmp, remote, full=True)
+                if problem is not None:
+                    raise _verification_error(url, remote, problem)
+                _install(tmp, target, remote.git_sha1, report, remote.name)
+            finally:
+                tmp.unlink(missing_ok=True)
             report[remote.name] = target
-            report.cached.append(remote.name)
-            continue
-        url = remote.url(source.base_url if base_url is None else base_url)
-        tmp = _temp_path(directory, remote.name)
-        try:
-            _download(
-                remote,
-                url,
-                tmp,
-                retries=retries,
-                retry_wait=retry_wait,
-                progress=progress,
-                timeout=timeout,
-            )
-            problem = _problem(tmp, remote, full=True)
-            if problem is not None:
-                raise _verification_error(url, remote, problem)
-            _install(tmp, target, remote.git_sha1, report, remote.name)
-        finally:
-            tmp.unlink(missing_ok=True)
-        report[remote.name] = target
-        report.downloaded.append(remote.name)
+            report.downloaded.append(remote.name)
+    finally:
+        if len(report):  # the licence and citation go wherever the data is
+            report.notice = _write_notice(directory, source)
     return report
 
 
