@@ -189,6 +189,27 @@ def test_fetch_from_mirror_missing_file(server: Server, tmp_path: Path) -> None:
             progress=False,
         )
     assert not (tmp_path / "cache" / "broad" / GROUPS).exists()
+    assert not (tmp_path / "cache" / "broad" / datasets.NOTICE_FILE).exists()  # no data, no notice
+
+
+def test_cli_fetch_plan() -> None:
+    from imututorial.cli import _fetch_plan, build_parser
+
+    def plan(*argv: str):
+        return _fetch_plan(build_parser().parse_args(["fetch", *argv]))
+
+    assert plan() == [("recordings", None)]
+    assert plan("UpS1.mat") == [("recordings", ["UpS1.mat"])]
+    assert plan("broad") == [("broad", broad_names())]
+    assert plan("--all") == [("recordings", None), ("broad", broad_names())]
+    ((key, names),) = plan("broad", "--all-trials", "--format", "both")
+    assert key == "broad" and len(names) == 6 + 2 * 39
+    assert plan("broad", "--from-dir", "x") == [("broad", None)]  # every file the folder has
+    assert plan("broad", "--trials", "3", "--from-dir", "x") == [("broad", broad_names([3]))]
+    with pytest.raises(ConfigurationError, match="one data set at a time"):
+        plan("--all", "--mirror", "http://127.0.0.1:1/")
+    with pytest.raises(ConfigurationError, match="exclude each other"):
+        plan("broad", "--trials", "2", "--all-trials")
 
 
 @needs_broad
