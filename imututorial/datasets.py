@@ -1,9 +1,13 @@
-"""Download, verify and cache the authors' recordings.
+"""Download, verify and cache the data sets: the authors' recordings and BROAD.
 
 The recordings of Filippeschi et al. (2017) live in the authors' public GitHub repository
-``eruffaldi/imu_comparison_data``. The project never redistributes them: :func:`fetch`
-downloads them (with :mod:`pooch`) into a local cache, :func:`import_from_dir` copies files the
-user already has into the same cache, and :func:`locate` finds an already available copy.
+``eruffaldi/imu_comparison_data`` (:data:`RECORDINGS`); the BROAD benchmark in
+``dlaidig/broad`` (:data:`BROAD`, CC BY 4.0). The project never redistributes them:
+:func:`fetch` downloads them (with :mod:`pooch`) into a local cache, :func:`import_from_dir`
+copies files the user already has into the same cache, :func:`fetch_zenodo` takes the
+recordings from the paper's Zenodo record instead, and :func:`find` is the one look-up every
+chapter, benchmark and command uses (the cache, then the reference copies of
+:func:`reference_data_dirs`).
 
 Every file is identified by its **git blob SHA-1** at a pinned commit (:data:`COMMIT`), i.e.
 ``sha1(b"blob %d\\0" % len(data) + data)``, which is the identifier git itself shows for the
@@ -31,6 +35,7 @@ Safety rules
   location is listed in :attr:`FetchReport.moved_aside`. If the replacement cannot be obtained,
   the old file stays where it was.
 * Files found by :func:`import_from_dir` are read, never modified.
+* :func:`find` never returns a BROAD folder in which a registered file fails verification.
 """
 
 from __future__ import annotations
