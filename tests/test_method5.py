@@ -2,7 +2,8 @@
 calibration, accuracy on the twin, robustness.
 
 Joint mapping to the twin: the paper models' joints *are* the twin's DoFs (same order, axes
-and signs; ``ArmModel.twin_dofs``), checked exactly by ``test_paper_chain_is_the_twin_body``.
+and signs; ``ArmModel.twin_dofs``), checked exactly by ``test_paper_chain_is_the_twin_body``
+(given the twin's clavicle vector).
 The authors' 5 DoF (abduction → rotation → flexion → elbow flexion → pronation) correspond to
 the twin's shoulder_abduction, shoulder_rotation, shoulder_flexion, elbow_flexion, pronation
 only for movements of one DoF at a time; their accuracy is reported, not bounded.
@@ -57,9 +58,12 @@ def test_authors_dh_table_joint_meanings():
 
 @pytest.mark.parametrize("side", ["L", "R"])
 def test_paper_chain_is_the_twin_body(side):
-    """The 7-DoF DH chain = the twin's clavicle/arm kinematics (positions and link frames)."""
+    """The 7-DoF DH chain, given the twin's clavicle vector (the method's default is the
+    nominal one, not the twin's), = the twin's clavicle/arm kinematics (positions and link
+    frames)."""
     body = Body.standard()
-    model = m5.arm_model("paper_7dof", LA, LF, side)
+    c = body.segment("L_upper_arm").offset  # SC joint → shoulder centre, segment frame
+    model = m5.arm_model("paper_7dof", LA, LF, side, (-c[1], c[0], c[2]))
     rng = np.random.default_rng(1)
     q = rng.uniform(-1.2, 1.2, (25, 7))
     zero = np.zeros(25)

@@ -117,8 +117,8 @@ class Params:
     lever_arm_fraction
         Where each unit sits along its link, from the proximal joint (upper arm, forearm),
         fraction of the segment length: ``o = f · p⁰`` (authors: 1.0, 1.0, i.e. the unit at the
-        distal joint; the twin's units sit at 0.66 and 0.92). The forearm always attaches at the
-        full upper-arm link (the elbow).
+        distal joint; the nominal mounting of :mod:`imututorial.methods.nominal` is 0.5 and
+        0.8). The forearm always attaches at the full upper-arm link (the elbow).
     parent_acceleration
         ``"rotated"``: the parent's acceleration at the joint is rotated into the child's unit
         frame with the current estimates (``R(q⁻_child)ᵀ R(q_parent)``: correct rigid-body

@@ -13,7 +13,7 @@ Three loosely coupled filters, as the paper describes them:
   rad/s²), process Eq. 17 (constant angular acceleration between samples, white-jerk noise).
 
 Kinematic chain (all angles zero in the N-pose, segment frames x forward, y left, z up; the
-axes and the order of the twin's body model, ``s = +1`` left, ``−1`` right)::
+anatomical axes and order of the book's body-model convention, ``s = +1`` left, ``−1`` right)::
 
     R_TU = Rx(s·e) Rz(s·r) · R(−y, q₁) R(s·x, q₂) R(−s·z, q₃),   R_UF = R(−y, q₄) R(−s·z, q₅)
 
@@ -21,7 +21,9 @@ where the shoulder girdle follows the humerus (the scapulohumeral rhythm the pap
 includes): elevation ``e = k_e1 q₁ + k_e2 q₂``, retraction ``r = k_r1 q₁ + k_r2 q₂`` about the
 sternoclavicular joint, which sits at ``−c`` from the shoulder joint's rest position
 (``Params.clavicle_mm``). The unit on link L is at ``r_L`` (``lever_arm_fraction`` of the link,
-``skin_offset_mm`` laterally) and its frame is ``R_L,s = calibration.R_segment_sensor[L]``.
+``skin_offset_mm`` laterally; the defaults are the nominal mounting and published
+anthropometry of :mod:`imututorial.methods.nominal`, ``Params.oracle`` the twin's truth) and
+its frame is ``R_L,s = calibration.R_segment_sensor[L]``.
 
 Measurements per sample (Eq. 18), for each arm unit, in its sensor frame:
 
@@ -37,9 +39,12 @@ and at the camera rate (Eq. 19), when observations are given, the pixel of the f
 (the wrist marker) in the head camera, ``[u, v] = π(K, R_T,camᵀ (p_m(x) − d_T))`` with
 ``p_m`` the unit's position from the chain, ``d_T`` the camera relative to the shoulder (the
 calibration below) and ``R_T,cam`` from the head and trunk filters and the camera-to-unit
-rotation. A camera frame whose innovation fails a χ² gate against the predicted covariance is
-not used (``Params.camera_gate``): the camera's pose inherits the head and trunk filters'
-magnetometer headings, which a magnetic disturbance corrupts.
+rotation. The camera measurement's covariance is not the detection noise alone: the camera's
+pose error (head and trunk orientation, camera-to-shoulder calibration) propagates into the
+pixel, and is added per frame (:func:`camera_noise`). A camera frame whose innovation fails a
+χ² gate against the predicted covariance is not used (``Params.camera_gate``): the camera's
+pose inherits the head and trunk filters' magnetometer headings, which a magnetic
+disturbance corrupts.
 
 Robustness: P is symmetrised after every update and checked (Cholesky); a non-finite state, a
 P that is not SPD or an overflowing update re-initialises the filter from the last good state
@@ -77,6 +82,7 @@ from imututorial.attitude import quest
 from imututorial.conventions import GRAVITY, MM_PER_M
 from imututorial.errors import ConfigurationError
 from imututorial.methods import m3_complementary as m3
+from imututorial.methods import nominal
 from imututorial.methods.base import ArmCalibration, ArmInput, MethodSpec, Trajectory, register
 
 __all__ = [
@@ -86,13 +92,14 @@ __all__ = [
     "Params",
     "State",
     "calibrate",
+    "camera_noise",
     "chain_rotations",
     "measurement",
     "positions_from_angles",
     "track",
 ]
 
-#: The five joint angles of the state, in order (the twin's ``<side>_<name>`` DoFs).
+#: The five joint angles of the state, in order (the body model's ``<side>_<name>`` DoFs).
 JOINTS: tuple[str, ...] = (
     "shoulder_flexion",
     "shoulder_abduction",
@@ -110,8 +117,12 @@ _NG = 3 * _NT  # generalized coordinates of the derivatives: θ, θ̇, θ̈
 class Params:
     """Tunables of method 4. Defaults = :meth:`paper`.
 
-    The paper gives no noise values and DFKI's implementation is not public: the values below
-    are our choices (stated, with units), set once on the digital twin and not per run.
+    The defaults are what a real user knows (:mod:`imututorial.methods.nominal`: the protocol's
+    nominal mounting, published anthropometry, model-error budgets); nothing is taken from the
+    digital twin. :meth:`oracle` builds the truth-fed variant from a twin truth mapping. The
+    paper gives no noise values and DFKI's implementation is not public: each noise value
+    below is a budget of sensor noise plus the error of the modelled quantity, stated per
+    term in :mod:`~imututorial.methods.nominal`.
 
     Attributes
     ----------
@@ -120,36 +131,54 @@ class Params:
         rad²/s⁵. The discrete ``Q`` per joint is ``q·[[T⁵/20, T⁴/8, T³/6], [T⁴/8, T³/3, T²/2],
         [T³/6, T²/2, T]]`` (the paper's ``w_i``).
     gyro_noise
-        Standard deviation of the gyroscope measurement ``w_ω`` (rad/s), sensor noise plus
-        model error (0.0037 rad/s white noise on the real units).
+        Standard deviation of the gyroscope measurement ``w_ω`` (rad/s): ``rss(GYRO_BUDGET)``
+        (white noise 0.004, uncompensated bias 0.013, soft tissue 0.02).
     acc_noise
-        Standard deviation of the accelerometer measurement ``w_a`` (m/s²): sensor noise
-        (0.05-0.1) plus the error of the modelled linear acceleration (lever arm, trunk
-        translation).
+        Standard deviation of the accelerometer measurement ``w_a`` (m/s²): ``rss(ACC_BUDGET)``
+        (white noise 0.1, lever-arm error 20 mm × α ≈ 20 rad/s² and × ω² ≈ 16 rad²/s², the
+        neglected trunk translation 0.1, soft tissue 0.3).
     heading_noise
-        Standard deviation of the heading pseudo-measurement (rad).
+        Standard deviation of the heading pseudo-measurement (rad): residual soft iron and the
+        indoor field's inhomogeneity (``nominal.HEADING_STD``).
     pixel_noise
-        Standard deviation of the camera measurement ``w_c`` (px).
+        Standard deviation of the wrist marker's detection in the image ``w_c`` (px); the
+        camera's own pose error is added per frame (``camera_orientation_std``,
+        ``camera_position_std_mm``).
+    camera_orientation_std, camera_position_std_mm
+        The camera's pose error (rad; mm): its orientation comes from the head and trunk
+        filters, its position relative to the shoulder from the N-pose calibration with a
+        depth prior. Both propagate into the pixel: the camera measurement's covariance per
+        frame is ``R_c = σ_px² I + J_π (σ_θ² [p_c]ₓ[p_c]ₓᵀ + σ_d² I) J_πᵀ`` (``p_c`` the
+        predicted marker in the camera frame, ``J_π`` the projection's Jacobian): a small
+        rotation ``δθ`` of the camera moves the marker by ``p_c × δθ``, a position error
+        ``δd`` by ``−δd``. Zero: the white pixel noise only.
     initial_std
         Prior standard deviation of each joint's (q, q̇, q̈) at the first sample (rad, rad/s,
         rad/s²); the prior mean is the N-pose (all zero), where every run starts.
     lever_arm_fraction
         Where the units sit along their links from the proximal joint (upper arm, forearm),
-        fraction of la, lf. Measure on the subject; the twin's mounting is (0.66, 0.92).
+        fraction of la, lf: the nominal mounting (lateral upper arm about mid-segment, distal
+        forearm near the wrist: ``nominal.UNIT_FRACTION``). Measure on the subject when you
+        can.
     skin_offset_mm
-        The units' lateral distance from the link axis (upper arm, forearm), mm (the segment's
-        radius: the unit and its marker sit on the lateral skin surface; the twin: 45, 30).
+        The units' lateral distance from the link axis (upper arm, forearm), mm: the segment
+        radius from ANSUR II arm circumferences plus half the unit (``nominal.SKIN_OFFSET_MM``).
     shoulder_rhythm
         Shoulder girdle coupling ``(k_e1, k_e2, k_r1, k_r2)``: elevation = k_e1 q₁ + k_e2 q₂,
         retraction = k_r1 q₁ + k_r2 q₂ (rad/rad). The paper's model accounts for the
-        scapulohumeral rhythm without numbers; ours is the twin body's (0.25, 0.25, −0.15, 0).
-        All zero: a fixed shoulder (then q₁-q₃ are humero-thoracic angles).
+        scapulohumeral rhythm without numbers; ours is the 2:1 rhythm of Inman et al. (1944):
+        (0.5, 0.5, 0, 0) (``nominal.SHOULDER_RHYTHM``). All zero: a fixed shoulder (then q₁-q₃
+        are humero-thoracic angles).
     clavicle_mm
         Sternoclavicular joint → shoulder joint centre at rest, trunk frame (x forward, y left,
-        z up; the y component is mirrored for the right arm), mm. Only matters with a rhythm.
+        z up; the y component is mirrored for the right arm), mm: half the shoulder width of
+        Winter's segment-length fractions less the sternoclavicular joint's distance from the
+        midline (``nominal.CLAVICLE_MM``). Only matters with a rhythm.
     camera_prior_mm
-        Anthropometric prior of the camera position relative to the shoulder joint, trunk
-        frame (left arm; y mirrored on the right), mm: fixes the depth along the N-pose ray.
+        Prior of the head camera's position relative to the shoulder joint, trunk frame (left
+        arm; y mirrored on the right), mm: fixes the depth along the N-pose ray. From the
+        authors' protocol (the camera unit on the head, ≈ 25 cm above the shoulder units) and
+        the geometry above (``nominal.CAMERA_PRIOR_MM``).
     use_heading
         Use the magnetometer heading measurement (off: gyro, accelerometer and camera only).
     use_camera
@@ -185,16 +214,24 @@ class Params:
     """
 
     jerk_psd: tuple[float, float, float, float, float] = (2e3, 2e3, 2e3, 2e3, 2e3)
-    gyro_noise: float = 0.03
-    acc_noise: float = 0.6
-    heading_noise: float = 0.1
+    gyro_noise: float = round(nominal.rss(nominal.GYRO_BUDGET), 3)
+    acc_noise: float = round(nominal.rss(nominal.ACC_BUDGET), 2)
+    heading_noise: float = nominal.HEADING_STD
     pixel_noise: float = 3.0
+    camera_orientation_std: float = nominal.CAMERA_ORIENTATION_STD
+    camera_position_std_mm: float = nominal.CAMERA_POSITION_STD_MM
     initial_std: tuple[float, float, float] = (0.1, 0.1, 1.0)
-    lever_arm_fraction: tuple[float, float] = (0.66, 0.92)
-    skin_offset_mm: tuple[float, float] = (45.0, 30.0)
-    shoulder_rhythm: tuple[float, float, float, float] = (0.25, 0.25, -0.15, 0.0)
-    clavicle_mm: tuple[float, float, float] = (-20.0, 165.0, -25.0)
-    camera_prior_mm: tuple[float, float, float] = (120.0, -185.0, 185.0)
+    lever_arm_fraction: tuple[float, float] = (
+        nominal.UNIT_FRACTION["upper_arm"],
+        nominal.UNIT_FRACTION["forearm"],
+    )
+    skin_offset_mm: tuple[float, float] = (
+        nominal.SKIN_OFFSET_MM["upper_arm"],
+        nominal.SKIN_OFFSET_MM["forearm"],
+    )
+    shoulder_rhythm: tuple[float, float, float, float] = nominal.SHOULDER_RHYTHM
+    clavicle_mm: tuple[float, float, float] = nominal.CLAVICLE_MM
+    camera_prior_mm: tuple[float, float, float] = nominal.CAMERA_PRIOR_MM
     use_heading: bool = True
     use_camera: bool = True
     camera_gate: float = 13.8
@@ -229,6 +266,10 @@ class Params:
         for name in ("jerk_psd", "initial_std", "gyro_noise", "acc_noise", "heading_noise"):
             finite(name, getattr(self, name), positive=True)
         finite("pixel_noise", self.pixel_noise, positive=True)
+        finite("camera_orientation_std", self.camera_orientation_std)
+        finite("camera_position_std_mm", self.camera_position_std_mm)
+        if self.camera_orientation_std < 0 or self.camera_position_std_mm < 0:
+            raise ConfigurationError("Params camera pose standard deviations must be ≥ 0")
         finite("orientation_k", self.orientation_k, positive=True)
         if not (isinstance(self.camera_gate, int | float) and self.camera_gate > 0):
             raise ConfigurationError("Params.camera_gate must be positive (inf: no gate)")
@@ -251,8 +292,31 @@ class Params:
 
     @classmethod
     def paper(cls) -> Params:
-        """Eqs. 17-19 as the paper states them, with our noise values (see the class)."""
+        """Eqs. 17-19 as the paper states them, with the nominal geometry and the noise budgets
+        (see the class): what a real user knows."""
         return cls()
+
+    @classmethod
+    def oracle(cls, truth: Mapping[str, Any], side: str = "L", **changes) -> Params:
+        """The truth-fed variant: the subject's true mounting (lever-arm fractions, skin
+        offsets), girdle rhythm, clavicle vector and camera position from a twin truth
+        mapping (:func:`imututorial.methods.oracle.truth_geometry`; e.g.
+        ``DataSet.truth``), everything else as :meth:`paper` (or ``changes``). Only for
+        showing what a perfect model buys: a real user has no such file."""
+        from imututorial.methods.oracle import truth_geometry
+
+        g = truth_geometry(truth, side)
+        mm = 1000.0
+        values = {
+            "lever_arm_fraction": (g.fraction["upper_arm"], g.fraction["forearm"]),
+            "skin_offset_mm": (g.skin_m["upper_arm"] * mm, g.skin_m["forearm"] * mm),
+            "shoulder_rhythm": g.rhythm,
+            "clavicle_mm": tuple(v * mm for v in g.clavicle_m),
+        }
+        if g.camera_m is not None:
+            values["camera_prior_mm"] = tuple(v * mm for v in g.camera_m)
+        values.update(changes)
+        return cls(**values)
 
     @classmethod
     def authors_code(cls, *, bleser_positions: bool = False) -> Params:
@@ -645,6 +709,20 @@ def _camera(x: np.ndarray, model: ArmModel, inp: Inputs) -> tuple[np.ndarray, np
     return uv, J
 
 
+def camera_noise(x: np.ndarray, model: ArmModel, inp: Inputs, p: Params) -> np.ndarray:
+    """Covariance (2, 2) of the camera measurement at state ``x``, px²: the marker's
+    detection noise plus the camera's pose error propagated into the pixel,
+    ``σ_px² I + J_π (σ_θ² [p_c]ₓ[p_c]ₓᵀ + σ_d² I) J_πᵀ`` (see :class:`Params`)."""
+    pc = inp.R_T_cam.T @ (_marker(x, model)[:, 0] - inp.d_T)
+    fx, fy, _, _ = inp.intrinsics
+    X, Y, Z = pc
+    J = np.array([[fx / Z, 0.0, -fx * X / (Z * Z)], [0.0, fy / Z, -fy * Y / (Z * Z)]])
+    S = _skew(pc)
+    sd = p.camera_position_std_mm / MM_PER_M
+    C = p.camera_orientation_std**2 * (S @ S.T) + sd * sd * np.eye(3)
+    return p.pixel_noise**2 * np.eye(2) + J @ C @ J.T
+
+
 def process_model(dt: float, p: Params) -> tuple[np.ndarray, np.ndarray]:
     """``F`` and ``Q`` (15, 15) of Eq. 17 (constant angular acceleration, white jerk)."""
     T = float(dt)
@@ -999,6 +1077,7 @@ def track(arm: ArmInput, params: Params | None = None, state: State | None = Non
                     # gate the camera: its innovation against the predicted covariance
                     Hc = h_H[1][-2:]
                     yc = uvj - h_H[0][-2:]
+                    R_cam[-2:, -2:] = camera_noise(ekf.x, model, inp, p)
                     Sc = Hc @ ekf.P @ Hc.T + R_cam[-2:, -2:]
                     a, b, d = Sc[0, 0], Sc[0, 1], Sc[1, 1]  # 2 × 2: closed-form inverse
                     d2 = float(d * yc[0] ** 2 - 2 * b * yc[0] * yc[1] + a * yc[1] ** 2)

@@ -46,8 +46,10 @@ Kinematic models (:func:`arm_model`; theory in the book's method-5 chapter):
 ``"paper_7dof"``
     The paper's model: chest as root, two clavicle DoFs and the clavicle (shoulder) unit, then
     three shoulder and two elbow DoFs. The paper gives no table; ours follows the joint order
-    and axes of Peppoloni et al.'s 7-DoF model and of the twin (:mod:`imututorial.twin.body`),
-    so its angles *are* the twin's DoFs (left arm; base frame as above, same ``T₀``):
+    of Peppoloni et al.'s 7-DoF model with the book's anatomical axes (the convention of the
+    body model the twin also uses, so the angles are comparable with its DoFs; the lengths are
+    the calibration's and :mod:`imututorial.methods.nominal`'s, never the twin's) (left arm;
+    base frame as above, same ``T₀``):
 
     ====  =========  =====  =====  =====  =======================================
     i     offset     d      a      α      DoF (twin name), axis in the N-pose
@@ -62,7 +64,8 @@ Kinematic models (:func:`arm_model`; theory in the book's method-5 chapter):
     ====  =========  =====  =====  =====  =======================================
 
     ``c = (c_x, c_y, c_z)`` = sternoclavicular joint → shoulder joint centre in the base frame
-    (:attr:`Params.clavicle_offset_m`, the twin's −165, −20, −25 mm). Shoulder centre = origin
+    (:attr:`Params.clavicle_offset_m`; default ``nominal.CLAVICLE_MM`` in the base frame:
+    −175, 0, 0 mm). Shoulder centre = origin
     of frame 3, elbow = origin of frame 5, wrist = origin of frame 7. All angles are zero in the
     N-pose.
 ``"paper_5dof"``
@@ -103,6 +106,7 @@ from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
 from imututorial import quaternion as quat
 from imututorial.conventions import GRAVITY, MM_PER_M
 from imututorial.errors import ConfigurationError
+from imututorial.methods import nominal
 from imututorial.methods.base import ArmInput, MethodSpec, Trajectory, register
 
 __all__ = [
@@ -123,6 +127,13 @@ __all__ = [
 #: The authors' root rotation (base frame: x = subject's right, y = forward, z = up).
 AUTHORS_T0 = np.array([[-1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, 1.0, 0.0]])
 _MIRROR = np.diag([-1.0, 1.0, 1.0])
+#: The nominal sternoclavicular joint → shoulder centre (``nominal.CLAVICLE_MM``, trunk frame
+#: x forward, y left, z up) in the DH base frame (x = subject's right, y forward, z up), m.
+NOMINAL_CLAVICLE_M: tuple[float, float, float] = (
+    -nominal.CLAVICLE_MM[1] / 1000.0,
+    nominal.CLAVICLE_MM[0] / 1000.0,
+    nominal.CLAVICLE_MM[2] / 1000.0,
+)
 _HALF_PI = 0.5 * np.pi
 #: Segment → the Earth-field/unit order of the measurement vector (root first).
 _SEGMENT_ORDER = ("shoulder", "upper_arm", "forearm")
@@ -290,9 +301,12 @@ def arm_model(
     la_m: float,
     lf_m: float,
     side: str = "L",
-    clavicle_offset_m: tuple[float, float, float] = (-0.165, -0.02, -0.025),
+    clavicle_offset_m: tuple[float, float, float] | None = None,
 ) -> ArmModel:
-    """The DH arm models of the module doc (lengths in m)."""
+    """The DH arm models of the module doc (lengths in m; ``clavicle_offset_m`` in the base
+    frame, default the nominal :data:`NOMINAL_CLAVICLE_M`)."""
+    if clavicle_offset_m is None:
+        clavicle_offset_m = NOMINAL_CLAVICLE_M
     if side not in ("L", "R"):
         raise ConfigurationError(f"side must be 'L' or 'R', got {side!r}")
     mirror = side == "R"
@@ -461,12 +475,20 @@ class Params:
         proximal joint) + δ·z_s`` (along the link, δ along the unit's z, away from the bone).
     lever_arm_fraction, lever_arm_offset_m
         ``f`` and ``δ`` (m) per segment (shoulder, upper arm, forearm). Authors: 0.66, 0.66
-        and −0.05 m. :meth:`paper`: the twin's nominal mounting (``twin/sensors.py``: 0.73 of
-        the clavicle, 0.66 of the upper arm, 0.92 of the forearm; 50, 45, 30 mm out), the
-        paper's "measured" translation.
+        and −0.05 m. :meth:`paper`: the protocol's nominal mounting and published anthropometry
+        (``nominal.UNIT_FRACTION``: mid-clavicle, mid upper arm, the forearm near the wrist;
+        ``nominal.SKIN_OFFSET_MM``: 20, 60, 35 mm out), standing for the paper's "measured"
+        translation a user measures on the subject; :meth:`oracle`: the twin's truth.
     r_scale
-        ``R = blkdiag(k_ω cov_N(gyro), k_a cov_N(acc), k_m cov_N(mag))`` per unit; authors
-        (0.1, 1e-5, 0.05).
+        ``R = blkdiag(k_ω cov_N(gyro), k_a cov_N(acc), k_m cov_N(mag))`` per unit (plus
+        ``model_error`` and ``r_floor``); authors (0.1, 1e-5, 0.05): on the real units that
+        trusts the accelerometer to ≈ 0.01 m/s², far below its model error.
+    model_error
+        Standard deviation of each measurement's model error (gyro rad/s, accelerometer m/s²,
+        magnetometer as a fraction of the unit's N-pose field norm), added in quadrature to
+        the N-pose covariances: the budgets of :mod:`imututorial.methods.nominal`
+        (``rss(GYRO_BUDGET)``, ``rss(ACC_BUDGET)``, ``MAG_RELATIVE_STD``; the white-noise term
+        then counts twice, which is negligible). ``None`` (authors): none.
     acc_cov_in_g
         Divide the accelerometer covariance (m/s²)² by g² (the measurement is in g). The
         authors did not (their acc variance is 96× too large for its unit... and still tiny).
@@ -474,9 +496,9 @@ class Params:
         The authors' code overwrote the forearm block with the upper arm's: every unit gets the
         upper-arm unit's covariances.
     r_floor
-        Variance added to the diagonal of each block (gyro (rad/s)², acc g², mag unit²): keeps
-        ``S`` invertible when the N-pose covariances vanish (ideal data) and stands for the
-        model errors. Authors: a numerical floor only.
+        Variance added to the diagonal of each block (gyro (rad/s)², acc g², mag unit²): a
+        numerical floor that keeps ``S`` invertible when the N-pose covariances vanish (ideal
+        data); the model errors are ``model_error``.
     use_gyro_bias
         Subtract the calibration's at-rest gyro bias (neither the paper nor the authors).
     position_output
@@ -494,16 +516,24 @@ class Params:
         the Earth-field vectors and ``initial="npose"``. ``None``: the model's: the authors'
         −π/2 (5 DoF; their T-pose has 0, i.e. palms forward in the N-pose and down in the
         T-pose) or 0 for the paper models (palms facing the thighs in the N-pose and down in
-        the T-pose without pronation, as the twin's subject). On the twin the authors' −π/2 is
-        a protocol mismatch: the forearm unit's Earth-field vector comes out rotated by 90°.
-    nis_limit
-        ``diverged`` when the NIS averaged over ``divergence_window`` samples exceeds
-        ``nis_limit · dim_z`` (None: no NIS test; the authors' R is so small that their NIS is
-        always huge).
+        the T-pose without pronation, the book's N-pose convention). With that convention the
+        authors' −π/2 is a protocol mismatch: the forearm unit's Earth-field vector comes out
+        rotated by 90°.
+    nis_probability, nis_factor
+        Divergence test on the normalised innovation squared: ``diverged`` when the NIS summed
+        over the last ``divergence_window`` samples exceeds ``nis_factor`` times the χ²
+        quantile ``nis_probability`` of ``divergence_window · dim_z`` degrees of freedom (the
+        distribution of that sum for a consistent filter). The filter is not consistent in
+        fast movements: with the authors' process noise the prediction lags and the windowed
+        NIS sum of a clean realistic twin run reaches 12-18 times the plain quantile in the
+        fast repetitions (twin seed 11, which no reported result uses), hence ``nis_factor``
+        = 30: a sustained NIS beyond that is a failure, not a fast movement (a broken gyro is
+        caught). ``nis_probability=None``: no NIS test (the authors: with their R the NIS is
+        always far beyond any bound).
     divergence_angle_std
         ``diverged`` when the standard deviation of any joint angle exceeds this (rad).
     divergence_window
-        Samples of the NIS moving average.
+        Samples of the windowed NIS sum (the divergence test).
     """
 
     model: Model = "paper_7dof"
@@ -519,18 +549,28 @@ class Params:
     gravity: Literal["physical", "authors"] = "physical"
     double_count: bool = False
     lever_arm: Literal["sensor_x", "link"] = "link"
-    lever_arm_fraction: tuple[float, float, float] = (0.73, 0.66, 0.92)
-    lever_arm_offset_m: tuple[float, float, float] = (0.05, 0.045, 0.03)
-    r_scale: tuple[float, float, float] = (0.1, 1e-5, 0.05)
+    lever_arm_fraction: tuple[float, float, float] = tuple(
+        nominal.UNIT_FRACTION[s] for s in ("shoulder", "upper_arm", "forearm")
+    )
+    lever_arm_offset_m: tuple[float, float, float] = tuple(
+        nominal.SKIN_OFFSET_MM[s] / 1000.0 for s in ("shoulder", "upper_arm", "forearm")
+    )
+    r_scale: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    model_error: tuple[float, float, float] | None = (
+        round(nominal.rss(nominal.GYRO_BUDGET), 3),
+        round(nominal.rss(nominal.ACC_BUDGET), 2),
+        nominal.MAG_RELATIVE_STD,
+    )
     acc_cov_in_g: bool = True
     r_from_upper_arm: bool = False
-    r_floor: tuple[float, float, float] = (1e-6, 1e-6, 1e-2)
+    r_floor: tuple[float, float, float] = (1e-9, 1e-9, 1e-9)
     use_gyro_bias: bool = False
     position_output: Literal["unscented", "mean"] = "mean"
     angles_output: Literal["lagged", "posterior"] = "posterior"
-    clavicle_offset_m: tuple[float, float, float] = (-0.165, -0.02, -0.025)
+    clavicle_offset_m: tuple[float, float, float] = NOMINAL_CLAVICLE_M
     npose_pronation: float | None = None
-    nis_limit: float | None = 1e4
+    nis_probability: float | None = 0.999
+    nis_factor: float = 30.0
     divergence_angle_std: float = 1.0
     divergence_window: int = 100
 
@@ -560,6 +600,17 @@ class Params:
             raise ConfigurationError(f"m5 Params.p0 must be > 0, got {self.p0}")
         if not (self.alpha > 0 and math.isfinite(self.beta) and math.isfinite(self.kappa)):
             raise ConfigurationError("m5 Params: sigma-point α > 0, finite β, κ")
+        if self.model_error is not None and (
+            len(self.model_error) != 3
+            or not all(math.isfinite(x) and x >= 0 for x in self.model_error)
+        ):
+            raise ConfigurationError(
+                f"m5 Params.model_error needs 3 finite values ≥ 0 or None, got {self.model_error}"
+            )
+        if self.nis_probability is not None and not 0.0 < self.nis_probability < 1.0:
+            raise ConfigurationError("m5 Params.nis_probability must be in (0, 1) or None")
+        if not (math.isfinite(self.nis_factor) and self.nis_factor > 0):
+            raise ConfigurationError("m5 Params.nis_factor must be > 0")
         if self.divergence_window < 1 or not self.divergence_angle_std > 0:
             raise ConfigurationError("m5 Params: divergence_window ≥ 1, divergence_angle_std > 0")
 
@@ -567,11 +618,33 @@ class Params:
     def paper(cls) -> Params:
         """Sec. 3.5 as stated: the 7-DoF model rooted at the chest with the clavicle unit
         (5 DoF without it), the physical accelerometer model, no double count, lever arms
-        along the links (the twin's nominal mounting), each unit's own N-pose covariances (the
-        authors' scale factors, acc in g², plus model-error floors), x₀ = the N-pose, sensor
-        rotations from the N/T-pose calibration, posterior angles and the FK of the posterior
-        mean. Filter numbers the paper does not give are the authors' (Q, P₀, α, β, κ)."""
+        along the links (the nominal mounting), each unit's own N-pose covariances plus the
+        model-error budgets, x₀ = the N-pose, sensor rotations from the N/T-pose calibration,
+        posterior angles and the FK of the posterior mean, and a χ² divergence test over a
+        window. Filter numbers the paper does not give are the authors' (Q, P₀, α, β, κ)."""
         return cls()
+
+    @classmethod
+    def oracle(cls, truth, side: str = "L", **changes) -> Params:
+        """The truth-fed variant: the units' true lever arms and the true clavicle vector from
+        a twin truth mapping (:func:`imututorial.methods.oracle.truth_geometry`, e.g.
+        ``DataSet.truth``), everything else as :meth:`paper` (or ``changes``). Only for
+        showing what a perfect model buys: a real user has no such file."""
+        from imututorial.methods.oracle import truth_geometry
+
+        g = truth_geometry(truth, side)
+        order = ("shoulder", "upper_arm", "forearm")
+        base = cls()
+        frac = tuple(g.fraction.get(s, base.lever_arm_fraction[i]) for i, s in enumerate(order))
+        off = tuple(g.skin_m.get(s, base.lever_arm_offset_m[i]) for i, s in enumerate(order))
+        cx, cy, cz = g.clavicle_m  # trunk frame (left-arm signs) → DH base frame
+        values = {
+            "lever_arm_fraction": frac,
+            "lever_arm_offset_m": off,
+            "clavicle_offset_m": (-cy, cx, cz),
+        }
+        values.update(changes)
+        return cls(**values)
 
     @classmethod
     def authors_code(cls) -> Params:
@@ -593,9 +666,11 @@ class Params:
             acc_cov_in_g=False,
             r_from_upper_arm=True,
             r_floor=(1e-9, 1e-9, 1e-9),
+            r_scale=(0.1, 1e-5, 0.05),
+            model_error=None,
             position_output="unscented",
             angles_output="lagged",
-            nis_limit=None,
+            nis_probability=None,
         )
 
 
@@ -818,16 +893,37 @@ def _noise(segments: tuple[str, ...], arm: ArmInput, p: Params) -> np.ndarray:
             raise ConfigurationError(f"method 5 needs the N-pose covariances of {src!r}")
         c = cal.cov_npose[src]
         acc = np.asarray(c["acc"], dtype=float) / (GRAVITY**2 if p.acc_cov_in_g else 1.0)
-        for k, m in zip(
-            p.r_scale, (np.asarray(c["gyro"], float), acc, np.asarray(c["mag"], float)), strict=True
+        extra = np.zeros(3)
+        if p.model_error is not None:
+            m_norm = float(np.linalg.norm(cal.m_npose[seg])) if seg in cal.m_npose else 0.0
+            sg, sa, sm = p.model_error
+            extra = np.array([sg**2, (sa / GRAVITY) ** 2, (sm * m_norm) ** 2])
+        for k, m, e in zip(
+            p.r_scale,
+            (np.asarray(c["gyro"], float), acc, np.asarray(c["mag"], float)),
+            extra,
+            strict=True,
         ):
-            blocks.append(k * m)
+            blocks.append(k * m + e * np.eye(3))
     R = np.zeros((9 * len(segments),) * 2)
     floors = np.tile(np.repeat(np.asarray(p.r_floor, dtype=float), 3), len(segments))
     for i, b in enumerate(blocks):
         R[3 * i : 3 * i + 3, 3 * i : 3 * i + 3] = b
     R = 0.5 * (R + R.T) + np.diag(floors)
     return R
+
+
+_CHI2: dict[tuple[int, float], float] = {}
+
+
+def _chi2(dof: int, prob: float) -> float:
+    """The χ² quantile ``prob`` of ``dof`` degrees of freedom (cached)."""
+    key = (dof, prob)
+    if key not in _CHI2:
+        from scipy.stats import chi2
+
+        _CHI2[key] = float(chi2.ppf(prob, dof))
+    return _CHI2[key]
 
 
 def _process(n_joints: int, dt: float, qp) -> tuple[np.ndarray, np.ndarray]:
@@ -988,7 +1084,7 @@ class State:
 
     ``x`` (3n,) and ``P`` (3n, 3n) posterior; ``model`` the DH model that ran (a continued run
     must use the same one); ``n_samples`` processed so far; ``diverged`` whether the run was
-    flagged diverged so far (and ``nis_window`` the recent NIS values of the moving average).
+    flagged diverged so far (and ``nis_window`` the recent NIS values of the divergence window).
     """
 
     x: np.ndarray
@@ -1057,7 +1153,8 @@ def track(arm: ArmInput, params: Params | None = None, state: State | None = Non
     diagonal jitter (counted in ``diagnostics["jitter"]``); an update that produces
     non-finite values is undone (``rejected``), and the run is flagged ``diverged`` from then
     on, as it is when a joint-angle standard deviation exceeds ``divergence_angle_std`` or
-    the NIS moving average exceeds ``nis_limit · dim_z``.
+    the NIS summed over ``divergence_window`` samples exceeds its χ² bound (``nis_factor`` ×
+    the ``nis_probability`` quantile of ``divergence_window · dim_z`` degrees of freedom).
     """
     p = Params() if params is None else params
     if state is not None and not isinstance(state, State):
@@ -1160,6 +1257,9 @@ def track(arm: ArmInput, params: Params | None = None, state: State | None = Non
     buf_x, buf_P, buf_start = [], [], 0
     win = p.divergence_window
     nis_buf = list(nis_hist[-win:])
+    nis_bound = (
+        None if p.nis_probability is None else p.nis_factor * _chi2(win * dim_z, p.nis_probability)
+    )
     angle_var_limit = p.divergence_angle_std**2
 
     def flush(end):
@@ -1199,11 +1299,11 @@ def track(arm: ArmInput, params: Params | None = None, state: State | None = Non
         P_diag[j] = np.diag(ukf.P)
         if np.any(P_diag[j][angle_idx] > angle_var_limit):
             diverged = True
-        if p.nis_limit is not None and np.isfinite(nis[j]):
+        if nis_bound is not None and np.isfinite(nis[j]):
             nis_buf.append(nis[j])
             if len(nis_buf) > win:
                 nis_buf.pop(0)
-            if len(nis_buf) == win and np.mean(nis_buf) > p.nis_limit * dim_z:
+            if len(nis_buf) == win and sum(nis_buf) > nis_bound:
                 diverged = True
         div[j] = diverged
         if unscented:

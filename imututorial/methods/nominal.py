@@ -1,0 +1,131 @@
+"""What a method may assume about a subject it has never seen.
+
+A real user knows the subject's segment lengths from a tape measure (``ArmCalibration``
+lengths, ±10 mm), the N- and T-pose recordings, the camera's N-pose observations, and the
+protocol's *nominal* mounting. Everything else a method needs (where exactly a unit sits on
+its segment, how far it is from the bone, how the shoulder girdle follows the humerus, where
+the head camera is) comes from published anthropometry, stated here once with its source, and
+is shared by methods 3-5. Nothing here is read from, or copied from, the digital twin: the
+twin is the measuring instrument (``tests/test_methods_honest.py`` checks that no default
+equals a twin constant of the same quantity). The truth-fed variant of a method is its
+``Params.oracle(truth)`` preset, built from a twin truth file.
+
+Sources
+-------
+* Protocol: the paper's Sec. 4 (nine units on the trunk, pelvis, shoulders, upper arms and
+  forearms, a camera unit; N- and T-pose calibration) and the authors' data (matlab reference
+  §1.1: the camera unit is on the head, its Vicon cluster ≈ 1680 mm high against ≈ 1425 mm for
+  the shoulder clusters during L_EF).
+* Nominal mounting (the usual strap-on protocol): the upper-arm unit on the lateral upper arm
+  about mid-segment, the forearm unit on the distal forearm near the wrist (a unit of 40-50 mm
+  strapped just proximal to the styloid processes: its centre about one fifth of the forearm
+  from the wrist), the shoulder unit on the clavicle about mid-way to the acromion.
+* Skin offsets (unit centre to the segment's long axis): the segment radius from the arm
+  circumferences of adult men in ANSUR II (Gordon et al., 2012 Anthropometric Survey of U.S.
+  Army Personnel, 2014; upper-arm circumference about 0.33-0.36 m → radius ≈ 55 mm, wrist
+  circumference about 0.17-0.18 m → radius ≈ 28 mm) plus about half the unit's thickness.
+* Shoulder girdle: the 2:1 scapulohumeral rhythm (Inman, Saunders & Abbott 1944, J Bone Joint
+  Surg 26:1-30): in elevation the glenohumeral joint moves twice as much as the girdle, i.e.
+  the girdle rotates by half the glenohumeral angle. Our chains have one girdle DoF that lifts
+  the shoulder (sternoclavicular elevation), which carries it; no retraction coupling (no
+  source gives one for our DoFs).
+* Sternoclavicular joint → shoulder joint centre: half the biacromial (shoulder) width, which
+  Winter (Biomechanics and Motor Control of Human Movement, 4th ed., 2009, Fig. 4.1) gives as
+  0.259 H against 0.186 H for the upper arm, i.e. 0.70 la ≈ 195 mm at the authors' la =
+  280 mm, less ≈ 20 mm from the midline to the sternoclavicular joint; straight lateral (the
+  sources give no forward or vertical offset for our joint centres).
+* Head camera relative to the shoulder joint centre (method 4's depth prior along the N-pose
+  ray): 255 mm above the shoulder units (the authors' clusters, above) plus ≈ 50 mm from the
+  shoulder units down to the joint centre, on the head's midline (the lateral offset above)
+  and ≈ 100 mm forward of the shoulder (a forehead camera).
+
+Noise budgets
+-------------
+A filter's measurement noise is the sensor's noise plus the error of the modelled quantity:
+:data:`GYRO_BUDGET`, :data:`ACC_BUDGET` list the terms (σ each, independent, summed in
+quadrature by :func:`rss`).
+"""
+
+from __future__ import annotations
+
+import math
+
+__all__ = [
+    "ACC_BUDGET",
+    "CAMERA_ORIENTATION_STD",
+    "CAMERA_POSITION_STD_MM",
+    "CAMERA_PRIOR_MM",
+    "CLAVICLE_MM",
+    "GYRO_BUDGET",
+    "HEADING_STD",
+    "LEVER_ARM_ERROR_M",
+    "MAG_RELATIVE_STD",
+    "SHOULDER_RHYTHM",
+    "SKIN_OFFSET_MM",
+    "UNIT_FRACTION",
+    "rss",
+]
+
+#: Where each unit's centre sits along its segment from the proximal joint, fraction of the
+#: segment length (nominal mounting, see the module doc): clavicle ("shoulder"), upper arm,
+#: forearm.
+UNIT_FRACTION: dict[str, float] = {"shoulder": 0.5, "upper_arm": 0.5, "forearm": 0.8}
+
+#: Unit centre to the segment's long axis (mm): the segment radius (ANSUR II) plus half the
+#: unit's thickness; the shoulder unit sits on the clavicle, under thin skin.
+SKIN_OFFSET_MM: dict[str, float] = {"shoulder": 20.0, "upper_arm": 60.0, "forearm": 35.0}
+
+#: Shoulder-girdle coupling (k_e1, k_e2, k_r1, k_r2): sternoclavicular elevation = ½ of the
+#: glenohumeral flexion + abduction (Inman et al. 1944, the 2:1 rhythm), no retraction.
+SHOULDER_RHYTHM: tuple[float, float, float, float] = (0.5, 0.5, 0.0, 0.0)
+
+#: Sternoclavicular joint → shoulder joint centre at rest, trunk frame (x forward, y left,
+#: z up; left arm), mm (Winter 2009, see the module doc).
+CLAVICLE_MM: tuple[float, float, float] = (0.0, 175.0, 0.0)
+
+#: Head camera relative to the shoulder joint centre, trunk frame (left arm), mm.
+CAMERA_PRIOR_MM: tuple[float, float, float] = (100.0, -195.0, 305.0)
+
+#: Error of the unit's lever arm a user has: nominal mounting checked with a tape (m, σ).
+LEVER_ARM_ERROR_M = 0.02
+
+#: Orientation error of the head camera (rad, σ): the head and trunk filters' attitude
+#: (heading from the magnetometer, tilt from the accelerometer during motion) ≈ 2°.
+CAMERA_ORIENTATION_STD = math.radians(2.0)
+
+#: Camera-to-shoulder calibration error (mm, σ): the N-pose ray fixes two directions, the
+#: depth comes from :data:`CAMERA_PRIOR_MM` (an adult's head-shoulder geometry varies by
+#: several centimetres).
+CAMERA_POSITION_STD_MM = 30.0
+
+#: Heading error of a unit's magnetometer (rad, σ): residual soft iron (a few %) and the
+#: local field's inhomogeneity indoors (≈ 5°).
+HEADING_STD = 0.1
+
+#: Magnetometer model error relative to the field (σ, fraction of the N-pose field norm): the
+#: same heading error, ≈ 0.05 of the field.
+MAG_RELATIVE_STD = 0.05
+
+#: Gyroscope model error terms (rad/s, σ): white noise of the real units (UpS1 static),
+#: the uncompensated bias (up to 0.013 rad/s on UpS1), soft-tissue wobble of a strapped unit.
+GYRO_BUDGET: dict[str, float] = {"white noise": 0.004, "bias": 0.013, "soft tissue": 0.02}
+
+#: Angular acceleration and rate of the arm that set the lever-arm terms (fast repetitions:
+#: a 90° movement in 0.4 s peaks near 20 rad/s² and 4 rad/s).
+_ALPHA, _OMEGA = 20.0, 4.0
+
+#: Accelerometer model error terms (m/s², σ): white noise (0.05-0.1 on the real units), the
+#: lever-arm error times the angular acceleration (tangential) and times ω² (centripetal),
+#: the trunk's translation (neglected by the chain), soft tissue.
+ACC_BUDGET: dict[str, float] = {
+    "white noise": 0.1,
+    "lever arm × α": LEVER_ARM_ERROR_M * _ALPHA,
+    "lever arm × ω²": LEVER_ARM_ERROR_M * _OMEGA**2,
+    "trunk translation": 0.1,
+    "soft tissue": 0.3,
+}
+
+
+def rss(terms: dict[str, float]) -> float:
+    """Root sum of squares of independent error terms (σ)."""
+    return math.sqrt(sum(v * v for v in terms.values()))
