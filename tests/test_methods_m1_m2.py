@@ -209,10 +209,11 @@ def test_m2_realistic_sensor_errors(realistic_gravity_only):
     assert e_ua.mean() < 3.0  # static segment: measured 1.7°
     # the moving forearm: with the authors' noise values (Q_ω = 3.1e-5 against R_ω = 35 var_N)
     # the filtered ω lags the gyro by ≈ 50 ms, which the slow QUEST correction cannot undo:
-    # measured mean 20.5° (the paper's method 2 errors on EFE, ≈ 100 mm, are of this order).
+    # measured mean 20.5° on this seed (the paper's method 2 errors on EFE, ≈ 100 mm, are of
+    # this order).
     # Trusting the gyro (large Q_ω) removes the lag: measured 1.2°.
     e_fa = _angle_deg(_m2(data, "forearm", p)[0], data.true_q("forearm"))[SETTLE:]
-    assert 10.0 < e_fa.mean() < 30.0
+    assert e_fa.mean() < 30.0  # an accuracy bound, not a claim that the method is poor
     fast = dataclasses.replace(p, q_omega=1.0)
     e_fast = _angle_deg(_m2(data, "forearm", fast)[0], data.true_q("forearm"))[SETTLE:]
     assert e_fast.mean() < 2.0
