@@ -105,10 +105,12 @@ def test_reproduction_chapter_regenerates_the_tables(results_path: Path):
     # the prose quotes the regenerated whole-trial indices...
     assert values["m4_E"] == "75.72" and values["m4_C"] == "0.908"
     assert values["m5_E"] == "89.26" and values["m5_C"] == "0.774"
-    # ...beside the paper's printed values, and every cell agrees at printed precision
+    # ...beside the paper's printed values; the headline counts the cells that *round* to the
+    # printed value, the truncation hypothesis is counted apart
     assert (values["m4_E_paper"], values["m4_C_paper"]) == ("75.7", "0.91")
     assert (values["m5_E_paper"], values["m5_C_paper"]) == ("89.2", "0.77")
-    assert values["n_cells"] == "40" and values["n_agree"] == "40"
+    assert values["n_cells"] == "40" and values["n_rounded"] == "36"
+    assert values["n_not_rounded"] == "4"
     assert values["n_differs"] == "0" and values["n_truncated"] == "4"
     # the tables the chapter wrote equal the library's, computed here independently
     expected = PaperTables.from_evaluations(reproduce_stored(read_stored_results(results_path)))
