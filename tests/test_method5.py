@@ -222,24 +222,40 @@ def _evaluate(ds, cal, run, params, segments=SEG):
     return traj, ev.evaluation.E, rmse
 
 
+#: Bounds (mm, °), measured first (pytest -s prints them): the honest paper preset (nominal
+#: mounting and clavicle) measured E 0.5-6.1 mm noise-free and 1.9-7.7 mm realistic, joint
+#: RMSE ≤ 1.2° / 2.6°; the oracle (the twin's true geometry), bounded separately, measured
+#: 0.3-5.8 mm and 1.5-7.7 mm (≤ 1.1° / 2.5°).
+NOISE_FREE_BOUND = {"paper": (10.0, 2.0), "oracle": (10.0, 2.0)}
+REALISTIC_BOUND = {"paper": (20.0, 6.0), "oracle": (20.0, 6.0)}
+
+
+def _params(ds, preset):
+    return m5.Params.paper() if preset == "paper" else m5.Params.oracle(ds.truth)
+
+
+@pytest.mark.parametrize("preset", ["paper", "oracle"])
 @pytest.mark.parametrize("run", RUNS)
-def test_noise_free_twin_wrist_and_joint_angles(ideal, run):
+def test_noise_free_twin_wrist_and_joint_angles(ideal, run, preset):
     ds, cal = ideal
-    traj, E, rmse = _evaluate(ds, cal, run, m5.Params.paper())
-    print(run, f"E = {E:.2f} mm", {k: round(v, 3) for k, v in rmse.items()})
+    traj, E, rmse = _evaluate(ds, cal, run, _params(ds, preset))
+    print(preset, run, f"E = {E:.2f} mm", {k: round(v, 3) for k, v in rmse.items()})
     assert traj.final_state.model == "paper_7dof"
-    assert E < 10.0  # measured 0.05-0.3 mm
-    assert all(v < 2.0 for v in rmse.values()), rmse  # measured ≤ 0.1°
+    e_bound, j_bound = NOISE_FREE_BOUND[preset]
+    assert E < e_bound
+    assert all(v < j_bound for v in rmse.values()), rmse
     assert not traj.diagnostics["diverged"].any()
 
 
+@pytest.mark.parametrize("preset", ["paper", "oracle"])
 @pytest.mark.parametrize("run", RUNS)
-def test_realistic_twin_paper_preset(realistic, run):
+def test_realistic_twin_paper_preset(realistic, run, preset):
     ds, cal = realistic
-    traj, E, rmse = _evaluate(ds, cal, run, m5.Params.paper())
-    print(run, f"E = {E:.2f} mm", {k: round(v, 2) for k, v in rmse.items()})
-    assert E < 30.0  # measured 4-8 mm
-    assert all(v < 8.0 for v in rmse.values()), rmse  # measured ≤ 1.7°
+    traj, E, rmse = _evaluate(ds, cal, run, _params(ds, preset))
+    print(preset, run, f"E = {E:.2f} mm", {k: round(v, 2) for k, v in rmse.items()})
+    e_bound, j_bound = REALISTIC_BOUND[preset]
+    assert E < e_bound
+    assert all(v < j_bound for v in rmse.values()), rmse
     d = traj.diagnostics
     assert not d["diverged"].any() and not d["rejected"].any()
     assert np.isfinite(traj.wrist_mm).all() and np.isfinite(d["P_diag"]).all()
