@@ -2,7 +2,8 @@
 calibration, accuracy on the twin, robustness.
 
 Joint mapping to the twin: the paper models' joints *are* the twin's DoFs (same order, axes
-and signs; ``ArmModel.twin_dofs``), checked exactly by ``test_paper_chain_is_the_twin_body``.
+and signs; ``ArmModel.twin_dofs``), checked exactly by ``test_paper_chain_is_the_twin_body``
+(given the twin's clavicle vector).
 The authors' 5 DoF (abduction → rotation → flexion → elbow flexion → pronation) correspond to
 the twin's shoulder_abduction, shoulder_rotation, shoulder_flexion, elbow_flexion, pronation
 only for movements of one DoF at a time; their accuracy is reported, not bounded.
@@ -57,9 +58,12 @@ def test_authors_dh_table_joint_meanings():
 
 @pytest.mark.parametrize("side", ["L", "R"])
 def test_paper_chain_is_the_twin_body(side):
-    """The 7-DoF DH chain = the twin's clavicle/arm kinematics (positions and link frames)."""
+    """The 7-DoF DH chain, given the twin's clavicle vector (the method's default is the
+    nominal one, not the twin's), = the twin's clavicle/arm kinematics (positions and link
+    frames)."""
     body = Body.standard()
-    model = m5.arm_model("paper_7dof", LA, LF, side)
+    c = body.segment("L_upper_arm").offset  # SC joint → shoulder centre, segment frame
+    model = m5.arm_model("paper_7dof", LA, LF, side, (-c[1], c[0], c[2]))
     rng = np.random.default_rng(1)
     q = rng.uniform(-1.2, 1.2, (25, 7))
     zero = np.zeros(25)
@@ -218,24 +222,40 @@ def _evaluate(ds, cal, run, params, segments=SEG):
     return traj, ev.evaluation.E, rmse
 
 
+#: Bounds (mm, °), measured first (pytest -s prints them): the honest paper preset (nominal
+#: mounting and clavicle) measured E 0.5-6.1 mm noise-free and 1.9-7.7 mm realistic, joint
+#: RMSE ≤ 1.2° / 2.6°; the oracle (the twin's true geometry), bounded separately, measured
+#: 0.3-5.8 mm and 1.5-7.7 mm (≤ 1.1° / 2.5°).
+NOISE_FREE_BOUND = {"paper": (10.0, 2.0), "oracle": (10.0, 2.0)}
+REALISTIC_BOUND = {"paper": (20.0, 6.0), "oracle": (20.0, 6.0)}
+
+
+def _params(ds, preset):
+    return m5.Params.paper() if preset == "paper" else m5.Params.oracle(ds.truth)
+
+
+@pytest.mark.parametrize("preset", ["paper", "oracle"])
 @pytest.mark.parametrize("run", RUNS)
-def test_noise_free_twin_wrist_and_joint_angles(ideal, run):
+def test_noise_free_twin_wrist_and_joint_angles(ideal, run, preset):
     ds, cal = ideal
-    traj, E, rmse = _evaluate(ds, cal, run, m5.Params.paper())
-    print(run, f"E = {E:.2f} mm", {k: round(v, 3) for k, v in rmse.items()})
+    traj, E, rmse = _evaluate(ds, cal, run, _params(ds, preset))
+    print(preset, run, f"E = {E:.2f} mm", {k: round(v, 3) for k, v in rmse.items()})
     assert traj.final_state.model == "paper_7dof"
-    assert E < 10.0  # measured 0.05-0.3 mm
-    assert all(v < 2.0 for v in rmse.values()), rmse  # measured ≤ 0.1°
+    e_bound, j_bound = NOISE_FREE_BOUND[preset]
+    assert E < e_bound
+    assert all(v < j_bound for v in rmse.values()), rmse
     assert not traj.diagnostics["diverged"].any()
 
 
+@pytest.mark.parametrize("preset", ["paper", "oracle"])
 @pytest.mark.parametrize("run", RUNS)
-def test_realistic_twin_paper_preset(realistic, run):
+def test_realistic_twin_paper_preset(realistic, run, preset):
     ds, cal = realistic
-    traj, E, rmse = _evaluate(ds, cal, run, m5.Params.paper())
-    print(run, f"E = {E:.2f} mm", {k: round(v, 2) for k, v in rmse.items()})
-    assert E < 30.0  # measured 4-8 mm
-    assert all(v < 8.0 for v in rmse.values()), rmse  # measured ≤ 1.7°
+    traj, E, rmse = _evaluate(ds, cal, run, _params(ds, preset))
+    print(preset, run, f"E = {E:.2f} mm", {k: round(v, 2) for k, v in rmse.items()})
+    e_bound, j_bound = REALISTIC_BOUND[preset]
+    assert E < e_bound
+    assert all(v < j_bound for v in rmse.values()), rmse
     d = traj.diagnostics
     assert not d["diverged"].any() and not d["rejected"].any()
     assert np.isfinite(traj.wrist_mm).all() and np.isfinite(d["P_diag"]).all()
