@@ -4,6 +4,22 @@ Schema of the authors' ``UpS*.mat`` files (``q.imu``, ``q.vic``, ``q.seg``) as d
 book's *Recordings* page. Conversions to the package conventions happen here and only here:
 IMU channels keep the file's SI units (m/s², rad/s); the onboard quaternion is turned into
 sensor→world; Vicon quaternions are w-first body→world (see :mod:`imututorial.conventions`).
+
+Checks (shared with :mod:`imututorial.imu_table` through :mod:`imututorial.validation`):
+
+* rows with NaN or Inf are an error;
+* **time order**: the sensor clock of the rows that are not drops must increase; a row whose
+  time does not is an error (``backwards_time="error"``, the default) or, with
+  ``backwards_time="repair"``, gets the previous row's time + 1/f (the authors' rule for
+  dropped rows), reported as the repair ``backwards_time_replaced``;
+* **plausible range**: accelerometer (both) and gyroscope samples beyond the full scale of
+  :mod:`imututorial.validation` (±16 g, ±2000 °/s) are interpolated from the neighbouring rows
+  (``out_of_range="interpolate"``, the default; repair ``out_of_range_interpolated``),
+  rejected (``"error"``) or kept and only reported (``"keep"``, repair
+  ``out_of_range_kept``).
+
+Every repair is listed in :attr:`Session.repairs` and announced as a
+:class:`~imututorial.validation.DataRepairWarning`.
 """
 
 from __future__ import annotations
@@ -12,13 +28,23 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import MappingProxyType
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
 from imututorial.conventions import SAMPLE_RATE_HZ, q_ws_from_onboard, wxyz_from_vicon
-from imututorial.errors import DataFormatError
+from imututorial.errors import ConfigurationError, DataFormatError
 from imututorial.matfile import load_mat
+from imututorial.validation import (
+    ACC_LIMIT_M_S2,
+    GYRO_LIMIT_RAD_S,
+    Repair,
+    announce,
+    backwards_rows,
+    describe_rows,
+    interpolate_rows,
+    out_of_range_rows,
+)
 
 __all__ = [
     "IMU_COLUMNS",
@@ -222,6 +248,8 @@ class Session:
         runs such as ``"L_EF"``); empty when the file has none (UpS1).
     labels
         The channel names of ``q.imu.labels``.
+    repairs
+        What the reader changed (see the module docstring); empty for a clean file.
     """
 
     path: Path
@@ -229,6 +257,7 @@ class Session:
     vicon: Mapping[str, ViconCluster]
     segments: Mapping[str, np.ndarray] = field(default_factory=dict)
     labels: tuple[str, ...] = ()
+    repairs: tuple[Repair, ...] = ()
 
     @property
     def n_samples(self) -> int:
@@ -275,12 +304,30 @@ class Session:
             MappingProxyType({k: v.select(idx) for k, v in self.vicon.items()}),
             MappingProxyType({}),
             self.labels,
+            self.repairs,
         )
 
 
 # ---------------------------------------------------------------------------- reading
-def read_session(path: str | Path) -> Session:
+OutOfRange = Literal["interpolate", "error", "keep"]
+BackwardsTime = Literal["error", "repair"]
+
+
+def read_session(
+    path: str | Path,
+    *,
+    out_of_range: OutOfRange = "interpolate",
+    backwards_time: BackwardsTime = "error",
+) -> Session:
     """Read an ``UpS*.mat`` session (real or digital twin).
+
+    Parameters
+    ----------
+    out_of_range
+        What to do with accelerometer/gyroscope samples beyond the plausible range (see the
+        module docstring): ``"interpolate"`` (default), ``"error"`` or ``"keep"``.
+    backwards_time
+        A sensor time that does not increase: ``"error"`` (default) or ``"repair"``.
 
     Raises
     ------
@@ -288,8 +335,15 @@ def read_session(path: str | Path) -> Session:
         No such file.
     DataFormatError
         Not a .mat file, truncated, or a field missing or malformed (the message names the
-        field: ``q.imu``, ``q.vic``, ``q.imu.<limb>``, ...). Rows with NaN are an error.
+        field: ``q.imu``, ``q.vic``, ``q.imu.<limb>``, ...). Rows with NaN are an error; so are
+        a backwards time and out-of-range samples when the options say so.
     """
+    if out_of_range not in ("interpolate", "error", "keep"):
+        raise ConfigurationError(
+            f"out_of_range must be interpolate, error or keep, not {out_of_range!r}"
+        )
+    if backwards_time not in ("error", "repair"):
+        raise ConfigurationError(f"backwards_time must be error or repair, not {backwards_time!r}")
     path = Path(path)
     tree = load_mat(path)
     if "q" not in tree or not isinstance(tree["q"], dict):
@@ -299,6 +353,9 @@ def read_session(path: str | Path) -> Session:
         if not isinstance(q.get(name), dict):
             raise DataFormatError(path, f"q.{name}", "missing or not a struct")
     imu = _read_imu(path, q["imu"])
+    repairs: list[Repair] = []
+    for limb in list(imu):
+        imu[limb] = _checked_stream(path, imu[limb], out_of_range, backwards_time, repairs)
     n = next(iter(imu.values())).n_samples
     vicon = {}
     for name, mat in q["vic"].items():
@@ -311,9 +368,95 @@ def read_session(path: str | Path) -> Session:
         raise DataFormatError(path, "q.vic", "holds no Vicon object")
     segments = _read_segments(path, q.get("seg"), n)
     labels = tuple(q["imu"].get("labels", ()))
+    announce(path, repairs)
     return Session(
-        path, MappingProxyType(imu), MappingProxyType(vicon), MappingProxyType(segments), labels
+        path,
+        MappingProxyType(imu),
+        MappingProxyType(vicon),
+        MappingProxyType(segments),
+        labels,
+        tuple(repairs),
     )
+
+
+#: Channels of a limb matrix with a plausible range: name → limit (m/s², rad/s).
+_RANGED = {"acc": ACC_LIMIT_M_S2, "acc2": ACC_LIMIT_M_S2, "gyro": GYRO_LIMIT_RAD_S}
+
+
+def _checked_stream(
+    path: Path, s: ImuStream, out_of_range: str, backwards_time: str, repairs: list[Repair]
+) -> ImuStream:
+    """The time-order and plausible-range checks of one unit's stream (module docstring)."""
+    fname = f"q.imu.{s.limb}"
+    live = ~s.dropped
+    arrays: dict[str, np.ndarray] = {}
+    back = backwards_rows(s.time, live)
+    if back.size:
+        if backwards_time == "error":
+            r = int(back[0])
+            prev = int(np.flatnonzero(live[:r])[-1])
+            raise DataFormatError(
+                path,
+                fname,
+                f"sensor time goes backwards or repeats at {back.size} row(s) (0-based rows "
+                f"{describe_rows(back)}; row {r} has {s.time[r]!r} s after {s.time[prev]!r} s "
+                "in row "
+                f"{prev}): expected increasing times (read_session(..., backwards_time='repair') "
+                "replaces them by the previous time + 1/f)",
+            )
+        t = np.array(s.time, dtype=float)
+        last = -np.inf
+        for i in np.flatnonzero(live):
+            if t[i] <= last:
+                t[i] = last + 1.0 / SAMPLE_RATE_HZ
+            last = t[i]
+        arrays["time"] = t
+        repairs.append(
+            Repair(
+                "backwards_time_replaced",
+                f"{fname} (column 1, time)",
+                tuple(int(r) for r in back),
+                "time not increasing; replaced by the previous row's time + 1/f "
+                f"(f = {SAMPLE_RATE_HZ:g} Hz)",
+            )
+        )
+    for name, limit in _RANGED.items():
+        a = getattr(s, name)
+        bad = out_of_range_rows(a, limit) & live
+        if not bad.any():
+            continue
+        rows = np.flatnonzero(bad)
+        cols = IMU_COLUMNS[name]
+        what = f"{fname} (columns {cols.start + 1}-{cols.stop}, {name})"
+        peak = float(np.abs(a[bad]).max())
+        detail = f"|value| up to {peak:.4g} beyond the plausible ±{limit:.4g} (full scale)"
+        if out_of_range == "error":
+            raise DataFormatError(
+                path,
+                what,
+                f"{rows.size} sample(s) beyond the plausible range ±{limit:.4g} (0-based rows "
+                f"{describe_rows(rows)}, |value| up to {peak:.4g}): expected values within a "
+                "unit's full scale (read_session(..., out_of_range='interpolate') repairs them)",
+            )
+        if out_of_range == "interpolate":
+            arrays[name] = interpolate_rows(a, bad, path=path, field=what, usable=live)
+            repairs.append(
+                Repair(
+                    "out_of_range_interpolated",
+                    what,
+                    tuple(int(r) for r in rows),
+                    detail + "; replaced by linear interpolation of the neighbouring rows",
+                )
+            )
+        else:
+            repairs.append(
+                Repair("out_of_range_kept", what, tuple(int(r) for r in rows), detail + "; kept")
+            )
+    if not arrays:
+        return s
+    fields = {k: getattr(s, k) for k in _IMU_ARRAYS}
+    fields.update({k: _readonly(v) for k, v in arrays.items()})
+    return ImuStream(s.limb, s.sensor_id, **fields)
 
 
 def _as_names(path: Path, value: Any, field_name: str) -> list[str]:
