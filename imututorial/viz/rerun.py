@@ -23,7 +23,12 @@ from imututorial.errors import ConfigurationError
 from imututorial.experiment import WristEvaluation
 from imututorial.recording import Session
 
-__all__ = ["save_arm_recording", "save_session_recording", "save_wrist_recording"]
+__all__ = [
+    "save_arm_recording",
+    "save_chain_recording",
+    "save_session_recording",
+    "save_wrist_recording",
+]
 
 _COLORS = {
     "Vicon": (20, 20, 20),
@@ -446,3 +451,97 @@ def save_arm_recording(
     rec.disconnect()
     tmp.replace(path)
     return path
+
+
+def save_chain_recording(
+    path: str | Path,
+    time: np.ndarray,
+    orientations: Mapping[str, np.ndarray],
+    *,
+    joints: Mapping[str, tuple[np.ndarray, np.ndarray]] | None = None,
+    reference: Mapping[str, np.ndarray] | None = None,
+    errors_deg: Mapping[str, np.ndarray] | None = None,
+    application_id: str = "imututorial",
+    recording_name: str = "track",
+    max_rate_hz: float = 25.0,
+) -> Path:
+    """A tracked chain (``imututorial track``) as an ``.rrd`` file, written atomically.
+
+    Parameters
+    ----------
+    time : (n,) s
+    orientations
+        Segment → (n, 4) estimated orientation, unit → world (w, x, y, z).
+    joints
+        Segment → ``(proximal, distal)`` joint positions (n, 3) in m, where the chain gives
+        lengths; segments without are drawn at the origin.
+    reference
+        Segment → (n, 4) reference orientation (NaN rows: none), drawn beside the estimate.
+    errors_deg
+        Segment → (n,) total orientation error (deg), logged as a scalar series.
+
+    Entities: ``world/<segment>/estimate`` (a moving frame at the proximal joint, at
+    ``max_rate_hz``), ``world/<segment>/link`` (line proximal → distal), ``world/<segment>/
+    reference`` and ``errors/<segment>``.
+    """
+    import rerun as rr
+
+    if max_rate_hz <= 0:
+        raise ConfigurationError("max_rate_hz must be positive")
+    t = np.asarray(time, dtype=float)
+    n = t.size
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    dt = float(np.median(np.diff(t))) if n > 1 else 1.0
+    step = max(1, round(1.0 / (max_rate_hz * dt)))
+    rows = np.arange(0, n, step)
+    tr = t[rows] - t[0]
+    joints = dict(joints or {})
+    tmp = path.with_name(f".{path.name}.tmp")
+    rec = rr.RecordingStream(application_id, recording_id=f"{application_id}-{recording_name}")
+    try:
+        rec.save(tmp)
+        rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+        for k, (seg, q) in enumerate(orientations.items()):
+            q = np.asarray(q, dtype=float)
+            if q.shape != (n, 4):
+                raise ConfigurationError(f"orientation of {seg!r}: expected ({n}, 4)")
+            prox = joints[seg][0] if seg in joints else np.zeros((n, 3))
+            valid = np.ones(rows.size, dtype=bool)
+            _send_pose(rec, rr, f"world/{seg}/estimate", tr, valid, prox[rows], q[rows], 0.1)
+            if seg in joints:
+                strips = [np.stack([joints[seg][0][i], joints[seg][1][i]]) for i in rows]
+                rec.send_columns(
+                    f"world/{seg}/link",
+                    indexes=[rr.TimeColumn("time", duration=tr)],
+                    columns=rr.LineStrips3D.columns(strips=strips).partition([1] * rows.size),
+                )
+                color = tuple(int(c) for c in _PALETTE[k % len(_PALETTE)])
+                rec.log(
+                    f"world/{seg}/link", rr.LineStrips3D.from_fields(colors=[color]), static=True
+                )
+            if reference is not None and seg in reference:
+                qr = np.asarray(reference[seg], dtype=float)[rows]
+                ok = np.isfinite(qr).all(axis=1)
+                qr = np.where(ok[:, None], qr, [1.0, 0.0, 0.0, 0.0])
+                _send_pose(rec, rr, f"world/{seg}/reference", tr, ok, prox[rows], qr, 0.05)
+            if errors_deg is not None and seg in errors_deg:
+                e = np.asarray(errors_deg[seg], dtype=float)
+                ok = np.isfinite(e)
+                rec.send_columns(
+                    f"errors/{seg}",
+                    indexes=[rr.TimeColumn("time", duration=t[ok] - t[0])],
+                    columns=rr.Scalars.columns(scalars=e[ok]),
+                )
+        rec.flush()
+    except BaseException:
+        rec.disconnect()
+        tmp.unlink(missing_ok=True)
+        raise
+    rec.disconnect()
+    tmp.replace(path)
+    return path
+
+
+#: Colours of the chain's links (tab10).
+_PALETTE = np.array([(31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189)])
