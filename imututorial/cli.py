@@ -357,6 +357,67 @@ def cmd_view(args: argparse.Namespace) -> int:
         return _open_viewer(rrd, args.web)
 
 
+def cmd_track(args: argparse.Namespace) -> int:
+    import dataclasses
+    import warnings
+
+    from imututorial.chain import read_chain
+    from imututorial.errors import ConfigurationError
+    from imututorial.imu_table import read_imu_table
+    from imututorial.tracking import calibrate_chain, method_params, track_chain, write_outputs
+    from imututorial.validation import DataRepairWarning
+
+    out = Path(args.out)
+    if out.exists() and not args.force:  # before any work
+        raise ConfigurationError(f"--out {out} exists: pass --force to replace it")
+    chain = read_chain(args.chain)
+    with warnings.catch_warnings():  # the repairs are printed below, one line each
+        warnings.simplefilter("ignore", DataRepairWarning)
+        table = read_imu_table(
+            args.data,
+            nan="interpolate" if args.interpolate_nan else "error",
+            resample=args.resample,
+            out_of_range=args.out_of_range,
+        )
+    base = method_params(args.method, args.preset)
+    overrides = {}
+    fields = {f.name: getattr(base, f.name) for f in dataclasses.fields(base)}
+    for item in args.set or []:
+        key, sep, text = item.partition("=")
+        key = key.strip()
+        if not sep or key not in fields:
+            raise ConfigurationError(
+                f"--set {item!r}: expected NAME=VALUE with NAME a parameter of {args.method} "
+                f"({', '.join(fields)})"
+            )
+        overrides[key] = _parse_value(text, fields[key])
+    params = method_params(args.method, args.preset, overrides)
+    cal = calibrate_chain(
+        table,
+        chain,
+        rest_s=args.rest_s,
+        dip_deg=args.dip_deg,
+        mag_offset=args.mag_offset,
+    )
+    result = track_chain(table, chain, cal, args.method, params)
+    written = write_outputs(result, out, source=str(Path(args.data)), force=args.force)
+    print(
+        f"{Path(args.data).name}: {table.n_samples} samples at {table.rate_hz:.6g} Hz, units "
+        f"{', '.join(table.units)}; chain {Path(args.chain).name}: "
+        f"{', '.join(chain.segments)}; method {args.method} (preset {args.preset})"
+    )
+    for r in table.repairs:
+        print(f"repair: {r}")
+    print(f"rest {args.rest_s:g} s; magnetic dip {cal.dip_deg:.2f}°")
+    for seg, e in result.rmse.items():
+        print(
+            f"{seg}: RMSE total {e['total_deg']:.3f}°, heading {e['heading_deg']:.3f}°, "
+            f"inclination {e['inclination_deg']:.3f}° over {e['n_scored']} samples"
+        )
+    print("Written: " + ", ".join(str(p) for p in written))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="imututorial",
@@ -484,6 +545,59 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--segment", metavar="NAME", help="only this part of the session, e.g. L_EF")
     v.add_argument("--web", action="store_true", help="serve the web viewer on 127.0.0.1")
     v.set_defaults(func=cmd_view)
+
+    tk = sub.add_parser(
+        "track",
+        help="run a per-segment method on your own recording (plain CSV/HDF5 table + CHAIN.yaml)",
+        description="Track every unit of a chain in a recording of your own. DATA is a plain "
+        "table (see imututorial.imu_table: time in s, <unit>_acc_x.. m/s², <unit>_gyro_x.. "
+        "rad/s, optional <unit>_mag_x.., optional reference <unit>_quat_w..z); CHAIN is a "
+        "CHAIN.yaml (see imututorial.chain). The first --rest-s seconds must be a static rest "
+        "(gyro bias, reference vectors). Writes OUT/orientations.csv, positions.csv (where the "
+        "chain gives lengths), errors.csv (where the file has references) and track.rrd.",
+    )
+    tk.add_argument("--data", required=True, help="the recording (.csv, .h5 or .hdf5)")
+    tk.add_argument("--chain", required=True, help="the chain description (CHAIN.yaml)")
+    tk.add_argument(
+        "--method",
+        default="m3-pure",
+        choices=("m1", "m2", "m3-pure", "m3-perfect"),
+        help="registry name of a per-segment method (default m3-pure)",
+    )
+    tk.add_argument(
+        "--preset",
+        choices=("paper", "authors_code"),
+        default="paper",
+        help="the method's parameter preset (default: paper)",
+    )
+    tk.add_argument(
+        "--set", action="append", metavar="NAME=VALUE", help="override a parameter (repeatable)"
+    )
+    tk.add_argument("--out", required=True, help="output folder (must not exist unless --force)")
+    tk.add_argument("--force", action="store_true", help="replace an existing output folder")
+    tk.add_argument("--rest-s", type=float, default=1.0, help="initial rest, s (default 1)")
+    tk.add_argument("--dip-deg", type=float, help="magnetic dip, deg (default: from the rest)")
+    tk.add_argument(
+        "--mag-offset",
+        choices=("none", "fit"),
+        default="none",
+        help="magnetometer hard iron: keep the file's field (default) or fit an ellipsoid",
+    )
+    tk.add_argument(
+        "--resample",
+        action="store_true",
+        help="interpolate irregular timestamps onto a uniform grid instead of failing",
+    )
+    tk.add_argument(
+        "--interpolate-nan", action="store_true", help="fill short NaN runs instead of failing"
+    )
+    tk.add_argument(
+        "--out-of-range",
+        choices=("interpolate", "error", "keep"),
+        default="interpolate",
+        help="samples beyond a unit's full scale (default: interpolate, with a warning)",
+    )
+    tk.set_defaults(func=cmd_track)
     return p
 
 
