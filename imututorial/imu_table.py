@@ -110,6 +110,7 @@ __all__ = [
     "ImuTable",
     "UnitSignals",
     "read_imu_table",
+    "table_from_arrays",
     "write_imu_table",
 ]
 
@@ -634,6 +635,20 @@ def read_imu_table(
     ConfigurationError
         An option value is not allowed.
     """
+    _check_options(nan, max_nan_run, jitter_tolerance, out_of_range)
+    path = Path(path)
+    if not path.is_file():
+        raise DataNotFoundError(f"{path}: no such file")
+    if path.suffix.lower() in _HDF5_SUFFIXES:
+        meta, cols, where = _read_hdf5(path)
+    else:
+        meta, cols, where = _read_csv(path)
+    return _validated(
+        path, meta, cols, where, nan, max_nan_run, resample, jitter_tolerance, out_of_range
+    )
+
+
+def _check_options(nan, max_nan_run, jitter_tolerance, out_of_range) -> None:
     if nan not in ("error", "interpolate"):
         raise ConfigurationError(f"nan must be 'error' or 'interpolate', not {nan!r}")
     if out_of_range not in ("interpolate", "error", "keep"):
@@ -644,13 +659,10 @@ def read_imu_table(
         raise ConfigurationError("max_nan_run must be a positive integer")
     if not 0 < jitter_tolerance < GAP_FACTOR - 1:
         raise ConfigurationError(f"jitter_tolerance must be in (0, {GAP_FACTOR - 1})")
-    path = Path(path)
-    if not path.is_file():
-        raise DataNotFoundError(f"{path}: no such file")
-    if path.suffix.lower() in _HDF5_SUFFIXES:
-        meta, cols, where = _read_hdf5(path)
-    else:
-        meta, cols, where = _read_csv(path)
+
+
+def _validated(path, meta, cols, where, nan, max_nan_run, resample, jitter_tolerance, out_of_range):
+    """The checks and repairs of the module docstring on the raw columns ``cols``."""
     units = _group_columns(path, cols, meta)
     n = cols["time"].size
     for name, v in cols.items():
@@ -692,6 +704,62 @@ def read_imu_table(
     )
 
 
+def _columns(time: np.ndarray, units: Mapping[str, Mapping[str, np.ndarray]]) -> dict:
+    """The table's columns from arrays (``units``: name → acc, gyro, mag?, quat?)."""
+    t = np.asarray(time, dtype=float).ravel()
+    cols: dict[str, np.ndarray] = {"time": t}
+    for unit, chans in units.items():
+        if not _COLUMN.match(f"{unit}_acc_x"):
+            raise ConfigurationError(f"unit name {unit!r}: letters, digits, '-' and '_' only")
+        for ch in ("acc", "gyro", "mag", "quat"):
+            if ch not in chans or chans[ch] is None:
+                if ch in ("acc", "gyro"):
+                    raise ConfigurationError(f"unit {unit!r} needs {ch!r}")
+                continue
+            a = np.asarray(chans[ch], dtype=float)
+            if a.shape != (t.size, len(_AXES[ch])):
+                raise ConfigurationError(
+                    f"{unit}.{ch}: expected shape ({t.size}, {len(_AXES[ch])}), got {a.shape}"
+                )
+            for j, ax in enumerate(_AXES[ch]):
+                cols[f"{unit}_{ch}_{ax}"] = a[:, j]
+    return cols
+
+
+def table_from_arrays(
+    time: np.ndarray,
+    units: Mapping[str, Mapping[str, np.ndarray]],
+    *,
+    metadata: Mapping[str, str] | None = None,
+    name: str = "<arrays>",
+    nan: Literal["error", "interpolate"] = "error",
+    max_nan_run: int = 5,
+    resample: bool = False,
+    jitter_tolerance: float = JITTER_TOLERANCE,
+    out_of_range: Literal["interpolate", "error", "keep"] = "interpolate",
+) -> ImuTable:
+    """An :class:`ImuTable` from arrays in memory, with every check of :func:`read_imu_table`.
+
+    ``units`` maps a unit name to ``{"acc": (n, 3) m/s², "gyro": (n, 3) rad/s, "mag": (n, 3)
+    optional, "quat": (n, 4) optional, w x y z}``; ``metadata`` as the file's (e.g.
+    ``{"gyro_unit": "deg/s"}``); ``name`` stands for the file in messages.
+    """
+    _check_options(nan, max_nan_run, jitter_tolerance, out_of_range)
+    cols = {k: np.array(v) for k, v in _columns(time, units).items()}
+    meta = {k: str(v) for k, v in (metadata or {}).items()}
+    return _validated(
+        Path(name),
+        meta,
+        cols,
+        _Where(None),
+        nan,
+        max_nan_run,
+        resample,
+        jitter_tolerance,
+        out_of_range,
+    )
+
+
 # --------------------------------------------------------------------------------------------
 # writing
 # --------------------------------------------------------------------------------------------
@@ -716,23 +784,8 @@ def write_imu_table(
     path = Path(path)
     if path.exists() and not overwrite:
         raise ConfigurationError(f"{path} exists (pass overwrite=True to replace it)")
-    t = np.asarray(time, dtype=float).ravel()
-    cols: dict[str, np.ndarray] = {"time": t}
-    for unit, chans in units.items():
-        if not _COLUMN.match(f"{unit}_acc_x"):
-            raise ConfigurationError(f"unit name {unit!r}: letters, digits, '-' and '_' only")
-        for ch in ("acc", "gyro", "mag", "quat"):
-            if ch not in chans or chans[ch] is None:
-                if ch in ("acc", "gyro"):
-                    raise ConfigurationError(f"unit {unit!r} needs {ch!r}")
-                continue
-            a = np.asarray(chans[ch], dtype=float)
-            if a.shape != (t.size, len(_AXES[ch])):
-                raise ConfigurationError(
-                    f"{unit}.{ch}: expected shape ({t.size}, {len(_AXES[ch])}), got {a.shape}"
-                )
-            for j, ax in enumerate(_AXES[ch]):
-                cols[f"{unit}_{ch}_{ax}"] = a[:, j]
+    cols = _columns(time, units)
+    t = cols["time"]
     meta = {"format": f"imututorial-imu-table {FORMAT_VERSION}", **dict(metadata or {})}
     path.parent.mkdir(parents=True, exist_ok=True)
     if path.suffix.lower() in _HDF5_SUFFIXES:

@@ -287,8 +287,8 @@ def calibrate_chain(
 # --------------------------------------------------------------------------------------------
 # tracking
 # --------------------------------------------------------------------------------------------
-def method_params(method: str, preset: str = "paper", overrides: Mapping[str, Any] | None = None):
-    """``METHODS[method].presets[preset]()`` with ``overrides`` replaced (checked names)."""
+def _spec(method: str):
+    """The registry entry of a per-segment method (a clear error for any other name)."""
     from imututorial.methods import METHODS
 
     if method not in METHODS:
@@ -298,7 +298,12 @@ def method_params(method: str, preset: str = "paper", overrides: Mapping[str, An
             f"{method} runs on the authors' arm only; on a chain of your own use one of "
             f"{', '.join(PER_SEGMENT_METHODS)}"
         )
-    spec = METHODS[method]
+    return METHODS[method]
+
+
+def method_params(method: str, preset: str = "paper", overrides: Mapping[str, Any] | None = None):
+    """``METHODS[method].presets[preset]()`` with ``overrides`` replaced (checked names)."""
+    spec = _spec(method)
     if preset not in spec.presets:
         raise ConfigurationError(
             f"{method} has no preset {preset!r} (have: {', '.join(spec.presets)})"
@@ -380,12 +385,11 @@ def track_chain(
         (n,) bool rows that count in the RMSE (default: every row with a reference).
     """
     from imututorial.broad import orientation_errors
-    from imututorial.methods import METHODS
 
+    spec = _spec(method)
     p = method_params(method) if params is None else params
-    spec = METHODS[method] if method in PER_SEGMENT_METHODS else None
-    if spec is None:
-        method_params(method)  # raises the explanation
+    if not isinstance(p, spec.params):
+        raise ConfigurationError(f"{method} takes {spec.params.__module__}.Params, got {type(p)}")
     n = table.n_samples
     q_ws: dict[str, np.ndarray] = {}
     with_unit = [s for s in chain.segments.values() if s.unit is not None]

@@ -363,3 +363,18 @@ def test_bad_options(tmp_path: Path) -> None:
     ):
         with pytest.raises(ConfigurationError):
             read_imu_table(path, **kw)
+
+
+def test_arrays_in_memory_get_the_same_checks() -> None:
+    from imututorial.imu_table import table_from_arrays
+
+    s = _signals()
+    units = {"ua": {"acc": s["acc"], "gyro": np.degrees(s["gyro"]), "mag": s["mag"]}}
+    with pytest.warns(DataRepairWarning, match="units_converted"):
+        table = table_from_arrays(s["time"], units, metadata={"gyro_unit": "deg/s"})
+    np.testing.assert_allclose(table.units["ua"].gyro, s["gyro"])
+    t = s["time"].copy()
+    t[5] = t[3]
+    with pytest.raises(DataFormatError) as exc:
+        table_from_arrays(t, units, metadata={"gyro_unit": "deg/s"}, name="my arrays")
+    assert "my arrays" in str(exc.value) and "row(s) 5" in str(exc.value)
