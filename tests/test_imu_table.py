@@ -378,3 +378,18 @@ def test_arrays_in_memory_get_the_same_checks() -> None:
     with pytest.raises(DataFormatError) as exc:
         table_from_arrays(t, units, metadata={"gyro_unit": "deg/s"}, name="my arrays")
     assert "my arrays" in str(exc.value) and "row(s) 5" in str(exc.value)
+
+
+def test_hdf5_quaternion_order_attribute(tmp_path: Path) -> None:
+    s = _signals()
+    path = tmp_path / "x.hdf5"
+    with h5py.File(path, "w") as fh:
+        fh["time"] = s["time"]
+        fh["u/acc"] = s["acc"]
+        fh["u/gyro"] = s["gyro"]
+        fh["u/quat"] = np.c_[s["quat"][:, 1:], s["quat"][:, :1]]
+        fh["u/quat"].attrs["quat_order"] = "xyzw"
+    np.testing.assert_allclose(read_imu_table(path).units["u"].quat, s["quat"], atol=1e-15)
+    with h5py.File(path, "a") as fh:
+        fh["u/quat"].attrs["quat_order"] = "wxzy"
+    _raises(path, "u/quat", "quat_order 'wxzy'")

@@ -309,3 +309,10 @@ def test_broad_trial_as_own_file_gives_the_broad_errors(broad_trial, tmp_path: P
     assert abs(cal_rest.dip_deg - dip) < 0.5
     own = track_chain(table, chain, cal_rest, "m3-pure", params, scored=np.asarray(trial.movement))
     assert own.rmse["imu"]["total_deg"] == pytest.approx(expected["total_deg"], abs=0.1)
+
+
+def test_magnetometer_fit_needs_varied_orientations(tmp_path: Path) -> None:
+    table = read_imu_table(_two_units(tmp_path))
+    chain = chain_from_dict({"segments": [{"name": "s", "unit": "a"}]})
+    with pytest.raises(ConfigurationError, match="magnetometer of unit 'a'"):
+        calibrate_chain(table, chain, mag_offset="fit")
