@@ -13,13 +13,14 @@ Plausible ranges
     filter that integrates the gyroscope (issue 10 reports a 10⁶ rad/s sample raising method
     3's wrist error on the twin's EFE run from 26 to 86 mm, unannounced). The limits are
     the largest full scales in common use for body-worn MEMS units, so they flag only what no
-    such unit can report:
+    such unit can report (the paper does not name the model of its units, so no datasheet of
+    theirs gives a narrower range):
 
-    * gyroscope ``GYRO_LIMIT_RAD_S`` = 2000 °/s = 34.9 rad/s (the widest range of the Xsens
-      MTw Awinda and MTi-1 series, and of the common InvenSense/Bosch MEMS gyroscopes; the
-      Xsens MTx's standard range is narrower, 1200 °/s);
-    * accelerometer ``ACC_LIMIT_M_S2`` = 16 g = 156.9 m/s² (the widest range of the same parts;
-      the MTw Awinda's is 160 m/s²).
+    * gyroscope ``GYRO_LIMIT_RAD_S`` = 2000 °/s = 34.9 rad/s: the widest range of the common
+      MEMS gyroscopes (InvenSense MPU-6000/9250, Bosch BMI160: ±2000 °/s) and of units built
+      on them such as the Xsens MTw Awinda; the older Xsens MTx's standard range is 1200 °/s;
+    * accelerometer ``ACC_LIMIT_M_S2`` = 16 g = 156.9 m/s²: the widest range of the same parts
+      (±16 g).
 
     The magnetometer has no range check (its unit is arbitrary in both formats).
 """
