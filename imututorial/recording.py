@@ -9,9 +9,12 @@ Checks (shared with :mod:`imututorial.imu_table` through :mod:`imututorial.valid
 
 * rows with NaN or Inf are an error;
 * **time order**: the sensor clock of the rows that are not drops must increase; a row whose
-  time does not is an error (``backwards_time="error"``, the default) or, with
-  ``backwards_time="repair"``, gets the previous row's time + 1/f (the authors' rule for
-  dropped rows), reported as the repair ``backwards_time_replaced``;
+  time does not gets, by default (``backwards_time="repair"``), the previous row's time + 1/f
+  (the authors' rule for dropped rows), reported as the repair ``backwards_time_replaced``
+  with a :class:`~imututorial.validation.DataRepairWarning` naming the rows; with
+  ``backwards_time="error"`` it is an error. Repair is the default because the authors' real
+  sessions could not be inspected here: a reader must still get the paper's pipeline, and the
+  warning says what was changed;
 * **plausible range**: accelerometer (both) and gyroscope samples beyond the full scale of
   :mod:`imututorial.validation` (±16 g, ±2000 °/s) are interpolated from the neighbouring rows
   (``out_of_range="interpolate"``, the default; repair ``out_of_range_interpolated``),
@@ -317,7 +320,7 @@ def read_session(
     path: str | Path,
     *,
     out_of_range: OutOfRange = "interpolate",
-    backwards_time: BackwardsTime = "error",
+    backwards_time: BackwardsTime = "repair",
 ) -> Session:
     """Read an ``UpS*.mat`` session (real or digital twin).
 
@@ -327,7 +330,8 @@ def read_session(
         What to do with accelerometer/gyroscope samples beyond the plausible range (see the
         module docstring): ``"interpolate"`` (default), ``"error"`` or ``"keep"``.
     backwards_time
-        A sensor time that does not increase: ``"error"`` (default) or ``"repair"``.
+        A sensor time that does not increase: ``"repair"`` (default, with a warning) or
+        ``"error"``.
 
     Raises
     ------

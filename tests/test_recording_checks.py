@@ -60,7 +60,7 @@ def test_backwards_time_is_an_error_naming_row(tmp_path: Path, ups1_q: dict) -> 
     a[40, t_col] = a[38, t_col]  # goes back by one sample
     path = _with_limb(tmp_path, ups1_q, a, "back.mat")
     with pytest.raises(DataFormatError) as exc:
-        read_session(path)
+        read_session(path, backwards_time="error")
     msg = str(exc.value)
     assert str(path) in msg and exc.value.field == f"q.imu.{LIMB}"
     assert "backwards" in msg and "rows 40" in msg and "row 39" in msg
@@ -72,7 +72,7 @@ def test_backwards_time_repair_is_reported(tmp_path: Path, ups1_q: dict) -> None
     a[40, t_col] = a[38, t_col]
     path = _with_limb(tmp_path, ups1_q, a, "back.mat")
     with pytest.warns(DataRepairWarning, match="backwards_time_replaced"):
-        s = read_session(path, backwards_time="repair")
+        s = read_session(path)  # repair is the default, and it warns
     t = s.imu[LIMB].time
     assert np.all(np.diff(t) > 0)
     assert t[40] == pytest.approx(a[39, t_col] + 0.01)
