@@ -22,6 +22,8 @@ Frames: every vector is in the sensor frame of its unit. The accelerometer reads
 
 from __future__ import annotations
 
+import dataclasses
+import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from types import MappingProxyType
@@ -31,19 +33,22 @@ import numpy as np
 
 from imututorial.arm import ArmCalibration, ArmInput, SegmentSignals
 from imututorial.conventions import DT
-from imututorial.errors import ConfigurationError, DataFormatError
+from imututorial.errors import ConfigurationError, DataFormatError, FallbackWarning
 from imututorial.recording import ImuStream, Session
 
 __all__ = [
     "ARM_SEGMENTS",
     "AUTHORS_NPOSE_WINDOW",
+    "NPOSE_CONVENTIONS",
     "MagCalibration",
     "NPoseStatistics",
     "arm_input",
     "calibrate_arm",
     "detect_rest",
     "fit_ellipsoid",
+    "fit_offset",
     "gyro_bias_at_rest",
+    "npose_convention_rotation",
     "npose_statistics",
     "segment_units",
     "sensor_to_segment",
@@ -250,6 +255,70 @@ def fit_ellipsoid(
             "fixed reading, or a varying field; no ellipsoid is determined"
         )
     return MagCalibration(offset, W, radius, radii_sorted, n, resid, True, "")
+
+
+def fit_offset(mag: np.ndarray, *, min_samples: int = 50) -> MagCalibration:
+    """The authors' magnetometer calibration: the centre of the algebraic ellipsoid, only.
+
+    ``main.m`` fits the general ellipsoid of :func:`fit_ellipsoid` to every non-zero row and
+    subtracts its centre, without any plausibility check and without the soft iron. This is
+    the fallback of :func:`calibrate_arm` when :func:`fit_ellipsoid` rejects the data. The
+    centre is accepted only if the quadric is an ellipsoid (positive definite) and the
+    corrected norms vary relatively no more than the raw ones (a centre that makes the field
+    norm *less* constant is worse than no correction); otherwise :class:`ConfigurationError`.
+
+    Caveat: along a direction the readings hardly span (a unit that rotated about one axis
+    traces a circle), the centre is not determined by the data; the returned offset may be
+    off along it although the norms look constant. ``note`` records that it is offset-only.
+
+    Returns
+    -------
+    MagCalibration
+        ``soft_iron`` = identity, ``radius`` = mean corrected norm, ``residual`` = RMS
+        relative deviation of the corrected norm, ``radii`` = the fitted quadric's semi-axes.
+    """
+    m = np.asarray(mag, dtype=float)
+    if m.ndim != 2 or m.shape[1] != 3 or not np.isfinite(m).all():
+        raise ConfigurationError(f"fit_offset: expected finite (n, 3) readings, got {m.shape}")
+    m = m[np.any(m != 0, axis=1)]
+    n = m.shape[0]
+    if n < max(min_samples, 9):
+        raise ConfigurationError(f"fit_offset: {n} non-zero readings, need {max(min_samples, 9)}")
+    mu = m.mean(axis=0)
+    d = m - mu
+    scale = float(np.sqrt((d**2).sum(axis=1).mean()))
+    if scale <= 1e-9 * max(1.0, float(np.linalg.norm(mu))):
+        raise ConfigurationError("fit_offset: all readings are identical (the unit did not move)")
+    X, Y, Z = (d / scale).T
+    D = np.column_stack([X * X, Y * Y, Z * Z, 2 * X * Y, 2 * X * Z, 2 * Y * Z, 2 * X, 2 * Y, 2 * Z])
+    v, *_ = np.linalg.lstsq(D, np.ones(n), rcond=None)
+    A33 = np.array([[v[0], v[3], v[4]], [v[3], v[1], v[5]], [v[4], v[5], v[2]]])
+    try:
+        c_n = -np.linalg.solve(A33, v[6:9])
+    except np.linalg.LinAlgError as exc:
+        raise ConfigurationError("fit_offset: singular quadric, no centre") from exc
+    k = 1.0 + c_n @ A33 @ c_n
+    lam = np.linalg.eigvalsh(A33 / k)
+    if not np.all(lam > 0):
+        raise ConfigurationError(
+            "fit_offset: the fitted quadric is not an ellipsoid (eigenvalues "
+            f"{np.array2string(lam, precision=3)}): it has no meaningful centre"
+        )
+    offset = mu + scale * c_n
+
+    def spread(x: np.ndarray) -> float:
+        r = np.linalg.norm(x, axis=1)
+        return float(np.sqrt(np.mean((r / r.mean() - 1.0) ** 2)))
+
+    resid, raw = spread(m - offset), spread(m)
+    if resid > raw:
+        raise ConfigurationError(
+            f"fit_offset: the centre makes the field norm less constant than no correction "
+            f"(relative RMS {resid:.3g} > {raw:.3g} raw): it is not determined by the data"
+        )
+    radius = float(np.linalg.norm(m - offset, axis=1).mean())
+    radii = np.sort(scale / np.sqrt(lam))
+    return MagCalibration(offset, np.eye(3), radius, radii, n, resid, True, "offset only")
 
 
 # ------------------------------------------------------------------------- rest, gyro bias
@@ -481,6 +550,71 @@ def sensor_to_segment(
     return np.vstack([x, y, z])
 
 
+#: How the subject stood in the calibration session. ``"palms_to_thighs"`` (the twin's and the
+#: book's): N-pose with the palms facing the thighs, T-pose = pure abduction, the forearm does
+#: not rotate about its long axis between the poses. ``"authors"`` (``pepmodel.m``: assumed
+#: configurations N = (0, 0, 0, 0, −π/2), T = (π/2, 0, 0, 0, 0)): palms forward in the N-pose,
+#: down in the T-pose, i.e. the forearm pronates by 90° between N and T.
+NPOSE_CONVENTIONS: tuple[str, ...] = ("palms_to_thighs", "authors")
+
+
+def npose_convention_rotation(
+    R_segment_sensor: np.ndarray, side: str, segment: str, convention: str
+) -> np.ndarray:
+    """Rotation ``A`` (3, 3, sensor frame) taking a unit's N-pose readings of world vectors
+    (gravity, Earth field) to those of the zero posture (palms to the thighs).
+
+    Under ``"authors"`` the forearm stands in the N-pose supinated by 90° about the vertical
+    relative to the zero posture (palm forward instead of medial: ``Rz(+90°)`` for the left
+    arm, ``Rz(−90°)`` for the right, in the segment frame whose z is vertical in the N-pose),
+    so a reading ``u`` becomes ``A u`` with ``A = Mᵀ Rz(±90°) M``, ``M = R_segment_sensor``.
+    Gravity (along the axis) is unchanged. Every other case gives the identity. The T-pose is
+    the same in both conventions (palms down), so :func:`sensor_to_segment` needs no change.
+    """
+    _check_side(side)
+    if convention not in NPOSE_CONVENTIONS:
+        raise ConfigurationError(
+            f"npose_convention must be one of {NPOSE_CONVENTIONS}, not {convention!r}"
+        )
+    if convention == "palms_to_thighs" or segment != "forearm":
+        return np.eye(3)
+    M = np.asarray(R_segment_sensor, dtype=float)
+    a = np.pi / 2 if side == "L" else -np.pi / 2
+    c, s_ = np.cos(a), np.sin(a)
+    Rz = np.array([[c, -s_, 0.0], [s_, c, 0.0], [0.0, 0.0, 1.0]])
+    return M.T @ Rz @ M
+
+
+def _fallback(msg: str) -> None:
+    warnings.warn(msg, FallbackWarning, stacklevel=3)
+
+
+def _fit_arm_unit(session: Session, limb: str) -> MagCalibration:
+    """An arm unit's magnetometer: the checked ellipsoid, else the authors' offset-only
+    centre (warning), else no correction (warning)."""
+    s = _stream(session, limb)
+    mag = s.mag[~s.dropped]
+    try:
+        return fit_ellipsoid(mag)
+    except ConfigurationError as exc:
+        first = str(exc)
+    where = f"magnetometer of {limb} in {session.path.name}"
+    try:
+        cal = fit_offset(mag)
+    except ConfigurationError as exc:
+        _fallback(
+            f"{where}: {first}; the authors' offset-only fit failed too ({exc}); "
+            "no magnetometer correction is applied"
+        )
+        return MagCalibration.identity(f"not determined by {session.path.name}: {first}; {exc}")
+    _fallback(
+        f"{where}: {first}; falling back to the authors' offset-only fit (offset "
+        f"{np.array2string(cal.offset, precision=2)}, no soft iron; along directions the "
+        "readings hardly span the offset is not determined)"
+    )
+    return dataclasses.replace(cal, note=f"offset only (authors' rule): {first}")
+
+
 # ------------------------------------------------------------------------- the whole step
 def _fit_unit(session: Session, limb: str) -> MagCalibration:
     s = _stream(session, limb)
@@ -502,6 +636,7 @@ def calibrate_arm(
     mag_calibration: Mapping[str, MagCalibration] | None = None,
     gyro_bias_from: str = "static",
     tpose: bool = True,
+    npose_convention: str = "palms_to_thighs",
 ) -> ArmCalibration:
     """Everything the methods need for one arm.
 
@@ -532,14 +667,29 @@ def calibrate_arm(
         ``"npose"`` (mean gyro over the N-pose window).
     tpose
         Compute ``R_segment_sensor`` from the N- and T-pose (arm segments and shoulder).
+    npose_convention
+        How the subject stood (:data:`NPOSE_CONVENTIONS`). ``"authors"`` (palms forward in
+        the N-pose, the forearm pronating by 90° into the T-pose, as ``pepmodel.m`` assumes):
+        the forearm's N-pose vectors ``g_npose``, ``m_npose`` are rotated into the zero posture
+        (:func:`npose_convention_rotation`), so every method gets the N-pose vectors of the
+        posture its model starts from (palms to the thighs); covariances and gyro bias are
+        properties of the unit and are not rotated. Needs ``tpose=True``.
 
-    Magnetometer fits (every unit of the arm, the trunk, the head and the reference unit): the
-    upper-arm and forearm units must be determined by the data (else the
-    :class:`ConfigurationError` of :func:`fit_ellipsoid` is raised, naming the unit and the
-    file). The shoulder, trunk, head and reference units rarely move enough (the head hardly
-    rotates in a session of arm movements): when their fit is not determined they get
-    :meth:`MagCalibration.identity` (``determined=False``, ``note`` = the reason), i.e. no
-    correction — the fitted offset of such data would be arbitrary.
+    Magnetometer fits (every unit of the arm, the trunk, the head and the reference unit): for
+    the upper-arm and forearm units :func:`fit_ellipsoid`; when its plausibility checks reject
+    the data (a unit that hardly rotated in the session, e.g. the upper arm of an elbow-only
+    session) a :class:`~imututorial.errors.FallbackWarning` is issued and the authors'
+    offset-only centre (:func:`fit_offset`) is used, or, if that centre makes the field norm
+    less constant than the raw readings, no correction. The shoulder, trunk, head and
+    reference units rarely move enough (the head hardly rotates in a session of arm
+    movements): when their fit is not determined they get :meth:`MagCalibration.identity`
+    (``determined=False``, ``note`` = the reason), i.e. no correction.
+
+    Optional segments (``shoulder``, ``trunk``, ``head``) whose N-pose statistics or
+    sensor-to-segment rotation cannot be computed (e.g. a shoulder-girdle unit that does not
+    rotate between N and T) are dropped with a :class:`~imututorial.errors.FallbackWarning`:
+    they are absent from ``units`` and every per-segment field, and the methods run without
+    them (method 5 falls back to its 5-DoF model). The arm segments must calibrate.
     """
     _check_side(side)
     if gyro_bias_from not in ("static", "npose"):
@@ -548,6 +698,14 @@ def calibrate_arm(
         )
     if la_mm <= 0 or lf_mm <= 0:
         raise ConfigurationError("segment lengths must be positive (mm)")
+    if npose_convention not in NPOSE_CONVENTIONS:
+        raise ConfigurationError(
+            f"npose_convention must be one of {NPOSE_CONVENTIONS}, not {npose_convention!r}"
+        )
+    if npose_convention != "palms_to_thighs" and not tpose:
+        raise ConfigurationError(
+            f"npose_convention={npose_convention!r} needs tpose=True (the forearm's axes)"
+        )
     all_units = segment_units(side)
     unknown = [s for s in segments if s not in all_units]
     if unknown:
@@ -569,31 +727,43 @@ def calibrate_arm(
             if limb in units.values() or limb == reference_unit:
                 _stream(fit_session, limb)  # raises DataFormatError naming the unit
             continue
+        if limb in (all_units["upper_arm"], all_units["forearm"]):
+            mags[limb] = _fit_arm_unit(fit_session, limb)
+            continue
         try:
             mags[limb] = _fit_unit(fit_session, limb)
         except ConfigurationError as exc:
-            if limb in (all_units["upper_arm"], all_units["forearm"]):
-                raise ConfigurationError(
-                    f"magnetometer of {limb} in {fit_session.path.name}: {exc}"
-                ) from exc
             mags[limb] = MagCalibration.identity(
                 f"not determined by {fit_session.path.name}: {exc}"
             )
     g_ref, m_ref = static_reference(static, reference_unit, mags[reference_unit], soft=soft_iron)
     g_np, m_np, cov, bias, R = {}, {}, {}, {}, {}
-    for seg, limb in units.items():
-        st = npose_statistics(calibration, limb, npose_window, mags[limb], soft=soft_iron)
-        g_np[seg] = st.acc_mean
-        m_np[seg] = st.mag_mean
+    for seg, limb in list(units.items()):
+        try:
+            st = npose_statistics(calibration, limb, npose_window, mags[limb], soft=soft_iron)
+            if gyro_bias_from == "npose":
+                b = st.gyro_mean
+            else:
+                s = _good_rows(static, limb, np.arange(static.n_samples), "gyro bias")
+                b = gyro_bias_at_rest(s.gyro)
+            if tpose and seg in _ABDUCTING:
+                tt = npose_statistics(calibration, limb, None, None, pose="T")
+                R[seg] = sensor_to_segment(st.acc_mean, tt.acc_mean, side, seg)
+        except (ConfigurationError, DataFormatError) as exc:
+            if seg in ARM_SEGMENTS:
+                raise
+            R.pop(seg, None)
+            del units[seg]
+            _fallback(
+                f"{calibration.path.name}: the optional {seg} unit {limb} is dropped, its "
+                f"calibration failed ({exc}); the methods run without it"
+            )
+            continue
+        A = npose_convention_rotation(R.get(seg, np.eye(3)), side, seg, npose_convention)
+        g_np[seg] = A @ st.acc_mean
+        m_np[seg] = A @ st.mag_mean
         cov[seg] = MappingProxyType(st.covariances)
-        if gyro_bias_from == "npose":
-            bias[seg] = st.gyro_mean
-        else:
-            s = _good_rows(static, limb, np.arange(static.n_samples), "gyro bias")
-            bias[seg] = gyro_bias_at_rest(s.gyro)
-        if tpose and seg in _ABDUCTING:
-            tt = npose_statistics(calibration, limb, None, None, pose="T")
-            R[seg] = sensor_to_segment(st.acc_mean, tt.acc_mean, side, seg)
+        bias[seg] = b
     return ArmCalibration(
         side=side,
         upper_arm_length_mm=float(la_mm),

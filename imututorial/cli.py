@@ -211,15 +211,35 @@ def _open_viewer(rrd: Path, web: bool) -> int:
 
 
 def cmd_reproduce(args: argparse.Namespace) -> int:
+    import warnings
+
+    from imututorial.errors import FallbackWarning
     from imututorial.experiment import formatted
     from imututorial.reproduce import load_dataset, reproduce, write_outputs
 
     dataset = load_dataset(args.data)
     methods = args.methods.split(",") if args.methods else None
     runs = args.runs.split(",") if args.runs else ("L_EF", "L_SF", "L_SA")
-    result = reproduce(dataset, methods, runs, preset=args.preset, progress=not args.no_progress)
+    with warnings.catch_warnings():
+        # printed once each below, as one line (Reproduction.notes)
+        warnings.simplefilter("ignore", FallbackWarning)
+        result = reproduce(
+            dataset,
+            methods,
+            runs,
+            preset=args.preset,
+            mode=args.alignment,
+            indices=args.indices,
+            npose_convention=args.npose_convention,
+            progress=not args.no_progress,
+        )
+    for note in result.notes:
+        print(f"imututorial: warning: {note}", file=sys.stderr)
     written = write_outputs(result, args.out)
-    print(f"{dataset.kind} data set: {dataset.analysis.path.parent}; preset '{args.preset}'")
+    print(
+        f"{dataset.kind} data set: {dataset.analysis.path.parent}; preset '{args.preset}'; "
+        f"N/T-pose convention '{result.npose_convention}'"
+    )
     print("\nTable 1, ours beside the paper's:")
     print(formatted(result.tables.table1).to_string(index=False))
     if len(result.tables.table2):
@@ -304,6 +324,27 @@ def build_parser() -> argparse.ArgumentParser:
         choices=("authors_code", "paper"),
         default="authors_code",
         help="parameters of every method (default: as in the authors' code)",
+    )
+    rp.add_argument(
+        "--alignment",
+        choices=("proper", "best", "improper"),
+        default="proper",
+        help="rotation aligning each estimate with the Vicon wrist (default: proper; 'best' is "
+        "the authors' choice between a rotation and a reflection)",
+    )
+    rp.add_argument(
+        "--indices",
+        choices=("paper", "derive"),
+        default="paper",
+        help="a run that does not fit the paper's sample indices: stop with an error (paper, "
+        "default) or derive them from the data by rest detection, with a warning (derive)",
+    )
+    rp.add_argument(
+        "--npose-convention",
+        choices=("palms_to_thighs", "authors"),
+        default=None,
+        help="how the subject stood in the N/T-pose session (default: 'authors' for real "
+        "sessions, as pepmodel.m assumes; 'palms_to_thighs' for the twin)",
     )
     rp.add_argument("--out", default="_build/reproduce", help="output folder")
     rp.add_argument("--no-progress", action="store_true", help="no progress bar")

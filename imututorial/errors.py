@@ -14,6 +14,7 @@ __all__ = [
     "DataFormatError",
     "DataNotFoundError",
     "DownloadError",
+    "FallbackWarning",
     "ImututorialError",
     "VerificationError",
 ]
@@ -59,3 +60,9 @@ class VerificationError(ImututorialError):
 
 class ConfigurationError(ImututorialError, ValueError):
     """An option or parameter value is out of its allowed range."""
+
+
+class FallbackWarning(UserWarning):
+    """A step fell back to a documented, weaker choice because the data did not support the
+    default one (e.g. an offset-only magnetometer fit, a dropped optional unit, run indices
+    derived from the data). The message names the file, the unit or run, and the fallback."""

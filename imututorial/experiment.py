@@ -50,6 +50,8 @@ class WristEvaluation:
         0-based evaluated samples (``compidxs``).
     evaluation
         E, C, errors and per-period values.
+    mode
+        The alignment mode asked for (``"proper"``, ``"improper"`` or the authors' ``"best"``).
     """
 
     method: str
@@ -59,6 +61,15 @@ class WristEvaluation:
     aligned_mm: np.ndarray
     samples: np.ndarray
     evaluation: Evaluation
+    mode: str = "best"
+
+    @property
+    def alignment_label(self) -> str:
+        """Table 1's ``alignment`` column: the mode, and for ``"best"`` the matrix it chose
+        (``"best: proper"`` or ``"best: improper"``)."""
+        if self.mode != "best":
+            return self.mode
+        return f"best: {'proper' if self.alignment.proper else 'improper'}"
 
 
 def evaluate_wrist(
@@ -92,7 +103,7 @@ def evaluate_wrist(
         npidxs=protocol.npidxs,
         first_sample=protocol.compidxs[0],
     )
-    return WristEvaluation(method, protocol.name, al, ref, est, samples, ev)
+    return WristEvaluation(method, protocol.name, al, ref, est, samples, ev, mode)
 
 
 def reproduce_stored(results: StoredResults, *, mode: Mode = "best") -> dict[str, WristEvaluation]:
@@ -118,15 +129,23 @@ def _values(evaluations) -> list[WristEvaluation]:
 
 
 def table1(evaluations) -> pd.DataFrame:
-    """Table 1 rows (method, trial, E_mm, C) of whole-trial indices.
+    """Table 1 rows (method, trial, E_mm, C, alignment) of whole-trial indices.
 
     ``evaluations``: a mapping or an iterable of :class:`WristEvaluation` (any runs).
+    ``alignment`` is :attr:`WristEvaluation.alignment_label` (``"proper"`` for our methods,
+    ``"best: proper"``/``"best: improper"`` for the authors' stored results).
     """
     rows = [
-        {"method": e.method, "trial": _trial_of(e.run), "E_mm": e.evaluation.E, "C": e.evaluation.C}
+        {
+            "method": e.method,
+            "trial": _trial_of(e.run),
+            "E_mm": e.evaluation.E,
+            "C": e.evaluation.C,
+            "alignment": e.alignment_label,
+        }
         for e in _values(evaluations)
     ]
-    return pd.DataFrame(rows, columns=["method", "trial", "E_mm", "C"])
+    return pd.DataFrame(rows, columns=["method", "trial", "E_mm", "C", "alignment"])
 
 
 def table2(evaluations) -> pd.DataFrame:
@@ -165,8 +184,9 @@ def agreement(value: float, printed: float, decimals: int) -> str:
 def compare_with_paper(ours: pd.DataFrame, which: int) -> pd.DataFrame:
     """Our table beside the paper's Table ``which`` (1 or 2), with an agreement per cell.
 
-    Columns: method, trial/cycle, E_mm, E_paper, E_agreement, C, C_paper, C_agreement.
-    Only the paper's rows that we computed are kept.
+    Columns: method, trial/cycle, E_mm, E_paper, E_agreement, C, C_paper, C_agreement (and
+    ``alignment`` when ``ours`` has it, i.e. Table 1). Only the paper's rows that we computed
+    are kept.
     """
     key = "trial" if which == 1 else "cycle"
     paper = published_table1() if which == 1 else published_table2()
@@ -181,6 +201,8 @@ def compare_with_paper(ours: pd.DataFrame, which: int) -> pd.DataFrame:
     ]
     m = m.rename(columns={"E_mm_paper": "E_paper"})
     cols = ["method", key, "E_mm", "E_paper", "E_agreement", "C", "C_paper", "C_agreement"]
+    if "alignment" in m.columns:
+        cols.append("alignment")
     return m[[*cols, "E_decimals", "C_decimals"]]
 
 

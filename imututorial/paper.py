@@ -3,8 +3,9 @@
 * :func:`published_table1`, :func:`published_table2` read the paper's Tables 1 and 2 from the
   CSV files in ``data/`` (transcribed as printed; the text keeps each cell's printed precision).
 * :data:`RUNS` holds, per functional run, the index windows of the authors' code
-  (``alignment.m``, ``compute_err.m``): the N-pose windows used to translate both trajectories,
-  the samples the errors are computed on, and the rest moments that cut the run into cycles.
+  (``alignment.m``, ``compute_err.m``, ``sessionsetup.m``): the N-pose windows used to
+  translate both trajectories, the samples the errors are computed on, the rest moments that
+  cut the run into cycles, and the calibration N-pose rows the filters get (``par.nidxs``).
   All indices here are **MATLAB 1-based** as in the authors' code; functions that use them say
   so and convert.
 """
@@ -17,7 +18,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from imututorial.errors import DataFormatError
+from imututorial.errors import ConfigurationError, DataFormatError
 
 __all__ = [
     "METHOD_LABELS",
@@ -54,6 +55,10 @@ class RunProtocol:
         First and last sample on which the rotation is fitted and E, C are computed.
     npidxs
         Rest moments bounding the periods (cycles) of Table 2, or ``None``.
+    npose_rows
+        Rows of the calibration session's N-pose (``q.seg.N`` of ``UpS4``) whose statistics
+        the methods get for this run (the authors' ``par.nidxs``: ``150:300``, but ``1:50``
+        for L_SA); ``None`` = every N-pose row.
     """
 
     name: str
@@ -62,11 +67,49 @@ class RunProtocol:
     model_npose: tuple[int, int]
     compidxs: tuple[int, int]
     npidxs: tuple[int, ...] | None = None
+    npose_rows: tuple[int, int] | None = None
 
     def window(self, which: str) -> np.ndarray:
         """0-based sample indices of ``"reference_npose"``, ``"model_npose"`` or ``"compidxs"``."""
         lo, hi = getattr(self, which)
         return np.arange(lo - 1, hi)
+
+    @property
+    def npose_window(self) -> slice | None:
+        """``npose_rows`` as a 0-based slice into the N-pose rows (``None``: all of them)."""
+        if self.npose_rows is None:
+            return None
+        lo, hi = self.npose_rows
+        return slice(lo - 1, hi)
+
+    def problems(self, n_run: int, n_npose: int | None = None) -> list[str]:
+        """Every index of this protocol that does not fit a run of ``n_run`` samples (and an
+        N-pose of ``n_npose`` rows), as ``"<field> = <value>"`` phrases; empty if all fit."""
+        out = []
+        for which in ("reference_npose", "model_npose", "compidxs"):
+            lo, hi = getattr(self, which)
+            if not 1 <= lo <= hi <= n_run:
+                out.append(f"{which} = {lo}:{hi} (MATLAB) outside 1:{n_run}")
+        if self.npidxs is not None:
+            bad = [i for i in self.npidxs if not 1 <= i <= n_run]
+            if bad or list(self.npidxs) != sorted(self.npidxs):
+                out.append(f"npidxs {list(self.npidxs)} not increasing within 1:{n_run}")
+        if self.npose_rows is not None and n_npose is not None:
+            lo, hi = self.npose_rows
+            if not 1 <= lo <= hi <= n_npose:
+                out.append(f"npose_rows = {lo}:{hi} (MATLAB) outside the N-pose's 1:{n_npose}")
+        return out
+
+    def check(self, n_run: int, n_npose: int | None = None, where: str = "") -> RunProtocol:
+        """This protocol if every index fits the run, else :class:`ConfigurationError` naming
+        the run and each index that does not."""
+        bad = self.problems(n_run, n_npose)
+        if bad:
+            raise ConfigurationError(
+                f"{where + ': ' if where else ''}run {self.name} ({n_run} samples) does not "
+                f"fit the paper's indices: {'; '.join(bad)}"
+            )
+        return self
 
 
 RUNS: dict[str, RunProtocol] = {
@@ -77,6 +120,7 @@ RUNS: dict[str, RunProtocol] = {
         model_npose=(271, 273),
         compidxs=(50, 1601),
         npidxs=(1, 272, 394, 529, 661, 779, 906, 1034, 1147, 1271, 1601),
+        npose_rows=(150, 300),
     ),
     "L_SA": RunProtocol(
         "L_SA",
@@ -85,6 +129,7 @@ RUNS: dict[str, RunProtocol] = {
         model_npose=(721, 725),
         compidxs=(50, 1550),
         npidxs=(1, 70, 242, 408, 560, 723, 886, 1053, 1222, 1422),
+        npose_rows=(1, 50),
     ),
     "L_SF": RunProtocol(
         "L_SF",
@@ -93,6 +138,7 @@ RUNS: dict[str, RunProtocol] = {
         model_npose=(40, 60),
         compidxs=(60, 2631),
         npidxs=(1, 223, 407, 579, 756, 909, 1085, 1245, 1403, 1585, 1776, 1968, 2144, 2328),
+        npose_rows=(150, 300),
     ),
 }
 

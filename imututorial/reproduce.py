@@ -26,12 +26,14 @@ __all__ = [
     "DataSet",
     "Reproduction",
     "aligned_arms",
+    "derive_protocol",
     "load_dataset",
     "protocol_for",
     "reproduce",
     "time_methods",
     "truth_errors",
     "twin_dataset",
+    "vicon_wrist",
     "write_outputs",
 ]
 
@@ -143,7 +145,7 @@ def truth_errors(result: Reproduction) -> pd.DataFrame:
             METHODS[name].label,
             traj.wrist_mm,
             ref * 1000.0,
-            protocol_for(result.dataset, run),
+            result.protocols.get(run) or protocol_for(result.dataset, run),
             mode="proper",
         )
         per = ev.evaluation.periods
@@ -194,22 +196,139 @@ def aligned_arms(
     return arms, reference
 
 
-def protocol_for(dataset: DataSet, run: str) -> RunProtocol:
-    """The index windows of ``run``: the authors' for the real runs they analysed; for the
-    twin, N-pose = the first 70 samples for both systems, evaluation from sample 50, and the
-    rest moments from the truth file."""
+#: How :func:`protocol_for` treats paper indices that do not fit a run.
+INDEX_POLICIES: tuple[str, ...] = ("paper", "derive")
+
+
+def protocol_for(dataset: DataSet, run: str, *, indices: str = "paper") -> RunProtocol:
+    """The index windows of ``run``, checked against the run and the calibration N-pose.
+
+    Real data: the authors' windows for the runs they analysed (:data:`imututorial.paper.RUNS`,
+    with their N-pose rows ``150:300``, ``1:50`` for L_SA); other runs get N-pose = samples
+    1-70 for both systems, evaluation from sample 50 and the N-pose rows ``150:300``. Twin:
+    N-pose = the first 70 samples for both systems, evaluation from sample 50, every N-pose
+    row, and the rest moments from the truth file.
+
+    Parameters
+    ----------
+    indices
+        What to do when an index does not fit (a session whose runs are shorter or cut
+        differently): ``"paper"`` raises :class:`ConfigurationError` naming the run and each
+        index; ``"derive"`` uses :func:`derive_protocol` (rest detection) and issues a
+        :class:`~imututorial.errors.FallbackWarning`.
+    """
+    if indices not in INDEX_POLICIES:
+        raise ConfigurationError(f"indices must be one of {INDEX_POLICIES}, not {indices!r}")
     n = dataset.analysis.segments[run].size if run in dataset.analysis.segments else 0
     if n == 0:
         raise ConfigurationError(
             f"{dataset.analysis.path}: no run {run!r} (have {list(dataset.analysis.segments)})"
         )
-    if dataset.kind == "real" and run in RUNS:
-        return RUNS[run]
-    npidxs = None
-    if dataset.truth is not None and f"rest_moments/{run}" in dataset.truth:
-        npidxs = tuple(int(i) for i in dataset.truth[f"rest_moments/{run}"])
+    n_npose = (
+        dataset.calibration.segments["N"].size if "N" in dataset.calibration.segments else None
+    )
     movement = next((k for k, v in TRIALS.items() if v == run), run)
-    return RunProtocol(run, movement, (1, 70), (1, 70), (50, n), npidxs)
+    if dataset.kind == "real":
+        default = RunProtocol(run, movement, (1, 70), (1, 70), (50, n), None, (150, 300))
+        proto = RUNS.get(run, default)
+    else:
+        npidxs = None
+        if dataset.truth is not None and f"rest_moments/{run}" in dataset.truth:
+            npidxs = tuple(int(i) for i in dataset.truth[f"rest_moments/{run}"])
+        proto = RunProtocol(run, movement, (1, 70), (1, 70), (50, n), npidxs)
+    bad = proto.problems(n, n_npose)
+    if not bad:
+        return proto
+    where = f"{dataset.analysis.path.name}"
+    if indices == "paper":
+        proto.check(
+            n,
+            n_npose,
+            where=where + " (use indices='derive', CLI --indices derive, "
+            "to derive them from the data by rest detection)",
+        )
+    derived = derive_protocol(dataset, run)
+    import warnings
+
+    from imututorial.errors import FallbackWarning
+
+    warnings.warn(
+        f"{where}: run {run} ({n} samples) does not fit the paper's indices "
+        f"({'; '.join(bad)}); using indices derived from the data by rest detection: "
+        f"N-pose {derived.reference_npose[0]}:{derived.reference_npose[1]}, compidxs "
+        f"{derived.compidxs[0]}:{derived.compidxs[1]}, npidxs "
+        f"{list(derived.npidxs) if derived.npidxs else None}, N-pose rows "
+        f"{derived.npose_rows or 'all'}",
+        FallbackWarning,
+        stacklevel=2,
+    )
+    return derived
+
+
+def _rest_intervals(mask: np.ndarray) -> list[tuple[int, int]]:
+    """(start, stop) 0-based, stop exclusive, of the runs of True in ``mask``."""
+    m = np.concatenate([[False], np.asarray(mask, bool), [False]])
+    d = np.flatnonzero(np.diff(m.astype(int)))
+    return list(zip(d[0::2].tolist(), d[1::2].tolist(), strict=True))
+
+
+def _arm_rest(session: Session, rows: np.ndarray, side: str) -> np.ndarray:
+    from imututorial.calibration import detect_rest, segment_units
+
+    units = segment_units(side)
+    rest = np.ones(rows.size, bool)
+    for seg in ("upper_arm", "forearm"):
+        s = session.imu[units[seg]].with_drops_filled().select(rows)
+        rest &= detect_rest(s.gyro, s.acc)
+    return rest
+
+
+def derive_protocol(dataset: DataSet, run: str, *, first_evaluated: int = 50) -> RunProtocol:
+    """Index windows of ``run`` from the data: rests of the arm's two units (both at rest by
+    :func:`imututorial.calibration.detect_rest`).
+
+    * reference and model N-pose: the first rest of the run, at most 70 samples (the
+      authors' Vicon window);
+    * ``compidxs``: from ``first_evaluated`` (MATLAB, the authors' 50; earlier if the run
+      is shorter) to the end of the run;
+    * ``npidxs``: the middle sample of every rest, plus the first and last sample (``None``
+      with fewer than two rests);
+    * N-pose rows: the longest rest of both units inside the calibration ``q.seg.N``.
+
+    Raises
+    ------
+    ConfigurationError
+        The run or the N-pose has no rest of the arm at all (nothing defines an origin).
+    """
+    side = run.split("_")[0]
+    rows = np.asarray(dataset.analysis.segments[run])
+    n = rows.size
+    where = dataset.analysis.path.name
+    rests = _rest_intervals(_arm_rest(dataset.analysis, rows, side))
+    if not rests:
+        raise ConfigurationError(
+            f"{where}: run {run} has no rest of the {side} arm: no N-pose origin can be derived"
+        )
+    a, b = rests[0]
+    b = min(b, a + 70)
+    npose = (a + 1, b)
+    lo = min(first_evaluated, max(1, n - 1))
+    npidxs = None
+    if len(rests) >= 2:
+        mids = sorted({1, *((s + e) // 2 + 1 for s, e in rests), n})
+        npidxs = tuple(mids)
+    npose_rows = None
+    if "N" in dataset.calibration.segments:
+        n_rows = np.asarray(dataset.calibration.segments["N"])
+        cal_rests = _rest_intervals(_arm_rest(dataset.calibration, n_rows, side))
+        if not cal_rests:
+            raise ConfigurationError(
+                f"{dataset.calibration.path.name}: the {side} arm never rests during q.seg.N"
+            )
+        s0, e0 = max(cal_rests, key=lambda r: r[1] - r[0])
+        npose_rows = (s0 + 1, e0)
+    movement = next((k for k, v in TRIALS.items() if v == run), run)
+    return RunProtocol(run, movement, npose, npose, (lo, n), npidxs, npose_rows)
 
 
 #: The arm's segments and the other units a method may use (method 4: trunk and head with
@@ -259,7 +378,19 @@ class _Cameras:
 
 @dataclass(frozen=True, eq=False)
 class Reproduction:
-    """Everything :func:`reproduce` computed."""
+    """Everything :func:`reproduce` computed.
+
+    Attributes
+    ----------
+    protocols
+        Run → the :class:`~imututorial.paper.RunProtocol` used (checked or derived).
+    calibrations
+        Run → the :class:`~imututorial.arm.ArmCalibration` its methods got.
+    notes
+        The :class:`~imututorial.errors.FallbackWarning` messages issued (each also warned).
+    npose_convention
+        How the calibration session was read (see :func:`imututorial.calibration.calibrate_arm`).
+    """
 
     dataset: DataSet
     evaluations: list[WristEvaluation]
@@ -267,6 +398,24 @@ class Reproduction:
     tables: PaperTables
     preset: str
     skipped: list[str] = field(default_factory=list)
+    protocols: dict[str, RunProtocol] = field(default_factory=dict)
+    calibrations: dict[str, object] = field(default_factory=dict)
+    notes: list[str] = field(default_factory=list)
+    npose_convention: str = "palms_to_thighs"
+
+
+def vicon_wrist(traj) -> np.ndarray:
+    """The wrist a method reports for the Vicon comparison (mm, method frame): relative to its
+    chain root when the method estimates the shoulder girdle (methods 4 and 5 report
+    ``diagnostics["wrist_root_mm"]``), else relative to the shoulder (``wrist_mm``).
+
+    The Vicon wrist moves with the shoulder girdle, so the root-relative wrist lets the
+    girdle motion a chain method estimates reach Table 1; the shoulder-relative wrist stays in
+    ``Trajectory.wrist_mm`` (and :func:`truth_errors` uses it against the true wrist relative
+    to the true shoulder).
+    """
+    root = traj.diagnostics.get("wrist_root_mm") if traj.diagnostics else None
+    return np.asarray(root if root is not None else traj.wrist_mm)
 
 
 def reproduce(
@@ -275,10 +424,21 @@ def reproduce(
     runs: Iterable[str] = PAPER_RUNS,
     *,
     preset: str = "authors_code",
-    mode: Mode = "best",
+    mode: Mode = "proper",
+    indices: str = "paper",
+    npose_convention: str | None = None,
     progress: bool = True,
 ) -> Reproduction:
     """Calibrate, run the methods on the runs, align and evaluate (the paper's Sec. 4).
+
+    Every run's indices are checked before anything is computed (:func:`protocol_for`); each
+    run's methods get the calibration from that run's N-pose rows (the authors' ``150:300``,
+    ``1:50`` for L_SA). Steps the data do not support fall back with a
+    :class:`~imututorial.errors.FallbackWarning` (collected in ``Reproduction.notes``): an
+    arm unit's magnetometer that does not determine an ellipsoid (the authors' offset-only
+    fit), an optional unit (shoulder girdle, trunk, head) that does not calibrate (dropped;
+    method 5 runs its 5-DoF model), and, with ``indices="derive"``, run indices that do not
+    fit (derived by rest detection).
 
     Parameters
     ----------
@@ -286,16 +446,42 @@ def reproduce(
         Registry names (default: every registered method that runs on these data).
     preset
         Parameter preset of every method: ``"authors_code"`` or ``"paper"``.
+    mode
+        Alignment of every estimate with the Vicon wrist (:func:`imututorial.alignment.align`):
+        a proper rotation by default (our methods build right-handed arms); ``"best"`` is the
+        authors' choice between a rotation and a reflection, kept only for their stored
+        results (:func:`imututorial.experiment.reproduce_stored`). Table 1 has the column.
+    indices
+        ``"paper"`` (a run that does not fit the paper's indices is an error) or ``"derive"``.
+    npose_convention
+        How the subject stood in the calibration session
+        (:data:`imututorial.calibration.NPOSE_CONVENTIONS`); ``None``: ``"authors"`` for real
+        sessions (the N/T configurations ``pepmodel.m`` assumes, the only statement of how
+        UpS4 was recorded) and ``"palms_to_thighs"`` for the twin. Under ``"authors"`` the
+        forearm's N-pose vectors are rotated to the zero posture (palms to the thighs), and
+        method 5's models are told that the N-pose pronation is 0 (``npose_pronation=0``)
+        unless its parameters set one.
     """
+    import dataclasses
+    import warnings
+
     from tqdm import tqdm  # the text bar: tqdm.auto warns in kernels without ipywidgets
 
-    from imututorial.calibration import arm_input, calibrate_arm
+    from imututorial.calibration import NPOSE_CONVENTIONS, arm_input, calibrate_arm
+    from imututorial.errors import FallbackWarning
     from imututorial.methods import METHODS
 
     names = list(methods) if methods else list(METHODS)
     unknown = [m for m in names if m not in METHODS]
     if unknown:
         raise ConfigurationError(f"unknown method(s) {unknown}; known: {list(METHODS)}")
+    if mode not in ("best", "proper", "improper"):
+        raise ConfigurationError(f"mode must be 'best', 'proper' or 'improper', not {mode!r}")
+    convention = npose_convention or ("authors" if dataset.kind == "real" else "palms_to_thighs")
+    if convention not in NPOSE_CONVENTIONS:
+        raise ConfigurationError(
+            f"npose_convention must be one of {NPOSE_CONVENTIONS}, not {convention!r}"
+        )
     runs = [r for r in runs]
     missing = [r for r in runs if r not in dataset.analysis.segments]
     if missing:
@@ -310,34 +496,83 @@ def reproduce(
             )
     from imututorial.camera import with_camera
 
+    notes: list[str] = []
+
+    def collect(caught) -> None:
+        for w in caught:
+            if issubclass(w.category, FallbackWarning) and str(w.message) not in notes:
+                notes.append(str(w.message))
+                warnings.warn(str(w.message), FallbackWarning, stacklevel=3)
+            elif not issubclass(w.category, FallbackWarning):
+                warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+
+    # every run's indices first: a session that does not fit fails before any computation
+    protocols = {}
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", FallbackWarning)
+        for run in runs:
+            protocols[run] = protocol_for(dataset, run, indices=indices)
+    collect(caught)
+
     cameras = _Cameras.of(dataset)
+    by_window: dict[tuple, object] = {}
     calibrations = {}
     evaluations, trajectories = [], {}
     jobs = [(m, r) for m in names for r in runs]
     for name, run in tqdm(jobs, desc="methods × runs", disable=not progress):
         side = run.split("_")[0]
-        # the shoulder-girdle unit too, when the session has it (method 5's 7-DoF model uses
-        # it; the other methods ignore extra segments)
-        segments = tuple(s for s in SEGMENTS if _unit(side, s) in dataset.analysis.imu)
-        if side not in calibrations:
-            calibrations[side] = calibrate_arm(
-                dataset.static, dataset.calibration, dataset.analysis, side, segments=segments
-            )
+        proto = protocols[run]
+        key = (side, proto.npose_rows)
+        if key not in by_window:
+            # the shoulder-girdle unit too, when the session has it (method 5's 7-DoF model
+            # uses it; the other methods ignore extra segments); units that fail to
+            # calibrate are dropped with a warning
+            present = tuple(s for s in SEGMENTS if _unit(side, s) in dataset.analysis.imu)
+            with warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always", FallbackWarning)
+                by_window[key] = calibrate_arm(
+                    dataset.static,
+                    dataset.calibration,
+                    dataset.analysis,
+                    side,
+                    segments=present,
+                    npose_window=proto.npose_window,
+                    npose_convention=convention,
+                )
+            collect(caught)
+        cal = by_window[key]
+        calibrations[run] = cal
+        segments = tuple(cal.units)
         spec = METHODS[name]
         params = spec.presets[preset]() if preset in spec.presets else None
-        arm = arm_input(dataset.analysis, run, calibrations[side], segments=segments)
+        if (
+            convention != "palms_to_thighs"
+            and params is not None
+            and hasattr(params, "npose_pronation")
+            and params.npose_pronation is None
+        ):
+            params = dataclasses.replace(params, npose_pronation=0.0)
+        arm = arm_input(dataset.analysis, run, cal, segments=segments)
         if cameras is not None:
             arm = with_camera(arm, cameras.for_run(dataset, run, side))
         traj = spec.track(arm, params)
         trajectories[(name, run)] = traj
         reference = dataset.analysis.segment(run).cluster(f"{side}_lower_arm").position_mm
         evaluations.append(
-            evaluate_wrist(
-                spec.label, traj.wrist_mm, reference, protocol_for(dataset, run), mode=mode
-            )
+            evaluate_wrist(spec.label, vicon_wrist(traj), reference, proto, mode=mode)
         )
     tables = PaperTables.from_evaluations(evaluations)
-    return Reproduction(dataset, evaluations, trajectories, tables, preset)
+    return Reproduction(
+        dataset,
+        evaluations,
+        trajectories,
+        tables,
+        preset,
+        protocols=protocols,
+        calibrations=calibrations,
+        notes=notes,
+        npose_convention=convention,
+    )
 
 
 def time_methods(

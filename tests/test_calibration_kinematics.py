@@ -24,7 +24,7 @@ import pytest
 from imututorial import calibration as C
 from imututorial import kinematics as K
 from imututorial.conventions import GRAVITY
-from imututorial.errors import ConfigurationError, DataFormatError
+from imututorial.errors import ConfigurationError, DataFormatError, FallbackWarning
 from imututorial.quaternion import matrix_from_quat
 from imututorial.recording import Session, read_session
 from imututorial.twin import ImuErrors, TwinConfig, read_truth, simulate_all, write_sessions
@@ -331,11 +331,13 @@ def test_calibrate_arm_fills_every_field(jitter):
 def test_calibrate_arm_errors(ideal):
     s = ideal.sessions
     # without the analysis session only the calibration session is left: the arm just
-    # abducts there (one axis), which does not determine the upper arm's ellipsoid
-    with pytest.raises(ConfigurationError, match=r"L_upper_arm in TwinS4\.mat"):
-        C.calibrate_arm(s["static"], s["calibration"], None, "L")
+    # abducts there (one axis), which does not determine the upper arm's ellipsoid: a
+    # warning naming unit and file, and a calibration (offset-only, or no correction)
+    with pytest.warns(FallbackWarning, match=r"L_upper_arm in TwinS4\.mat"):
+        cal = C.calibrate_arm(s["static"], s["calibration"], None, "L")
+    assert not np.any(cal.mag_calibration["L_upper_arm"].soft_iron - np.eye(3))
     # the right arm never moves in a left-arm analysis session
-    with pytest.raises(ConfigurationError, match="R_upper_arm"):
+    with pytest.warns(FallbackWarning, match="R_upper_arm"):
         C.calibrate_arm(s["static"], s["calibration"], s["analysis"], "R")
     with pytest.raises(ConfigurationError, match="side"):
         C.calibrate_arm(s["static"], s["calibration"], s["analysis"], "left")

@@ -136,16 +136,22 @@ def test_write_four_files_atomically(tables: PaperTables, tmp_path: Path) -> Non
         "C",
         "C_paper",
         "C_agreement",
+        "alignment",
     ]
+    assert set(t1["alignment"]) == {"best: proper"}  # the authors' stored results keep "best"
     assert t1["E_mm"].tolist() == pytest.approx(tables.table1["E_mm"].tolist(), rel=1e-12)
     assert t1["E_agreement"].tolist() == ["rounded", "truncated"]
     t2 = pd.read_csv(out / "table2.csv", dtype={"method": str})
     assert len(t2) == 18
     assert t2["C"].tolist() == pytest.approx(tables.table2["C"].tolist(), rel=1e-12)
     md = (out / "table1.md").read_text().splitlines()
-    assert md[0] == "| method | trial | E_mm | E_paper | E_agreement | C | C_paper | C_agreement |"
-    assert md[2] == "| 4 | EFE | 75.72 | 75.7 | rounded | 0.908 | 0.91 | rounded |"
-    assert md[3] == "| 5 | EFE | 89.26 | 89.2 | truncated | 0.774 | 0.77 | rounded |"
+    assert md[0] == (
+        "| method | trial | E_mm | E_paper | E_agreement | C | C_paper | C_agreement | alignment |"
+    )
+    assert md[2] == "| 4 | EFE | 75.72 | 75.7 | rounded | 0.908 | 0.91 | rounded | best: proper |"
+    assert md[3] == (
+        "| 5 | EFE | 89.26 | 89.2 | truncated | 0.774 | 0.77 | rounded | best: proper |"
+    )
     md2 = (out / "table2.md").read_text().splitlines()
     assert len(md2) == 2 + 18
     assert "| 5 | 9 | 136.89 | 136.9 | rounded | 0.947 | 0.94 | truncated |" in md2

@@ -1050,6 +1050,14 @@ def track(arm: ArmInput, params: Params | None = None, state: State | None = Non
     elbow_T, wrist_T = positions_from_angles(angles, model, authors=p.positions == "authors")
     elbow = (R_WT @ elbow_T[..., None])[..., 0]
     wrist = (R_WT @ wrist_T[..., None])[..., 0]
+    # the shoulder joint relative to the chain root (the sternoclavicular joint), moved by
+    # the girdle; the authors' BleserAng2Pos positions have no girdle
+    if p.positions == "authors":
+        shoulder_T = np.zeros_like(wrist_T)
+    else:
+        R_TC = chain_rotations(angles, model)[0]
+        shoulder_T = R_TC @ model.clavicle
+    shoulder = (R_WT @ shoulder_T[..., None])[..., 0]
     if not (np.isfinite(elbow).all() and np.isfinite(wrist).all()):  # pragma: no cover
         raise ConfigurationError("method 4 produced non-finite positions")
     final = State(
@@ -1075,6 +1083,9 @@ def track(arm: ArmInput, params: Params | None = None, state: State | None = Non
         "diverged": div_out,
         "joint_rates": X[:, 1::3],
         "R_W_trunk": np.asarray(R_WT),
+        # Vicon comparison (reproduce.vicon_wrist): wrist relative to the chain root
+        "shoulder_mm": shoulder * MM_PER_M,
+        "wrist_root_mm": (shoulder + wrist) * MM_PER_M,
     }
     return Trajectory(
         method="m4",

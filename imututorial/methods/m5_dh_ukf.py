@@ -1227,7 +1227,6 @@ def track(arm: ArmInput, params: Params | None = None, state: State | None = Non
         "rejected": rejected,
         "diverged": div,
         "shoulder_mm": sh * MM_PER_M,
-        "wrist_root_mm": o_all[:, model.wrist_frame] * MM_PER_M,
         "joint_angles_posterior": q_post,
         "joint_angles_prior": x_prior[:, angle_idx],
         "joint_angles_lagged": x_lag[:, angle_idx],
@@ -1244,6 +1243,9 @@ def track(arm: ArmInput, params: Params | None = None, state: State | None = Non
         diag["wrist_cov_mm2"] = cov_u * MM_PER_M**2
     else:
         elbow, wrist = el_mean, wr_mean
+    # the wrist relative to the chain root (the Vicon comparison, reproduce.vicon_wrist):
+    # the reported wrist plus the shoulder centre the girdle DoFs moved (constant in 5 DoF)
+    diag["wrist_root_mm"] = wrist + diag["shoulder_mm"]
     Rs = _sensor_frames(R_all, sensors, q_post)
     q_units = {s.segment: quat.from_matrix(Rk) for s, Rk in zip(sensors, Rs, strict=True)}
     angles = diag["joint_angles_lagged"] if p.angles_output == "lagged" else q_post
