@@ -92,22 +92,26 @@ class RunProtocol:
                 out.append(f"{which} = {lo}:{hi} (MATLAB) outside 1:{n_run}")
         if self.npidxs is not None:
             bad = [i for i in self.npidxs if not 1 <= i <= n_run]
-            if bad or list(self.npidxs) != sorted(self.npidxs):
-                out.append(f"npidxs {list(self.npidxs)} not increasing within 1:{n_run}")
+            if bad:
+                out.append(f"npidxs {bad} (MATLAB) outside 1:{n_run}")
+            elif list(self.npidxs) != sorted(self.npidxs):
+                out.append(f"npidxs {list(self.npidxs)} not increasing")
         if self.npose_rows is not None and n_npose is not None:
             lo, hi = self.npose_rows
             if not 1 <= lo <= hi <= n_npose:
                 out.append(f"npose_rows = {lo}:{hi} (MATLAB) outside the N-pose's 1:{n_npose}")
         return out
 
-    def check(self, n_run: int, n_npose: int | None = None, where: str = "") -> RunProtocol:
+    def check(
+        self, n_run: int, n_npose: int | None = None, where: str = "", hint: str = ""
+    ) -> RunProtocol:
         """This protocol if every index fits the run, else :class:`ConfigurationError` naming
-        the run and each index that does not."""
+        the file (``where``), the run and each index that does not (then ``hint``)."""
         bad = self.problems(n_run, n_npose)
         if bad:
             raise ConfigurationError(
                 f"{where + ': ' if where else ''}run {self.name} ({n_run} samples) does not "
-                f"fit the paper's indices: {'; '.join(bad)}"
+                f"fit the paper's indices: {'; '.join(bad)}{'; ' + hint if hint else ''}"
             )
         return self
 

@@ -244,8 +244,9 @@ def protocol_for(dataset: DataSet, run: str, *, indices: str = "paper") -> RunPr
         proto.check(
             n,
             n_npose,
-            where=where + " (use indices='derive', CLI --indices derive, "
-            "to derive them from the data by rest detection)",
+            where=where,
+            hint="use indices='derive' (CLI --indices derive) to derive them from the data "
+            "by rest detection",
         )
     derived = derive_protocol(dataset, run)
     import warnings
@@ -272,15 +273,54 @@ def _rest_intervals(mask: np.ndarray) -> list[tuple[int, int]]:
     return list(zip(d[0::2].tolist(), d[1::2].tolist(), strict=True))
 
 
-def _arm_rest(session: Session, rows: np.ndarray, side: str) -> np.ndarray:
-    from imututorial.calibration import detect_rest, segment_units
+def _arm_streams(session: Session, rows: np.ndarray, side: str):
+    from imututorial.calibration import segment_units
 
     units = segment_units(side)
+    return [
+        session.imu[units[seg]].with_drops_filled().select(rows) for seg in ("upper_arm", "forearm")
+    ]
+
+
+def _arm_rest(session: Session, rows: np.ndarray, side: str) -> np.ndarray:
+    from imututorial.calibration import detect_rest
+
     rest = np.ones(rows.size, bool)
-    for seg in ("upper_arm", "forearm"):
-        s = session.imu[units[seg]].with_drops_filled().select(rows)
+    for s in _arm_streams(session, rows, side):
         rest &= detect_rest(s.gyro, s.acc)
     return rest
+
+
+def _rest_moments(
+    session: Session, rows: np.ndarray, side: str, rests: list[tuple[int, int]]
+) -> list[int]:
+    """0-based samples where the arm passes through its starting posture at (nearly) zero
+    speed: the middle of every rest, and the minima of the arm's angular speed (both units,
+    0.15 s moving mean) below 0.15 rad/s, at least 0.5 s apart, where both units' gravity is
+    within 20° of its direction in the first rest (turning points away from the N-pose, e.g.
+    full flexion, are not rest moments). A rest at the start of the run counts by its last
+    sample, one at the end by its first (where the movement starts and stops)."""
+    from scipy.ndimage import uniform_filter1d
+    from scipy.signal import find_peaks
+
+    streams = _arm_streams(session, rows, side)
+    speed = sum(np.linalg.norm(s.gyro, axis=1) for s in streams)
+    speed = uniform_filter1d(speed, 15, mode="nearest")
+    a0, b0 = rests[0]
+    near = np.ones(rows.size, bool)
+    for s in streams:
+        acc = uniform_filter1d(s.acc, 15, axis=0, mode="nearest")
+        ref = acc[a0:b0].mean(axis=0)
+        cos = acc @ ref / (np.linalg.norm(acc, axis=1) * np.linalg.norm(ref))
+        near &= cos > np.cos(np.radians(20.0))
+    in_rest = np.zeros(rows.size, bool)
+    for a, b in rests:
+        in_rest[a:b] = True
+    minima, _ = find_peaks(-speed, distance=50)
+    picks = [int(i) for i in minima if speed[i] < 0.15 and near[i] and not in_rest[i]]
+    for a, b in rests:  # the moment the arm leaves / reaches a rest at the run's ends
+        picks.append(b - 1 if a == 0 else a if b == rows.size else (a + b - 1) // 2)
+    return sorted(set(picks))
 
 
 def derive_protocol(dataset: DataSet, run: str, *, first_evaluated: int = 50) -> RunProtocol:
@@ -291,8 +331,9 @@ def derive_protocol(dataset: DataSet, run: str, *, first_evaluated: int = 50) ->
       authors' Vicon window);
     * ``compidxs``: from ``first_evaluated`` (MATLAB, the authors' 50; earlier if the run
       is shorter) to the end of the run;
-    * ``npidxs``: the middle sample of every rest, plus the first and last sample (``None``
-      with fewer than two rests);
+    * ``npidxs``: the rest moments (the middle of every rest and the moments the arm passes
+      through its starting posture at nearly zero speed, see ``_rest_moments``), plus the
+      first and last sample (``None`` when there is no rest moment inside the run);
     * N-pose rows: the longest rest of both units inside the calibration ``q.seg.N``.
 
     Raises
@@ -313,10 +354,9 @@ def derive_protocol(dataset: DataSet, run: str, *, first_evaluated: int = 50) ->
     b = min(b, a + 70)
     npose = (a + 1, b)
     lo = min(first_evaluated, max(1, n - 1))
-    npidxs = None
-    if len(rests) >= 2:
-        mids = sorted({1, *((s + e) // 2 + 1 for s, e in rests), n})
-        npidxs = tuple(mids)
+    moments = [i + 1 for i in _rest_moments(dataset.analysis, rows, side, rests)]
+    inner = [i for i in moments if lo + 1 < i < n - 1]
+    npidxs = tuple(sorted({1, *inner, n})) if inner else None
     npose_rows = None
     if "N" in dataset.calibration.segments:
         n_rows = np.asarray(dataset.calibration.segments["N"])

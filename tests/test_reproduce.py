@@ -3,14 +3,25 @@
 from __future__ import annotations
 
 import dataclasses
+import warnings
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 import pytest
 
+from imututorial.calibration import npose_statistics
 from imututorial.cli import main
-from imututorial.errors import ConfigurationError, DataNotFoundError
-from imututorial.reproduce import load_dataset, protocol_for, reproduce
+from imututorial.errors import ConfigurationError, DataNotFoundError, FallbackWarning
+from imututorial.paper import RUNS
+from imututorial.reproduce import (
+    DataSet,
+    load_dataset,
+    protocol_for,
+    reproduce,
+    twin_dataset,
+    vicon_wrist,
+)
 
 
 @pytest.fixture(scope="module")
@@ -80,3 +91,197 @@ def test_missing_run_and_missing_pose(twin_dir: Path):
         reproduce(broken, ["m3-pure"], ["L_EF"], progress=False)
     with pytest.raises(ConfigurationError, match="unknown method"):
         reproduce(ds, ["m9"], ["L_EF"], progress=False)
+
+
+# ------------------------------------------------------------------ the authors' protocol
+# Sessions made to trigger each fallback: twin sessions, modified (kind, runs, rows) or
+# simulated with a config that breaks one assumption.
+
+
+def _twin(runs=("L_EF",), **motion) -> DataSet:
+    from imututorial.twin import MotionOptions, TwinConfig
+
+    return twin_dataset(TwinConfig(seed=3, motion=MotionOptions(runs=tuple(runs), **motion)))
+
+
+@pytest.fixture(scope="module")
+def ef_only() -> DataSet:
+    """An elbow-only analysis session: the upper arm hardly rotates in it."""
+    return _twin(("L_EF",))
+
+
+def _as_real(ds: DataSet, **runs) -> DataSet:
+    """The twin read as a real data set (the paper's indices), runs optionally cut."""
+    segs = dict(ds.analysis.segments)
+    for run, n in runs.items():
+        segs[run] = segs[run][:n]
+    return dataclasses.replace(
+        ds, kind="real", analysis=dataclasses.replace(ds.analysis, segments=segs)
+    )
+
+
+def test_npose_rows_are_the_authors_per_run(twin_dir: Path):
+    ds = _as_real(load_dataset(twin_dir))
+    assert protocol_for(ds, "L_EF").npose_window == slice(149, 300)
+    assert protocol_for(ds, "L_SA").npose_window == slice(0, 50)  # par.nidxs = 1:50
+    assert RUNS["L_SF"].npose_window == slice(149, 300)  # (the twin's L_SF is shorter)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", FallbackWarning)  # the twin needs no fallback here
+        res = reproduce(
+            ds, ["m3-pure"], ["L_EF", "L_SA"], npose_convention="palms_to_thighs", progress=False
+        )
+    ef, sa = res.calibrations["L_EF"], res.calibrations["L_SA"]
+    assert ef.npose_window == slice(149, 300) and sa.npose_window == slice(0, 50)
+    for cal, window in ((ef, slice(149, 300)), (sa, slice(0, 50))):
+        st = npose_statistics(
+            ds.calibration, "L_upper_arm", window, cal.mag_calibration["L_upper_arm"]
+        )
+        np.testing.assert_allclose(cal.g_npose["upper_arm"], st.acc_mean)
+        np.testing.assert_allclose(cal.cov_npose["upper_arm"]["acc"], st.cov_acc)
+    # different rows, different statistics (the twin's N-pose has noise)
+    assert not np.allclose(ef.cov_npose["upper_arm"]["acc"], sa.cov_npose["upper_arm"]["acc"])
+    # the twin's own protocol uses every N-pose row
+    assert protocol_for(load_dataset(twin_dir), "L_SA").npose_window is None
+
+
+def test_a_run_shorter_than_the_paper_indices_is_one_clear_error(twin_dir: Path, capsys):
+    ds = _as_real(load_dataset(twin_dir), L_EF=1200)
+    # today's IndexError inside alignment.align is now our error, naming run and index
+    with pytest.raises(ConfigurationError, match=r"run L_EF \(1200 samples\).*compidxs = 50:1601"):
+        reproduce(ds, ["m3-pure"], ["L_EF"], progress=False)
+    with pytest.raises(ConfigurationError, match=r"npose_rows = 150:300"):
+        RUNS["L_EF"].check(1601, n_npose=200)
+    # an N-pose of the calibration session that is too short is named too
+    assert RUNS["L_SA"].problems(1601, 40) == [
+        "npose_rows = 1:50 (MATLAB) outside the N-pose's 1:40"
+    ]
+
+
+def test_derived_indices_give_a_result_with_a_warning(twin_dir: Path):
+    ds = _as_real(load_dataset(twin_dir), L_EF=1200)
+    with pytest.warns(FallbackWarning, match=r"run L_EF \(1200 samples\).*rest detection"):
+        res = reproduce(
+            ds,
+            ["m3-pure"],
+            ["L_EF"],
+            indices="derive",
+            npose_convention="palms_to_thighs",
+            progress=False,
+        )
+    p = res.protocols["L_EF"]
+    assert p.compidxs == (50, 1200) and p.reference_npose[0] == 1
+    assert not p.problems(1200, ds.calibration.segments["N"].size)
+    # the twin's arm rests in N-pose at the start of the run, between repetitions, and in
+    # the N-pose of the calibration session: the derived rests are those of the truth file
+    truth = [int(i) for i in ds.truth["rest_moments/L_EF"] if i <= 1200]
+    derived = list(p.npidxs)
+    assert derived[0] == 1 and derived[-1] == 1200
+    inner = [i for i in derived[1:-1]]
+    assert len(inner) >= len(truth) - 2
+    for t in truth[1:-1]:
+        assert min(abs(t - i) for i in inner) < 60, (t, inner)
+    assert res.notes and "rest detection" in res.notes[0]
+    assert np.isfinite(res.tables.table1["E_mm"]).all()
+
+
+def test_cli_exits_2_with_one_line_for_a_short_run(
+    twin_dir: Path, tmp_path: Path, capsys, monkeypatch
+):
+    # a real-format data set whose L_EF run is cut at 1200 samples (the paper's end: 1601)
+    short = _as_real(load_dataset(twin_dir), L_EF=1200)
+    monkeypatch.setattr("imututorial.reproduce.load_dataset", lambda *a, **k: short)
+    args = ["reproduce", "--data", str(twin_dir), "--runs", "L_EF", "--methods", "m3-pure"]
+    rc = main([*args, "--out", str(tmp_path / "out"), "--no-progress"])
+    assert rc == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("imututorial: error:")
+    assert "run L_EF (1200 samples)" in err[0] and "compidxs = 50:1601" in err[0]
+    assert "--indices derive" in err[0]
+    assert not (tmp_path / "out").exists()  # nothing half-written
+    # with --indices derive: a result, and the warning as one line
+    rc = main([*args, "--out", str(tmp_path / "out"), "--no-progress", "--indices", "derive"])
+    assert rc == 0
+    err = capsys.readouterr().err
+    assert "imututorial: warning:" in err and "rest detection" in err
+    # the twin protocol's N-pose window (70 samples) is checked the same way
+    cut = dataclasses.replace(short, kind="twin", analysis=_as_real(short, L_EF=60).analysis)
+    with pytest.raises(ConfigurationError, match=r"reference_npose = 1:70 \(MATLAB\) outside 1:60"):
+        protocol_for(cut, "L_EF")
+
+
+def test_elbow_only_session_gives_a_result_with_magnetometer_warnings(
+    ef_only: DataSet, tmp_path: Path, capsys
+):
+    # before: "magnetometer of L_upper_arm in TwinS10.mat: fit_ellipsoid: implausible
+    # ellipsoid" and no result
+    with pytest.warns(FallbackWarning, match=r"magnetometer of L_upper_arm in TwinS10\.mat"):
+        res = reproduce(ef_only, ["m3-pure", "m4"], ["L_EF"], preset="paper", progress=False)
+    cal = res.calibrations["L_EF"]
+    ua, fa = cal.mag_calibration["L_upper_arm"], cal.mag_calibration["L_lower_arm"]
+    # each arm unit got the authors' offset-only centre or, where that centre makes the field
+    # norm less constant than no correction, no correction; never a soft-iron matrix
+    for m in (ua, fa):
+        assert np.array_equal(m.soft_iron, np.eye(3))
+        assert m.note.startswith(("offset only", "not determined"))
+    assert any("L_upper_arm" in n for n in res.notes)
+    t1 = res.tables.table1
+    assert set(t1["method"]) == {"3-pure", "4"} and np.isfinite(t1["E_mm"]).all()
+
+
+def test_cli_prints_the_warnings_as_lines_and_exits_0(tmp_path: Path, capsys):
+    data = tmp_path / "ef"
+    assert main(["twin", "--out", str(data), "--seed", "3", "--runs", "L_EF"]) == 0
+    capsys.readouterr()
+    out = tmp_path / "out"
+    rc = main(
+        ["reproduce", "--data", str(data), "--runs", "L_EF", "--methods", "m3-pure",
+         "--out", str(out), "--no-progress"]
+    )  # fmt: skip
+    assert rc == 0
+    cap = capsys.readouterr()
+    lines = [ln for ln in cap.err.splitlines() if ln.startswith("imututorial: warning:")]
+    assert lines and all("magnetometer of L_" in ln for ln in lines)
+    assert "alignment" in cap.out and (out / "table1.csv").is_file()
+
+
+def test_shoulder_unit_that_does_not_rotate_is_dropped_and_method5_runs_5dof():
+    # no scapulohumeral rhythm: the shoulder-girdle unit stays put between N and T, so its
+    # sensor-to-segment rotation is not determined (today: the arm aborts for every method)
+    ds = _twin(("L_SA",), scapulohumeral_rhythm=0.0)
+    with pytest.warns(FallbackWarning, match=r"optional shoulder unit L_Shoulder is dropped"):
+        res = reproduce(ds, ["m3-pure", "m5"], ["L_SA"], preset="paper", progress=False)
+    assert "shoulder" not in res.calibrations["L_SA"].units
+    traj = res.trajectories[("m5", "L_SA")]
+    assert traj.final_state.model == "paper_5dof"
+    assert set(res.tables.table1["method"]) == {"3-pure", "5"}
+    # with the rhythm (the default twin) the unit calibrates and method 5 runs 7 DoF
+    ds7 = _twin(("L_SA",))
+    res7 = reproduce(ds7, ["m5"], ["L_SA"], preset="paper", progress=False)
+    assert res7.trajectories[("m5", "L_SA")].final_state.model == "paper_7dof"
+
+
+def test_chain_methods_report_the_root_wrist_for_the_vicon(twin_dir: Path):
+    ds = load_dataset(twin_dir)
+    res = reproduce(ds, ["m4", "m5"], ["L_SA"], preset="paper", progress=False)
+    for name in ("m4", "m5"):
+        traj = res.trajectories[(name, "L_SA")]
+        sh = traj.diagnostics["shoulder_mm"]
+        np.testing.assert_allclose(traj.diagnostics["wrist_root_mm"], traj.wrist_mm + sh)
+        # the girdle they estimate moves the shoulder during abduction (the twin's rhythm)
+        assert np.ptp(np.linalg.norm(sh - sh[0], axis=1)) > 5.0, name
+        np.testing.assert_array_equal(vicon_wrist(traj), traj.diagnostics["wrist_root_mm"])
+        ev = next(e for e in res.evaluations if e.method == traj.method[1:] and e.run == "L_SA")
+        np.testing.assert_allclose(ev.aligned_mm, ev.alignment.apply(vicon_wrist(traj)))
+    # methods without a girdle compare their shoulder-relative wrist
+    res3 = reproduce(ds, ["m3-pure"], ["L_SA"], progress=False)
+    t = res3.trajectories[("m3-pure", "L_SA")]
+    assert vicon_wrist(t) is t.wrist_mm or np.array_equal(vicon_wrist(t), t.wrist_mm)
+
+
+def test_table1_says_which_alignment_each_row_used(twin_dir: Path):
+    ds = load_dataset(twin_dir)
+    res = reproduce(ds, ["m3-pure"], ["L_EF"], progress=False)  # ours: proper by default
+    assert res.tables.table1["alignment"].tolist() == ["proper"]
+    assert all(e.alignment.proper for e in res.evaluations)
+    best = reproduce(ds, ["m3-pure"], ["L_EF"], mode="best", progress=False)
+    assert best.tables.table1["alignment"].iloc[0] in ("best: proper", "best: improper")
