@@ -562,3 +562,100 @@ def test_arm_link_tree_from_calibration(ideal):
     authors = K.arm_link_tree(cal, authors=True)
     np.testing.assert_allclose(authors.links[0].sensor_offset, -p_ua / 1000)
     np.testing.assert_allclose(authors.links[1].distal_offset, -p_fa / 1000)
+
+
+# ---------------------------------------------------------------- fallbacks, N/T convention
+def test_fit_offset_is_the_authors_centre_and_refuses_a_worse_one():
+    rng = np.random.default_rng(0)
+    h = rng.normal(size=(400, 3))
+    h = 80.0 * h / np.linalg.norm(h, axis=1, keepdims=True)
+    offset = np.array([5.0, -3.0, 12.0])
+    cal = C.fit_offset(h + offset + rng.normal(0, 0.2, h.shape))
+    np.testing.assert_allclose(cal.offset, offset, atol=0.1)
+    assert np.array_equal(cal.soft_iron, np.eye(3)) and cal.note == "offset only"
+    assert cal.residual < 0.01 and abs(cal.radius - 80.0) < 0.2
+    # a unit that hardly moved: a centre far off makes the norm less constant -> refused
+    still = offset + np.array([80.0, 0.0, 0.0]) + rng.normal(0, 0.3, (400, 3))
+    with pytest.raises(ConfigurationError, match="fit_offset"):
+        C.fit_offset(still)
+
+
+def test_a_shoulder_unit_that_does_not_rotate_is_dropped_with_a_warning(real):
+    s = real.sessions
+    calib = s["calibration"]
+    # the shoulder unit's T-pose rows replaced by its N-pose readings (it did not rotate)
+    unit = calib.imu["L_Shoulder"]
+    n_rows, t_rows = calib.segments["N"], calib.segments["T"]
+    acc = np.array(unit.acc)
+    acc[t_rows] = acc[n_rows].mean(axis=0)
+    frozen = dataclasses.replace(
+        calib, imu={**calib.imu, "L_Shoulder": dataclasses.replace(unit, acc=acc)}
+    )
+    segs = ("upper_arm", "forearm", "shoulder")
+    with pytest.warns(FallbackWarning, match=r"optional shoulder unit L_Shoulder is dropped"):
+        cal = C.calibrate_arm(s["static"], frozen, s["analysis"], "L", segments=segs)
+    assert set(cal.units) == {"upper_arm", "forearm"}
+    assert "shoulder" not in cal.R_segment_sensor and "shoulder" not in cal.g_npose
+    # the arm's own units are not optional
+    fa = calib.imu["L_lower_arm"]
+    acc = np.array(fa.acc)
+    acc[t_rows] = acc[n_rows].mean(axis=0)
+    broken = dataclasses.replace(
+        calib, imu={**calib.imu, "L_lower_arm": dataclasses.replace(fa, acc=acc)}
+    )
+    with pytest.raises(ConfigurationError, match="forearm did not rotate"):
+        C.calibrate_arm(s["static"], broken, s["analysis"], "L", segments=segs)
+
+
+@pytest.fixture(scope="module")
+def authors_pose(tmp_path_factory) -> tuple[Twin, Twin]:
+    """The same twin subject twice: N-pose with the palms to the thighs, and the authors'
+    N-pose (palms forward: the forearm supinated by 90°, pronating into the T-pose)."""
+    import importlib
+
+    sim = importlib.import_module("imututorial.twin.simulate")
+    from imututorial.twin.profiles import MinimumJerk
+
+    original = sim.calibration_schedule
+
+    def authors(options, rng):
+        sched = original(options, rng)
+        for side in ("L", "R"):
+            t = sched.profiles[f"{side}_shoulder_abduction"].times
+            half = np.pi / 2
+            sched.profiles[f"{side}_pronation"] = MinimumJerk(t, (-half, 0.0, 0.0, -half))
+        return sched
+
+    config = TwinConfig(seed=5)
+    ours = _build(tmp_path_factory, "palms_to_thighs", config)
+    sim.calibration_schedule = authors
+    try:
+        theirs = _build(tmp_path_factory, "authors_pose", config)
+    finally:
+        sim.calibration_schedule = original
+    return ours, theirs
+
+
+def test_authors_npose_convention(authors_pose):
+    ours, theirs = authors_pose
+    ref = _calibrate(ours)
+    naive = _calibrate(theirs)  # read as if the palms faced the thighs
+    fixed = _calibrate(theirs, npose_convention="authors")
+    R_true = ours.truth["calibration"]["units/L_lower_arm/R_segment_sensor"]
+    # the T-pose is the same in both conventions: the forearm's axes come out right anyway
+    for cal in (ref, naive, fixed):
+        assert _angle_deg(cal.R_segment_sensor["forearm"], R_true) < 5.0
+
+    def heading_deg(a, b):
+        return np.degrees(np.arccos(np.clip(a @ b / np.linalg.norm(a) / np.linalg.norm(b), -1, 1)))
+
+    m_ref = ref.m_npose["forearm"]
+    # read naively, the forearm's N-pose field is that of a forearm turned by 90° about the
+    # vertical; the authors' convention turns it back to the zero posture
+    assert heading_deg(naive.m_npose["forearm"], m_ref) > 30.0  # 42° measured
+    assert heading_deg(fixed.m_npose["forearm"], m_ref) < 3.0
+    assert heading_deg(fixed.g_npose["forearm"], ref.g_npose["forearm"]) < 1.0
+    # the upper arm does not rotate between N and T in either convention
+    np.testing.assert_allclose(fixed.m_npose["upper_arm"], naive.m_npose["upper_arm"])
+    with pytest.raises(ConfigurationError, match="npose_convention"):
+        _calibrate(ours, npose_convention="palms_up")
