@@ -285,3 +285,38 @@ def test_table1_says_which_alignment_each_row_used(twin_dir: Path):
     assert all(e.alignment.proper for e in res.evaluations)
     best = reproduce(ds, ["m3-pure"], ["L_EF"], mode="best", progress=False)
     assert best.tables.table1["alignment"].iloc[0] in ("best: proper", "best: improper")
+
+
+def test_authors_npose_convention_end_to_end(monkeypatch):
+    """A twin subject standing as in pepmodel.m (palms forward in the N-pose, pronating into
+    the T-pose): read with the authors' convention, method 4's wrist error drops; methods
+    1-3 (absolute orientations, link along gravity) do not depend on it."""
+    import importlib
+
+    from imututorial.twin import MotionOptions, TwinConfig
+    from imututorial.twin.profiles import MinimumJerk
+
+    sim = importlib.import_module("imututorial.twin.simulate")
+    original = sim.calibration_schedule
+
+    def authors(options, rng):
+        sched = original(options, rng)
+        for side in ("L", "R"):
+            t = sched.profiles[f"{side}_shoulder_abduction"].times
+            sched.profiles[f"{side}_pronation"] = MinimumJerk(t, (-np.pi / 2, 0, 0, -np.pi / 2))
+        return sched
+
+    monkeypatch.setattr(sim, "calibration_schedule", authors)
+    ds = twin_dataset(TwinConfig(seed=5, motion=MotionOptions(runs=("L_EF", "L_SA"))))
+    E = {}
+    for conv in ("palms_to_thighs", "authors"):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", FallbackWarning)
+            r = reproduce(
+                ds, ["m3-pure", "m4"], ["L_EF"], preset="paper", npose_convention=conv,
+                progress=False,
+            )  # fmt: skip
+        assert r.npose_convention == conv
+        E[conv] = dict(zip(r.tables.table1.method, r.tables.table1.E_mm, strict=True))
+    assert E["authors"]["4"] < 0.5 * E["palms_to_thighs"]["4"], E
+    assert E["authors"]["3-pure"] == pytest.approx(E["palms_to_thighs"]["3-pure"], rel=0.05)
