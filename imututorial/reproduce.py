@@ -5,6 +5,13 @@
 calibrates both arms, runs every selected method on every run, aligns each wrist estimate with
 the Vicon wrist and computes E and C (Tables 1 and 2), and :func:`write_outputs` writes the
 tables (CSV and Markdown, beside the paper's values) and Figures 7 and 8.
+
+Real sessions follow the authors' protocol (:data:`imututorial.paper.RUNS`: per-run N-pose rows,
+alignment windows, ``compidxs``, ``npidxs``), checked against each run first
+(:func:`protocol_for`), and are read with the authors' N/T-pose convention (``pepmodel.m``'s
+assumed configurations: palms forward in the N-pose), the only statement of how ``UpS4`` was
+recorded. This path is implemented and tested on twin sessions made to trigger each fallback,
+but it has not been run on the real ``UpS4``/``UpS10`` (not downloadable on our machines).
 """
 
 from __future__ import annotations
