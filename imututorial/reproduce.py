@@ -16,6 +16,7 @@ but it has not been run on the real ``UpS4``/``UpS10`` (not downloadable on our 
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -255,16 +256,23 @@ def protocol_for(dataset: DataSet, run: str, *, indices: str = "paper") -> RunPr
             hint="use indices='derive' (CLI --indices derive) to derive them from the data "
             "by rest detection",
         )
-    derived = derive_protocol(dataset, run)
     import warnings
 
     from imututorial.errors import FallbackWarning
 
+    derived = derive_protocol(dataset, run)
+    run_ok = not proto.problems(n, None)
+    rows = proto.npose_rows
+    rows_ok = rows is None or n_npose is None or 1 <= rows[0] <= rows[1] <= n_npose
+    if run_ok:  # only the N-pose rows do not fit: keep the run's own indices
+        derived = dataclasses.replace(proto, npose_rows=derived.npose_rows)
+    elif rows_ok and proto.npose_rows is not None:  # keep the N-pose rows that fit
+        derived = dataclasses.replace(derived, npose_rows=proto.npose_rows)
     warnings.warn(
         f"{where}: run {run} ({n} samples) does not fit the paper's indices "
-        f"({'; '.join(bad)}); using indices derived from the data by rest detection: "
-        f"N-pose {derived.reference_npose[0]}:{derived.reference_npose[1]}, compidxs "
-        f"{derived.compidxs[0]}:{derived.compidxs[1]}, npidxs "
+        f"({'; '.join(bad)}); using indices derived from the data by rest detection where "
+        f"they did not fit: N-pose {derived.reference_npose[0]}:{derived.reference_npose[1]}, "
+        f"compidxs {derived.compidxs[0]}:{derived.compidxs[1]}, npidxs "
         f"{list(derived.npidxs) if derived.npidxs else None}, N-pose rows "
         f"{derived.npose_rows or 'all'}",
         FallbackWarning,
@@ -509,7 +517,6 @@ def reproduce(
         method 5's models are told that the N-pose pronation is 0 (``npose_pronation=0``)
         unless its parameters set one.
     """
-    import dataclasses
     import warnings
 
     from tqdm import tqdm  # the text bar: tqdm.auto warns in kernels without ipywidgets
@@ -646,6 +653,7 @@ def time_methods(
     cal = calibrate_arm(
         dataset.static, dataset.calibration, dataset.analysis, side, segments=segments
     )
+    segments = tuple(cal.units)  # without the optional units that did not calibrate
     arm = arm_input(dataset.analysis, run, cal, segments=segments)
     n = round(seconds / arm.dt)
     reps = -(-n // arm.n_samples)

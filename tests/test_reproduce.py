@@ -320,3 +320,23 @@ def test_authors_npose_convention_end_to_end(monkeypatch):
         E[conv] = dict(zip(r.tables.table1.method, r.tables.table1.E_mm, strict=True))
     assert E["authors"]["4"] < 0.5 * E["palms_to_thighs"]["4"], E
     assert E["authors"]["3-pure"] == pytest.approx(E["palms_to_thighs"]["3-pure"], rel=0.05)
+
+
+def test_a_short_calibration_npose_keeps_the_run_indices(twin_dir: Path):
+    ds = _as_real(load_dataset(twin_dir))
+    calib = dataclasses.replace(
+        ds.calibration,
+        segments={**ds.calibration.segments, "N": ds.calibration.segments["N"][:120]},
+    )
+    short = dataclasses.replace(ds, calibration=calib)
+    with pytest.raises(ConfigurationError, match=r"npose_rows = 150:300 .* 1:120"):
+        protocol_for(short, "L_EF")
+    with pytest.warns(FallbackWarning, match="npose_rows"):
+        p = protocol_for(short, "L_EF", indices="derive")
+    # the run's own (paper) indices fit and are kept; the N-pose rows come from the data
+    assert (p.compidxs, p.npidxs, p.model_npose) == (
+        RUNS["L_EF"].compidxs,
+        RUNS["L_EF"].npidxs,
+        RUNS["L_EF"].model_npose,
+    )
+    assert p.npose_rows is not None and p.npose_rows[1] <= 120
