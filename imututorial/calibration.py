@@ -49,6 +49,7 @@ __all__ = [
     "fit_offset",
     "gyro_bias_at_rest",
     "npose_convention_rotation",
+    "npose_heading_difference",
     "npose_statistics",
     "segment_units",
     "sensor_to_segment",
@@ -585,6 +586,27 @@ def npose_convention_rotation(
     return M.T @ Rz @ M
 
 
+def npose_heading_difference(calibration: ArmCalibration) -> float:
+    """Angle (deg, about the vertical) between the upper arm's and the forearm's N-pose Earth
+    field, each in its segment frame: ``atan2`` of the horizontal parts of
+    ``R_segment_sensor @ m_npose``.
+
+    In the zero posture both segment frames coincide, so the two fields agree and the angle is
+    near 0 when the N-pose vectors are those of the zero posture, i.e. when ``npose_convention``
+    matches how the subject stood; about ±90° points to the other convention (the forearm
+    turned by 90° about the vertical). Errors of the magnetometer calibration (a unit that
+    hardly rotated) and magnetic disturbance add to it.
+    """
+    for seg in ARM_SEGMENTS:
+        if seg not in calibration.R_segment_sensor or seg not in calibration.m_npose:
+            raise ConfigurationError(
+                f"npose_heading_difference needs R_segment_sensor and m_npose of {seg!r}"
+            )
+    a = np.asarray(calibration.R_segment_sensor["upper_arm"]) @ calibration.m_npose["upper_arm"]
+    b = np.asarray(calibration.R_segment_sensor["forearm"]) @ calibration.m_npose["forearm"]
+    return float(np.degrees(np.arctan2(a[0] * b[1] - a[1] * b[0], a[0] * b[0] + a[1] * b[1])))
+
+
 def _fallback(msg: str) -> None:
     warnings.warn(msg, FallbackWarning, stacklevel=3)
 
@@ -764,7 +786,7 @@ def calibrate_arm(
         m_np[seg] = A @ st.mag_mean
         cov[seg] = MappingProxyType(st.covariances)
         bias[seg] = b
-    return ArmCalibration(
+    out = ArmCalibration(
         side=side,
         upper_arm_length_mm=float(la_mm),
         forearm_length_mm=float(lf_mm),
@@ -781,6 +803,17 @@ def calibrate_arm(
         units=MappingProxyType(units),
         npose_window=npose_window,
     )
+    if tpose:
+        psi = npose_heading_difference(out)
+        if abs(psi) > 45.0:
+            _fallback(
+                f"{calibration.path.name}: in the N-pose the {side} forearm's Earth field is "
+                f"turned by {psi:.0f}° about the vertical from the upper arm's (near 0 "
+                f"expected): the subject's N-pose may not be npose_convention="
+                f"{npose_convention!r} (about ±90° points to the other convention), or a "
+                "magnetometer calibration is off"
+            )
+    return out
 
 
 def arm_input(

@@ -341,10 +341,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     rp.add_argument(
         "--npose-convention",
-        choices=("palms_to_thighs", "authors"),
+        choices=("palms_to_thighs", "authors", "auto"),
         default=None,
         help="how the subject stood in the N/T-pose session (default: 'authors' for real "
-        "sessions, as pepmodel.m assumes; 'palms_to_thighs' for the twin)",
+        "sessions, as pepmodel.m assumes; 'palms_to_thighs' for the twin; 'auto': the one "
+        "under which the upper arm's and forearm's N-pose fields agree)",
     )
     rp.add_argument("--out", default="_build/reproduce", help="output folder")
     rp.add_argument("--no-progress", action="store_true", help="no progress bar")

@@ -65,4 +65,5 @@ class ConfigurationError(ImututorialError, ValueError):
 class FallbackWarning(UserWarning):
     """A step fell back to a documented, weaker choice because the data did not support the
     default one (e.g. an offset-only magnetometer fit, a dropped optional unit, run indices
-    derived from the data). The message names the file, the unit or run, and the fallback."""
+    derived from the data), or the data contradict an assumption (the N/T-pose convention).
+    The message names the file, the unit or run, and what was done."""

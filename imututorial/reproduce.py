@@ -459,6 +459,37 @@ class Reproduction:
     npose_convention: str = "palms_to_thighs"
 
 
+def _choose_convention(dataset: DataSet, side: str, notes: list[str]) -> str:
+    """The N/T-pose convention under which the arm's two N-pose Earth fields agree best
+    (:func:`imututorial.calibration.npose_heading_difference`), noted and warned."""
+    import warnings
+
+    from imututorial.calibration import (
+        NPOSE_CONVENTIONS,
+        calibrate_arm,
+        npose_heading_difference,
+    )
+    from imututorial.errors import FallbackWarning
+
+    psi = {}
+    for conv in NPOSE_CONVENTIONS:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", FallbackWarning)
+            cal = calibrate_arm(
+                dataset.static, dataset.calibration, dataset.analysis, side, npose_convention=conv
+            )
+        psi[conv] = npose_heading_difference(cal)
+    best = min(psi, key=lambda c: abs(psi[c]))
+    text = ", ".join(f"{c}: {v:.0f}°" for c, v in psi.items())
+    msg = (
+        f"{dataset.calibration.path.name}: N/T-pose convention chosen from the data: {best!r} "
+        f"(forearm vs upper-arm N-pose field about the vertical: {text})"
+    )
+    notes.append(msg)
+    warnings.warn(msg, FallbackWarning, stacklevel=3)
+    return best
+
+
 def vicon_wrist(traj) -> np.ndarray:
     """The wrist a method reports for the Vicon comparison (mm, method frame): relative to its
     chain root when the method estimates the shoulder girdle (methods 4 and 5 report
@@ -512,7 +543,9 @@ def reproduce(
         How the subject stood in the calibration session
         (:data:`imututorial.calibration.NPOSE_CONVENTIONS`); ``None``: ``"authors"`` for real
         sessions (the N/T configurations ``pepmodel.m`` assumes, the only statement of how
-        UpS4 was recorded) and ``"palms_to_thighs"`` for the twin. Under ``"authors"`` the
+        UpS4 was recorded) and ``"palms_to_thighs"`` for the twin; ``"auto"``: the one under
+        which the arm's two N-pose Earth fields agree
+        (:func:`imututorial.calibration.npose_heading_difference`, noted). Under ``"authors"`` the
         forearm's N-pose vectors are rotated to the zero posture (palms to the thighs), and
         method 5's models are told that the N-pose pronation is 0 (``npose_pronation=0``)
         unless its parameters set one.
@@ -532,9 +565,9 @@ def reproduce(
     if mode not in ("best", "proper", "improper"):
         raise ConfigurationError(f"mode must be 'best', 'proper' or 'improper', not {mode!r}")
     convention = npose_convention or ("authors" if dataset.kind == "real" else "palms_to_thighs")
-    if convention not in NPOSE_CONVENTIONS:
+    if convention not in (*NPOSE_CONVENTIONS, "auto"):
         raise ConfigurationError(
-            f"npose_convention must be one of {NPOSE_CONVENTIONS}, not {convention!r}"
+            f"npose_convention must be one of {(*NPOSE_CONVENTIONS, 'auto')}, not {convention!r}"
         )
     runs = [r for r in runs]
     missing = [r for r in runs if r not in dataset.analysis.segments]
@@ -567,6 +600,9 @@ def reproduce(
         for run in runs:
             protocols[run] = protocol_for(dataset, run, indices=indices)
     collect(caught)
+
+    if convention == "auto":
+        convention = _choose_convention(dataset, runs[0].split("_")[0], notes)
 
     cameras = _Cameras.of(dataset)
     by_window: dict[tuple, object] = {}

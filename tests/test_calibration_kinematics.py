@@ -639,8 +639,13 @@ def authors_pose(tmp_path_factory) -> tuple[Twin, Twin]:
 def test_authors_npose_convention(authors_pose):
     ours, theirs = authors_pose
     ref = _calibrate(ours)
-    naive = _calibrate(theirs)  # read as if the palms faced the thighs
+    # read as if the palms faced the thighs: the data say otherwise (a warning)
+    with pytest.warns(FallbackWarning, match=r"forearm's Earth field is turned by -?9\d°"):
+        naive = _calibrate(theirs)
     fixed = _calibrate(theirs, npose_convention="authors")
+    assert abs(C.npose_heading_difference(fixed)) < 5.0
+    assert abs(C.npose_heading_difference(ref)) < 5.0
+    assert 80.0 < abs(C.npose_heading_difference(naive)) < 100.0
     R_true = ours.truth["calibration"]["units/L_lower_arm/R_segment_sensor"]
     # the T-pose is the same in both conventions: the forearm's axes come out right anyway
     for cal in (ref, naive, fixed):

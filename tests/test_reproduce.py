@@ -320,6 +320,19 @@ def test_authors_npose_convention_end_to_end(monkeypatch):
         E[conv] = dict(zip(r.tables.table1.method, r.tables.table1.E_mm, strict=True))
     assert E["authors"]["4"] < 0.5 * E["palms_to_thighs"]["4"], E
     assert E["authors"]["3-pure"] == pytest.approx(E["palms_to_thighs"]["3-pure"], rel=0.05)
+    # "auto" finds the convention from the data (the two N-pose fields agree under it)
+    with pytest.warns(FallbackWarning, match="chosen from the data: 'authors'"):
+        r = reproduce(ds, ["m3-pure"], ["L_EF"], npose_convention="auto", progress=False)
+    assert r.npose_convention == "authors"
+
+
+def test_auto_convention_on_the_ordinary_twin(twin_dir: Path):
+    with pytest.warns(FallbackWarning, match="chosen from the data: 'palms_to_thighs'"):
+        r = reproduce(
+            load_dataset(twin_dir), ["m3-pure"], ["L_EF"], npose_convention="auto",
+            progress=False,
+        )  # fmt: skip
+    assert r.npose_convention == "palms_to_thighs"
 
 
 def test_a_short_calibration_npose_keeps_the_run_indices(twin_dir: Path):
