@@ -57,8 +57,9 @@ class RunProtocol:
         Rest moments bounding the periods (cycles) of Table 2, or ``None``.
     npose_rows
         Rows of the calibration session's N-pose (``q.seg.N`` of ``UpS4``) whose statistics
-        the methods get for this run (the authors' ``par.nidxs``: ``150:300``, but ``1:50``
-        for L_SA); ``None`` = every N-pose row.
+        the methods get for this run (the authors' ``par.nidxs`` for the analysis sessions
+        UpS8/10/12: ``150:300``, but ``1:50`` for L_SA; their UpS20 used ``230:270``, not
+        represented here); ``None`` = every N-pose row.
     """
 
     name: str

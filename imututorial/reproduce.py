@@ -741,7 +741,7 @@ def write_outputs(result: Reproduction, out_dir: str | Path) -> list[Path]:
         name = next(
             n for (n, r) in result.trajectories if r == ev.run and METHODS[n].label == label
         )
-        axes = plot_alignment(ev, result.trajectories[(name, ev.run)].wrist_mm)
+        axes = plot_alignment(ev, vicon_wrist(result.trajectories[(name, ev.run)]))
         buf = io.BytesIO()
         axes[0].figure.savefig(buf, format="png", dpi=120)
         plt.close(axes[0].figure)
