@@ -547,8 +547,10 @@ def reproduce(
         which the arm's two N-pose Earth fields agree
         (:func:`imututorial.calibration.npose_heading_difference`, noted). Under ``"authors"`` the
         forearm's N-pose vectors are rotated to the zero posture (palms to the thighs), and
-        method 5's models are told that the N-pose pronation is 0 (``npose_pronation=0``)
-        unless its parameters set one.
+        method 5's paper models are told that the N-pose pronation is 0
+        (``npose_pronation=0``) unless its parameters set one; method 5's ``authors_5dof``
+        model (``pepmodel.m``, which assumes this convention itself: N-pose pronation −π/2)
+        gets the raw N-pose vectors instead.
     """
     import warnings
 
@@ -612,7 +614,18 @@ def reproduce(
     for name, run in tqdm(jobs, desc="methods × runs", disable=not progress):
         side = run.split("_")[0]
         proto = protocols[run]
-        key = (side, proto.npose_rows)
+        spec = METHODS[name]
+        params = spec.presets[preset]() if preset in spec.presets else None
+        conv = convention
+        if conv == "authors" and getattr(params, "npose_pronation", 0.0) is None:
+            if getattr(params, "model", None) == "authors_5dof":
+                # pepmodel.m itself: the raw N-pose vectors with its own assumed N-pose
+                # pronation (−π/2), as the authors ran it
+                conv = "palms_to_thighs"
+            else:
+                # the other models start from the zero posture the vectors were turned to
+                params = dataclasses.replace(params, npose_pronation=0.0)
+        key = (side, proto.npose_rows, conv)
         if key not in by_window:
             # the shoulder-girdle unit too, when the session has it (method 5's 7-DoF model
             # uses it; the other methods ignore extra segments); units that fail to
@@ -627,21 +640,15 @@ def reproduce(
                     side,
                     segments=present,
                     npose_window=proto.npose_window,
-                    npose_convention=convention,
+                    npose_convention=conv,
                 )
-            collect(caught)
+            # (the raw vectors of pepmodel.m's own convention are not a mismatch)
+            mismatch = conv != convention
+            collect([w for w in caught if not (mismatch and "Earth field" in str(w.message))])
         cal = by_window[key]
-        calibrations[run] = cal
+        if conv == convention or run not in calibrations:
+            calibrations[run] = cal
         segments = tuple(cal.units)
-        spec = METHODS[name]
-        params = spec.presets[preset]() if preset in spec.presets else None
-        if (
-            convention != "palms_to_thighs"
-            and params is not None
-            and hasattr(params, "npose_pronation")
-            and params.npose_pronation is None
-        ):
-            params = dataclasses.replace(params, npose_pronation=0.0)
         arm = arm_input(dataset.analysis, run, cal, segments=segments)
         if cameras is not None:
             arm = with_camera(arm, cameras.for_run(dataset, run, side))

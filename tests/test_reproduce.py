@@ -320,6 +320,15 @@ def test_authors_npose_convention_end_to_end(monkeypatch):
         E[conv] = dict(zip(r.tables.table1.method, r.tables.table1.E_mm, strict=True))
     assert E["authors"]["4"] < 0.5 * E["palms_to_thighs"]["4"], E
     assert E["authors"]["3-pure"] == pytest.approx(E["palms_to_thighs"]["3-pure"], rel=0.05)
+    # method 5's authors_5dof (pepmodel.m) assumes the authors' convention itself: it gets
+    # the raw N-pose vectors, so the convention option does not change it
+    E5 = {}
+    for conv in ("palms_to_thighs", "authors"):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", FallbackWarning)
+            r = reproduce(ds, ["m5"], ["L_EF"], npose_convention=conv, progress=False)
+        E5[conv] = r.tables.table1.E_mm.item()
+    assert E5["authors"] == E5["palms_to_thighs"]
     # "auto" finds the convention from the data (the two N-pose fields agree under it)
     with pytest.warns(FallbackWarning, match="chosen from the data: 'authors'"):
         r = reproduce(ds, ["m3-pure"], ["L_EF"], npose_convention="auto", progress=False)
