@@ -5,10 +5,11 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: book test lint fetch lab lock clean help
+.PHONY: book test test-slow lint fetch lab lock clean help
 help:
 	@echo "make book   execute and build the book into _build/html (fetches recordings if it can)"
-	@echo "make test   run the whole test suite, the executed chapters and a strict book build"
+	@echo "make test   lint, a strict book build (executes every chapter once), then the tests"
+	@echo "make test-slow  the long stability runs (marker slow; minutes each), not in make test"
 	@echo "make fetch  download and verify the authors' recordings into data/recordings"
 	@echo "make lab    open the chapters as notebooks in JupyterLab (jupytext)"
 	@echo "make lock   re-resolve environment.lock from requirements.in (needs uv)"
@@ -26,13 +27,20 @@ book: $(STAMP)
 	@echo ""
 	@echo "The book is in $(CURDIR)/_build/html: open file://$(CURDIR)/_build/html/index.html"
 
+# The strict build executes every chapter once and leaves the executed notebooks in
+# _build/jupyter_execute; tests/test_notebooks.py reads them instead of executing the chapters
+# again (and executes a chapter itself when there is no fresh build of it). Built before pytest:
+# tests may read _build/html, and pytest does not delete it.
 test: $(STAMP)
-	$(BIN)/ruff check imututorial tests
-	$(BIN)/ruff format --check imututorial tests
-	$(BIN)/python -m pytest
+	$(BIN)/ruff check imututorial tests benchmarks
+	$(BIN)/ruff format --check imututorial tests benchmarks
 	rm -rf _build/html _build/.doctrees _build/jupyter_execute
 	$(BIN)/jupyter-book build . --all -W -n --keep-going
 	@echo "Book built strictly: $(CURDIR)/_build/html/index.html"
+	$(BIN)/python -m pytest -n 2 --dist loadfile
+
+test-slow: $(STAMP)
+	$(BIN)/python -m pytest -m slow
 
 fetch: $(STAMP)
 	$(BIN)/imututorial fetch

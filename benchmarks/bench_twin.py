@@ -47,10 +47,12 @@ def main() -> None:
     med = {k: statistics.median(r[k] for r in runs) for k in runs[0]}
     recorded = med["samples"] / 100.0
     print(f"complete twin data set: {int(med['samples'])} samples ({recorded:.0f} s recorded)")
-    print(f"median of {args.repeat}: simulate {med['simulate_s']:.2f} s, write "
-          f"{med['write_s']:.2f} s, total {med['total_s']:.2f} s on one core "
-          f"({recorded / med['total_s']:.0f}x real time); target < 10 s: "
-          f"{'met' if med['total_s'] < 10 else 'NOT met'}")
+    print(
+        f"median of {args.repeat}: simulate {med['simulate_s']:.2f} s, write "
+        f"{med['write_s']:.2f} s, total {med['total_s']:.2f} s on one core "
+        f"({recorded / med['total_s']:.0f}x real time); target < 10 s: "
+        f"{'met' if med['total_s'] < 10 else 'NOT met'}"
+    )
     if args.json:
         with open(args.json, "w") as fh:
             json.dump({"runs": runs, "median": med}, fh, indent=2)

@@ -4,8 +4,9 @@
 * accuracy on the noise-free and the realistic twin, with and without the camera: wrist E
   against the twin's true wrist (aligned as :func:`imututorial.reproduce.truth_errors` does)
   and the RMSE of every joint angle against the truth;
-* a long recording (P symmetric positive definite throughout, no NaN; 10 minutes with
-  ``IMUTUTORIAL_SLOW_TESTS=1``, 90 s otherwise), and the speed;
+* a long recording (P symmetric positive definite throughout, no NaN, accurate to the end):
+  90 s here, 10 minutes in ``make test-slow`` (marker ``slow``); its speed is measured in
+  ``benchmarks/bench_methods.py``, never asserted here;
 * corrupted inputs (a gyro spike, a wrong sensor-to-segment calibration) that make the filter
   diverge are reported in ``diagnostics["diverged"]``;
 * split-run equality with the camera and the trunk/head filters (the registry contract test
@@ -20,8 +21,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import os
-import time
 from types import MappingProxyType
 
 import numpy as np
@@ -202,24 +201,17 @@ def _long_session(twin: Twin):
     return dataclasses.replace(s, segments=MappingProxyType(seg))
 
 
-@pytest.fixture(scope="module")
-def long_twin(tmp_path_factory):
-    slow = 94 if os.environ.get("IMUTUTORIAL_SLOW_TESTS") == "1" else 10  # ≈ 10 min / 90 s
-    return Twin(_config(False, slow=slow), tmp_path_factory.mktemp("twin_long"))
+def _check_long_run(twin: Twin) -> float:
+    """Method 4 over the whole session of ``twin`` as one run: P SPD, no NaN, accurate.
 
-
-def test_long_recording_stays_consistent_and_fast(long_twin):
-    session = _long_session(long_twin)
-    arm = long_twin.arm("all", camera=True, session=session)
-    t0 = time.process_time()
+    Returns the duration of the data in seconds.
+    """
+    session = _long_session(twin)
+    arm = twin.arm("all", camera=True, session=session)
     traj = m4.track(arm)
-    cpu = time.process_time() - t0
     duration = arm.n_samples * arm.dt
     d = traj.diagnostics
-    print(
-        f"long run: {duration:.0f} s of data in {cpu:.1f} s CPU = {duration / cpu:.1f}x real time"
-    )
-    assert duration / cpu > 8.0  # target ≥ 20x on an idle core; loose against CI load
+    print(f"long run: {duration:.0f} s of data")
     assert (d["P_cholesky_min"] > 0).all()  # P SPD after every update
     P = traj.final_state.P
     np.testing.assert_array_equal(P, P.T)
@@ -231,10 +223,24 @@ def test_long_recording_stays_consistent_and_fast(long_twin):
     for a in (traj.joint_angles, traj.wrist_mm, traj.elbow_mm, traj.q_forearm):
         assert np.isfinite(a).all()
     # accurate to the end (the truth of the whole session)
-    t = long_twin.ds.truth
+    t = twin.ds.truth
     ref = (t["points/L_wrist_m"] - t["points/L_shoulder_m"]) * 1000.0
     err = np.linalg.norm(_best_rotation(traj.wrist_mm, ref) - ref, axis=1)
     assert err.mean() < 15.0 and err[-3000:].mean() < 15.0
+    return duration
+
+
+def test_long_recording_stays_consistent(tmp_path_factory):
+    """The whole session with the motion slowed 10x: ≈ 90 s of data."""
+    twin = Twin(_config(False, slow=10), tmp_path_factory.mktemp("twin_long"))
+    assert _check_long_run(twin) > 80.0
+
+
+@pytest.mark.slow
+def test_ten_minute_recording_stays_consistent(tmp_path_factory):
+    """The stability run of ``make test-slow``: the motion slowed 94x, ≈ 10 minutes of data."""
+    twin = Twin(_config(False, slow=94), tmp_path_factory.mktemp("twin_10min"))
+    assert _check_long_run(twin) > 590.0
 
 
 def _best_rotation(est, ref):

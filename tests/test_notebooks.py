@@ -1,12 +1,19 @@
 """Execute every chapter of the book and check what it reports.
 
-The chapters are MyST text notebooks listed in ``_toc.yml``; each is executed with nbclient in
-``book/`` (as the book build does). The reproduction chapter must regenerate the paper's
-tables from the authors' stored results; without the data it must say so and still run.
+The chapters are MyST text notebooks listed in ``_toc.yml``. ``make test`` builds the book
+strictly first; the build executes every chapter once and leaves the executed notebooks (and
+the values they glued) in ``_build/jupyter_execute/``. These tests read those executions when
+they are newer than every input of the chapter (the chapter, ``_config.yml``, the package and
+``data/``); otherwise (``pytest`` alone, or after an edit) they execute the chapter here with
+nbclient in ``book/``, as the build does. The reproduction chapter must regenerate the paper's
+tables from the authors' stored results; without the data it must say so and still run (that
+variant always executes here, with the data hidden).
 """
 
 from __future__ import annotations
 
+import functools
+import json
 import os
 import re
 from pathlib import Path
@@ -26,6 +33,9 @@ pytestmark = pytest.mark.notebooks
 
 ROOT = Path(__file__).resolve().parents[1]
 BOOK = ROOT / "book"
+#: Where Jupyter Book 1 (myst-nb) writes the notebooks it executed: ``<docname>.ipynb`` and the
+#: glued values as ``<docname>.glue.json``.
+BUILD_EXECUTED = ROOT / "_build" / "jupyter_execute"
 
 
 def _toc_files() -> list[Path]:
@@ -69,6 +79,51 @@ def glued(nb: nbformat.NotebookNode) -> dict[str, str]:
     return out
 
 
+def _inputs_mtime(path: Path) -> float:
+    """The newest modification time of what a chapter's execution depends on."""
+    inputs = [path, ROOT / "_config.yml", *(ROOT / "imututorial").rglob("*.py")]
+    inputs += [p for p in (ROOT / "data").iterdir() if p.is_file()]
+    return max(p.stat().st_mtime for p in inputs)
+
+
+def built_execution(path: Path) -> tuple[nbformat.NotebookNode, dict[str, str]] | None:
+    """The book build's execution of chapter ``path`` and its glued values, if still fresh.
+
+    ``None`` when the build has not executed the chapter, or when an input of the chapter is
+    newer than the executed notebook (a stale build is never reused).
+    """
+    ipynb = BUILD_EXECUTED / path.relative_to(ROOT).with_suffix(".ipynb")
+    if not ipynb.is_file() or ipynb.stat().st_mtime <= _inputs_mtime(path):
+        return None
+    nb = nbformat.read(ipynb, as_version=4)
+    glue_file = ipynb.with_name(ipynb.stem + ".glue.json")
+    values = {}
+    if glue_file.is_file():
+        # myst-nb moves the glued outputs out of the notebook into this file (MIME prefix removed)
+        for name, output in json.loads(glue_file.read_text()).items():
+            values[name] = output["data"]["text/plain"].strip("'\"")
+    return nb, values
+
+
+@functools.cache
+def executed(path: Path) -> tuple[nbformat.NotebookNode, dict[str, str]]:
+    """Chapter ``path`` executed once per session: the build's execution, else run here."""
+    reused = built_execution(path)
+    if reused is not None:
+        return reused
+    nb = execute(path)
+    return nb, glued(nb)
+
+
+def _errors(nb: nbformat.NotebookNode) -> list[str]:
+    return [
+        f"{o.get('ename')}: {o.get('evalue')}"
+        for c in nb.cells
+        for o in c.get("outputs", [])
+        if o.get("output_type") == "error"
+    ]
+
+
 def test_every_toc_entry_exists_and_chapters_found():
     assert all(p.is_file() for p in _toc_files())
     assert {p.name for p in CHAPTERS} >= {"conventions.md", "paper-numbers.md"}
@@ -88,7 +143,11 @@ def test_chapter_follows_template(path: Path):
     "path", [p for p in CHAPTERS if p.name != "paper-numbers.md"], ids=lambda p: p.stem
 )
 def test_chapter_executes(path: Path):
-    execute(path)
+    nb, _ = executed(path)
+    assert not _errors(nb), f"{path.name}: {_errors(nb)}"
+    code = [c for c in nb.cells if c.cell_type == "code" and c.source.strip()]
+    n_code, n_run = len(code), sum(bool(c.get("execution_count")) for c in code)
+    assert n_run == n_code, f"{path.name}: {n_run} of {n_code} code cells executed"
 
 
 @pytest.fixture(scope="module")
@@ -100,8 +159,7 @@ def results_path() -> Path:
 
 
 def test_reproduction_chapter_regenerates_the_tables(results_path: Path):
-    nb = execute(BOOK / "paper-numbers.md")
-    values = glued(nb)
+    _, values = executed(BOOK / "paper-numbers.md")
     # the prose quotes the regenerated whole-trial indices...
     assert values["m4_E"] == "75.72" and values["m4_C"] == "0.908"
     assert values["m5_E"] == "89.26" and values["m5_C"] == "0.774"
