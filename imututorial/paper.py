@@ -1,7 +1,9 @@
 """The paper's published values and the authors' experimental protocol, as data.
 
 * :func:`published_table1`, :func:`published_table2` read the paper's Tables 1 and 2 from the
-  CSV files in ``data/`` (transcribed as printed; the text keeps each cell's printed precision).
+  plain CSV files in ``data/`` (transcribed as printed; the text keeps each cell's printed
+  precision). Their provenance, units and column meanings are in ``data/datapackage.json``
+  (a Frictionless Data Package), which :func:`datapackage` and :func:`field_descriptions` read.
 * :data:`RUNS` holds, per functional run, the index windows of the authors' code
   (``alignment.m``, ``compute_err.m``): the N-pose windows used to translate both trajectories,
   the samples the errors are computed on, and the rest moments that cut the run into cycles.
@@ -11,6 +13,7 @@
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -25,6 +28,8 @@ __all__ = [
     "TRIALS",
     "RunProtocol",
     "data_dir",
+    "datapackage",
+    "field_descriptions",
     "published_table1",
     "published_table2",
 ]
@@ -102,15 +107,61 @@ def data_dir() -> Path:
     return Path(__file__).resolve().parent.parent / "data"
 
 
+#: The sidecar describing every file of ``data/`` (Frictionless Data Package, Table Schemas).
+DATAPACKAGE_FILE = "datapackage.json"
+
+
+def datapackage() -> dict:
+    """``data/datapackage.json``: provenance, licence and a Table Schema per file of ``data/``."""
+    path = data_dir() / DATAPACKAGE_FILE
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError as exc:
+        raise DataFormatError(path, None, "missing: the description of the data files") from exc
+    except json.JSONDecodeError as exc:
+        raise DataFormatError(path, None, f"not valid JSON ({exc})") from exc
+
+
+def field_descriptions(name: str) -> dict[str, str]:
+    """Column -> meaning (with its unit) of the file ``name`` of ``data/``, from the sidecar.
+
+    Examples
+    --------
+    >>> field_descriptions("paper_table1.csv")["E_mm"][:24]
+    'Mean wrist position erro'
+    """
+    for resource in datapackage()["resources"]:
+        if resource["path"] == name:
+            return {
+                f["name"]: f["description"] + (f" Unit: {f['unit']}." if "unit" in f else "")
+                for f in resource["schema"]["fields"]
+            }
+    raise DataFormatError(data_dir() / DATAPACKAGE_FILE, "resources", f"no resource for {name}")
+
+
 def _read_published(name: str, key: str) -> pd.DataFrame:
     path = data_dir() / name
     try:
-        raw = pd.read_csv(path, comment="#", dtype=str)
+        # plain CSV, header on the first line; "#" is data, not a comment
+        raw = pd.read_csv(path, dtype=str, keep_default_na=False, encoding="utf-8")
     except FileNotFoundError as exc:
         raise DataFormatError(path, None, "missing: the paper's published values") from exc
-    expected = {"method", key, "E_mm", "C"}
-    if set(raw.columns) != expected:
-        raise DataFormatError(path, None, f"expected the columns {sorted(expected)}")
+    expected = ["method", key, "E_mm", "C"]
+    if list(raw.columns) != expected:
+        raise DataFormatError(
+            path, None, f"expected the columns {expected}, found {list(raw.columns)}"
+        )
+    for column, pattern, what in (
+        (key, r"\d+" if key == "cycle" else r"\S+", "an integer" if key == "cycle" else "a name"),
+        ("E_mm", r"\d+(\.\d+)?", "a number as printed"),
+        ("C", r"-?\d+(\.\d+)?", "a number as printed"),
+    ):
+        bad = ~raw[column].str.fullmatch(pattern)
+        if bad.any():
+            i = int(bad.to_numpy().argmax())
+            raise DataFormatError(
+                path, column, f"row {i + 1}: expected {what}, found {raw[column].iloc[i]!r}"
+            )
     out = pd.DataFrame(
         {
             "method": raw["method"],

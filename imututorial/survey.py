@@ -13,7 +13,8 @@ the list of its abbreviations.
 The CSV files store each multi-valued cell as one string whose values are separated by
 :data:`SEPARATOR` (``" | "``): a separator stands for each comma and each line break inside the
 printed cell. Empty strings stand for the paper's ``"-"`` (not available) and for the few cells
-the paper leaves blank (listed in the file's header).
+the paper leaves blank (listed in the file's description in ``data/datapackage.json``, which
+also gives every column's meaning).
 
 **RMSE units.** Table A1 prints its RMSE values without units; Appendix A states that
 "angular variables are reported in degrees whereas position are reported in millimetres. Drift
@@ -455,9 +456,9 @@ def _read_csv(path: Path, columns: Sequence[str], what: str) -> pd.DataFrame:
     if not path.is_file():
         raise DataFormatError(path, None, f"missing: {what}")
     try:
-        raw = pd.read_csv(
-            path, comment="#", dtype=str, keep_default_na=False, na_filter=False, encoding="utf-8"
-        )
+        # plain CSV, header on the first line ("#" is data, not a comment); the meaning of
+        # each column is in data/datapackage.json
+        raw = pd.read_csv(path, dtype=str, keep_default_na=False, na_filter=False, encoding="utf-8")
     except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
         raise DataFormatError(path, None, f"not a readable CSV file ({exc})") from exc
     if tuple(raw.columns) != tuple(columns):

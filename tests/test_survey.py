@@ -77,11 +77,11 @@ def test_a1_types(a1: pd.DataFrame) -> None:
 def test_a1_csv_format() -> None:
     path = paper.data_dir() / survey.TABLE_A1_FILE
     text = path.read_text(encoding="utf-8")
-    comments = [line for line in text.splitlines() if line.startswith("#")]
-    assert any('" | "' in line for line in comments)  # the separator is documented
-    body = [line for line in text.splitlines() if not line.startswith("#")]
-    assert all("#" not in line for line in body)
-    raw = pd.read_csv(path, comment="#", dtype=str, keep_default_na=False)
+    assert text.splitlines()[0] == ",".join(survey.A1_COLUMNS)  # plain CSV: header first
+    # the separator is documented in the sidecar, for every multi-valued column
+    meanings = paper.field_descriptions(survey.TABLE_A1_FILE)
+    assert all('" | "' in meanings[c] for c in survey.A1_MULTI_VALUED)
+    raw = pd.read_csv(path, dtype=str, keep_default_na=False)
     assert raw.shape == (70, 16)
     assert not (raw == "-").any().any()
 
@@ -327,7 +327,7 @@ def test_abbreviations_used_in_a1_are_known(a1: pd.DataFrame, column: str) -> No
 def test_abbreviation_conflict(tmp_path: Path) -> None:
     path = tmp_path / "a2.csv"
     path.write_text(
-        "# test\ncategory,abbreviation,meaning,description\n"
+        "category,abbreviation,meaning,description\n"
         "Sensors,X,first,\nValidation | notes,X,second,\n",
         encoding="utf-8",
     )
@@ -358,7 +358,7 @@ def test_missing_file(loader, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -
 @pytest.mark.parametrize("loader", [survey.load_table_a1, survey.load_table_a2])
 def test_wrong_columns(loader, tmp_path: Path) -> None:
     path = tmp_path / "table.csv"
-    path.write_text("# comment\nref,year,body\n1,2000,attitude\n", encoding="utf-8")
+    path.write_text("ref,year,body\n1,2000,attitude\n", encoding="utf-8")
     with pytest.raises(DataFormatError, match="expected the columns") as info:
         loader(path)
     assert info.value.path == path and info.value.field is None
