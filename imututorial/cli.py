@@ -165,7 +165,9 @@ def cmd_twin(args: argparse.Namespace) -> int:
     import time
 
     from imututorial.twin import simulate_all, write_sessions
+    from imututorial.twin.writer import output_folder
 
+    output_folder(args.out)  # a file given as --out: one-line error before simulating
     config = twin_config_from_args(args)
     t0 = time.perf_counter()
     sessions = simulate_all(config)
@@ -367,6 +369,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except BrokenPipeError:  # output piped into a pager or head that closed early
         sys.stderr.close()
         return 0
+    except OSError as exc:  # a folder that cannot be written, a full disk, ...
+        print(f"imututorial: error: {exc}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print("imututorial: interrupted", file=sys.stderr)
         return 130

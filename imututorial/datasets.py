@@ -40,7 +40,6 @@ import hashlib
 import logging
 import os
 import shutil
-import tempfile
 import threading
 import time
 import warnings
@@ -56,6 +55,7 @@ with warnings.catch_warnings():
     import pooch
 
 from .errors import ConfigurationError, DataNotFoundError, DownloadError, VerificationError
+from .io_utils import temp_file_beside
 
 __all__ = [
     "COMMIT",
@@ -476,9 +476,9 @@ def _install(tmp: Path, target: Path, sha1: str, report: FetchReport, name: str)
 
 
 def _temp_path(directory: Path, name: str) -> Path:
-    fd, tmp = tempfile.mkstemp(dir=directory, prefix=f".{name}.", suffix=".part")
+    fd, tmp = temp_file_beside(directory / name, suffix=".part")  # the user's umask
     os.close(fd)
-    return Path(tmp)
+    return tmp
 
 
 # --------------------------------------------------------------------------------------------

@@ -1,4 +1,9 @@
-"""Small output helpers: atomic file writes and Markdown tables."""
+"""Small output helpers: atomic file writes, paths as a reader should see them, Markdown tables.
+
+Files written through :func:`atomic_write_bytes` (and the other writers of the package, which
+create their temporary files with :func:`temp_file_beside`) get the permissions of any new
+file of the user, ``0o666 & ~umask``; :func:`tempfile.mkstemp` alone would leave them 0600.
+"""
 
 from __future__ import annotations
 
@@ -8,16 +13,73 @@ from pathlib import Path
 
 import pandas as pd
 
-__all__ = ["atomic_write_bytes", "atomic_write_text", "markdown_table"]
+__all__ = [
+    "atomic_write_bytes",
+    "atomic_write_text",
+    "current_umask",
+    "markdown_table",
+    "shown_path",
+    "temp_file_beside",
+]
+
+
+def current_umask() -> int:
+    """The process's file-creation mask (read without changing it where the OS allows)."""
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("Umask:"):
+                return int(line.split()[1], 8)
+    except (OSError, ValueError, IndexError):
+        pass
+    mask = os.umask(0o022)  # elsewhere: set and restore (not thread-safe, but brief)
+    os.umask(mask)
+    return mask
+
+
+def temp_file_beside(path: str | Path, suffix: str = ".tmp") -> tuple[int, Path]:
+    """A new temporary file in the folder of ``path``, for an atomic replace of ``path``.
+
+    Like :func:`tempfile.mkstemp` (returns an open descriptor and the path; the caller closes
+    and removes it), but with the permissions of a new file of the user (``0o666 & ~umask``),
+    which the file keeps when it is renamed to ``path``.
+    """
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix, dir=path.parent)
+    try:
+        os.fchmod(fd, 0o666 & ~current_umask())
+    except BaseException:
+        os.close(fd)
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return fd, Path(tmp)
+
+
+def shown_path(path: str | Path, start: str | Path | None = None) -> str:
+    """``path`` as output cells print it: relative to ``start`` (default: the working folder).
+
+    A chapter executes in ``book/``, so a file found beside the checkout prints as
+    ``../../shared/data`` rather than the build machine's absolute path. A path under the
+    home folder that is not near ``start`` prints as ``~/...``; other paths stay absolute.
+    """
+    path = Path(path).absolute()
+    start = Path(start if start is not None else Path.cwd()).absolute()
+    rel = Path(os.path.relpath(path, start))
+    if rel.parts[:3] != ("..", "..", ".."):  # inside, or at most two folders up
+        return rel.as_posix()
+    home = Path.home().absolute()
+    if path.is_relative_to(home):
+        return "~/" + path.relative_to(home).as_posix()
+    return path.as_posix()
 
 
 def atomic_write_bytes(path: str | Path, data: bytes) -> Path:
     """Write ``data`` to ``path`` through a temporary file and ``os.replace``.
 
     A reader never sees a half-written file, and an interrupted write leaves the old file.
+    The file gets the user's umask (``0o666 & ~umask``), as a plain ``open(path, "wb")`` would.
     """
     path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    fd, tmp = temp_file_beside(path)
     try:
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)

@@ -155,3 +155,17 @@ def test_python_m_help() -> None:
     assert proc.stdout.startswith("usage: imututorial")
     for command in ("paper-tables", "fetch", "view"):
         assert command in proc.stdout
+
+
+@pytest.mark.parametrize("inside", [False, True])
+def test_twin_out_existing_file(tmp_path: Path, capsys, inside: bool) -> None:
+    existing = tmp_path / "notes.txt"
+    existing.write_text("keep me\n")
+    out = existing / "twin" if inside else existing
+    assert main(["twin", "--out", str(out), "--runs", "L_EF"]) == 2
+    captured = capsys.readouterr()
+    line = _one_error_line(captured.err)
+    assert str(out) in line and "is a file" in line
+    assert "folder" in line and captured.out == ""
+    assert existing.read_text() == "keep me\n"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["notes.txt"]

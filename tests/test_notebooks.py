@@ -115,6 +115,26 @@ def executed(path: Path) -> tuple[nbformat.NotebookNode, dict[str, str]]:
     return nb, glued(nb)
 
 
+def _absolute_paths(nb: nbformat.NotebookNode) -> list[str]:
+    """Output lines that show where the checkout lives on the build machine (its parent folder).
+
+    Chapters print file names and folders relative to the book instead.
+    """
+    if len(ROOT.parent.parts) < 2:  # a checkout at /repo: nothing specific to look for
+        return []
+    return [line for line in _output_text(nb).splitlines() if str(ROOT.parent) + os.sep in line]
+
+
+def _output_text(nb: nbformat.NotebookNode) -> str:
+    """Every text output of ``nb`` (streams and text/* data), one after the other."""
+    parts = []
+    for cell in nb.cells:
+        for o in cell.get("outputs", []):
+            parts.append(o.get("text", ""))
+            parts += [v for k, v in o.get("data", {}).items() if k.startswith("text/")]
+    return "\n".join(p for p in parts if isinstance(p, str))
+
+
 def _errors(nb: nbformat.NotebookNode) -> list[str]:
     return [
         f"{o.get('ename')}: {o.get('evalue')}"
@@ -122,6 +142,23 @@ def _errors(nb: nbformat.NotebookNode) -> list[str]:
         for o in c.get("outputs", [])
         if o.get("output_type") == "error"
     ]
+
+
+def test_a_fresh_build_is_reused_and_a_stale_one_is_not(tmp_path: Path, monkeypatch):
+    monkeypatch.setitem(globals(), "BUILD_EXECUTED", tmp_path)
+    chapter = BOOK / "conventions.md"
+    ipynb = tmp_path / "book" / "conventions.ipynb"
+    ipynb.parent.mkdir()
+    nbformat.write(nbformat.v4.new_notebook(cells=[nbformat.v4.new_code_cell("1")]), ipynb)
+    glue = {"x": {"output_type": "display_data", "data": {"text/plain": "'1.5'"}, "metadata": {}}}
+    ipynb.with_name("conventions.glue.json").write_text(json.dumps(glue))
+    newest = _inputs_mtime(chapter)
+    os.utime(ipynb, (newest - 1, newest - 1))  # built before an input changed
+    assert built_execution(chapter) is None
+    os.utime(ipynb, (newest + 1, newest + 1))
+    nb, values = built_execution(chapter)
+    assert values == {"x": "1.5"} and nb.cells[0].source == "1"
+    assert built_execution(BOOK / "glossary.md") is None  # not built
 
 
 def test_every_toc_entry_exists_and_chapters_found():
@@ -148,6 +185,7 @@ def test_chapter_executes(path: Path):
     code = [c for c in nb.cells if c.cell_type == "code" and c.source.strip()]
     n_code, n_run = len(code), sum(bool(c.get("execution_count")) for c in code)
     assert n_run == n_code, f"{path.name}: {n_run} of {n_code} code cells executed"
+    assert not _absolute_paths(nb), f"{path.name} prints absolute paths: {_absolute_paths(nb)}"
 
 
 @pytest.fixture(scope="module")
@@ -159,7 +197,10 @@ def results_path() -> Path:
 
 
 def test_reproduction_chapter_regenerates_the_tables(results_path: Path):
-    _, values = executed(BOOK / "paper-numbers.md")
+    nb, values = executed(BOOK / "paper-numbers.md")
+    assert not _absolute_paths(nb), _absolute_paths(nb)
+    # the file read is named, with its folder relative to the book
+    assert f"read {results_path.name} from " in _output_text(nb)
     # the prose quotes the regenerated whole-trial indices...
     assert values["m4_E"] == "75.72" and values["m4_C"] == "0.908"
     assert values["m5_E"] == "89.26" and values["m5_C"] == "0.774"

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import stat
 from pathlib import Path
 
 import h5py
@@ -441,6 +442,27 @@ def written(tmp_path_factory, small):
     out = tmp_path_factory.mktemp("twin")
     paths = write_sessions(small, out)
     return out, paths
+
+
+def test_written_files_get_the_users_umask(small, tmp_path):
+    old = os.umask(0o027)
+    try:
+        paths = write_sessions({"static": small["static"]}, tmp_path / "new" / "folder")
+    finally:
+        os.umask(old)
+    assert [p.suffix for p in paths] == [".mat", ".h5"]
+    assert {stat.S_IMODE(p.stat().st_mode) for p in paths} == {0o640}  # not mkstemp's 0600
+    assert sorted(p.name for p in (tmp_path / "new" / "folder").iterdir()) == sorted(
+        p.name for p in paths
+    )  # no temporary file left
+
+
+def test_writing_into_a_file_is_a_clear_error(small, tmp_path):
+    existing = tmp_path / "twin.mat"
+    existing.write_bytes(b"mine")
+    with pytest.raises(ConfigurationError, match="is a file"):
+        write_sessions(small, existing)
+    assert existing.read_bytes() == b"mine"
 
 
 def test_write_then_read_gives_the_same_arrays(small, written):

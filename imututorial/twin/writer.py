@@ -12,23 +12,24 @@ replaced when ``overwrite=True``.
 from __future__ import annotations
 
 import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
 from imututorial.errors import ConfigurationError, DataFormatError, DataNotFoundError
+from imututorial.io_utils import temp_file_beside
 from imututorial.recording import UPS_LABELS
 from imututorial.twin.sensors import LIMB_SENSOR_IDS
 from imututorial.twin.simulate import TwinSession
 
-__all__ = ["read_truth", "write_session", "write_sessions"]
+__all__ = ["output_folder", "read_truth", "write_session", "write_sessions"]
 
 
 def _tmp_for(path: Path) -> Path:
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    """A temporary file beside ``path`` with the user's umask (it becomes ``path``)."""
+    fd, tmp = temp_file_beside(path)
     os.close(fd)
-    return Path(tmp)
+    return tmp
 
 
 def _check_target(path: Path, overwrite: bool) -> None:
@@ -36,6 +37,21 @@ def _check_target(path: Path, overwrite: bool) -> None:
         raise ConfigurationError(
             f"{path} exists; refusing to overwrite it (pass overwrite=True / --overwrite)"
         )
+
+
+def output_folder(directory: str | Path) -> Path:
+    """``directory`` as the folder to write into (created if missing; a file there is an error)."""
+    out = Path(directory)
+    for p in (out, *out.parents):
+        if p.exists():
+            if not p.is_dir():
+                what = "is a file" if p == out else f"is inside {p}, which is a file"
+                raise ConfigurationError(
+                    f"{out} {what}: the twin is written into a folder (give a folder "
+                    "that does not exist yet, or an existing folder)"
+                )
+            break
+    return out
 
 
 def _cellstr(names) -> np.ndarray:
@@ -51,7 +67,7 @@ def write_session(
     import h5py
     import scipy.io
 
-    out = Path(directory)
+    out = output_folder(directory)
     out.mkdir(parents=True, exist_ok=True)
     mat_path = out / f"{session.name}.mat"
     truth_path = out / f"{session.name}_truth.h5"
@@ -95,7 +111,7 @@ def write_sessions(
     sessions: dict[str, TwinSession], directory: str | Path, *, overwrite: bool = False
 ) -> list[Path]:
     """Write every session (refusing before writing anything if a target exists)."""
-    out = Path(directory)
+    out = output_folder(directory)
     if not overwrite:
         for s in sessions.values():
             for p in (out / f"{s.name}.mat", out / f"{s.name}_truth.h5"):
