@@ -31,7 +31,7 @@ METHOD_COLORS = {
 def plot_error_over_time(evaluations: Mapping[str, WristEvaluation], ax=None):
     """Figure 7: wrist error e_k over time, one line per method (time = k·0.01 s)."""
     if ax is None:
-        _, ax = plt.subplots(figsize=(8, 3.2), layout="constrained")
+        _, ax = plt.subplots(figsize=(10, 4.5), layout="constrained")
     for label, ev in evaluations.items():
         t = np.arange(ev.evaluation.errors.size) * DT
         ax.plot(
@@ -40,9 +40,22 @@ def plot_error_over_time(evaluations: Mapping[str, WristEvaluation], ax=None):
     ax.set_xlabel("time from the first evaluated sample (s)")
     ax.set_ylabel("wrist error e (mm)")
     ax.set_ylim(bottom=0)
-    ax.legend(loc="upper left", ncol=len(evaluations))
+    ax.set_xlim(0, t[-1] if evaluations else None)
+    _legend_above(ax, len(evaluations))
     ax.grid(alpha=0.3)
     return ax
+
+
+def _legend_above(ax, n: int) -> None:
+    """The legend in one row (two for many entries) above the axes, never over the data."""
+    ax.legend(
+        loc="lower left",
+        bbox_to_anchor=(0.0, 1.01),
+        ncol=max(1, n if n <= 6 else (n + 1) // 2),
+        frameon=False,
+        borderaxespad=0.0,
+        columnspacing=1.5,
+    )
 
 
 def plot_cycle_boxplots(evaluations: Mapping[str, WristEvaluation], ax=None):
@@ -51,7 +64,7 @@ def plot_cycle_boxplots(evaluations: Mapping[str, WristEvaluation], ax=None):
     Boxes show the median and quartiles; whiskers reach 1.5 IQR, as in the paper.
     """
     if ax is None:
-        _, ax = plt.subplots(figsize=(8, 3.5), layout="constrained")
+        _, ax = plt.subplots(figsize=(10, 4.5), layout="constrained")
     labels = list(evaluations)
     width = 0.8 / max(len(labels), 1)
     for j, label in enumerate(labels):
@@ -67,15 +80,18 @@ def plot_cycle_boxplots(evaluations: Mapping[str, WristEvaluation], ax=None):
             patch_artist=True,
             showfliers=True,
             flierprops={"markersize": 2},
+            manage_ticks=False,  # one tick per cycle below, not one per box
         )
         for box in bp["boxes"]:
             box.set_facecolor(METHOD_COLORS.get(label, "grey"))
             box.set_alpha(0.6)
         ax.plot([], [], "s", color=METHOD_COLORS.get(label), label=f"Method {label}")
-    ax.set_xticks(range(1, 10))
+    cycles = range(1, 10)
+    ax.set_xticks(list(cycles), [str(c) for c in cycles])
+    ax.set_xlim(0.5, 9.5)
     ax.set_xlabel("cycle (1-7 slow, 8-9 fast)")
     ax.set_ylabel("wrist error e (mm)")
-    ax.legend(loc="upper left")
+    _legend_above(ax, len(labels))
     ax.grid(alpha=0.3, axis="y")
     return ax
 
