@@ -17,6 +17,7 @@ import numpy as np
 import pandas as pd
 
 from imututorial.alignment import Alignment, Mode, align
+from imututorial.errors import ConfigurationError
 from imututorial.metrics import Evaluation, evaluate
 from imututorial.paper import TRIALS, RunProtocol, published_table1, published_table2
 from imututorial.results import StoredResults
@@ -29,6 +30,7 @@ __all__ = [
     "evaluate_wrist",
     "formatted",
     "reproduce_stored",
+    "side_by_side",
     "table1",
     "table2",
 ]
@@ -195,6 +197,47 @@ def formatted(table: pd.DataFrame) -> pd.DataFrame:
             for v, d in zip(table[col], table[dec].fillna(0), strict=True)
         ]
     return out
+
+
+def side_by_side(table: pd.DataFrame, source: str = "ours") -> pd.DataFrame:
+    """A Table 1 or 2 with the methods side by side: trials or cycles as rows, as text.
+
+    For results that are not the paper's subject (the twin), where a cell-by-cell agreement
+    with the published values says nothing: compare the methods within one source instead.
+
+    Parameters
+    ----------
+    table
+        A table of :func:`compare_with_paper` (or :attr:`PaperTables.table1` / ``table2``).
+    source
+        ``"ours"``: our *E* (mm, 1 decimal) and *C* (2 decimals); ``"paper"``: the paper's
+        values as printed ("–" where the paper has no value).
+
+    Returns
+    -------
+    pandas.DataFrame
+        Index ``trial`` (Table 1, in the paper's order) or ``cycle`` (Table 2); columns a
+        two-level index (``"E (mm)"`` or ``"C"``, method), methods in the table's order.
+    """
+    if source not in ("ours", "paper"):
+        raise ConfigurationError(f"side_by_side: source must be 'ours' or 'paper', not {source!r}")
+    key = "trial" if "trial" in table.columns else "cycle"
+    out = pd.DataFrame({"method": table["method"], key: table[key]})
+    for name, col, dec in (("E (mm)", "E_mm", 1), ("C", "C", 2)):
+        if source == "ours":
+            out[name] = table[col].map(lambda v, d=dec: f"{v:.{d}f}")
+        else:
+            values, decimals = table[f"{col[0]}_paper"], table[f"{col[0]}_decimals"].fillna(0)
+            out[name] = [
+                "–" if pd.isna(v) else f"{v:.{int(d)}f}"
+                for v, d in zip(values, decimals, strict=True)
+            ]
+    methods = list(dict.fromkeys(table["method"]))
+    rows = list(dict.fromkeys(table[key]))
+    wide = out.pivot(index=key, columns="method", values=["E (mm)", "C"])
+    wide = wide.reindex(index=rows, columns=pd.MultiIndex.from_product([["E (mm)", "C"], methods]))
+    wide.columns.names = [None, "method"]
+    return wide
 
 
 @dataclass(frozen=True)

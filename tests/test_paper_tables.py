@@ -10,7 +10,8 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from imututorial.experiment import PaperTables, formatted, reproduce_stored
+from imututorial.errors import ConfigurationError
+from imututorial.experiment import PaperTables, formatted, reproduce_stored, side_by_side
 from imututorial.paper import published_table1, published_table2
 
 #: Digest §5.2, per-cycle values recomputed (cycles 1-9), to the stated digits.
@@ -164,3 +165,20 @@ def test_formatted_keeps_printed_precision(tables: PaperTables) -> None:
         "0.952",
         "0.95",
     )
+
+
+def test_side_by_side_methods_as_columns(tables: PaperTables) -> None:
+    ours = side_by_side(tables.table2)
+    assert list(ours.index) == list(range(1, 10)) and ours.index.name == "cycle"
+    assert list(ours.columns) == [("E (mm)", "4"), ("E (mm)", "5"), ("C", "4"), ("C", "5")]
+    # digest §5.2 to the shown precision (E 1 decimal, C 2)
+    assert ours.loc[3, ("E (mm)", "4")] == "98.4" and ours.loc[9, ("E (mm)", "5")] == "136.9"
+    assert ours.loc[1, ("C", "5")] == "0.93"
+    paper = side_by_side(tables.table2, source="paper")
+    assert paper.loc[3, ("E (mm)", "4")] == "98.3"  # as printed (the paper truncated it)
+    assert paper.loc[9, ("C", "5")] == "0.94"
+    t1 = side_by_side(tables.table1)
+    assert list(t1.index) == ["EFE"] and t1.loc["EFE", ("E (mm)", "5")] == "89.3"
+    assert side_by_side(tables.table1, "paper").loc["EFE", ("C", "4")] == "0.91"
+    with pytest.raises(ConfigurationError, match="source must be"):
+        side_by_side(tables.table2, source="twin")
