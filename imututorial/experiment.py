@@ -210,7 +210,7 @@ def side_by_side(table: pd.DataFrame, source: str = "ours") -> pd.DataFrame:
     table
         A table of :func:`compare_with_paper` (or :attr:`PaperTables.table1` / ``table2``).
     source
-        ``"ours"``: our *E* (mm, 1 decimal) and *C* (2 decimals); ``"paper"``: the paper's
+        ``"ours"``: our *E* (mm, 1 decimal) and *C* (3 decimals); ``"paper"``: the paper's
         values as printed ("–" where the paper has no value).
 
     Returns
@@ -223,7 +223,7 @@ def side_by_side(table: pd.DataFrame, source: str = "ours") -> pd.DataFrame:
         raise ConfigurationError(f"side_by_side: source must be 'ours' or 'paper', not {source!r}")
     key = "trial" if "trial" in table.columns else "cycle"
     out = pd.DataFrame({"method": table["method"], key: table[key]})
-    for name, col, dec in (("E (mm)", "E_mm", 1), ("C", "C", 2)):
+    for name, col, dec in (("E (mm)", "E_mm", 1), ("C", "C", 3)):
         if source == "ours":
             out[name] = table[col].map(lambda v, d=dec: f"{v:.{d}f}")
         else:

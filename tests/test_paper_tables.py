@@ -171,9 +171,9 @@ def test_side_by_side_methods_as_columns(tables: PaperTables) -> None:
     ours = side_by_side(tables.table2)
     assert list(ours.index) == list(range(1, 10)) and ours.index.name == "cycle"
     assert list(ours.columns) == [("E (mm)", "4"), ("E (mm)", "5"), ("C", "4"), ("C", "5")]
-    # digest §5.2 to the shown precision (E 1 decimal, C 2)
+    # digest §5.2 to the shown precision (E 1 decimal, C 3)
     assert ours.loc[3, ("E (mm)", "4")] == "98.4" and ours.loc[9, ("E (mm)", "5")] == "136.9"
-    assert ours.loc[1, ("C", "5")] == "0.93"
+    assert ours.loc[1, ("C", "5")] == "0.931" and ours.loc[8, ("C", "5")] == "0.712"
     paper = side_by_side(tables.table2, source="paper")
     assert paper.loc[3, ("E (mm)", "4")] == "98.3"  # as printed (the paper truncated it)
     assert paper.loc[9, ("C", "5")] == "0.94"

@@ -44,7 +44,7 @@ def test_cycle_boxplots_have_one_label_per_cycle(reproduced) -> None:
 def test_error_over_time_is_wide_with_the_legend_above(reproduced) -> None:
     ax = plot_error_over_time(reproduced)
     width, height = ax.figure.get_size_inches()
-    assert width >= 10 and height >= 4.5
+    assert width >= 8 and height >= 4.5  # the page's width (Jupyter Book scales it down)
     assert len(ax.get_lines()) == 2
     n = reproduced["4"].evaluation.errors.size
     assert ax.get_lines()[0].get_xdata()[-1] == pytest.approx((n - 1) * 0.01)

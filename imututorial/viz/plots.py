@@ -31,7 +31,7 @@ METHOD_COLORS = {
 def plot_error_over_time(evaluations: Mapping[str, WristEvaluation], ax=None):
     """Figure 7: wrist error e_k over time, one line per method (time = k·0.01 s)."""
     if ax is None:
-        _, ax = plt.subplots(figsize=(10, 4.5), layout="constrained")
+        _, ax = plt.subplots(figsize=(8, 4.6), layout="constrained")
     for label, ev in evaluations.items():
         t = np.arange(ev.evaluation.errors.size) * DT
         ax.plot(
@@ -51,7 +51,7 @@ def _legend_above(ax, n: int) -> None:
     ax.legend(
         loc="lower left",
         bbox_to_anchor=(0.0, 1.01),
-        ncol=max(1, n if n <= 6 else (n + 1) // 2),
+        ncol=max(1, n if n <= 4 else (n + 1) // 2),
         frameon=False,
         borderaxespad=0.0,
         columnspacing=1.5,
@@ -64,7 +64,7 @@ def plot_cycle_boxplots(evaluations: Mapping[str, WristEvaluation], ax=None):
     Boxes show the median and quartiles; whiskers reach 1.5 IQR, as in the paper.
     """
     if ax is None:
-        _, ax = plt.subplots(figsize=(10, 4.5), layout="constrained")
+        _, ax = plt.subplots(figsize=(8, 4.6), layout="constrained")
     labels = list(evaluations)
     width = 0.8 / max(len(labels), 1)
     for j, label in enumerate(labels):
