@@ -5,10 +5,11 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: book test lint fetch data-from-shared lab lock clean help
+.PHONY: book test test-slow lint fetch data-from-shared lab lock clean help
 help:
 	@echo "make book   execute and build the book into _build/html (fetches the data if it can)"
-	@echo "make test   run the whole test suite, the executed chapters and a strict book build"
+	@echo "make test   lint, a strict book build (executes every chapter once), then the tests"
+	@echo "make test-slow  the long stability runs (marker slow; minutes each), not in make test"
 	@echo "make fetch  download and verify the authors' recordings into data/recordings"
 	@echo "make data-from-shared  fill the cache from ../shared (recordings and BROAD), verified"
 	@echo "make lab    open the chapters as notebooks in JupyterLab (jupytext)"
@@ -28,16 +29,37 @@ book: $(STAMP)
 	@echo ""
 	@echo "The book is in $(CURDIR)/_build/html: open file://$(CURDIR)/_build/html/index.html"
 
+# The strict build executes every chapter once and leaves the executed notebooks in
+# _build/jupyter_execute; tests/test_notebooks.py reads them instead of executing the chapters
+# again (and executes a chapter itself when there is no fresh build of it). Built before pytest:
+# tests may read _build/html, and pytest does not delete it. The data come from the cache only
+# (filled from ../shared where it exists, as `imututorial fetch --from-dir` would for a reader):
+# IMUTUTORIAL_REFERENCE_DATA= switches the fallback to ../shared off, so the book tested is the
+# book a reader builds.
 test: $(STAMP)
-	$(BIN)/ruff check imututorial tests
-	$(BIN)/ruff format --check imututorial tests
-	$(BIN)/python -m pytest
+	$(BIN)/ruff check imututorial tests benchmarks
+	$(BIN)/ruff format --check imututorial tests benchmarks
+	$(MAKE) --no-print-directory data-from-shared
 	rm -rf _build/html _build/.doctrees _build/jupyter_execute
-	$(BIN)/jupyter-book build . --all -W -n --keep-going
+	IMUTUTORIAL_REFERENCE_DATA= $(BIN)/jupyter-book build . --all -W -n --keep-going
 	@echo "Book built strictly: $(CURDIR)/_build/html/index.html"
+	IMUTUTORIAL_REFERENCE_DATA= $(BIN)/python -m pytest -n 2 --dist loadfile
+
+test-slow: $(STAMP)
+	$(BIN)/python -m pytest -m slow
 
 fetch: $(STAMP)
 	$(BIN)/imututorial fetch
+
+lab: $(STAMP)
+	$(BIN)/jupyter lab book/
+
+lock:
+	uv pip compile requirements.in --generate-hashes --python-version 3.11.7 \
+	  --python-platform x86_64-manylinux_2_28 -o environment.lock
+
+clean:
+	rm -rf _build
 
 # Fill the cache from the reference copies beside the checkout (developers' and CI machines), so
 # that a build with IMUTUTORIAL_REFERENCE_DATA= reads every data set from the cache, as a reader's.

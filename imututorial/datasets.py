@@ -45,7 +45,6 @@ import hashlib
 import logging
 import os
 import shutil
-import tempfile
 import threading
 import time
 import warnings
@@ -61,6 +60,7 @@ with warnings.catch_warnings():
     import pooch
 
 from .errors import ConfigurationError, DataNotFoundError, DownloadError, VerificationError
+from .io_utils import temp_file_beside
 
 __all__ = [
     "BOOK_NEEDS",
@@ -767,15 +767,16 @@ def _install(tmp: Path, target: Path, sha1: str, report: FetchReport, name: str)
 
 
 def _temp_path(directory: Path, name: str) -> Path:
-    """A new empty temporary file beside ``directory / name`` (same folder, so renaming is atomic).
+    """A new empty temporary file beside ``directory / name`` (same folder, so renaming is atomic;
+    the user's umask).
 
     ``name`` may contain folders (``data_hdf5/02_x.hdf5``); they are created.
     """
     target = directory / name
     target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".part")
+    fd, tmp = temp_file_beside(target, suffix=".part")
     os.close(fd)
-    return Path(tmp)
+    return tmp
 
 
 def _dataset_dir(cache: str | os.PathLike[str] | None, dataset: Dataset) -> Path:

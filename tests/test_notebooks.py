@@ -1,12 +1,19 @@
 """Execute every chapter of the book and check what it reports.
 
-The chapters are MyST text notebooks listed in ``_toc.yml``; each is executed with nbclient in
-``book/`` (as the book build does). The reproduction chapter must regenerate the paper's
-tables from the authors' stored results; without the data it must say so and still run.
+The chapters are MyST text notebooks listed in ``_toc.yml``. ``make test`` builds the book
+strictly first; the build executes every chapter once and leaves the executed notebooks (and
+the values they glued) in ``_build/jupyter_execute/``. These tests read those executions when
+they are newer than every input of the chapter (the chapter, ``_config.yml``, the package and
+``data/``); otherwise (``pytest`` alone, or after an edit) they execute the chapter here with
+nbclient in ``book/``, as the build does. The reproduction chapter must regenerate the paper's
+tables from the authors' stored results; without the data it must say so and still run (that
+variant always executes here, with the data hidden).
 """
 
 from __future__ import annotations
 
+import functools
+import json
 import os
 import re
 from pathlib import Path
@@ -26,6 +33,9 @@ pytestmark = pytest.mark.notebooks
 
 ROOT = Path(__file__).resolve().parents[1]
 BOOK = ROOT / "book"
+#: Where Jupyter Book 1 (myst-nb) writes the notebooks it executed: ``<docname>.ipynb`` and the
+#: glued values as ``<docname>.glue.json``.
+BUILD_EXECUTED = ROOT / "_build" / "jupyter_execute"
 
 
 def _toc_files() -> list[Path]:
@@ -69,6 +79,88 @@ def glued(nb: nbformat.NotebookNode) -> dict[str, str]:
     return out
 
 
+def _inputs_mtime(path: Path) -> float:
+    """The newest modification time of what a chapter's execution depends on."""
+    inputs = [path, ROOT / "_config.yml", *(ROOT / "imututorial").rglob("*.py")]
+    inputs += [p for p in (ROOT / "data").iterdir() if p.is_file()]
+    return max(p.stat().st_mtime for p in inputs)
+
+
+def built_execution(path: Path) -> tuple[nbformat.NotebookNode, dict[str, str]] | None:
+    """The book build's execution of chapter ``path`` and its glued values, if still fresh.
+
+    ``None`` when the build has not executed the chapter, or when an input of the chapter is
+    newer than the executed notebook (a stale build is never reused).
+    """
+    ipynb = BUILD_EXECUTED / path.relative_to(ROOT).with_suffix(".ipynb")
+    if not ipynb.is_file() or ipynb.stat().st_mtime <= _inputs_mtime(path):
+        return None
+    nb = nbformat.read(ipynb, as_version=4)
+    glue_file = ipynb.with_name(ipynb.stem + ".glue.json")
+    values = {}
+    if glue_file.is_file():
+        # myst-nb moves the glued outputs out of the notebook into this file (MIME prefix removed)
+        for name, output in json.loads(glue_file.read_text()).items():
+            values[name] = output["data"]["text/plain"].strip("'\"")
+    return nb, values
+
+
+@functools.cache
+def executed(path: Path) -> tuple[nbformat.NotebookNode, dict[str, str]]:
+    """Chapter ``path`` executed once per session: the build's execution, else run here."""
+    reused = built_execution(path)
+    if reused is not None:
+        return reused
+    nb = execute(path)
+    return nb, glued(nb)
+
+
+def _absolute_paths(nb: nbformat.NotebookNode) -> list[str]:
+    """Output lines that show where the checkout lives on the build machine (its parent folder).
+
+    Chapters print file names and folders relative to the book instead.
+    """
+    if len(ROOT.parent.parts) < 2:  # a checkout at /repo: nothing specific to look for
+        return []
+    return [line for line in _output_text(nb).splitlines() if str(ROOT.parent) + os.sep in line]
+
+
+def _output_text(nb: nbformat.NotebookNode) -> str:
+    """Every text output of ``nb`` (streams and text/* data), one after the other."""
+    parts = []
+    for cell in nb.cells:
+        for o in cell.get("outputs", []):
+            parts.append(o.get("text", ""))
+            parts += [v for k, v in o.get("data", {}).items() if k.startswith("text/")]
+    return "\n".join(p for p in parts if isinstance(p, str))
+
+
+def _errors(nb: nbformat.NotebookNode) -> list[str]:
+    return [
+        f"{o.get('ename')}: {o.get('evalue')}"
+        for c in nb.cells
+        for o in c.get("outputs", [])
+        if o.get("output_type") == "error"
+    ]
+
+
+def test_a_fresh_build_is_reused_and_a_stale_one_is_not(tmp_path: Path, monkeypatch):
+    monkeypatch.setitem(globals(), "BUILD_EXECUTED", tmp_path)
+    chapter = BOOK / "conventions.md"
+    ipynb = tmp_path / "book" / "conventions.ipynb"
+    ipynb.parent.mkdir()
+    nbformat.write(nbformat.v4.new_notebook(cells=[nbformat.v4.new_code_cell("1")]), ipynb)
+    glue = {"x": {"output_type": "display_data", "data": {"text/plain": "'1.5'"}, "metadata": {}}}
+    ipynb.with_name("conventions.glue.json").write_text(json.dumps(glue))
+    newest = _inputs_mtime(chapter)
+    os.utime(ipynb, (newest - 1, newest - 1))  # built before an input changed
+    assert built_execution(chapter) is None
+    os.utime(ipynb, (newest + 1, newest + 1))
+    nb, values = built_execution(chapter)
+    assert values == {"x": "1.5"} and nb.cells[0].source == "1"
+    assert built_execution(BOOK / "glossary.md") is None  # not built
+
+
 def test_every_toc_entry_exists_and_chapters_found():
     assert all(p.is_file() for p in _toc_files())
     assert {p.name for p in CHAPTERS} >= {"conventions.md", "paper-numbers.md"}
@@ -88,7 +180,12 @@ def test_chapter_follows_template(path: Path):
     "path", [p for p in CHAPTERS if p.name != "paper-numbers.md"], ids=lambda p: p.stem
 )
 def test_chapter_executes(path: Path):
-    execute(path)
+    nb, _ = executed(path)
+    assert not _errors(nb), f"{path.name}: {_errors(nb)}"
+    code = [c for c in nb.cells if c.cell_type == "code" and c.source.strip()]
+    n_code, n_run = len(code), sum(bool(c.get("execution_count")) for c in code)
+    assert n_run == n_code, f"{path.name}: {n_run} of {n_code} code cells executed"
+    assert not _absolute_paths(nb), f"{path.name} prints absolute paths: {_absolute_paths(nb)}"
 
 
 @pytest.fixture(scope="module")
@@ -100,8 +197,10 @@ def results_path() -> Path:
 
 
 def test_reproduction_chapter_regenerates_the_tables(results_path: Path):
-    nb = execute(BOOK / "paper-numbers.md")
-    values = glued(nb)
+    nb, values = executed(BOOK / "paper-numbers.md")
+    assert not _absolute_paths(nb), _absolute_paths(nb)
+    # the file read is named, with its folder relative to the book
+    assert f"read {results_path.name} from " in _output_text(nb)
     # the prose quotes the regenerated whole-trial indices...
     assert values["m4_E"] == "75.72" and values["m4_C"] == "0.908"
     assert values["m5_E"] == "89.26" and values["m5_C"] == "0.774"
