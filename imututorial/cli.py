@@ -58,10 +58,11 @@ def cmd_paper_tables(args: argparse.Namespace) -> int:
         if mism.empty:
             print("Every cell rounds to the paper's printed value.")
         else:
+            n_rounded = tables.n_cells - n_differs - n_truncated
             print(
-                f"{tables.n_cells - n_differs} of {tables.n_cells} cells agree with the paper "
-                f"at its printed precision ({n_truncated} of them only if the paper truncated "
-                f"instead of rounding); {n_differs} differ. Cells that do not round to the "
+                f"{n_rounded} of {tables.n_cells} cells round to the paper's printed value; "
+                f"{n_truncated} more agree only if the paper truncated instead of rounding (a "
+                f"hypothesis, not a match); {n_differs} differ. Cells that do not round to the "
                 "printed value:"
             )
         if len(mism):

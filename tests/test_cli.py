@@ -30,8 +30,8 @@ def test_paper_tables(results_path: Path, tmp_path: Path, capsys) -> None:
     assert captured.err == ""
     assert f"Regenerated from the authors' stored results: {results_path}" in text
     assert "Table 1 (whole trial)" in text and "Table 2 (cycles 1-9)" in text
-    assert "40 of 40 cells" in text
-    assert "4 of them only if the paper truncated" in text
+    assert "36 of 40 cells round to the paper's printed value" in text
+    assert "4 more agree only if the paper truncated" in text
     assert "75.72" in text and "89.26" in text and "136.89" in text
     assert sorted(p.name for p in out.iterdir()) == [
         "table1.csv",
@@ -59,7 +59,7 @@ def test_paper_tables_improper_mode(results_path: Path, tmp_path: Path, capsys) 
     text = capsys.readouterr().out
     assert "alignment mode 'improper'" in text
     assert "94.49" in text and "82.26" in text
-    assert "40 of 40 cells" not in text  # the reflection does not reproduce the paper
+    assert "36 of 40 cells round" not in text  # the reflection does not reproduce the paper
 
 
 def test_paper_tables_summary_counts_truncated_cells_only(
@@ -78,8 +78,8 @@ def test_paper_tables_summary_counts_truncated_cells_only(
     )
     assert rc == 0
     text = capsys.readouterr().out
-    assert "0 of 40 cells agree" in text  # every cell differs under the reflection
-    assert "(0 of them only if the paper truncated" in text
+    assert "0 of 40 cells round" in text  # every cell differs under the reflection
+    assert "0 more agree only if the paper truncated" in text
     assert "40 differ" in text
 
 
