@@ -59,7 +59,30 @@ latex:
 sphinx:
   extra_extensions:
     - sphinx-mathjax-offline
+    # The API reference (book/api.md): pages generated from the numpydoc docstrings.
+    - sphinx.ext.autodoc
+    - sphinx.ext.autosummary
+    - sphinx.ext.napoleon
   config:
+    # autosummary writes one page per module into book/_api (git-ignored) at every build.
+    autosummary_generate: true
+    templates_path:
+      - book/_templates
+    autodoc_member_order: bysource
+    napoleon_google_docstring: false
+    napoleon_numpy_docstring: true
+    # Parameter and return types stay text ("(n, 3) array, mm"), not cross-references.
+    napoleon_use_param: false
+    napoleon_use_rtype: false
+    # Nitpicky (-n) builds resolve every type in a signature. There is no intersphinx
+    # offline, so types of other packages cannot resolve: ignore exactly those.
+    nitpick_ignore_regex:
+      - ["py:(class|obj|exc|func|meth|data|mod|attr)", "(numpy|np|pandas|pd|scipy|pathlib|os|collections|typing|argparse|filterpy|rerun|matplotlib|h5py|pooch)([.].*)?"]
+      # numpydoc type text such as "(n, 3) array, mm" is split into words: shape symbols and
+      # units are not references (our classes are CamelCase; our modules are still checked).
+      - ["py:class", "(?!imututorial)[^A-Z].*|[A-Z]|P-1"]
+    # Only our own docstrings (BatchedUKF's methods would inherit filterpy's).
+    autodoc_inherit_docstrings: false
     # Any cell error fails the build (execute.allow_errors alone only warns).
     nb_execution_raise_on_error: true
     nb_execution_show_tb: true
@@ -71,3 +94,6 @@ sphinx:
     # No intersphinx: its inventories cannot be fetched offline and would fail -W builds.
     suppress_warnings:
       - myst.domains
+      # autosummary's :toctree: (which makes it write the module pages) is a toctree inside a
+      # page; the pages are put in the navigation by the glob in _toc.yml instead.
+      - etoc.toctree

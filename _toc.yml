@@ -28,6 +28,12 @@ parts:
   - caption: Comparison
     chapters:
       - file: book/all-methods
+  - caption: Reference
+    chapters:
+      - file: book/api
+        sections:
+          # one page per module, written by autosummary at build time (git-ignored)
+          - glob: book/_api/*
   - caption: Back matter
     chapters:
       - file: book/bibliography

@@ -332,7 +332,8 @@ def quest_sequence(
         as one run with ``start_index=0``); ``None``: row 0 has no predecessor and is plain.
     invalid
         Samples whose body vectors are non-finite or zero: ``"raise"`` a
-        :class:`ConfigurationError`, or ``"hold"`` the previous output (flagged in ``held``;
+        :class:`~imututorial.errors.ConfigurationError`, or ``"hold"`` the previous output
+        (flagged in ``held``;
         still an error if such a sample has no predecessor).
 
     Returns

@@ -107,7 +107,7 @@ GROUP_ORDER: Final[tuple[str, ...]] = (
 )
 #: Label :func:`group_table` gives the ``all_trials`` group: the mean over the trials present.
 ALL_AVAILABLE: Final[str] = "all available"
-#: Rotation from NWU to ENU earth coordinates: +90° about z (``v_ENU = q ⊗ v_NWU ⊗ q*``).
+#: Rotation from NWU to ENU earth coordinates, +90° about z (``v_ENU = q ⊗ v_NWU ⊗ q*``).
 Q_ENU_NWU: Final[np.ndarray] = np.array([math.cos(math.pi / 4), 0.0, 0.0, math.sin(math.pi / 4)])
 
 _ERROR_COLUMNS: Final[tuple[str, ...]] = ("total_deg", "heading_deg", "inclination_deg")
@@ -691,7 +691,7 @@ def _m3_pure(trial: BroadTrial, params: Mapping[str, float]) -> np.ndarray:
 #: Our methods' estimators (registered in :data:`ESTIMATORS` beside the peers).
 OURS: Final[dict[str, Estimator]] = {"m1": _m1, "m2": _m2, "m3-pure": _m3_pure}
 
-#: The benchmark's registry: the peers and our methods; more can be added with
+#: The benchmark's registry of the peers and our methods; more can be added with
 #: :func:`register_estimator`.
 ESTIMATORS: dict[str, Estimator] = {**PEERS, **OURS}
 
@@ -782,7 +782,7 @@ def run_benchmark(
         Name → :data:`Estimator` (e.g. :data:`ESTIMATORS` or :data:`PEERS`).
     params
         Name → parameter mapping passed to that estimator (one common set for all trials);
-        estimators not named get ``{}`` (their defaults).
+        estimators not named get an empty mapping (their defaults).
     trials
         Subset: trial numbers, names or paths (default: all available).
     progress
@@ -790,9 +790,10 @@ def run_benchmark(
 
     Returns
     -------
-    DataFrame with columns ``estimator, trial, number, groups`` (``;``-joined), ``total_deg,
-    heading_deg, inclination_deg`` (RMSE), ``runtime_s`` (estimator call only, not reading),
-    ``n_samples, n_scored``.
+    pandas.DataFrame
+        Columns ``estimator, trial, number, groups`` (``;``-joined), ``total_deg,
+        heading_deg, inclination_deg`` (RMSE), ``runtime_s`` (estimator call only, not
+        reading), ``n_samples, n_scored``.
     """
     from tqdm import tqdm  # text bar: tqdm.auto would make ipywidgets in the book (offline)
 

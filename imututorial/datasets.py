@@ -130,7 +130,7 @@ class RemoteFile:
         Returns
         -------
         str
-            ``base_url`` followed by :attr:`path`.
+            ``base_url`` followed by ``path``.
         """
         base = DEFAULT_BASE_URL if base_url is None else str(base_url)
         if not base.endswith("/"):
@@ -203,7 +203,7 @@ class FetchReport(dict[str, Path]):
     missing : list of str
         Files not found (only :func:`import_from_dir`, for files that were not named
         explicitly).
-    moved_aside : dict of str to Path
+    moved_aside : dict[str, pathlib.Path]
         Files that were in the cache with a wrong hash and have been renamed, with their new
         path (``<name>.corrupt-<timestamp>``).
     """
@@ -217,7 +217,7 @@ class FetchReport(dict[str, Path]):
 
     @property
     def paths(self) -> dict[str, Path]:
-        """dict of str to Path: a plain copy of the name-to-path mapping."""
+        """A plain copy of the name-to-path mapping (a ``dict``, name → ``Path``)."""
         return dict(self)
 
     def __repr__(self) -> str:

@@ -218,7 +218,7 @@ class PaperTables:
 
     @property
     def mismatches(self) -> pd.DataFrame:
-        """Cells that do not round to the printed value: table, method, row, index, ours, paper.
+        """Cells that do not round to the printed value (table, method, row, index, ours, paper).
 
         Empty when every cell rounds to the paper's value. ``agreement`` says whether the
         paper's value is our value truncated (instead of rounded) or differs.

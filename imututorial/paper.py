@@ -31,7 +31,7 @@ __all__ = [
 
 #: The paper's method labels, in the order of its tables.
 METHOD_LABELS: tuple[str, ...] = ("1", "2", "3-pure", "3-perfect", "4", "5")
-#: Table 1's trials: run name of the authors' code by the paper's abbreviation.
+#: Table 1's trials, the run name of the authors' code by the paper's abbreviation.
 TRIALS: dict[str, str] = {"EFE": "L_EF", "SFE": "L_SF", "SAA": "L_SA"}
 
 
@@ -69,6 +69,7 @@ class RunProtocol:
         return np.arange(lo - 1, hi)
 
 
+#: The protocol of each run of the authors' code (N-pose windows and cycle indices).
 RUNS: dict[str, RunProtocol] = {
     "L_EF": RunProtocol(
         "L_EF",

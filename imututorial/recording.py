@@ -67,7 +67,7 @@ UPS_LABELS: tuple[str, ...] = (
 )  # fmt: skip
 #: Number of columns of a limb matrix.
 LIMB_MATRIX_COLUMNS = 63
-#: Columns of a Vicon object matrix: valid flag, position (mm), quaternion (w, x, y, z).
+#: Columns of a Vicon object matrix (valid flag, position in mm, quaternion (w, x, y, z)).
 VICON_COLUMNS: Mapping[str, Any] = MappingProxyType(
     {"valid": 0, "position_mm": slice(1, 4), "quat": slice(4, 8)}
 )

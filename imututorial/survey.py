@@ -90,9 +90,9 @@ A1_HEADINGS: dict[str, str] = {
 }
 #: The CSV columns of Table A1, in order.
 A1_COLUMNS: tuple[str, ...] = tuple(A1_HEADINGS)
-#: Table A1 columns holding several values (lists of str after loading): all but ref and year.
+#: Table A1 columns holding several values (lists of str after loading), all but ref and year.
 A1_MULTI_VALUED: tuple[str, ...] = tuple(c for c in A1_COLUMNS if c not in ("ref", "year"))
-#: The CSV columns of Table A2: ``category`` (multi-valued: the Table A1 columns where the
+#: The CSV columns of Table A2, ``category`` (multi-valued, the Table A1 columns where the
 #: abbreviation is used, the paper's "Categories"), ``abbreviation``, ``meaning`` (the paper's
 #: "Full Name") and ``description``.
 A2_COLUMNS: tuple[str, ...] = ("category", "abbreviation", "meaning", "description")
@@ -255,7 +255,7 @@ class Quantity:
 
     @property
     def numbers(self) -> tuple[float, ...]:
-        """The printed numbers: ``(low, high)`` for a range, else ``(value,)``."""
+        """The printed numbers, ``(low, high)`` for a range, else ``(value,)``."""
         if self.low is not None and self.high is not None:
             return (self.low, self.high)
         return (self.value,)
@@ -348,7 +348,7 @@ def parse_quantities(text: str) -> list[Quantity]:
     * A ``-`` is a minus sign only when it does not follow a word or number (``"-3 deg"``).
     * Qualifiers ``<``, ``<=``/``≤``, ``>``, ``>=``/``≥``, ``~``/``≈`` may precede the number.
     * Units are normalised through :data:`UNIT_ALIASES`; unknown units are kept as printed (see
-      :func:`_unit_after` for when a token counts as a unit). The function never raises on
+      ``_unit_after`` for when a token counts as a unit). The function never raises on
       unparseable text: it skips it.
     * The label is the text between the previous quantity (or the start) and the number,
       stripped of spaces and separators (``"quat ori6"`` -> label ``"quat ori"``, value 6).

@@ -24,6 +24,7 @@ from imututorial.exercises.base import number as _number
 
 __all__ = [
     "SETTLE",
+    "MethodTwin",
     "check_alignment_modes",
     "check_cluster_distance",
     "check_disturbed_units",

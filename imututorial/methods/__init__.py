@@ -1,6 +1,7 @@
 """The tracking methods of the paper (Sec. 3), one module each, and the registry.
 
-Importing this package registers every method in :data:`METHODS` (name → :class:`MethodSpec`).
+Importing this package registers every method in :data:`~imututorial.methods.base.METHODS`
+(name → :class:`MethodSpec`).
 """
 
 from imututorial.methods import (

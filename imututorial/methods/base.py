@@ -82,7 +82,7 @@ METHODS: Mapping[str, MethodSpec] = MappingProxyType(_REGISTRY)
 
 
 def register(spec: MethodSpec) -> MethodSpec:
-    """Add a method to :data:`METHODS` (each name once)."""
+    """Add a method to :data:`~imututorial.methods.base.METHODS` (each name once)."""
     if spec.name in _REGISTRY and _REGISTRY[spec.name] is not spec:
         raise ConfigurationError(f"method {spec.name!r} is registered twice")
     _REGISTRY[spec.name] = spec

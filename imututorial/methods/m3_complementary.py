@@ -713,7 +713,8 @@ def track(arm: ArmInput, params: Params | None = None, state: State | None = Non
     perfect variant the upper arm's acceleration at the elbow, ``(S(ω̇) + S(ω)²) p⁰_ua``, is the
     forearm's parent term (rotated with the estimates, or unrotated as the authors).
 
-    Returns a :class:`Trajectory` in that frame, elbow and wrist in mm relative to the shoulder
+    Returns a :class:`~imututorial.arm.Trajectory` in that frame, elbow and wrist in mm
+    relative to the shoulder
     (link vectors ``p⁰ = −l ĝ_N``: the physical arm, not the authors' point reflection).
     ``diagnostics``: per segment ``q_quest_*``, ``held_*``, ``a_lin_*`` (perfect), and
     ``elbow_angle`` (rad). ``final_state`` is ``None`` with the non-causal authors' prefilter.

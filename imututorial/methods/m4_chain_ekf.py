@@ -83,6 +83,7 @@ __all__ = [
     "JOINTS",
     "ArmModel",
     "Calibration",
+    "Inputs",
     "Params",
     "State",
     "calibrate",
@@ -869,7 +870,8 @@ def track(arm: ArmInput, params: Params | None = None, state: State | None = Non
     ``uv`` (m, 2) px, ``valid`` (m,), ``intrinsics``, ``R_unit_camera`` (camera → head unit),
     ``npose_uv`` (k, 2) the N-pose observations of the calibration session.
 
-    Returns a :class:`Trajectory` in W (shoulder at the origin, mm) with ``joint_angles``
+    Returns a :class:`~imututorial.arm.Trajectory` in W (shoulder at the origin, mm) with
+    ``joint_angles``
     (n, 5) rad (order :data:`JOINTS`) and ``diagnostics``:
 
     * ``P_diag`` (n, 15): the posterior variances;

@@ -120,13 +120,14 @@ __all__ = [
     "track",
 ]
 
-#: The authors' root rotation (base frame: x = subject's right, y = forward, z = up).
+#: The authors' root rotation (base frame x = subject's right, y = forward, z = up).
 AUTHORS_T0 = np.array([[-1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, 1.0, 0.0]])
 _MIRROR = np.diag([-1.0, 1.0, 1.0])
 _HALF_PI = 0.5 * np.pi
 #: Segment → the Earth-field/unit order of the measurement vector (root first).
 _SEGMENT_ORDER = ("shoulder", "upper_arm", "forearm")
 
+#: The arm models of :func:`arm_model`: the authors' 5 DoFs, the paper's 7 or its 5.
 Model = Literal["authors_5dof", "paper_7dof", "paper_5dof"]
 
 
@@ -241,7 +242,7 @@ class ArmModel:
     Attributes
     ----------
     name
-        The :data:`Model` name.
+        The ``Model`` name (``"authors_5dof"``, ``"paper_7dof"`` or ``"paper_5dof"``).
     chain
         The :class:`DHChain`.
     joints
@@ -889,11 +890,11 @@ class BatchedUKF(UnscentedKalmanFilter):
     """filterpy's UKF with a linear prediction and a batched measurement function.
 
     ``hx_batch(sigmas (m, dim_x)) -> (m, dim_z)`` replaces filterpy's per-sigma-point loop;
-    :meth:`predict` is the Kalman prediction with the transition matrix ``F`` (angles
+    ``predict`` is the Kalman prediction with the transition matrix ``F`` (angles
     wrapped), or with ``unscented=True`` filterpy's own sigma-point prediction (Eq. 17 on all
     sigma points at once, state mean by ``x_mean_fn``); the unscented transform, cross
     covariance, gain and update are filterpy's equations (vectorised: ``UT``,
-    :meth:`cross_variance`).
+    ``cross_variance``).
     """
 
     def __init__(self, dim_x, dim_z, dt, hx_batch, F, points, angle_idx, unscented=False, **kw):

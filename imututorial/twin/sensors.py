@@ -22,6 +22,7 @@ __all__ = [
     "CLUSTERS",
     "LIMB_SENSOR_IDS",
     "Mount",
+    "UnitErrors",
     "imu_measurements",
     "mounts",
 ]
