@@ -1,5 +1,6 @@
-"""The exercise checks of the data, twin and method chapters accept right answers and explain
-wrong ones (expected answers computed here with the library)."""
+"""The exercise checks of the data and twin chapters accept right answers and explain wrong
+ones (expected answers computed here with the library). The method checks are tested in
+tests/test_exercises_methods.py."""
 
 from __future__ import annotations
 
@@ -39,6 +40,7 @@ def results():
 def test_registered():
     assert len(CHAPTER_CHECKS) == 20
     assert set(CHAPTER_CHECKS) <= set(exercises.available())
+    assert not hasattr(exercises, "own_error")  # the answer generator is private
 
 
 # ------------------------------------------------------------------------------ conventions
@@ -190,137 +192,3 @@ def test_vicon_lag_error():
     assert "metres" in exercises.check_vicon_lag_error(d.mean() / 1000).message
     assert "maximum" in exercises.check_vicon_lag_error(d.max()).message
     assert not exercises.check_vicon_lag_error(0.0).ok
-
-
-# ------------------------------------------------------------------------------- methods 1-3
-def _m():
-    from imututorial.methods import m1_kf_quest as m1
-    from imututorial.methods import m2_quat_ekf as m2
-    from imututorial.methods import m3_complementary as m3
-
-    return m1, m2, m3
-
-
-def _wrong(d, by=5.0):
-    return {k: v + by for k, v in d.items()}
-
-
-def test_m1_gain_scaling():
-    m1, _, _ = _m()
-    p = m1.Params.paper()
-    factors = (1e-3, 1.0, 1e3, 1e6)
-    both = {f: exercises.own_error("m1", dataclasses.replace(p, kg=p.kg * f, km=p.km * f), "L_SF")
-            for f in factors}  # fmt: skip
-    assert exercises.check_m1_gain_scaling(both).ok
-    kg = {f: exercises.own_error("m1", dataclasses.replace(p, kg=p.kg * f), "L_SF")
-          for f in factors}  # fmt: skip
-    assert "kg only" in exercises.check_m1_gain_scaling(kg).message
-    rad = {f: np.radians(v) for f, v in both.items()}
-    assert "radians" in exercises.check_m1_gain_scaling(rad).message
-    assert not exercises.check_m1_gain_scaling(_wrong(both)).ok
-    assert "missing" in exercises.check_m1_gain_scaling({1.0: 3.0}).message
-
-
-def test_m1_disturbance():
-    m1, _, _ = _m()
-
-    def mean_err(tw):
-        return {
-            p: np.mean([exercises.own_error("m1", getattr(m1.Params, p)(), r, s, tw)
-                        for r in ("L_EF", "L_SF", "L_SA") for s in ("upper_arm", "forearm")])
-            for p in ("paper", "authors_code")
-        }  # fmt: skip
-
-    assert exercises.check_m1_disturbance(mean_err(exercises.method_twin(disturbance=True))).ok
-    clean = mean_err(exercises.method_twin())
-    assert "without the disturbance" in exercises.check_m1_disturbance(clean).message
-
-
-def test_m1_variants_and_held():
-    from imututorial.calibration import arm_input
-    from imututorial.conventions import GRAVITY
-
-    m1, _, _ = _m()
-    p = m1.Params.paper()
-    errs = {
-        "paper": exercises.own_error("m1", p, "L_SF"),
-        "exact": exercises.own_error("m1", dataclasses.replace(p, discretization="exact"), "L_SF"),
-        "current": exercises.own_error("m1", dataclasses.replace(p, gyro_sample="current"), "L_SF"),
-    }
-    assert exercises.check_m1_variants(errs).ok
-    assert not exercises.check_m1_variants(_wrong(errs, 1.0)).ok
-
-    tw = exercises.method_twin()
-    arm = arm_input(tw.data.analysis, "L_SA", tw.cal)
-    held = {}
-    for seg in ("upper_arm", "forearm"):
-        c = tw.cal.cov_npose[seg]
-        d = m1.orientation(
-            arm.segments[seg], np.array([0, 0, GRAVITY]), tw.field, p,
-            cov_acc=c["acc"], cov_mag=c["mag"], dt=arm.dt,
-        )[2]  # fmt: skip
-        held[seg] = int(d["held"].sum())
-    assert exercises.check_m1_held(held).ok
-    if any(held.values()):
-        fb = exercises.check_m1_held({k: 0 for k in held})
-        assert not fb.ok and "continuity=False" in fb.message
-    assert not exercises.check_m1_held({k: v + 3 for k, v in held.items()}).ok
-
-
-def test_m2_checks():
-    _, m2, _ = _m()
-    p = m2.Params.paper()
-    jac = {j: exercises.own_error("m2", dataclasses.replace(p, jacobian=j), "L_SF")
-           for j in ("transition", "full")}  # fmt: skip
-    assert exercises.check_m2_full_jacobian(jac).ok
-    if abs(jac["full"] - jac["transition"]) > 1.0:
-        swapped = {"transition": jac["full"], "full": jac["transition"]}
-        assert "swapped" in exercises.check_m2_full_jacobian(swapped).message
-    pt = dataclasses.replace(p, q_omega=p.q_omega * 1e4, omega_decay=False)
-    tau = {t: exercises.own_error("m2", dataclasses.replace(pt, tau=t), "L_EF")
-           for t in (0.05, 0.5, 5.0)}  # fmt: skip
-    assert exercises.check_m2_tau(tau).ok
-    assert not exercises.check_m2_tau(_wrong(tau)).ok
-    r = {f: exercises.own_error("m2", dataclasses.replace(p, r_quat=p.r_quat * f), "L_EF")
-         for f in (1.0, 0.1, 0.01, 0.001)}  # fmt: skip
-    assert exercises.check_m2_r_quat(r).ok
-    assert "radians" in exercises.check_m2_r_quat({k: np.radians(v) for k, v in r.items()}).message
-    cont = {c: exercises.own_error("m2", dataclasses.replace(p, continuity=c), "L_SA")
-            for c in (True, False)}  # fmt: skip
-    assert exercises.check_m2_continuity(cont).ok
-    assert not exercises.check_m2_continuity(_wrong(cont)).ok
-
-
-def test_m3_checks():
-    from imututorial.twin.sensors import mounts
-
-    _, _, m3 = _m()
-    ks = (10, 25, 50, 100, 200, 400)
-    sweep = {(v, k): exercises.own_error("m3", dataclasses.replace(m3.Params.paper(v), k=k), "L_SF")
-             for v in ("pure", "perfect") for k in ks}  # fmt: skip
-    assert exercises.check_m3_k_sweep(sweep).ok
-    assert not exercises.check_m3_k_sweep(_wrong(sweep)).ok
-
-    a = exercises.method_twin().config.anthropometry
-    m = mounts(a)
-    frac = (-m["L_lower_arm"].position[2] / a.forearm, -m["L_upper_arm"].position[2] / a.upper_arm)
-    assert exercises.check_m3_lever_arm(frac).ok
-    assert "sign" in exercises.check_m3_lever_arm([-frac[0], -frac[1]]).message
-    assert "swapped" in exercises.check_m3_lever_arm(frac[::-1]).message
-    assert "divide" in exercises.check_m3_lever_arm([frac[0] * 265, frac[1] * 280]).message
-
-    tw0 = exercises.method_twin(linear_acceleration=False)
-    nolin = {v: exercises.own_error("m3", m3.Params.paper(v), "L_EF", tw=tw0)
-             for v in ("pure", "perfect")}  # fmt: skip
-    assert exercises.check_m3_no_linear_acceleration(nolin).ok
-    lin = {v: exercises.own_error("m3", m3.Params.paper(v), "L_EF") for v in ("pure", "perfect")}
-    assert "with linear acceleration" in exercises.check_m3_no_linear_acceleration(lin).message
-
-    p = m3.Params.authors_code("perfect")
-    causal = {
-        "zero_phase": exercises.own_error("m3", p, "L_EF"),
-        "causal": exercises.own_error("m3", dataclasses.replace(p, prefilter="causal"), "L_EF"),
-    }
-    assert exercises.check_m3_causal(causal).ok
-    swapped = {"zero_phase": causal["causal"], "causal": causal["zero_phase"]}
-    assert "swapped" in exercises.check_m3_causal(swapped).message

@@ -1,11 +1,12 @@
 """Checks for the exercises of the data, twin and method chapters.
 
 Chapters: *Conventions* (exercise 2), *The paper's numbers*, *The recordings and their digital
-twin*, and methods 1-3. Every expected value is computed here with the package, never typed in.
-The data-based checks answer "not available" when the authors' files are missing; the
-twin-based method exercises use :func:`method_twin`, a small twin (three left-arm runs with two
-slow and two fast repetitions each) so that a check takes a few seconds at most (the expected
-values are cached).
+twin*, and methods 1-3. Every expected value is computed with the package, never typed in:
+the data and twin checks here, the method checks in a private module a student is not
+pointed to. The data-based checks answer "not available" when the authors' files are
+missing; the method exercises use :func:`method_twin`, a small twin (three left-arm runs with
+two slow and two fast repetitions each) so that a check takes a few seconds at most (the
+expected values are cached).
 """
 
 from __future__ import annotations
@@ -19,6 +20,8 @@ from typing import Any
 
 import numpy as np
 
+from imututorial.exercises import _answers
+from imututorial.exercises._answers import SETTLE
 from imututorial.exercises.base import Feedback, close, register
 from imututorial.exercises.base import number as _number
 
@@ -45,16 +48,13 @@ __all__ = [
     "check_npose_sweep",
     "check_vicon_lag_error",
     "check_vicon_xyzw_angles",
+    "method_arm",
     "method_twin",
-    "own_error",
 ]
 
 RESULTS_FILE = "model_res_290715_1314.mat"
 UPS1_FILE = "UpS1.mat"
-#: samples skipped at the start of a run (filter start-up), as in the method chapters
-SETTLE = 100
-_LIMBS = {"upper_arm": "L_upper_arm", "forearm": "L_lower_arm"}
-_METHOD_RUNS = ("L_EF", "L_SF", "L_SA")
+_METHOD_RUNS = _answers.METHOD_RUNS
 
 
 def _missing(name: str) -> Feedback:
@@ -105,6 +105,15 @@ def _compare_dict(
         return Feedback(False, f"{what}: these look like radians; give degrees")
     if len(keys) > 1 and np.all(np.abs(got[::-1] - exp) <= tol):
         return Feedback(False, f"{what}: the values are in reverse order of the keys (swapped?)")
+    order = np.argsort(exp)
+    if len(keys) > 1 and np.all(np.abs(np.sort(got) - exp[order]) <= tol[order]):
+        return Feedback(False, f"{what}: the right values, but under the wrong keys (swapped?)")
+    if len(keys) > 1 and np.ptp(exp) > 2 * tol.max() and np.ptp(got) <= tol.min():
+        return Feedback(
+            False,
+            f"{what}: every entry is {got[0]:.3g}{unit}, but they should differ: does the "
+            "parameter you vary reach the filter (dataclasses.replace on the Params)?",
+        )
     i = int(np.argmax(bad))
     return Feedback(
         False,
@@ -480,19 +489,24 @@ class MethodTwin:
     q_table: np.ndarray
 
 
-@functools.lru_cache(maxsize=4)
-def method_twin(disturbance: bool = False, linear_acceleration: bool = True) -> MethodTwin:
-    """A small twin for the method exercises (seed 3, runs L_EF, L_SF, L_SA, 2 + 2 repetitions).
+@functools.lru_cache(maxsize=8)
+def method_twin(
+    disturbance: bool = False, linear_acceleration: bool = True, seed: int = 3
+) -> MethodTwin:
+    """A small twin for the method exercises (runs L_EF, L_SF, L_SA, 2 + 2 repetitions).
 
     ``disturbance`` adds ``twin.MagneticDisturbance()``; ``linear_acceleration=False`` writes
-    gravity only into the accelerometers. Cached: the same object every call.
+    gravity only into the accelerometers; ``seed`` is the twin's seed (3 in every exercise
+    but the comparison chapter's seed study). ``cal`` is the calibration of the two arm segments
+    (methods 1-3), ``field`` the true earth field and ``q_table`` the table unit's true
+    orientation (the reference frame of method 3). Cached: the same object every call.
     """
     from imututorial import twin
     from imututorial.calibration import calibrate_arm
     from imututorial.reproduce import load_dataset
     from imututorial.twin.sensors import earth_field
 
-    cfg = twin.TwinConfig(seed=3)
+    cfg = twin.TwinConfig(seed=int(seed))
     cfg = cfg.replace(
         motion=dataclasses.replace(cfg.motion, runs=_METHOD_RUNS, slow=2, fast=2),
         imu=dataclasses.replace(
@@ -511,75 +525,57 @@ def method_twin(disturbance: bool = False, linear_acceleration: bool = True) -> 
     return MethodTwin(cfg, data, cal, field, q_table)
 
 
-def own_error(method: str, params, run: str, segment: str = "forearm", tw=None) -> float:
-    """Mean orientation error (°) of one segment against the truth, after :data:`SETTLE`.
+def method_arm(run: str, tw: MethodTwin | None = None):
+    """The input of methods 4 and 5 for one run of a :func:`method_twin`.
 
-    ``method``: ``"m1"``/``"m2"`` (per segment, true world directions as references; m2 with
-    ``quest_reference="world"``) or ``"m3"`` (``m3.track``, rotated by the table pose).
-    ``tw``: a :func:`method_twin` (default: ``method_twin()``). This is how the expected values
-    of the method exercises are computed; write your own version and compare.
+    What :func:`imututorial.reproduce.reproduce` gives every method: every left-arm unit the
+    session has (arm, trunk, head, shoulder girdle), calibrated together, and the head
+    camera's observations of the run.
     """
-    from imututorial import quaternion
-    from imututorial.calibration import arm_input
-    from imututorial.conventions import GRAVITY
-    from imututorial.methods import m1_kf_quest as m1
-    from imututorial.methods import m2_quat_ekf as m2
-    from imututorial.methods import m3_complementary as m3
+    from imututorial.calibration import arm_input, calibrate_arm, segment_units
+    from imututorial.camera import camera_calibration_from_truth, camera_for_run, with_camera
+    from imututorial.reproduce import SEGMENTS
 
     tw = tw or method_twin()
-    arm = arm_input(tw.data.analysis, run, tw.cal)
-    up = np.array([0.0, 0.0, GRAVITY])
-    c = tw.cal.cov_npose[segment]
-    if method == "m1":
-        q = m1.orientation(
-            arm.segments[segment], up, tw.field, params,
-            cov_acc=c["acc"], cov_mag=c["mag"], dt=arm.dt,
-        )[0]  # fmt: skip
-    elif method == "m2":
-        q = m2.orientation(
-            arm.segments[segment], up, tw.field,
-            dataclasses.replace(params, quest_reference="world"),
-            cov_gyro=c["gyro"], dt=arm.dt,
-        )[0]  # fmt: skip
-    elif method == "m3":
-        traj = m3.track(arm, params)
-        q = quaternion.multiply(tw.q_table, getattr(traj, f"q_{segment}"))
-    else:
-        raise ValueError(f"method is 'm1', 'm2' or 'm3', not {method!r}")
-    q_true = tw.data.truth[f"units/{_LIMBS[segment]}/q_ws"][tw.data.analysis.segments[run]]
-    return float(np.degrees(quaternion.angle_between(q, q_true))[SETTLE:].mean())
+    d = tw.data
+    units = segment_units("L")
+    segments = tuple(s for s in SEGMENTS if units[s] in d.analysis.imu)
+    cal = calibrate_arm(d.static, d.calibration, d.analysis, "L", segments=segments)
+    arm = arm_input(d.analysis, run, cal, segments=segments)
+    camera = camera_for_run(
+        d.camera["analysis"],
+        d.analysis.segments[run],
+        "L",
+        camera_calibration_from_truth(d.truth),
+        npose_camera=d.camera.get("calibration"),
+        npose_rows=d.calibration.segments.get("N"),
+    )
+    return with_camera(arm, camera)
 
 
-def _m1():
-    from imututorial.methods import m1_kf_quest as m1
+def _hints(answer, fb: Feedback, alternatives, **tol) -> Feedback:
+    """``fb``, or the message of the first plausible wrong answer ``answer`` matches.
 
-    return m1
-
-
-def _m2():
-    from imututorial.methods import m2_quat_ekf as m2
-
-    return m2
-
-
-def _m3():
-    from imututorial.methods import m3_complementary as m3
-
-    return m3
+    ``alternatives``: ``(compute, message)`` pairs; ``compute()`` (called only for a wrong
+    answer) gives the values a typical mistake produces.
+    """
+    if fb.ok or not isinstance(answer, Mapping):
+        return fb
+    for compute, message in alternatives:
+        values = compute()
+        if set(values) == set(answer) and _compare_dict(answer, values, what="", **tol).ok:
+            return Feedback(False, message)
+    return fb
 
 
-_GAIN_FACTORS = (1e-3, 1.0, 1e3, 1e6)
+def _upper_arm(message_of: str = "forearm"):
+    return (
+        f"these are the upper arm's errors: the exercise asks for the {message_of}"
+        " (units/L_lower_arm)"
+    )
 
 
-@functools.lru_cache(maxsize=2)
-def _m1_gain(kg_only: bool = False) -> dict:
-    m1 = _m1()
-    p = m1.Params.paper()
-    out = {}
-    for f in _GAIN_FACTORS:
-        changes = {"kg": p.kg * f} if kg_only else {"kg": p.kg * f, "km": p.km * f}
-        out[f] = own_error("m1", dataclasses.replace(p, **changes), "L_SF")
-    return out
+_FA = {"rel": 0.02, "floor": 0.05}
 
 
 @register
@@ -587,59 +583,41 @@ def check_m1_gain_scaling(errors) -> Feedback:
     """Method 1, exercise 1: mean forearm error (°) on L_SF of :func:`method_twin` per factor.
 
     ``errors``: dict factor → error, factors 1e-3, 1, 1e3, 1e6 multiplying both ``kg`` and
-    ``km`` of ``m1.Params.paper()`` (see :func:`own_error`).
+    ``km`` of ``m1.Params.paper()``.
     """
-    fb = _compare_dict(errors, _m1_gain(), what="forearm error")
+    fb = _compare_dict(errors, _answers.m1_gain(), what="forearm error")
     if fb.ok:
         return Feedback(
             True,
             "Right: small gains follow the measurements (linear acceleration), large ones "
             "trust the gyroscope and drift.",
         )
-    if isinstance(errors, Mapping) and _compare_dict(errors, _m1_gain(True), what="e").ok:
-        return Feedback(False, "you scaled kg only: multiply kg and km together")
-    return fb
-
-
-@functools.lru_cache(maxsize=2)
-def _m1_dist(disturbance: bool = True) -> dict:
-    m1 = _m1()
-    tw = method_twin(disturbance=disturbance)
-    return {
-        p: float(np.mean([own_error("m1", getattr(m1.Params, p)(), r, s, tw)
-                          for r in _METHOD_RUNS for s in _LIMBS]))
-        for p in ("paper", "authors_code")
-    }  # fmt: skip
+    return _hints(errors, fb, [(lambda: _answers.m1_gain(True), "you scaled kg only: multiply "
+                                "kg and km together")])  # fmt: skip
 
 
 @register
 def check_m1_disturbance(errors) -> Feedback:
     """Method 1, exercise 2: mean error (°) per preset with the magnetic disturbance.
 
-    ``errors``: dict ``"paper"``/``"authors_code"`` → mean of :func:`own_error` over the three
-    runs and both segments of ``method_twin(disturbance=True)``.
+    ``errors``: dict ``"paper"``/``"authors_code"`` → mean error over the three runs and both
+    segments of ``method_twin(disturbance=True)``.
     """
-    disturbed = _m1_dist()
-    fb = _compare_dict(errors, disturbed, what="mean error")
+    fb = _compare_dict(errors, _answers.m1_disturbance(), what="mean error")
     if fb.ok:
         return Feedback(
             True, "Right: now compare with method_twin() (no disturbance) for each preset."
         )
-    if isinstance(errors, Mapping) and _compare_dict(errors, _m1_dist(False), what="e").ok:
-        return Feedback(False, "these are the errors without the disturbance: use disturbance=True")
-    return fb
-
-
-@functools.lru_cache(maxsize=1)
-def _m1_variants() -> dict:
-    m1 = _m1()
-    p = m1.Params.paper()
-    changes = {
-        "paper": {},
-        "exact": {"discretization": "exact"},
-        "current": {"gyro_sample": "current"},
-    }
-    return {k: own_error("m1", dataclasses.replace(p, **c), "L_SF") for k, c in changes.items()}
+    return _hints(
+        errors,
+        fb,
+        [
+            (
+                lambda: _answers.m1_disturbance(False),
+                "these are the errors without the disturbance: use disturbance=True",
+            )
+        ],
+    )
 
 
 @register
@@ -647,37 +625,14 @@ def check_m1_variants(errors) -> Feedback:
     """Method 1, exercise 3: mean forearm error (°) on L_SF of :func:`method_twin`.
 
     ``errors``: dict ``"paper"`` (the preset), ``"exact"`` (``discretization="exact"``),
-    ``"current"`` (``gyro_sample="current"``) → :func:`own_error`.
+    ``"current"`` (``gyro_sample="current"``) → forearm error.
     """
-    exp = _m1_variants()
-    fb = _compare_dict(errors, exp, what="forearm error", rel=0.02, floor=0.05)
+    exp = _answers.m1_variants()
+    fb = _compare_dict(errors, exp, what="forearm error", **_FA)
     if fb.ok:
         spread = max(exp.values()) - min(exp.values())
         return Feedback(True, f"Right: the variants differ by {spread:.2f}° at most.")
-    return fb
-
-
-@functools.lru_cache(maxsize=1)
-def _m1_held() -> tuple[dict, dict]:
-    from imututorial.calibration import arm_input
-    from imututorial.conventions import GRAVITY
-
-    m1 = _m1()
-    tw = method_twin()
-    arm = arm_input(tw.data.analysis, "L_SA", tw.cal)
-    up = np.array([0.0, 0.0, GRAVITY])
-    out = []
-    for cont in (True, False):
-        p = dataclasses.replace(m1.Params.paper(), continuity=cont)
-        row = {}
-        for s in _LIMBS:
-            c = tw.cal.cov_npose[s]
-            d = m1.orientation(
-                arm.segments[s], up, tw.field, p, cov_acc=c["acc"], cov_mag=c["mag"], dt=arm.dt
-            )[2]
-            row[s] = int(np.sum(d["held"]))
-        out.append(row)
-    return out[0], out[1]
+    return _hints(errors, fb, [(lambda: _answers.m1_variants("upper_arm"), _upper_arm())], **_FA)
 
 
 @register
@@ -685,9 +640,9 @@ def check_m1_held(held) -> Feedback:
     """Method 1, exercise 4: samples held per segment (``diag["held"].sum()``) on L_SA.
 
     ``held``: dict ``"upper_arm"``/``"forearm"`` → count, ``m1.Params.paper()`` with
-    ``continuity=True`` on :func:`method_twin` (references as in :func:`own_error`).
+    ``continuity=True`` on :func:`method_twin` (true world directions as references).
     """
-    on, off = _m1_held()
+    on, off = _answers.m1_held()
     fb = _compare_dict(held, on, what="held samples", unit="", rel=0.0, floor=0.5, radians=False)
     if fb.ok:
         return Feedback(True, f"Right: {on} samples held.")
@@ -696,125 +651,119 @@ def check_m1_held(held) -> Feedback:
     return fb
 
 
-@functools.lru_cache(maxsize=1)
-def _m2_jac() -> dict:
-    m2 = _m2()
-    p = m2.Params.paper()
-    return {
-        j: own_error("m2", dataclasses.replace(p, jacobian=j), "L_SF")
-        for j in ("transition", "full")
-    }
-
-
 @register
 def check_m2_full_jacobian(errors) -> Feedback:
     """Method 2, exercise 1: forearm error (°) on L_SF with ``jacobian="transition"``/``"full"``.
 
-    ``errors``: dict ``"transition"``/``"full"`` → :func:`own_error` with ``m2.Params.paper()``.
+    ``errors``: dict ``"transition"``/``"full"`` → forearm error with ``m2.Params.paper()``.
     """
-    exp = _m2_jac()
-    fb = _compare_dict(errors, exp, what="forearm error", rel=0.02, floor=0.05)
+    exp = _answers.m2_jacobian()
+    fb = _compare_dict(errors, exp, what="forearm error", **_FA)
     if fb.ok:
         return Feedback(True, f"Right: the cross term changes the error by "
                         f"{abs(exp['full'] - exp['transition']):.2f}°.")  # fmt: skip
-    return fb
-
-
-_TAUS = (0.05, 0.5, 5.0)
-
-
-@functools.lru_cache(maxsize=1)
-def _m2_tau() -> dict:
-    m2 = _m2()
-    p = m2.Params.paper()
-    p = dataclasses.replace(p, q_omega=p.q_omega * 1e4, omega_decay=False)
-    return {t: own_error("m2", dataclasses.replace(p, tau=t), "L_EF") for t in _TAUS}
+    return _hints(errors, fb, [(lambda: _answers.m2_jacobian("upper_arm"), _upper_arm())], **_FA)
 
 
 @register
-def check_m2_tau(errors) -> Feedback:
+def check_m2_tau(errors, raised) -> Feedback:
     """Method 2, exercise 2: forearm error (°) on L_EF per ``tau`` (0.05, 0.5, 5 s).
 
-    ``m2.Params.paper()`` with ``q_omega`` multiplied by 1e4 and ``omega_decay=False``.
+    ``errors``: dict τ → error with ``m2.Params.paper()`` (the decay of Eq. 10 on) and
+    ``tau=τ``; ``raised``: the same with ``q_omega`` multiplied by 1e4.
     """
-    exp = _m2_tau()
-    fb = _compare_dict(errors, exp, what="forearm error", rel=0.02, floor=0.05)
-    if fb.ok:
-        spread = max(exp.values()) - min(exp.values())
-        return Feedback(True, f"Right: tau changes the error by {spread:.2f}° at most.")
-    return fb
-
-
-_R_FACTORS = (1.0, 0.1, 0.01, 0.001)
-
-
-@functools.lru_cache(maxsize=1)
-def _m2_r() -> dict:
-    m2 = _m2()
-    p = m2.Params.paper()
-    return {
-        f: own_error("m2", dataclasses.replace(p, r_quat=p.r_quat * f), "L_EF") for f in _R_FACTORS
-    }
+    exp = _answers.m2_tau()
+    fb = _compare_dict(errors, exp, what="forearm error (errors)", **_FA)
+    fb = _hints(
+        errors,
+        fb,
+        [
+            (
+                lambda: _answers.m2_tau(1.0, False),
+                "errors: with omega_decay=False τ has no effect (ω is a random walk); keep the "
+                "paper's decay on and vary only tau",
+            ),
+            (
+                lambda: _answers.m2_tau(_answers.Q_OMEGA_RAISED),
+                "errors: these are with q_omega raised; errors is with the preset's q_omega",
+            ),
+            (lambda: _answers.m2_tau(segment="upper_arm"), _upper_arm()),
+        ],
+        **_FA,
+    )
+    if not fb.ok:
+        return fb
+    exp_r = _answers.m2_tau(_answers.Q_OMEGA_RAISED)
+    fb = _compare_dict(raised, exp_r, what="forearm error (raised)", **_FA)
+    fb = _hints(
+        raised,
+        fb,
+        [
+            (
+                lambda: _answers.m2_tau(_answers.Q_OMEGA_RAISED, False),
+                "raised: with omega_decay=False τ has no effect; keep the decay on",
+            ),
+            (
+                lambda: _answers.m2_tau(),
+                "raised: these are with the preset's q_omega: multiply q_omega by 1e4",
+            ),
+        ],
+        **_FA,
+    )
+    if not fb.ok:
+        return fb
+    spread = max(exp.values()) - min(exp.values())
+    spread_r = max(exp_r.values()) - min(exp_r.values())
+    return Feedback(
+        True,
+        f"Right: τ moves the error by {spread:.2f}° with the preset's q_omega and by "
+        f"{spread_r:.2f}° once q_omega is raised: the rate model matters only while the "
+        "filter leans on its prediction.",
+    )
 
 
 @register
 def check_m2_r_quat(errors) -> Feedback:
     """Method 2, exercise 3: forearm error (°) on L_EF with ``r_quat`` × 1, 0.1, 0.01, 0.001."""
-    return _compare_dict(errors, _m2_r(), what="forearm error", rel=0.02, floor=0.05)
-
-
-@functools.lru_cache(maxsize=1)
-def _m2_cont() -> dict:
-    m2 = _m2()
-    p = m2.Params.paper()
-    return {c: own_error("m2", dataclasses.replace(p, continuity=c), "L_SA") for c in (True, False)}
+    fb = _compare_dict(errors, _answers.m2_r_quat(), what="forearm error", **_FA)
+    return _hints(errors, fb, [(lambda: _answers.m2_r_quat("upper_arm"), _upper_arm())], **_FA)
 
 
 @register
 def check_m2_continuity(errors) -> Feedback:
     """Method 2, exercise 4 (twin part): forearm error (°) on L_SA, ``continuity`` True/False."""
-    return _compare_dict(errors, _m2_cont(), what="forearm error", rel=0.02, floor=0.05)
-
-
-_KS = (10, 25, 50, 100, 200, 400)
-
-
-@functools.lru_cache(maxsize=1)
-def _m3_k() -> dict:
-    m3 = _m3()
-    return {
-        (v, k): own_error("m3", dataclasses.replace(m3.Params.paper(v), k=k), "L_SF")
-        for v in ("pure", "perfect")
-        for k in _KS
-    }
+    fb = _compare_dict(errors, _answers.m2_continuity(), what="forearm error", **_FA)
+    return _hints(
+        errors,
+        fb,
+        [
+            (lambda: _answers.m2_continuity("L_SF"), "that is the L_SF run: use L_SA"),
+            (lambda: _answers.m2_continuity(segment="upper_arm"), _upper_arm()),
+        ],
+        **_FA,
+    )
 
 
 @register
 def check_m3_k_sweep(errors) -> Feedback:
     """Method 3, exercise 1: forearm error (°) on L_SF per ``(variant, k)``.
 
-    ``errors``: dict ``(variant, k)`` → :func:`own_error` ``("m3", …)``, variants ``"pure"``,
+    ``errors``: dict ``(variant, k)`` → forearm error of ``m3.track``, variants ``"pure"``,
     ``"perfect"`` and k in 10, 25, 50, 100, 200, 400.
     """
-    exp = _m3_k()
-    fb = _compare_dict(errors, exp, what="forearm error", rel=0.02, floor=0.05)
+    exp = _answers.m3_k()
+    fb = _compare_dict(errors, exp, what="forearm error", **_FA)
     if fb.ok:
-        best = {v: min(_KS, key=lambda k, v=v: exp[(v, k)]) for v in ("pure", "perfect")}
+        best = {v: min(_answers.KS, key=lambda k, v=v: exp[(v, k)]) for v in ("pure", "perfect")}
         return Feedback(
             True, f"Right: best k is {best['pure']} (pure), {best['perfect']} (perfect)."
         )
-    return fb
-
-
-def _true_fractions() -> tuple[float, float]:
-    from imututorial.twin.sensors import mounts
-
-    a = method_twin().config.anthropometry
-    m = mounts(a)
-    return (
-        float(-m["L_lower_arm"].position[2] / a.forearm),
-        float(-m["L_upper_arm"].position[2] / a.upper_arm),
-    )
+    if isinstance(errors, Mapping) and set(errors) == set(exp):
+        swapped = {(("perfect" if v == "pure" else "pure"), k): e for (v, k), e in errors.items()}
+        if _compare_dict(swapped, exp, what="", **_FA).ok:
+            return Feedback(False, "pure and perfect are swapped")
+    return _hints(errors, fb, [(lambda: _answers.m3_k("L_EF"), "that is the L_EF run: use L_SF")],
+                  **_FA)  # fmt: skip
 
 
 @register
@@ -830,7 +779,7 @@ def check_m3_lever_arm(lever_arm_fraction) -> Feedback:
         return Feedback(False, f"expected two fractions, got {lever_arm_fraction!r}")
     if a.shape != (2,):
         return Feedback(False, "expected two fractions: (forearm, upper arm)")
-    exp = np.array(_true_fractions())
+    exp = np.array(_answers.true_fractions())
     if np.allclose(a, exp, atol=0.01):
         return Feedback(True, f"Right: {exp[0]:.2f} of the forearm, {exp[1]:.2f} of the upper arm.")
     if np.allclose(-a, exp, atol=0.01):
@@ -842,39 +791,29 @@ def check_m3_lever_arm(lever_arm_fraction) -> Feedback:
     return Feedback(False, f"expected about ({exp[0]:.2f}, {exp[1]:.2f})")
 
 
-@functools.lru_cache(maxsize=2)
-def _m3_nolin(linear_acceleration: bool = False) -> dict:
-    m3 = _m3()
-    tw = method_twin(linear_acceleration=linear_acceleration)
-    return {v: own_error("m3", m3.Params.paper(v), "L_EF", tw=tw) for v in ("pure", "perfect")}
-
-
 @register
 def check_m3_no_linear_acceleration(errors) -> Feedback:
     """Method 3, exercise 3: forearm error (°) on L_EF per variant, no linear acceleration.
 
-    ``errors``: dict ``"pure"``/``"perfect"`` → :func:`own_error` on
+    ``errors``: dict ``"pure"``/``"perfect"`` → forearm error on
     ``method_twin(linear_acceleration=False)`` with ``m3.Params.paper(variant)``.
     """
-    without = _m3_nolin()
-    fb = _compare_dict(errors, without, what="forearm error", rel=0.02, floor=0.05)
+    without = _answers.m3_linear_acceleration()
+    fb = _compare_dict(errors, without, what="forearm error", **_FA)
     if fb.ok:
         gap = abs(without["pure"] - without["perfect"])
         return Feedback(True, f"Right: pure and perfect are {gap:.2f}° apart now.")
-    with_ = _m3_nolin(True)
-    if isinstance(errors, Mapping) and _compare_dict(errors, with_, what="e", floor=0.05).ok:
-        return Feedback(False, "these are with linear acceleration: use linear_acceleration=False")
-    return fb
-
-
-@functools.lru_cache(maxsize=1)
-def _m3_causal() -> dict:
-    m3 = _m3()
-    p = m3.Params.authors_code("perfect")
-    return {
-        "zero_phase": own_error("m3", p, "L_EF"),
-        "causal": own_error("m3", dataclasses.replace(p, prefilter="causal"), "L_EF"),
-    }
+    return _hints(
+        errors,
+        fb,
+        [
+            (
+                lambda: _answers.m3_linear_acceleration(True),
+                "these are with linear acceleration: use linear_acceleration=False",
+            )
+        ],
+        **_FA,
+    )
 
 
 @register
@@ -882,10 +821,10 @@ def check_m3_causal(errors) -> Feedback:
     """Method 3, exercise 4: forearm error (°) on L_EF, authors' perfect, zero-phase vs causal.
 
     ``errors``: dict ``"zero_phase"`` (``Params.authors_code("perfect")``) and ``"causal"``
-    (with ``prefilter="causal"``) → :func:`own_error`.
+    (with ``prefilter="causal"``) → forearm error.
     """
-    exp = _m3_causal()
-    fb = _compare_dict(errors, exp, what="forearm error", rel=0.02, floor=0.05)
+    exp = _answers.m3_causal()
+    fb = _compare_dict(errors, exp, what="forearm error", **_FA)
     if fb.ok:
         d = exp["causal"] - exp["zero_phase"]
         return Feedback(True, f"Right: the causal filter costs {d:+.2f}°.")

@@ -1,0 +1,354 @@
+"""Checks for the exercises of methods 4 and 5 and of the comparison chapter.
+
+The inputs are public: :func:`~imututorial.exercises.chapters.method_twin` (the small twin of
+the method exercises, also with other seeds) and
+:func:`~imututorial.exercises.chapters.method_arm` (the input of methods 4 and 5 for one of its
+runs, camera included). The expected values are computed with the
+package in a private module; the pinhole and sigma-point checks compute theirs here, in a
+few lines. *E against the truth* is the paper's *E* (Eq. 28) of the wrist against the twin's
+true wrist relative to the true shoulder, aligned with ``mode="proper"``, as
+:func:`imututorial.reproduce.truth_errors` computes it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+import numpy as np
+
+from imututorial.exercises import _answers
+from imututorial.exercises.base import Feedback, register
+from imututorial.exercises.base import number as _number
+from imututorial.exercises.chapters import _compare_dict, _hints
+
+__all__ = [
+    "check_all_disturbance_growth",
+    "check_all_seed_spread",
+    "check_m4_camera_gate",
+    "check_m4_camera_heading",
+    "check_m4_pinhole_linearisation",
+    "check_m5_alpha",
+    "check_m5_clavicle",
+    "check_m5_peculiarities",
+]
+
+_MM = {"unit": " mm", "rel": 0.02, "floor": 0.05, "radians": False}
+
+
+# ------------------------------------------------------------------------------- method 4
+@register
+def check_m4_camera_heading(errors) -> Feedback:
+    """Method 4, exercise 1: *E* (mm) against the truth on L_SF with the magnetic disturbance.
+
+    ``errors``: dict ``"camera"`` (``m4.Params.paper()`` on ``method_arm("L_SF", tw)``),
+    ``"no camera"`` (``with_camera(arm, None)``) and ``"no heading"`` (with the camera,
+    ``use_heading=False``) → *E*, for ``tw = method_twin(disturbance=True)``.
+    """
+    exp = _answers.m4_aids()
+    fb = _compare_dict(errors, exp, what="E against the truth", **_MM)
+    if fb.ok:
+        clean = _answers.m4_aids(disturbance=False)
+        return Feedback(
+            True,
+            f"Right: without the camera the disturbance costs "
+            f"{exp['no camera'] - clean['no camera']:+.2f} mm, with it "
+            f"{exp['camera'] - clean['camera']:+.2f} mm; dropping the heading instead gives "
+            f"{exp['no heading']:.2f} mm.",
+        )
+    return _hints(
+        errors,
+        fb,
+        [
+            (
+                lambda: _answers.m4_aids(disturbance=False),
+                "these are the errors without the disturbance: use method_twin(disturbance=True)",
+            ),
+            (
+                lambda: _answers.m4_aids(against="vicon"),
+                "this is E against the Vicon cluster (Table 1); the exercise asks for E "
+                "against the twin's true wrist (relative to the true shoulder)",
+            ),
+        ],
+        rel=0.02,
+        floor=0.05,
+    )
+
+
+@register
+def check_m4_camera_gate(rejected) -> Feedback:
+    """Method 4, exercise 2: camera frames rejected on L_SF of :func:`method_twin` per gate.
+
+    ``rejected``: dict ``camera_gate`` → ``diagnostics["camera_rejected"].sum()`` for gates
+    ``np.inf``, 1 and 0.1 (``m4.Params.paper()`` otherwise).
+    """
+    rej, used, frames = _answers.m4_gate()
+    if isinstance(rejected, Mapping):
+        rejected = {float(k): v for k, v in rejected.items()}
+    fb = _compare_dict(
+        rejected, rej, what="rejected frames", unit="", rel=0.0, floor=0.5, radians=False
+    )
+    if fb.ok:
+        return Feedback(
+            True,
+            f"Right: of the {frames} frames, the gate of 1 keeps {used[1.0]} and the gate of "
+            f"0.1 keeps {used[0.1]}; with no gate every frame is used.",
+        )
+    if isinstance(rejected, Mapping) and set(rejected) == set(used):
+        if _compare_dict(rejected, used, what="", rel=0.0, floor=0.5).ok:
+            return Feedback(
+                False, "these are the frames used; the exercise asks for the frames rejected"
+            )
+    return fb
+
+
+def _pinhole_error(Z: float, X: float, dZ: float, fx: float) -> float:
+    """|u(Z + dZ) − (u(Z) + ∂u/∂Z · dZ)| of ``u = fx X / Z + cx`` (Eq. 19), in pixels."""
+    return abs(fx * X / (Z + dZ) - (fx * X / Z - fx * X / Z**2 * dZ))
+
+
+@register
+def check_m4_pinhole_linearisation(
+    errors_px, X_m: float = 0.1, dZ_m: float = 0.05, fx: float = 500.0
+) -> Feedback:
+    """Method 4, exercise 3: the error (px) of the linearised pinhole model of Eq. 19.
+
+    ``errors_px``: dict depth ``Z`` (m) → ``|u(Z + dZ) − u(Z) − ∂u/∂Z · dZ|`` for a point at
+    ``X = X_m`` in the camera frame, ``u = fx · X / Z + cx``, depths 2, 0.5 and 0.1 m.
+    """
+    depths = (2.0, 0.5, 0.1)
+    exp = {Z: _pinhole_error(Z, X_m, dZ_m, fx) for Z in depths}
+    if isinstance(errors_px, Mapping):
+        try:
+            errors_px = {float(k): v for k, v in errors_px.items()}
+        except (TypeError, ValueError):
+            return Feedback(False, f"errors_px: expected depths (m) as keys, got {list(errors_px)}")
+        signed = {}
+        for k, v in errors_px.items():
+            n = _number(v, f"errors_px[{k}]")
+            if isinstance(n, Feedback):
+                return n
+            signed[k] = abs(n)
+        if set(signed) == set(exp) and signed != errors_px:
+            errors_px = signed  # the size of the error: a negative sign is not a mistake
+    fb = _compare_dict(
+        errors_px, exp, what="linearisation error", unit=" px", rel=0.01, floor=1e-4, radians=False
+    )
+    if fb.ok:
+        return Feedback(
+            True,
+            f"Right: {exp[2.0]:.3g} px at 2 m but {exp[0.1]:.3g} px at 0.1 m: the error grows "
+            "like 1/Z³, so Eq. 19's linearisation fails as the unit approaches the camera plane.",
+        )
+    second_order = {Z: fx * X_m * dZ_m**2 / Z**3 for Z in depths}
+    return _hints(
+        errors_px,
+        fb,
+        [
+            (
+                lambda: second_order,
+                "that is the second-order estimate fx·X·dZ²/Z³; the exercise asks for the "
+                "exact difference (it is close only while dZ ≪ Z)",
+            )
+        ],
+        rel=0.01,
+        floor=1e-4,
+    )
+
+
+# ------------------------------------------------------------------------------- method 5
+@register
+def check_m5_clavicle(errors) -> Feedback:
+    """Method 5, exercise 1: *E* (mm) against the truth on L_SF per model.
+
+    ``errors``: dict ``"paper_7dof"``/``"paper_5dof"`` → *E* of ``m5.Params.paper()`` with
+    that ``model`` on ``method_arm("L_SF")``.
+    """
+    exp = _answers.m5_models()
+    fb = _compare_dict(errors, exp, what="E against the truth", **_MM)
+    if fb.ok:
+        return Feedback(
+            True,
+            f"Right: the shoulder girdle takes E from {exp['paper_5dof']:.1f} mm down to "
+            f"{exp['paper_7dof']:.1f} mm on the shoulder flexion.",
+        )
+    return _hints(
+        errors,
+        fb,
+        [
+            (
+                lambda: dict(
+                    zip(
+                        M5_KEYS,
+                        _answers.m5_models(("paper_7dof", "authors_5dof")).values(),
+                        strict=True,
+                    )
+                ),
+                "your 5-DoF value is the authors' chain (authors_5dof); the exercise compares "
+                "the paper's two models: model='paper_5dof'",
+            ),
+            (
+                lambda: _answers.m5_models(against="vicon"),
+                "this is E against the Vicon cluster; the exercise asks for E against the "
+                "twin's true wrist",
+            ),
+        ],
+        rel=0.02,
+        floor=0.05,
+    )
+
+
+M5_KEYS = _answers.M5_MODELS
+
+
+@register
+def check_m5_peculiarities(errors) -> Feedback:
+    """Method 5, exercise 2: *E* (mm) against the truth on L_SF, one authors' choice at a time.
+
+    ``errors``: dict ``"paper"`` (``m5.Params.paper()``) and, each switched on alone in it,
+    ``"double_count"`` (``double_count=True``), ``"lever_arm"`` (``"sensor_x"``),
+    ``"initial"`` (``"zero"``), ``"position_output"`` (``"unscented"``) and
+    ``"angles_output"`` (``"lagged"``) → *E* on ``method_arm("L_SF")``.
+    """
+    exp = _answers.m5_peculiarities()
+    fb = _compare_dict(errors, exp, what="E against the truth", **_MM)
+    if fb.ok:
+        costs = {k: v - exp["paper"] for k, v in exp.items() if k != "paper"}
+        worst = max(costs, key=costs.get)
+        listing = ", ".join(f"{k} {v:+.2f} mm" for k, v in costs.items())
+        return Feedback(True, f"Right: {worst} costs most ({listing}).")
+    return _hints(
+        errors,
+        fb,
+        [
+            (
+                lambda: _answers.m5_peculiarities("L_SA"),
+                "that is the L_SA run: use L_SF (and then compare: the ranking changes)",
+            )
+        ],
+        rel=0.02,
+        floor=0.05,
+    )
+
+
+@register
+def check_m5_alpha(Wc0, spread, alpha: float = 1e-3, n_joints: int = 7) -> Feedback:
+    """Method 5, exercise 3: the centre weight ``W_c0`` and the sigma-point spread for ``alpha``.
+
+    The state has three entries per joint (angle, rate, acceleration): ``n = 3 · n_joints``
+    (the 7-DoF model: 21); ``beta`` and ``kappa`` of ``m5.Params.paper()``. ``spread`` is the
+    distance of the first sigma point from the mean along an axis with unit variance,
+    ``sqrt(n + λ)``.
+    """
+    from imututorial.methods import m5_dh_ukf as m5
+
+    w = _number(Wc0, "Wc0")
+    if isinstance(w, Feedback):
+        return w
+    s = _number(spread, "spread")
+    if isinstance(s, Feedback):
+        return s
+    p = m5.Params.paper()
+    n = 3 * int(n_joints)
+    lam = alpha**2 * (n + p.kappa) - n
+    exp_w = lam / (n + lam) + 1.0 - alpha**2 + p.beta
+    exp_s = float(np.sqrt(n + lam))
+    if not np.isclose(w, exp_w, rtol=1e-6, atol=1e-9):
+        if np.isclose(w, lam / (n + lam), rtol=1e-6, atol=1e-9):
+            return Feedback(False, "that is W_m0, the mean weight; W_c0 adds 1 − α² + β")
+        for other in {15, int(n_joints)} - {n}:
+            lam_o = alpha**2 * (other + p.kappa) - other
+            if np.isclose(w, lam_o / (other + lam_o) + 1.0 - alpha**2 + p.beta, rtol=1e-6):
+                return Feedback(
+                    False,
+                    f"that is W_c0 for n = {other}: the 7-DoF state has three entries per "
+                    f"joint, n = {n}",
+                )
+        return Feedback(False, f"W_c0 = {w:.6g}, expected {exp_w:.6g} (α = {alpha:g}, n = {n})")
+    if not np.isclose(s, exp_s, rtol=1e-4):
+        if np.isclose(s, n + lam, rtol=1e-4):
+            return Feedback(False, "that is n + λ: the spread is its square root")
+        return Feedback(False, f"spread = {s:.4g}, expected {exp_s:.4g}")
+    w1 = (1.0 * (n + p.kappa) - n) / (n + p.kappa) + p.beta
+    return Feedback(
+        True,
+        f"Right: W_c0 = {exp_w:.4g} and the points sit {exp_s:.3g} σ from the mean (α = 1: "
+        f"W_c0 = {w1:.3g}, {np.sqrt(n + p.kappa):.3g} σ).",
+    )
+
+
+# --------------------------------------------------------------------------- all methods
+@register
+def check_all_disturbance_growth(growth) -> Feedback:
+    """All methods, exercise 1: growth of the mean Table-1 *E* (mm) with the disturbance.
+
+    ``growth``: dict method label (``"1"``, ``"2"``, ``"3-pure"``, ``"3-perfect"``, ``"4"``,
+    ``"5"``) → mean over the three trials of *E* of ``reproduce(method_twin(disturbance=True)
+    .data, preset="paper")`` minus the same for ``method_twin().data``.
+    """
+    exp = _answers.disturbance_growth()
+    if isinstance(growth, Mapping):
+        growth = {str(k): v for k, v in growth.items()}
+    fb = _compare_dict(growth, exp, what="growth of E", unit=" mm", rel=0.05, floor=0.05,
+                       radians=False)  # fmt: skip
+    if fb.ok:
+        most = max(exp, key=exp.get)
+        return Feedback(True, f"Right: method {most} grows most ({exp[most]:+.2f} mm).")
+    flipped = {k: -v for k, v in exp.items()}
+    return _hints(
+        growth,
+        fb,
+        [
+            (lambda: flipped, "wrong sign: growth is E with the disturbance minus E without"),
+            (
+                lambda: _answers.table1_E(True),
+                "these are the disturbed E themselves; give the difference to the clean twin",
+            ),
+        ],
+        rel=0.05,
+        floor=0.05,
+    )
+
+
+@register
+def check_all_seed_spread(stats) -> Feedback:
+    """All methods, exercise 2: mean and range of *E* (mm) over three seeds, per method.
+
+    ``stats``: dict method label → ``(mean, max − min)`` of the L_EF *E* of
+    ``reproduce(method_twin(seed=seed).data, runs=("L_EF",), preset="paper")`` over seeds 0,
+    1 and 2.
+    """
+    exp = _answers.seed_spread()
+    if not isinstance(stats, Mapping):
+        return Feedback(False, f"expected a dict label → (mean, range), got {type(stats).__name__}")
+    stats = {str(k): v for k, v in stats.items()}
+    missing = [k for k in exp if k not in stats]
+    if missing:
+        return Feedback(False, f"missing methods {missing} (labels: {list(exp)})")
+    try:
+        pairs = {k: tuple(float(x) for x in stats[k]) for k in exp}
+    except (TypeError, ValueError):
+        return Feedback(False, "each entry is a pair (mean, max − min) of numbers")
+    if any(len(v) != 2 for v in pairs.values()):
+        return Feedback(False, "each entry is a pair (mean, max − min)")
+    means = {k: v[0] for k, v in pairs.items()}
+    ranges = {k: v[1] for k, v in pairs.items()}
+    fb = _compare_dict(means, {k: v[0] for k, v in exp.items()}, what="mean E", **_MM)
+    if not fb.ok:
+        single = _answers.seed_E(0)
+        if _compare_dict(means, single, what="", rel=0.02, floor=0.05).ok:
+            return Feedback(False, "these are the E of seed 0 alone: average over seeds 0, 1, 2")
+        return fb
+    fb = _compare_dict(ranges, {k: v[1] for k, v in exp.items()}, what="range of E", **_MM)
+    if not fb.ok:
+        std = {
+            k: float(np.std([_answers.seed_E(s)[k] for s in _answers.SEEDS])) for k in exp
+        }  # fmt: skip
+        if _compare_dict(ranges, std, what="", rel=0.02, floor=0.05).ok:
+            return Feedback(False, "that is the standard deviation; give max − min over seeds")
+        return fb
+    order = sorted(exp, key=lambda k: exp[k][0])
+    return Feedback(
+        True,
+        f"Right: mean ranking {' < '.join(order)}; compare each gap with the ranges to see "
+        "which places three seeds settle.",
+    )
