@@ -88,7 +88,9 @@ def test_unscented_mean():
 def test_calibration_wrist_error():
     chord = 2 * 265 * np.sin(np.radians(5))
     assert exercises.check_calibration_wrist_error(chord).ok
-    assert not exercises.check_calibration_wrist_error(2 * 545 * np.sin(np.radians(5))).ok
+    whole_arm = exercises.check_calibration_wrist_error(2 * 545 * np.sin(np.radians(5)))
+    assert not whole_arm.ok and "whole arm" in whole_arm.message
+    assert not exercises.check_calibration_wrist_error(-chord).ok  # a sign flip
     assert exercises.check_calibration_wrist_error(2 * 250 * np.sin(np.radians(10)), 20, 250).ok
 
 
@@ -110,7 +112,10 @@ def test_hard_iron_offset():
 def test_lag_error():
     expected = 2 * 200 * np.sin(np.pi * 1.0 * 0.03)
     assert exercises.check_lag_error(expected).ok
-    assert not exercises.check_lag_error(200 * 0.03).ok
+    times_lag = exercises.check_lag_error(200 * 0.03)
+    assert not times_lag.ok and "x(t) − x(t − τ)" in times_lag.message
+    half = exercises.check_lag_error(expected / 2)
+    assert not half.ok and "2A·sin" in half.message
     assert exercises.check_lag_error(2 * 100 * np.sin(np.pi * 2 * 0.01), 100, 2, 1).ok
 
 
@@ -119,7 +124,8 @@ def test_scaled_indices():
     z = 0.7 * x + np.array([0.0, 20.0, 0.0])
     E = np.linalg.norm(x - z, axis=1).mean()
     assert exercises.check_scaled_indices(E, 1.0).ok
-    assert not exercises.check_scaled_indices(E, 0.7).ok
+    scaled_c = exercises.check_scaled_indices(E, 0.7)
+    assert not scaled_c.ok and "per-axis correlations" in scaled_c.message
     assert not exercises.check_scaled_indices(20.0, 1.0).ok
 
 

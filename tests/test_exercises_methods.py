@@ -307,17 +307,15 @@ def test_m5_peculiarities():
                 "initial": {"initial": "zero"}, "position_output": {"position_output": "unscented"},
                 "angles_output": {"angles_output": "lagged"}}  # fmt: skip
 
-    def sweep(run):
-        out = {"paper": _m5_E(("paper_7dof",), run=run)["paper_7dof"]}
-        for name, change in switches.items():
-            out[name] = _m5_E(("paper_7dof",), run=run, **change)["paper_7dof"]
-        return out
+    def E(**change):
+        return _m5_E(("paper_7dof",), **change)["paper_7dof"]
 
-    right = sweep("L_SF")
+    right = {"paper": E(), **{name: E(**change) for name, change in switches.items()}}
     fb = exercises.check_m5_peculiarities(right)
     assert fb.ok and max(switches, key=lambda k: right[k]) in fb.message.split(" costs")[0]
-    rejects(exercises.check_m5_peculiarities(sweep("L_SA")), "L_SA")
-    rejects(exercises.check_m5_peculiarities(dict.fromkeys(right, right["paper"])))
+    rejects(exercises.check_m5_peculiarities(dict.fromkeys(right, right["paper"])), "differ")
+    worst = max(switches, key=lambda k: right[k])
+    rejects(exercises.check_m5_peculiarities({**right, worst: right["paper"]}), worst)
 
 
 def test_m5_alpha():

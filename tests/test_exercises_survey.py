@@ -101,3 +101,19 @@ def test_scope_lower_limb_medical():
     wrong = check_scope_lower_limb_medical(int(lower.sum()))
     assert not wrong.ok and "medical" in wrong.message
     assert not check_scope_lower_limb_medical("many").ok
+
+
+def test_scope_upper_limb_share(a1: pd.DataFrame) -> None:
+    first = int(a1.year.min())
+    period = first + 4 * ((a1.year.astype(int) - first) // 4)
+    upper = a1.body.map(lambda b: "upper limbs" in b)
+    right = {int(k): float(v) for k, v in upper.groupby(period).mean().items()}
+    assert len(right) >= 3 and all(0 <= v <= 1 for v in right.values())
+    assert exercises.check_scope_upper_limb_share(right).ok
+    percent = exercises.check_scope_upper_limb_share({k: 100 * v for k, v in right.items()})
+    assert not percent.ok and "percentages" in percent.message
+    counts = {int(k): int(v) for k, v in upper.groupby(period).sum().items()}
+    fb = exercises.check_scope_upper_limb_share(counts)
+    assert not fb.ok and "counts" in fb.message
+    shifted = exercises.check_scope_upper_limb_share({k + 1: v for k, v in right.items()})
+    assert not shifted.ok and "periods start at" in shifted.message

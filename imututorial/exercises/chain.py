@@ -222,7 +222,7 @@ def check_m5_peculiarities(errors) -> Feedback:
         [
             (
                 lambda: _answers.m5_peculiarities("L_SA"),
-                "that is the L_SA run: use L_SF (and then compare: the ranking changes)",
+                "that is the L_SA run: use L_SF (then compare the two runs)",
             )
         ],
         rel=0.02,

@@ -530,13 +530,17 @@ def method_arm(run: str, tw: MethodTwin | None = None):
 
     What :func:`imututorial.reproduce.reproduce` gives every method: every left-arm unit the
     session has (arm, trunk, head, shoulder girdle), calibrated together, and the head
-    camera's observations of the run.
+    camera's observations of the run. Cached per run and twin.
     """
+    return _method_arm(run, tw or method_twin())
+
+
+@functools.lru_cache(maxsize=16)
+def _method_arm(run: str, tw: MethodTwin):
     from imututorial.calibration import arm_input, calibrate_arm, segment_units
     from imututorial.camera import camera_calibration_from_truth, camera_for_run, with_camera
     from imututorial.reproduce import SEGMENTS
 
-    tw = tw or method_twin()
     d = tw.data
     units = segment_units("L")
     segments = tuple(s for s in SEGMENTS if units[s] in d.analysis.imu)

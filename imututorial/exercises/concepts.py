@@ -248,6 +248,12 @@ def check_calibration_wrist_error(
     fb = close(e, expected, atol=0.5, what="the wrist displacement", unit=" mm")
     if fb.ok:
         return Feedback(True, f"Right: {expected:.1f} mm, the chord 2·lf·sin(δ/2).")
+    turned_ua = quaternion.rotate(quaternion.exp(np.radians([delta_deg, 0.0, 0.0])), p_ua)
+    _, w_arm = forward_kinematics(q, q, turned_ua, turned)
+    if abs(e - float(np.linalg.norm(w_arm - w0))) <= 0.5:
+        return Feedback(
+            False, "that is the whole arm turned by δ: rotate only the forearm link vector"
+        )
     return fb
 
 
@@ -307,6 +313,16 @@ def check_lag_error(
     fb = close(e, expected, atol=0.5, what="the largest error", unit=" mm")
     if fb.ok:
         return Feedback(True, f"Right: {expected:.1f} mm, 2A·sin(π f τ), at the fastest point.")
+    if abs(2.0 * e - expected) <= 0.5:
+        return Feedback(
+            False,
+            "half of it: the difference of two sines of amplitude A has amplitude "
+            "2A·sin(π f τ), not A·sin(π f τ)",
+        )
+    if abs(e - amplitude_mm * tau) <= 0.5 or abs(e - amplitude_mm * lag_samples) <= 0.5:
+        return Feedback(
+            False, "A times the lag is not an error in mm: the error is x(t) − x(t − τ)"
+        )
     return fb
 
 

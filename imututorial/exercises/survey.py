@@ -18,6 +18,7 @@ from imututorial.exercises.base import Feedback, close, register
 __all__ = [
     "check_glossary_validation_abbreviations",
     "check_scope_lower_limb_medical",
+    "check_scope_upper_limb_share",
     "check_survey_kalman_upper_limb",
     "check_survey_rmse_by_reference",
     "check_survey_two_unit_upper_limb",
@@ -248,3 +249,58 @@ def check_scope_lower_limb_medical(n) -> Feedback:
         f"{n} is not the count; filter `body` for 'lower limbs' and "
         "`application` for entries starting with 'medical'",
     )
+
+
+def _upper_share_by_period(a1: pd.DataFrame) -> tuple[dict, dict, dict]:
+    """Per four-year period (start year from Table A1's first year): share, count, of-all."""
+    first = int(a1["year"].min())
+    start = first + 4 * ((a1["year"].astype(int) - first) // 4)
+    upper = _upper(a1)
+    share = upper.groupby(start).mean()
+    count = upper.groupby(start).sum()
+    of_all = count / int(upper.sum())
+    as_dict = lambda s: {int(k): float(v) for k, v in s.items()}  # noqa: E731
+    return as_dict(share), as_dict(count), as_dict(of_all)
+
+
+@register
+def check_scope_upper_limb_share(shares) -> Feedback:
+    """What the survey covers, exercise 2: the share of upper-limb methods per four-year period.
+
+    Parameters
+    ----------
+    shares
+        dict first year of the period → fraction (0-1) of that period's methods of Table A1
+        that track the upper limbs; the periods start at the table's first year and are four
+        years long (the last one may be shorter).
+    """
+    from imututorial.exercises.chapters import _compare_dict
+
+    share, count, of_all = _upper_share_by_period(survey.load_table_a1())
+    if isinstance(shares, dict):
+        try:
+            shares = {int(k): v for k, v in shares.items()}
+        except (TypeError, ValueError):
+            return Feedback(False, f"the keys are the periods' first years, got {list(shares)}")
+        if set(shares) != set(share):
+            return Feedback(
+                False,
+                f"the periods start at {sorted(share)} (four years from the first year of "
+                f"Table A1), got {sorted(shares)}",
+            )
+    tol = {"unit": "", "rel": 0.0, "floor": 0.005, "radians": False}
+    fb = _compare_dict(shares, share, what="share", **tol)
+    if fb.ok:
+        first, last = min(share), max(share)
+        return Feedback(
+            True,
+            f"Right: {share[first]:.0%} in {first}-{first + 3}, {share[last]:.0%} from {last}.",
+        )
+    for values, message in (
+        ({k: 100 * v for k, v in share.items()}, "these are percentages: give fractions (0-1)"),
+        (count, "these are counts: divide by the number of methods of each period"),
+        (of_all, "these are shares of all upper-limb methods; divide by the period's methods"),
+    ):
+        if _compare_dict(shares, values, what="", **tol).ok:
+            return Feedback(False, message)
+    return fb
