@@ -76,10 +76,10 @@ def check_m4_camera_heading(errors) -> Feedback:
 
 @register
 def check_m4_camera_gate(rejected) -> Feedback:
-    """Method 4, exercise 2: camera frames rejected on L_SF of :func:`method_twin` per gate.
+    """Method 4, exercise 2: camera frames rejected on L_SF of ``method_twin()`` per gate.
 
     ``rejected``: dict ``camera_gate`` → ``diagnostics["camera_rejected"].sum()`` for gates
-    ``np.inf``, 1 and 0.1 (``m4.Params.paper()`` otherwise).
+    ``np.inf``, 1 and 0.1 (``m4.Params.paper()`` otherwise) on ``method_arm("L_SF")``.
     """
     rej, used, frames = _answers.m4_gate()
     if isinstance(rejected, Mapping):
