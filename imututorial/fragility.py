@@ -775,6 +775,24 @@ class FragilityStudy:
             out[f"{ix}_paper"] = [paper[f"{ix[0]}_{m}{ix[1:]}"] for _, m in out.index]
         return out
 
+    def cycle_spread(self) -> pd.DataFrame:
+        """Min, median, max (and the paper's value) of E and C per method and cycle over all
+        settings of the study: one row per (method, cycle)."""
+        rows = []
+        paper = self.paper
+        for m in self.methods:
+            v = self.values[self.values.method == m]
+            for c in sorted(int(col[3:]) for col in v.columns if col.startswith("E_c")):
+                row: dict[str, Any] = {"method": m, "cycle": c}
+                for ix in ("E", "C"):
+                    col = v[f"{ix}_c{c}"]
+                    row[f"{ix}_min"] = col.min()
+                    row[f"{ix}_median"] = col.median()
+                    row[f"{ix}_max"] = col.max()
+                    row[f"{ix}_paper"] = paper[f"{ix}_{m}_c{c}"]
+                rows.append(row)
+        return pd.DataFrame(rows)
+
     def survival(self, by: str = "factor") -> pd.DataFrame:
         """Fraction of the settings of each group under which each ranking holds.
 

@@ -210,6 +210,9 @@ def test_spread_contains_the_paper_value(study) -> None:
     sp = study.spread()
     assert (sp.E_min <= sp.E_paper + 1e-9).all() and (sp.E_paper <= sp.E_max + 1e-9).all()
     assert (sp.C_min <= sp.C_paper + 1e-12).all() and (sp.C_paper <= sp.C_max + 1e-12).all()
+    cyc = study.cycle_spread()
+    assert len(cyc) == 18 and (cyc.E_min <= cyc.E_paper + 1e-9).all()
+    assert (cyc.E_paper <= cyc.E_max + 1e-9).all()
     assert list(sp.n.xs("4", level="method")) == [len(f.levels) for f in study.factors]
 
 
