@@ -70,6 +70,7 @@ __all__ = [
     "FACTORS",
     "FAST_CYCLES",
     "SLOW_CYCLES",
+    "SYNC_BOUND_SAMPLES",
     "Factor",
     "FragilityStudy",
     "Level",
@@ -80,6 +81,7 @@ __all__ = [
     "grid",
     "joint_settings",
     "one_at_a_time",
+    "paper_level",
     "published_rankings",
     "sweep",
 ]
@@ -89,7 +91,10 @@ FACTORS: tuple[str, ...] = ("fit_window", "compare_from", "reflection", "lag", "
 #: The paper's slow and fast cycles of the EFE trial (Sec. 4.2: cycles 1-7 slow, 8-9 fast).
 SLOW_CYCLES: tuple[int, ...] = (1, 2, 3, 4, 5, 6, 7)
 FAST_CYCLES: tuple[int, ...] = (8, 9)
-#: Lags of the grid (samples at 100 Hz): the paper's 3-sample synchronisation bound, and more.
+#: The paper's bound on the manual IMU-Vicon synchronisation error (Sec. 4: up to 3 samples,
+#: 30 ms at 100 Hz).
+SYNC_BOUND_SAMPLES = 3
+#: Lags of the grid (samples at 100 Hz): the paper's synchronisation bound, with a margin.
 LAGS: tuple[int, ...] = tuple(range(-5, 6))
 #: First compared samples (1-based) of the grid.
 COMPARE_FROM: tuple[int, ...] = (1, 25, 50, 100, 150, 200, 250)
@@ -218,7 +223,7 @@ def default_factors(run: RunProtocol, n_samples: int) -> tuple[Factor, ...]:
         "fit_window",
         "alignment (fit) window",
         (
-            Level(f"compared samples ({c0}-{c1}; paper)", {"fit_window": None}),
+            Level(f"compared samples {c0}-{c1} (paper)", {"fit_window": None}),
             Level(f"whole record (1-{n_samples})", {"fit_window": (1, n_samples)}),
             Level(f"first flexion ({c0}-{rests[0]})", {"fit_window": (c0, rests[0])}),
             Level(f"through cycle 2 ({c0}-{rests[2]})", {"fit_window": (c0, rests[2])}),
@@ -249,7 +254,7 @@ def default_factors(run: RunProtocol, n_samples: int) -> tuple[Factor, ...]:
     )
     lag = Factor(
         "lag",
-        "time lag (samples)",
+        "time lag",
         tuple(Level(f"{k:+d}{' (paper)' if k == 0 else ''}", {"lag": k}) for k in LAGS),
         "The paper synchronised IMU and Vicon by hand and bounds the error by 3 samples "
         "(30 ms); ±5 samples covers that bound with a margin.",
@@ -289,7 +294,8 @@ def default_factors(run: RunProtocol, n_samples: int) -> tuple[Factor, ...]:
     return (fit, compare, reflection, lag, npose)
 
 
-def _paper_level(factor: Factor, paper: Setting) -> Level:
+def paper_level(factor: Factor, paper: Setting) -> Level:
+    """The level of ``factor`` that ``paper`` (normally :meth:`Setting.paper`) has."""
     hits = [
         lv for lv in factor.levels if all(getattr(paper, k) == v for k, v in lv.changes.items())
     ]
@@ -307,7 +313,7 @@ def one_at_a_time(run: RunProtocol, factors: Sequence[Factor]) -> pd.DataFrame:
     paper = Setting.paper(run)
     rows = []
     for f in factors:
-        _paper_level(f, paper)
+        paper_level(f, paper)
         for lv in f.levels:
             s = dataclasses.replace(paper, **lv.changes)
             rows.append({"factor": f.name, "level": lv.label, "is_paper": s == paper, "setting": s})
