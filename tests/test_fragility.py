@@ -197,6 +197,18 @@ def test_published_rankings_follow_the_tables() -> None:
     assert list(rk["T1 E"].test(w)) == [True, False]
 
 
+def test_only_the_fast_cycle_statement_on_method5_fails_at_the_paper_setting(study) -> None:
+    """Sec. 4.3.3 says method 5's C does not improve from slow to fast cycles; unrounded, its
+    mean C is 0.82930 (cycles 1-7) against 0.82941 (8-9): a hair of an improvement, which the
+    printed 0.71 / 0.94 (for 0.712 / 0.947) turn into 0.829 -> 0.825."""
+    at_paper = study.survival()["at paper"].astype(bool)
+    assert list(at_paper.index[~at_paper]) == ["fast C M5"]
+    p = study.paper
+    slow = np.mean([p[f"C_5_c{c}"] for c in fr.SLOW_CYCLES])
+    fast = np.mean([p[f"C_5_c{c}"] for c in fr.FAST_CYCLES])
+    assert 0 < fast - slow < 5e-4
+
+
 def test_flips_list_only_rankings_that_fail_somewhere(study) -> None:
     fl = study.flips()
     surv = study.survival()
