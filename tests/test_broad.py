@@ -13,18 +13,21 @@ import numpy as np
 import pytest
 import scipy.io
 
-from imututorial import broad
+from imututorial import broad, datasets
 from imututorial import quaternion as quat
 from imututorial.errors import ConfigurationError, DataFormatError, DataNotFoundError
 
-BROAD_ROOT = Path(__file__).resolve().parents[2] / "shared" / "datasets" / "broad"
+#: BROAD through the one look-up (the cache first, then the reference copy beside the checkout);
+#: these tests read trial 01 as MATLAB and trial 02 as HDF5, as the reference copy holds them.
+BROAD_ROOT = datasets.find("broad", trials=[1, 2]) or Path("BROAD-not-available")
 HDF5_TRIAL = BROAD_ROOT / "data_hdf5" / "02_undisturbed_slow_rotation_B.hdf5"
 MAT_TRIAL = BROAD_ROOT / "data_mat" / "01_undisturbed_slow_rotation_A.mat"
 BENCH = Path(__file__).resolve().parents[1] / "benchmarks" / "bench_broad.py"
 
 needs_broad = pytest.mark.skipif(
     not (HDF5_TRIAL.is_file() and MAT_TRIAL.is_file()),
-    reason=f"BROAD dataset not found at {BROAD_ROOT} (shared data folder absent)",
+    reason="BROAD trials 01 (MAT) and 02 (HDF5) not available: "
+    + datasets.explain_missing("broad", trials=[1, 2]),
 )
 
 
@@ -381,15 +384,18 @@ def test_read_mat_trial():
 @needs_broad
 def test_dataset_listing():
     files = broad.list_trials(BROAD_ROOT)
-    assert len(files) == 30
+    # the reference copy (and a cache filled from it) holds 30 of the 39 trials; a reader's
+    # cache may hold other subsets, whose published results must then match them
+    n = len(files)
+    assert n >= 2 and len({p.stem[:2] for p in files}) == n
     assert {p.suffix for p in files} == {".hdf5", ".mat"}
     assert [int(p.stem[:2]) for p in files] == sorted(int(p.stem[:2]) for p in files)
     groups = broad.trial_groups(BROAD_ROOT)
     assert len(groups) == 39 and "rotation" in groups["02_undisturbed_slow_rotation_B"]
     published = broad.published_results(BROAD_ROOT)
     assert published.groupby("estimator")["trial"].nunique().to_dict() == {
-        "published Madgwick": 30,
-        "published Mahony": 30,
+        "published Madgwick": n,
+        "published Mahony": n,
     }
     avg = broad.published_group_averages(BROAD_ROOT).set_index(["estimator", "group"])
     assert avg.loc[("published Madgwick", "all_trials"), "total_deg"] == pytest.approx(4.96, 0.01)
