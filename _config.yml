@@ -59,6 +59,8 @@ latex:
 sphinx:
   extra_extensions:
     - sphinx-mathjax-offline
+    # rerun's web viewer, taken from the rerun-sdk at build time, published as _rerun/.
+    - imututorial.viz.book_viewer
   config:
     # Any cell error fails the build (execute.allow_errors alone only warns).
     nb_execution_raise_on_error: true

@@ -4,6 +4,11 @@ Everything is written to files (headless: no viewer is spawned); ``imututorial v
 opens one for a person. Positions are logged in metres in a right-handed, z-up world
 (rerun's quaternions are x, y, z, w: converted here).
 
+Every recording carries a blueprint (the layout the viewer opens on): the 3-D view framed on
+the logged positions beside the time series of the errors (or, for sessions, the IMU signals).
+:func:`viewer` embeds a recording in a page of the built book (rerun's web viewer, served
+offline with the book by :mod:`imututorial.viz.book_viewer`).
+
 Whole arrays go through ``send_columns`` (one call per entity and component set instead of
 one ``log`` call per row), which keeps writing a session of tens of thousands of rows under a
 second.
@@ -11,6 +16,7 @@ second.
 
 from __future__ import annotations
 
+import html
 import math
 from collections.abc import Mapping
 from pathlib import Path
@@ -19,11 +25,17 @@ from typing import Any
 import numpy as np
 
 from imututorial.conventions import DT, MM_PER_M, xyzw_from_wxyz
-from imututorial.errors import ConfigurationError
+from imututorial.errors import ConfigurationError, DataNotFoundError
 from imututorial.experiment import WristEvaluation
 from imututorial.recording import Session
 
-__all__ = ["save_arm_recording", "save_session_recording", "save_wrist_recording"]
+__all__ = [
+    "RecordingViewer",
+    "save_arm_recording",
+    "save_session_recording",
+    "save_wrist_recording",
+    "viewer",
+]
 
 _COLORS = {
     "Vicon": (20, 20, 20),
@@ -34,6 +46,81 @@ _COLORS = {
     "4": (214, 39, 40),
     "5": (148, 103, 189),
 }
+
+
+# ------------------------------------------------------------------------ blueprints
+def _eye(points_m: np.ndarray):
+    """Eye controls framing ``points_m`` (any shape (..., 3), NaN ignored), z up.
+
+    The target is the centre of the points' bounding box; the eye looks at it from the front
+    right and above, at 1.6 times the box's diagonal (at least 0.5 m).
+    """
+    import rerun.blueprint as rrb
+
+    pts = np.asarray(points_m, dtype=float).reshape(-1, 3)
+    pts = pts[np.isfinite(pts).all(axis=1)]
+    if pts.size == 0:
+        lo = hi = np.zeros(3)
+    else:
+        lo, hi = pts.min(axis=0), pts.max(axis=0)
+    target = (lo + hi) / 2
+    distance = max(0.5, 1.6 * float(np.linalg.norm(hi - lo)))
+    direction = np.array([1.0, -1.6, 0.8])
+    position = target + distance * direction / np.linalg.norm(direction)
+    return rrb.EyeControls3D(
+        kind=rrb.Eye3DKind.Orbital,
+        position=position.tolist(),
+        look_target=target.tolist(),
+        eye_up=[0.0, 0.0, 1.0],
+    )
+
+
+def _blueprint(view3d, series, *, series_share: float = 2.0):
+    """The 3-D view beside the time series; side panels collapsed (room for an iframe)."""
+    import rerun.blueprint as rrb
+
+    return rrb.Blueprint(
+        rrb.Horizontal(view3d, series, column_shares=[3.0, series_share]),
+        rrb.BlueprintPanel(state="collapsed"),
+        rrb.SelectionPanel(state="collapsed"),
+        rrb.TimePanel(state="collapsed", timeline="time"),
+    )
+
+
+def arm_blueprint(points_m: np.ndarray, *, errors: bool = True, name: str = "3-D arm"):
+    """Blueprint of :func:`save_arm_recording` and :func:`save_wrist_recording` files.
+
+    The 3-D view of ``world`` framed on ``points_m`` and, when ``errors``, the time series of
+    ``errors`` (the wrist error of every method, mm) beside it.
+    """
+    import rerun.blueprint as rrb
+
+    view3d = rrb.Spatial3DView(origin="world", name=name, eye_controls=_eye(points_m))
+    if not errors:
+        return rrb.Blueprint(
+            view3d, rrb.BlueprintPanel(state="collapsed"), rrb.SelectionPanel(state="collapsed")
+        )
+    series = rrb.TimeSeriesView(origin="errors", name="wrist error (mm)")
+    return _blueprint(view3d, series)
+
+
+def session_blueprint(points_m: np.ndarray, limbs: list[str]):
+    """Blueprint of :func:`save_session_recording` files: the skeleton, the units' frames and
+    the Vicon clusters in 3-D, beside tabs of the IMU signals of ``limbs`` (one per channel)."""
+    import rerun.blueprint as rrb
+
+    view3d = rrb.Spatial3DView(
+        origin="world", name="skeleton, units and Vicon clusters", eye_controls=_eye(points_m)
+    )
+    tabs = [
+        rrb.TimeSeriesView(
+            origin="imu",
+            contents=[f"imu/{limb}/{channel}" for limb in limbs],
+            name=f"{channel} ({unit})",
+        )
+        for channel, unit in _IMU_CHANNELS.items()
+    ]
+    return _blueprint(view3d, rrb.Tabs(*tabs))
 
 
 def save_wrist_recording(
@@ -60,10 +147,12 @@ def save_wrist_recording(
     tmp = path.with_name(f".{path.name}.tmp")
     rec = rr.RecordingStream(application_id, recording_id=f"{application_id}-{first.run}")
     rec.save(tmp)
-    rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
     tracks = {"vicon": ("Vicon", first.reference_mm / MM_PER_M)}
     for label, ev in evaluations.items():
         tracks[f"method_{label}"] = (label, ev.aligned_mm / MM_PER_M)
+    points = np.concatenate([xyz for _, xyz in tracks.values()])
+    rec.send_blueprint(arm_blueprint(points, name="wrist trajectories"), make_active=True)
+    rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
     trail = max(1, round(trail_s / DT))
     for name, (color_key, xyz) in tracks.items():
         color = _COLORS.get(color_key, (128, 128, 128))
@@ -283,6 +372,21 @@ def save_session_recording(
     rec = rr.RecordingStream(application_id, recording_id=recording_id)
     rec.save(tmp)
     try:
+        framed = [
+            c.position_mm[np.asarray(c.valid, bool)] / MM_PER_M for c in session.vicon.values()
+        ]
+        if get is not None:
+            framed += [
+                p
+                for p in (get(f"units/{limb}/position_m") for limb in session.imu)
+                if p is not None
+            ]
+        side = segment.split("_")[0] + "_" if segment and segment[:2] in ("L_", "R_") else ""
+        limbs = [limb for limb in session.imu if limb.startswith(side)] or list(session.imu)
+        rec.send_blueprint(
+            session_blueprint(np.concatenate(framed) if framed else np.zeros((0, 3)), limbs),
+            make_active=True,
+        )
         rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
         for name, cluster in session.vicon.items():
             entity = f"world/vicon/{name}"
@@ -399,6 +503,10 @@ def save_arm_recording(
     rec = rr.RecordingStream(application_id, recording_id=f"{application_id}-{recording_name}")
     try:
         rec.save(tmp)
+        framed = [np.zeros((1, 3))] + [np.concatenate(arm) / MM_PER_M for arm in tracks.values()]
+        rec.send_blueprint(
+            arm_blueprint(np.concatenate(framed), errors=reference is not None), make_active=True
+        )
         rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
         for label, (elbow, wrist) in tracks.items():
             if elbow.shape != (n, 3) or wrist.shape != (n, 3):
@@ -446,3 +554,104 @@ def save_arm_recording(
     rec.disconnect()
     tmp.replace(path)
     return path
+
+
+# ---------------------------------------------------------------- viewer in the book
+#: The click handler of the embedded viewers (defined once per page, see :func:`viewer`).
+_VIEWER_SCRIPT = """<script>
+(function () {
+  if (window.imututorialRerunViewer) return;
+  window.imututorialRerunViewer = function (button) {
+    const box = button.closest(".imututorial-rerun");
+    const note = box.querySelector(".imututorial-rerun-note");
+    if (location.protocol !== "http:" && location.protocol !== "https:") {
+      note.textContent = "The viewer needs the book served over HTTP, e.g. " +
+        "python -m http.server --directory _build/html, then open http://127.0.0.1:8000/.";
+      return;
+    }
+    const root = new URL(document.documentElement.dataset.content_root || box.dataset.root,
+                         location.href);
+    const rrd = new URL(box.dataset.rrd, root).href;
+    const src = new URL("_rerun/index.html", root);
+    src.search = "?persist=0&hide_welcome_screen&url=" + encodeURIComponent(rrd);
+    const frame = document.createElement("iframe");
+    frame.className = "imututorial-rerun-frame";
+    frame.title = "rerun viewer: " + box.dataset.rrd;
+    frame.src = src.href;
+    frame.style.width = "100%";
+    frame.style.height = box.dataset.height + "px";
+    frame.style.border = "1px solid #ccc";
+    frame.setAttribute("allow", "fullscreen");
+    button.replaceWith(frame);
+    note.textContent = "rerun's web viewer, served with this book; it draws after a few " +
+      "seconds (longer without a graphics card). Drag to rotate, scroll to zoom, " +
+      "double-click to frame everything.";
+  };
+})();
+</script>"""
+
+
+class RecordingViewer:
+    """A click-to-load rerun viewer of one recording, for a page of the built book.
+
+    Displayed in a notebook output it is HTML: a button that, when clicked, replaces itself
+    with an ``<iframe>`` of rerun's web viewer (``_rerun/index.html`` at the root of the built
+    book, see :mod:`imututorial.viz.book_viewer`) opened on the recording with
+    ``?url=<absolute URL of the .rrd>`` (computed in the browser from the page's address: a
+    relative ``url`` leaves the viewer on its welcome page). Nothing is loaded until the click.
+
+    Parameters
+    ----------
+    rrd
+        The recording; it is published at the root of the HTML output by the book's
+        ``html_extra_path`` (``book/_generated``), so only its file name is used.
+    root
+        The site root relative to the page, used when the page does not say it
+        (Sphinx's ``data-content_root``); chapters are in ``book/``, hence ``".."``.
+    height
+        Height of the viewer in CSS pixels.
+    """
+
+    def __init__(self, rrd: str | Path, *, root: str = "..", height: int = 560):
+        self.rrd = Path(rrd)
+        if not self.rrd.is_file():
+            raise DataNotFoundError(f"{self.rrd}: no such recording (save it first)")
+        if self.rrd.suffix != ".rrd":
+            raise ConfigurationError(f"{self.rrd}: expected a rerun recording (.rrd)")
+        if not (isinstance(height, int) and 200 <= height <= 2000):
+            raise ConfigurationError(f"height must be an integer 200..2000 px, got {height!r}")
+        self.root = root.rstrip("/") + "/"
+        self.height = height
+
+    def __repr__(self) -> str:
+        return (
+            f"rerun recording {self.rrd.name}: in the built book a viewer; here, open it with "
+            f"`imututorial view {self.rrd}`"
+        )
+
+    def _repr_html_(self) -> str:
+        name = html.escape(self.rrd.name, quote=True)
+        return (
+            f'<div class="imututorial-rerun" data-rrd="{name}" '
+            f'data-root="{html.escape(self.root, quote=True)}" data-height="{self.height}">'
+            '<button type="button" class="imututorial-rerun-load" '
+            'onclick="window.imututorialRerunViewer(this)">'
+            f"Show {name} in the 3-D viewer</button> "
+            '<span class="imututorial-rerun-note">(loads rerun&#39;s web viewer from this book; '
+            "nothing is fetched from elsewhere)</span></div>" + _VIEWER_SCRIPT
+        )
+
+
+def viewer(rrd: str | Path, *, root: str = "..", height: int = 560) -> RecordingViewer:
+    """Embed the recording ``rrd`` in the page: a click-to-load rerun viewer.
+
+    The only function a chapter calls to show its recording; see :class:`RecordingViewer`.
+
+    Raises
+    ------
+    DataNotFoundError
+        ``rrd`` does not exist.
+    ConfigurationError
+        ``rrd`` is not an ``.rrd`` file or ``height`` is out of range.
+    """
+    return RecordingViewer(rrd, root=root, height=height)
