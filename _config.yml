@@ -61,6 +61,8 @@ sphinx:
     - sphinx-mathjax-offline
     # rerun's web viewer, taken from the rerun-sdk at build time, published as _rerun/.
     - imututorial.viz.book_viewer
+    # Pages load without console errors (duplicate thebe script, empty theme mode).
+    - imututorial.viz.book_pages
   config:
     # Any cell error fails the build (execute.allow_errors alone only warns).
     nb_execution_raise_on_error: true

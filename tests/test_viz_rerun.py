@@ -235,3 +235,36 @@ def test_real_session_without_truth(tmp_path) -> None:
         assert f"world/units/{limb}" in entities
     t, _ = _column(entities, "world/vicon/Back_vic", "Transform3D:translation")
     assert t.size == session.vicon["Back_vic"].valid.sum()
+
+
+def test_session_recording_opens_on_the_skeleton_beside_the_signals(
+    twin_session, twin_truth, tmp_path
+) -> None:
+    """The blueprint: the 3-D world (skeleton, units, Vicon clusters) beside one tab per IMU
+    channel, restricted to the limbs of the segment's side, with the 3-D view framed."""
+    out = save_session_recording(
+        tmp_path / "bp.rrd", twin_session, truth=twin_truth, segment="L_EF"
+    )
+    reader = RrdReader(str(out))
+    (blueprint,) = reader.blueprints()
+    views, contents, entities = {}, [], set()
+    for chunk in reader.stream(store=blueprint).to_chunks():
+        entities.add(chunk.entity_path)
+        for row in chunk.to_record_batch().to_pylist():
+            if "ViewBlueprint:class_identifier" in row:
+                views[row["ViewBlueprint:display_name"][0]] = (
+                    row["ViewBlueprint:class_identifier"][0],
+                    row["ViewBlueprint:space_origin"][0],
+                )
+            for key, value in row.items():
+                if key.endswith(":query") and value:
+                    contents.extend(value)
+    assert views == {
+        "skeleton, units and Vicon clusters": ("3D", "world"),
+        "acc (m/s²)": ("TimeSeries", "imu"),
+        "gyro (rad/s)": ("TimeSeries", "imu"),
+        "mag (a.u.)": ("TimeSeries", "imu"),
+    }
+    assert any(e.endswith("/EyeControls3D") for e in entities)
+    shown = " ".join(contents)
+    assert "imu/L_lower_arm/gyro" in shown and "imu/R_lower_arm" not in shown
