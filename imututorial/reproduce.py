@@ -26,6 +26,7 @@ __all__ = [
     "DataSet",
     "Reproduction",
     "aligned_arms",
+    "arm_frames",
     "load_dataset",
     "protocol_for",
     "reproduce",
@@ -192,6 +193,40 @@ def aligned_arms(
             truth[f"points/{side}_wrist_m"][idx] * 1000.0 - sh,
         )
     return arms, reference
+
+
+def arm_frames(
+    result: Reproduction, run: str
+) -> dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """The units' true frames and the Vicon clusters of the arm of ``run``, relative to the
+    twin's true shoulder (mm), in the frame of :func:`aligned_arms`'s reference arm.
+
+    Returns ``{"units/<limb>": ..., "vicon/<limb>": ...}`` with ``(position_mm (n, 3),
+    q_wxyz (n, 4), valid (n,))`` for every IMU and Vicon cluster of that side (``L_``/``R_``),
+    ready for ``save_arm_recording(frames=...)``; empty for real data, which has no true
+    shoulder to put them beside.
+    """
+    truth = result.dataset.truth
+    if truth is None:
+        return {}
+    session = result.dataset.analysis
+    side = run.split("_")[0]
+    idx = session.segments[run]
+    shoulder_mm = truth[f"points/{side}_shoulder_m"][idx] * 1000.0
+    frames = {}
+    for limb in session.imu:
+        pos, q = truth.get(f"units/{limb}/position_m"), truth.get(f"units/{limb}/q_ws")
+        if limb.startswith(f"{side}_") and pos is not None and q is not None:
+            n = idx.size
+            frames[f"units/{limb}"] = (pos[idx] * 1000.0 - shoulder_mm, q[idx], np.ones(n, bool))
+    for name, cluster in session.vicon.items():
+        if name.startswith(f"{side}_"):
+            frames[f"vicon/{name}"] = (
+                cluster.position_mm[idx] - shoulder_mm,
+                cluster.q_wb[idx],
+                np.asarray(cluster.valid[idx], dtype=bool),
+            )
+    return frames
 
 
 def protocol_for(dataset: DataSet, run: str) -> RunProtocol:

@@ -134,8 +134,16 @@ def arm_rrd(tmp_path_factory) -> Path:
     t = np.arange(n) / 100
     elbow = np.stack([np.zeros(n), np.zeros(n), np.full(n, -300.0)], axis=1)
     wrist = elbow + np.stack([250 * np.sin(t), np.zeros(n), -250 * np.cos(t)], axis=1)
+    q = np.tile([1.0, 0.0, 0.0, 0.0], (n, 1))
+    valid = np.arange(n) < 200  # the cluster is lost for the last 100 rows
+    frames = {
+        "units/L_upper_arm": (elbow / 2, q, np.ones(n, bool)),
+        "vicon/L_upper_arm": (elbow / 2 + 20, q, valid),
+    }
     out = tmp_path_factory.mktemp("rrd") / "arm.rrd"
-    return save_arm_recording(out, {"1": (elbow + 5, wrist + 10)}, reference=(elbow, wrist))
+    return save_arm_recording(
+        out, {"1": (elbow + 5, wrist + 10)}, reference=(elbow, wrist), frames=frames
+    )
 
 
 def test_viewer_html_is_click_to_load(arm_rrd):
@@ -183,3 +191,14 @@ def test_arm_recording_opens_on_the_arm_beside_the_errors(arm_rrd):
     reader = RrdReader(str(arm_rrd))
     entities = {c.entity_path for c in reader.stream(store=reader.blueprints()[0]).to_chunks()}
     assert any(e.endswith("/EyeControls3D") for e in entities), "3-D view not framed"
+
+
+def test_arm_recording_draws_the_frames(arm_rrd, tmp_path):
+    entities = {c.entity_path for c in RrdReader(str(arm_rrd)).stream().to_chunks()}
+    assert {"/world/units/L_upper_arm", "/world/vicon/L_upper_arm"} <= entities
+    n = 300
+    bad = {"units/x": (np.zeros((n, 3)), np.zeros((n, 3)), np.ones(n, bool))}
+    arm = (np.zeros((n, 3)), np.ones((n, 3)))
+    with pytest.raises(ConfigurationError, match="frame 'units/x'"):
+        save_arm_recording(tmp_path / "bad.rrd", {"1": arm}, reference=arm, frames=bad)
+    assert not list(tmp_path.glob("*.rrd")) and not list(tmp_path.glob(".*.tmp"))

@@ -172,6 +172,11 @@ def save_wrist_recording(
             )
     for label, ev in evaluations.items():
         samples = ev.samples
+        rec.log(
+            f"errors/method_{label}",
+            rr.SeriesLines(colors=[_COLORS.get(label, (128, 128, 128))], names=[f"method {label}"]),
+            static=True,
+        )
         rec.send_columns(
             f"errors/method_{label}",
             indexes=[rr.TimeColumn("time", duration=t[samples])],
@@ -467,6 +472,7 @@ def save_arm_recording(
     *,
     reference: tuple[np.ndarray, np.ndarray] | None = None,
     reference_wrist: np.ndarray | None = None,
+    frames: Mapping[str, tuple[np.ndarray, np.ndarray, np.ndarray]] | None = None,
     application_id: str = "imututorial",
     recording_name: str = "arm",
     max_rate_hz: float = 25.0,
@@ -482,6 +488,11 @@ def save_arm_recording(
         ``(elbow_mm, wrist_mm)`` of the true arm (the twin), shoulder at the origin.
     reference_wrist
         The Vicon wrist (n, 3) mm relative to its N-pose, logged as a point when given.
+    frames
+        Name → ``(position_mm (n, 3), q_wxyz (n, 4), valid (n,))`` in the same frame, drawn as
+        moving axes at ``world/<name>`` (e.g. ``units/L_upper_arm`` and ``vicon/L_upper_arm``
+        from :func:`imututorial.reproduce.arm_frames`): the units' frames and the Vicon
+        clusters beside the arms. Names starting with ``vicon/`` get the clusters' longer axes.
 
     Entities: ``world/<label>/arm`` (line strip shoulder-elbow-wrist, at ``max_rate_hz``),
     ``world/<label>/wrist`` (point, every sample), ``world/reference/...`` likewise, and
@@ -504,6 +515,7 @@ def save_arm_recording(
     try:
         rec.save(tmp)
         framed = [np.zeros((1, 3))] + [np.concatenate(arm) / MM_PER_M for arm in tracks.values()]
+        framed += [p[np.asarray(v, bool)] / MM_PER_M for p, _, v in (frames or {}).values()]
         rec.send_blueprint(
             arm_blueprint(np.concatenate(framed), errors=reference is not None), make_active=True
         )
@@ -533,11 +545,24 @@ def save_arm_recording(
             )
             if reference is not None and label != "reference":
                 err = np.linalg.norm(wrist - reference[1], axis=1)
+                rec.log(
+                    f"errors/{label}", rr.SeriesLines(colors=[color], names=[label]), static=True
+                )
                 rec.send_columns(
                     f"errors/{label}",
                     indexes=[rr.TimeColumn("time", duration=t)],
                     columns=rr.Scalars.columns(scalars=err),
                 )
+        for name, (pos_mm, q, valid) in (frames or {}).items():
+            if pos_mm.shape != (n, 3) or q.shape != (n, 4) or valid.shape != (n,):
+                raise ConfigurationError(f"frame {name!r}: expected ({n}, 3), ({n}, 4), ({n},)")
+            vicon = name.startswith("vicon/")
+            entity = f"world/{name}"
+            color = _cluster_color(name.split("/")[-1]) if vicon else (250, 200, 0)
+            style = rr.Points3D.from_fields(colors=[color], radii=0.012 if vicon else 0.006)
+            rec.log(entity, style, static=True)
+            axis = _VICON_AXIS_M if vicon else _UNIT_AXIS_M
+            _send_pose(rec, rr, entity, t, np.asarray(valid, bool), pos_mm / MM_PER_M, q, axis)
         if reference_wrist is not None:
             rec.send_columns(
                 "world/vicon/wrist",
