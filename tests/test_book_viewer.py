@@ -202,3 +202,18 @@ def test_arm_recording_draws_the_frames(arm_rrd, tmp_path):
     with pytest.raises(ConfigurationError, match="frame 'units/x'"):
         save_arm_recording(tmp_path / "bad.rrd", {"1": arm}, reference=arm, frames=bad)
     assert not list(tmp_path.glob("*.rrd")) and not list(tmp_path.glob(".*.tmp"))
+
+
+def test_rerun_itself_accepts_the_recording_with_its_blueprint(arm_rrd, tmp_path):
+    """What `imututorial view` opens: rerun's own checker reads the file (both stores)."""
+    env = {**os.environ, "HOME": str(tmp_path)}  # no analytics config in the user's home
+    done = subprocess.run(
+        [str(book_viewer.rerun_binary()), "rrd", "verify", str(arm_rrd)],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=120,
+        check=False,
+    )
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert "verified without error" in done.stdout + done.stderr

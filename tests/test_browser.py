@@ -54,7 +54,9 @@ CHROMIUM_ARGS = [
     "--no-default-browser-check",
     "--metrics-recording-only",
 ]
-#: The pages whose viewer is checked down to the drawn canvas (the rest: recording fetched).
+#: The pages whose viewer is checked down to the drawn canvas (the rest: recording fetched):
+#: a method chapter and the paper-numbers chapter (which has a recording only with the
+#: authors' data; another chapter's viewer stands in without it, see _canvas_pages).
 CANVAS_PAGES = ("book/method1-kf-quest.html", "book/paper-numbers.html")
 #: Seconds allowed for a viewer to fetch its recording, and then to draw it.
 FETCH_TIMEOUT_S = 150.0
@@ -80,6 +82,13 @@ def _pages() -> list[str]:
 
 def _viewer_pages() -> list[str]:
     return [p for p in _pages() if 'class="imututorial-rerun"' in (HTML / p).read_text()]
+
+
+def _canvas_pages() -> list[str]:
+    viewers = _viewer_pages()
+    chosen = [p for p in CANVAS_PAGES if p in viewers]
+    chosen += [p for p in viewers if p not in chosen][: max(0, 2 - len(chosen))]
+    return chosen
 
 
 def _ids(values):
@@ -258,7 +267,7 @@ def test_viewer(path, built, server, browser):
                 page.wait_for_timeout(500)
             assert visit.responses[url] == 200, f"{path}: {url} returned {visit.responses[url]}"
             record["fetched_s"] = round(time.perf_counter() - clicked, 1)
-            if path in CANVAS_PAGES:
+            if path in _canvas_pages():
                 frame_el.scroll_into_view_if_needed()
                 coloured, std = 0, 0.0
                 while coloured < MIN_COLOURED_PIXELS:
@@ -276,7 +285,7 @@ def test_viewer(path, built, server, browser):
                 page.screenshot(path=str(SCREENSHOTS / f"{Path(path).stem}-viewer.png"))
         visit.assert_clean(path)
         record["seconds"] = round(time.perf_counter() - started, 1)
-        record["check"] = "canvas" if path in CANVAS_PAGES else "recording fetched"
+        record["check"] = "canvas" if path in _canvas_pages() else "recording fetched"
         REPORT["viewers"][path] = record
     finally:
         visit.close()
@@ -290,7 +299,8 @@ def test_every_recording_is_embedded(built):
     for page in _pages():
         embedded.update(re.findall(r'data-rrd="([^"]+)"', (built / page).read_text()))
     assert set(recordings) <= embedded, f"not embedded: {sorted(set(recordings) - embedded)}"
-    assert set(CANVAS_PAGES) <= set(_viewer_pages()), "a canvas-checked page has no viewer"
+    assert CANVAS_PAGES[0] in _viewer_pages(), f"{CANVAS_PAGES[0]} has no viewer"
+    assert len(_canvas_pages()) == 2
 
 
 def test_search_finds_quest(built, server, browser):
