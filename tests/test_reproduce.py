@@ -80,3 +80,34 @@ def test_missing_run_and_missing_pose(twin_dir: Path):
         reproduce(broken, ["m3-pure"], ["L_EF"], progress=False)
     with pytest.raises(ConfigurationError, match="unknown method"):
         reproduce(ds, ["m9"], ["L_EF"], progress=False)
+
+
+def test_arm_frames_sit_on_the_true_arm(twin_dir: Path):
+    """The units' true frames and the Vicon clusters, relative to the true shoulder, lie on
+    the reference arm of aligned_arms (the cluster rides on its unit)."""
+    import numpy as np
+
+    from imututorial.reproduce import aligned_arms, arm_frames
+
+    result = reproduce(load_dataset(twin_dir), ["m3-pure"], ["L_EF"], progress=False)
+    _, (elbow, wrist) = aligned_arms(result, "L_EF")
+    frames = arm_frames(result, "L_EF")
+    assert {"units/L_upper_arm", "units/L_lower_arm", "vicon/L_upper_arm"} <= set(frames)
+    assert not [k for k in frames if "/R_" in k]
+    n = elbow.shape[0]
+    for name, (pos, q, valid) in frames.items():
+        assert pos.shape == (n, 3) and q.shape == (n, 4) and valid.shape == (n,), name
+    upper = frames["units/L_upper_arm"][0]
+    fore = frames["units/L_lower_arm"][0]
+
+    # The upper-arm unit lies near the shoulder-elbow segment, the forearm unit near the
+    # elbow-wrist segment (within 10 cm: units sit on the skin, off the bone line).
+    def off_segment(p, a, b):
+        ab = b - a
+        s = np.clip(np.einsum("ij,ij->i", p - a, ab) / np.einsum("ij,ij->i", ab, ab), 0, 1)
+        return np.linalg.norm(p - (a + s[:, None] * ab), axis=1)
+
+    assert off_segment(upper, np.zeros_like(elbow), elbow).max() < 100.0
+    assert off_segment(fore, elbow, wrist).max() < 100.0
+    cluster, _, valid = frames["vicon/L_lower_arm"]
+    assert np.linalg.norm(cluster[valid] - fore[valid], axis=1).max() < 100.0
