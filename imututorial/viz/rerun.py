@@ -345,7 +345,8 @@ def save_session_recording(
         girdle (shoulder–sterno-clavicular joints–shoulder) and pelvis–trunk–neck–head top,
         at most ``max_rate_hz``.
     ``imu/<limb>/acc``, ``imu/<limb>/gyro``, ``imu/<limb>/mag``
-        ``Scalars`` with three series (x, y, z in the sensor frame; m/s², rad/s, raw units),
+        ``Scalars`` with three series named ``<limb> <channel>_<axis> (<unit>)`` (x, y, z in
+        the sensor frame; m/s², rad/s, raw units),
         every row except those the driver dropped.
     """
     import rerun as rr
@@ -447,7 +448,7 @@ def save_session_recording(
                 rec.log(
                     entity,
                     rr.SeriesLines(
-                        names=[f"{channel}_{a} ({unit})" for a in "xyz"], colors=_XYZ_COLORS
+                        names=[f"{limb} {channel}_{a} ({unit})" for a in "xyz"], colors=_XYZ_COLORS
                     ),
                     static=True,
                 )
