@@ -8,9 +8,9 @@ a 127.0.0.1 HTTP server in a thread. Every request to any other host is recorded
   unrendered glue;
 * every embedded rerun viewer: the click loads the viewer, which fetches its recording
   (HTTP 200). Software rendering on 2 cores draws only after 10-45 s, so the full check (a
-  screenshot of the viewer is not blank: enough coloured pixels in the 3-D view) runs on two
-  pages only, a method chapter and the paper-numbers chapter; their screenshots are written to
-  ``_build/screenshots/``;
+  screenshot of the viewer is not blank: enough pixels in the recordings' colours in the 3-D
+  view) runs on two pages only, a method chapter and the paper-numbers chapter; their
+  screenshots are written to ``_build/screenshots/``;
 * the search page finds "QUEST".
 
 Without ``_build/html`` the tests skip (fail when the environment variable ``CI`` is set: CI
@@ -33,6 +33,8 @@ from urllib.parse import parse_qs, urlsplit
 
 import numpy as np
 import pytest
+
+from imututorial.viz.rerun import _COLORS
 
 pytestmark = pytest.mark.browser
 
@@ -61,9 +63,12 @@ CANVAS_PAGES = ("book/method1-kf-quest.html", "book/paper-numbers.html")
 #: Seconds allowed for a viewer to fetch its recording, and then to draw it.
 FETCH_TIMEOUT_S = 150.0
 DRAW_TIMEOUT_S = 90.0
-#: A drawn 3-D view has at least this many strongly coloured pixels (the arms, paths,
-#: skeleton); the viewer's own interface is grey apart from small icons.
-MIN_COLOURED_PIXELS = 300
+#: A drawn 3-D view has at least this many pixels in the recordings' own colours (arms, wrist
+#: paths, skeleton: imututorial.viz.rerun._COLORS, within 30 of each RGB value); the viewer's
+#: interface has none (its blue selection highlight is 44 away from the nearest, and the
+#: blueprint collapses the side panels anyway). Measured: an empty recording 0, method 1 >500.
+MIN_COLOURED_PIXELS = 150
+PALETTE = np.array([c for k, c in _COLORS.items() if k != "Vicon"], dtype=float)
 GLUE_LEFTOVER = re.compile(r"\{glue(?::\w+)?\}|:glue:|glue:text")
 
 REPORT: dict = {"pages": {}, "viewers": {}}
@@ -227,14 +232,15 @@ def test_page(path, built, server, browser):
 
 
 def _coloured_pixels(png: bytes) -> tuple[int, float]:
-    """(strongly coloured pixels in the left 3-D view area, grey-level std) of a screenshot."""
+    """(pixels in the recordings' colours in the 3-D view, the left 55 % below the viewer's
+    top bar; grey-level std of the whole screenshot)."""
     from PIL import Image
 
     rgb = np.asarray(Image.open(io.BytesIO(png)).convert("RGB"), dtype=float)
     h, w, _ = rgb.shape
     view = rgb[int(0.08 * h) : int(0.9 * h), : int(0.55 * w)]
-    chroma = view.max(axis=2) - view.min(axis=2)
-    return int((chroma > 60).sum()), float(rgb.mean(axis=2).std())
+    distance = np.sqrt(((view[:, :, None, :] - PALETTE[None, None]) ** 2).sum(axis=-1))
+    return int((distance.min(axis=-1) < 30).sum()), float(rgb.mean(axis=2).std())
 
 
 @pytest.mark.parametrize("path", _ids(_viewer_pages()))
