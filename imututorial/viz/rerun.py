@@ -31,9 +31,11 @@ from imututorial.recording import Session
 
 __all__ = [
     "RecordingViewer",
+    "arm_blueprint",
     "save_arm_recording",
     "save_session_recording",
     "save_wrist_recording",
+    "session_blueprint",
     "viewer",
 ]
 
