@@ -92,6 +92,9 @@ def test_a_damaged_cache_is_extracted_again(extracted, tmp_path):
     (copy / "re_viewer.js").write_text("truncated")
     assert book_viewer.extract_viewer(tmp_path) == copy
     assert (copy / "re_viewer.js").read_bytes() == (folder / "re_viewer.js").read_bytes()
+    (copy / "COMPLETE.json").unlink()  # an interrupted copy: no stamp
+    assert book_viewer.extract_viewer(tmp_path) == copy
+    assert (copy / "COMPLETE.json").is_file()
 
 
 def test_patch_fails_loudly_on_an_unexpected_index_html():

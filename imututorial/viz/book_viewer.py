@@ -303,14 +303,9 @@ def extract_viewer(cache_dir: str | Path, *, timeout: float = 60.0) -> Path:
     """
     cache_dir = Path(cache_dir)
     target = cache_dir / f"rerun-{rerun_version()}"
-    stamp = target / _STAMP
-    if stamp.is_file():
-        try:
-            expected = json.loads(stamp.read_text())
-            if all(_sha256(target / name) == expected.get(name) for name in VIEWER_FILES):
-                return target
-        except (OSError, ValueError):
-            pass
+    if _complete(target):
+        return target
+    if target.exists():  # incomplete or changed: extract again
         shutil.rmtree(target)
     cache_dir.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}-", dir=cache_dir))
@@ -323,11 +318,25 @@ def extract_viewer(cache_dir: str | Path, *, timeout: float = 60.0) -> Path:
             json.dumps({name: _sha256(tmp / name) for name in VIEWER_FILES}, indent=1)
         )
         tmp.chmod(0o755)
-        tmp.replace(target)
+        try:
+            tmp.replace(target)
+        except OSError:
+            if not _complete(target):  # not another build's complete copy: a real error
+                raise
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
+    shutil.rmtree(tmp, ignore_errors=True)  # only left when another build was first
     return target
+
+
+def _complete(folder: Path) -> bool:
+    """Whether ``folder`` holds every viewer file, unchanged since its stamp was written."""
+    try:
+        expected = json.loads((folder / _STAMP).read_text())
+        return all(_sha256(folder / name) == expected.get(name) for name in VIEWER_FILES)
+    except (OSError, ValueError):
+        return False
 
 
 # ------------------------------------------------------------------------------- Sphinx
