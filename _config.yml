@@ -63,6 +63,10 @@ sphinx:
     - sphinx.ext.autodoc
     - sphinx.ext.autosummary
     - sphinx.ext.napoleon
+    # rerun's web viewer, taken from the rerun-sdk at build time, published as _rerun/.
+    - imututorial.viz.book_viewer
+    # Pages load without console errors (duplicate thebe script, empty theme mode).
+    - imututorial.viz.book_pages
   config:
     # autosummary writes one page per module into book/_api (git-ignored) at every build.
     autosummary_generate: true
