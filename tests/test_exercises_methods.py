@@ -315,7 +315,11 @@ def test_m5_peculiarities():
     assert fb.ok and max(switches, key=lambda k: right[k]) in fb.message.split(" costs")[0]
     rejects(exercises.check_m5_peculiarities(dict.fromkeys(right, right["paper"])), "differ")
     worst = max(switches, key=lambda k: right[k])
-    rejects(exercises.check_m5_peculiarities({**right, worst: right["paper"]}), worst)
+    # the worst choice reported as costing nothing: rejected (with the honest preset only
+    # double counting moves E by more than a few hundredths of a mm, so all entries then agree)
+    rejects(exercises.check_m5_peculiarities({**right, worst: right["paper"]}))
+    # one wrong entry among right ones is named
+    rejects(exercises.check_m5_peculiarities({**right, worst: right[worst] + 2.0}), worst)
 
 
 def test_m5_alpha():
