@@ -197,7 +197,8 @@ def aligned_arms(
 def protocol_for(dataset: DataSet, run: str) -> RunProtocol:
     """The index windows of ``run``: the authors' for the real runs they analysed; for the
     twin, N-pose = the first 70 samples for both systems, evaluation from sample 50, and the
-    rest moments from the truth file."""
+    rest moments from the truth file; the estimate's origin window from the truth file when the
+    twin wrote one (``protocol/<run>/model_npose``), else the first 70 samples."""
     n = dataset.analysis.segments[run].size if run in dataset.analysis.segments else 0
     if n == 0:
         raise ConfigurationError(
@@ -208,8 +209,14 @@ def protocol_for(dataset: DataSet, run: str) -> RunProtocol:
     npidxs = None
     if dataset.truth is not None and f"rest_moments/{run}" in dataset.truth:
         npidxs = tuple(int(i) for i in dataset.truth[f"rest_moments/{run}"])
+    model_npose = (1, 70)
+    if dataset.truth is not None and f"protocol/{run}/model_npose" in dataset.truth:
+        # the twin's run protocol names a rest in the middle of the run (after drift), as
+        # the authors' L_EF window 271:273 (twin option motion.origin_window="first_rest")
+        lo, hi = (int(i) for i in dataset.truth[f"protocol/{run}/model_npose"])
+        model_npose = (lo, hi)
     movement = next((k for k, v in TRIALS.items() if v == run), run)
-    return RunProtocol(run, movement, (1, 70), (1, 70), (50, n), npidxs)
+    return RunProtocol(run, movement, (1, 70), model_npose, (50, n), npidxs)
 
 
 #: The arm's segments and the other units a method may use (method 4: trunk and head with

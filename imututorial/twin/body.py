@@ -59,6 +59,11 @@ class Anthropometry:
         Lumbar joint to the sternoclavicular joints, height.
     sternum_to_neck
         Sternoclavicular joints to the neck joint (C7), height.
+    carrying_angle_deg
+        Elbow carrying angle (degrees, not metres): the extended forearm deviates laterally
+        from the humeral axis by this angle. The elbow axis is tilted by half of it against
+        the humerus and by half against the forearm, so that the forearm folds onto the
+        humerus in full flexion. 0: a straight arm.
     """
 
     upper_arm: float = 0.280
@@ -68,9 +73,16 @@ class Anthropometry:
     pelvis_height: float = 0.95
     lumbar_to_sternum: float = 0.42
     sternum_to_neck: float = 0.06
+    carrying_angle_deg: float = 0.0
 
     def __post_init__(self):
+        if not (0.0 <= self.carrying_angle_deg <= 30.0):
+            raise ConfigurationError(
+                f"Anthropometry.carrying_angle_deg = {self.carrying_angle_deg}° is not plausible"
+            )
         for name, value in self.__dict__.items():
+            if name == "carrying_angle_deg":
+                continue
             if not (0.0 < value < 3.0):
                 raise ConfigurationError(f"Anthropometry.{name} = {value} m is not plausible")
 
@@ -119,6 +131,16 @@ class Body:
     @property
     def dofs(self) -> tuple[str, ...]:
         return tuple(d for s in self.segments for d in s.dofs)
+
+    @property
+    def constant_dofs(self) -> dict[str, float]:
+        """DoFs that hold a fixed angle given by the anthropometry (the carrying angle), rad."""
+        half = 0.5 * np.deg2rad(self.anthropometry.carrying_angle_deg)
+        return {
+            f"{side}_{part}": half
+            for side in ("L", "R")
+            for part in ("carrying_humeral", "carrying_ulnar")
+        }
 
     def segment(self, name: str) -> Segment:
         for s in self.segments:
@@ -177,8 +199,13 @@ class Body:
                     f"{side}_forearm",
                     f"{side}_upper_arm",
                     (0.0, 0.0, -a.upper_arm),
-                    (f"{side}_elbow_flexion", f"{side}_pronation"),
-                    (tuple(-Y), tuple(-s * Z)),
+                    (
+                        f"{side}_carrying_humeral",
+                        f"{side}_elbow_flexion",
+                        f"{side}_carrying_ulnar",
+                        f"{side}_pronation",
+                    ),
+                    (tuple(s * X), tuple(-Y), tuple(s * X), tuple(-s * Z)),
                 ),
             ]
         z = a.pelvis_height if position[2] is None else position[2]

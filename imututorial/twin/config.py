@@ -17,12 +17,16 @@ from imututorial.twin.body import Anthropometry
 
 __all__ = [
     "ALL_RUNS",
+    "PROFILES",
     "CameraModel",
     "ImuErrors",
     "MagneticDisturbance",
     "MotionOptions",
+    "SoftTissue",
+    "SubjectModel",
     "TwinConfig",
     "ViconErrors",
+    "profile",
 ]
 
 #: Functional runs of the protocol, left arm then right arm (paper Sec. 4.2).
@@ -111,16 +115,146 @@ class ImuErrors:
 
 @dataclass(frozen=True)
 class ViconErrors:
-    """Optical reference errors: marker noise, invalid frames, and a time lag (samples)."""
+    """Optical reference errors: marker noise, invalid frames, dropouts, lag, cluster placement.
+
+    Attributes
+    ----------
+    position_noise_mm, orientation_noise_rad
+        White noise of every cluster's position and orientation.
+    invalid_probability
+        Probability that a single frame is invalid (the recorder repeats the last valid one).
+    lag_samples, lag_samples_max
+        Time lag of the Vicon record behind the units (samples). When ``lag_samples_max`` is
+        larger than ``lag_samples`` the lag is drawn per subject, uniformly in
+        ``[lag_samples, lag_samples_max]``; the paper reports lags of up to 3 samples
+        (Filippeschi et al. 2017, Sec. 4.1).
+    dropout_rate_hz, dropout_s
+        Marker dropouts (occlusions): bursts of invalid frames, per cluster, starting at this
+        rate (Poisson), each lasting a duration drawn uniformly in ``dropout_s`` (s).
+    cluster_offset_mm, cluster_offset_sd_mm
+        Where a cluster's origin sits relative to the unit it is taped on (sensor frame, mm):
+        the nominal offset plus a per-cluster Gaussian spread (placement by hand).
+    """
 
     position_noise_mm: float = 0.06
     orientation_noise_rad: float = 2e-4
     invalid_probability: float = 5e-4
     lag_samples: int = 0
+    lag_samples_max: int = 0
+    dropout_rate_hz: float = 0.0
+    dropout_s: tuple[float, float] = (0.05, 0.4)
+    cluster_offset_mm: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    cluster_offset_sd_mm: float = 0.0
+
+    def __post_init__(self):
+        if self.lag_samples < 0 or self.lag_samples_max < 0:
+            raise ConfigurationError("vicon.lag_samples and lag_samples_max must be >= 0")
+        if self.dropout_rate_hz < 0 or not (0 <= self.dropout_s[0] <= self.dropout_s[1]):
+            raise ConfigurationError(
+                "vicon.dropout_rate_hz must be >= 0 and dropout_s an interval (lo <= hi) in s"
+            )
 
     @classmethod
     def none(cls) -> ViconErrors:
         return cls(0.0, 0.0, 0.0, 0)
+
+
+@dataclass(frozen=True)
+class SubjectModel:
+    """How a subject's body and the placement of the units are drawn (once per seed).
+
+    With every spread at 0 and ``from_stature=False`` the subject is the fixed
+    :class:`~imututorial.twin.body.Anthropometry` with the nominal mounting (profile ``ideal``).
+
+    Attributes
+    ----------
+    from_stature
+        Draw the segment lengths from a stature: upper arm 0.186 H, forearm 0.146 H,
+        biacromial width 0.259 H, shoulder height 0.818 H, hip (greater trochanter) height
+        0.530 H — the segment-length fractions of Drillis & Contini (1966) as tabulated by
+        Winter (2009, *Biomechanics and Motor Control of Human Movement*, 4th ed., Fig. 4.1).
+    female_fraction
+        Share of women in the population.
+    stature_male_m, stature_female_m
+        Mean and standard deviation of stature (m), from the 2012 U.S. Army anthropometric
+        survey ANSUR II (Gordon et al. 2014, report NATICK/TR-15/007): men 1.756 ± 0.069 m,
+        women 1.629 ± 0.064 m.
+    length_cv
+        Coefficient of variation of each length around its stature fraction. The table gives
+        fractions only; 4 % is our assumption of the individual spread.
+    carrying_angle_deg
+        Range (uniform) of the elbow carrying angle, the lateral deviation of the extended
+        forearm from the humeral axis; adults: about 5-15°. ``(0, 0)``: a straight arm.
+    along_sd, around_deg, skin_sd_mm
+        Placement of every arm unit drawn by hand around its nominal spot (the protocol says
+        "on the lateral side, about mid-segment" and "distal forearm"): standard deviation of
+        the position along the segment (fraction of its length), of the angle around the
+        long axis (deg) and of the distance from the bone's axis (mm). Our assumptions.
+    """
+
+    from_stature: bool = False
+    female_fraction: float = 0.5
+    stature_male_m: tuple[float, float] = (1.756, 0.069)
+    stature_female_m: tuple[float, float] = (1.629, 0.064)
+    length_cv: float = 0.0
+    carrying_angle_deg: tuple[float, float] = (0.0, 0.0)
+    along_sd: float = 0.0
+    around_deg: float = 0.0
+    skin_sd_mm: float = 0.0
+
+    def __post_init__(self):
+        lo, hi = self.carrying_angle_deg
+        if not (0.0 <= lo <= hi <= 30.0):
+            raise ConfigurationError(
+                f"subject.carrying_angle_deg = {self.carrying_angle_deg}: expected lo <= hi "
+                "within 0-30°"
+            )
+        if not (0.0 <= self.female_fraction <= 1.0):
+            raise ConfigurationError("subject.female_fraction must be within 0-1")
+        for name in ("length_cv", "along_sd", "around_deg", "skin_sd_mm"):
+            if getattr(self, name) < 0:
+                raise ConfigurationError(f"subject.{name} must be >= 0")
+
+
+@dataclass(frozen=True)
+class SoftTissue:
+    """Soft-tissue artefact (STA): the arm units move relative to the bone.
+
+    Two components, both applied to the units on the upper arm and the forearm (and to the
+    Vicon clusters taped on them), with the kinematics (gyroscope, accelerometer) of the
+    moving unit:
+
+    * **axial lag**: the skin follows only part of the bone's rotation about its long axis,
+      so the unit rotates about the bone by ``-k·θ`` (θ = humeral rotation for the upper arm,
+      pronation for the forearm). Humeral axial rotation is the known worst case: a cuff on
+      the upper arm misses up to ≈30° at the end of the internal/external rotation range
+      (Hamming et al. 2012, J Biomech 45(7):1161-1168, bone pins vs. surface cuff) and an
+      upper-arm cluster sees 0.64-0.74 of the rotation that a proximal-ulna cluster sees
+      (the regression slopes of the ulna-cluster validation), i.e. k ≈ 0.25-0.35. ``k`` is
+      drawn per unit, uniformly in ``upper_arm_axial`` resp. ``forearm_axial``; the forearm
+      range is our assumption (a unit on the distal forearm rides on the radius).
+    * **inertial wobble**: the soft tissue under the unit yields to the segment's
+      acceleration like a stiff spring, displacing the unit by ``-compliance·a⊥`` (mm per
+      m/s², a⊥ = the acceleration of the mounting point across the segment). Our assumption:
+      about 1 mm at 3 m/s² (Leardini et al. 2005, Gait Posture 21:212-225, review STA as
+      mostly in phase with the movement and of the same frequency content, as here).
+    """
+
+    upper_arm_axial: tuple[float, float] = (0.0, 0.0)
+    forearm_axial: tuple[float, float] = (0.0, 0.0)
+    compliance_mm_per_ms2: float = 0.0
+
+    def __post_init__(self):
+        for name in ("upper_arm_axial", "forearm_axial"):
+            lo, hi = getattr(self, name)
+            if not (0.0 <= lo <= hi < 1.0):
+                raise ConfigurationError(f"soft_tissue.{name}: expected 0 <= lo <= hi < 1")
+        if self.compliance_mm_per_ms2 < 0:
+            raise ConfigurationError("soft_tissue.compliance_mm_per_ms2 must be >= 0")
+
+    @property
+    def active(self) -> bool:
+        return bool(max(self.upper_arm_axial + self.forearm_axial) or self.compliance_mm_per_ms2)
 
 
 @dataclass(frozen=True)
@@ -160,6 +294,20 @@ class MotionOptions:
     real_left_elbow
         Path of the authors' results file: drive the left elbow-flexion run with the real
         subject's elbow angle (from the Vicon record), instead of the synthetic profile.
+    npose_settle_s
+        The subject is not yet still at the start of ``seg.N`` and starts the move to the
+        T-pose before its end: for this many seconds at the start (and half of it at the end)
+        of the N window the arms move (0: a perfectly static window).
+    pose_convention
+        ``"thighs"``: N-pose with the palms to the thighs, T-pose with the palms down (the
+        body's zero posture). ``"authors"``: the authors' ``pepmodel.m`` convention, palms
+        forward in N (pronation −90°) and the T-pose with the forearm pronated to 0, so the
+        forearm turns by 90° between N and T; the rest posture of the runs is palms forward.
+    origin_window
+        Which estimate samples give a run's origin (the protocol's ``model_npose``):
+        ``"start"`` = the first 70 samples, ``"first_rest"`` = the rest after the first
+        repetition, in the middle of the run after some drift (the authors' L_EF window
+        271:273 is such a rest).
     """
 
     runs: tuple[str, ...] = ALL_RUNS
@@ -171,8 +319,22 @@ class MotionOptions:
     scapulohumeral_rhythm: float = 0.25
     mount_jitter_deg: float = 4.0
     real_left_elbow: Path | None = None
+    npose_settle_s: float = 0.0
+    pose_convention: str = "thighs"
+    origin_window: str = "start"
 
     def __post_init__(self):
+        if self.pose_convention not in ("thighs", "authors"):
+            raise ConfigurationError(
+                f"motion.pose_convention = {self.pose_convention!r}: expected 'thighs' (palms to "
+                "the thighs in N, down in T) or 'authors' (palms forward in N, T with a pronation)"
+            )
+        if self.origin_window not in ("start", "first_rest"):
+            raise ConfigurationError(
+                f"motion.origin_window = {self.origin_window!r}: expected 'start' or 'first_rest'"
+            )
+        if not (0.0 <= self.npose_settle_s <= 2.0):
+            raise ConfigurationError("motion.npose_settle_s must be within 0-2 s")
         bad = [r for r in self.runs if r not in ALL_RUNS]
         if bad:
             raise ConfigurationError(f"unknown run(s) {bad}; known: {list(ALL_RUNS)}")
@@ -190,6 +352,8 @@ class TwinConfig:
     imu: ImuErrors = field(default_factory=ImuErrors)
     vicon: ViconErrors = field(default_factory=ViconErrors)
     camera: CameraModel = field(default_factory=CameraModel)
+    subject: SubjectModel = field(default_factory=SubjectModel)
+    soft_tissue: SoftTissue = field(default_factory=SoftTissue)
     #: direction of magnetic north in the Vicon frame, rad from +x towards +y
     north_heading: float = 0.6
     #: magnetic inclination, rad (≈ 58° in Pisa, as recorded)
@@ -208,5 +372,54 @@ class TwinConfig:
         )
         return dataclasses.replace(base, **changes)
 
+    @classmethod
+    def realistic(cls, **changes) -> TwinConfig:
+        """The profile ``realistic``: a subject drawn from a population (see :func:`profile`)."""
+        base = cls(
+            imu=ImuErrors(disturbance=MagneticDisturbance()),
+            vicon=ViconErrors(
+                lag_samples=0,
+                lag_samples_max=3,
+                dropout_rate_hz=0.05,
+                cluster_offset_mm=(0.0, 0.0, 15.0),
+                cluster_offset_sd_mm=5.0,
+            ),
+            motion=MotionOptions(npose_settle_s=1.0, origin_window="first_rest"),
+            subject=SubjectModel(
+                from_stature=True,
+                length_cv=0.04,
+                carrying_angle_deg=(5.0, 15.0),
+                along_sd=0.08,
+                around_deg=15.0,
+                skin_sd_mm=6.0,
+            ),
+            soft_tissue=SoftTissue(
+                upper_arm_axial=(0.25, 0.35),
+                forearm_axial=(0.05, 0.15),
+                compliance_mm_per_ms2=0.3,
+            ),
+        )
+        return dataclasses.replace(base, **changes)
+
     def replace(self, **changes) -> TwinConfig:
         return dataclasses.replace(self, **changes)
+
+
+#: Named twin profiles: ``ideal`` = the subject the methods were written for (fixed body,
+#: nominal mounting, no STA, no disturbance, no lag) with the units' and Vicon's own noise;
+#: ``noise-free`` = ``ideal`` without any noise; ``realistic`` = a subject drawn per seed from a
+#: population, with every error source of :class:`SubjectModel`, :class:`SoftTissue`,
+#: :class:`ViconErrors` and the magnetic disturbance near the desk on. The book's comparisons
+#: use ``realistic``.
+PROFILES = {
+    "ideal": TwinConfig,
+    "noise-free": TwinConfig.noise_free,
+    "realistic": TwinConfig.realistic,
+}
+
+
+def profile(name: str, **changes) -> TwinConfig:
+    """The named twin profile ``name`` (``ideal``, ``noise-free``, ``realistic``)."""
+    if name not in PROFILES:
+        raise ConfigurationError(f"unknown twin profile {name!r}; known: {list(PROFILES)}")
+    return PROFILES[name](**changes)

@@ -10,7 +10,7 @@ Three sessions, as in the authors' data:
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -48,16 +48,23 @@ class Schedule:
         Name → (t_start, t_end) in s: ``N``, ``T`` or the runs.
     rest_moments
         Run → times of the rests that bound its repetitions (the authors' ``npidxs``).
+    origin_windows
+        Run → (t_start, t_end) of a rest in N-pose after the run's first repetition (s), the
+        estimate's origin window of ``MotionOptions.origin_window = "first_rest"``: the pause
+        after the first repetition, or the final N-pose for the runs done with the elbow at
+        90° (EP, SR), whose pauses are not in N-pose.
     """
 
     duration: float
     profiles: dict[str, Profile]
     windows: dict[str, tuple[float, float]]
     rest_moments: dict[str, list[float]]
+    origin_windows: dict[str, tuple[float, float]] = field(default_factory=dict)
 
     def angles(self, body: Body, t: np.ndarray) -> dict[str, tuple]:
         zero = Constant(0.0)
-        return {d: self.profiles.get(d, zero)(t) for d in body.dofs}
+        fixed = {d: Constant(v) for d, v in body.constant_dofs.items()}
+        return {d: self.profiles.get(d, fixed.get(d, zero))(t) for d in body.dofs}
 
 
 def _sway(options: MotionOptions, rng: np.random.Generator) -> dict[str, Profile]:
@@ -96,18 +103,44 @@ def _couple_shoulder_girdle(profiles: dict[str, Profile], side: str, k: float) -
 
 
 def calibration_schedule(options: MotionOptions, rng: np.random.Generator) -> Schedule:
-    """N-pose (6 s), T-pose (5 s, both arms abducted 90°), N-pose again (3 s)."""
+    """N-pose (6 s), T-pose (5 s, both arms abducted 90°), N-pose again (3 s).
+
+    With ``options.npose_settle_s = S > 0`` the subject is still settling into the N-pose
+    for the first ``S`` s of ``seg.N`` (shoulder and elbow flexed by a few degrees, drawn,
+    coming to rest) and starts abducting ``S/2`` s before its end. With
+    ``options.pose_convention = "authors"`` the palms face forward in N (pronation −90°) and
+    the forearm pronates to 0 on the way to T (``pepmodel.m``: N = (0,0,0,0,−π/2),
+    T = (π/2,0,0,0,0)).
+    """
     n0, move, t_hold, n1 = 6.0, 1.5, 5.0, 3.0
-    t1 = n0 + move
+    margin = 0.5
+    settle = options.npose_settle_s
+    a0 = n0 - margin - settle / 2 if settle else n0  # the abduction starts
+    t1 = a0 + move
     t2 = t1 + t_hold
     t3 = t2 + move
     profiles: dict[str, Profile] = _sway(options, rng)
     for side in ("L", "R"):
         profiles[f"{side}_shoulder_abduction"] = MinimumJerk(
-            (n0, t1, t2, t3), (0.0, 90 * DEG, 90 * DEG, 0.0)
+            (a0, t1, t2, t3), (0.0, 90 * DEG, 90 * DEG, 0.0)
         )
+        if options.pose_convention == "authors":
+            profiles[f"{side}_pronation"] = MinimumJerk(
+                (a0, t1, t2, t3), (-90 * DEG, 0.0, 0.0, -90 * DEG)
+            )
+        if settle:
+            flex0, elbow0 = rng.uniform(5, 15) * DEG, rng.uniform(10, 30) * DEG
+            _add(
+                profiles,
+                f"{side}_shoulder_flexion",
+                MinimumJerk((0.0, margin + settle), (flex0, 0.0)),
+            )
+            _add(
+                profiles,
+                f"{side}_elbow_flexion",
+                MinimumJerk((0.0, margin + settle), (elbow0, 0.0)),
+            )
         _couple_shoulder_girdle(profiles, side, options.scapulohumeral_rhythm)
-    margin = 0.5
     return Schedule(
         t3 + n1,
         profiles,
@@ -159,7 +192,7 @@ def analysis_schedule(options: MotionOptions, rng: np.random.Generator) -> Sched
     gap = 1.5
     t = gap
     profiles: dict[str, Profile] = _sway(options, rng)
-    windows, marks = {}, {}
+    windows, marks, origins = {}, {}, {}
     for run in options.runs:
         side, movement = run.split("_")
         dof, peak = MOVEMENTS[movement]
@@ -190,12 +223,19 @@ def analysis_schedule(options: MotionOptions, rng: np.random.Generator) -> Sched
                 _add(profiles, f"{side}_elbow_flexion", elbow)
                 end = end - 1.5 + pre + 2.0
             marks[run] = [start, *rests, end]
+            if pre:  # the elbow stays at 90° between repetitions: the N-pose at the end
+                origins[run] = (end - 1.2, end - 0.2)
+            else:  # the pause after the first repetition, away from its moving edges
+                origins[run] = (marks[run][2] - 0.25, marks[run][2] - 0.05)
         if run == "L_EF" and options.real_left_elbow is not None:
             marks[run] = rests
+            origins[run] = (rests[1] - 0.01, rests[1] + 0.01)  # the authors' 271:273
         windows[run] = (start, end)
         t = end + gap
     for side in ("L", "R"):
         _couple_shoulder_girdle(profiles, side, options.scapulohumeral_rhythm)
+        if options.pose_convention == "authors":  # rest posture: palms forward
+            _add(profiles, f"{side}_pronation", Constant(-90 * DEG))
     if not windows:
         raise ConfigurationError("the analysis session needs at least one run")
-    return Schedule(t, profiles, windows, marks)
+    return Schedule(t, profiles, windows, marks, origins)

@@ -10,12 +10,13 @@ the table, axes aligned with the Vicon frame (so ``R_sensor_cluster = R_world_se
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
 
 from imututorial.conventions import GRAVITY
-from imututorial.twin.body import Anthropometry
+from imututorial.twin.body import Anthropometry, SegmentState, rotation_about
 from imututorial.twin.config import ImuErrors, MagneticDisturbance
 
 __all__ = [
@@ -24,6 +25,7 @@ __all__ = [
     "Mount",
     "imu_measurements",
     "mounts",
+    "skin_motion",
 ]
 
 #: Limb name → sensor id, in the order of the real files' ``q.imu.limbs``.
@@ -70,8 +72,13 @@ class Mount:
     R_segment_sensor: np.ndarray
 
 
-def mounts(a: Anthropometry) -> dict[str, Mount]:
-    """Nominal placement of the nine units and the two extra marker clusters."""
+def mounts(a: Anthropometry, placement: Mapping | None = None) -> dict[str, Mount]:
+    """Placement of the nine units and the two extra marker clusters.
+
+    ``placement`` (limb → :class:`~imututorial.twin.subject.Placement`) moves an arm unit
+    along its segment, around its long axis (the unit turns with the surface) and off the
+    bone's axis; without it every unit is at its nominal spot.
+    """
     out = {
         "Pelvis": Mount("Pelvis", "pelvis", (-0.13, 0.0, 0.0), _frame((0, 0, 1), (-1, 0, 0))),
         "Trunk": Mount("Trunk", "trunk", (0.11, 0.0, 0.30), _frame((0, 0, 1), (1, 0, 0))),
@@ -79,6 +86,7 @@ def mounts(a: Anthropometry) -> dict[str, Mount]:
         "Back_vic": Mount("Back_vic", "trunk", (-0.12, 0.0, 0.30), np.eye(3)),
         "Pelvis_vic": Mount("Pelvis_vic", "pelvis", (-0.13, 0.0, 0.10), np.eye(3)),
     }
+    placement = placement or {}
     for side, s in (("L", 1.0), ("R", -1.0)):
         out[f"{side}_Shoulder"] = Mount(
             f"{side}_Shoulder",
@@ -86,19 +94,77 @@ def mounts(a: Anthropometry) -> dict[str, Mount]:
             (-0.03, s * 0.12, 0.05),
             _frame((0, s, 0), (0, 0, 1)),
         )
-        out[f"{side}_upper_arm"] = Mount(
-            f"{side}_upper_arm",
-            f"{side}_upper_arm",
-            (0.0, s * 0.045, -0.66 * a.upper_arm),
-            _frame((0, 0, -1), (0, s, 0)),
-        )
-        out[f"{side}_lower_arm"] = Mount(
-            f"{side}_lower_arm",
-            f"{side}_forearm",
-            (0.0, s * 0.03, -0.92 * a.forearm),
-            _frame((0, 0, -1), (0, s, 0)),
-        )
+        for limb, segment, length, (along, radius) in (
+            (f"{side}_upper_arm", f"{side}_upper_arm", a.upper_arm, (0.66, 0.045)),
+            (f"{side}_lower_arm", f"{side}_forearm", a.forearm, (0.92, 0.030)),
+        ):
+            R = _frame((0, 0, -1), (0, s, 0))
+            pos = np.array([0.0, s * radius, -along * length])
+            if limb in placement:
+                pl = placement[limb]
+                turn = rotation_about(Z_AXIS, np.array(pl.around_rad))
+                pos = turn @ np.array([0.0, s * pl.radius_m, -pl.along * length])
+                R = turn @ R
+            out[limb] = Mount(limb, segment, tuple(float(x) for x in pos), R)
     return out
+
+
+Z_AXIS = np.array([0.0, 0.0, 1.0])
+
+
+def skin_motion(
+    st: SegmentState,
+    c0: np.ndarray,
+    R_seg_s0: np.ndarray,
+    axis: np.ndarray,
+    phi: tuple[np.ndarray, np.ndarray, np.ndarray],
+    compliance_m_per_ms2: float,
+    dt: float,
+) -> dict[str, np.ndarray]:
+    """Pose and kinematics of a unit that moves on its segment (soft-tissue artefact).
+
+    The unit turns about the segment-fixed unit ``axis`` (through the bone) by ``φ(t)``
+    (``phi = (φ, φ̇, φ̈)``, exact) and is displaced by ``d(t) = -compliance · a⊥`` (segment
+    frame), where ``a⊥`` is the acceleration of its nominal mounting point ``c0`` across the
+    segment; ``ḋ`` and ``d̈`` are central differences of ``d``. Returns the unit's ``R_ws``,
+    ``omega_w``, ``position`` and ``acc_w`` (world) and ``R_seg_s``, ``displacement`` (segment).
+    """
+    ph, phd, phdd = (np.asarray(x, float) for x in phi)
+    u = np.asarray(axis, float) / np.linalg.norm(axis)
+    R_rel = rotation_about(u, ph)  # (n, 3, 3), segment frame
+    c_rot = R_rel @ np.asarray(c0, float)  # (n, 3)
+    n = ph.shape[0]
+    d = np.zeros((n, 3))
+    dd = np.zeros((n, 3))
+    ddd = np.zeros((n, 3))
+    if compliance_m_per_ms2:
+        _, _, a_pt = st.point(c0)
+        a_seg = np.einsum("nji,nj->ni", st.R, a_pt)  # segment frame
+        along = (a_seg @ u)[:, None] * u
+        d = -compliance_m_per_ms2 * (a_seg - along)
+        if n > 2:
+            dd = np.gradient(d, dt, axis=0)
+            ddd = np.gradient(dd, dt, axis=0)
+    c = c_rot + d
+    u_x_c = np.cross(u, c_rot)
+    c_dot = phd[:, None] * u_x_c + dd
+    c_ddot = phdd[:, None] * u_x_c + (phd**2)[:, None] * np.cross(u, u_x_c) + ddd
+    r = np.einsum("nij,nj->ni", st.R, c)
+    v_rel = np.einsum("nij,nj->ni", st.R, c_dot)
+    a_rel = np.einsum("nij,nj->ni", st.R, c_ddot)
+    w = st.omega
+    acc = (
+        st.a + np.cross(st.alpha, r) + np.cross(w, np.cross(w, r)) + 2 * np.cross(w, v_rel) + a_rel
+    )
+    R_seg_s = R_rel @ R_seg_s0
+    return {
+        "R_ws": st.R @ R_seg_s,
+        "omega_w": w + np.einsum("nij,j->ni", st.R, u) * phd[:, None],
+        "position": st.p + r,
+        "acc_w": acc,
+        "R_seg_s": R_seg_s,
+        "displacement": d,
+    }
 
 
 def earth_field(north_heading: float, inclination: float, norm: float) -> np.ndarray:

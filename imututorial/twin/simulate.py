@@ -22,7 +22,9 @@ from imututorial.twin.sensors import (
     field_at,
     imu_measurements,
     mounts,
+    skin_motion,
 )
+from imututorial.twin.subject import ARM_UNITS, Subject, draw_subject
 
 __all__ = ["SESSION_NAMES", "TwinSession", "simulate", "simulate_all"]
 
@@ -135,9 +137,12 @@ def _session(
     rng: np.random.Generator,
     t0: float,
     host0: float,
+    subject: Subject,
 ) -> TwinSession:
-    a = config.anthropometry
-    mts = mounts(a)
+    a = subject.anthropometry
+    mts = mounts(a, subject.placement)
+    sta = config.soft_tissue
+    angles = None
     if schedule is None:
         n = round(1.0 * SAMPLE_RATE_HZ)
         t = DT * np.arange(n)
@@ -145,11 +150,14 @@ def _session(
     else:
         n = round(schedule.duration * SAMPLE_RATE_HZ) + 1
         t = DT * np.arange(n)
-        states = forward(body, schedule.angles(body, t))
+        angles = schedule.angles(body, t)
+        states = forward(body, angles)
     m_earth = earth_field(config.north_heading, config.inclination, config.field_norm)
     # NWU frame of the units' onboard filter: x = magnetic north, y = west, z = up
     R_w_nwu = rotation_about(np.array([0, 0, 1.0]), np.array(config.north_heading))
     imu, vicon, truth = {}, {}, {"time": t}
+    truth.update(subject.truth())
+    R_units: dict[str, np.ndarray] = {}
     e = config.imu
     for limb in LIMB_SENSOR_IDS:
         mt = mts[limb]
@@ -159,12 +167,32 @@ def _session(
             R_ws = st.R
             pos, _, acc_w = st.p, st.v, st.a
             omega = st.omega
+        elif limb in ARM_UNITS and sta.active:
+            st = states[mt.segment]
+            seg = body.segment(mt.segment)
+            # the bone's axial DoF (humeral rotation, pronation) is the segment's last one
+            dof, axis = seg.dofs[-1], np.asarray(seg.axes[-1], float)
+            k = subject.axial_lag.get(limb, 0.0)
+            th, thd, thdd = angles[dof]
+            skin = skin_motion(
+                st,
+                np.asarray(mt.position),
+                mt.R_segment_sensor @ mount_R[limb],
+                axis,
+                (-k * th, -k * thd, -k * thdd),
+                1e-3 * sta.compliance_mm_per_ms2,
+                DT,
+            )
+            R_ws, omega, pos, acc_w = (skin[x] for x in ("R_ws", "omega_w", "position", "acc_w"))
+            truth[f"units/{limb}/sta_displacement_m"] = skin["displacement"]
+            truth[f"units/{limb}/sta_rotation_rad"] = -k * th
         else:
             st = states[mt.segment]
             R_seg_s = mt.R_segment_sensor @ mount_R[limb]
             R_ws = st.R @ R_seg_s
             pos, _, acc_w = st.point(mt.position)
             omega = st.omega
+        R_units[limb] = R_ws
         urng = np.random.default_rng([config.seed, unit_seeds[limb]])
         errs = draw_unit_errors(limb, n, DT, e, urng)
         fld = field_at(pos, m_earth, e.disturbance)
@@ -193,12 +221,15 @@ def _session(
             truth[f"units/{limb}/segment"] = np.bytes_(mt.segment)
     # Vicon: clusters on the units (frames defined on the table), and two extra clusters
     v = config.vicon
-    lag = v.lag_samples
+    lag = subject.vicon_lag_samples
     for name_c in CLUSTERS:
+        off = subject.cluster_offset_m.get(name_c)
         if name_c in LIMB_SENSOR_IDS:
             R_s_c = rotation_about(np.array([0, 0, 1.0]), np.array(-table[name_c][1]))
             q_wc = multiply(truth[f"units/{name_c}/q_ws"], _quat_from_matrix(R_s_c))
             pos = truth[f"units/{name_c}/position_m"]
+            if off is not None and off.any():  # the cluster's origin is not the unit's
+                pos = pos + np.einsum("nij,j->ni", R_units[name_c], off)
         elif states is not None:
             mt = mts[name_c]
             st = states[mt.segment]
@@ -226,6 +257,12 @@ def _session(
             dq /= np.linalg.norm(dq, axis=1, keepdims=True)
             q_noisy = _canonical(multiply(q_wc, dq))
         valid = ~(rng.random(n) < v.invalid_probability)
+        if v.dropout_rate_hz:  # occlusions: bursts of invalid frames
+            for _ in range(rng.poisson(v.dropout_rate_hz * n * DT)):
+                i0 = int(rng.integers(0, n))
+                length = round(rng.uniform(*v.dropout_s) * SAMPLE_RATE_HZ)
+                valid[i0 : i0 + max(length, 1)] = False
+        truth[f"clusters/{name_c}/valid"] = valid
         mat = np.column_stack([valid.astype(float), noisy_pos, q_noisy])
         # an invalid frame repeats the last valid one, as the real recorder does
         idx = np.where(valid, np.arange(n), 0)
@@ -235,7 +272,7 @@ def _session(
     segments: dict[str, np.ndarray] = {}
     camera: dict[str, np.ndarray] = {}
     if states is not None:
-        for dof, (th, thd, _) in schedule.angles(body, t).items():
+        for dof, (th, thd, _) in angles.items():
             truth[f"joints/{dof}"] = th
             truth[f"joint_rates/{dof}"] = thd
         for seg_name, st in states.items():
@@ -255,6 +292,12 @@ def _session(
             truth[f"rest_moments/{run}"] = np.array(
                 [round(m * SAMPLE_RATE_HZ) - ia + 1 for m in marks]
             )
+        if config.motion.origin_window == "first_rest":
+            for run, (ta, tb) in schedule.origin_windows.items():
+                ia = round(schedule.windows[run][0] * SAMPLE_RATE_HZ)
+                truth[f"protocol/{run}/model_npose"] = np.array(
+                    [round(ta * SAMPLE_RATE_HZ) - ia + 1, round(tb * SAMPLE_RATE_HZ) - ia + 1]
+                )
         camera = _camera(config, states, truth, rng, n)
     attrs = {"kind": kind, "seed": str(config.seed), "config": _config_json(config)}
     return TwinSession(name, kind, imu, vicon, segments, camera, truth, attrs)
@@ -315,7 +358,8 @@ def simulate_all(config: TwinConfig) -> dict[str, TwinSession]:
     The same units (mounting, biases, hard/soft iron) appear in all sessions.
     """
     rng = np.random.default_rng(config.seed)
-    body = Body.standard(config.anthropometry)
+    subject = draw_subject(config)
+    body = Body.standard(subject.anthropometry)
     table = _table_layout(rng)
     jitter = np.deg2rad(config.motion.mount_jitter_deg)
     mount_R = {}
@@ -346,6 +390,7 @@ def simulate_all(config: TwinConfig) -> dict[str, TwinSession]:
             srng,
             t0,
             host0,
+            subject,
         )
         t0 += 600.0
         host0 += 600.0e6

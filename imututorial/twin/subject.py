@@ -1,0 +1,133 @@
+"""One subject of a population: body, placement of the units, soft tissue, Vicon lag.
+
+:func:`draw_subject` turns the distributions of a :class:`~imututorial.twin.config.TwinConfig`
+(:class:`~imututorial.twin.config.SubjectModel`, :class:`~imututorial.twin.config.SoftTissue`,
+:class:`~imututorial.twin.config.ViconErrors`) into the values of one subject, from a random
+stream of its own (``[seed, 7001]``), so the other streams of the twin (noise, schedules) are
+the same whether or not a subject is drawn, and the profile ``ideal`` gives the same data as
+before the population existed. With every spread at 0 the subject is the fixed
+:class:`~imututorial.twin.body.Anthropometry` of the config with the nominal mounting.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from imututorial.twin.body import Anthropometry
+from imututorial.twin.config import TwinConfig
+
+__all__ = ["ARM_UNITS", "NOMINAL_PLACEMENT", "Placement", "Subject", "draw_subject"]
+
+#: The units on the arm segments, which get a drawn placement and the soft-tissue artefact.
+ARM_UNITS: tuple[str, ...] = ("L_upper_arm", "R_upper_arm", "L_lower_arm", "R_lower_arm")
+#: Nominal placement of an arm unit: position along the segment (fraction of its length from
+#: the proximal joint) and distance of the unit from the bone's axis (m), on the lateral side.
+NOMINAL_PLACEMENT: dict[str, tuple[float, float]] = {
+    "upper_arm": (0.66, 0.045),
+    "lower_arm": (0.92, 0.030),
+}
+#: Stature at which the twin's default anthropometry holds (the lengths that do not come from
+#: a stature fraction are scaled by ``H / REFERENCE_STATURE_M``).
+REFERENCE_STATURE_M = 1.75
+
+
+@dataclass(frozen=True)
+class Placement:
+    """Where an arm unit sits: along the segment, around it, and off the bone's axis."""
+
+    along: float  # fraction of the segment length from the proximal joint
+    around_rad: float  # rotation about the segment's long axis away from lateral
+    radius_m: float  # distance from the bone's axis
+
+
+@dataclass(frozen=True, eq=False)
+class Subject:
+    """The drawn values of one subject (all written to the truth file as ``subject/*``)."""
+
+    anthropometry: Anthropometry
+    stature_m: float | None = None
+    female: bool | None = None
+    placement: dict[str, Placement] = field(default_factory=dict)
+    axial_lag: dict[str, float] = field(default_factory=dict)
+    cluster_offset_m: dict[str, np.ndarray] = field(default_factory=dict)
+    vicon_lag_samples: int = 0
+
+    def truth(self) -> dict[str, np.ndarray]:
+        out: dict[str, np.ndarray] = {
+            "subject/upper_arm_m": np.array(self.anthropometry.upper_arm),
+            "subject/forearm_m": np.array(self.anthropometry.forearm),
+            "subject/carrying_angle_deg": np.array(self.anthropometry.carrying_angle_deg),
+            "subject/vicon_lag_samples": np.array(self.vicon_lag_samples),
+        }
+        if self.stature_m is not None:
+            out["subject/stature_m"] = np.array(self.stature_m)
+            out["subject/female"] = np.array(bool(self.female))
+        for limb, k in self.axial_lag.items():
+            out[f"units/{limb}/sta_axial_lag"] = np.array(k)
+        for limb, off in self.cluster_offset_m.items():
+            out[f"clusters/{limb}/offset_in_sensor_m"] = off
+        return out
+
+
+def _anthropometry(config: TwinConfig, rng: np.random.Generator):
+    m = config.subject
+    base = config.anthropometry
+    carrying = base.carrying_angle_deg
+    if any(m.carrying_angle_deg):
+        carrying = float(rng.uniform(*m.carrying_angle_deg))
+    if not m.from_stature:
+        return dataclasses.replace(base, carrying_angle_deg=carrying), None, None
+    female = bool(rng.random() < m.female_fraction)
+    mean, sd = m.stature_female_m if female else m.stature_male_m
+    H = float(mean + sd * rng.standard_normal())
+
+    def spread(x: float) -> float:
+        return float(x * (1.0 + m.length_cv * rng.standard_normal())) if m.length_cv else x
+
+    scale = H / REFERENCE_STATURE_M
+    a = dataclasses.replace(
+        base,
+        upper_arm=spread(0.186 * H),
+        forearm=spread(0.146 * H),
+        pelvis_height=spread(0.530 * H),
+        # acromion height 0.818 H = pelvis + 0.10 (lumbar joint) + this + 0.02 (acromion)
+        lumbar_to_sternum=spread(0.288 * H - 0.12),
+        clavicle=spread(base.clavicle * scale),
+        sternum_to_neck=base.sternum_to_neck * scale,
+        carrying_angle_deg=carrying,
+    )
+    return a, H, female
+
+
+def draw_subject(config: TwinConfig) -> Subject:
+    """The subject of ``config`` (deterministic for ``config.seed``)."""
+    rng = np.random.default_rng([config.seed, 7001])
+    a, H, female = _anthropometry(config, rng)
+    m, sta, v = config.subject, config.soft_tissue, config.vicon
+    placement, lag = {}, {}
+    for limb in ARM_UNITS:
+        kind = limb.split("_", 1)[1]
+        along0, radius0 = NOMINAL_PLACEMENT[kind]
+        along = along0 + (m.along_sd * rng.standard_normal() if m.along_sd else 0.0)
+        around = np.deg2rad(m.around_deg) * rng.standard_normal() if m.around_deg else 0.0
+        radius = radius0 + (1e-3 * m.skin_sd_mm * rng.standard_normal() if m.skin_sd_mm else 0.0)
+        placement[limb] = Placement(
+            float(np.clip(along, 0.3, 0.97)), float(around), float(max(radius, 0.015))
+        )
+        lo, hi = sta.upper_arm_axial if kind == "upper_arm" else sta.forearm_axial
+        lag[limb] = float(rng.uniform(lo, hi)) if hi else 0.0
+    from imututorial.twin.sensors import CLUSTERS
+
+    offsets = {}
+    for name in CLUSTERS:
+        off = np.asarray(v.cluster_offset_mm, float) * 1e-3
+        if v.cluster_offset_sd_mm:
+            off = off + 1e-3 * v.cluster_offset_sd_mm * rng.standard_normal(3)
+        offsets[name] = off
+    vicon_lag = v.lag_samples
+    if v.lag_samples_max > v.lag_samples:
+        vicon_lag = int(rng.integers(v.lag_samples, v.lag_samples_max + 1))
+    return Subject(a, H, female, placement, lag, offsets, vicon_lag)
