@@ -233,24 +233,28 @@ class SoftTissue:
       (the regression slopes of the ulna-cluster validation), i.e. k ≈ 0.25-0.35. ``k`` is
       drawn per unit, uniformly in ``upper_arm_axial`` resp. ``forearm_axial``; the forearm
       range is our assumption (a unit on the distal forearm rides on the radius).
-    * **inertial wobble**: the soft tissue under the unit yields to the segment's
-      acceleration like a stiff spring, displacing the unit by ``-compliance·a⊥`` (mm per
-      m/s², a⊥ = the acceleration of the mounting point across the segment). Our assumption:
-      about 1 mm at 3 m/s² (Leardini et al. 2005, Gait Posture 21:212-225, review STA as
-      mostly in phase with the movement and of the same frequency content, as here).
+    * **inertial wobble**: the soft tissue under the unit is a mass-spring-damper driven by
+      the segment's acceleration across its axis (a⊥ at the mounting point), of static
+      compliance ``compliance_mm_per_ms2`` (mm of displacement per m/s²; 0.3 gives a natural
+      frequency of 9.2 Hz and about 1 mm at 3 m/s²) and damping ratio ``damping``. Both are
+      our assumptions; the review of Leardini et al. (2005, Gait Posture 21:212-225) finds
+      STA larger than the instrumental error and of the frequency content of the movement.
     """
 
     upper_arm_axial: tuple[float, float] = (0.0, 0.0)
     forearm_axial: tuple[float, float] = (0.0, 0.0)
     compliance_mm_per_ms2: float = 0.0
+    damping: float = 0.5
 
     def __post_init__(self):
         for name in ("upper_arm_axial", "forearm_axial"):
             lo, hi = getattr(self, name)
             if not (0.0 <= lo <= hi < 1.0):
                 raise ConfigurationError(f"soft_tissue.{name}: expected 0 <= lo <= hi < 1")
-        if self.compliance_mm_per_ms2 < 0:
-            raise ConfigurationError("soft_tissue.compliance_mm_per_ms2 must be >= 0")
+        if self.compliance_mm_per_ms2 < 0 or self.damping <= 0:
+            raise ConfigurationError(
+                "soft_tissue.compliance_mm_per_ms2 must be >= 0 and soft_tissue.damping > 0"
+            )
 
     @property
     def active(self) -> bool:

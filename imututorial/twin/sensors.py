@@ -120,14 +120,19 @@ def skin_motion(
     phi: tuple[np.ndarray, np.ndarray, np.ndarray],
     compliance_m_per_ms2: float,
     dt: float,
+    damping: float = 0.5,
 ) -> dict[str, np.ndarray]:
     """Pose and kinematics of a unit that moves on its segment (soft-tissue artefact).
 
     The unit turns about the segment-fixed unit ``axis`` (through the bone) by ``φ(t)``
-    (``phi = (φ, φ̇, φ̈)``, exact) and is displaced by ``d(t) = -compliance · a⊥`` (segment
-    frame), where ``a⊥`` is the acceleration of its nominal mounting point ``c0`` across the
-    segment; ``ḋ`` and ``d̈`` are central differences of ``d``. Returns the unit's ``R_ws``,
-    ``omega_w``, ``position`` and ``acc_w`` (world) and ``R_seg_s``, ``displacement`` (segment).
+    (``phi = (φ, φ̇, φ̈)``, exact) and is displaced by ``d(t)`` (segment frame): the soft tissue
+    is a mass-spring-damper (damping ratio ``damping``) driven by the acceleration ``a⊥`` of
+    the nominal mounting point ``c0`` across the segment, ``d̈ + 2ζω ḋ + ω² d = −a⊥``, whose
+    static compliance ``1/ω²`` is ``compliance_m_per_ms2``. ``d`` and ``ḋ`` come from the
+    exact discretisation of that system (input linear between samples) and ``d̈`` from the
+    equation itself, so the accelerometer sees the displacement's true second derivative.
+    Returns the unit's ``R_ws``, ``omega_w``, ``position`` and ``acc_w`` (world) and
+    ``R_seg_s``, ``displacement`` (segment frame).
     """
     ph, phd, phdd = (np.asarray(x, float) for x in phi)
     u = np.asarray(axis, float) / np.linalg.norm(axis)
@@ -137,14 +142,22 @@ def skin_motion(
     d = np.zeros((n, 3))
     dd = np.zeros((n, 3))
     ddd = np.zeros((n, 3))
-    if compliance_m_per_ms2:
+    if compliance_m_per_ms2 and n > 1:
+        from scipy.signal import lsim
+
         _, _, a_pt = st.point(c0)
         a_seg = np.einsum("nji,nj->ni", st.R, a_pt)  # segment frame
-        along = (a_seg @ u)[:, None] * u
-        d = -compliance_m_per_ms2 * (a_seg - along)
-        if n > 2:
-            dd = np.gradient(d, dt, axis=0)
-            ddd = np.gradient(dd, dt, axis=0)
+        a_perp = a_seg - (a_seg @ u)[:, None] * u
+        w = 1.0 / np.sqrt(compliance_m_per_ms2)
+        A = np.array([[0.0, 1.0], [-(w**2), -2 * damping * w]])
+        B = np.array([[0.0], [-1.0]])
+        t = dt * np.arange(n)
+        for k in range(3):
+            if not np.any(a_perp[:, k]):
+                continue
+            _, _, x = lsim((A, B, np.eye(2), np.zeros((2, 1))), a_perp[:, k], t, interp=True)
+            d[:, k], dd[:, k] = x[:, 0], x[:, 1]
+        ddd = -a_perp - 2 * damping * w * dd - w**2 * d
     c = c_rot + d
     u_x_c = np.cross(u, c_rot)
     c_dot = phd[:, None] * u_x_c + dd

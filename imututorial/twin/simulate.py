@@ -182,6 +182,7 @@ def _session(
                 (-k * th, -k * thd, -k * thdd),
                 1e-3 * sta.compliance_mm_per_ms2,
                 DT,
+                sta.damping,
             )
             R_ws, omega, pos, acc_w = (skin[x] for x in ("R_ws", "omega_w", "position", "acc_w"))
             truth[f"units/{limb}/sta_displacement_m"] = skin["displacement"]
