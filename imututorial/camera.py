@@ -48,7 +48,12 @@ def read_camera(source: str | Path | Session) -> dict[str, np.ndarray] | None:
     """
     path = Path(source.path if isinstance(source, Session) else source)
     tree = load_mat(path)
-    q = tree.get("q")
+    return camera_from_struct(tree.get("q"), path)
+
+
+def camera_from_struct(q, path: str | Path) -> dict[str, np.ndarray] | None:
+    """:func:`read_camera` of a session struct ``q`` already in memory (``None``: no ``cam``)."""
+    path = Path(path)
     if not isinstance(q, dict) or "cam" not in q:
         return None
     cam = q["cam"]

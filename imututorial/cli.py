@@ -125,15 +125,20 @@ def twin_config_from_args(args: argparse.Namespace):
     from imututorial.errors import ConfigurationError
     from imututorial.twin import MagneticDisturbance, TwinConfig
 
-    config = TwinConfig.noise_free() if args.noise_free else TwinConfig()
+    if getattr(args, "profile", None):
+        from imututorial.twin.config import profile
+
+        config = profile(args.profile)
+    else:
+        config = TwinConfig.noise_free() if args.noise_free else TwinConfig()
     config = config.replace(seed=args.seed)
     motion = config.motion
     if args.runs:
         motion = dataclasses.replace(motion, runs=tuple(args.runs.split(",")))
-    if args.real_left_elbow:
+    if getattr(args, "real_left_elbow", None):
         motion = dataclasses.replace(motion, real_left_elbow=Path(args.real_left_elbow))
     config = config.replace(motion=motion)
-    if args.disturbance:
+    if getattr(args, "disturbance", False):
         config = config.replace(
             imu=dataclasses.replace(config.imu, disturbance=MagneticDisturbance())
         )
@@ -151,7 +156,8 @@ def twin_config_from_args(args: argparse.Namespace):
         sub_cfg = getattr(config, group, None)
         if sub_cfg is None or not dataclasses.is_dataclass(sub_cfg):
             raise ConfigurationError(
-                f"--set: no settings group {group!r} (imu, vicon, camera, motion, anthropometry)"
+                f"--set: no settings group {group!r} (imu, vicon, camera, motion, anthropometry, "
+                "subject, soft_tissue)"
             )
         if name not in {f.name for f in dataclasses.fields(sub_cfg)}:
             names = ", ".join(f.name for f in dataclasses.fields(sub_cfg))
@@ -225,6 +231,49 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     if len(result.tables.table2):
         print("\nTable 2 (EFE cycles), ours beside the paper's:")
         print(formatted(result.tables.table2).to_string(index=False))
+    print("\nWritten: " + ", ".join(str(p) for p in written))
+    return 0
+
+
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    import time
+
+    import pandas as pd
+
+    from imututorial.population import evaluate, write_population
+
+    args.noise_free = False
+    runs_arg, args.runs = args.runs, None  # the subjects perform every run; these are evaluated
+    config = twin_config_from_args(args)
+    methods = args.methods.split(",") if args.methods else None
+    runs = runs_arg.split(",") if runs_arg else None
+    t0 = time.perf_counter()
+    study = evaluate(
+        args.profile,
+        args.subjects,
+        methods,
+        runs,
+        seed=args.seed,
+        jobs=args.jobs,
+        scheduler=args.scheduler,
+        config=config,
+        preset=args.preset,
+        progress=not args.no_progress,
+    )
+    elapsed = time.perf_counter() - t0
+    study.settings["profile"] = args.profile + (" with --set" if args.set else "")
+    written = write_population(study, args.out)
+    s = study.summary
+    cols = ["reference", "method", "run", "n", "E_mm_mean", "E_mm_sd", "C_mean", "C_sd"]
+    print(
+        f"profile '{args.profile}', {args.subjects} subjects, seed {args.seed}, "
+        f"{elapsed:.1f} s; E and C across subjects (mean, sd):"
+    )
+    with pd.option_context("display.width", 120, "display.max_columns", 20):
+        print(s[cols].to_string(index=False, float_format=lambda v: f"{v:.3f}"))
+    if len(study.failures):
+        print(f"\n{len(study.failures)} method(s) failed on a subject (see the failures file):")
+        print(study.failures.to_string(index=False))
     print("\nWritten: " + ", ".join(str(p) for p in written))
     return 0
 
@@ -315,12 +364,17 @@ def build_parser() -> argparse.ArgumentParser:
         description="Write TwinS1/TwinS4/TwinS10 .mat sessions in the authors' format and "
         "their *_truth.h5 files. Every error source can be set with --set GROUP.FIELD=VALUE, "
         "e.g. --set imu.gyro_bias=0 --set vicon.lag_samples=3 --set motion.mount_jitter_deg=0 "
-        "--set anthropometry.upper_arm=0.3 (groups: imu, vicon, camera, motion, anthropometry; "
-        "see imututorial.twin.config).",
+        "--set anthropometry.upper_arm=0.3 (groups: imu, vicon, camera, motion, anthropometry, "
+        "subject, soft_tissue; see imututorial.twin.config).",
     )
     tw.add_argument("--out", required=True, help="output folder")
     tw.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     tw.add_argument("--noise-free", action="store_true", help="switch every error source off")
+    tw.add_argument(
+        "--profile",
+        choices=("ideal", "noise-free", "realistic"),
+        help="start from a named profile (realistic: a subject drawn from the seed)",
+    )
     tw.add_argument("--runs", help="comma-separated runs, e.g. L_EF,L_SF (default: all ten)")
     tw.add_argument(
         "--real-left-elbow",
@@ -340,6 +394,44 @@ def build_parser() -> argparse.ArgumentParser:
     )
     tw.add_argument("--overwrite", action="store_true", help="replace existing files")
     tw.set_defaults(func=cmd_twin)
+
+    ev = sub.add_parser(
+        "evaluate",
+        help="evaluate the methods over a population of twin subjects (E, C: mean, sd, 95 % CI)",
+        description="Simulate N twin subjects of a profile (each from its own seed), run the "
+        "methods through the Section-4 pipeline and report E and C per method and run across "
+        "subjects (CSV, Markdown, a figure). Subjects run in parallel with --jobs, or on a Dask "
+        "scheduler with --scheduler; the results for a seed are the same either way.",
+    )
+    ev.add_argument(
+        "--profile",
+        default="realistic",
+        choices=("realistic", "ideal", "noise-free"),
+        help="twin profile (default: realistic)",
+    )
+    ev.add_argument("--subjects", type=int, default=20, help="number of subjects (default 20)")
+    ev.add_argument("--methods", help="comma-separated registry names (default: all)")
+    ev.add_argument("--runs", help="comma-separated runs (default: L_EF,L_SF,L_SA)")
+    ev.add_argument("--seed", type=int, default=0, help="study seed (default 0)")
+    ev.add_argument("--jobs", type=int, default=1, help="worker processes (-1: every core)")
+    ev.add_argument(
+        "--scheduler", metavar="tcp://HOST:PORT", help="a Dask distributed scheduler to use"
+    )
+    ev.add_argument(
+        "--preset",
+        choices=("authors_code", "paper"),
+        default="authors_code",
+        help="parameters of every method (default: as in the authors' code)",
+    )
+    ev.add_argument(
+        "--set",
+        action="append",
+        metavar="GROUP.FIELD=VALUE",
+        help="change the profile, e.g. --set soft_tissue.upper_arm_axial=[0,0] (repeatable)",
+    )
+    ev.add_argument("--out", default="_build/population", help="output folder")
+    ev.add_argument("--no-progress", action="store_true", help="no progress bar")
+    ev.set_defaults(func=cmd_evaluate)
 
     v = sub.add_parser(
         "view",

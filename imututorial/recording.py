@@ -29,6 +29,7 @@ __all__ = [
     "Session",
     "ViconCluster",
     "read_session",
+    "session_from_struct",
     "vicon_cluster_from_matrix",
 ]
 
@@ -294,7 +295,14 @@ def read_session(path: str | Path) -> Session:
     tree = load_mat(path)
     if "q" not in tree or not isinstance(tree["q"], dict):
         raise DataFormatError(path, "q", "missing: expected a struct 'q' with fields imu, vic")
-    q = tree["q"]
+    return session_from_struct(tree["q"], path)
+
+
+def session_from_struct(q: dict[str, Any], path: str | Path) -> Session:
+    """A :class:`Session` from the struct ``q`` of an ``UpS`` file, already in memory (as
+    :func:`imututorial.matfile.load_mat` returns it, or as the twin's writer builds it);
+    ``path`` names the session in error messages. Same checks as :func:`read_session`."""
+    path = Path(path)
     for name in ("imu", "vic"):
         if not isinstance(q.get(name), dict):
             raise DataFormatError(path, f"q.{name}", "missing or not a struct")

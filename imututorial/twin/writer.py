@@ -22,7 +22,7 @@ from imututorial.recording import UPS_LABELS
 from imututorial.twin.sensors import LIMB_SENSOR_IDS
 from imututorial.twin.simulate import TwinSession
 
-__all__ = ["read_truth", "write_session", "write_sessions"]
+__all__ = ["read_truth", "session_struct", "truth_dict", "write_session", "write_sessions"]
 
 
 def _tmp_for(path: Path) -> Path:
@@ -44,19 +44,8 @@ def _cellstr(names) -> np.ndarray:
     return arr
 
 
-def write_session(
-    session: TwinSession, directory: str | Path, *, overwrite: bool = False
-) -> tuple[Path, Path]:
-    """Write ``<name>.mat`` and ``<name>_truth.h5`` into ``directory``; return both paths."""
-    import h5py
-    import scipy.io
-
-    out = Path(directory)
-    out.mkdir(parents=True, exist_ok=True)
-    mat_path = out / f"{session.name}.mat"
-    truth_path = out / f"{session.name}_truth.h5"
-    for p in (mat_path, truth_path):
-        _check_target(p, overwrite)
+def session_struct(session: TwinSession) -> dict:
+    """The struct ``q`` of the session's ``.mat`` file (what :func:`write_session` saves)."""
     q: dict = {
         "imu": {
             "sensors": _cellstr(LIMB_SENSOR_IDS.values()),
@@ -70,6 +59,34 @@ def write_session(
         q["seg"] = {k: v.astype(float) for k, v in session.segments.items()}
     if session.camera:
         q["cam"] = {k: np.asarray(v, dtype=float) for k, v in session.camera.items()}
+    return q
+
+
+def truth_dict(session: TwinSession) -> dict:
+    """The session's truth as :func:`read_truth` returns it from the file (names decoded,
+    ``attrs`` included), without writing it."""
+    out: dict = {}
+    for key, value in session.truth.items():
+        arr = np.asarray(value)
+        out[key] = arr.item().decode() if arr.dtype.kind == "S" and arr.ndim == 0 else arr
+    out["attrs"] = {**session.attrs, "session": session.name}
+    return out
+
+
+def write_session(
+    session: TwinSession, directory: str | Path, *, overwrite: bool = False
+) -> tuple[Path, Path]:
+    """Write ``<name>.mat`` and ``<name>_truth.h5`` into ``directory``; return both paths."""
+    import h5py
+    import scipy.io
+
+    out = Path(directory)
+    out.mkdir(parents=True, exist_ok=True)
+    mat_path = out / f"{session.name}.mat"
+    truth_path = out / f"{session.name}_truth.h5"
+    for p in (mat_path, truth_path):
+        _check_target(p, overwrite)
+    q = session_struct(session)
     tmp_mat, tmp_h5 = _tmp_for(mat_path), _tmp_for(truth_path)
     try:
         scipy.io.savemat(tmp_mat, {"q": q}, do_compression=True, oned_as="column")
