@@ -397,7 +397,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     ev = sub.add_parser(
         "evaluate",
-        help="evaluate the methods over a population of twin subjects (E, C: mean, sd, 95 % CI)",
+        help="evaluate the methods over a population of twin subjects (E, C: mean, sd, 95 %% CI)",
         description="Simulate N twin subjects of a profile (each from its own seed), run the "
         "methods through the Section-4 pipeline and report E and C per method and run across "
         "subjects (CSV, Markdown, a figure). Subjects run in parallel with --jobs, or on a Dask "

@@ -204,3 +204,10 @@ def test_cli_evaluate_bad_input_is_one_line(tmp_path, capsys):
     assert main(["evaluate", "--set", "subject.height=2", "--out", str(tmp_path)]) == 2
     assert "subject has no field 'height'" in capsys.readouterr().err
     assert not any(tmp_path.iterdir())  # nothing half-written
+
+
+def test_cli_help_lists_evaluate():
+    from imututorial.cli import build_parser
+
+    text = build_parser().format_help()
+    assert "evaluate" in text and "95 % CI" in text
