@@ -339,10 +339,30 @@ def test_origin_window_is_a_rest_in_the_middle_of_the_run():
     assert p.reference_npose == (1, 70)
 
 
-def test_placement_is_drawn_per_unit_within_its_spread():
+@pytest.fixture(scope="module")
+def realistic():
     cfg = profile("realistic", seed=2)
+    return cfg, simulate_all(cfg.replace(motion=dataclasses.replace(cfg.motion, runs=("L_SF",))))
+
+
+def test_the_desk_disturbs_the_field_when_the_forearm_reaches_forward(realistic):
+    from imututorial.twin.sensors import earth_field
+
+    cfg, s = realistic
+    m0 = earth_field(cfg.north_heading, cfg.inclination, cfg.field_norm)
+
+    def deviation(session, rows):
+        f = session.truth["units/L_lower_arm/field"][rows]
+        return np.linalg.norm(f - m0, axis=1).max() / cfg.field_norm
+
+    in_n = deviation(s["calibration"], _rows(s["calibration"], "N"))
+    in_sf = deviation(s["analysis"], _rows(s["analysis"], "L_SF"))
+    assert in_sf > 0.08 and in_sf > 2 * in_n
+
+
+def test_placement_is_drawn_per_unit_within_its_spread(realistic):
+    cfg, s = realistic
     subj = draw_subject(cfg)
-    s = simulate_all(cfg.replace(motion=dataclasses.replace(cfg.motion, runs=("L_EF",))))
     truth = s["analysis"].truth
     ua = truth["subject/upper_arm_m"]
     pos = np.asarray(truth["units/L_upper_arm/position_in_segment_m"])

@@ -17,6 +17,7 @@ from imututorial.twin.body import Anthropometry
 
 __all__ = [
     "ALL_RUNS",
+    "DESK",
     "PROFILES",
     "CameraModel",
     "ImuErrors",
@@ -46,6 +47,14 @@ class MagneticDisturbance:
     center: tuple[float, float, float] = (0.95, 0.45, 1.0)
     radius: float = 0.35
     vector: tuple[float, float, float] = (30.0, -20.0, 10.0)
+
+
+#: The profile ``realistic``'s disturbance: a steel desk 0.45 m in front of the subject
+#: (``Body.standard`` stands at (0.8, 0.2) facing −100°), its top just below the hanging
+#: wrist. The forearm units feel a few percent of the earth's field in the N-pose and up to
+#: about a fifth when the forearm reaches forward (EF, SF): the case a magnetometer-aided
+#: filter meets at a work table.
+DESK = MagneticDisturbance(center=(0.72, -0.24, 0.80), radius=0.5, vector=(30.0, -25.0, 15.0))
 
 
 @dataclass(frozen=True)
@@ -380,7 +389,7 @@ class TwinConfig:
     def realistic(cls, **changes) -> TwinConfig:
         """The profile ``realistic``: a subject drawn from a population (see :func:`profile`)."""
         base = cls(
-            imu=ImuErrors(disturbance=MagneticDisturbance()),
+            imu=ImuErrors(disturbance=DESK),
             vicon=ViconErrors(
                 lag_samples=0,
                 lag_samples_max=3,
