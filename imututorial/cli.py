@@ -128,6 +128,9 @@ def twin_config_from_args(args: argparse.Namespace):
     if getattr(args, "profile", None):
         from imututorial.twin.config import profile
 
+        if getattr(args, "noise_free", False):
+            raise ConfigurationError("give either --profile or --noise-free, not both")
+
         config = profile(args.profile)
     else:
         config = TwinConfig.noise_free() if args.noise_free else TwinConfig()

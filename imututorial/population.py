@@ -227,21 +227,24 @@ def summarize(per_subject: pd.DataFrame) -> pd.DataFrame:
     """Mean, standard deviation (ddof 1) and 95 % confidence interval of the mean (Student t)
     of E and C across subjects, per reference, method and run; ``n`` = subjects in the cell.
 
+    A cell with a single subject (the method failed on all the others, see
+    :attr:`PopulationResult.failures`) has no spread: its sd and interval are NaN, and ``n``
+    says why.
+
     Raises
     ------
     ConfigurationError
-        A cell has fewer than two subjects (no spread can be given).
+        No result at all.
     """
     if per_subject.empty:
         raise ConfigurationError("no results to summarize (every method failed on every subject)")
     g = per_subject.groupby(["reference", "method", "run"], sort=False)
     out = g.agg(n=("E_mm", "size"))
-    if (out.n < 2).any():
-        few = out[out.n < 2].reset_index()[["reference", "method", "run"]].to_dict("records")
-        raise ConfigurationError(f"a spread needs at least 2 subjects per cell; too few: {few}")
+    n = out.n.to_numpy()
     for col in ("E_mm", "C"):
         mean, sd = g[col].mean(), g[col].std(ddof=1)
-        half = _t975(out.n.to_numpy() - 1) * sd / np.sqrt(out.n)
+        with np.errstate(invalid="ignore"):
+            half = np.where(n > 1, _t975(np.maximum(n - 1, 1)) * sd / np.sqrt(n), np.nan)
         out[f"{col}_mean"] = mean
         out[f"{col}_sd"] = sd
         out[f"{col}_ci95_lo"] = mean - half
@@ -320,7 +323,13 @@ def evaluate(
         if scheduler is not None:
             from distributed import Client, as_completed
 
-            with Client(scheduler, timeout="30s") as client:
+            try:
+                client = Client(scheduler, timeout="10s")
+            except (OSError, TimeoutError) as exc:
+                raise ConfigurationError(
+                    f"--scheduler {scheduler}: cannot reach a Dask scheduler there ({exc})"
+                ) from None
+            with client:
                 futures = client.map(_task, tasks, pure=False)
                 for fut in as_completed(futures):
                     i, res = fut.result()

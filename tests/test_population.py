@@ -88,8 +88,11 @@ def test_summary_is_mean_sd_and_the_t_interval_of_the_mean():
     assert (s.E_mm_ci95_lo, s.E_mm_ci95_hi) == pytest.approx((lo, hi))
     lo, hi = stats.t.interval(0.95, 5, loc=c.mean(), scale=stats.sem(c))
     assert (s.C_ci95_lo, s.C_ci95_hi) == pytest.approx((lo, hi))
-    with pytest.raises(ConfigurationError, match="at least 2 subjects"):
-        summarize(df.iloc[:1])
+    one = summarize(df.iloc[:1]).iloc[0]  # the others failed: no spread, and n says so
+    assert one.n == 1 and one.E_mm_mean == e[0]
+    assert np.isnan([one.E_mm_sd, one.E_mm_ci95_lo, one.C_ci95_hi]).all()
+    with pytest.raises(ConfigurationError, match="no results"):
+        summarize(df.iloc[:0])
 
 
 def test_bad_arguments_are_refused():
@@ -101,6 +104,8 @@ def test_bad_arguments_are_refused():
         evaluate(subjects=2, runs=["L_XX"], progress=False)
     with pytest.raises(ConfigurationError, match="unknown twin profile"):
         evaluate("perfect", subjects=2, progress=False)
+    with pytest.raises(ConfigurationError, match="cannot reach a Dask scheduler"):
+        evaluate(subjects=2, scheduler="tcp://127.0.0.1:9", progress=False)
 
 
 # -------------------------------------------------------------------------------- study

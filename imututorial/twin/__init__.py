@@ -6,26 +6,39 @@ with every error source of the real ones, the Vicon clusters and the head camera
 sessions in the authors' ``UpS`` file format, so the same readers and methods run on twin and
 real data. See the book chapter *The recordings and their digital twin*.
 
->>> from imututorial.twin import TwinConfig, simulate_all, write_sessions
+Named profiles (:data:`PROFILES`): ``ideal`` (the default :class:`TwinConfig`: a fixed body
+with the nominal mounting, the units' and Vicon's own noise), ``noise-free`` and
+``realistic`` (a subject drawn from the seed: anthropometry, carrying angle, placement,
+soft-tissue artefact, Vicon cluster offset, lag and dropouts, a desk's magnetic disturbance,
+a settling N-pose, a mid-run origin window; see :mod:`imututorial.twin.config`).
+
+>>> from imututorial.twin import TwinConfig, profile, simulate_all, write_sessions
 >>> sessions = simulate_all(TwinConfig(seed=1))            # doctest: +SKIP
+>>> sessions = simulate_all(profile("realistic", seed=7))  # doctest: +SKIP
 >>> write_sessions(sessions, "twin-data")                  # doctest: +SKIP
 """
 
 from imututorial.twin.body import Anthropometry, Body, forward
 from imututorial.twin.config import (
     ALL_RUNS,
+    PROFILES,
     CameraModel,
     ImuErrors,
     MagneticDisturbance,
     MotionOptions,
+    SoftTissue,
+    SubjectModel,
     TwinConfig,
     ViconErrors,
+    profile,
 )
 from imututorial.twin.simulate import SESSION_NAMES, TwinSession, simulate, simulate_all
+from imututorial.twin.subject import Subject, draw_subject
 from imututorial.twin.writer import read_truth, write_session, write_sessions
 
 __all__ = [
     "ALL_RUNS",
+    "PROFILES",
     "SESSION_NAMES",
     "Anthropometry",
     "Body",
@@ -33,10 +46,15 @@ __all__ = [
     "ImuErrors",
     "MagneticDisturbance",
     "MotionOptions",
+    "SoftTissue",
+    "Subject",
+    "SubjectModel",
     "TwinConfig",
     "TwinSession",
     "ViconErrors",
+    "draw_subject",
     "forward",
+    "profile",
     "read_truth",
     "simulate",
     "simulate_all",
