@@ -141,8 +141,10 @@ class ViconErrors:
         Marker dropouts (occlusions): bursts of invalid frames, per cluster, starting at this
         rate (Poisson), each lasting a duration drawn uniformly in ``dropout_s`` (s).
     cluster_offset_mm, cluster_offset_sd_mm
-        Where a cluster's origin sits relative to the unit it is taped on (sensor frame, mm):
-        the nominal offset plus a per-cluster Gaussian spread (placement by hand).
+        Where a cluster's origin sits relative to the unit it is taped on (sensor frame, mm;
+        for the two extra clusters on trunk and pelvis, relative to their nominal spot, in the
+        segment frame): the nominal offset plus a per-cluster Gaussian spread (placement by
+        hand).
     """
 
     position_noise_mm: float = 0.06

@@ -235,7 +235,8 @@ def _session(
             mt = mts[name_c]
             st = states[mt.segment]
             q_wc = _quat_from_matrix(st.R)
-            pos = st.point(mt.position)[0]
+            spot = np.asarray(mt.position) + (0.0 if off is None else off)
+            pos = st.point(spot)[0]
         else:  # extra clusters lie on a shelf below the table in the static session
             pos = np.broadcast_to([0.82 + 0.15 * (name_c == "Pelvis_vic"), 0.0, 0.537], (n, 3))
             q_wc = np.broadcast_to([1.0, 0, 0, 0], (n, 4))
