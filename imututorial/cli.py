@@ -422,9 +422,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     ev.add_argument(
         "--preset",
-        choices=("authors_code", "paper"),
         default="authors_code",
-        help="parameters of every method (default: as in the authors' code)",
+        help="parameter preset of every method: authors_code (default), paper, or any other "
+        "preset the methods register",
     )
     ev.add_argument(
         "--set",

@@ -308,6 +308,9 @@ def evaluate(
     unknown = [m for m in names if m not in METHODS]
     if unknown:
         raise ConfigurationError(f"unknown method(s) {unknown}; known: {list(METHODS)}")
+    known = sorted({p for n in names for p in METHODS[n].presets})
+    if preset not in known:
+        raise ConfigurationError(f"unknown preset {preset!r} for these methods; known: {known}")
     run_list = list(runs) if runs else list(PAPER_RUNS)
     base = _base_config(profile, config)
     from imututorial.twin.config import ALL_RUNS

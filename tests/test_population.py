@@ -100,6 +100,8 @@ def test_bad_arguments_are_refused():
         evaluate(subjects=1, progress=False)
     with pytest.raises(ConfigurationError, match="unknown method"):
         evaluate(subjects=2, methods=["m9"], progress=False)
+    with pytest.raises(ConfigurationError, match="unknown preset"):
+        evaluate(subjects=2, preset="best-guess", progress=False)
     with pytest.raises(ConfigurationError, match="unknown run"):
         evaluate(subjects=2, runs=["L_XX"], progress=False)
     with pytest.raises(ConfigurationError, match="unknown twin profile"):
