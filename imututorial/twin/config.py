@@ -4,6 +4,13 @@ Default levels come from the static recording UpS1 (the twin chapter compares th
 side): gyroscope white noise 0.003-0.004 rad/s (0.015-0.02 on two units), biases up to
 0.013 rad/s, accelerometer noise 0.05-0.1 m/s² and scale errors up to 2.5 %, magnetometer noise
 about 0.23 units on a field of about 82 units, Vicon position noise below 0.1 mm.
+
+Those defaults are the profile ``ideal``: the subject the methods were written for. The profile
+``realistic`` (:meth:`TwinConfig.realistic`, :data:`PROFILES`) adds the subject's variation
+and the errors of a real session (:class:`SubjectModel`, :class:`SoftTissue`, the Vicon
+cluster offset, lag and dropouts of :class:`ViconErrors`, the desk's disturbance
+:data:`DESK`, and :class:`MotionOptions`' settling N-pose and mid-run origin window), each
+documented with its source and switchable with ``imututorial twin --set GROUP.FIELD=VALUE``.
 """
 
 from __future__ import annotations
