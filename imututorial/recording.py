@@ -58,6 +58,7 @@ __all__ = [
     "Session",
     "ViconCluster",
     "read_session",
+    "session_from_struct",
     "vicon_cluster_from_matrix",
 ]
 
@@ -352,7 +353,23 @@ def read_session(
     tree = load_mat(path)
     if "q" not in tree or not isinstance(tree["q"], dict):
         raise DataFormatError(path, "q", "missing: expected a struct 'q' with fields imu, vic")
-    q = tree["q"]
+    return session_from_struct(
+        tree["q"], path, out_of_range=out_of_range, backwards_time=backwards_time
+    )
+
+
+def session_from_struct(
+    q: dict[str, Any],
+    path: str | Path,
+    *,
+    out_of_range: OutOfRange = "interpolate",
+    backwards_time: BackwardsTime = "repair",
+) -> Session:
+    """A :class:`Session` from the struct ``q`` of an ``UpS`` file, already in memory (as
+    :func:`imututorial.matfile.load_mat` returns it, or as the twin's writer builds it);
+    ``path`` names the session in error messages. Same checks and options as
+    :func:`read_session`."""
+    path = Path(path)
     for name in ("imu", "vic"):
         if not isinstance(q.get(name), dict):
             raise DataFormatError(path, f"q.{name}", "missing or not a struct")

@@ -250,7 +250,8 @@ def protocol_for(dataset: DataSet, run: str, *, indices: str = "paper") -> RunPr
     with their N-pose rows ``150:300``, ``1:50`` for L_SA); other runs get N-pose = samples
     1-70 for both systems, evaluation from sample 50 and the N-pose rows ``150:300``. Twin:
     N-pose = the first 70 samples for both systems, evaluation from sample 50, every N-pose
-    row, and the rest moments from the truth file.
+    row, the rest moments from the truth file, and the estimate's origin window from the truth
+    file when the twin wrote one (``protocol/<run>/model_npose``), else the first 70 samples.
 
     Parameters
     ----------
@@ -278,7 +279,13 @@ def protocol_for(dataset: DataSet, run: str, *, indices: str = "paper") -> RunPr
         npidxs = None
         if dataset.truth is not None and f"rest_moments/{run}" in dataset.truth:
             npidxs = tuple(int(i) for i in dataset.truth[f"rest_moments/{run}"])
-        proto = RunProtocol(run, movement, (1, 70), (1, 70), (50, n), npidxs)
+        model_npose = (1, 70)
+        if dataset.truth is not None and f"protocol/{run}/model_npose" in dataset.truth:
+            # the twin's run protocol names a rest in the middle of the run (after drift), as
+            # the authors' L_EF window 271:273 (twin option motion.origin_window="first_rest")
+            lo, hi = (int(i) for i in dataset.truth[f"protocol/{run}/model_npose"])
+            model_npose = (lo, hi)
+        proto = RunProtocol(run, movement, (1, 70), model_npose, (50, n), npidxs)
     bad = proto.problems(n, n_npose)
     if not bad:
         return proto

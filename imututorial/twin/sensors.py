@@ -10,12 +10,13 @@ the table, axes aligned with the Vicon frame (so ``R_sensor_cluster = R_world_se
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
 
 from imututorial.conventions import GRAVITY
-from imututorial.twin.body import Anthropometry
+from imututorial.twin.body import Anthropometry, SegmentState, rotation_about
 from imututorial.twin.config import ImuErrors, MagneticDisturbance
 
 __all__ = [
@@ -25,6 +26,7 @@ __all__ = [
     "UnitErrors",
     "imu_measurements",
     "mounts",
+    "skin_motion",
 ]
 
 #: Limb name → sensor id, in the order of the real files' ``q.imu.limbs``.
@@ -71,8 +73,13 @@ class Mount:
     R_segment_sensor: np.ndarray
 
 
-def mounts(a: Anthropometry) -> dict[str, Mount]:
-    """Nominal placement of the nine units and the two extra marker clusters."""
+def mounts(a: Anthropometry, placement: Mapping | None = None) -> dict[str, Mount]:
+    """Placement of the nine units and the two extra marker clusters.
+
+    ``placement`` (limb → :class:`~imututorial.twin.subject.Placement`) moves an arm unit
+    along its segment, around its long axis (the unit turns with the surface) and off the
+    bone's axis; without it every unit is at its nominal spot.
+    """
     out = {
         "Pelvis": Mount("Pelvis", "pelvis", (-0.13, 0.0, 0.0), _frame((0, 0, 1), (-1, 0, 0))),
         "Trunk": Mount("Trunk", "trunk", (0.11, 0.0, 0.30), _frame((0, 0, 1), (1, 0, 0))),
@@ -80,6 +87,7 @@ def mounts(a: Anthropometry) -> dict[str, Mount]:
         "Back_vic": Mount("Back_vic", "trunk", (-0.12, 0.0, 0.30), np.eye(3)),
         "Pelvis_vic": Mount("Pelvis_vic", "pelvis", (-0.13, 0.0, 0.10), np.eye(3)),
     }
+    placement = placement or {}
     for side, s in (("L", 1.0), ("R", -1.0)):
         out[f"{side}_Shoulder"] = Mount(
             f"{side}_Shoulder",
@@ -87,19 +95,90 @@ def mounts(a: Anthropometry) -> dict[str, Mount]:
             (-0.03, s * 0.12, 0.05),
             _frame((0, s, 0), (0, 0, 1)),
         )
-        out[f"{side}_upper_arm"] = Mount(
-            f"{side}_upper_arm",
-            f"{side}_upper_arm",
-            (0.0, s * 0.045, -0.66 * a.upper_arm),
-            _frame((0, 0, -1), (0, s, 0)),
-        )
-        out[f"{side}_lower_arm"] = Mount(
-            f"{side}_lower_arm",
-            f"{side}_forearm",
-            (0.0, s * 0.03, -0.92 * a.forearm),
-            _frame((0, 0, -1), (0, s, 0)),
-        )
+        for limb, segment, length, (along, radius) in (
+            (f"{side}_upper_arm", f"{side}_upper_arm", a.upper_arm, (0.66, 0.045)),
+            (f"{side}_lower_arm", f"{side}_forearm", a.forearm, (0.92, 0.030)),
+        ):
+            R = _frame((0, 0, -1), (0, s, 0))
+            pos = np.array([0.0, s * radius, -along * length])
+            if limb in placement:
+                pl = placement[limb]
+                turn = rotation_about(Z_AXIS, np.array(pl.around_rad))
+                pos = turn @ np.array([0.0, s * pl.radius_m, -pl.along * length])
+                R = turn @ R
+            out[limb] = Mount(limb, segment, tuple(float(x) for x in pos), R)
     return out
+
+
+Z_AXIS = np.array([0.0, 0.0, 1.0])
+
+
+def skin_motion(
+    st: SegmentState,
+    c0: np.ndarray,
+    R_seg_s0: np.ndarray,
+    axis: np.ndarray,
+    phi: tuple[np.ndarray, np.ndarray, np.ndarray],
+    compliance_m_per_ms2: float,
+    dt: float,
+    damping: float = 0.5,
+) -> dict[str, np.ndarray]:
+    """Pose and kinematics of a unit that moves on its segment (soft-tissue artefact).
+
+    The unit turns about the segment-fixed unit ``axis`` (through the bone) by ``φ(t)``
+    (``phi = (φ, φ̇, φ̈)``, exact) and is displaced by ``d(t)`` (segment frame): the soft tissue
+    is a mass-spring-damper (damping ratio ``damping``) driven by the acceleration ``a⊥`` of
+    the nominal mounting point ``c0`` across the segment, ``d̈ + 2ζω ḋ + ω² d = −a⊥``, whose
+    static compliance ``1/ω²`` is ``compliance_m_per_ms2``. ``d`` and ``ḋ`` come from the
+    exact discretisation of that system (input linear between samples) and ``d̈`` from the
+    equation itself, so the accelerometer sees the displacement's true second derivative.
+    Returns the unit's ``R_ws``, ``omega_w``, ``position`` and ``acc_w`` (world) and
+    ``R_seg_s``, ``displacement`` (segment frame).
+    """
+    ph, phd, phdd = (np.asarray(x, float) for x in phi)
+    u = np.asarray(axis, float) / np.linalg.norm(axis)
+    R_rel = rotation_about(u, ph)  # (n, 3, 3), segment frame
+    c_rot = R_rel @ np.asarray(c0, float)  # (n, 3)
+    n = ph.shape[0]
+    d = np.zeros((n, 3))
+    dd = np.zeros((n, 3))
+    ddd = np.zeros((n, 3))
+    if compliance_m_per_ms2 and n > 1:
+        from scipy.signal import lsim
+
+        _, _, a_pt = st.point(c0)
+        a_seg = np.einsum("nji,nj->ni", st.R, a_pt)  # segment frame
+        a_perp = a_seg - (a_seg @ u)[:, None] * u
+        w = 1.0 / np.sqrt(compliance_m_per_ms2)
+        A = np.array([[0.0, 1.0], [-(w**2), -2 * damping * w]])
+        B = np.array([[0.0], [-1.0]])
+        t = dt * np.arange(n)
+        for k in range(3):
+            if not np.any(a_perp[:, k]):
+                continue
+            _, _, x = lsim((A, B, np.eye(2), np.zeros((2, 1))), a_perp[:, k], t, interp=True)
+            d[:, k], dd[:, k] = x[:, 0], x[:, 1]
+        ddd = -a_perp - 2 * damping * w * dd - w**2 * d
+    c = c_rot + d
+    u_x_c = np.cross(u, c_rot)
+    c_dot = phd[:, None] * u_x_c + dd
+    c_ddot = phdd[:, None] * u_x_c + (phd**2)[:, None] * np.cross(u, u_x_c) + ddd
+    r = np.einsum("nij,nj->ni", st.R, c)
+    v_rel = np.einsum("nij,nj->ni", st.R, c_dot)
+    a_rel = np.einsum("nij,nj->ni", st.R, c_ddot)
+    w = st.omega
+    acc = (
+        st.a + np.cross(st.alpha, r) + np.cross(w, np.cross(w, r)) + 2 * np.cross(w, v_rel) + a_rel
+    )
+    R_seg_s = R_rel @ R_seg_s0
+    return {
+        "R_ws": st.R @ R_seg_s,
+        "omega_w": w + np.einsum("nij,j->ni", st.R, u) * phd[:, None],
+        "position": st.p + r,
+        "acc_w": acc,
+        "R_seg_s": R_seg_s,
+        "displacement": d,
+    }
 
 
 def earth_field(north_heading: float, inclination: float, norm: float) -> np.ndarray:
