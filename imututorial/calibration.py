@@ -266,7 +266,8 @@ def fit_offset(mag: np.ndarray, *, min_samples: int = 50) -> MagCalibration:
     the fallback of :func:`calibrate_arm` when :func:`fit_ellipsoid` rejects the data. The
     centre is accepted only if the quadric is an ellipsoid (positive definite) and the
     corrected norms vary relatively no more than the raw ones (a centre that makes the field
-    norm *less* constant is worse than no correction); otherwise :class:`ConfigurationError`.
+    norm *less* constant is worse than no correction); otherwise
+    :class:`~imututorial.errors.ConfigurationError`.
 
     Caveat: along a direction the readings hardly span (a unit that rotated about one axis
     traces a circle), the centre is not determined by the data; the returned offset may be
@@ -464,7 +465,8 @@ def npose_statistics(
     pose
         The segment of the session to use (``"T"`` gives the same statistics for the T-pose).
 
-    Dropped rows are left out. Raises :class:`DataFormatError` for a missing segment or unit.
+    Dropped rows are left out. Raises :class:`~imututorial.errors.DataFormatError` for a
+    missing segment or unit.
     """
     rows = _segment_rows(calibration_session, pose)
     rows = rows[_rows(rows.size, window, f"npose_statistics({limb}, q.seg.{pose})")]

@@ -68,28 +68,37 @@ __all__ = [
     "BROAD_BOOK_TRIALS",
     "BROAD_COMMIT",
     "BROAD_FILES",
+    "BROAD_REPOSITORY",
     "COMMIT",
     "DATASETS",
     "DEFAULT_BASE_URL",
     "ENV_VAR",
     "FILES",
     "NOTICE_FILE",
+    "PAPER_DOI",
     "RECORDINGS",
+    "REFERENCE_ENV_VAR",
     "REPOSITORY",
+    "ZENODO_API",
+    "ZENODO_ENV_VAR",
     "BookNeed",
     "Dataset",
     "FetchReport",
     "RemoteFile",
+    "ZenodoFile",
+    "ZenodoRecord",
     "broad_names",
     "cache_dir",
     "explain_missing",
     "fetch",
+    "fetch_zenodo",
     "find",
     "git_blob_sha1",
     "import_from_dir",
     "locate",
     "reference_data_dirs",
     "verify_file",
+    "zenodo_record",
 ]
 
 logger = logging.getLogger(__name__)
@@ -222,7 +231,7 @@ FILES: dict[str, RemoteFile] = _registry(
 class Dataset:
     """A data set :func:`fetch` can download: where it comes from, its files and its terms.
 
-    Parameters
+    Attributes
     ----------
     key
         Short name used on the command line (``"recordings"``, ``"broad"``).
@@ -487,9 +496,9 @@ class FetchReport(dict[str, Path]):
     moved_aside : dict[str, pathlib.Path]
         Files that were in the cache with a wrong hash and have been renamed, with their new
         path (``<name>.corrupt-<timestamp>``).
-    root : Path or None
+    root : pathlib.Path or None
         The folder the names are relative to (the cache, or ``<cache>/broad`` for BROAD).
-    notice : Path or None
+    notice : pathlib.Path or None
         The :data:`NOTICE_FILE` written beside a data set with a licence (source, licence and
         citation), else ``None``.
     unregistered : list of str

@@ -264,7 +264,16 @@ def side_by_side(table: pd.DataFrame, source: str = "ours") -> pd.DataFrame:
 
 @dataclass(frozen=True)
 class PaperTables:
-    """Regenerated Tables 1 and 2 beside the paper's values."""
+    """Regenerated Tables 1 and 2 beside the paper's values.
+
+    Attributes
+    ----------
+    table1 : pandas.DataFrame
+        Table 1 (E and C per method and trial) with the paper's values beside ours
+        (:func:`compare_with_paper`).
+    table2 : pandas.DataFrame
+        Table 2 (E and C per method and cycle of the EFE trial), likewise.
+    """
 
     table1: pd.DataFrame
     table2: pd.DataFrame

@@ -88,11 +88,11 @@ __all__ = [
 
 #: The factors, in the order of the tables.
 FACTORS: tuple[str, ...] = ("fit_window", "compare_from", "reflection", "lag", "npose")
-#: The paper's slow and fast cycles of the EFE trial (Sec. 4.2: cycles 1-7 slow, 8-9 fast).
+#: The paper's slow and fast cycles of the EFE trial, cycles 1-7 slow and 8-9 fast (Sec. 4.2).
 SLOW_CYCLES: tuple[int, ...] = (1, 2, 3, 4, 5, 6, 7)
 FAST_CYCLES: tuple[int, ...] = (8, 9)
-#: The paper's bound on the manual IMU-Vicon synchronisation error (Sec. 4: up to 3 samples,
-#: 30 ms at 100 Hz).
+#: The paper's bound on the manual IMU-Vicon synchronisation error, up to 3 samples (30 ms
+#: at 100 Hz; Sec. 4).
 SYNC_BOUND_SAMPLES = 3
 #: Lags of the grid (samples at 100 Hz): the paper's synchronisation bound, with a margin.
 LAGS: tuple[int, ...] = tuple(range(-5, 6))
@@ -438,7 +438,7 @@ def compute(
     Every alignment is :func:`imututorial.alignment.align`'s (one per method, lag, windows
     and mode); the indices are those of :func:`imututorial.metrics.evaluate` (E, C over the
     compared samples, and over the cycles of :func:`imututorial.metrics.cycle_windows`),
-    computed for many alignments at once (see :func:`_squared_errors`).
+    computed for many alignments at once (see ``_squared_errors``).
 
     Parameters
     ----------

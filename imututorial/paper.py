@@ -111,8 +111,9 @@ class RunProtocol:
     def check(
         self, n_run: int, n_npose: int | None = None, where: str = "", hint: str = ""
     ) -> RunProtocol:
-        """This protocol if every index fits the run, else :class:`ConfigurationError` naming
-        the file (``where``), the run and each index that does not (then ``hint``)."""
+        """This protocol if every index fits the run, else
+        :class:`~imututorial.errors.ConfigurationError` naming the file (``where``), the run
+        and each index that does not (then ``hint``)."""
         bad = self.problems(n_run, n_npose)
         if bad:
             raise ConfigurationError(

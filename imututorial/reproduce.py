@@ -56,10 +56,16 @@ PAPER_RUNS: tuple[str, ...] = ("L_EF", "L_SF", "L_SA")
 class DataSet:
     """The three sessions of one data set, plus the twin's ground truth when there is one."""
 
+    #: ``"real"`` (the authors' sessions) or ``"twin"``
     kind: str
+    #: the static session (``UpS1`` or ``TwinS1``)
     static: Session
+    #: the calibration session (``UpS4`` or ``TwinS4``)
     calibration: Session
+    #: the analysis session (``UpS10`` or ``TwinS10``)
     analysis: Session
+    #: the twin's ground truth, the flat ``"group/name" -> array`` mapping of
+    #: :func:`imututorial.twin.read_truth` (``None`` without a truth file)
     truth: Mapping[str, np.ndarray] | None = None
     #: the head camera's observations (``q.cam``) of the calibration and analysis sessions
     #: (twin only; :func:`imututorial.camera.read_camera`)
@@ -256,9 +262,9 @@ def protocol_for(dataset: DataSet, run: str, *, indices: str = "paper") -> RunPr
     ----------
     indices
         What to do when an index does not fit (a session whose runs are shorter or cut
-        differently): ``"paper"`` raises :class:`ConfigurationError` naming the run and each
-        index; ``"derive"`` uses :func:`derive_protocol` (rest detection) and issues a
-        :class:`~imututorial.errors.FallbackWarning`.
+        differently): ``"paper"`` raises :class:`~imututorial.errors.ConfigurationError`
+        naming the run and each index; ``"derive"`` uses :func:`derive_protocol` (rest
+        detection) and issues a :class:`~imututorial.errors.FallbackWarning`.
     """
     if indices not in INDEX_POLICIES:
         raise ConfigurationError(f"indices must be one of {INDEX_POLICIES}, not {indices!r}")

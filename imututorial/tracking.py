@@ -12,10 +12,11 @@ The pipeline of ``imututorial track``: a recording in the plain table format
    north: ``g_ref = (0, 0, 1)``, ``m_ref = (0, cos δ, −sin δ)`` with the dip δ from the rest
    (the mean angle between ĝ and m̂ of the units) or given;
 2. :func:`track_chain`: a per-segment method of the registry
-   (:data:`imututorial.methods.METHODS`: ``m1``, ``m2``, ``m3-pure``, ``m3-perfect``) with a
-   preset of its ``Params``, run through the method's own ``track`` on (parent, child) pairs
-   of units as (upper arm, forearm), so that method 3-perfect gets its parent term; methods
-   1, 2 and 3-pure estimate each unit on its own, whatever the pairing;
+   (:data:`imututorial.methods.METHODS <imututorial.methods.base.METHODS>`: ``m1``,
+   ``m2``, ``m3-pure``, ``m3-perfect``) with a preset of its ``Params``, run through the
+   method's own ``track`` on (parent, child) pairs of units as (upper arm, forearm), so that
+   method 3-perfect gets its parent term; methods 1, 2 and 3-pure estimate each unit on its
+   own, whatever the pairing;
 3. positions from the chain (root's proximal joint at the origin, m), and, where the file has
    reference orientations, the BROAD-style errors (:func:`imututorial.broad.orientation_errors`:
    total, heading, inclination; RMSE in degrees over the scored rows, no heading offset removed);

@@ -137,7 +137,7 @@ def interpolate_rows(
     ``x`` is the sample time (default: the row index); ``usable`` (n,) bool the rows that may
     serve as interpolation nodes (default: every row that is not bad; e.g. exclude drops).
     Rows before the first or after the last node take the nearest node. Raises
-    :class:`DataFormatError` if there is no node.
+    :class:`~imututorial.errors.DataFormatError` if there is no node.
     """
     a = np.array(a, dtype=float)
     bad = np.asarray(bad, dtype=bool)

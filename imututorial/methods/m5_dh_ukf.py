@@ -111,6 +111,7 @@ from imututorial.methods.base import ArmInput, MethodSpec, Trajectory, register
 
 __all__ = [
     "AUTHORS_T0",
+    "NOMINAL_CLAVICLE_M",
     "ArmModel",
     "BatchedUKF",
     "DHChain",

@@ -71,11 +71,11 @@ __all__ = [
 #: forearm.
 UNIT_FRACTION: dict[str, float] = {"shoulder": 0.5, "upper_arm": 0.5, "forearm": 0.8}
 
-#: Unit centre to the segment's long axis (mm): the segment radius (ANSUR II) plus half the
+#: Unit centre to the segment's long axis (mm), the segment radius (ANSUR II) plus half the
 #: unit's thickness; the shoulder unit sits on the clavicle, under thin skin.
 SKIN_OFFSET_MM: dict[str, float] = {"shoulder": 20.0, "upper_arm": 60.0, "forearm": 35.0}
 
-#: Shoulder-girdle coupling (k_e1, k_e2, k_r1, k_r2): sternoclavicular elevation = ½ of the
+#: Shoulder-girdle coupling (k_e1, k_e2, k_r1, k_r2) — sternoclavicular elevation = ½ of the
 #: glenohumeral flexion + abduction (Inman et al. 1944, the 2:1 rhythm), no retraction.
 SHOULDER_RHYTHM: tuple[float, float, float, float] = (0.5, 0.5, 0.0, 0.0)
 
@@ -86,27 +86,27 @@ CLAVICLE_MM: tuple[float, float, float] = (0.0, 175.0, 0.0)
 #: Head camera relative to the shoulder joint centre, trunk frame (left arm), mm.
 CAMERA_PRIOR_MM: tuple[float, float, float] = (100.0, -195.0, 305.0)
 
-#: Error of the unit's lever arm a user has: nominal mounting checked with a tape (m, σ).
+#: Error of the unit's lever arm a user has, nominal mounting checked with a tape (m, σ).
 LEVER_ARM_ERROR_M = 0.02
 
-#: Orientation error of the head camera (rad, σ): the head and trunk filters' attitude
+#: Orientation error of the head camera (rad, σ) — the head and trunk filters' attitude
 #: (heading from the magnetometer, tilt from the accelerometer during motion) ≈ 2°.
 CAMERA_ORIENTATION_STD = math.radians(2.0)
 
-#: Camera-to-shoulder calibration error (mm, σ): the N-pose ray fixes two directions, the
+#: Camera-to-shoulder calibration error (mm, σ) — the N-pose ray fixes two directions, the
 #: depth comes from :data:`CAMERA_PRIOR_MM` (an adult's head-shoulder geometry varies by
 #: several centimetres).
 CAMERA_POSITION_STD_MM = 30.0
 
-#: Heading error of a unit's magnetometer (rad, σ): residual soft iron (a few %) and the
+#: Heading error of a unit's magnetometer (rad, σ) — residual soft iron (a few %) and the
 #: local field's inhomogeneity indoors (≈ 5°).
 HEADING_STD = 0.1
 
-#: Magnetometer model error relative to the field (σ, fraction of the N-pose field norm): the
+#: Magnetometer model error relative to the field (σ, fraction of the N-pose field norm) — the
 #: same heading error, ≈ 0.05 of the field.
 MAG_RELATIVE_STD = 0.05
 
-#: Gyroscope model error terms (rad/s, σ): white noise of the real units (UpS1 static),
+#: Gyroscope model error terms (rad/s, σ) — white noise of the real units (UpS1 static),
 #: the uncompensated bias (up to 0.013 rad/s on UpS1), soft-tissue wobble of a strapped unit.
 GYRO_BUDGET: dict[str, float] = {"white noise": 0.004, "bias": 0.013, "soft tissue": 0.02}
 
@@ -114,7 +114,7 @@ GYRO_BUDGET: dict[str, float] = {"white noise": 0.004, "bias": 0.013, "soft tiss
 #: a 90° movement in 0.4 s peaks near 20 rad/s² and 4 rad/s).
 _ALPHA, _OMEGA = 20.0, 4.0
 
-#: Accelerometer model error terms (m/s², σ): white noise (0.05-0.1 on the real units), the
+#: Accelerometer model error terms (m/s², σ) — white noise (0.05-0.1 on the real units), the
 #: lever-arm error times the angular acceleration (tangential) and times ω² (centripetal),
 #: the trunk's translation (neglected by the chain), soft tissue.
 ACC_BUDGET: dict[str, float] = {

@@ -44,6 +44,7 @@ from pathlib import Path
 __all__ = [
     "OUTPUT_DIR",
     "VIEWER_FILES",
+    "ViewerExtractionError",
     "extract_viewer",
     "patch_index_html",
     "rerun_binary",
