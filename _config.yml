@@ -81,7 +81,7 @@ sphinx:
     # Nitpicky (-n) builds resolve every type in a signature. There is no intersphinx
     # offline, so types of other packages cannot resolve: ignore exactly those.
     nitpick_ignore_regex:
-      - ["py:(class|obj|exc|func|meth|data|mod|attr)", "(numpy|np|pandas|pd|scipy|pathlib|os|collections|typing|argparse|filterpy|rerun|matplotlib|h5py|pooch)([.].*)?"]
+      - ["py:(class|obj|exc|func|meth|data|mod|attr)", "(numpy|np|pandas|pd|scipy|pathlib|os|tempfile|collections|typing|argparse|filterpy|rerun|matplotlib|h5py|pooch)([.].*)?"]
       # numpydoc type text such as "(n, 3) array, mm" is split into words: shape symbols and
       # units are not references (our classes are CamelCase; our modules are still checked).
       - ["py:class", "(?!imututorial)[^A-Z].*|[A-Z]|P-1"]
