@@ -40,7 +40,7 @@ __all__ = [
     "write_population",
 ]
 
-#: What a wrist estimate is compared with: the Vicon wrist cluster (the paper's E and C, with
+#: What a wrist estimate is compared with — the Vicon wrist cluster (the paper's E and C, with
 #: the cluster's soft-tissue motion, placement and lag) or the twin's true wrist joint centre.
 REFERENCES: tuple[str, ...] = ("vicon", "truth")
 #: Columns of the per-subject table that describe the subject (from its truth file).

@@ -6,7 +6,7 @@ with every error source of the real ones, the Vicon clusters and the head camera
 sessions in the authors' ``UpS`` file format, so the same readers and methods run on twin and
 real data. See the book chapter *The recordings and their digital twin*.
 
-Named profiles (:data:`PROFILES`): ``ideal`` (the default :class:`TwinConfig`: a fixed body
+Named profiles (:data:`~imututorial.twin.config.PROFILES`): ``ideal`` (the default :class:`TwinConfig`: a fixed body
 with the nominal mounting, the units' and Vicon's own noise), ``noise-free`` and
 ``realistic`` (a subject drawn from the seed: anthropometry, carrying angle, placement,
 soft-tissue artefact, Vicon cluster offset, lag and dropouts, a desk's magnetic disturbance,

@@ -427,7 +427,7 @@ class TwinConfig:
         return dataclasses.replace(self, **changes)
 
 
-#: Named twin profiles: ``ideal`` = the subject the methods were written for (fixed body,
+#: Named twin profiles — ``ideal`` = the subject the methods were written for (fixed body,
 #: nominal mounting, no STA, no disturbance, no lag) with the units' and Vicon's own noise;
 #: ``noise-free`` = ``ideal`` without any noise; ``realistic`` = a subject drawn per seed from a
 #: population, with every error source of :class:`SubjectModel`, :class:`SoftTissue`,

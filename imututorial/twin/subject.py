@@ -23,7 +23,7 @@ __all__ = ["ARM_UNITS", "NOMINAL_PLACEMENT", "Placement", "Subject", "draw_subje
 
 #: The units on the arm segments, which get a drawn placement and the soft-tissue artefact.
 ARM_UNITS: tuple[str, ...] = ("L_upper_arm", "R_upper_arm", "L_lower_arm", "R_lower_arm")
-#: Nominal placement of an arm unit: position along the segment (fraction of its length from
+#: Nominal placement of an arm unit — position along the segment (fraction of its length from
 #: the proximal joint) and distance of the unit from the bone's axis (m), on the lateral side.
 NOMINAL_PLACEMENT: dict[str, tuple[float, float]] = {
     "upper_arm": (0.66, 0.045),
