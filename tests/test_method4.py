@@ -25,6 +25,7 @@ from types import MappingProxyType
 
 import numpy as np
 import pytest
+from filterpy.kalman import ExtendedKalmanFilter
 
 from imututorial import camera as cam
 from imututorial.calibration import arm_input, calibrate_arm
@@ -301,6 +302,38 @@ def test_numerical_failure_is_marked_not_returned_as_nan(real):
     assert np.isfinite(traj.joint_angles).all() and np.isfinite(traj.wrist_mm).all()
 
 
+# ---------------------------------------------------------------------------- gimbal lock
+def _spd(rng, n=15):
+    A = rng.normal(size=(n, n))
+    return A @ A.T + n * np.eye(n)
+
+
+def test_lock_update_is_a_kalman_update_of_the_co_rotation_rate():
+    rng = np.random.default_rng(5)
+    P = _spd(rng)
+    x = rng.normal(0.0, 0.3, 15)
+    x[3] = math.radians(30.0)  # q₂ 60° from the lock: not applied
+    same_x, same_P, w = m4.lock_update(x, P, 0.5)
+    assert w == 0.0 and same_x is x and same_P is P
+    x[3] = math.radians(95.0)
+    x[1], x[7] = 2.0, 1.5  # co-rotating at 3.5 rad/s
+    xu, Pu, w = m4.lock_update(x, P, 0.5)
+    assert w == pytest.approx(1.0 - (math.cos(x[3]) / 0.5) ** 2)
+    # filterpy's EKF update with the same linearisation (the reference implementation)
+    H = np.zeros((1, 15))
+    H[0, 1], H[0, 3], H[0, 7] = math.sin(x[3]), math.cos(x[3]) * x[1], 1.0
+    ref = ExtendedKalmanFilter(dim_x=15, dim_z=1)
+    ref.x, ref.P = x.copy(), P.copy()
+    h = math.sin(x[3]) * x[1] + x[7]
+    ref.update(np.zeros(1), lambda _x: H, lambda _x: np.array([h]), R=np.array([[(0.5 / w) ** 2]]))
+    np.testing.assert_allclose(xu, ref.x, atol=1e-12)
+    np.testing.assert_allclose(Pu, ref.P, atol=1e-9)
+    assert abs(math.sin(xu[3]) * xu[1] + xu[7]) < abs(h)  # the co-rotation is held back
+    assert np.linalg.eigvalsh(0.5 * (Pu + Pu.T)).min() > 0
+    off = m4.lock_update(x, P, math.inf)
+    assert off[0] is x and off[2] == 0.0
+
+
 # ---------------------------------------------------------------------------- split run
 def test_split_run_equals_one_run_with_camera(ideal):
     arm = ideal.arm("L_EF", camera=True).select(slice(0, 700))
@@ -422,6 +455,7 @@ def test_no_heading_and_no_trunk_still_track(ideal):
         {"nis_window": 0},
         {"nis_probability": 1.0},
         {"pixel_noise": float("nan")},
+        {"lock_rate_std": 0.0},
     ],
 )
 def test_params_validate(change):

@@ -46,6 +46,19 @@ pixel, and is added per frame (:func:`camera_noise`). A camera frame whose innov
 pose inherits the head and trunk filters' magnetometer headings, which a magnetic
 disturbance corrupts.
 
+Gimbal lock: the shoulder's three angles are Euler angles, singular at ``q₂ = ±90°``, where
+the flexion and internal-rotation axes align and the co-rotation ``q₁ = ±q₃`` does not turn
+the humerus relative to the girdle; with the girdle coupled to the flexion (``k_e1 ≠ 0``)
+it elevates the girdle about the abduction axis instead: at the lock the chain has a second,
+exact way to abduct the arm. An arm that turns back there (with the 2:1 rhythm the top of a
+137° abduction sits at ``q₂ ≈ 92°``) can leave the lock on that branch and end at angles no
+shoulder reaches (flexion and rotation near −265°, the girdle lowered by 85°, the shoulder
+joint 17 cm from its place) while the orientations still fit. Near the lock a
+pseudo-measurement ``0 = sin(q₂) q̇₁ + q̇₃ + w_l`` (the co-rotation rate) holds the redundant
+combination still (``Params.lock_rate_std``, weighted to zero 30° away from the lock), so the
+motion through the lock is carried by the joint that actually moves; it is not part of the
+NIS.
+
 Robustness: P is symmetrised after every update and checked (Cholesky); a non-finite state, a
 P that is not SPD or an overflowing update re-initialises the filter from the last good state
 and is flagged; a sustained excess of the normalised innovation squared over its χ² bound
@@ -95,6 +108,7 @@ __all__ = [
     "calibrate",
     "camera_noise",
     "chain_rotations",
+    "lock_update",
     "measurement",
     "positions_from_angles",
     "track",
@@ -204,6 +218,12 @@ class Params:
         the trunk frame). The forearm then changes length, so this option is not used by the
         registered presets (the method contract requires a rigid arm);
         ``Params.authors_code(bleser_positions=True)`` turns it on.
+    lock_rate_std
+        Standard deviation of the gimbal-lock pseudo-measurement (rad/s) at ``q₂ = ±90°``
+        (see the module docstring): the co-rotation rate ``sin(q₂) q̇₁ + q̇₃`` is 0 with this
+        σ, divided by ``1 − (cos q₂ / cos 60°)²`` up to 30° away from the lock, not applied
+        beyond. 0.5 rad/s: slower than any deliberate arm motion, so it only chooses between
+        the two representations of the same orientation. ``inf``: off.
     nis_window, nis_fraction
         Divergence test: the filter is declared diverged when, in the last ``nis_window``
         samples, at least ``nis_fraction`` of the normalised innovations squared (NIS) exceed
@@ -240,6 +260,7 @@ class Params:
     orientation_k: float = 100.0
     use_gyro_bias: bool = False
     positions: Literal["chain", "authors"] = "chain"
+    lock_rate_std: float = 0.5
     nis_window: int = 50
     nis_fraction: float = 0.5
     nis_factor: float = 10.0
@@ -283,6 +304,8 @@ class Params:
             raise ConfigurationError(
                 f"Params.positions must be 'chain' or 'authors', got {self.positions!r}"
             )
+        if not (isinstance(self.lock_rate_std, int | float) and self.lock_rate_std > 0):
+            raise ConfigurationError("Params.lock_rate_std must be positive (inf: off)")
         if not (isinstance(self.nis_window, int) and self.nis_window >= 1):
             raise ConfigurationError("Params.nis_window must be a positive integer")
         finite("nis_factor", self.nis_factor, positive=True)
@@ -930,6 +953,31 @@ def _chi2(dof: int, prob: float) -> float:
     return _CHI2[key]
 
 
+#: Half-width of the gimbal-lock band, as |cos q₂| (30° either side of q₂ = ±90°).
+_LOCK_BAND = 0.5
+
+
+def lock_update(x: np.ndarray, P: np.ndarray, std: float) -> tuple[np.ndarray, np.ndarray, float]:
+    """The gimbal-lock pseudo-measurement ``0 = sin(q₂) q̇₁ + q̇₃`` (see the module docstring).
+
+    ``x`` (15,), ``P`` (15, 15) after the sample's update; ``std`` the σ at the lock (rad/s).
+    Returns the updated ``x``, ``P`` and the weight ``1 − (cos q₂ / 0.5)²`` in (0, 1] (0, and
+    ``x``, ``P`` unchanged, outside the band or with ``std = inf``).
+    """
+    c2 = math.cos(x[3])
+    if not math.isfinite(std) or abs(c2) >= _LOCK_BAND:
+        return x, P, 0.0
+    w = 1.0 - (c2 / _LOCK_BAND) ** 2
+    s2 = math.sin(x[3])
+    h = s2 * x[1] + x[7]
+    H = np.zeros(_NX)
+    H[1], H[3], H[7] = s2, c2 * x[1], 1.0
+    PH = P @ H
+    S = float(H @ PH) + (std / w) ** 2
+    K = PH / S
+    return x - K * h, P - np.outer(K, PH), w
+
+
 def _cholesky_min(P: np.ndarray) -> float:
     """Smallest diagonal element of P's Cholesky factor (> 0 ⇔ P SPD), −1 if it fails."""
     try:
@@ -961,6 +1009,8 @@ def track(arm: ArmInput, params: Params | None = None, state: State | None = Non
       a frame), ``camera_rejected`` (n,): frames beyond ``Params.camera_gate``, not used;
     * ``nis``, ``nis_ratio`` (n,): NIS and NIS / its bound; ``nis_exceed_fraction`` (n,): share
       of the last ``nis_window`` samples beyond the bound;
+    * ``lock_weight`` (n,): the weight of the gimbal-lock pseudo-measurement (0: ``q₂`` more
+      than 30° from ±90°, not applied);
     * ``numerical_failure`` (n,): state or P not finite or not SPD (the filter was
       re-initialised from the last good state, the outputs stay finite);
     * ``diverged`` (n,) bool: true from the sample the divergence was declared (sustained NIS
@@ -1045,6 +1095,7 @@ def track(arm: ArmInput, params: Params | None = None, state: State | None = Non
     chol = np.empty(n)
     failure = np.zeros(n, dtype=bool)
     div_out = np.zeros(n, dtype=bool)
+    lock_w = np.zeros(n)
     mag_ua, mag_fa = np.asarray(ua.mag, float), np.asarray(fa.mag, float)
 
     # h and H are computed once per sample (below) and handed to filterpy's update
@@ -1091,6 +1142,7 @@ def track(arm: ArmInput, params: Params | None = None, state: State | None = Non
                         cam_rejected[j] = True
                         h_H = (h_H[0][:-2], h_H[1][:-2])
                 ekf.update(z, hjac, hx, R=Rj, args=(h_H,), hx_args=(h_H,))
+                ekf.x, ekf.P, lock_w[j] = lock_update(ekf.x, ekf.P, p.lock_rate_std)
                 ok = True
             except (ValueError, np.linalg.LinAlgError):  # non-finite or singular S
                 ok = False
@@ -1157,6 +1209,7 @@ def track(arm: ArmInput, params: Params | None = None, state: State | None = Non
         "nis": nis_out,
         "nis_ratio": nis_ratio,
         "nis_exceed_fraction": nis_frac,
+        "lock_weight": lock_w,
         "numerical_failure": failure,
         "P_cholesky_min": chol,
         "camera_gate_d2": cam_d2,
