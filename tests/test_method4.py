@@ -9,6 +9,8 @@
   ``benchmarks/bench_methods.py``, never asserted here;
 * corrupted inputs (a gyro spike, a wrong sensor-to-segment calibration) that make the filter
   diverge are reported in ``diagnostics["diverged"]``;
+* the shoulder's gimbal lock (``q₂ = ±90°``): the co-rotation pseudo-measurement equals a
+  filterpy update and keeps an abduction that turns back at the lock on its branch;
 * split-run equality with the camera and the trunk/head filters (the registry contract test
   covers the plain input), the camera reader, the options.
 
@@ -332,6 +334,26 @@ def test_lock_update_is_a_kalman_update_of_the_co_rotation_rate():
     assert np.linalg.eigvalsh(0.5 * (Pu + Pu.T)).min() > 0
     off = m4.lock_update(x, P, math.inf)
     assert off[0] is x and off[2] == 0.0
+
+
+def test_abduction_through_the_lock_stays_on_its_branch(real):
+    """L_SA with the nominal 2:1 rhythm turns back at q₂ ≈ 90°: without the pseudo-measurement
+    flexion and rotation co-rotate there (the girdle branch; on the 10-minute run this ended
+    at q₁ ≈ q₃ ≈ −265° and a divergence), with it they stay at the truth's zero."""
+    arm = real.arm("L_SA", camera=False)
+    free = m4.track(arm, m4.Params(lock_rate_std=math.inf))
+    held = m4.track(arm)
+    co = {}
+    for name, traj in (("free", free), ("held", held)):
+        q = np.degrees(traj.joint_angles)
+        co[name] = float(np.abs(q[:, [0, 2]]).max())
+        print(
+            f"{name}: max |q1|, |q3| = {co[name]:.1f}°, E = {real.errors('L_SA', traj)[0]:.1f} mm"
+        )
+    assert not free.diagnostics["lock_weight"].any()
+    assert held.diagnostics["lock_weight"].max() > 0.9  # the run reaches the lock
+    assert co["free"] > 15.0 and co["held"] < 10.0
+    assert real.errors("L_SA", held)[0] < real.errors("L_SA", free)[0]
 
 
 # ---------------------------------------------------------------------------- split run
