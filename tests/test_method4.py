@@ -9,6 +9,8 @@
   ``benchmarks/bench_methods.py``, never asserted here;
 * corrupted inputs (a gyro spike, a wrong sensor-to-segment calibration) that make the filter
   diverge are reported in ``diagnostics["diverged"]``;
+* the shoulder's gimbal lock (``q₂ = ±90°``): the co-rotation pseudo-measurement equals a
+  filterpy update and keeps an abduction that turns back at the lock on its branch;
 * split-run equality with the camera and the trunk/head filters (the registry contract test
   covers the plain input), the camera reader, the options.
 
@@ -25,6 +27,7 @@ from types import MappingProxyType
 
 import numpy as np
 import pytest
+from filterpy.kalman import ExtendedKalmanFilter
 
 from imututorial import camera as cam
 from imututorial.calibration import arm_input, calibrate_arm
@@ -301,6 +304,58 @@ def test_numerical_failure_is_marked_not_returned_as_nan(real):
     assert np.isfinite(traj.joint_angles).all() and np.isfinite(traj.wrist_mm).all()
 
 
+# ---------------------------------------------------------------------------- gimbal lock
+def _spd(rng, n=15):
+    A = rng.normal(size=(n, n))
+    return A @ A.T + n * np.eye(n)
+
+
+def test_lock_update_is_a_kalman_update_of_the_co_rotation_rate():
+    rng = np.random.default_rng(5)
+    P = _spd(rng)
+    x = rng.normal(0.0, 0.3, 15)
+    x[3] = math.radians(30.0)  # q₂ 60° from the lock: not applied
+    same_x, same_P, w = m4.lock_update(x, P, 0.5)
+    assert w == 0.0 and same_x is x and same_P is P
+    x[3] = math.radians(95.0)
+    x[1], x[7] = 2.0, 1.5  # co-rotating at 3.5 rad/s
+    xu, Pu, w = m4.lock_update(x, P, 0.5)
+    assert w == pytest.approx(1.0 - (math.cos(x[3]) / 0.5) ** 2)
+    # filterpy's EKF update with the same linearisation (the reference implementation)
+    H = np.zeros((1, 15))
+    H[0, 1], H[0, 3], H[0, 7] = math.sin(x[3]), math.cos(x[3]) * x[1], 1.0
+    ref = ExtendedKalmanFilter(dim_x=15, dim_z=1)
+    ref.x, ref.P = x.copy(), P.copy()
+    h = math.sin(x[3]) * x[1] + x[7]
+    ref.update(np.zeros(1), lambda _x: H, lambda _x: np.array([h]), R=np.array([[(0.5 / w) ** 2]]))
+    np.testing.assert_allclose(xu, ref.x, atol=1e-12)
+    np.testing.assert_allclose(Pu, ref.P, atol=1e-9)
+    assert abs(math.sin(xu[3]) * xu[1] + xu[7]) < abs(h)  # the co-rotation is held back
+    assert np.linalg.eigvalsh(0.5 * (Pu + Pu.T)).min() > 0
+    off = m4.lock_update(x, P, math.inf)
+    assert off[0] is x and off[2] == 0.0
+
+
+def test_abduction_through_the_lock_stays_on_its_branch(real):
+    """L_SA with the nominal 2:1 rhythm turns back at q₂ ≈ 90°: without the pseudo-measurement
+    flexion and rotation co-rotate there (the girdle branch; on the 10-minute run this ended
+    at q₁ ≈ q₃ ≈ −265° and a divergence), with it they stay at the truth's zero."""
+    arm = real.arm("L_SA", camera=False)
+    free = m4.track(arm, m4.Params(lock_rate_std=math.inf))
+    held = m4.track(arm)
+    co = {}
+    for name, traj in (("free", free), ("held", held)):
+        q = np.degrees(traj.joint_angles)
+        co[name] = float(np.abs(q[:, [0, 2]]).max())
+        print(
+            f"{name}: max |q1|, |q3| = {co[name]:.1f}°, E = {real.errors('L_SA', traj)[0]:.1f} mm"
+        )
+    assert not free.diagnostics["lock_weight"].any()
+    assert held.diagnostics["lock_weight"].max() > 0.9  # the run reaches the lock
+    assert co["free"] > 15.0 and co["held"] < 10.0
+    assert real.errors("L_SA", held)[0] < real.errors("L_SA", free)[0]
+
+
 # ---------------------------------------------------------------------------- split run
 def test_split_run_equals_one_run_with_camera(ideal):
     arm = ideal.arm("L_EF", camera=True).select(slice(0, 700))
@@ -422,6 +477,7 @@ def test_no_heading_and_no_trunk_still_track(ideal):
         {"nis_window": 0},
         {"nis_probability": 1.0},
         {"pixel_noise": float("nan")},
+        {"lock_rate_std": 0.0},
     ],
 )
 def test_params_validate(change):
