@@ -13,10 +13,13 @@ Schema (version 1)::
           # or R_segment_sensor: [[1, 0, 0], [0, 1, 0], [0, 0, 1]]  (v_segment = R v_sensor)
           axis: [0, 0, -1]       # proximal -> distal joint in the segment frame (default -z)
           # or axis_sensor: [0, 0, -1]  the same direction in the unit's sensor frame
+          position_m: [0, 0.03, -0.14]  # optional: the unit in the segment frame, from the
+                                        # proximal joint, m (default: mid-link)
         joint:                   # optional, to the parent: not used by methods 1-3
-          type: spherical        # free | spherical | universal | hinge
+          type: spherical        # free | fixed | spherical | universal | hinge
           # axis: [0, 1, 0]          hinge: the axis in the parent's segment frame
-          # axes: [[1,0,0],[0,1,0]]  universal: the two axes
+          # axes: [[1,0,0],[0,1,0]]  universal: the two axes (applied in this order);
+          #                          spherical: optionally three (default x, y, z)
       - name: forearm
         parent: upper_arm
         length_m: 0.265
@@ -26,8 +29,14 @@ A child's proximal joint is its parent's distal joint. The link direction of a s
 unit's frame is ``axis_sensor`` if given, else ``R_segment_sensorᵀ · axis`` if a rotation is
 given, else the segment is taken to hang vertically at the initial rest (``−ĝ_rest``, the
 N-pose rule of :func:`imututorial.kinematics.link_vectors`). Joint defaults: ``free`` for a
-root, ``spherical`` for a child. Joints are validated and kept (:class:`Joint`) for the chain
-methods (issue 10, item 4); the per-segment methods 1-3 estimate each unit on its own.
+root, ``spherical`` for a child. Axes are given in the parent's segment frame with every
+joint angle zero (all segment frames then coincide); a joint of several DoFs turns about its
+axes in the order given, each axis carried by the previous rotations (the twin's convention).
+A ``fixed`` root stays where the rest put it (e.g. a chest taken as the base), a ``free`` one
+is estimated (:mod:`imututorial.methods.joint_chain`); a ``fixed`` child is rigidly attached.
+The chain methods take the joints (:mod:`imututorial.methods.joint_chain`, method 5's
+:func:`~imututorial.methods.m5_dh_ukf.track_chain`); the per-segment methods 1-3 estimate each
+unit on its own.
 
 Every problem is a :class:`~imututorial.errors.DataFormatError` naming the file and the field,
 e.g. ``segments[1].parent``.
@@ -50,11 +59,11 @@ from imututorial.errors import DataFormatError, DataNotFoundError
 __all__ = ["JOINT_TYPES", "Chain", "Joint", "Segment", "chain_from_dict", "read_chain"]
 
 #: Joint types of the schema (``universal`` needs ``axes``, ``hinge`` an ``axis``).
-JOINT_TYPES = ("free", "spherical", "universal", "hinge")
+JOINT_TYPES = ("free", "fixed", "spherical", "universal", "hinge")
 CHAIN_VERSION = 1
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_\-]*$")
 _SEGMENT_KEYS = {"name", "parent", "length_m", "unit", "placement", "joint"}
-_PLACEMENT_KEYS = {"q_segment_sensor", "R_segment_sensor", "axis", "axis_sensor"}
+_PLACEMENT_KEYS = {"q_segment_sensor", "R_segment_sensor", "axis", "axis_sensor", "position_m"}
 _JOINT_KEYS = {"type", "axis", "axes"}
 
 
@@ -85,6 +94,8 @@ class Segment:
     axis_sensor
         (3,) unit link direction in the sensor frame, or ``None`` (derived, see the module).
     joint
+    position_m
+        (3,) the unit in the segment frame from the proximal joint (m), or ``None`` (not given).
     """
 
     name: str
@@ -95,6 +106,7 @@ class Segment:
     axis_segment: np.ndarray
     axis_sensor: np.ndarray | None
     joint: Joint
+    position_m: np.ndarray | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -175,15 +187,20 @@ def _joint(path: Path, where: str, d: Any, is_root: bool) -> Joint:
             raise DataFormatError(path, f"{where}.axis", "missing: a hinge needs its axis")
         a = _vec(path, f"{where}.axis", d["axis"])
         return Joint(kind, (tuple(a / np.linalg.norm(a)),))
-    if kind == "universal":
+    if kind == "universal" or (kind == "spherical" and "axes" in d):
+        n = 2 if kind == "universal" else 3
         axes = d.get("axes")
-        if not isinstance(axes, list) or len(axes) != 2:
-            raise DataFormatError(path, f"{where}.axes", "a universal joint needs two axes")
+        if not isinstance(axes, list) or len(axes) != n:
+            raise DataFormatError(
+                path, f"{where}.axes", f"a {kind} joint needs {'two' if n == 2 else 'three'} axes"
+            )
         a = [_vec(path, f"{where}.axes[{i}]", v) for i, v in enumerate(axes)]
         a = [v / np.linalg.norm(v) for v in a]
-        if abs(a[0] @ a[1]) > 1 - 1e-6:
-            raise DataFormatError(path, f"{where}.axes", "the two axes must not be parallel")
-        return Joint(kind, (tuple(a[0]), tuple(a[1])))
+        if any(abs(a[i] @ a[i + 1]) > 1 - 1e-6 for i in range(n - 1)):
+            raise DataFormatError(path, f"{where}.axes", "consecutive axes must not be parallel")
+        if n == 3 and abs(np.linalg.det(np.array(a))) < 1e-3:
+            raise DataFormatError(path, f"{where}.axes", "the three axes must not be coplanar")
+        return Joint(kind, tuple(tuple(v) for v in a))
     if "axis" in d or "axes" in d:
         raise DataFormatError(path, where, f"a {kind} joint takes no axis")
     return Joint(kind)
@@ -267,6 +284,18 @@ def chain_from_dict(doc: Any, path: str | Path = "<chain>") -> Chain:
                 )
             axis_sensor = _vec(path, f"{where}.placement.axis_sensor", placement["axis_sensor"])
             axis_sensor = axis_sensor / np.linalg.norm(axis_sensor)
+        position = None
+        if "position_m" in placement:
+            try:
+                position = np.asarray(placement["position_m"], dtype=float)
+            except (TypeError, ValueError):
+                position = np.zeros(0)
+            if position.shape != (3,) or not np.isfinite(position).all():
+                raise DataFormatError(
+                    path,
+                    f"{where}.placement.position_m",
+                    f"expected a list of 3 numbers (m), got {placement['position_m']!r}",
+                )
         if placement and item.get("unit") is None:
             raise DataFormatError(path, f"{where}.placement", "a placement needs a unit")
         segments[name] = Segment(
@@ -278,6 +307,7 @@ def chain_from_dict(doc: Any, path: str | Path = "<chain>") -> Chain:
             axis_segment=axis / np.linalg.norm(axis),
             axis_sensor=axis_sensor,
             joint=_joint(path, f"{where}.joint", item.get("joint"), item.get("parent") is None),
+            position_m=position,
         )
     return Chain(path, MappingProxyType(segments))
 

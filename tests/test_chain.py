@@ -119,6 +119,16 @@ def test_rotation_matrix_and_sensor_axis() -> None:
             "parallel",
         ),
         (
+            {"segments": [_seg(joint={"type": "spherical", "axes": [[1, 0, 0], [0, 1, 0]]})]},
+            "segments[0].joint.axes",
+            "three axes",
+        ),
+        (
+            {"segments": [_seg(unit="u", placement={"position_m": [0, 1]})]},
+            "segments[0].placement.position_m",
+            "3 numbers",
+        ),
+        (
             {"segments": [_seg(joint={"type": "spherical", "axis": [1, 0, 0]})]},
             "segments[0].joint",
             "takes no axis",

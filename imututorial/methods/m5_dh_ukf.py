@@ -117,6 +117,7 @@ __all__ = [
     "Params",
     "SensorModel",
     "State",
+    "arm_chain",
     "arm_model",
     "euler_zyx",
     "fit_mounting",
@@ -397,6 +398,77 @@ def arm_model(
     raise ConfigurationError(
         f"unknown method-5 model {model!r}; known: authors_5dof, paper_7dof, paper_5dof"
     )
+
+
+def arm_chain(
+    model: Model,
+    la_m: float,
+    lf_m: float,
+    side: str = "L",
+    clavicle_offset_m: tuple[float, float, float] | None = None,
+):
+    """The DH arm models of :func:`arm_model` as chain descriptions
+    (:class:`imututorial.chain.Chain`, the type any user's chain has), in the book's segment
+    frames (x forward, y left, z up in the N-pose; the DH base is ``_R_base_segment`` of it).
+
+    Joint axes (s = +1 left, −1 right), each in the parent's frame at zero angles, in the
+    order of the DH joints: ``"paper_7dof"`` a fixed trunk, the clavicle (universal: s·x
+    elevation, s·z retraction; link = the clavicle offset), the shoulder (spherical: −y
+    flexion, s·x abduction, −s·z rotation), the elbow (universal: −y flexion, −s·z
+    pronation); ``"paper_5dof"`` the same from the shoulder centre; ``"authors_5dof"`` the
+    shoulder in the authors' order (s·x abduction, −s·z rotation, −y flexion), the elbow as
+    above. :func:`imututorial.methods.joint_chain.chain_model` of it has the kinematics of
+    the DH table (``tests/test_joint_chain.py``): joint angles, positions and link frames up
+    to each link's constant DH frame rotation.
+    """
+    from imututorial.chain import chain_from_dict
+
+    if side not in ("L", "R"):
+        raise ConfigurationError(f"side must be 'L' or 'R', got {side!r}")
+    sg = 1.0 if side == "L" else -1.0
+    x, y, z = ([sg, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -sg])
+    elbow = {"type": "universal", "axes": [y, z]}
+    if model == "authors_5dof":
+        shoulder = {"type": "spherical", "axes": [x, z, y]}
+    elif model in ("paper_7dof", "paper_5dof"):
+        shoulder = {"type": "spherical", "axes": [y, x, z]}
+    else:
+        raise ConfigurationError(
+            f"unknown method-5 model {model!r}; known: authors_5dof, paper_7dof, paper_5dof"
+        )
+    segs: list[dict] = [{"name": "trunk", "joint": {"type": "fixed"}}]
+    arm_parent = "trunk"
+    if model == "paper_7dof":
+        c = np.asarray(NOMINAL_CLAVICLE_M if clavicle_offset_m is None else clavicle_offset_m)
+        c_seg = _R_base_segment(side).T @ (_MIRROR @ c if side == "R" else c)
+        segs.append(
+            {
+                "name": "shoulder",
+                "parent": "trunk",
+                "unit": "shoulder",
+                "length_m": float(np.linalg.norm(c_seg)),
+                "placement": {"axis": c_seg.tolist()},
+                "joint": {"type": "universal", "axes": [[sg, 0.0, 0.0], [0.0, 0.0, sg]]},
+            }
+        )
+        arm_parent = "shoulder"
+    segs += [
+        {
+            "name": "upper_arm",
+            "parent": arm_parent,
+            "unit": "upper_arm",
+            "length_m": float(la_m),
+            "joint": shoulder,
+        },
+        {
+            "name": "forearm",
+            "parent": "upper_arm",
+            "unit": "forearm",
+            "length_m": float(lf_m),
+            "joint": elbow,
+        },
+    ]
+    return chain_from_dict({"version": 1, "segments": segs}, f"<method 5 {model}>")
 
 
 def euler_zyx(psi: np.ndarray, theta: np.ndarray, phi: np.ndarray) -> np.ndarray:
