@@ -96,6 +96,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from types import MappingProxyType
 from typing import Literal
@@ -113,6 +114,8 @@ __all__ = [
     "AUTHORS_T0",
     "ArmModel",
     "BatchedUKF",
+    "ChainTrajectory",
+    "ChainUnit",
     "DHChain",
     "Params",
     "SensorModel",
@@ -123,6 +126,7 @@ __all__ = [
     "fit_mounting",
     "measurement",
     "track",
+    "track_chain",
 ]
 
 #: The authors' root rotation (base frame: x = subject's right, y = forward, z = up).
@@ -606,6 +610,13 @@ class Params:
         ``diverged`` when the standard deviation of any joint angle exceeds this (rad).
     divergence_window
         Samples of the windowed NIS sum (the divergence test).
+    q_process_position
+        :func:`track_chain` only: process-noise variances of a prismatic DoF (a free root's
+        position; m², (m/s)², (m/s²)²), Eq. 17 as for the angles: the position and velocity
+        terms of ``q_process`` and an acceleration step of 0.1 m/s² standard deviation per
+        sample (a jerk of 10 m/s³ at 100 Hz, slow hand-held or trunk motion; assumed, not
+        tuned on data). Per sample like ``q_process``. The position is observed only through
+        the double integral of the accelerometers: it drifts.
     """
 
     model: Model = "paper_7dof"
@@ -645,6 +656,7 @@ class Params:
     nis_factor: float = 30.0
     divergence_angle_std: float = 1.0
     divergence_window: int = 100
+    q_process_position: tuple[float, float, float] = (2.5e-10, 1e-5, 1e-2)
 
     def __post_init__(self):
         choices = {
@@ -662,7 +674,7 @@ class Params:
                 raise ConfigurationError(
                     f"m5 Params.{name} must be one of {allowed}, got {getattr(self, name)!r}"
                 )
-        for name in ("q_process", "r_scale", "r_floor", "lever_arm_fraction"):
+        for name in ("q_process", "q_process_position", "r_scale", "r_floor", "lever_arm_fraction"):
             v = getattr(self, name)
             if len(v) != 3 or not all(math.isfinite(x) and x >= 0 for x in v):
                 raise ConfigurationError(f"m5 Params.{name} needs 3 finite values ≥ 0, got {v}")
@@ -1437,6 +1449,320 @@ def track(arm: ArmInput, params: Params | None = None, state: State | None = Non
         wrist_mm=wrist,
         joint_angles=angles,
         diagnostics=MappingProxyType(diag),
+        final_state=final,
+    )
+
+
+# ---------------------------------------------------------------------------- any chain
+@dataclass(frozen=True, eq=False)
+class ChainUnit:
+    """One unit on a segment of a chain, for :func:`track_chain`.
+
+    Attributes
+    ----------
+    acc, gyro
+        (n, 3) m/s² (specific force) and rad/s in the sensor frame.
+    mag
+        (n, 3) calibrated magnetometer (any unit), or ``None`` (6D).
+    R_segment_sensor
+        (3, 3) sensor → segment rotation (the chain's ``placement``, a measurement, or
+        :func:`imututorial.calibration.sensor_to_segment_from_axis`).
+    position_m
+        (3,) the unit in the segment frame from the segment's proximal joint (m); ``None``:
+        mid-link (half the distal joint vector).
+    cov
+        Rest covariances ``{"gyro", "acc", "mag"}`` (3, 3) in the sensor's units (as
+        :class:`~imututorial.methods.base.ArmCalibration.cov_npose`).
+    gyro_bias
+        (3,) rad/s subtracted from ``gyro`` (``None``: none).
+    """
+
+    acc: np.ndarray
+    gyro: np.ndarray
+    mag: np.ndarray | None
+    R_segment_sensor: np.ndarray
+    cov: Mapping[str, np.ndarray]
+    position_m: np.ndarray | None = None
+    gyro_bias: np.ndarray | None = None
+
+
+@dataclass(frozen=True, eq=False)
+class ChainTrajectory:
+    """:func:`track_chain`'s result (world frame: z up; SI units).
+
+    Attributes
+    ----------
+    dofs
+        DoF names (:class:`~imututorial.methods.joint_chain.JointChain` order).
+    values
+        (n, n_dofs) the posterior DoF values (rad; m for a root's position).
+    rates
+        (n, n_dofs) their rates.
+    q_world_segment
+        Segment → (n, 4) segment → world orientation (w, x, y, z).
+    q_world_sensor
+        Segment → (n, 4) unit → world orientation, for the segments with a unit.
+    joints_m
+        Segment → ``(proximal, distal)`` (n, 3) joint centres, m (the fixed point of a root
+        without estimated position at the origin).
+    diagnostics
+        ``P_diag`` (n, 3·n_dofs), ``nis`` (n,), ``rejected`` (n,), ``diverged`` (n,) as
+        :func:`track`.
+    final_state
+        The :class:`State` (``model`` = ``"chain"``).
+    """
+
+    dofs: tuple[str, ...]
+    values: np.ndarray
+    rates: np.ndarray
+    q_world_segment: Mapping[str, np.ndarray]
+    q_world_sensor: Mapping[str, np.ndarray]
+    joints_m: Mapping[str, tuple[np.ndarray, np.ndarray]]
+    diagnostics: Mapping[str, np.ndarray]
+    final_state: State
+
+
+def _chain_measurement(model, frames, R_ss, levers, m0, x):
+    """Eq. 22 on any chain: ``[ω_s; f_s/g; (m_s)]`` of every unit for states ``x`` (..., 3n)."""
+    q, qd, qdd = x[..., 0::3], x[..., 1::3], x[..., 2::3]
+    R, _, w, wd, acc = model.chain.kinematics(q, qd, qdd)
+    Rf = R[..., frames, :, :]  # (..., units, 3, 3) segment → world
+    R0s = Rf @ R_ss
+    r = (Rf @ levers[..., None])[..., 0]
+    wk, wdk = w[..., frames, :], wd[..., frames, :]
+    a = acc[..., frames, :] + _cross(wdk, r) + _cross(wk, _cross(wk, r))
+    a[..., 2] += GRAVITY
+    cols = [wk, a / GRAVITY]
+    if m0 is not None:
+        cols.append(np.broadcast_to(m0, wk.shape))
+    v = np.stack(cols, axis=-1)  # (..., units, 3, k)
+    out = np.swapaxes(np.swapaxes(R0s, -1, -2) @ v, -1, -2)  # (..., units, k, 3)
+    return out.reshape(*out.shape[:-3], -1)
+
+
+def track_chain(
+    chain,
+    units: Mapping[str, ChainUnit],
+    dt: float,
+    params: Params | None = None,
+    *,
+    m_world: np.ndarray | None = None,
+    root_position: bool = False,
+    rest_samples: int = 50,
+    state: State | None = None,
+) -> ChainTrajectory:
+    """Method 5 on any chain description (:mod:`imututorial.chain`): the same UKF (Eq. 17
+    per DoF, Eq. 22 per unit) on the kinematics of
+    :func:`imututorial.methods.joint_chain.chain_model`, a free root's orientation (and,
+    with ``root_position``, position) estimated with the joints.
+
+    Parameters
+    ----------
+    chain
+        The :class:`~imututorial.chain.Chain`; a root is ``free`` (estimated) or ``fixed``.
+    units
+        Segment → :class:`ChainUnit` (a free root needs one).
+    dt
+        Sample period, s.
+    params
+        :class:`Params`: ``q_process`` (revolute DoFs), ``q_process_position`` (prismatic),
+        ``p0``, the sigma points, ``r_scale``, ``model_error``, ``acc_cov_in_g``, ``r_floor``
+        and the divergence test are used; the arm-specific fields (model, mounting, lever
+        arms, outputs) are not.
+    m_world
+        The Earth field in the world frame (the units' calibrated magnitude, e.g.
+        ``|m_rest| · m_ref`` of :func:`imututorial.tracking.calibrate_chain`); ``None``: no
+        magnetometer (6D; the heading of a free root then follows the gyros only).
+    rest_samples
+        The first rows, taken as a rest in the zero configuration (every joint angle zero):
+        a free root's initial orientation is the TRIAD of its unit's mean accelerometer (and
+        magnetometer) there; without a magnetometer the initial heading is zero.
+    state
+        A previous run's :attr:`ChainTrajectory.final_state` to continue from.
+
+    Raises
+    ------
+    ConfigurationError
+        A unit on an unknown segment, a free root without a unit, shapes that do not match.
+    """
+    from imututorial.attitude import triad
+    from imututorial.methods.joint_chain import chain_model, euler_zyx_angles
+
+    p = Params() if params is None else params
+    model = chain_model(chain, root_position=root_position)
+    unknown = [s for s in units if s not in chain.segments]
+    if unknown:
+        raise ConfigurationError(f"track_chain: unit(s) on unknown segment(s) {unknown}")
+    for root in model.root_dofs:
+        if root not in units:
+            raise ConfigurationError(
+                f"track_chain: the free root {root!r} needs a unit (its orientation is estimated)"
+            )
+    segs = tuple(s for s in chain.segments if s in units)
+    n = next(iter(units.values())).acc.shape[0]
+    use_mag = m_world is not None
+    for s in segs:
+        u = units[s]
+        if u.acc.shape != (n, 3) or u.gyro.shape != (n, 3):
+            raise ConfigurationError(f"track_chain: {s}: acc and gyro must be ({n}, 3)")
+        if use_mag and (u.mag is None or u.mag.shape != (n, 3)):
+            raise ConfigurationError(f"track_chain: {s}: m_world is given, mag must be ({n}, 3)")
+    frames = [model.segment_frame[s] for s in segs]
+    R_ss = np.stack([np.asarray(units[s].R_segment_sensor, dtype=float) for s in segs])
+    levers = np.stack(
+        [
+            0.5 * model.distal_m[s]
+            if units[s].position_m is None
+            else np.asarray(units[s].position_m, dtype=float)
+            for s in segs
+        ]
+    )
+    m0 = None if not use_mag else np.asarray(m_world, dtype=float)
+    k = 3 if use_mag else 2
+    nd = model.n_dofs
+    dim_x, dim_z = 3 * nd, 3 * k * len(segs)
+
+    # measurements and R
+    Z, blocks = [], []
+    for s in segs:
+        u = units[s]
+        g = np.asarray(u.gyro, dtype=float)
+        if u.gyro_bias is not None:
+            g = g - np.asarray(u.gyro_bias, dtype=float)
+        Z += [g, np.asarray(u.acc, dtype=float) / GRAVITY]
+        covs = [
+            np.asarray(u.cov["gyro"], float),
+            np.asarray(u.cov["acc"], float) / (GRAVITY**2 if p.acc_cov_in_g else 1.0),
+        ]
+        if use_mag:
+            Z.append(np.asarray(u.mag, dtype=float))
+            covs.append(np.asarray(u.cov["mag"], float))
+        extra = np.zeros(3)
+        if p.model_error is not None:
+            sg, sa, sm = p.model_error
+            extra = np.array(
+                [sg**2, (sa / GRAVITY) ** 2, (sm * np.linalg.norm(m0)) ** 2 if use_mag else 0.0]
+            )
+        for i, c in enumerate(covs):
+            blocks.append(p.r_scale[i] * c + (extra[i] + p.r_floor[i]) * np.eye(3))
+    Z = np.concatenate(Z, axis=1)
+    R = np.zeros((dim_z, dim_z))
+    for i, b in enumerate(blocks):
+        R[3 * i : 3 * i + 3, 3 * i : 3 * i + 3] = 0.5 * (b + b.T)
+
+    # process: Eq. 17 per DoF, revolute and prismatic noise
+    F1 = np.array([[1.0, dt, 0.5 * dt * dt], [0.0, 1.0, dt], [0.0, 0.0, 1.0]])
+    F = np.kron(np.eye(nd), F1)
+    qp = [p.q_process if rev else p.q_process_position for rev in model.chain.revolute]
+    Q = np.diag(np.concatenate([np.asarray(v, dtype=float) for v in qp]))
+    angle_idx = 3 * model.angle_dofs
+
+    sqrt_fn = _RobustSqrt()
+    residual_x, state_add, x_mean = _angle_functions(angle_idx)
+    points = _SigmaPoints(
+        dim_x, alpha=p.alpha, beta=p.beta, kappa=p.kappa, sqrt_method=sqrt_fn, subtract=residual_x
+    )
+
+    def hx_batch(sig):
+        return _chain_measurement(model, frames, R_ss, levers, m0, sig)
+
+    ukf = BatchedUKF(
+        dim_x,
+        dim_z,
+        dt,
+        hx_batch,
+        F,
+        points,
+        angle_idx,
+        x_mean_fn=x_mean,
+        residual_x=residual_x,
+        state_add=state_add,
+    )
+    ukf.Q, ukf.R = Q, R
+    if state is None:
+        x0 = np.zeros(dim_x)
+        rest = slice(0, max(1, min(rest_samples, n)))
+        for root, dofs in model.root_dofs.items():
+            u = units[root]
+            i = segs.index(root)
+            f = np.asarray(u.acc[rest], dtype=float).mean(axis=0)
+            if use_mag:
+                q_ws = triad(f, np.asarray(u.mag[rest], float).mean(axis=0), [0, 0, 1.0], m0)
+                angles = euler_zyx_angles(quat.matrix_from_quat(q_ws) @ R_ss[i].T)
+            else:  # heading 0; pitch and roll from the up direction in the segment frame
+                up = R_ss[i] @ f / np.linalg.norm(f)  # = Rᵀ ẑ = (−sin θ, sin φ cos θ, cos φ cos θ)
+                angles = np.array(
+                    [0.0, -np.arcsin(np.clip(up[0], -1, 1)), np.arctan2(up[1], up[2])]
+                )
+            x0[3 * np.asarray(dofs[-3:])] = angles
+        ukf.x = x0
+        ukf.P = p.p0 * np.eye(dim_x)
+        diverged, nis_buf, n_done = False, [], 0
+    else:
+        if state.model != "chain" or state.x.shape != (dim_x,):
+            raise ConfigurationError("track_chain: state is not from this chain")
+        ukf.x, ukf.P = np.array(state.x, dtype=float), np.array(state.P, dtype=float)
+        diverged, nis_buf, n_done = state.diverged, list(state.nis_window), state.n_samples
+
+    xs = np.empty((n, dim_x))
+    P_diag = np.empty((n, dim_x))
+    nis = np.full(n, np.nan)
+    rejected = np.zeros(n, dtype=bool)
+    div = np.zeros(n, dtype=bool)
+    win = p.divergence_window
+    nis_bound = (
+        None if p.nis_probability is None else p.nis_factor * _chi2(win * dim_z, p.nis_probability)
+    )
+    angle_var_limit = p.divergence_angle_std**2
+    for j in range(n):
+        xp, Pp = ukf.x.copy(), ukf.P.copy()
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+            try:
+                ukf.predict()
+                xp, Pp = ukf.x.copy(), ukf.P.copy()
+                ukf.update(Z[j])
+                ok = bool(np.isfinite(ukf.x).all() and np.isfinite(ukf.y).all())
+                if ok:
+                    ukf.P = sqrt_fn.regularise(ukf.P)[0]
+                    nis[j] = float(ukf.y @ ukf.SI @ ukf.y)
+                    ok = bool(np.isfinite(nis[j]))
+            except (np.linalg.LinAlgError, ValueError):
+                ok = False
+        if not ok:
+            rejected[j] = diverged = True
+            nis[j] = np.nan
+            ukf.x, ukf.P = xp, Pp
+        xs[j] = ukf.x
+        P_diag[j] = np.diag(ukf.P)
+        if np.any(P_diag[j][angle_idx] > angle_var_limit):
+            diverged = True
+        if nis_bound is not None and np.isfinite(nis[j]):
+            nis_buf.append(nis[j])
+            if len(nis_buf) > win:
+                nis_buf.pop(0)
+            if len(nis_buf) == win and sum(nis_buf) > nis_bound:
+                diverged = True
+        div[j] = diverged
+
+    values = xs[:, 0::3]
+    Rw, _, _ = model.chain.forward(values)
+    q_seg = {s: quat.from_matrix(Rw[:, f]) for s, f in model.segment_frame.items()}
+    q_sensor = {
+        s: quat.from_matrix(Rw[:, model.segment_frame[s]] @ R_ss[i]) for i, s in enumerate(segs)
+    }
+    final = State(
+        ukf.x.copy(), ukf.P.copy(), "chain", n_done + n, diverged, np.asarray(nis_buf, float)
+    )
+    return ChainTrajectory(
+        dofs=model.chain.names,
+        values=values,
+        rates=xs[:, 1::3],
+        q_world_segment=MappingProxyType(q_seg),
+        q_world_sensor=MappingProxyType(q_sensor),
+        joints_m=MappingProxyType(model.positions(values)),
+        diagnostics=MappingProxyType(
+            {"P_diag": P_diag, "nis": nis, "rejected": rejected, "diverged": div}
+        ),
         final_state=final,
     )
 

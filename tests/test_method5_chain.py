@@ -1,0 +1,223 @@
+"""Method 5 on a chain that is not an arm: three segments with a moving (free) root.
+
+The readings are made by the twin's own kinematics (:func:`imututorial.twin.body.forward`, an
+independent Newton–Euler implementation): gyro = the unit's body rate, accelerometer = the
+specific force of the unit's point, magnetometer = the Earth field in the unit's frame, plus
+white noise. The filter gets the chain description (lengths, joints, placements), the readings
+and the rest covariances; the truth only scores it.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from imututorial import quaternion as quat
+from imututorial.chain import chain_from_dict
+from imututorial.errors import ConfigurationError
+from imututorial.methods import m5_dh_ukf as m5
+from imututorial.twin.body import Body, Segment, forward
+
+DT = 0.01
+X, Y, Z = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
+#: unit placements: sensor → segment rotation (quaternion) and position in the segment (m)
+PLACEMENT = {
+    "base": ([0.9, 0.1, -0.3, 0.3], [0.15, 0.03, 0.02]),
+    "mid": ([0.2, 0.7, 0.1, -0.6], [0.02, 0.12, -0.03]),
+    "tip": ([0.5, -0.5, 0.5, 0.5], [0.0, 0.03, -0.1]),
+}
+M_WORLD = np.array([0.0, 22.0, -40.0])  # µT, ENU-like: north and down
+
+
+def _placement(name):
+    q, pos = PLACEMENT[name]
+    q = np.asarray(q) / np.linalg.norm(q)
+    return q.tolist(), pos
+
+
+CHAIN = {
+    "segments": [
+        {
+            "name": "base",
+            "unit": "b",
+            "length_m": 0.3,
+            "placement": {
+                "q_segment_sensor": _placement("base")[0],
+                "position_m": _placement("base")[1],
+                "axis": [1, 0, 0],
+            },
+            "joint": {"type": "free"},
+        },
+        {
+            "name": "mid",
+            "parent": "base",
+            "unit": "m",
+            "length_m": 0.25,
+            "placement": {
+                "q_segment_sensor": _placement("mid")[0],
+                "position_m": _placement("mid")[1],
+                "axis": [0, 1, 0],
+            },
+            "joint": {"type": "hinge", "axis": [0, 0, 1]},
+        },
+        {
+            "name": "tip",
+            "parent": "mid",
+            "unit": "t",
+            "length_m": 0.2,
+            "placement": {
+                "q_segment_sensor": _placement("tip")[0],
+                "position_m": _placement("tip")[1],
+            },
+            "joint": {"type": "universal", "axes": [[1, 0, 0], [0, 1, 0]]},
+        },
+    ]
+}
+#: the twin body of the same chain: a still world segment, the base turning about its
+#: proximal point (z-y-x), the hinge, the universal joint
+BODY = Body(
+    (
+        Segment("world", None, (0.0, 0.0, 0.0)),
+        Segment("base", "world", (0.0, 0.0, 0.0), ("heading", "pitch", "roll"), (Z, Y, X)),
+        Segment("mid", "base", (0.3, 0.0, 0.0), ("hinge",), (Z,)),
+        Segment("tip", "mid", (0.0, 0.25, 0.0), ("u0", "u1"), (X, Y)),
+    ),
+    (0.0, 0.0, 0.0),
+    0.0,
+)
+DOFS = ("heading", "pitch", "roll", "hinge", "u0", "u1")
+
+
+def _profiles(t, rng):
+    """Each DoF: rest (0) for 1 s, then a sum of two smooth cosine swings (θ, θ̇, θ̈)."""
+    out = {}
+    tau = np.maximum(t - 1.0, 0.0)
+    on = (t > 1.0).astype(float)
+    for d in DOFS:
+        th, thd, thdd = np.zeros_like(t), np.zeros_like(t), np.zeros_like(t)
+        for _ in range(2):
+            a, w = rng.uniform(0.2, 0.6), 2 * np.pi * rng.uniform(0.15, 0.6)
+            th += a * (1 - np.cos(w * tau))
+            thd += on * a * w * np.sin(w * tau)
+            thdd += on * a * w**2 * np.cos(w * tau)
+        out[d] = (th, thd, thdd)
+    return out
+
+
+def _readings(seconds=20.0, seed=0, noise=True):
+    rng = np.random.default_rng(seed)
+    t = np.arange(0.0, seconds, DT)
+    angles = _profiles(t, rng)
+    states = forward(BODY, angles)
+    units, truth = {}, {}
+    for name in ("base", "mid", "tip"):
+        q_ss, pos = _placement(name)
+        M = quat.matrix_from_quat(np.asarray(q_ss))
+        st = states[name]
+        R_ws = st.R @ M
+        _, _, a = st.point(np.asarray(pos))
+        gyro = np.einsum("nji,nj->ni", R_ws, st.omega)
+        acc = np.einsum("nji,nj->ni", R_ws, a + np.array([0.0, 0.0, 9.81]))
+        mag = np.einsum("nji,j->ni", R_ws, M_WORLD)
+        sd = (0.01, 0.05, 0.3) if noise else (0.0, 0.0, 0.0)
+        gyro = gyro + sd[0] * rng.standard_normal(gyro.shape)
+        acc = acc + sd[1] * rng.standard_normal(acc.shape)
+        mag = mag + sd[2] * rng.standard_normal(mag.shape)
+        cov = {
+            k: max(s**2, 1e-10) * np.eye(3) for k, s in zip(("gyro", "acc", "mag"), sd, strict=True)
+        }
+        units[name] = (acc, gyro, mag, M, np.asarray(pos), cov)
+        truth[name] = quat.from_matrix(st.R)
+    truth["values"] = np.column_stack([angles[d][0] for d in DOFS])
+    truth["tip_distal"] = states["tip"].point((0.0, 0.0, -0.2))[0]
+    return units, truth
+
+
+def _inputs(units, chain, mag=True):
+    return {
+        s: m5.ChainUnit(
+            acc=u[0],
+            gyro=u[1],
+            mag=u[2] if mag else None,
+            R_segment_sensor=chain.segments[s].R_segment_sensor,
+            position_m=chain.segments[s].position_m,
+            cov=u[5],
+        )
+        for s, u in units.items()
+    }
+
+
+def _deg(q1, q2):
+    return np.degrees(quat.angle_between(q1, q2))
+
+
+@pytest.mark.parametrize("mag", [True, False])
+def test_three_segment_chain_with_a_moving_root(mag):
+    chain = chain_from_dict(CHAIN, "three.yaml")
+    units, truth = _readings()
+    res = m5.track_chain(
+        chain, _inputs(units, chain, mag), DT, m5.Params.paper(), m_world=M_WORLD if mag else None
+    )
+    assert res.dofs[:3] == ("base_heading", "base_pitch", "base_roll")
+    assert not res.diagnostics["diverged"].any() and not res.diagnostics["rejected"].any()
+    late = slice(200, None)
+    err = {s: _deg(res.q_world_segment[s], truth[s])[late] for s in ("base", "mid", "tip")}
+    rms = {s: float(np.sqrt(np.mean(e**2))) for s, e in err.items()}
+    joints = np.degrees(np.abs(res.values[late, 3:] - truth["values"][late, 3:]))
+    jrms = np.sqrt(np.mean(joints**2, axis=0))
+    tip = np.linalg.norm(res.joints_m["tip"][1] - truth["tip_distal"], axis=1)[late] * 1000
+    print(
+        f"mag={mag}: orientation RMS (deg) "
+        + ", ".join(f"{s} {v:.2f}" for s, v in rms.items())
+        + f"; joint RMS (deg) {np.round(jrms, 2)}; tip RMS {np.sqrt(np.mean(tip**2)):.1f} mm"
+    )
+    # the inclination of every segment and the joint angles do not need the magnetometer;
+    # without it the root's heading follows the gyros (the test's run is 20 s)
+    assert all(v < 3.0 for v in rms.values()), rms
+    assert jrms.max() < 3.0, jrms
+    assert np.sqrt(np.mean(tip**2)) < 20.0
+
+
+def test_root_position_and_continued_run():
+    """With the root's position estimated too (three prismatic DoFs): the orientations and
+    joints stay as accurate; the position, observed only through the accelerometers' double
+    integral, drifts (reported; the bound only catches a blow-up)."""
+    chain = chain_from_dict(CHAIN, "three.yaml")
+    units, truth = _readings(seconds=6.0)
+    inputs = _inputs(units, chain)
+    res = m5.track_chain(chain, inputs, DT, m_world=M_WORLD, root_position=True)
+    assert res.values.shape == (600, 9) and res.dofs[0] == "base_position_x"
+    assert np.isfinite(res.values).all() and not res.diagnostics["diverged"].any()
+    e = np.sqrt(np.mean(_deg(res.q_world_segment["tip"], truth["tip"])[200:] ** 2))
+    drift = np.linalg.norm(res.values[:, :3], axis=1).max()
+    print(f"root position: tip orientation RMS {e:.2f} deg, drift over 6 s {1000 * drift:.1f} mm")
+    assert e < 3.0
+    assert drift < 1.0
+    # a split run continues from the state
+    half = {
+        s: m5.ChainUnit(
+            u.acc[:300], u.gyro[:300], u.mag[:300], u.R_segment_sensor, u.cov, u.position_m
+        )
+        for s, u in inputs.items()
+    }
+    rest = {
+        s: m5.ChainUnit(
+            u.acc[300:], u.gyro[300:], u.mag[300:], u.R_segment_sensor, u.cov, u.position_m
+        )
+        for s, u in inputs.items()
+    }
+    a = m5.track_chain(chain, half, DT, m_world=M_WORLD, root_position=True)
+    b = m5.track_chain(chain, rest, DT, m_world=M_WORLD, root_position=True, state=a.final_state)
+    np.testing.assert_allclose(b.values, res.values[300:], atol=1e-9)
+
+
+def test_track_chain_errors():
+    chain = chain_from_dict(CHAIN, "three.yaml")
+    units, _ = _readings(seconds=1.0, noise=False)
+    inputs = _inputs(units, chain)
+    with pytest.raises(ConfigurationError, match="free root"):
+        m5.track_chain(chain, {k: v for k, v in inputs.items() if k != "base"}, DT)
+    with pytest.raises(ConfigurationError, match="unknown segment"):
+        m5.track_chain(chain, {**inputs, "hand": inputs["tip"]}, DT)
+    with pytest.raises(ConfigurationError, match="mag must be"):
+        m5.track_chain(chain, _inputs(units, chain, mag=False), DT, m_world=M_WORLD)
