@@ -221,3 +221,40 @@ def test_track_chain_errors():
         m5.track_chain(chain, {**inputs, "hand": inputs["tip"]}, DT)
     with pytest.raises(ConfigurationError, match="mag must be"):
         m5.track_chain(chain, _inputs(units, chain, mag=False), DT, m_world=M_WORLD)
+
+
+def test_the_arm_through_the_chain_path_equals_the_dh_path():
+    """The paper preset on the realistic twin's elbow run: the arm as a chain description
+    (:func:`m5.arm_chain`) through :func:`m5.track_chain` gives the DH model's joint angles
+    and wrist (:func:`m5.track`)."""
+    import dataclasses
+
+    from imututorial.calibration import arm_input, calibrate_arm
+    from imututorial.experiment import evaluate_wrist
+    from imututorial.reproduce import protocol_for, twin_dataset
+    from imututorial.twin import TwinConfig
+
+    cfg = TwinConfig(seed=0)
+    ds = twin_dataset(cfg.replace(motion=dataclasses.replace(cfg.motion, runs=("L_EF",))))
+    segs = ("upper_arm", "forearm", "shoulder")
+    with pytest.warns(Warning):  # an elbow-only session does not determine the ellipsoids
+        cal = calibrate_arm(ds.static, ds.calibration, ds.analysis, "L", segments=segs)
+    arm = arm_input(ds.analysis, "L_EF", cal, segments=segs)
+    p = m5.Params.paper()
+    dh = m5.track(arm, p)
+    chain, units, m_world = m5.arm_chain_units(arm, p)
+    res = m5.track_chain(chain, units, arm.dt, p, m_world=m_world)
+    R_bs = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+    wrist = (res.joints_m["forearm"][1] - res.joints_m["upper_arm"][0]) @ R_bs.T * 1000.0
+    np.testing.assert_allclose(res.values, dh.joint_angles, atol=1e-7)
+    np.testing.assert_allclose(wrist, dh.wrist_mm, atol=1e-4)
+    idx = ds.analysis.segments["L_EF"]
+    ref = (ds.truth["points/L_wrist_m"][idx] - ds.truth["points/L_shoulder_m"][idx]) * 1000.0
+    E = [
+        evaluate_wrist("5", w, ref, protocol_for(ds, "L_EF"), mode="proper").evaluation.E
+        for w in (dh.wrist_mm, wrist)
+    ]
+    print(f"L_EF E: DH {E[0]:.3f} mm, chain {E[1]:.3f} mm")
+    assert E[1] == pytest.approx(E[0], abs=1e-3)
+    with pytest.raises(ConfigurationError, match="authors"):
+        m5.arm_chain_units(arm, m5.Params.authors_code())

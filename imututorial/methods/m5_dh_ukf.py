@@ -121,6 +121,7 @@ __all__ = [
     "SensorModel",
     "State",
     "arm_chain",
+    "arm_chain_units",
     "arm_model",
     "euler_zyx",
     "fit_mounting",
@@ -1571,8 +1572,10 @@ def track_chain(
         arms, outputs) are not.
     m_world
         The Earth field in the world frame (the units' calibrated magnitude, e.g.
-        ``|m_rest| · m_ref`` of :func:`imututorial.tracking.calibrate_chain`); ``None``: no
-        magnetometer (6D; the heading of a free root then follows the gyros only).
+        ``|m_rest| · m_ref`` of :func:`imututorial.tracking.calibrate_chain`), or segment →
+        that unit's field (as method 5's per-unit fit: e.g. ``R_segment_sensor · m_npose``
+        when the rest is the zero configuration of a fixed root); ``None``: no magnetometer
+        (6D; the heading of a free root then follows the gyros only).
     rest_samples
         The first rows, taken as a rest in the zero configuration (every joint angle zero):
         a free root's initial orientation is the TRIAD of its unit's mean accelerometer (and
@@ -1617,14 +1620,22 @@ def track_chain(
             for s in segs
         ]
     )
-    m0 = None if not use_mag else np.asarray(m_world, dtype=float)
+    if not use_mag:
+        m0 = None
+    elif isinstance(m_world, Mapping):
+        missing = [s for s in segs if s not in m_world]
+        if missing:
+            raise ConfigurationError(f"track_chain: m_world has no field for {missing}")
+        m0 = np.stack([np.asarray(m_world[s], dtype=float).reshape(3) for s in segs])
+    else:
+        m0 = np.broadcast_to(np.asarray(m_world, dtype=float).reshape(3), (len(segs), 3))
     k = 3 if use_mag else 2
     nd = model.n_dofs
     dim_x, dim_z = 3 * nd, 3 * k * len(segs)
 
     # measurements and R
     Z, blocks = [], []
-    for s in segs:
+    for iu, s in enumerate(segs):
         u = units[s]
         g = np.asarray(u.gyro, dtype=float)
         if u.gyro_bias is not None:
@@ -1641,7 +1652,7 @@ def track_chain(
         if p.model_error is not None:
             sg, sa, sm = p.model_error
             extra = np.array(
-                [sg**2, (sa / GRAVITY) ** 2, (sm * np.linalg.norm(m0)) ** 2 if use_mag else 0.0]
+                [sg**2, (sa / GRAVITY) ** 2, (sm * np.linalg.norm(m0[iu])) ** 2 if use_mag else 0.0]
             )
         for i, c in enumerate(covs):
             blocks.append(p.r_scale[i] * c + (extra[i] + p.r_floor[i]) * np.eye(3))
@@ -1765,6 +1776,63 @@ def track_chain(
         ),
         final_state=final,
     )
+
+
+def arm_chain_units(
+    arm: ArmInput, params: Params | None = None
+) -> tuple[object, dict[str, ChainUnit], dict[str, np.ndarray]]:
+    """The paper models' arm as :func:`track_chain` input: ``(chain, units, m_world)``.
+
+    The chain is :func:`arm_chain` of the model :class:`Params` resolves to (7 DoF with the
+    clavicle unit, else 5), with the calibration's lengths; each unit gets the calibration's
+    ``R_segment_sensor``, its N-pose covariances, and the lever arm of ``lever_arm="link"``
+    (``f · link + δ · z_s`` in the segment frame); the Earth field per unit is
+    ``R_segment_sensor · m_npose`` (the N-pose is the zero configuration, the fixed trunk the
+    world). ``track_chain(chain, units, arm.dt, params, m_world=m_world)`` then equals
+    :func:`track` with the paper preset (``tests/test_method5_chain.py``).
+
+    Raises
+    ------
+    ConfigurationError
+        The authors' model or options :func:`track_chain` does not have (``double_count``,
+        ``lever_arm="sensor_x"``, ``sensor_calibration="fit"``, ``gravity="authors"``,
+        ``use_gyro_bias``).
+    """
+    p = Params.paper() if params is None else params
+    unsupported = {
+        "model": p.model == "authors_5dof",
+        "double_count": p.double_count,
+        "lever_arm": p.lever_arm != "link",
+        "sensor_calibration": p.sensor_calibration != "segment",
+        "gravity": p.gravity != "physical",
+        "use_gyro_bias": p.use_gyro_bias,
+        "r_from_upper_arm": p.r_from_upper_arm,
+    }
+    bad = [k for k, v in unsupported.items() if v]
+    if bad:
+        raise ConfigurationError(f"arm_chain_units: track_chain has no {bad} (the authors' code)")
+    cal = arm.calibration
+    name = _resolve_model(arm, p)
+    chain = arm_chain(
+        name,
+        cal.upper_arm_length_mm / MM_PER_M,
+        cal.forearm_length_mm / MM_PER_M,
+        arm.side,
+        p.clavicle_offset_m,
+    )
+    units, m_world = {}, {}
+    for i, seg in enumerate(_SEGMENT_ORDER):
+        if seg not in chain.segments:
+            continue
+        if seg not in cal.R_segment_sensor:
+            raise ConfigurationError(f"arm_chain_units: no R_segment_sensor for {seg!r}")
+        M = np.asarray(cal.R_segment_sensor[seg], dtype=float)
+        link = chain.segments[seg].length_m * chain.segments[seg].axis_segment
+        pos = p.lever_arm_fraction[i] * link + p.lever_arm_offset_m[i] * M[:, 2]
+        s = arm.segments[seg]
+        units[seg] = ChainUnit(s.acc, s.gyro, s.mag, M, cal.cov_npose[seg], pos)
+        m_world[seg] = M @ np.asarray(cal.m_npose[seg], dtype=float)
+    return chain, units, m_world
 
 
 register(
