@@ -42,7 +42,19 @@ import numpy as np
 from imututorial.chain import Chain
 from imututorial.errors import ConfigurationError
 
-__all__ = ["ChainModel", "JointChain", "chain_model", "euler_zyx_angles", "rotation_about"]
+__all__ = [
+    "ChainModel",
+    "ChainProblem",
+    "ChainTrajectory",
+    "ChainUnit",
+    "JointChain",
+    "chain_model",
+    "chain_outputs",
+    "chain_problem",
+    "euler_zyx_angles",
+    "rotation_about",
+    "unit_measurements",
+]
 
 _EX, _EY, _EZ = np.eye(3)
 
@@ -291,4 +303,252 @@ def chain_model(chain: Chain, *, root_position: bool = False) -> ChainModel:
         MappingProxyType(frame),
         MappingProxyType(distal),
         MappingProxyType(roots),
+    )
+
+
+# ---------------------------------------------------------------------------- units on it
+@dataclass(frozen=True, eq=False)
+class ChainUnit:
+    """One unit on a segment of a chain, for the chain methods (method 5's and method 4's
+    ``track_chain``).
+
+    Attributes
+    ----------
+    acc, gyro
+        (n, 3) m/s² (specific force) and rad/s in the sensor frame.
+    mag
+        (n, 3) calibrated magnetometer (any unit), or ``None`` (6D).
+    R_segment_sensor
+        (3, 3) sensor → segment rotation (the chain's ``placement``, a measurement, or
+        :func:`imututorial.calibration.sensor_to_segment_from_axis`).
+    cov
+        Rest covariances ``{"gyro", "acc", "mag"}`` (3, 3) in the sensor's units (as
+        :class:`~imututorial.methods.base.ArmCalibration.cov_npose`).
+    position_m
+        (3,) the unit in the segment frame from the segment's proximal joint (m); ``None``:
+        mid-link (half the distal joint vector).
+    gyro_bias
+        (3,) rad/s subtracted from ``gyro`` (``None``: none).
+    """
+
+    acc: np.ndarray
+    gyro: np.ndarray
+    mag: np.ndarray | None
+    R_segment_sensor: np.ndarray
+    cov: Mapping[str, np.ndarray]
+    position_m: np.ndarray | None = None
+    gyro_bias: np.ndarray | None = None
+
+
+@dataclass(frozen=True, eq=False)
+class ChainTrajectory:
+    """A chain method's result (world frame: z up; SI units).
+
+    Attributes
+    ----------
+    method
+        ``"m4"`` or ``"m5"``.
+    dofs
+        DoF names (:class:`JointChain` order).
+    values
+        (n, n_dofs) the posterior DoF values (rad; m for a root's position).
+    rates
+        (n, n_dofs) their rates.
+    q_world_segment
+        Segment → (n, 4) segment → world orientation (w, x, y, z).
+    q_world_sensor
+        Segment → (n, 4) unit → world orientation, for the segments with a unit.
+    joints_m
+        Segment → ``(proximal, distal)`` (n, 3) joint centres, m (the fixed point of a root
+        without estimated position at the origin).
+    diagnostics
+        ``P_diag`` (n, 3·n_dofs), ``nis`` (n,), ``rejected`` (n,), ``diverged`` (n,).
+    final_state
+        The method's ``State`` (``model`` = ``"chain"``), to continue a run.
+    """
+
+    method: str
+    dofs: tuple[str, ...]
+    values: np.ndarray
+    rates: np.ndarray
+    q_world_segment: Mapping[str, np.ndarray]
+    q_world_sensor: Mapping[str, np.ndarray]
+    joints_m: Mapping[str, tuple[np.ndarray, np.ndarray]]
+    diagnostics: Mapping[str, np.ndarray]
+    final_state: object
+
+
+@dataclass(frozen=True, eq=False)
+class ChainProblem:
+    """A chain, its units and their readings, ready for a filter (:func:`chain_problem`).
+
+    Attributes
+    ----------
+    model
+        The :class:`ChainModel`.
+    segments
+        The segments with a unit, in chain order (the measurement order).
+    frames, R_ss, levers, m0
+        Per unit: the segment's frame index, ``R_segment_sensor`` (u, 3, 3), the lever arm
+        in the segment frame (u, 3) m and the Earth field in the world (u, 3), or ``None``
+        (no magnetometer).
+    Z
+        (n, dim_z) per sample and unit: gyro (rad/s, bias removed), accelerometer (g) and
+        magnetometer.
+    cov
+        Per unit: the rest covariances (gyro, acc (m/s²)², mag) as given.
+    x0_values
+        (n_dofs,) the initial DoF values: a free root's orientation from its unit at the rest
+        (TRIAD of the mean accelerometer and magnetometer; without a magnetometer heading 0,
+        pitch and roll from gravity), everything else 0 (the rest is the zero configuration).
+    """
+
+    model: ChainModel
+    segments: tuple[str, ...]
+    frames: np.ndarray
+    R_ss: np.ndarray
+    levers: np.ndarray
+    m0: np.ndarray | None
+    Z: np.ndarray
+    cov: tuple[Mapping[str, np.ndarray], ...]
+    x0_values: np.ndarray
+
+    @property
+    def per_unit(self) -> int:
+        """Measurement rows per unit: 9 (gyro, acc, mag) or 6 (no magnetometer)."""
+        return 9 if self.m0 is not None else 6
+
+
+def chain_problem(
+    chain: Chain,
+    units: Mapping[str, ChainUnit],
+    *,
+    m_world: np.ndarray | Mapping[str, np.ndarray] | None = None,
+    root_position: bool = False,
+    rest_samples: int = 50,
+) -> ChainProblem:
+    """Check the units against the chain and stack what a filter needs (:class:`ChainProblem`;
+    parameters as :func:`imututorial.methods.m5_dh_ukf.track_chain`)."""
+    from imututorial import quaternion as quat
+    from imututorial.attitude import triad
+    from imututorial.conventions import GRAVITY
+
+    model = chain_model(chain, root_position=root_position)
+    unknown = [s for s in units if s not in chain.segments]
+    if unknown:
+        raise ConfigurationError(f"track_chain: unit(s) on unknown segment(s) {unknown}")
+    for root in model.root_dofs:
+        if root not in units:
+            raise ConfigurationError(
+                f"track_chain: the free root {root!r} needs a unit (its orientation is estimated)"
+            )
+    segs = tuple(s for s in chain.segments if s in units)
+    if not segs:
+        raise ConfigurationError("track_chain: no units")
+    n = np.asarray(units[segs[0]].acc).shape[0]
+    use_mag = m_world is not None
+    for s in segs:
+        u = units[s]
+        if np.shape(u.acc) != (n, 3) or np.shape(u.gyro) != (n, 3):
+            raise ConfigurationError(f"track_chain: {s}: acc and gyro must be ({n}, 3)")
+        if use_mag and (u.mag is None or np.shape(u.mag) != (n, 3)):
+            raise ConfigurationError(f"track_chain: {s}: m_world is given, mag must be ({n}, 3)")
+    R_ss = np.stack([np.asarray(units[s].R_segment_sensor, dtype=float) for s in segs])
+    levers = np.stack(
+        [
+            0.5 * model.distal_m[s]
+            if units[s].position_m is None
+            else np.asarray(units[s].position_m, dtype=float)
+            for s in segs
+        ]
+    )
+    if not use_mag:
+        m0 = None
+    elif isinstance(m_world, Mapping):
+        missing = [s for s in segs if s not in m_world]
+        if missing:
+            raise ConfigurationError(f"track_chain: m_world has no field for {missing}")
+        m0 = np.stack([np.asarray(m_world[s], dtype=float).reshape(3) for s in segs])
+    else:
+        m0 = np.tile(np.asarray(m_world, dtype=float).reshape(3), (len(segs), 1))
+    Z = []
+    for s in segs:
+        u = units[s]
+        g = np.asarray(u.gyro, dtype=float)
+        if u.gyro_bias is not None:
+            g = g - np.asarray(u.gyro_bias, dtype=float)
+        Z += [g, np.asarray(u.acc, dtype=float) / GRAVITY]
+        if use_mag:
+            Z.append(np.asarray(u.mag, dtype=float))
+    x0 = np.zeros(model.n_dofs)
+    rest = slice(0, max(1, min(rest_samples, n)))
+    for root, dofs in model.root_dofs.items():
+        u = units[root]
+        i = segs.index(root)
+        f = np.asarray(u.acc[rest], dtype=float).mean(axis=0)
+        if use_mag:
+            mm = np.asarray(u.mag[rest], dtype=float).mean(axis=0)
+            q_ws = triad(f, mm, [0.0, 0.0, 1.0], m0[i])
+            angles = euler_zyx_angles(quat.matrix_from_quat(q_ws) @ R_ss[i].T)
+        else:  # heading 0; pitch and roll from the up direction in the segment frame
+            up = R_ss[i] @ f / np.linalg.norm(f)  # = Rᵀ ẑ = (−sin θ, sin φ cos θ, cos φ cos θ)
+            angles = np.array([0.0, -np.arcsin(np.clip(up[0], -1, 1)), np.arctan2(up[1], up[2])])
+        x0[np.asarray(dofs[-3:])] = angles
+    return ChainProblem(
+        model,
+        segs,
+        np.array([model.segment_frame[s] for s in segs]),
+        R_ss,
+        levers,
+        m0,
+        np.concatenate(Z, axis=1),
+        tuple(units[s].cov for s in segs),
+        x0,
+    )
+
+
+def unit_measurements(problem: ChainProblem, x: np.ndarray) -> np.ndarray:
+    """Eq. 22 on any chain: ``[ω_s; f_s/g; (m_s)]`` of every unit for states ``x`` (..., 3n)
+    (``[q q̇ q̈]`` per DoF), vectorised over the leading dimensions.
+
+    ``ω_s = R_wsᵀ ω_k``, ``f_s = R_wsᵀ (a_k + ω̇_k × r + ω_k × (ω_k × r) + g ẑ) / g``,
+    ``m_s = R_wsᵀ m₀`` with ``R_ws = R_k R_segment_sensor``, ``r = R_k · lever`` and ``a_k``
+    the acceleration of the segment's proximal joint.
+    """
+    from imututorial.conventions import GRAVITY
+
+    pb = problem
+    x = np.asarray(x, dtype=float)
+    q, qd, qdd = x[..., 0::3], x[..., 1::3], x[..., 2::3]
+    R, _, w, wd, acc = pb.model.chain.kinematics(q, qd, qdd)
+    Rf = R[..., pb.frames, :, :]  # (..., units, 3, 3) segment → world
+    R0s = Rf @ pb.R_ss
+    r = (Rf @ pb.levers[..., None])[..., 0]
+    wk, wdk = w[..., pb.frames, :], wd[..., pb.frames, :]
+    a = acc[..., pb.frames, :] + _cross(wdk, r) + _cross(wk, _cross(wk, r))
+    a[..., 2] += GRAVITY
+    cols = [wk, a / GRAVITY]
+    if pb.m0 is not None:
+        cols.append(np.broadcast_to(pb.m0, wk.shape))
+    v = np.stack(cols, axis=-1)  # (..., units, 3, k)
+    out = np.swapaxes(np.swapaxes(R0s, -1, -2) @ v, -1, -2)  # (..., units, k, 3)
+    return out.reshape(*out.shape[:-3], -1)
+
+
+def chain_outputs(problem: ChainProblem, values: np.ndarray):
+    """``(q_world_segment, q_world_sensor, joints_m)`` of :class:`ChainTrajectory` for the DoF
+    values (n, n_dofs)."""
+    from imututorial import quaternion as quat
+
+    m = problem.model
+    Rw, _, _ = m.chain.forward(values)
+    q_seg = {s: quat.from_matrix(Rw[:, f]) for s, f in m.segment_frame.items()}
+    q_sensor = {
+        s: quat.from_matrix(Rw[:, m.segment_frame[s]] @ problem.R_ss[i])
+        for i, s in enumerate(problem.segments)
+    }
+    return (
+        MappingProxyType(q_seg),
+        MappingProxyType(q_sensor),
+        MappingProxyType(m.positions(values)),
     )

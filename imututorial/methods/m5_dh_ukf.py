@@ -109,6 +109,13 @@ from imututorial.conventions import GRAVITY, MM_PER_M
 from imututorial.errors import ConfigurationError
 from imututorial.methods import nominal
 from imututorial.methods.base import ArmInput, MethodSpec, Trajectory, register
+from imututorial.methods.joint_chain import (
+    ChainTrajectory,
+    ChainUnit,
+    chain_outputs,
+    chain_problem,
+    unit_measurements,
+)
 
 __all__ = [
     "AUTHORS_T0",
@@ -1455,92 +1462,6 @@ def track(arm: ArmInput, params: Params | None = None, state: State | None = Non
 
 
 # ---------------------------------------------------------------------------- any chain
-@dataclass(frozen=True, eq=False)
-class ChainUnit:
-    """One unit on a segment of a chain, for :func:`track_chain`.
-
-    Attributes
-    ----------
-    acc, gyro
-        (n, 3) m/s² (specific force) and rad/s in the sensor frame.
-    mag
-        (n, 3) calibrated magnetometer (any unit), or ``None`` (6D).
-    R_segment_sensor
-        (3, 3) sensor → segment rotation (the chain's ``placement``, a measurement, or
-        :func:`imututorial.calibration.sensor_to_segment_from_axis`).
-    position_m
-        (3,) the unit in the segment frame from the segment's proximal joint (m); ``None``:
-        mid-link (half the distal joint vector).
-    cov
-        Rest covariances ``{"gyro", "acc", "mag"}`` (3, 3) in the sensor's units (as
-        :class:`~imututorial.methods.base.ArmCalibration.cov_npose`).
-    gyro_bias
-        (3,) rad/s subtracted from ``gyro`` (``None``: none).
-    """
-
-    acc: np.ndarray
-    gyro: np.ndarray
-    mag: np.ndarray | None
-    R_segment_sensor: np.ndarray
-    cov: Mapping[str, np.ndarray]
-    position_m: np.ndarray | None = None
-    gyro_bias: np.ndarray | None = None
-
-
-@dataclass(frozen=True, eq=False)
-class ChainTrajectory:
-    """:func:`track_chain`'s result (world frame: z up; SI units).
-
-    Attributes
-    ----------
-    dofs
-        DoF names (:class:`~imututorial.methods.joint_chain.JointChain` order).
-    values
-        (n, n_dofs) the posterior DoF values (rad; m for a root's position).
-    rates
-        (n, n_dofs) their rates.
-    q_world_segment
-        Segment → (n, 4) segment → world orientation (w, x, y, z).
-    q_world_sensor
-        Segment → (n, 4) unit → world orientation, for the segments with a unit.
-    joints_m
-        Segment → ``(proximal, distal)`` (n, 3) joint centres, m (the fixed point of a root
-        without estimated position at the origin).
-    diagnostics
-        ``P_diag`` (n, 3·n_dofs), ``nis`` (n,), ``rejected`` (n,), ``diverged`` (n,) as
-        :func:`track`.
-    final_state
-        The :class:`State` (``model`` = ``"chain"``).
-    """
-
-    dofs: tuple[str, ...]
-    values: np.ndarray
-    rates: np.ndarray
-    q_world_segment: Mapping[str, np.ndarray]
-    q_world_sensor: Mapping[str, np.ndarray]
-    joints_m: Mapping[str, tuple[np.ndarray, np.ndarray]]
-    diagnostics: Mapping[str, np.ndarray]
-    final_state: State
-
-
-def _chain_measurement(model, frames, R_ss, levers, m0, x):
-    """Eq. 22 on any chain: ``[ω_s; f_s/g; (m_s)]`` of every unit for states ``x`` (..., 3n)."""
-    q, qd, qdd = x[..., 0::3], x[..., 1::3], x[..., 2::3]
-    R, _, w, wd, acc = model.chain.kinematics(q, qd, qdd)
-    Rf = R[..., frames, :, :]  # (..., units, 3, 3) segment → world
-    R0s = Rf @ R_ss
-    r = (Rf @ levers[..., None])[..., 0]
-    wk, wdk = w[..., frames, :], wd[..., frames, :]
-    a = acc[..., frames, :] + _cross(wdk, r) + _cross(wk, _cross(wk, r))
-    a[..., 2] += GRAVITY
-    cols = [wk, a / GRAVITY]
-    if m0 is not None:
-        cols.append(np.broadcast_to(m0, wk.shape))
-    v = np.stack(cols, axis=-1)  # (..., units, 3, k)
-    out = np.swapaxes(np.swapaxes(R0s, -1, -2) @ v, -1, -2)  # (..., units, k, 3)
-    return out.reshape(*out.shape[:-3], -1)
-
-
 def track_chain(
     chain,
     units: Mapping[str, ChainUnit],
@@ -1588,75 +1509,33 @@ def track_chain(
     ConfigurationError
         A unit on an unknown segment, a free root without a unit, shapes that do not match.
     """
-    from imututorial.attitude import triad
-    from imututorial.methods.joint_chain import chain_model, euler_zyx_angles
-
     p = Params() if params is None else params
-    model = chain_model(chain, root_position=root_position)
-    unknown = [s for s in units if s not in chain.segments]
-    if unknown:
-        raise ConfigurationError(f"track_chain: unit(s) on unknown segment(s) {unknown}")
-    for root in model.root_dofs:
-        if root not in units:
-            raise ConfigurationError(
-                f"track_chain: the free root {root!r} needs a unit (its orientation is estimated)"
-            )
-    segs = tuple(s for s in chain.segments if s in units)
-    n = next(iter(units.values())).acc.shape[0]
-    use_mag = m_world is not None
-    for s in segs:
-        u = units[s]
-        if u.acc.shape != (n, 3) or u.gyro.shape != (n, 3):
-            raise ConfigurationError(f"track_chain: {s}: acc and gyro must be ({n}, 3)")
-        if use_mag and (u.mag is None or u.mag.shape != (n, 3)):
-            raise ConfigurationError(f"track_chain: {s}: m_world is given, mag must be ({n}, 3)")
-    frames = [model.segment_frame[s] for s in segs]
-    R_ss = np.stack([np.asarray(units[s].R_segment_sensor, dtype=float) for s in segs])
-    levers = np.stack(
-        [
-            0.5 * model.distal_m[s]
-            if units[s].position_m is None
-            else np.asarray(units[s].position_m, dtype=float)
-            for s in segs
-        ]
+    pb = chain_problem(
+        chain, units, m_world=m_world, root_position=root_position, rest_samples=rest_samples
     )
-    if not use_mag:
-        m0 = None
-    elif isinstance(m_world, Mapping):
-        missing = [s for s in segs if s not in m_world]
-        if missing:
-            raise ConfigurationError(f"track_chain: m_world has no field for {missing}")
-        m0 = np.stack([np.asarray(m_world[s], dtype=float).reshape(3) for s in segs])
-    else:
-        m0 = np.broadcast_to(np.asarray(m_world, dtype=float).reshape(3), (len(segs), 3))
-    k = 3 if use_mag else 2
+    model = pb.model
+    k = pb.per_unit // 3
     nd = model.n_dofs
-    dim_x, dim_z = 3 * nd, 3 * k * len(segs)
+    n = pb.Z.shape[0]
+    dim_x, dim_z = 3 * nd, pb.Z.shape[1]
+    Z = pb.Z
 
-    # measurements and R
-    Z, blocks = [], []
-    for iu, s in enumerate(segs):
-        u = units[s]
-        g = np.asarray(u.gyro, dtype=float)
-        if u.gyro_bias is not None:
-            g = g - np.asarray(u.gyro_bias, dtype=float)
-        Z += [g, np.asarray(u.acc, dtype=float) / GRAVITY]
+    # R: each unit's rest covariances (acc in g²) plus the model errors and the floor
+    blocks = []
+    for iu, c in enumerate(pb.cov):
         covs = [
-            np.asarray(u.cov["gyro"], float),
-            np.asarray(u.cov["acc"], float) / (GRAVITY**2 if p.acc_cov_in_g else 1.0),
+            np.asarray(c["gyro"], float),
+            np.asarray(c["acc"], float) / (GRAVITY**2 if p.acc_cov_in_g else 1.0),
         ]
-        if use_mag:
-            Z.append(np.asarray(u.mag, dtype=float))
-            covs.append(np.asarray(u.cov["mag"], float))
+        if pb.m0 is not None:
+            covs.append(np.asarray(c["mag"], float))
         extra = np.zeros(3)
         if p.model_error is not None:
             sg, sa, sm = p.model_error
-            extra = np.array(
-                [sg**2, (sa / GRAVITY) ** 2, (sm * np.linalg.norm(m0[iu])) ** 2 if use_mag else 0.0]
-            )
-        for i, c in enumerate(covs):
-            blocks.append(p.r_scale[i] * c + (extra[i] + p.r_floor[i]) * np.eye(3))
-    Z = np.concatenate(Z, axis=1)
+            m_norm = float(np.linalg.norm(pb.m0[iu])) if pb.m0 is not None else 0.0
+            extra = np.array([sg**2, (sa / GRAVITY) ** 2, (sm * m_norm) ** 2])
+        for i, cv in enumerate(covs[:k]):
+            blocks.append(p.r_scale[i] * cv + (extra[i] + p.r_floor[i]) * np.eye(3))
     R = np.zeros((dim_z, dim_z))
     for i, b in enumerate(blocks):
         R[3 * i : 3 * i + 3, 3 * i : 3 * i + 3] = 0.5 * (b + b.T)
@@ -1675,7 +1554,7 @@ def track_chain(
     )
 
     def hx_batch(sig):
-        return _chain_measurement(model, frames, R_ss, levers, m0, sig)
+        return unit_measurements(pb, sig)
 
     ukf = BatchedUKF(
         dim_x,
@@ -1692,20 +1571,7 @@ def track_chain(
     ukf.Q, ukf.R = Q, R
     if state is None:
         x0 = np.zeros(dim_x)
-        rest = slice(0, max(1, min(rest_samples, n)))
-        for root, dofs in model.root_dofs.items():
-            u = units[root]
-            i = segs.index(root)
-            f = np.asarray(u.acc[rest], dtype=float).mean(axis=0)
-            if use_mag:
-                q_ws = triad(f, np.asarray(u.mag[rest], float).mean(axis=0), [0, 0, 1.0], m0)
-                angles = euler_zyx_angles(quat.matrix_from_quat(q_ws) @ R_ss[i].T)
-            else:  # heading 0; pitch and roll from the up direction in the segment frame
-                up = R_ss[i] @ f / np.linalg.norm(f)  # = Rᵀ ẑ = (−sin θ, sin φ cos θ, cos φ cos θ)
-                angles = np.array(
-                    [0.0, -np.arcsin(np.clip(up[0], -1, 1)), np.arctan2(up[1], up[2])]
-                )
-            x0[3 * np.asarray(dofs[-3:])] = angles
+        x0[0::3] = pb.x0_values
         ukf.x = x0
         ukf.P = p.p0 * np.eye(dim_x)
         diverged, nis_buf, n_done = False, [], 0
@@ -1756,21 +1622,18 @@ def track_chain(
         div[j] = diverged
 
     values = xs[:, 0::3]
-    Rw, _, _ = model.chain.forward(values)
-    q_seg = {s: quat.from_matrix(Rw[:, f]) for s, f in model.segment_frame.items()}
-    q_sensor = {
-        s: quat.from_matrix(Rw[:, model.segment_frame[s]] @ R_ss[i]) for i, s in enumerate(segs)
-    }
+    q_seg, q_sensor, joints = chain_outputs(pb, values)
     final = State(
         ukf.x.copy(), ukf.P.copy(), "chain", n_done + n, diverged, np.asarray(nis_buf, float)
     )
     return ChainTrajectory(
+        method="m5",
         dofs=model.chain.names,
         values=values,
         rates=xs[:, 1::3],
-        q_world_segment=MappingProxyType(q_seg),
-        q_world_sensor=MappingProxyType(q_sensor),
-        joints_m=MappingProxyType(model.positions(values)),
+        q_world_segment=q_seg,
+        q_world_sensor=q_sensor,
+        joints_m=joints,
         diagnostics=MappingProxyType(
             {"P_diag": P_diag, "nis": nis, "rejected": rejected, "diverged": div}
         ),
