@@ -11,6 +11,7 @@ from imututorial.chain import chain_from_dict
 from imututorial.errors import ConfigurationError
 from imututorial.methods import joint_chain as jc
 from imututorial.methods import m5_dh_ukf as m5
+from imututorial.quaternion import matrix_from_quat as quat_matrix
 from imututorial.so3 import vee
 
 LA, LF = 0.28, 0.265
@@ -103,3 +104,32 @@ def test_chain_model_errors():
     }
     with pytest.raises(ConfigurationError, match="free joint"):
         jc.chain_model(chain_from_dict(free_child))
+
+
+@pytest.mark.parametrize("mag", [True, False])
+def test_measurement_jacobian_matches_finite_differences(mag):
+    """The analytic Jacobian of the units' gyro, accelerometer and magnetometer model (the
+    chain methods' Eq. 22) = central differences, on a free root with position, a hinge and
+    a universal joint, units placed off the links; h equals the batched model."""
+    chain = _moving_chain()
+    rng = np.random.default_rng(8)
+    units = {}
+    for s in ("a", "b", "c"):
+        q = rng.normal(size=4)
+        M = quat_matrix(q / np.linalg.norm(q))
+        f, m = np.tile([0.1, 0.2, 9.8], (5, 1)), np.tile([20.0, 1.0, -30.0], (5, 1))
+        units[s] = jc.ChainUnit(f, np.zeros((5, 3)), m, M, {}, rng.uniform(-0.1, 0.2, 3))
+    pb = jc.chain_problem(
+        chain, units, m_world=np.array([0.0, 20.0, -40.0]) if mag else None, root_position=True
+    )
+    x = rng.uniform(-1.0, 1.0, 3 * pb.model.n_dofs)
+    h, H = jc.unit_measurement_jacobian(pb, x)
+    np.testing.assert_allclose(h, jc.unit_measurements(pb, x), atol=1e-12)
+    eps = 1e-6
+    num = np.empty_like(H)
+    for i in range(x.size):
+        e = np.zeros_like(x)
+        e[i] = eps
+        num[:, i] = (jc.unit_measurements(pb, x + e) - jc.unit_measurements(pb, x - e)) / (2 * eps)
+    np.testing.assert_allclose(H, num, atol=1e-6)
+    assert H.shape == (3 * 3 * (3 if mag else 2), 27)

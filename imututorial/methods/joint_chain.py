@@ -53,6 +53,7 @@ __all__ = [
     "chain_problem",
     "euler_zyx_angles",
     "rotation_about",
+    "unit_measurement_jacobian",
     "unit_measurements",
 ]
 
@@ -552,3 +553,97 @@ def chain_outputs(problem: ChainProblem, values: np.ndarray):
         MappingProxyType(q_sensor),
         MappingProxyType(m.positions(values)),
     )
+
+
+def _dcross(a, da, b, db):
+    """``d(a × b) = da × b + a × db`` with ``da``, ``db`` (3, N) (``None``: zero)."""
+    out = 0.0
+    if da is not None:
+        out = out + np.cross(da, b[:, None], axis=0)
+    if db is not None:
+        out = out + np.cross(a[:, None], db, axis=0)
+    return out
+
+
+def unit_measurement_jacobian(problem: ChainProblem, x: np.ndarray):
+    """:func:`unit_measurements` of one state ``x`` (3n,) and its analytic Jacobian
+    ``∂h/∂x`` (dim_z, 3n): forward-mode differentiation of the Newton–Euler recursion (every
+    rotation, rate, acceleration and lever arm carries its partial derivatives, propagated by
+    the product and cross-product rules; ``∂Rot(a, q)/∂q = Rot(a, q) [a]×``). Returns
+    ``(h, H)``; ``tests/test_joint_chain.py`` compares ``H`` with finite differences."""
+    from imututorial.conventions import GRAVITY
+
+    pb = problem
+    jc = pb.model.chain
+    x = np.asarray(x, dtype=float)
+    N = x.size
+    q, qd, qdd = x[0::3], x[1::3], x[2::3]
+    nf = jc.n_dofs + 1
+    R = [np.eye(3)] + [None] * (nf - 1)
+    dR = [np.zeros((3, 3, N))] + [None] * (nf - 1)
+    w = [np.zeros(3)] + [None] * (nf - 1)
+    dw = [np.zeros((3, N))] + [None] * (nf - 1)
+    wd = [np.zeros(3)] + [None] * (nf - 1)
+    dwd = [np.zeros((3, N))] + [None] * (nf - 1)
+    a = [np.zeros(3)] + [None] * (nf - 1)
+    da = [np.zeros((3, N))] + [None] * (nf - 1)
+    for k in range(jc.n_dofs):
+        p = int(jc.parent[k])
+        ax, off = jc.axis[k], jc.offset[k]
+        Rp, dRp, wp, dwp, wdp, dwdp = R[p], dR[p], w[p], dw[p], wd[p], dwd[p]
+        u = Rp @ ax
+        du = np.einsum("ijn,j->in", dRp, ax)
+        r = Rp @ off
+        dr = np.einsum("ijn,j->in", dRp, off)
+        if not jc.revolute[k]:
+            r = r + q[k] * u
+            dr = dr + q[k] * du
+            dr[:, 3 * k] += u
+        wxr = np.cross(wp, r)
+        dwxr = _dcross(wp, dwp, r, dr)
+        acc = a[p] + np.cross(wdp, r) + np.cross(wp, wxr)
+        dacc = da[p] + _dcross(wdp, dwdp, r, dr) + _dcross(wp, dwp, wxr, dwxr)
+        qu = qd[k] * u
+        dqu = qd[k] * du
+        dqu[:, 3 * k + 1] += u
+        if jc.revolute[k]:
+            E = rotation_about(ax, q[k])
+            K = np.array([[0.0, -ax[2], ax[1]], [ax[2], 0.0, -ax[0]], [-ax[1], ax[0], 0.0]])
+            R[k + 1] = Rp @ E
+            dRk = np.einsum("ijn,jk->ikn", dRp, E)
+            dRk[:, :, 3 * k] += R[k + 1] @ K
+            dR[k + 1] = dRk
+            w[k + 1] = wp + qu
+            dw[k + 1] = dwp + dqu
+            wd[k + 1] = wdp + qdd[k] * u + np.cross(wp, qu)
+            dwdk = dwdp + qdd[k] * du + _dcross(wp, dwp, qu, dqu)
+            dwdk[:, 3 * k + 2] += u
+            dwd[k + 1] = dwdk
+        else:
+            R[k + 1], dR[k + 1] = Rp, dRp
+            w[k + 1], dw[k + 1], wd[k + 1], dwd[k + 1] = wp, dwp, wdp, dwdp
+            acc = acc + qdd[k] * u + 2.0 * np.cross(wp, qu)
+            dacc = dacc + qdd[k] * du + 2.0 * _dcross(wp, dwp, qu, dqu)
+            dacc[:, 3 * k + 2] += u
+        a[k + 1], da[k + 1] = acc, dacc
+    h, H = [], []
+    for i, f in enumerate(pb.frames):
+        M, lever = pb.R_ss[i], pb.levers[i]
+        Rf, dRf = R[f], dR[f]
+        r = Rf @ lever
+        dr = np.einsum("ijn,j->in", dRf, lever)
+        wxr = np.cross(w[f], r)
+        dwxr = _dcross(w[f], dw[f], r, dr)
+        A = a[f] + np.cross(wd[f], r) + np.cross(w[f], wxr) + np.array([0.0, 0.0, GRAVITY])
+        dA = da[f] + _dcross(wd[f], dwd[f], r, dr) + _dcross(w[f], dw[f], wxr, dwxr)
+        vecs = [(w[f], dw[f], 1.0), (A, dA, 1.0 / GRAVITY)]
+        if pb.m0 is not None:
+            vecs.append((pb.m0[i], None, 1.0))
+        for v, dv, scale in vecs:
+            local = Rf.T @ v
+            dlocal = np.einsum("jin,j->in", dRf, v)
+            if dv is not None:
+                dlocal = dlocal + Rf.T @ dv
+            h.append(scale * (M.T @ local))
+            H.append(scale * (M.T @ dlocal))
+    return np.concatenate(h), np.concatenate(H, axis=0)
