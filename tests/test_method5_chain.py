@@ -258,3 +258,33 @@ def test_the_arm_through_the_chain_path_equals_the_dh_path():
     assert E[1] == pytest.approx(E[0], abs=1e-3)
     with pytest.raises(ConfigurationError, match="authors"):
         m5.arm_chain_units(arm, m5.Params.authors_code())
+
+
+@pytest.mark.parametrize("mag", [True, False])
+def test_method4_on_the_three_segment_chain(mag):
+    """Method 4's EKF on the same chain and readings (analytic Jacobians; magnetometer as
+    heading only)."""
+    from imututorial.methods import m4_chain_ekf as m4
+
+    chain = chain_from_dict(CHAIN, "three.yaml")
+    units, truth = _readings()
+    res = m4.track_chain(
+        chain, _inputs(units, chain, mag), DT, m4.Params.paper(), m_world=M_WORLD if mag else None
+    )
+    assert res.method == "m4" and res.dofs[:3] == ("base_heading", "base_pitch", "base_roll")
+    assert not res.diagnostics["rejected"].any() and not res.diagnostics["diverged"].any()
+    late = slice(200, None)
+    rms = {
+        s: float(np.sqrt(np.mean(_deg(res.q_world_segment[s], truth[s])[late] ** 2)))
+        for s in ("base", "mid", "tip")
+    }
+    jrms = np.degrees(np.sqrt(np.mean((res.values[late, 3:] - truth["values"][late, 3:]) ** 2, 0)))
+    tip = np.linalg.norm(res.joints_m["tip"][1] - truth["tip_distal"], axis=1)[late] * 1000
+    print(
+        f"m4 mag={mag}: orientation RMS (deg) "
+        + ", ".join(f"{s} {v:.2f}" for s, v in rms.items())
+        + f"; joint RMS (deg) {np.round(jrms, 2)}; tip RMS {np.sqrt(np.mean(tip**2)):.1f} mm; "
+        f"diverged {res.diagnostics['diverged'].any()}"
+    )
+    assert all(v < 3.0 for v in rms.values()), rms
+    assert jrms.max() < 3.0, jrms

@@ -565,12 +565,17 @@ def _dcross(a, da, b, db):
     return out
 
 
-def unit_measurement_jacobian(problem: ChainProblem, x: np.ndarray):
+def unit_measurement_jacobian(problem: ChainProblem, x: np.ndarray, packs: list | None = None):
     """:func:`unit_measurements` of one state ``x`` (3n,) and its analytic Jacobian
     ``∂h/∂x`` (dim_z, 3n): forward-mode differentiation of the Newton–Euler recursion (every
     rotation, rate, acceleration and lever arm carries its partial derivatives, propagated by
     the product and cross-product rules; ``∂Rot(a, q)/∂q = Rot(a, q) [a]×``). Returns
-    ``(h, H)``; ``tests/test_joint_chain.py`` compares ``H`` with finite differences."""
+    ``(h, H)``; ``tests/test_joint_chain.py`` compares ``H`` with finite differences.
+
+    ``packs``: a list that receives, per unit, the predicted gravity-up ``R_wsᵀ g ẑ`` and
+    field ``R_wsᵀ m₀`` in the sensor frame, each packed with its derivatives as (3, 1 + 3n)
+    (value first; the field only with a magnetometer, else ``None``): what method 4's heading
+    pseudo-measurement needs."""
     from imututorial.conventions import GRAVITY
 
     pb = problem
@@ -646,4 +651,14 @@ def unit_measurement_jacobian(problem: ChainProblem, x: np.ndarray):
                 dlocal = dlocal + Rf.T @ dv
             h.append(scale * (M.T @ local))
             H.append(scale * (M.T @ dlocal))
+        if packs is not None:
+            out = []
+            for v in (np.array([0.0, 0.0, GRAVITY]), pb.m0[i] if pb.m0 is not None else None):
+                if v is None:
+                    out.append(None)
+                    continue
+                local = M.T @ (Rf.T @ v)
+                dlocal = M.T @ np.einsum("jin,j->in", dRf, v)
+                out.append(np.column_stack([local, dlocal]))
+            packs.append(tuple(out))
     return np.concatenate(h), np.concatenate(H, axis=0)
