@@ -1,4 +1,4 @@
-"""Method 5 on a chain that is not an arm: three segments with a moving (free) root.
+"""Methods 5 and 4 on any chain: three segments with a moving (free) root, and the arm.
 
 The readings are made by the twin's own kinematics (:func:`imututorial.twin.body.forward`, an
 independent Newton–Euler implementation): gyro = the unit's body rate, accelerometer = the
@@ -226,7 +226,7 @@ def test_track_chain_errors():
 def test_the_arm_through_the_chain_path_equals_the_dh_path():
     """The paper preset on the realistic twin's elbow run: the arm as a chain description
     (:func:`m5.arm_chain`) through :func:`m5.track_chain` gives the DH model's joint angles
-    and wrist (:func:`m5.track`)."""
+    and wrist (:func:`m5.track`); method 4's chain EKF runs on it too."""
     import dataclasses
 
     from imututorial.calibration import arm_input, calibrate_arm
@@ -254,8 +254,16 @@ def test_the_arm_through_the_chain_path_equals_the_dh_path():
         evaluate_wrist("5", w, ref, protocol_for(ds, "L_EF"), mode="proper").evaluation.E
         for w in (dh.wrist_mm, wrist)
     ]
-    print(f"L_EF E: DH {E[0]:.3f} mm, chain {E[1]:.3f} mm")
+    # method 4's EKF on the same chain description (7 DoF with the clavicle unit; not the
+    # arm method's trunk filter, girdle rhythm and camera): bounded, measured first
+    from imututorial.methods import m4_chain_ekf as m4
+
+    r4 = m4.track_chain(chain, units, arm.dt, m4.Params.paper(), m_world=m_world)
+    w4 = (r4.joints_m["forearm"][1] - r4.joints_m["upper_arm"][0]) @ R_bs.T * 1000.0
+    E.append(evaluate_wrist("4", w4, ref, protocol_for(ds, "L_EF"), mode="proper").evaluation.E)
+    print(f"L_EF E: DH {E[0]:.3f} mm, chain {E[1]:.3f} mm, method 4 on the chain {E[2]:.2f} mm")
     assert E[1] == pytest.approx(E[0], abs=1e-3)
+    assert E[2] < 15.0 and not r4.diagnostics["diverged"].any()
     with pytest.raises(ConfigurationError, match="authors"):
         m5.arm_chain_units(arm, m5.Params.authors_code())
 
