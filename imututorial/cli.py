@@ -590,7 +590,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     tk = sub.add_parser(
         "track",
-        help="run a per-segment method on your own recording (plain CSV/HDF5 table + CHAIN.yaml)",
+        help="run a method on your own recording (plain CSV/HDF5 table + CHAIN.yaml)",
         description="Track every unit of a chain in a recording of your own. DATA is a plain "
         "table (see imututorial.imu_table: time in s, <unit>_acc_x.. m/s², <unit>_gyro_x.. "
         "rad/s, optional <unit>_mag_x.., optional reference <unit>_quat_w..z); CHAIN is a "
@@ -603,8 +603,10 @@ def build_parser() -> argparse.ArgumentParser:
     tk.add_argument(
         "--method",
         default="m3-pure",
-        choices=("m1", "m2", "m3-pure", "m3-perfect"),
-        help="registry name of a per-segment method (default m3-pure)",
+        choices=("m1", "m2", "m3-pure", "m3-perfect", "m4", "m5"),
+        help="registry name of a per-segment method (default m3-pure), or a chain method "
+        "(m4, m5: the whole chain at once; every unit needs its placement rotation and the "
+        "rest must be the chain's zero configuration)",
     )
     tk.add_argument(
         "--preset",

@@ -15,7 +15,11 @@ The pipeline of ``imututorial track``: a recording in the plain table format
    (:data:`imututorial.methods.METHODS`: ``m1``, ``m2``, ``m3-pure``, ``m3-perfect``) with a
    preset of its ``Params``, run through the method's own ``track`` on (parent, child) pairs
    of units as (upper arm, forearm), so that method 3-perfect gets its parent term; methods
-   1, 2 and 3-pure estimate each unit on its own, whatever the pairing;
+   1, 2 and 3-pure estimate each unit on its own, whatever the pairing. Or a chain method
+   (``m4``, ``m5``: their ``track_chain`` on the whole chain, joints and a free root's
+   orientation estimated together, :mod:`imututorial.methods.joint_chain`); these need every
+   unit's ``placement`` rotation and the initial rest in the chain's zero configuration
+   (every segment frame aligned with its root's);
 3. positions from the chain (root's proximal joint at the origin, m), and, where the file has
    reference orientations, the BROAD-style errors (:func:`imututorial.broad.orientation_errors`:
    total, heading, inclination; RMSE in degrees over the scored rows, no heading offset removed);
@@ -49,6 +53,7 @@ from imututorial.errors import ConfigurationError, DataFormatError
 from imututorial.imu_table import ImuTable
 
 __all__ = [
+    "CHAIN_METHODS",
     "PER_SEGMENT_METHODS",
     "ChainCalibration",
     "ChainTrack",
@@ -61,6 +66,8 @@ __all__ = [
 
 #: The registry's methods that run on any chain (each unit estimated by itself).
 PER_SEGMENT_METHODS: tuple[str, ...] = ("m1", "m2", "m3-pure", "m3-perfect")
+#: The registry's methods that estimate a whole chain (their ``track_chain``).
+CHAIN_METHODS: tuple[str, ...] = ("m4", "m5")
 #: Fraction of the rest rows :func:`calibration.detect_rest` must call at rest.
 REST_FRACTION = 0.9
 #: Fewest rows a rest may have (covariances).
@@ -293,10 +300,10 @@ def _spec(method: str):
 
     if method not in METHODS:
         raise ConfigurationError(f"unknown method {method!r} (have: {', '.join(METHODS)})")
-    if method not in PER_SEGMENT_METHODS:
+    if method not in PER_SEGMENT_METHODS + CHAIN_METHODS:
         raise ConfigurationError(
             f"{method} runs on the authors' arm only; on a chain of your own use one of "
-            f"{', '.join(PER_SEGMENT_METHODS)}"
+            f"{', '.join(PER_SEGMENT_METHODS + CHAIN_METHODS)}"
         )
     return METHODS[method]
 
@@ -375,7 +382,8 @@ def track_chain(
     *,
     scored: np.ndarray | None = None,
 ) -> ChainTrack:
-    """Run a per-segment method on every unit of ``chain`` (module docstring).
+    """Run a per-segment method on every unit of ``chain``, or a chain method on the whole
+    chain (module docstring).
 
     Parameters
     ----------
@@ -383,13 +391,66 @@ def track_chain(
         The method's ``Params`` (default: :func:`method_params` ``(method, "paper")``).
     scored
         (n,) bool rows that count in the RMSE (default: every row with a reference).
-    """
-    from imututorial.broad import orientation_errors
 
+    Raises
+    ------
+    DataFormatError
+        A chain method and a unit without its placement rotation in the chain.
+    """
     spec = _spec(method)
     p = method_params(method) if params is None else params
     if not isinstance(p, spec.params):
         raise ConfigurationError(f"{method} takes {spec.params.__module__}.Params, got {type(p)}")
+    if method in CHAIN_METHODS:
+        q_ws, q_wseg, joints = _track_whole_chain(table, chain, calibration, method, p)
+    else:
+        q_ws, q_wseg, joints = _track_per_segment(table, chain, calibration, method, p, spec)
+    return _with_errors(table, chain, method, p, q_ws, q_wseg, joints, scored)
+
+
+def _track_whole_chain(table, chain, calibration, method, p):
+    """A chain method (m4, m5) on the whole chain: orientations and joint centres."""
+    from imututorial.methods import m4_chain_ekf, m5_dh_ukf
+    from imututorial.methods.joint_chain import ChainUnit
+
+    units, m_world = {}, {}
+    for i, (name, seg) in enumerate(chain.segments.items()):
+        if seg.unit is None:
+            continue
+        if name not in calibration.R_segment_sensor:
+            raise DataFormatError(
+                chain.path,
+                f"segments[{i}].placement",
+                f"method {method} needs the unit's rotation on segment {name!r} "
+                "(q_segment_sensor or R_segment_sensor)",
+            )
+        uc = calibration.units[seg.unit]
+        u = table.units[seg.unit]
+        units[name] = ChainUnit(
+            np.asarray(u.acc, dtype=float),
+            np.asarray(u.gyro, dtype=float),
+            None if u.mag is None else uc.mag_calibration.apply(np.asarray(u.mag), soft=False),
+            calibration.R_segment_sensor[name],
+            uc.cov,
+            seg.position_m,
+            uc.gyro_bias,
+        )
+        if uc.m_rest is not None and calibration.m_ref is not None:
+            m_world[name] = float(np.linalg.norm(uc.m_rest)) * calibration.m_ref
+    use_mag = len(m_world) == len(units)  # 6D unless every unit has a magnetometer
+    fn = m5_dh_ukf.track_chain if method == "m5" else m4_chain_ekf.track_chain
+    n_rest = calibration.rest.stop
+    res = fn(chain, units, table.dt, p, m_world=m_world if use_mag else None, rest_samples=n_rest)
+    joints = {
+        name: res.joints_m[name]
+        for name, seg in chain.segments.items()
+        if seg.length_m is not None and name in res.joints_m
+    }
+    return dict(res.q_world_sensor), dict(res.q_world_segment), joints
+
+
+def _track_per_segment(table, chain, calibration, method, p, spec):
+    """A per-segment method (m1-m3) on (parent, child) pairs: orientations, joint centres."""
     n = table.n_samples
     q_ws: dict[str, np.ndarray] = {}
     with_unit = [s for s in chain.segments.values() if s.unit is not None]
@@ -433,6 +494,14 @@ def track_chain(
         else:
             continue
         joints[name] = (prox, prox + quat.rotate(q_ws[name], calibration.link_sensor[name]))
+    return q_ws, q_wseg, joints
+
+
+def _with_errors(table, chain, method, p, q_ws, q_wseg, joints, scored) -> ChainTrack:
+    """The :class:`ChainTrack`, with the errors against the file's references."""
+    from imututorial.broad import orientation_errors
+
+    n = table.n_samples
     errors: dict[str, Mapping[str, np.ndarray]] = {}
     rmse: dict[str, Mapping[str, float]] = {}
     refs: dict[str, np.ndarray] = {}

@@ -156,11 +156,41 @@ def test_bad_chain_or_options_exit_2(own_files, tmp_path, capsys, chain_text, ex
     assert not out.exists()
 
 
-def test_chain_methods_are_refused() -> None:
-    with pytest.raises(ConfigurationError, match="authors' arm only"):
-        method_params("m4")
+def test_arm_only_names_are_refused() -> None:
+    with pytest.raises(ConfigurationError, match="unknown method"):
+        method_params("m6")
     with pytest.raises(ConfigurationError, match="unknown parameter"):
         method_params("m1", overrides={"k": 1.0})
+
+
+@pytest.mark.parametrize("method", ["m4", "m5"])
+def test_chain_methods_on_the_hand_written_file(own_files, tmp_path, method) -> None:
+    """The whole-chain methods on the user's CSV: a free root with its placement given; the
+    orientation follows the reference (measured first: RMSE total below 1°)."""
+    data, chain_path = own_files
+    table = read_imu_table(data)
+    chain = chain_from_dict(
+        {"segments": [{"name": "upper", "unit": "ua", "length_m": 0.3,
+                       "placement": {"q_segment_sensor": [1, 0, 0, 0]}}]},
+        chain_path,
+    )  # fmt: skip
+    cal = calibrate_chain(table, chain)
+    res = track_chain(table, chain, cal, method)
+    e = res.rmse["upper"]
+    print(method, {k: round(v, 3) for k, v in e.items()})
+    assert e["n_scored"] == table.n_samples and e["total_deg"] < 1.0
+    assert set(res.joints) == {"upper"} and res.joints["upper"][1].shape == (table.n_samples, 3)
+    # the command line, with the placement in the CHAIN.yaml
+    chain_path.write_text(CHAIN + "    placement: {q_segment_sensor: [1, 0, 0, 0]}\n")
+    out = tmp_path / f"out-{method}"
+    assert (
+        _run("--data", str(data), "--chain", str(chain_path), "--out", str(out), "--method", method)
+        == 0
+    )
+    assert (out / "orientations.csv").is_file() and (out / "positions.csv").is_file()
+    bare = chain_from_dict({"segments": [{"name": "upper", "unit": "ua"}]}, chain_path)
+    with pytest.raises(DataFormatError, match="placement"):
+        track_chain(table, bare, calibrate_chain(table, bare), method)
 
 
 def test_unit_without_magnetometer_is_a_clear_error(tmp_path: Path) -> None:
