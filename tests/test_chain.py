@@ -152,3 +152,33 @@ def test_file_errors(tmp_path: Path) -> None:
     path.write_text("- just a list\n")
     with pytest.raises(DataFormatError, match="expected a mapping"):
         read_chain(path)
+
+
+def test_fixed_root_spherical_axes_and_unit_position() -> None:
+    chain = chain_from_dict(
+        {
+            "segments": [
+                {"name": "trunk", "joint": {"type": "fixed"}},
+                {
+                    "name": "arm",
+                    "parent": "trunk",
+                    "unit": "u",
+                    "length_m": 0.3,
+                    "placement": {"position_m": [0.0, 0.05, -0.15]},
+                    "joint": {"type": "spherical", "axes": [[0, -1, 0], [1, 0, 0], [0, 0, -2]]},
+                },
+            ]
+        }
+    )
+    trunk, arm = chain.segments["trunk"], chain.segments["arm"]
+    assert trunk.joint.type == "fixed" and trunk.position_m is None
+    assert arm.joint.axes == ((0.0, -1.0, 0.0), (1.0, 0.0, 0.0), (0.0, 0.0, -1.0))
+    np.testing.assert_array_equal(arm.position_m, [0.0, 0.05, -0.15])
+    with pytest.raises(DataFormatError, match="coplanar"):
+        chain_from_dict(
+            {
+                "segments": [
+                    _seg(joint={"type": "spherical", "axes": [[1, 0, 0], [0, 1, 0], [1, 1, 0]]})
+                ]
+            }
+        )
