@@ -57,6 +57,7 @@ __all__ = [
     "sensor_to_segment",
     "sensor_to_segment_from_axis",
     "static_reference",
+    "unit_in_npose_frame",
 ]
 
 #: The two segments every method tracks.
@@ -1197,3 +1198,23 @@ def sensor_to_segment_from_axis(
         pairs.append(np.column_stack([np.cross(y, z), y, z]))
     frame_s, frame_b = pairs
     return frame_b @ frame_s.T
+
+
+def unit_in_npose_frame(calibration: ArmCalibration, segment: str) -> np.ndarray | None:
+    """Rotation (3, 3) of a unit (e.g. the trunk's or the head's) into the upper arm's N-pose
+    segment frame: ``R_W,ua · R(QUEST([g_u, m_u] → [g_ua, m_ua]))`` from the N-pose vectors of
+    the unit against the upper arm's (method 4's trunk and head calibration). In the N-pose,
+    the zero configuration of the chain models, this is the unit's ``R_segment_sensor`` on a
+    segment whose frame is then aligned with the upper arm's (the trunk's). ``None`` without
+    the unit's N-pose vectors."""
+    from imututorial import quaternion as quat
+    from imututorial.attitude import quest
+
+    cal = calibration
+    if segment not in cal.g_npose or segment not in cal.m_npose:
+        return None
+    q_ua_u = quest(
+        np.stack([cal.g_npose[segment], cal.m_npose[segment]]),
+        np.stack([cal.g_npose["upper_arm"], cal.m_npose["upper_arm"]]),
+    )
+    return np.asarray(cal.R_segment_sensor["upper_arm"]) @ quat.matrix_from_quat(q_ua_u)

@@ -296,3 +296,45 @@ def test_method4_on_the_three_segment_chain(mag):
     )
     assert all(v < 3.0 for v in rms.values()), rms
     assert jrms.max() < 3.0, jrms
+
+
+def test_the_arm_with_a_moving_trunk_as_a_free_root():
+    """A twin subject whose trunk sways by ±10° (lumbar DoFs) in the elbow run: the arm chain
+    with the trunk unit as a free root (``trunk="free"``) against the fixed-chest chain;
+    both chain methods run, bounds measured first (pytest -s prints the E values)."""
+    import dataclasses
+    import warnings
+
+    from imututorial.calibration import arm_input, calibrate_arm
+    from imututorial.experiment import evaluate_wrist
+    from imututorial.methods import m4_chain_ekf as m4
+    from imututorial.reproduce import protocol_for, twin_dataset
+    from imututorial.twin import TwinConfig
+
+    cfg = TwinConfig(seed=0)
+    motion = dataclasses.replace(cfg.motion, runs=("L_EF",), trunk_sway_deg=10.0)
+    ds = twin_dataset(cfg.replace(motion=motion))
+    segs = ("upper_arm", "forearm", "shoulder", "trunk")
+    with warnings.catch_warnings():  # the elbow-only session's ellipsoid fallbacks
+        warnings.simplefilter("ignore")
+        cal = calibrate_arm(ds.static, ds.calibration, ds.analysis, "L", segments=segs)
+    arm = arm_input(ds.analysis, "L_EF", cal, segments=segs)
+    idx = ds.analysis.segments["L_EF"]
+    ref = (ds.truth["points/L_wrist_m"][idx] - ds.truth["points/L_shoulder_m"][idx]) * 1000.0
+    R_bs = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+    E = {}
+    for trunk in ("fixed", "free"):
+        chain, units, m_world = m5.arm_chain_units(arm, m5.Params.paper(), trunk=trunk)
+        for name, fn, p in (
+            ("m5", m5.track_chain, m5.Params.paper()),
+            ("m4", m4.track_chain, m4.Params.paper()),
+        ):
+            res = fn(chain, units, arm.dt, p, m_world=m_world)
+            w = (res.joints_m["forearm"][1] - res.joints_m["upper_arm"][0]) @ R_bs.T * 1000.0
+            ev = evaluate_wrist(name[1], w, ref, protocol_for(ds, "L_EF"), mode="proper")
+            E[name, trunk] = ev.evaluation.E
+            assert np.isfinite(w).all() and not res.diagnostics["rejected"].any()
+    print({f"{m} {t}": round(v, 2) for (m, t), v in E.items()})
+    assert E["m4", "free"] < 10.0 and E["m5", "free"] < 20.0
+    with pytest.raises(ConfigurationError, match="trunk unit"):
+        m5.arm_chain_units(arm_input(ds.analysis, "L_EF", cal), m5.Params.paper(), trunk="free")

@@ -78,7 +78,6 @@ import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
 
 from imututorial import quaternion as quat
-from imututorial.attitude import quest
 from imututorial.conventions import GRAVITY, MM_PER_M
 from imututorial.errors import ConfigurationError
 from imututorial.methods import m3_complementary as m3
@@ -789,13 +788,9 @@ class Calibration:
 
 
 def _unit_in_world(cal: ArmCalibration, seg: str) -> np.ndarray | None:
-    if seg not in cal.g_npose or seg not in cal.m_npose:
-        return None
-    q_ua_u = quest(
-        np.stack([cal.g_npose[seg], cal.m_npose[seg]]),
-        np.stack([cal.g_npose["upper_arm"], cal.m_npose["upper_arm"]]),
-    )
-    return np.asarray(cal.R_segment_sensor["upper_arm"]) @ quat.matrix_from_quat(q_ua_u)
+    from imututorial.calibration import unit_in_npose_frame
+
+    return unit_in_npose_frame(cal, seg)
 
 
 def calibrate(arm: ArmInput, params: Params | None = None) -> Calibration:

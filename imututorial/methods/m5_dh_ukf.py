@@ -418,6 +418,8 @@ def arm_chain(
     lf_m: float,
     side: str = "L",
     clavicle_offset_m: tuple[float, float, float] | None = None,
+    *,
+    trunk: Literal["fixed", "free"] = "fixed",
 ):
     """The DH arm models of :func:`arm_model` as chain descriptions
     (:class:`imututorial.chain.Chain`, the type any user's chain has), in the book's segment
@@ -432,6 +434,10 @@ def arm_chain(
     above. :func:`imututorial.methods.joint_chain.chain_model` of it has the kinematics of
     the DH table (``tests/test_joint_chain.py``): joint angles, positions and link frames up
     to each link's constant DH frame rotation.
+
+    ``trunk="free"``: the trunk is a free root carrying the trunk unit (``unit: trunk``), its
+    orientation estimated about the sternoclavicular joint (a moving chest instead of the DH
+    models' fixed base; its translation is neglected, as method 4 does).
     """
     from imututorial.chain import chain_from_dict
 
@@ -448,7 +454,11 @@ def arm_chain(
         raise ConfigurationError(
             f"unknown method-5 model {model!r}; known: authors_5dof, paper_7dof, paper_5dof"
         )
-    segs: list[dict] = [{"name": "trunk", "joint": {"type": "fixed"}}]
+    if trunk not in ("fixed", "free"):
+        raise ConfigurationError(f"trunk must be 'fixed' or 'free', not {trunk!r}")
+    segs: list[dict] = [{"name": "trunk", "joint": {"type": trunk}}]
+    if trunk == "free":
+        segs[0]["unit"] = "trunk"
     arm_parent = "trunk"
     if model == "paper_7dof":
         c = np.asarray(NOMINAL_CLAVICLE_M if clavicle_offset_m is None else clavicle_offset_m)
@@ -1642,7 +1652,7 @@ def track_chain(
 
 
 def arm_chain_units(
-    arm: ArmInput, params: Params | None = None
+    arm: ArmInput, params: Params | None = None, *, trunk: Literal["fixed", "free"] = "fixed"
 ) -> tuple[object, dict[str, ChainUnit], dict[str, np.ndarray]]:
     """The paper models' arm as :func:`track_chain` input: ``(chain, units, m_world)``.
 
@@ -1652,7 +1662,11 @@ def arm_chain_units(
     (``f · link + δ · z_s`` in the segment frame); the Earth field per unit is
     ``R_segment_sensor · m_npose`` (the N-pose is the zero configuration, the fixed trunk the
     world). ``track_chain(chain, units, arm.dt, params, m_world=m_world)`` then equals
-    :func:`track` with the paper preset (``tests/test_method5_chain.py``).
+    :func:`track` with the paper preset (``tests/test_chain_methods.py``).
+
+    ``trunk="free"``: the trunk unit (``arm.segments["trunk"]``) becomes the free root
+    (:func:`arm_chain`), its rotation from :func:`imututorial.calibration.unit_in_npose_frame`
+    and its lever arm neglected (the unit taken at the sternoclavicular joint).
 
     Raises
     ------
@@ -1682,8 +1696,21 @@ def arm_chain_units(
         cal.forearm_length_mm / MM_PER_M,
         arm.side,
         p.clavicle_offset_m,
+        trunk=trunk,
     )
     units, m_world = {}, {}
+    if trunk == "free":
+        from imututorial.calibration import unit_in_npose_frame
+
+        M = unit_in_npose_frame(cal, "trunk") if "trunk" in arm.segments else None
+        if M is None or "trunk" not in cal.cov_npose:
+            raise ConfigurationError(
+                "arm_chain_units(trunk='free') needs the trunk unit (calibrate_arm and "
+                "arm_input with segments including 'trunk')"
+            )
+        s = arm.segments["trunk"]
+        units["trunk"] = ChainUnit(s.acc, s.gyro, s.mag, M, cal.cov_npose["trunk"], np.zeros(3))
+        m_world["trunk"] = M @ np.asarray(cal.m_npose["trunk"], dtype=float)
     for i, seg in enumerate(_SEGMENT_ORDER):
         if seg not in chain.segments:
             continue
