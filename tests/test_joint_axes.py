@@ -86,11 +86,12 @@ def _elbow_run(cfg):
     return ds, cal, ua, fa, truth
 
 
-@pytest.mark.parametrize("seed", [0, 2])
+@pytest.mark.parametrize("seed", [0, 1, 2])
 def test_twin_elbow_axis_from_the_gyros(seed):
     """Realistic twin, elbow-flexion run: the forearm unit's axis within 1°, the upper arm's
-    (excited only by the sway) within 3 of its own standard deviation and, where
-    ``determined``, within 3°; the sign from the T-pose axis agrees with the truth."""
+    (excited only by the postural sway) within 5° (measured 0.09°, 4.5°, 0.7° for seeds
+    0, 1, 2; its ``std_deg`` of 5-10° flags it as weakly determined, conservatively), and the
+    sign from the T-pose axis agrees with the truth."""
     ds, cal, ua, fa, (j1t, j2t) = _elbow_run(TwinConfig(seed=seed))
     ref = np.asarray(cal.R_segment_sensor["upper_arm"]).T @ ELBOW_AXIS
     res = C.hinge_axes(
@@ -108,9 +109,7 @@ def test_twin_elbow_axis_from_the_gyros(seed):
         f"{e2:.3f}° (std {res.std_deg[1]:.3f}°), sign score {res.sign_score:.3f}"
     )
     assert res.determined[1] and e2 < 1.0
-    assert e1 < 3.0 * res.std_deg[0] + 0.5
-    if res.determined[0]:
-        assert e1 < 3.0
+    assert e1 < 5.0 and e1 < 3.0 * res.std_deg[0]
     assert res.sign_determined and res.sign_from == "accelerometers"
     # the hinge axis and the N-pose replace the T-pose for the forearm
     R = C.sensor_to_segment_from_axis(cal.g_npose["forearm"], res.j2, ELBOW_AXIS)
