@@ -555,13 +555,26 @@ def chain_outputs(problem: ChainProblem, values: np.ndarray):
     )
 
 
+def _sk(v: np.ndarray) -> np.ndarray:
+    """``[v]×`` (3, 3): ``[v]× w = v × w``."""
+    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+
+
+def _c3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``a × b`` of two (3,) vectors (``np.cross`` without its overhead)."""
+    return np.array(
+        [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+    )
+
+
 def _dcross(a, da, b, db):
-    """``d(a × b) = da × b + a × db`` with ``da``, ``db`` (3, N) (``None``: zero)."""
+    """``d(a × b) = da × b + a × db = [a]× db − [b]× da`` with ``da``, ``db`` (3, N)
+    (``None``: zero)."""
     out = 0.0
     if da is not None:
-        out = out + np.cross(da, b[:, None], axis=0)
+        out = out - _sk(b) @ da
     if db is not None:
-        out = out + np.cross(a[:, None], db, axis=0)
+        out = out + _sk(a) @ db
     return out
 
 
@@ -604,9 +617,9 @@ def unit_measurement_jacobian(problem: ChainProblem, x: np.ndarray, packs: list 
             r = r + q[k] * u
             dr = dr + q[k] * du
             dr[:, 3 * k] += u
-        wxr = np.cross(wp, r)
+        wxr = _c3(wp, r)
         dwxr = _dcross(wp, dwp, r, dr)
-        acc = a[p] + np.cross(wdp, r) + np.cross(wp, wxr)
+        acc = a[p] + _c3(wdp, r) + _c3(wp, wxr)
         dacc = da[p] + _dcross(wdp, dwdp, r, dr) + _dcross(wp, dwp, wxr, dwxr)
         qu = qd[k] * u
         dqu = qd[k] * du
@@ -620,14 +633,14 @@ def unit_measurement_jacobian(problem: ChainProblem, x: np.ndarray, packs: list 
             dR[k + 1] = dRk
             w[k + 1] = wp + qu
             dw[k + 1] = dwp + dqu
-            wd[k + 1] = wdp + qdd[k] * u + np.cross(wp, qu)
+            wd[k + 1] = wdp + qdd[k] * u + _c3(wp, qu)
             dwdk = dwdp + qdd[k] * du + _dcross(wp, dwp, qu, dqu)
             dwdk[:, 3 * k + 2] += u
             dwd[k + 1] = dwdk
         else:
             R[k + 1], dR[k + 1] = Rp, dRp
             w[k + 1], dw[k + 1], wd[k + 1], dwd[k + 1] = wp, dwp, wdp, dwdp
-            acc = acc + qdd[k] * u + 2.0 * np.cross(wp, qu)
+            acc = acc + qdd[k] * u + 2.0 * _c3(wp, qu)
             dacc = dacc + qdd[k] * du + 2.0 * _dcross(wp, dwp, qu, dqu)
             dacc[:, 3 * k + 2] += u
         a[k + 1], da[k + 1] = acc, dacc
@@ -637,9 +650,9 @@ def unit_measurement_jacobian(problem: ChainProblem, x: np.ndarray, packs: list 
         Rf, dRf = R[f], dR[f]
         r = Rf @ lever
         dr = np.einsum("ijn,j->in", dRf, lever)
-        wxr = np.cross(w[f], r)
+        wxr = _c3(w[f], r)
         dwxr = _dcross(w[f], dw[f], r, dr)
-        A = a[f] + np.cross(wd[f], r) + np.cross(w[f], wxr) + np.array([0.0, 0.0, GRAVITY])
+        A = a[f] + _c3(wd[f], r) + _c3(w[f], wxr) + np.array([0.0, 0.0, GRAVITY])
         dA = da[f] + _dcross(wd[f], dwd[f], r, dr) + _dcross(w[f], dw[f], wxr, dwxr)
         vecs = [(w[f], dw[f], 1.0), (A, dA, 1.0 / GRAVITY)]
         if pb.m0 is not None:
