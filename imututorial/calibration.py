@@ -1157,6 +1157,7 @@ def sensor_to_segment_from_axis(
     axis_sensor: np.ndarray,
     axis_segment: np.ndarray = (0.0, -1.0, 0.0),
     *,
+    up_segment: np.ndarray = (0.0, 0.0, 1.0),
     min_angle_deg: float = 30.0,
 ) -> np.ndarray:
     """``R_segment_sensor`` (3, 3) from N-pose gravity and a joint axis known in both frames
@@ -1167,6 +1168,8 @@ def sensor_to_segment_from_axis(
     ``axis_segment`` in the segment frame (the twin's and the book's elbow-flexion axis is
     −y for both arms), fixes the rotation about it (TRIAD: the parts of both perpendicular to
     z are matched). The sign of ``axis_sensor`` matters (see :func:`hinge_axes` on the sign).
+    ``up_segment``: the vertical in the segment frame at the rest, if not its z (e.g. a chain
+    segment at rest in the zero configuration of a tilted root).
 
     Raises
     ------
@@ -1183,7 +1186,10 @@ def sensor_to_segment_from_axis(
                 f"sensor_to_segment_from_axis: {name} must be a finite non-zero vector"
             )
     z_s = gn / np.linalg.norm(gn)
-    z_b = np.array([0.0, 0.0, 1.0])
+    z_b = np.asarray(up_segment, dtype=float).reshape(3)
+    if not np.isfinite(z_b).all() or np.linalg.norm(z_b) == 0:
+        raise ConfigurationError("sensor_to_segment_from_axis: up_segment must be non-zero")
+    z_b = z_b / np.linalg.norm(z_b)
     pairs = []
     for name, z, j in (("axis_sensor", z_s, js), ("axis_segment", z_b, jb)):
         j = j / np.linalg.norm(j)

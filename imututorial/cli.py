@@ -418,6 +418,7 @@ def cmd_track(args: argparse.Namespace) -> int:
         rest_s=args.rest_s,
         dip_deg=args.dip_deg,
         mag_offset=args.mag_offset,
+        hinge_placement=args.hinge_placement,
     )
     result = track_chain(table, chain, cal, args.method, params)
     written = write_outputs(result, out, source=str(Path(args.data)), force=args.force)
@@ -626,6 +627,12 @@ def build_parser() -> argparse.ArgumentParser:
         choices=("none", "fit"),
         default="none",
         help="magnetometer hard iron: keep the file's field (default) or fit an ellipsoid",
+    )
+    tk.add_argument(
+        "--hinge-placement",
+        action="store_true",
+        help="find the placement rotation of a unit on a hinge segment (none in the chain, its "
+        "parent's given) from the gyros during the motion (Seel et al. 2014)",
     )
     tk.add_argument(
         "--resample",

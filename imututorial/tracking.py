@@ -163,6 +163,7 @@ def calibrate_chain(
     dip_deg: float | None = None,
     mag_offset: Literal["none", "fit"] = "none",
     check_rest: bool = True,
+    hinge_placement: bool = False,
 ) -> ChainCalibration:
     """Calibrate every unit of ``chain`` from the static rest at the start of ``table``.
 
@@ -178,6 +179,15 @@ def calibrate_chain(
         (:func:`imututorial.calibration.fit_ellipsoid`; needs varied orientations).
     check_rest
         Check with :func:`~imututorial.calibration.detect_rest` that the rest is one.
+    hinge_placement
+        Find the sensor → segment rotation of a unit on a ``hinge`` segment whose chain entry
+        gives none, when its parent's unit has one: the hinge axis in the child unit's frame
+        from the gyros of the whole recording (:func:`imututorial.calibration.hinge_axes`,
+        Seel et al. 2014; the common sign from the parent's placement, the relative sign from
+        the accelerometers), and the vertical at the rest (the chain's zero configuration:
+        the child's segment frame is then the parent's), by
+        :func:`~imututorial.calibration.sensor_to_segment_from_axis`. A hinge whose axis the
+        data do not determine is an error.
 
     Raises
     ------
@@ -270,12 +280,16 @@ def calibrate_chain(
     for name, seg in chain.segments.items():
         if seg.R_segment_sensor is not None:
             R[name] = seg.R_segment_sensor
+        elif hinge_placement:
+            found = _hinge_placement(table, chain, name, units, R)
+            if found is not None:
+                R[name] = found
         if seg.length_m is None or seg.unit is None:
             continue
         if seg.axis_sensor is not None:
             direction = seg.axis_sensor
-        elif seg.R_segment_sensor is not None:
-            direction = seg.R_segment_sensor.T @ seg.axis_segment
+        elif name in R:
+            direction = R[name].T @ seg.axis_segment
         else:
             g = units[seg.unit].g_rest
             direction = -g / np.linalg.norm(g)  # hangs at the rest
@@ -289,6 +303,40 @@ def calibrate_chain(
         R_segment_sensor=MappingProxyType(R),
         link_sensor=MappingProxyType(link),
     )
+
+
+def _hinge_placement(table, chain, name, units, R) -> np.ndarray | None:
+    """``R_segment_sensor`` of the unit on hinge segment ``name`` from the gyros (see
+    :func:`calibrate_chain`), or None when the segment is not such a case."""
+    from imututorial.calibration import hinge_axes, sensor_to_segment_from_axis
+
+    seg = chain.segments[name]
+    parent = chain.segments[seg.parent] if seg.parent is not None else None
+    if seg.joint.type != "hinge" or seg.unit is None or parent is None:
+        return None
+    if parent.unit is None or parent.name not in R:
+        return None
+    axis = np.asarray(seg.joint.axes[0], dtype=float)  # parent frame = child frame at zero
+    Rp = np.asarray(R[parent.name])
+    a, b = table.units[parent.unit], table.units[seg.unit]
+    res = hinge_axes(
+        a.gyro,
+        b.gyro,
+        gyro_bias1=units[parent.unit].gyro_bias,
+        gyro_bias2=units[seg.unit].gyro_bias,
+        acc1=a.acc,
+        acc2=b.acc,
+        reference1=Rp.T @ axis,
+    )
+    if not (res.determined[1] and res.sign_determined):
+        raise ConfigurationError(
+            f"{chain.path.name}: segment {name!r}: the hinge axis is not determined by the "
+            f"recording (std {res.std_deg[1]:.1f}°, sign score {res.sign_score:.2f}): give "
+            "its placement rotation"
+        )
+    g_p = units[parent.unit].g_rest
+    up = Rp @ (g_p / np.linalg.norm(g_p))  # the vertical in the parent's = child's frame
+    return sensor_to_segment_from_axis(units[seg.unit].g_rest, res.j2, axis, up_segment=up)
 
 
 # --------------------------------------------------------------------------------------------

@@ -104,11 +104,11 @@ def _profiles(t, rng):
     return out
 
 
-def _readings(seconds=20.0, seed=0, noise=True):
+def _readings(seconds=20.0, seed=0, noise=True, body=BODY):
     rng = np.random.default_rng(seed)
     t = np.arange(0.0, seconds, DT)
     angles = _profiles(t, rng)
-    states = forward(BODY, angles)
+    states = forward(body, angles)
     units, truth = {}, {}
     for name in ("base", "mid", "tip"):
         q_ss, pos = _placement(name)
@@ -338,3 +338,54 @@ def test_the_arm_with_a_moving_trunk_as_a_free_root():
     assert E["m4", "free"] < 10.0 and E["m5", "free"] < 20.0
     with pytest.raises(ConfigurationError, match="trunk unit"):
         m5.arm_chain_units(arm_input(ds.analysis, "L_EF", cal), m5.Params.paper(), trunk="free")
+
+
+def test_hinge_placement_from_the_gyros(tmp_path):
+    """``calibrate_chain(hinge_placement=True)``: the middle unit's rotation (a hinge below the
+    moving root, placement not given) from Seel et al.'s axis and the rest's vertical."""
+    import copy
+
+    from imututorial.imu_table import read_imu_table, write_imu_table
+    from imututorial.tracking import calibrate_chain
+
+    # the hinge about the base's x (horizontal at the rest; a vertical one would leave the
+    # rotation about the vertical open: an error)
+    segs = list(BODY.segments)
+    segs[2] = Segment("mid", "base", (0.3, 0.0, 0.0), ("hinge",), (X,))
+    units, _ = _readings(seconds=20.0, body=Body(tuple(segs), (0.0, 0.0, 0.0), 0.0))
+    path = write_imu_table(
+        tmp_path / "three.csv",
+        np.arange(units["base"][0].shape[0]) * DT,
+        {
+            u: {"acc": units[s][0], "gyro": units[s][1], "mag": units[s][2]}
+            for s, u in (("base", "b"), ("mid", "m"), ("tip", "t"))
+        },
+    )
+    table = read_imu_table(path)
+    doc = copy.deepcopy(CHAIN)
+    del doc["segments"][1]["placement"]["q_segment_sensor"]
+    doc["segments"][1]["joint"]["axis"] = [1, 0, 0]
+    chain = chain_from_dict(doc, "three.yaml")
+    assert calibrate_chain(table, chain).R_segment_sensor.keys() == {"base", "tip"}
+    cal = calibrate_chain(table, chain, hinge_placement=True)
+    true = quat.matrix_from_quat(np.asarray(_placement("mid")[0]))
+    err = np.degrees(
+        np.arccos(np.clip((np.trace(cal.R_segment_sensor["mid"].T @ true) - 1) / 2, -1, 1))
+    )
+    print(f"mid unit's rotation from the hinge axis: {err:.3f}° from the truth")
+    assert err < 1.0
+    # and the command line, method 5 on the whole chain with it
+    import yaml
+
+    from imututorial import cli
+
+    chain_file = tmp_path / "CHAIN.yaml"
+    chain_file.write_text(yaml.safe_dump(doc))
+    out = tmp_path / "out"
+    args = ["track", "--data", str(path), "--chain", str(chain_file), "--out", str(out)]
+    assert cli.main([*args, "--method", "m5", "--hinge-placement"]) == 0
+    assert (out / "orientations.csv").is_file() and (out / "positions.csv").is_file()
+    vertical = copy.deepcopy(doc)
+    vertical["segments"][1]["joint"]["axis"] = [0, 0, 1]
+    with pytest.raises(ConfigurationError, match="vertical"):
+        calibrate_chain(table, chain_from_dict(vertical, "v.yaml"), hinge_placement=True)
