@@ -473,6 +473,7 @@ def cmd_track(args: argparse.Namespace) -> int:
         rest_s=args.rest_s,
         dip_deg=args.dip_deg,
         mag_offset=args.mag_offset,
+        hinge_placement=args.hinge_placement,
     )
     result = track_chain(table, chain, cal, args.method, params)
     written = write_outputs(result, out, source=str(Path(args.data)), force=args.force)
@@ -688,7 +689,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     tk = sub.add_parser(
         "track",
-        help="run a per-segment method on your own recording (plain CSV/HDF5 table + CHAIN.yaml)",
+        help="run a method on your own recording (plain CSV/HDF5 table + CHAIN.yaml)",
         description="Track every unit of a chain in a recording of your own. DATA is a plain "
         "table (see imututorial.imu_table: time in s, <unit>_acc_x.. m/s², <unit>_gyro_x.. "
         "rad/s, optional <unit>_mag_x.., optional reference <unit>_quat_w..z); CHAIN is a "
@@ -701,8 +702,10 @@ def build_parser() -> argparse.ArgumentParser:
     tk.add_argument(
         "--method",
         default="m3-pure",
-        choices=("m1", "m2", "m3-pure", "m3-perfect"),
-        help="registry name of a per-segment method (default m3-pure)",
+        choices=("m1", "m2", "m3-pure", "m3-perfect", "m4", "m5"),
+        help="registry name of a per-segment method (default m3-pure), or a chain method "
+        "(m4, m5: the whole chain at once; every unit needs its placement rotation and the "
+        "rest must be the chain's zero configuration)",
     )
     tk.add_argument(
         "--preset",
@@ -722,6 +725,12 @@ def build_parser() -> argparse.ArgumentParser:
         choices=("none", "fit"),
         default="none",
         help="magnetometer hard iron: keep the file's field (default) or fit an ellipsoid",
+    )
+    tk.add_argument(
+        "--hinge-placement",
+        action="store_true",
+        help="find the placement rotation of a unit on a hinge segment (none in the chain, its "
+        "parent's given) from the gyros during the motion (Seel et al. 2014)",
     )
     tk.add_argument(
         "--resample",

@@ -11,12 +11,15 @@ The pipeline of ``imututorial track``: a recording in the plain table format
    (:func:`~imututorial.calibration.fit_ellipsoid`). The world is **ENU** with y = magnetic
    north: ``g_ref = (0, 0, 1)``, ``m_ref = (0, cos δ, −sin δ)`` with the dip δ from the rest
    (the mean angle between ĝ and m̂ of the units) or given;
-2. :func:`track_chain`: a per-segment method of the registry
-   (:data:`imututorial.methods.METHODS <imututorial.methods.base.METHODS>`: ``m1``,
-   ``m2``, ``m3-pure``, ``m3-perfect``) with a preset of its ``Params``, run through the
-   method's own ``track`` on (parent, child) pairs of units as (upper arm, forearm), so that
-   method 3-perfect gets its parent term; methods 1, 2 and 3-pure estimate each unit on its
-   own, whatever the pairing;
+2. :func:`track_chain`: a per-segment method of the registry (:data:`imututorial.methods.METHODS
+   <imututorial.methods.base.METHODS>`: ``m1``, ``m2``, ``m3-pure``, ``m3-perfect``) with a
+   preset of its ``Params``, run through the method's own ``track`` on (parent, child) pairs of
+   units as (upper arm, forearm), so that method 3-perfect gets its parent term; methods 1, 2
+   and 3-pure estimate each unit on its own, whatever the pairing. Or a chain method (``m4``,
+   ``m5``: their ``track_chain`` on the whole chain, joints and a free root's orientation
+   estimated together, :mod:`imututorial.methods.joint_chain`); these need every unit's
+   ``placement`` rotation and the initial rest in the chain's zero configuration (every segment
+   frame aligned with its root's);
 3. positions from the chain (root's proximal joint at the origin, m), and, where the file has
    reference orientations, the BROAD-style errors (:func:`imututorial.broad.orientation_errors`:
    total, heading, inclination; RMSE in degrees over the scored rows, no heading offset removed);
@@ -50,6 +53,7 @@ from imututorial.errors import ConfigurationError, DataFormatError
 from imututorial.imu_table import ImuTable
 
 __all__ = [
+    "CHAIN_METHODS",
     "PER_SEGMENT_METHODS",
     "ChainCalibration",
     "ChainTrack",
@@ -62,6 +66,8 @@ __all__ = [
 
 #: The registry's methods that run on any chain (each unit estimated by itself).
 PER_SEGMENT_METHODS: tuple[str, ...] = ("m1", "m2", "m3-pure", "m3-perfect")
+#: The registry's methods that estimate a whole chain (their ``track_chain``).
+CHAIN_METHODS: tuple[str, ...] = ("m4", "m5")
 #: Fraction of the rest rows :func:`calibration.detect_rest` must call at rest.
 REST_FRACTION = 0.9
 #: Fewest rows a rest may have (covariances).
@@ -157,6 +163,7 @@ def calibrate_chain(
     dip_deg: float | None = None,
     mag_offset: Literal["none", "fit"] = "none",
     check_rest: bool = True,
+    hinge_placement: bool = False,
 ) -> ChainCalibration:
     """Calibrate every unit of ``chain`` from the static rest at the start of ``table``.
 
@@ -172,6 +179,15 @@ def calibrate_chain(
         (:func:`imututorial.calibration.fit_ellipsoid`; needs varied orientations).
     check_rest
         Check with :func:`~imututorial.calibration.detect_rest` that the rest is one.
+    hinge_placement
+        Find the sensor → segment rotation of a unit on a ``hinge`` segment whose chain entry
+        gives none, when its parent's unit has one: the hinge axis in the child unit's frame
+        from the gyros of the whole recording (:func:`imututorial.calibration.hinge_axes`,
+        Seel et al. 2014; the common sign from the parent's placement, the relative sign from
+        the accelerometers), and the vertical at the rest (the chain's zero configuration:
+        the child's segment frame is then the parent's), by
+        :func:`~imututorial.calibration.sensor_to_segment_from_axis`. A hinge whose axis the
+        data do not determine is an error.
 
     Raises
     ------
@@ -264,12 +280,16 @@ def calibrate_chain(
     for name, seg in chain.segments.items():
         if seg.R_segment_sensor is not None:
             R[name] = seg.R_segment_sensor
+        elif hinge_placement:
+            found = _hinge_placement(table, chain, name, units, R)
+            if found is not None:
+                R[name] = found
         if seg.length_m is None or seg.unit is None:
             continue
         if seg.axis_sensor is not None:
             direction = seg.axis_sensor
-        elif seg.R_segment_sensor is not None:
-            direction = seg.R_segment_sensor.T @ seg.axis_segment
+        elif name in R:
+            direction = R[name].T @ seg.axis_segment
         else:
             g = units[seg.unit].g_rest
             direction = -g / np.linalg.norm(g)  # hangs at the rest
@@ -285,6 +305,40 @@ def calibrate_chain(
     )
 
 
+def _hinge_placement(table, chain, name, units, R) -> np.ndarray | None:
+    """``R_segment_sensor`` of the unit on hinge segment ``name`` from the gyros (see
+    :func:`calibrate_chain`), or None when the segment is not such a case."""
+    from imututorial.calibration import hinge_axes, sensor_to_segment_from_axis
+
+    seg = chain.segments[name]
+    parent = chain.segments[seg.parent] if seg.parent is not None else None
+    if seg.joint.type != "hinge" or seg.unit is None or parent is None:
+        return None
+    if parent.unit is None or parent.name not in R:
+        return None
+    axis = np.asarray(seg.joint.axes[0], dtype=float)  # parent frame = child frame at zero
+    Rp = np.asarray(R[parent.name])
+    a, b = table.units[parent.unit], table.units[seg.unit]
+    res = hinge_axes(
+        a.gyro,
+        b.gyro,
+        gyro_bias1=units[parent.unit].gyro_bias,
+        gyro_bias2=units[seg.unit].gyro_bias,
+        acc1=a.acc,
+        acc2=b.acc,
+        reference1=Rp.T @ axis,
+    )
+    if not (res.determined[1] and res.sign_determined):
+        raise ConfigurationError(
+            f"{chain.path.name}: segment {name!r}: the hinge axis is not determined by the "
+            f"recording (std {res.std_deg[1]:.1f}°, sign score {res.sign_score:.2f}): give "
+            "its placement rotation"
+        )
+    g_p = units[parent.unit].g_rest
+    up = Rp @ (g_p / np.linalg.norm(g_p))  # the vertical in the parent's = child's frame
+    return sensor_to_segment_from_axis(units[seg.unit].g_rest, res.j2, axis, up_segment=up)
+
+
 # --------------------------------------------------------------------------------------------
 # tracking
 # --------------------------------------------------------------------------------------------
@@ -294,10 +348,10 @@ def _spec(method: str):
 
     if method not in METHODS:
         raise ConfigurationError(f"unknown method {method!r} (have: {', '.join(METHODS)})")
-    if method not in PER_SEGMENT_METHODS:
+    if method not in PER_SEGMENT_METHODS + CHAIN_METHODS:
         raise ConfigurationError(
             f"{method} runs on the authors' arm only; on a chain of your own use one of "
-            f"{', '.join(PER_SEGMENT_METHODS)}"
+            f"{', '.join(PER_SEGMENT_METHODS + CHAIN_METHODS)}"
         )
     return METHODS[method]
 
@@ -376,7 +430,8 @@ def track_chain(
     *,
     scored: np.ndarray | None = None,
 ) -> ChainTrack:
-    """Run a per-segment method on every unit of ``chain`` (module docstring).
+    """Run a per-segment method on every unit of ``chain``, or a chain method on the whole
+    chain (module docstring).
 
     Parameters
     ----------
@@ -384,13 +439,66 @@ def track_chain(
         The method's ``Params`` (default: :func:`method_params` ``(method, "paper")``).
     scored
         (n,) bool rows that count in the RMSE (default: every row with a reference).
-    """
-    from imututorial.broad import orientation_errors
 
+    Raises
+    ------
+    DataFormatError
+        A chain method and a unit without its placement rotation in the chain.
+    """
     spec = _spec(method)
     p = method_params(method) if params is None else params
     if not isinstance(p, spec.params):
         raise ConfigurationError(f"{method} takes {spec.params.__module__}.Params, got {type(p)}")
+    if method in CHAIN_METHODS:
+        q_ws, q_wseg, joints = _track_whole_chain(table, chain, calibration, method, p)
+    else:
+        q_ws, q_wseg, joints = _track_per_segment(table, chain, calibration, method, p, spec)
+    return _with_errors(table, chain, method, p, q_ws, q_wseg, joints, scored)
+
+
+def _track_whole_chain(table, chain, calibration, method, p):
+    """A chain method (m4, m5) on the whole chain: orientations and joint centres."""
+    from imututorial.methods import m4_chain_ekf, m5_dh_ukf
+    from imututorial.methods.joint_chain import ChainUnit
+
+    units, m_world = {}, {}
+    for i, (name, seg) in enumerate(chain.segments.items()):
+        if seg.unit is None:
+            continue
+        if name not in calibration.R_segment_sensor:
+            raise DataFormatError(
+                chain.path,
+                f"segments[{i}].placement",
+                f"method {method} needs the unit's rotation on segment {name!r} "
+                "(q_segment_sensor or R_segment_sensor)",
+            )
+        uc = calibration.units[seg.unit]
+        u = table.units[seg.unit]
+        units[name] = ChainUnit(
+            np.asarray(u.acc, dtype=float),
+            np.asarray(u.gyro, dtype=float),
+            None if u.mag is None else uc.mag_calibration.apply(np.asarray(u.mag), soft=False),
+            calibration.R_segment_sensor[name],
+            uc.cov,
+            seg.position_m,
+            uc.gyro_bias,
+        )
+        if uc.m_rest is not None and calibration.m_ref is not None:
+            m_world[name] = float(np.linalg.norm(uc.m_rest)) * calibration.m_ref
+    use_mag = len(m_world) == len(units)  # 6D unless every unit has a magnetometer
+    fn = m5_dh_ukf.track_chain if method == "m5" else m4_chain_ekf.track_chain
+    n_rest = calibration.rest.stop
+    res = fn(chain, units, table.dt, p, m_world=m_world if use_mag else None, rest_samples=n_rest)
+    joints = {
+        name: res.joints_m[name]
+        for name, seg in chain.segments.items()
+        if seg.length_m is not None and name in res.joints_m
+    }
+    return dict(res.q_world_sensor), dict(res.q_world_segment), joints
+
+
+def _track_per_segment(table, chain, calibration, method, p, spec):
+    """A per-segment method (m1-m3) on (parent, child) pairs: orientations, joint centres."""
     n = table.n_samples
     q_ws: dict[str, np.ndarray] = {}
     with_unit = [s for s in chain.segments.values() if s.unit is not None]
@@ -434,6 +542,14 @@ def track_chain(
         else:
             continue
         joints[name] = (prox, prox + quat.rotate(q_ws[name], calibration.link_sensor[name]))
+    return q_ws, q_wseg, joints
+
+
+def _with_errors(table, chain, method, p, q_ws, q_wseg, joints, scored) -> ChainTrack:
+    """The :class:`ChainTrack`, with the errors against the file's references."""
+    from imututorial.broad import orientation_errors
+
+    n = table.n_samples
     errors: dict[str, Mapping[str, np.ndarray]] = {}
     rmse: dict[str, Mapping[str, float]] = {}
     refs: dict[str, np.ndarray] = {}

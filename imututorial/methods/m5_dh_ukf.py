@@ -96,6 +96,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from types import MappingProxyType
 from typing import Literal
@@ -108,21 +109,33 @@ from imututorial.conventions import GRAVITY, MM_PER_M
 from imututorial.errors import ConfigurationError
 from imututorial.methods import nominal
 from imututorial.methods.base import ArmInput, MethodSpec, Trajectory, register
+from imututorial.methods.joint_chain import (
+    ChainTrajectory,
+    ChainUnit,
+    chain_outputs,
+    chain_problem,
+    unit_measurements,
+)
 
 __all__ = [
     "AUTHORS_T0",
     "NOMINAL_CLAVICLE_M",
     "ArmModel",
     "BatchedUKF",
+    "ChainTrajectory",
+    "ChainUnit",
     "DHChain",
     "Params",
     "SensorModel",
     "State",
+    "arm_chain",
+    "arm_chain_units",
     "arm_model",
     "euler_zyx",
     "fit_mounting",
     "measurement",
     "track",
+    "track_chain",
 ]
 
 #: The authors' root rotation (base frame x = subject's right, y = forward, z = up).
@@ -401,6 +414,87 @@ def arm_model(
     )
 
 
+def arm_chain(
+    model: Model,
+    la_m: float,
+    lf_m: float,
+    side: str = "L",
+    clavicle_offset_m: tuple[float, float, float] | None = None,
+    *,
+    trunk: Literal["fixed", "free"] = "fixed",
+):
+    """The DH arm models of :func:`arm_model` as chain descriptions
+    (:class:`imututorial.chain.Chain`, the type any user's chain has), in the book's segment
+    frames (x forward, y left, z up in the N-pose; the DH base is ``_R_base_segment`` of it).
+
+    Joint axes (s = +1 left, −1 right), each in the parent's frame at zero angles, in the
+    order of the DH joints: ``"paper_7dof"`` a fixed trunk, the clavicle (universal: s·x
+    elevation, s·z retraction; link = the clavicle offset), the shoulder (spherical: −y
+    flexion, s·x abduction, −s·z rotation), the elbow (universal: −y flexion, −s·z
+    pronation); ``"paper_5dof"`` the same from the shoulder centre; ``"authors_5dof"`` the
+    shoulder in the authors' order (s·x abduction, −s·z rotation, −y flexion), the elbow as
+    above. :func:`imututorial.methods.joint_chain.chain_model` of it has the kinematics of
+    the DH table (``tests/test_joint_chain.py``): joint angles, positions and link frames up
+    to each link's constant DH frame rotation.
+
+    ``trunk="free"``: the trunk is a free root carrying the trunk unit (``unit: trunk``), its
+    orientation estimated about the sternoclavicular joint (a moving chest instead of the DH
+    models' fixed base; its translation is neglected, as method 4 does).
+    """
+    from imututorial.chain import chain_from_dict
+
+    if side not in ("L", "R"):
+        raise ConfigurationError(f"side must be 'L' or 'R', got {side!r}")
+    sg = 1.0 if side == "L" else -1.0
+    x, y, z = ([sg, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -sg])
+    elbow = {"type": "universal", "axes": [y, z]}
+    if model == "authors_5dof":
+        shoulder = {"type": "spherical", "axes": [x, z, y]}
+    elif model in ("paper_7dof", "paper_5dof"):
+        shoulder = {"type": "spherical", "axes": [y, x, z]}
+    else:
+        raise ConfigurationError(
+            f"unknown method-5 model {model!r}; known: authors_5dof, paper_7dof, paper_5dof"
+        )
+    if trunk not in ("fixed", "free"):
+        raise ConfigurationError(f"trunk must be 'fixed' or 'free', not {trunk!r}")
+    segs: list[dict] = [{"name": "trunk", "joint": {"type": trunk}}]
+    if trunk == "free":
+        segs[0]["unit"] = "trunk"
+    arm_parent = "trunk"
+    if model == "paper_7dof":
+        c = np.asarray(NOMINAL_CLAVICLE_M if clavicle_offset_m is None else clavicle_offset_m)
+        c_seg = _R_base_segment(side).T @ (_MIRROR @ c if side == "R" else c)
+        segs.append(
+            {
+                "name": "shoulder",
+                "parent": "trunk",
+                "unit": "shoulder",
+                "length_m": float(np.linalg.norm(c_seg)),
+                "placement": {"axis": c_seg.tolist()},
+                "joint": {"type": "universal", "axes": [[sg, 0.0, 0.0], [0.0, 0.0, sg]]},
+            }
+        )
+        arm_parent = "shoulder"
+    segs += [
+        {
+            "name": "upper_arm",
+            "parent": arm_parent,
+            "unit": "upper_arm",
+            "length_m": float(la_m),
+            "joint": shoulder,
+        },
+        {
+            "name": "forearm",
+            "parent": "upper_arm",
+            "unit": "forearm",
+            "length_m": float(lf_m),
+            "joint": elbow,
+        },
+    ]
+    return chain_from_dict({"version": 1, "segments": segs}, f"<method 5 {model}>")
+
+
 def euler_zyx(psi: np.ndarray, theta: np.ndarray, phi: np.ndarray) -> np.ndarray:
     """``Rz(ψ) Ry(θ) Rx(φ)`` (..., 3, 3), the authors' z-y-x mounting angles."""
     cz, sz = np.cos(psi), np.sin(psi)
@@ -536,6 +630,13 @@ class Params:
         ``diverged`` when the standard deviation of any joint angle exceeds this (rad).
     divergence_window
         Samples of the windowed NIS sum (the divergence test).
+    q_process_position
+        :func:`track_chain` only: process-noise variances of a prismatic DoF (a free root's
+        position; m², (m/s)², (m/s²)²), Eq. 17 as for the angles: the position and velocity
+        terms of ``q_process`` and an acceleration step of 0.1 m/s² standard deviation per
+        sample (a jerk of 10 m/s³ at 100 Hz, slow hand-held or trunk motion; assumed, not
+        tuned on data). Per sample like ``q_process``. The position is observed only through
+        the double integral of the accelerometers: it drifts.
     """
 
     model: Model = "paper_7dof"
@@ -575,6 +676,7 @@ class Params:
     nis_factor: float = 30.0
     divergence_angle_std: float = 1.0
     divergence_window: int = 100
+    q_process_position: tuple[float, float, float] = (2.5e-10, 1e-5, 1e-2)
 
     def __post_init__(self):
         choices = {
@@ -592,7 +694,7 @@ class Params:
                 raise ConfigurationError(
                     f"m5 Params.{name} must be one of {allowed}, got {getattr(self, name)!r}"
                 )
-        for name in ("q_process", "r_scale", "r_floor", "lever_arm_fraction"):
+        for name in ("q_process", "q_process_position", "r_scale", "r_floor", "lever_arm_fraction"):
             v = getattr(self, name)
             if len(v) != 3 or not all(math.isfinite(x) and x >= 0 for x in v):
                 raise ConfigurationError(f"m5 Params.{name} needs 3 finite values ≥ 0, got {v}")
@@ -1369,6 +1471,260 @@ def track(arm: ArmInput, params: Params | None = None, state: State | None = Non
         diagnostics=MappingProxyType(diag),
         final_state=final,
     )
+
+
+# ---------------------------------------------------------------------------- any chain
+def track_chain(
+    chain,
+    units: Mapping[str, ChainUnit],
+    dt: float,
+    params: Params | None = None,
+    *,
+    m_world: np.ndarray | None = None,
+    root_position: bool = False,
+    rest_samples: int = 50,
+    state: State | None = None,
+) -> ChainTrajectory:
+    """Method 5 on any chain description (:mod:`imututorial.chain`): the same UKF (Eq. 17
+    per DoF, Eq. 22 per unit) on the kinematics of
+    :func:`imututorial.methods.joint_chain.chain_model`, a free root's orientation (and,
+    with ``root_position``, position) estimated with the joints.
+
+    Parameters
+    ----------
+    chain
+        The :class:`~imututorial.chain.Chain`; a root is ``free`` (estimated) or ``fixed``.
+    units
+        Segment → :class:`ChainUnit` (a free root needs one).
+    dt
+        Sample period, s.
+    params
+        :class:`Params`: ``q_process`` (revolute DoFs), ``q_process_position`` (prismatic),
+        ``p0``, the sigma points, ``r_scale``, ``model_error``, ``acc_cov_in_g``, ``r_floor``
+        and the divergence test are used; the arm-specific fields (model, mounting, lever
+        arms, outputs) are not.
+    m_world
+        The Earth field in the world frame (the units' calibrated magnitude, e.g.
+        ``|m_rest| · m_ref`` of :func:`imututorial.tracking.calibrate_chain`), or segment →
+        that unit's field (as method 5's per-unit fit: e.g. ``R_segment_sensor · m_npose``
+        when the rest is the zero configuration of a fixed root); ``None``: no magnetometer
+        (6D; the heading of a free root then follows the gyros only).
+    rest_samples
+        The first rows, taken as a rest in the zero configuration (every joint angle zero):
+        a free root's initial orientation is the TRIAD of its unit's mean accelerometer (and
+        magnetometer) there; without a magnetometer the initial heading is zero.
+    state
+        A previous run's :attr:`ChainTrajectory.final_state` to continue from.
+
+    Raises
+    ------
+    ConfigurationError
+        A unit on an unknown segment, a free root without a unit, shapes that do not match.
+    """
+    p = Params() if params is None else params
+    pb = chain_problem(
+        chain, units, m_world=m_world, root_position=root_position, rest_samples=rest_samples
+    )
+    model = pb.model
+    k = pb.per_unit // 3
+    nd = model.n_dofs
+    n = pb.Z.shape[0]
+    dim_x, dim_z = 3 * nd, pb.Z.shape[1]
+    Z = pb.Z
+
+    # R: each unit's rest covariances (acc in g²) plus the model errors and the floor
+    blocks = []
+    for iu, c in enumerate(pb.cov):
+        covs = [
+            np.asarray(c["gyro"], float),
+            np.asarray(c["acc"], float) / (GRAVITY**2 if p.acc_cov_in_g else 1.0),
+        ]
+        if pb.m0 is not None:
+            covs.append(np.asarray(c["mag"], float))
+        extra = np.zeros(3)
+        if p.model_error is not None:
+            sg, sa, sm = p.model_error
+            m_norm = float(np.linalg.norm(pb.m0[iu])) if pb.m0 is not None else 0.0
+            extra = np.array([sg**2, (sa / GRAVITY) ** 2, (sm * m_norm) ** 2])
+        for i, cv in enumerate(covs[:k]):
+            blocks.append(p.r_scale[i] * cv + (extra[i] + p.r_floor[i]) * np.eye(3))
+    R = np.zeros((dim_z, dim_z))
+    for i, b in enumerate(blocks):
+        R[3 * i : 3 * i + 3, 3 * i : 3 * i + 3] = 0.5 * (b + b.T)
+
+    # process: Eq. 17 per DoF, revolute and prismatic noise
+    F1 = np.array([[1.0, dt, 0.5 * dt * dt], [0.0, 1.0, dt], [0.0, 0.0, 1.0]])
+    F = np.kron(np.eye(nd), F1)
+    qp = [p.q_process if rev else p.q_process_position for rev in model.chain.revolute]
+    Q = np.diag(np.concatenate([np.asarray(v, dtype=float) for v in qp]))
+    angle_idx = 3 * model.angle_dofs
+
+    sqrt_fn = _RobustSqrt()
+    residual_x, state_add, x_mean = _angle_functions(angle_idx)
+    points = _SigmaPoints(
+        dim_x, alpha=p.alpha, beta=p.beta, kappa=p.kappa, sqrt_method=sqrt_fn, subtract=residual_x
+    )
+
+    def hx_batch(sig):
+        return unit_measurements(pb, sig)
+
+    ukf = BatchedUKF(
+        dim_x,
+        dim_z,
+        dt,
+        hx_batch,
+        F,
+        points,
+        angle_idx,
+        x_mean_fn=x_mean,
+        residual_x=residual_x,
+        state_add=state_add,
+    )
+    ukf.Q, ukf.R = Q, R
+    if state is None:
+        x0 = np.zeros(dim_x)
+        x0[0::3] = pb.x0_values
+        ukf.x = x0
+        ukf.P = p.p0 * np.eye(dim_x)
+        diverged, nis_buf, n_done = False, [], 0
+    else:
+        if state.model != "chain" or state.x.shape != (dim_x,):
+            raise ConfigurationError("track_chain: state is not from this chain")
+        ukf.x, ukf.P = np.array(state.x, dtype=float), np.array(state.P, dtype=float)
+        diverged, nis_buf, n_done = state.diverged, list(state.nis_window), state.n_samples
+
+    xs = np.empty((n, dim_x))
+    P_diag = np.empty((n, dim_x))
+    nis = np.full(n, np.nan)
+    rejected = np.zeros(n, dtype=bool)
+    div = np.zeros(n, dtype=bool)
+    win = p.divergence_window
+    nis_bound = (
+        None if p.nis_probability is None else p.nis_factor * _chi2(win * dim_z, p.nis_probability)
+    )
+    angle_var_limit = p.divergence_angle_std**2
+    for j in range(n):
+        xp, Pp = ukf.x.copy(), ukf.P.copy()
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+            try:
+                ukf.predict()
+                xp, Pp = ukf.x.copy(), ukf.P.copy()
+                ukf.update(Z[j])
+                ok = bool(np.isfinite(ukf.x).all() and np.isfinite(ukf.y).all())
+                if ok:
+                    ukf.P = sqrt_fn.regularise(ukf.P)[0]
+                    nis[j] = float(ukf.y @ ukf.SI @ ukf.y)
+                    ok = bool(np.isfinite(nis[j]))
+            except (np.linalg.LinAlgError, ValueError):
+                ok = False
+        if not ok:
+            rejected[j] = diverged = True
+            nis[j] = np.nan
+            ukf.x, ukf.P = xp, Pp
+        xs[j] = ukf.x
+        P_diag[j] = np.diag(ukf.P)
+        if np.any(P_diag[j][angle_idx] > angle_var_limit):
+            diverged = True
+        if nis_bound is not None and np.isfinite(nis[j]):
+            nis_buf.append(nis[j])
+            if len(nis_buf) > win:
+                nis_buf.pop(0)
+            if len(nis_buf) == win and sum(nis_buf) > nis_bound:
+                diverged = True
+        div[j] = diverged
+
+    values = xs[:, 0::3]
+    q_seg, q_sensor, joints = chain_outputs(pb, values)
+    final = State(
+        ukf.x.copy(), ukf.P.copy(), "chain", n_done + n, diverged, np.asarray(nis_buf, float)
+    )
+    return ChainTrajectory(
+        method="m5",
+        dofs=model.chain.names,
+        values=values,
+        rates=xs[:, 1::3],
+        q_world_segment=q_seg,
+        q_world_sensor=q_sensor,
+        joints_m=joints,
+        diagnostics=MappingProxyType(
+            {"P_diag": P_diag, "nis": nis, "rejected": rejected, "diverged": div}
+        ),
+        final_state=final,
+    )
+
+
+def arm_chain_units(
+    arm: ArmInput, params: Params | None = None, *, trunk: Literal["fixed", "free"] = "fixed"
+) -> tuple[object, dict[str, ChainUnit], dict[str, np.ndarray]]:
+    """The paper models' arm as :func:`track_chain` input: ``(chain, units, m_world)``.
+
+    The chain is :func:`arm_chain` of the model :class:`Params` resolves to (7 DoF with the
+    clavicle unit, else 5), with the calibration's lengths; each unit gets the calibration's
+    ``R_segment_sensor``, its N-pose covariances, and the lever arm of ``lever_arm="link"``
+    (``f · link + δ · z_s`` in the segment frame); the Earth field per unit is
+    ``R_segment_sensor · m_npose`` (the N-pose is the zero configuration, the fixed trunk the
+    world). ``track_chain(chain, units, arm.dt, params, m_world=m_world)`` then equals
+    :func:`track` with the paper preset (``tests/test_chain_methods.py``).
+
+    ``trunk="free"``: the trunk unit (``arm.segments["trunk"]``) becomes the free root
+    (:func:`arm_chain`), its rotation from :func:`imututorial.calibration.unit_in_npose_frame`
+    and its lever arm neglected (the unit taken at the sternoclavicular joint).
+
+    Raises
+    ------
+    ConfigurationError
+        The authors' model or options :func:`track_chain` does not have (``double_count``,
+        ``lever_arm="sensor_x"``, ``sensor_calibration="fit"``, ``gravity="authors"``,
+        ``use_gyro_bias``).
+    """
+    p = Params.paper() if params is None else params
+    unsupported = {
+        "model": p.model == "authors_5dof",
+        "double_count": p.double_count,
+        "lever_arm": p.lever_arm != "link",
+        "sensor_calibration": p.sensor_calibration != "segment",
+        "gravity": p.gravity != "physical",
+        "use_gyro_bias": p.use_gyro_bias,
+        "r_from_upper_arm": p.r_from_upper_arm,
+    }
+    bad = [k for k, v in unsupported.items() if v]
+    if bad:
+        raise ConfigurationError(f"arm_chain_units: track_chain has no {bad} (the authors' code)")
+    cal = arm.calibration
+    name = _resolve_model(arm, p)
+    chain = arm_chain(
+        name,
+        cal.upper_arm_length_mm / MM_PER_M,
+        cal.forearm_length_mm / MM_PER_M,
+        arm.side,
+        p.clavicle_offset_m,
+        trunk=trunk,
+    )
+    units, m_world = {}, {}
+    if trunk == "free":
+        from imututorial.calibration import unit_in_npose_frame
+
+        M = unit_in_npose_frame(cal, "trunk") if "trunk" in arm.segments else None
+        if M is None or "trunk" not in cal.cov_npose:
+            raise ConfigurationError(
+                "arm_chain_units(trunk='free') needs the trunk unit (calibrate_arm and "
+                "arm_input with segments including 'trunk')"
+            )
+        s = arm.segments["trunk"]
+        units["trunk"] = ChainUnit(s.acc, s.gyro, s.mag, M, cal.cov_npose["trunk"], np.zeros(3))
+        m_world["trunk"] = M @ np.asarray(cal.m_npose["trunk"], dtype=float)
+    for i, seg in enumerate(_SEGMENT_ORDER):
+        if seg not in chain.segments:
+            continue
+        if seg not in cal.R_segment_sensor:
+            raise ConfigurationError(f"arm_chain_units: no R_segment_sensor for {seg!r}")
+        M = np.asarray(cal.R_segment_sensor[seg], dtype=float)
+        link = chain.segments[seg].length_m * chain.segments[seg].axis_segment
+        pos = p.lever_arm_fraction[i] * link + p.lever_arm_offset_m[i] * M[:, 2]
+        s = arm.segments[seg]
+        units[seg] = ChainUnit(s.acc, s.gyro, s.mag, M, cal.cov_npose[seg], pos)
+        m_world[seg] = M @ np.asarray(cal.m_npose[seg], dtype=float)
+    return chain, units, m_world
 
 
 register(
