@@ -350,7 +350,7 @@ class ChainTrajectory:
     method
         ``"m4"`` or ``"m5"``.
     dofs
-        DoF names (:class:`JointChain` order).
+        DoF names (:class:`~imututorial.methods.joint_chain.JointChain` order).
     values
         (n, n_dofs) the posterior DoF values (rad; m for a root's position).
     rates
@@ -416,7 +416,7 @@ class ChainProblem:
 
     @property
     def per_unit(self) -> int:
-        """Measurement rows per unit: 9 (gyro, acc, mag) or 6 (no magnetometer)."""
+        """Measurement rows per unit — 9 (gyro, acc, mag) or 6 (no magnetometer)."""
         return 9 if self.m0 is not None else 6
 
 
