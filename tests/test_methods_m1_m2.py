@@ -151,14 +151,18 @@ def test_registered_with_presets():
 
 def test_authors_code_values():
     a = m1.Params.authors_code()
-    assert (a.kproc, a.kg, a.km) == (1e-4, 25.0, 1.0)
+    # per-sample values at the authors' 100 Hz, stored as densities (per Hz)
+    dt = 0.01
+    assert (a.kproc * dt, a.kg, a.km) == pytest.approx((1e-4, 25.0, 1.0), rel=1e-12)
+    np.testing.assert_allclose(a.process_noise(dt), 1e-4 * np.eye(6), rtol=1e-12)
     ag, am = a.quest_weights
     assert ag == pytest.approx(1.0e-4, rel=1e-3)
     assert am == pytest.approx(0.9999, abs=1e-6)
     assert m1.Params.paper().quest_weights == pytest.approx((0.5, 0.5))
     b = m2.Params.authors_code()
-    assert b.q_omega == pytest.approx(3.14e-5, rel=2e-3)
-    assert (b.q_quat, b.r_gyro_scale, b.r_quat, b.p0) == (2e-9, 35.0, 3.5e-6, 1.0)
+    assert b.q_omega * dt == pytest.approx(3.14e-5, rel=2e-3)
+    per_sample = (b.q_quat * dt, b.r_gyro_scale, b.r_quat / dt, b.p0)
+    assert per_sample == pytest.approx((2e-9, 35.0, 3.5e-6, 1.0), rel=1e-12)
     assert not b.omega_decay and b.jacobian == "transition"
     assert m2.Params.paper().omega_decay and m2.Params.paper().tau == 0.5
 
@@ -213,7 +217,7 @@ def test_m2_realistic_sensor_errors(realistic_gravity_only):
     # Trusting the gyro (large Q_ω) removes the lag: measured 1.2°.
     e_fa = _angle_deg(_m2(data, "forearm", p)[0], data.true_q("forearm"))[SETTLE:]
     assert 10.0 < e_fa.mean() < 30.0
-    fast = dataclasses.replace(p, q_omega=1.0)
+    fast = dataclasses.replace(p, q_omega=100.0)  # (rad/s)²/Hz: 1 (rad/s)² per sample at 100 Hz
     e_fast = _angle_deg(_m2(data, "forearm", fast)[0], data.true_q("forearm"))[SETTLE:]
     assert e_fast.mean() < 2.0
     assert np.percentile(e_fast, 95) < 3.0

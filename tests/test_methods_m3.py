@@ -110,7 +110,7 @@ def test_orientation_pure_recovers_unit_orientation_at_rest(twin):
     assert err[:n].max() > 10.0  # in motion the pure variant is far off
     # at rest the error decays with the CF's time constant (small-angle: linear in 1/k) ...
     ratio = err[n + 99] / err[n - 1]
-    assert ratio == pytest.approx((1 - 1 / p.k) ** 100, rel=0.02)
+    assert ratio == pytest.approx((1 - p.gain(0.01)) ** 100, rel=0.02)
     # ... and is below 1° once converged
     assert err[-100:].max() < 1.0
 
@@ -315,8 +315,10 @@ def test_inputs_not_mutated_and_deterministic(twin, name, preset):
 def test_registry_and_presets():
     pure, perfect = METHODS["m3-pure"], METHODS["m3-perfect"]
     assert (pure.label, perfect.label) == ("3-pure", "3-perfect")
-    assert pure.presets["authors_code"]().k == 100.0
-    assert perfect.presets["authors_code"]().k == 50.0
+    # the authors' k = 100 / 50 at their 100 Hz, kept as time constants
+    assert pure.presets["authors_code"]().k_at(0.01) == pytest.approx(100.0, rel=1e-12)
+    assert perfect.presets["authors_code"]().k_at(0.01) == pytest.approx(50.0, rel=1e-12)
+    assert pure.presets["paper"]().tau == pytest.approx(0.995, abs=1e-3)
     a = m3.Params.authors_code("perfect")
     assert (a.prefilter, a.parent_acceleration, a.integration) == ("authors", "authors", "euler")
     assert m3.Params.paper("perfect").prefilter is None

@@ -24,6 +24,7 @@ the book chapter on method 1.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from types import MappingProxyType
 from typing import Literal
@@ -33,6 +34,14 @@ from filterpy.kalman import KalmanFilter
 
 from imututorial.attitude import PARALLEL_THRESHOLD, quest_sequence, quest_weights
 from imututorial.errors import ConfigurationError
+from imututorial.methods.aiding import (
+    GateState,
+    MagGate,
+    aided_attitude,
+    horizontal_reference,
+    rotate_inverse,
+    triad_gravity_first,
+)
 from imututorial.methods.base import (
     ArmInput,
     MethodSpec,
@@ -45,6 +54,10 @@ from imututorial.so3 import exp_so3, skew
 
 __all__ = ["ArmState", "Params", "State", "orientation", "track"]
 
+#: The authors' sample period (100 Hz): their per-sample ``kproc`` is converted to a density
+#: with it, so that at 100 Hz the presets reproduce their numbers exactly.
+DT_AUTHORS = 0.01
+
 #: Segments tracked by :func:`track`, root first.
 SEGMENTS: tuple[str, ...] = ("upper_arm", "forearm")
 
@@ -56,14 +69,18 @@ class Params:
     Attributes
     ----------
     kproc
-        Process-noise variance of every state component, ``Q = kproc · I₆`` (the white noise
-        ``w_j`` of Eq. 5). Unit: (m/s²)² for the gravity block and (magnetometer unit)² for the
-        field block (the authors used one number for both). Paper: no value; authors
-        (``sel_Cov_pars`` ``Zhu_or``): ``0.05 · 0.002 = 1e-4``.
+        Process-noise power spectral density of every state component: ``Q = kproc · T · I₆``
+        per step of ``T`` s (the white noise ``w_j`` of Eq. 5; :meth:`process_noise`). Unit:
+        (m/s²)²/Hz for the gravity block and (magnetometer unit)²/Hz for the field block (the
+        authors used one number for both). Paper: no value; authors (``sel_Cov_pars``
+        ``Zhu_or``): ``0.05 · 0.002 = 1e-4`` per sample at their 100 Hz, i.e. 1e-2 /Hz.
     kg
-        Accelerometer measurement covariance scale: ``R_g = kg · cov(acc_N)`` (noise ``v_j`` of
-        Eq. 6), with ``cov(acc_N)`` the accelerometer covariance during the N-pose. Paper: no
-        value; authors: 25 (it also covers the linear acceleration the N-pose lacks).
+        Accelerometer measurement covariance scale (dimensionless): ``R_g = kg · cov(acc_N)``
+        (noise ``v_j`` of Eq. 6), with ``cov(acc_N)`` the accelerometer covariance at rest (the
+        N-pose) of the recording itself. A white sensor noise of density ``σ`` has the
+        per-sample variance ``σ²/T``, so ``R`` scales with the rate by itself and, with ``Q ∝
+        T``, the filter's time constant does not. Paper: no value; authors: 25 (it also covers
+        the linear acceleration the N-pose lacks).
     km
         Magnetometer measurement covariance scale, ``R_m = km · cov(mag_N)``. Authors: 1.
     sigma_vg, sigma_wg, sigma_vm, sigma_wm
@@ -97,9 +114,23 @@ class Params:
         Link vectors ``+l ĝ_N`` as the authors' ``model_pos_ang`` (a point-reflected arm that
         their alignment undid with an improper matrix) instead of the physical ``−l ĝ_N``.
         ``False`` in both presets, so trajectories compare without a reflection.
+    magnetometer
+        ``True`` (9D) or ``False`` (6D: the field state is never updated, it is started
+        horizontal and turned by the gyroscope only, so the heading is the gyroscope's; the
+        attitude is then TRIAD with gravity exact). A ``mag`` of ``None`` is 6D; a zero or
+        non-finite field sample is not used (the field state coasts on the gyro).
+    aiding
+        How the filtered ``[g; m]`` becomes the attitude: ``"quest"`` (the paper: QUEST with
+        the σ weights) or ``"decoupled"`` (TRIAD with gravity exact: the field only fixes the
+        heading, it cannot tilt the inclination; Laidig & Seel's VQF, Information Fusion 2023).
+    mag_rejection, mag_norm_tol, mag_dip_tol, mag_reject_timeout
+        VQF's magnetic disturbance rule (:class:`~imututorial.methods.aiding.MagGate`; the dip
+        is taken against the predicted gravity state): a rejected field sample updates the
+        gravity block only, the field state coasts on the gyro. Tolerances 0.1 (relative norm)
+        and 10° (rad), new reference after 60 s of rejection.
     """
 
-    kproc: float = 1e-4
+    kproc: float = 1e-4 / DT_AUTHORS
     kg: float = 25.0
     km: float = 1.0
     sigma_vg: float = 0.1
@@ -113,6 +144,12 @@ class Params:
     use_gyro_bias: bool = False
     p0: float | None = None
     authors_link_sign: bool = False
+    magnetometer: bool = True
+    aiding: Literal["quest", "decoupled"] = "quest"
+    mag_rejection: bool = False
+    mag_norm_tol: float = 0.1
+    mag_dip_tol: float = math.radians(10.0)
+    mag_reject_timeout: float = 60.0
 
     @classmethod
     def paper(cls) -> Params:
@@ -129,6 +166,17 @@ class Params:
         return cls(
             sigma_vg=100.0, sigma_wg=100.0, sigma_vm=1.0, sigma_wm=1.0, gyro_sample="current"
         )
+
+    @classmethod
+    def robust(cls) -> Params:
+        """:meth:`paper` for recordings with a disturbed field (not the paper's): the exact
+        rotation in ``A_j``, the decoupled attitude, magnetic rejection, no QUEST continuity
+        rule (TRIAD's output is sign-matched to the previous sample instead)."""
+        return cls(discretization="exact", aiding="decoupled", mag_rejection=True, continuity=False)
+
+    def process_noise(self, dt: float) -> np.ndarray:
+        """``Q`` (6, 6) per step of ``dt`` s: ``kproc · dt · I₆``."""
+        return self.kproc * dt * np.eye(6)
 
     @property
     def quest_weights(self) -> tuple[float, float]:
@@ -148,6 +196,12 @@ class Params:
             raise ConfigurationError(f"m1 Params.gyro_sample: unknown {self.gyro_sample!r}")
         if self.discretization not in ("euler", "exact"):
             raise ConfigurationError(f"m1 Params.discretization: unknown {self.discretization!r}")
+        if self.aiding not in ("quest", "decoupled"):
+            raise ConfigurationError(f"m1 Params.aiding: unknown {self.aiding!r}")
+        for name in ("mag_norm_tol", "mag_dip_tol", "mag_reject_timeout"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v > 0):
+                raise ConfigurationError(f"m1 Params.{name} must be > 0, got {v!r}")
         self.quest_weights  # noqa: B018 (validates the σ's)
 
 
@@ -168,6 +222,8 @@ class State:
         ``ω_{j−1}`` for ``gyro_sample="previous"``.
     n_steps
         Samples processed so far.
+    gate
+        The magnetic gate's memory (``mag_rejection``), else ``None``.
     """
 
     x: np.ndarray
@@ -175,6 +231,7 @@ class State:
     q: np.ndarray
     gyro: np.ndarray
     n_steps: int
+    gate: GateState | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -260,12 +317,35 @@ def orientation(
         if gyro_bias is None:
             raise ConfigurationError("m1: use_gyro_bias is set but no gyro_bias was given")
         gyro = gyro - np.asarray(gyro_bias, dtype=float).reshape(3)
+    use_mag = p.magnetometer and mag is not None
+    up, north = horizontal_reference(g_ref, m_ref if use_mag else None)
     R = np.zeros((6, 6))
     R[:3, :3] = p.kg * _cov3(cov_acc, "cov_acc")
-    R[3:, 3:] = p.km * _cov3(cov_mag, "cov_mag")
-    Q = p.kproc * np.eye(6)
-    refs = np.stack([np.asarray(g_ref, float).reshape(3), np.asarray(m_ref, float).reshape(3)])
-    z = np.concatenate([acc, mag], axis=1)
+    if use_mag:
+        R[3:, 3:] = p.km * _cov3(cov_mag, "cov_mag")
+    else:
+        R[3:, 3:] = np.eye(3)  # never used: the field block is not updated in 6D
+    Q = p.process_noise(dt)
+    if use_mag:
+        mag = np.asarray(mag, dtype=float)
+        refs = np.stack([np.asarray(g_ref, float).reshape(3), np.asarray(m_ref, float).reshape(3)])
+        usable = np.isfinite(mag).all(axis=1) & (np.linalg.norm(mag, axis=1) > 0)
+        z = np.concatenate([acc, np.where(usable[:, None], mag, 0.0)], axis=1)
+    else:
+        refs = np.stack([np.asarray(up), np.asarray(north)])
+        usable = np.zeros(n, dtype=bool)
+        z = np.concatenate([acc, np.zeros_like(acc)], axis=1)
+    gate = None
+    if use_mag and p.mag_rejection:
+        gate = MagGate(
+            p.mag_norm_tol,
+            p.mag_dip_tol,
+            p.mag_reject_timeout,
+            dt,
+            None if state is None else state.gate,
+        )
+    R_g = R[:3, :3].copy()
+    H_g = np.eye(3, 6)
 
     # the rate that drives the step into sample j (row j of A; row 0 unused at a fresh start)
     if p.gyro_sample == "current":
@@ -282,11 +362,19 @@ def orientation(
     xs = np.empty((n, 6))
     ptr = np.empty(n)
     start = 0
+    used = np.zeros(n, dtype=bool)
     if state is None:
         if n == 0:
             raise ConfigurationError("m1: an empty run needs a state to continue from")
         kf.x = z[0].copy()
-        kf.P = (p.kproc if p.p0 is None else p.p0) * np.eye(6)
+        if not usable[0]:
+            # 6D (or no field yet): a horizontal stand-in for the field, turned by the gyro
+            q0 = aided_attitude((1.0, 0.0, 0.0, 0.0), tuple(acc[0].tolist()), None, up, north)
+            kf.x[3:] = rotate_inverse(q0, north)
+        elif gate is not None:
+            gate.accept(tuple(mag[0].tolist()), _unit3(kf.x[:3]))
+        used[0] = usable[0]
+        kf.P = (p.kproc * dt if p.p0 is None else p.p0) * np.eye(6)
         xs[0] = kf.x
         ptr[0] = np.trace(kf.P)
         start = 1
@@ -295,26 +383,71 @@ def orientation(
         kf.P = np.array(state.P, dtype=float)
     for j in range(start, n):
         kf.predict(F=A[j])
-        kf.update(z[j])
+        ok = bool(usable[j])
+        if ok and gate is not None:
+            ok = gate.accept(tuple(z[j, 3:].tolist()), _unit3(kf.x[:3]))
+        if ok:
+            kf.update(z[j])
+        else:
+            kf.update(z[j, :3], R=R_g, H=H_g)
+        used[j] = ok
         xs[j] = kf.x
         ptr[j] = kf.P[0, 0] + kf.P[1, 1] + kf.P[2, 2] + kf.P[3, 3] + kf.P[4, 4] + kf.P[5, 5]
 
     n_before = 0 if state is None else state.n_steps
-    q, held = quest_sequence(
-        np.stack([xs[:, :3], xs[:, 3:]], axis=1),
-        refs,
-        np.array(p.quest_weights),
-        continuity=p.continuity,
-        parallel_threshold=p.parallel_threshold,
-        start_index=max(0, 1 - n_before),
-        q_previous=None if state is None else state.q,
-    )
+    if p.aiding == "quest" and use_mag:
+        q, held = quest_sequence(
+            np.stack([xs[:, :3], xs[:, 3:]], axis=1),
+            refs,
+            np.array(p.quest_weights),
+            continuity=p.continuity,
+            parallel_threshold=p.parallel_threshold,
+            start_index=max(0, 1 - n_before),
+            q_previous=None if state is None else state.q,
+        )
+    else:
+        q, held = _decoupled(xs, up, north, None if state is None else state.q)
     if n:
-        new_state = State(kf.x.copy(), kf.P.copy(), q[-1].copy(), gyro[-1].copy(), n_before + n)
+        new_state = State(
+            kf.x.copy(),
+            kf.P.copy(),
+            q[-1].copy(),
+            gyro[-1].copy(),
+            n_before + n,
+            None if gate is None else gate.state,
+        )
     else:
         new_state = state
-    diagnostics = {"g": xs[:, :3], "m": xs[:, 3:], "P_trace": ptr, "held": held}
+    diagnostics = {
+        "g": xs[:, :3],
+        "m": xs[:, 3:],
+        "P_trace": ptr,
+        "held": held,
+        "mag_used": used,
+    }
     return q, new_state, diagnostics
+
+
+def _unit3(v: np.ndarray) -> tuple[float, float, float]:
+    n = float(np.linalg.norm(v))
+    if not n > 0:
+        return (0.0, 0.0, 1.0)
+    return (float(v[0]) / n, float(v[1]) / n, float(v[2]) / n)
+
+
+def _decoupled(xs: np.ndarray, up, north, q_previous: np.ndarray | None):
+    """TRIAD with gravity exact of the filtered ``[g; m]``, sign-continuous; a row whose
+    filtered field is parallel to gravity holds the previous output (``held``)."""
+    q = triad_gravity_first(xs[:, :3], xs[:, 3:], up, north)
+    held = ~np.isfinite(q).all(axis=1)
+    prev = None if q_previous is None else np.asarray(q_previous, dtype=float)
+    for j in range(q.shape[0]):
+        if held[j]:
+            q[j] = np.array([1.0, 0.0, 0.0, 0.0]) if prev is None else prev
+        elif prev is not None and float(q[j] @ prev) < 0.0:
+            q[j] = -q[j]
+        prev = q[j]
+    return q, held
 
 
 def track(arm: ArmInput, params: Params | None = None, state: ArmState | None = None) -> Trajectory:

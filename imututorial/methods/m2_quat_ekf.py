@@ -39,6 +39,13 @@ from filterpy.kalman import ExtendedKalmanFilter
 from imututorial import quaternion
 from imututorial.attitude import PARALLEL_THRESHOLD, quest, quest_sequence, quest_weights
 from imututorial.errors import ConfigurationError
+from imututorial.methods.aiding import (
+    GateState,
+    MagGate,
+    aided_attitude,
+    horizontal_reference,
+    rotate_inverse,
+)
 from imututorial.methods.base import (
     ArmInput,
     MethodSpec,
@@ -53,11 +60,14 @@ __all__ = ["ArmState", "Params", "State", "orientation", "track", "transition"]
 #: Segments tracked by :func:`track`, root first.
 SEGMENTS: tuple[str, ...] = ("upper_arm", "forearm")
 
-_DT_AUTHORS = 0.01
+#: The authors' sample period (their 100 Hz): their per-sample variances are converted to
+#: densities with it, so that at 100 Hz the presets reproduce their numbers exactly.
+DT_AUTHORS = 0.01
 _TAU_AUTHORS = 0.5
-#: The authors' ``q_w = 0.5 · 0.04 · (1 − exp(−2 dt/τ))/τ`` (rad/s)², scaled by their 0.02.
+#: The authors' ``q_w = 0.5 · 0.04 · (1 − exp(−2 dt/τ))/τ`` (rad/s)², scaled by their 0.02
+#: (per sample at 100 Hz).
 _Q_OMEGA_AUTHORS = (
-    0.02 * 0.5 * 0.04 * (1.0 - math.exp(-2.0 * _DT_AUTHORS / _TAU_AUTHORS)) / _TAU_AUTHORS
+    0.02 * 0.5 * 0.04 * (1.0 - math.exp(-2.0 * DT_AUTHORS / _TAU_AUTHORS)) / _TAU_AUTHORS
 )
 
 
@@ -74,17 +84,23 @@ class Params:
         ``True``: ``ω_j = exp(−T/τ) ω_{j−1}`` (Eq. 10, the paper); ``False``: a random walk,
         what the authors' ``yunmodel.m`` does (it writes ``exp(−dt/τ · 0) = 1``).
     q_omega
-        Process-noise variance of each ω component per step, (rad/s)². Paper: no value;
-        authors: ``0.02 · 0.5 · 0.04 · (1 − e^{−2T/τ})/τ = 3.14e-5``.
+        Process-noise power spectral density of each ω component, (rad/s)²/Hz: the variance
+        per step is ``q_omega · T`` (:meth:`process_noise`). Paper: no value; authors (per
+        sample at 100 Hz): ``0.02 · 0.5 · 0.04 · (1 − e^{−2T/τ})/τ = 3.14e-5`` (rad/s)², i.e.
+        ``3.14e-3`` (rad/s)²/Hz.
     q_quat
-        Process-noise variance of each quaternion component per step (unitless). Paper: no
-        value; authors: ``0.02 · 1e-7 = 2e-9``.
+        Process-noise density of each quaternion component, 1/Hz (variance per step
+        ``q_quat · T``). Authors: ``0.02 · 1e-7 = 2e-9`` per sample at 100 Hz, i.e. 2e-7 /Hz.
     r_gyro_scale
-        Gyroscope measurement variance scale: ``R_ω = r_gyro_scale · diag(cov(gyro_N))``
-        (N-pose variances, (rad/s)²). Authors: 35.
+        Gyroscope measurement variance scale (dimensionless): ``R_ω = r_gyro_scale ·
+        diag(cov(gyro_N))``, the N-pose variances of the recording itself. A white sensor
+        noise of density ``σ`` has the per-sample variance ``σ²/T`` at period ``T``, so this
+        scales with the rate by itself. Authors: 35.
     r_quat
-        Variance of each component of the QUEST quaternion measurement. Authors:
-        ``35 · 1e-7 = 3.5e-6``.
+        Density of the QUEST quaternion measurement noise per component, s (= 1/Hz): the
+        variance per sample is ``r_quat / T``, so that the filter's time constant
+        ``≈ √(r_quat / q_quat)`` does not depend on the rate. Authors: ``35 · 1e-7 = 3.5e-6``
+        per sample at 100 Hz, i.e. ``3.5e-8`` s.
     p0
         Initial covariance ``P₀ = p0 · I₇``. Authors: 1. The state starts at the first
         measurement ``[gyro₀; q_QUEST,0]`` (the authors start from ``ω₀ = `` mean N-pose gyro,
@@ -120,14 +136,28 @@ class Params:
     authors_link_sign
         Link vectors ``+l ĝ_N`` (the authors' point-reflected arm) instead of ``−l ĝ_N``;
         ``False`` in both presets (see method 1).
+    transition_form
+        ``"first_order"``: ``q_j = (I₄ + ½ T Ω(ω)) q_{j−1}`` (Eq. 8 as the paper and the
+        authors discretise it); ``"exact"``: ``q_j = q_{j−1} ⊗ exp(ω T)`` (the rotation by
+        ``|ω| T``; ``exp(ω T) ⊗ q_{j−1}`` for ``rate_frame="world"``). The first-order matrix
+        is not a rotation: it lengthens the quaternion by ``√(1 + (|ω|T/2)²)`` per step and
+        rotates by ``2 atan(|ω|T/2)`` instead of ``|ω|T`` (at 16 rad/s and 40 Hz 1.3 % short),
+        and the covariance it propagates grows by the same factor squared every step.
+    magnetometer, aiding, mag_rejection, mag_norm_tol, mag_dip_tol, mag_reject_timeout
+        6D mode, decoupled aiding and magnetic disturbance rejection, as in method 3
+        (:class:`imututorial.methods.m3_complementary.Params`): with ``aiding="decoupled"``, no
+        field (6D, ``mag`` None or zero) or a rejected sample, the quaternion measurement is
+        the prediction with its inclination set by the accelerometer and its heading by the
+        horizontal field if accepted
+        (:func:`~imututorial.methods.aiding.aided_attitude`).
     """
 
     tau: float = _TAU_AUTHORS
     omega_decay: bool = True
-    q_omega: float = _Q_OMEGA_AUTHORS
-    q_quat: float = 2e-9
+    q_omega: float = _Q_OMEGA_AUTHORS / DT_AUTHORS
+    q_quat: float = 2e-9 / DT_AUTHORS
     r_gyro_scale: float = 35.0
-    r_quat: float = 3.5e-6
+    r_quat: float = 3.5e-6 * DT_AUTHORS
     p0: float = 1.0
     jacobian: Literal["transition", "full"] = "transition"
     rate_frame: Literal["body", "world"] = "body"
@@ -141,6 +171,13 @@ class Params:
     parallel_threshold: float = PARALLEL_THRESHOLD
     use_gyro_bias: bool = False
     authors_link_sign: bool = False
+    transition_form: Literal["first_order", "exact"] = "first_order"
+    magnetometer: bool = True
+    aiding: Literal["quest", "decoupled"] = "quest"
+    mag_rejection: bool = False
+    mag_norm_tol: float = 0.1
+    mag_dip_tol: float = math.radians(10.0)
+    mag_reject_timeout: float = 60.0
 
     @classmethod
     def paper(cls) -> Params:
@@ -155,6 +192,31 @@ class Params:
         and their quaternion product order (``rate_frame="world"``); the rest as :meth:`paper`
         (same noise values, transition without cross terms, N-pose QUEST + ``q_ref``)."""
         return cls(omega_decay=False, rate_frame="world")
+
+    @classmethod
+    def robust(cls) -> Params:
+        """:meth:`paper` made robust at speed and against a disturbed field (not the paper's):
+        the exact rotation for the quaternion transition with the full Jacobian (the
+        first-order ``Φ`` is what diverges at 15-20 rad/s and 40 Hz), the decoupled aiding
+        with magnetic rejection, no QUEST continuity rule (the measurement is built from the
+        prediction, so its sign follows it)."""
+        return cls(
+            transition_form="exact",
+            jacobian="full",
+            aiding="decoupled",
+            mag_rejection=True,
+            continuity=False,
+        )
+
+    def process_noise(self, dt: float) -> np.ndarray:
+        """``Q`` (7, 7) per step of ``dt`` s: ``diag(q_omega·T ×3, q_quat·T ×4)``."""
+        return np.diag([self.q_omega * dt] * 3 + [self.q_quat * dt] * 4)
+
+    def measurement_noise(self, dt: float, cov_gyro: np.ndarray) -> np.ndarray:
+        """``R`` (7, 7) per sample: ``diag(r_gyro_scale · diag(cov_gyro), r_quat/T ×4)``."""
+        return np.diag(
+            np.concatenate([self.r_gyro_scale * np.diag(cov_gyro), [self.r_quat / dt] * 4])
+        )
 
     @property
     def quest_weights(self) -> tuple[float, float]:
@@ -174,11 +236,17 @@ class Params:
             ("jacobian", ("transition", "full")),
             ("rate_frame", ("body", "world")),
             ("quest_reference", ("npose", "world")),
+            ("transition_form", ("first_order", "exact")),
+            ("aiding", ("quest", "decoupled")),
         ):
             if getattr(self, name) not in allowed:
                 raise ConfigurationError(
                     f"m2 Params.{name} must be one of {allowed}, got {getattr(self, name)!r}"
                 )
+        for name in ("mag_norm_tol", "mag_dip_tol", "mag_reject_timeout"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v > 0):
+                raise ConfigurationError(f"m2 Params.{name} must be > 0, got {v!r}")
         if self.continuity_start < 0:
             raise ConfigurationError("m2 Params.continuity_start must be ≥ 0")
         self.quest_weights  # noqa: B018 (validates the σ's)
@@ -199,12 +267,15 @@ class State:
         Last QUEST measurement (continuity reference).
     n_steps
         Samples processed so far.
+    gate
+        The magnetic gate's memory (``mag_rejection``), else ``None``.
     """
 
     x: np.ndarray
     P: np.ndarray
     q_measured: np.ndarray
     n_steps: int
+    gate: GateState | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -226,6 +297,8 @@ def transition(x: np.ndarray, dt: float, params: Params) -> tuple[np.ndarray, np
     h = 0.5 * dt
     a = math.exp(-dt / params.tau) if params.omega_decay else 1.0
     s = 1.0 if params.rate_frame == "world" else -1.0  # sign of the [ω×] block of Ω
+    if params.transition_form == "exact":
+        return _transition_exact(w0, w1, w2, q0, q1, q2, q3, h, a, s, params.jacobian)
     hx, hy, hz = h * w0, h * w1, h * w2
     shx, shy, shz = s * hx, s * hy, s * hz
     F = np.array(
@@ -263,6 +336,43 @@ def transition(x: np.ndarray, dt: float, params: Params) -> tuple[np.ndarray, np
             ]
         )
     return xn, F
+
+
+def _transition_exact(w0, w1, w2, q0, q1, q2, q3, h, a, s, jacobian):
+    """:func:`transition` with ``q_j = q ⊗ exp(ωT)`` (body, ``s = −1``) or ``exp(ωT) ⊗ q``
+    (world, ``s = +1``): ``F``'s quaternion block is that product's (orthogonal) matrix; with
+    ``jacobian="full"`` ``∂q_j/∂ω ≈ ½ T J(q_j)`` (exact for a change of ω along ω)."""
+    th = 2.0 * h * math.sqrt(w0 * w0 + w1 * w1 + w2 * w2)  # |ω| T
+    if th < 1e-8:
+        c, k = 1.0, h * (1.0 - th * th / 24.0)
+    else:
+        c, k = math.cos(0.5 * th), math.sin(0.5 * th) * h * 2.0 / th
+    e0, e1, e2, e3 = c, k * w0, k * w1, k * w2  # exp(ωT)
+    # q_j = M q: body q ⊗ e (right product), world e ⊗ q (left product); the [e×] sign is s
+    se1, se2, se3 = s * e1, s * e2, s * e3
+    M = np.array(
+        [
+            [e0, -e1, -e2, -e3],
+            [e1, e0, -se3, se2],
+            [e2, se3, e0, -se1],
+            [e3, -se2, se1, e0],
+        ]
+    )
+    qn = M @ np.array([q0, q1, q2, q3])
+    F = np.zeros((7, 7))
+    F[0, 0] = F[1, 1] = F[2, 2] = a
+    F[3:, 3:] = M
+    if jacobian == "full":
+        p0, p1, p2, p3 = (float(v) for v in qn)
+        F[3:, :3] = h * np.array(
+            [
+                [-p1, -p2, -p3],
+                [p0, s * p3, -s * p2],
+                [-s * p3, p0, s * p1],
+                [s * p2, -s * p1, p0],
+            ]
+        )
+    return np.concatenate([[a * w0, a * w1, a * w2], qn]), F
 
 
 class _YunEKF(ExtendedKalmanFilter):
@@ -347,6 +457,13 @@ def orientation(
         raise ConfigurationError(f"dt must be a positive number of seconds, got {dt}")
     acc, gyro, mag = signals.acc, signals.gyro, signals.mag
     n = signals.n_samples
+    use_mag = p.magnetometer and mag is not None
+    if use_mag:
+        mag = np.asarray(mag, dtype=float)
+        missing = not (np.isfinite(mag).all() and np.linalg.norm(mag, axis=1).min() > 0)
+    else:
+        missing = False
+    per_sample = (not use_mag) or missing or p.aiding == "decoupled" or p.mag_rejection
     if p.use_gyro_bias:
         if gyro_bias is None:
             raise ConfigurationError("m2: use_gyro_bias is set but no gyro_bias was given")
@@ -355,6 +472,8 @@ def orientation(
     if cov_gyro.shape != (3, 3) or not np.isfinite(cov_gyro).all():
         raise ConfigurationError(f"cov_gyro: expected a finite (3, 3) matrix, got {cov_gyro.shape}")
     weights = np.array(p.quest_weights)
+    if m_ref is None:
+        m_ref = horizontal_reference(g_ref, None)[1]
     world = np.stack([np.asarray(g_ref, float).reshape(3), np.asarray(m_ref, float).reshape(3)])
     if p.quest_reference == "npose":
         if g_npose is None or m_npose is None:
@@ -370,20 +489,41 @@ def orientation(
         q_ref = None
 
     n_before = 0 if state is None else state.n_steps
-    q_meas, held = quest_sequence(
-        np.stack([acc, mag], axis=1),
-        ref,
-        weights,
-        continuity=p.continuity,
-        parallel_threshold=p.parallel_threshold,
-        start_index=max(0, p.continuity_start - n_before),
-        q_previous=None if state is None else state.q_measured,
-    )
+    held = np.zeros(n, dtype=bool)
+    if per_sample:  # built from the prediction in the loop (row 0: the fresh start)
+        up, north = horizontal_reference(ref[0], ref[1] if use_mag else None)
+        q_meas = np.empty((n, 4))
+        if n and state is None:
+            first = None if not use_mag or missing else tuple(mag[0].tolist())
+            if first is not None and p.aiding == "quest":
+                q_meas[0] = quest(np.stack([acc[0], mag[0]]), ref, weights)
+            else:
+                q_meas[0] = aided_attitude((1.0, 0.0, 0.0, 0.0), tuple(acc[0]), first, up, north)
+    else:
+        q_meas, held = quest_sequence(
+            np.stack([acc, mag], axis=1),
+            ref,
+            weights,
+            continuity=p.continuity,
+            parallel_threshold=p.parallel_threshold,
+            start_index=max(0, p.continuity_start - n_before),
+            q_previous=None if state is None else state.q_measured,
+        )
     z = np.concatenate([gyro, q_meas], axis=1)
+    gate = None
+    if per_sample and use_mag and p.mag_rejection:
+        gate = MagGate(
+            p.mag_norm_tol,
+            p.mag_dip_tol,
+            p.mag_reject_timeout,
+            dt,
+            None if state is None else state.gate,
+        )
+    quest_fuse = p.aiding == "quest"
 
     ekf = _YunEKF(dt, p)
-    ekf.Q = np.diag([p.q_omega] * 3 + [p.q_quat] * 4)
-    ekf.R = np.diag(np.concatenate([p.r_gyro_scale * np.diag(cov_gyro), [p.r_quat] * 4]))
+    ekf.Q = p.process_noise(dt)
+    ekf.R = p.measurement_noise(dt, cov_gyro)
     xs = np.empty((n, 7))
     ptr = np.empty(n)
     start = 0
@@ -395,12 +535,37 @@ def orientation(
         xs[0] = ekf.x
         ptr[0] = np.trace(ekf.P)
         start = 1
+        if gate is not None:
+            gate.accept(tuple(mag[0].tolist()), rotate_inverse(tuple(z[0, 3:]), up))
     else:
         ekf.x = np.array(state.x, dtype=float)
         ekf.P = np.array(state.P, dtype=float)
     for j in range(start, n):
         ekf.linearise()
         ekf.predict()
+        if per_sample:
+            xq = ekf.x[3:]
+            qp = tuple((xq / math.sqrt(float(xq @ xq))).tolist())
+            m = None
+            if use_mag:
+                m = tuple(mag[j].tolist())
+                nm = m[0] * m[0] + m[1] * m[1] + m[2] * m[2]
+                if not (nm > 0.0 and math.isfinite(nm)):
+                    m = None
+                elif gate is not None and not gate.accept(m, rotate_inverse(qp, up)):
+                    m = None
+            qm = None
+            if m is not None and quest_fuse:
+                b = np.stack([acc[j], mag[j]])
+                bu = b / np.linalg.norm(b, axis=1, keepdims=True)
+                if abs(float(bu[0] @ bu[1])) <= p.parallel_threshold:
+                    qm = quest(b, ref, weights)
+                else:
+                    m = None
+            if qm is None:
+                qm = aided_attitude(qp, tuple(acc[j].tolist()), m, up, north)
+            held[j] = m is None
+            z[j, 3:] = qm
         zj = z[j]
         xq = ekf.x
         if zj[3] * xq[3] + zj[4] * xq[4] + zj[5] * xq[5] + zj[6] * xq[6] < 0.0:
@@ -416,7 +581,13 @@ def orientation(
     q_filter = xs[:, 3:]
     q = q_filter if q_ref is None else quaternion.multiply(q_ref, q_filter)
     if n:
-        new_state = State(ekf.x.copy(), ekf.P.copy(), q_meas[-1].copy(), n_before + n)
+        new_state = State(
+            ekf.x.copy(),
+            ekf.P.copy(),
+            z[-1, 3:].copy(),
+            n_before + n,
+            None if gate is None else gate.state,
+        )
     else:
         new_state = state
     diagnostics = {

@@ -46,6 +46,13 @@ from imututorial.attitude import PARALLEL_THRESHOLD, quest, quest_sequence
 from imututorial.conventions import MM_PER_M
 from imututorial.errors import ConfigurationError
 from imututorial.kinematics import elbow_flexion_angle, forward_kinematics, link_vectors
+from imututorial.methods.aiding import (
+    GateState,
+    MagGate,
+    aided_attitude,
+    horizontal_reference,
+    rotate_inverse,
+)
 from imututorial.methods.base import (
     ArmInput,
     MethodSpec,
@@ -68,6 +75,20 @@ __all__ = [
 Variant = Literal["pure", "perfect"]
 Prefilter = Literal["authors", "causal"] | None
 
+#: The authors' sample period (100 Hz), at which their k is counted.
+DT_AUTHORS = 0.01
+
+
+def tau_from_k(k: float, dt: float = DT_AUTHORS) -> float:
+    """The time constant (s) of Eq. 14's gain ``1/k`` at sample period ``dt``:
+    ``τ = −dt / ln(1 − 1/k)`` (``k = 1``: 0, every sample replaced by QUEST)."""
+    if k == 1.0:
+        return 0.0
+    return -dt / math.log1p(-1.0 / k)
+
+
+_TAU_PERFECT = tau_from_k(50.0)
+
 
 @dataclass(frozen=True)
 class Params:
@@ -78,11 +99,18 @@ class Params:
     variant
         ``"pure"``: ``g* = ã`` (linear acceleration neglected); ``"perfect"``: ``g* = ã − a_lin``
         with ``a_lin`` from the kinematic chain (Eqs. 15-16).
+    tau
+        Time constant of the fusion, s: Eq. 14's gain ``1/k`` is ``1 − exp(−Δt/τ)`` at the
+        data's sample period ``Δt`` (:meth:`gain`), so each sample moves the estimate that
+        fraction of the way to the QUEST attitude, a first-order low-pass of the QUEST error
+        with time constant ``τ`` at any rate. The paper gives no value; the authors' code uses
+        k = 100 (pure) and 50 (perfect) at their 100 Hz, i.e. ``τ = −0.01 s / ln(1 − 1/k)`` =
+        0.995 s and 0.495 s.
     k
-        The CF gain denominator *k* of Eq. 14 (dimensionless, ≥ 1): each sample moves the
-        estimate by ``1/k`` of the way to the QUEST attitude, a first-order low-pass of the
-        QUEST error with time constant ``≈ k·Δt`` (1 s for k = 100 at 100 Hz). The paper gives
-        no value; the authors' code uses 100 (pure) and 50 (perfect).
+        Alternative way to give ``tau``: the authors' gain denominator *k* **at their 100 Hz**
+        (``τ = −0.01 s / ln(1 − 1/k)``, k ≥ 1). When given it replaces ``tau`` and is then
+        stored as ``None`` (``tau`` holds the value), so ``dataclasses.replace(p, k=200)``
+        works; :meth:`k_at` gives the denominator at another sample period.
     prefilter
         Gyro and angular-acceleration low-pass: ``None`` (no filter), ``"authors"`` (zero-phase
         ``filtfilt``, **non-causal**, cannot continue from a state) or ``"causal"`` (the same
@@ -131,10 +159,29 @@ class Params:
     initial
         First orientation of a fresh run: ``"identity"`` (the authors' ``QUEST(N, N)``: the run
         starts in the reference pose) or ``"quest"`` (the first QUEST output).
+    magnetometer
+        ``True`` (9D): use the field; ``False`` (6D): ignore it, the heading is the gyroscope's
+        alone and the low-frequency attitude corrects the inclination only
+        (:func:`~imututorial.methods.aiding.aided_attitude`). A run whose ``mag`` is ``None``
+        is 6D whatever this says; a zero (or non-finite) field sample is treated as missing.
+    aiding
+        The low-frequency attitude fused by Eq. 14. ``"quest"``: QUEST of ``(g*, m)`` (the
+        paper; the field tilts the inclination when it is disturbed); ``"decoupled"``: the
+        prediction with its inclination corrected by ``g*`` exactly and its heading by the
+        horizontal field (VQF's decoupling, Laidig & Seel 2023: the field cannot tilt the
+        inclination). Samples without a usable field get the inclination correction only.
+    mag_rejection
+        Reject disturbed field samples with VQF's norm and dip rule
+        (:class:`~imututorial.methods.aiding.MagGate`): a rejected sample is fused without the
+        field (inclination only).
+    mag_norm_tol, mag_dip_tol, mag_reject_timeout
+        The rule's relative norm tolerance (0.1), dip tolerance (rad, 10°) and the seconds of
+        uninterrupted rejection after which the current field becomes the reference (60 s).
     """
 
     variant: Variant = "perfect"
-    k: float = 50.0
+    tau: float = _TAU_PERFECT
+    k: float | None = None
     prefilter: Prefilter = None
     filter_order: int = 7
     gyro_cutoff_hz: tuple[float, float, float] = (2.7, 9.0, 9.0)
@@ -147,6 +194,12 @@ class Params:
     parent_acceleration: Literal["rotated", "authors"] = "rotated"
     use_gyro_bias: bool = False
     initial: Literal["identity", "quest"] = "quest"
+    magnetometer: bool = True
+    aiding: Literal["quest", "decoupled"] = "quest"
+    mag_rejection: bool = False
+    mag_norm_tol: float = 0.1
+    mag_dip_tol: float = math.radians(10.0)
+    mag_reject_timeout: float = 60.0
 
     def __post_init__(self):
         def bad(name, value, allowed):
@@ -163,8 +216,19 @@ class Params:
         ):
             if getattr(self, name) not in allowed:
                 bad(name, getattr(self, name), allowed)
-        if not (math.isfinite(self.k) and self.k >= 1.0):
-            raise ConfigurationError(f"Params.k must be a finite number ≥ 1, got {self.k!r}")
+        if self.k is not None:
+            if not (math.isfinite(self.k) and self.k >= 1.0):
+                raise ConfigurationError(f"Params.k must be a finite number ≥ 1, got {self.k!r}")
+            object.__setattr__(self, "tau", tau_from_k(self.k))
+            object.__setattr__(self, "k", None)
+        if not (math.isfinite(self.tau) and self.tau >= 0.0):
+            raise ConfigurationError(f"Params.tau must be a time ≥ 0 s, got {self.tau!r}")
+        if self.aiding not in ("quest", "decoupled"):
+            bad("aiding", self.aiding, ("quest", "decoupled"))
+        for name in ("mag_norm_tol", "mag_dip_tol", "mag_reject_timeout"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise ConfigurationError(f"Params.{name} must be > 0, got {v!r}")
         if not (isinstance(self.filter_order, int) and self.filter_order >= 1):
             raise ConfigurationError("Params.filter_order must be a positive integer")
         cut = (*tuple(self.gyro_cutoff_hz), self.omega_dot_cutoff_hz)
@@ -190,6 +254,25 @@ class Params:
         paper's ``d_ip`` is the frame origin offset); start from the first QUEST output.
         """
         return cls(variant=variant, k=100.0 if variant == "pure" else 50.0)
+
+    @classmethod
+    def robust(cls, variant: Variant = "perfect") -> Params:
+        """:meth:`paper` with the decoupled aiding and the magnetic disturbance rejection
+        (not in the paper: for recordings with a disturbed field, and the 6D base)."""
+        return cls(
+            variant=variant,
+            k=100.0 if variant == "pure" else 50.0,
+            aiding="decoupled",
+            mag_rejection=True,
+        )
+
+    def gain(self, dt: float) -> float:
+        """Eq. 14's ``1/k`` at sample period ``dt`` (s): ``1 − exp(−dt/τ)``."""
+        return 1.0 if self.tau == 0.0 else -math.expm1(-dt / self.tau)
+
+    def k_at(self, dt: float) -> float:
+        """Eq. 14's denominator *k* at sample period ``dt`` (s): ``1 / gain(dt)``."""
+        return 1.0 / self.gain(dt)
 
     @classmethod
     def authors_code(cls, variant: Variant = "perfect") -> Params:
@@ -226,6 +309,8 @@ class SegmentState:
         ``sosfilt`` states of the causal prefilter (per axis in the last dimension).
     n_samples
         Samples processed so far.
+    gate
+        The magnetic gate's memory (``mag_rejection``), else ``None``.
     """
 
     q: np.ndarray
@@ -234,6 +319,7 @@ class SegmentState:
     zi_gyro: np.ndarray | None = None
     zi_omega_dot: np.ndarray | None = None
     n_samples: int = 0
+    gate: GateState | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -382,6 +468,8 @@ def _chain_term(omega: np.ndarray, omega_dot: np.ndarray, o: np.ndarray) -> np.n
 
 # ---------------------------------------------------------------------------- one segment
 def _check_refs(g_ref, m_ref) -> np.ndarray:
+    if m_ref is None:  # 6D: a horizontal stand-in (aiding.horizontal_reference)
+        m_ref = horizontal_reference(g_ref, None)[1]
     refs = np.array([np.asarray(g_ref, float).reshape(-1), np.asarray(m_ref, float).reshape(-1)])
     if refs.shape != (2, 3) or not np.isfinite(refs).all():
         raise ConfigurationError("g_ref and m_ref must be finite 3-vectors")
@@ -464,7 +552,7 @@ def orientation(
     if gyro_bias is not None:
         gyro = gyro - np.asarray(gyro_bias, dtype=float).reshape(3)
     acc = np.asarray(signals.acc, dtype=float)
-    mag = np.asarray(signals.mag, dtype=float)
+    mag = None if signals.mag is None else np.asarray(signals.mag, dtype=float)
     if p.variant == "pure" and any(x is not None for x in (a_lin, lever_arm, a_parent)):
         raise ConfigurationError("the pure variant takes no a_lin, lever_arm or a_parent")
     if p.variant == "perfect":
@@ -505,8 +593,16 @@ def orientation(
     fresh = state is None
     q_prev_quest = None if fresh else state.q_quest
     start = 1 if fresh else 0
-    if rotate_in_loop:
-        q, qq, held = _loop_rotated(g_star, mag, a_rot, refs, dq, p, state)
+    gain = p.gain(dt)
+    gate_state = None
+    use_mag = p.magnetometer and mag is not None
+    missing = use_mag and not (np.isfinite(mag).all() and np.linalg.norm(mag, axis=1).min() > 0)
+    if not use_mag or missing or p.aiding == "decoupled" or p.mag_rejection:
+        q, qq, held, gate_state = _loop_aided(
+            g_star, mag if use_mag else None, a_rot, refs, dq, p, state, gain, dt
+        )
+    elif rotate_in_loop:
+        q, qq, held = _loop_rotated(g_star, mag, a_rot, refs, dq, p, state, gain)
     else:
         body = np.stack([g_star, mag], axis=1)
         if p.quest_selection == "authors":
@@ -524,7 +620,7 @@ def orientation(
             unit = body / np.linalg.norm(body, axis=-1, keepdims=True)
             held = np.abs(np.einsum("ij,ij->i", unit[:, 0], unit[:, 1])) > p.parallel_threshold
             skip = held
-        q = _loop_fuse(qq, dq, p, state, skip)
+        q = _loop_fuse(qq, dq, p, state, skip, gain)
     new_state = None
     if p.prefilter != "authors":
         new_state = SegmentState(
@@ -534,6 +630,7 @@ def orientation(
             zi_gyro=zi_g,
             zi_omega_dot=zi_d,
             n_samples=(0 if fresh else state.n_samples) + n,
+            gate=gate_state,
         )
     return SegmentEstimate(q, qq, held, omega, omega_dot, lin, new_state)
 
@@ -551,12 +648,12 @@ def _loop_fuse(
     p: Params,
     state: SegmentState | None,
     skip: np.ndarray | None,
+    g: float,
 ) -> np.ndarray:
     """Predict and fuse with precomputed QUEST attitudes (plain floats: the lean loop);
-    samples flagged in ``skip`` keep the prediction."""
+    samples flagged in ``skip`` keep the prediction; ``g`` is the gain ``1/k``."""
     n = qq.shape[0]
     out = np.empty((n, 4))
-    g = 1.0 / p.k
     qql = qq.tolist()
     dql = dq.tolist()
     skl = [False] * n if skip is None else skip.tolist()
@@ -612,14 +709,13 @@ def _davenport(gb, mb, gr, mr) -> np.ndarray:
     )
 
 
-def _loop_rotated(g_meas, mag, a_ref, refs, dq, p: Params, state: SegmentState | None):
+def _loop_rotated(g_meas, mag, a_ref, refs, dq, p: Params, state: SegmentState | None, g: float):
     """CF whose QUEST input needs the prediction: the parent's acceleration (reference frame)
     is rotated into the sensor frame by ``q⁻`` each sample, then QUEST with continuity."""
     n = g_meas.shape[0]
     out = np.empty((n, 4))
     qq_out = np.empty((n, 4))
     held = np.zeros(n, dtype=bool)
-    g = 1.0 / p.k
     gr = tuple(refs[0].tolist())
     mr = tuple(refs[1].tolist())
     gl, ml, al, dql = g_meas.tolist(), mag.tolist(), a_ref.tolist(), dq.tolist()
@@ -696,6 +792,106 @@ def _loop_rotated(g_meas, mag, a_ref, refs, dq, p: Params, state: SegmentState |
         q_cf = (w, x, y, z)
         out[j] = q_cf
     return out, qq_out, held
+
+
+def _loop_aided(
+    g_meas, mag, a_ref, refs, dq, p: Params, state: SegmentState | None, g: float, dt: float
+):
+    """CF whose low-frequency attitude is built from the prediction (6D, decoupled 9D, gated
+    field): per sample ``q⁻``, the parent's acceleration rotated into the sensor frame (if
+    any), the field gated (``mag_rejection``), then the measurement (QUEST of ``(g*, m)`` for
+    an accepted field with ``aiding="quest"``, else
+    :func:`~imututorial.methods.aiding.aided_attitude`) fused by Eq. 14 with gain ``g``.
+    ``held`` marks the samples fused without the field."""
+    n = g_meas.shape[0]
+    out = np.empty((n, 4))
+    qq_out = np.empty((n, 4))
+    held = np.zeros(n, dtype=bool)
+    up, north = horizontal_reference(refs[0], refs[1] if mag is not None else None)
+    gr = tuple(refs[0].tolist())
+    mr = tuple(refs[1].tolist())
+    gl, dql = g_meas.tolist(), dq.tolist()
+    ml = None if mag is None else mag.tolist()
+    al = None if a_ref is None else a_ref.tolist()
+    gate = None
+    if p.mag_rejection and mag is not None:
+        gate = MagGate(
+            p.mag_norm_tol,
+            p.mag_dip_tol,
+            p.mag_reject_timeout,
+            dt,
+            None if state is None else state.gate,
+        )
+    quest_fuse = p.aiding == "quest"
+    thr = p.parallel_threshold
+    sqrt = math.sqrt
+    q_cf = None if state is None else tuple(float(v) for v in state.q)
+    for j in range(n):
+        if q_cf is None:
+            pq = (1.0, 0.0, 0.0, 0.0)
+        else:
+            w, x, y, z = q_cf
+            a, b, c, d = dql[j]
+            pw = w * a - x * b - y * c - z * d
+            px = w * b + x * a + y * d - z * c
+            py = w * c - x * d + y * a + z * b
+            pz = w * d + x * c - y * b + z * a
+            s = 1.0 / sqrt(pw * pw + px * px + py * py + pz * pz)
+            pq = (pw * s, px * s, py * s, pz * s)
+        gx, gy, gz = gl[j]
+        if al is not None:
+            sx, sy, sz = rotate_inverse(pq, tuple(al[j]))
+            gx, gy, gz = gx - sx, gy - sy, gz - sz
+        m = None
+        if ml is not None:
+            m = tuple(ml[j])
+            mx, my, mz = m
+            nm = mx * mx + my * my + mz * mz
+            if not (nm > 0.0 and math.isfinite(nm)):
+                m = None
+            elif gate is not None and q_cf is not None:
+                if not gate.accept(m, rotate_inverse(pq, up)):
+                    m = None
+        qm = None
+        if m is not None and quest_fuse:
+            ng = sqrt(gx * gx + gy * gy + gz * gz)
+            if ng > 0.0:
+                gb = (gx / ng, gy / ng, gz / ng)
+                nm = sqrt(m[0] * m[0] + m[1] * m[1] + m[2] * m[2])
+                mb = (m[0] / nm, m[1] / nm, m[2] / nm)
+                if abs(gb[0] * mb[0] + gb[1] * mb[1] + gb[2] * mb[2]) <= thr:
+                    _, V = np.linalg.eigh(_davenport(gb, mb, gr, mr))
+                    qm = tuple(V[:, -1].tolist())
+                    if qm[0] * pq[0] + qm[1] * pq[1] + qm[2] * pq[2] + qm[3] * pq[3] < 0.0:
+                        qm = (-qm[0], -qm[1], -qm[2], -qm[3])
+            if qm is None:
+                m = None
+        if qm is None:
+            if q_cf is None and m is None:
+                # a fresh 6D start: the inclination of the first sample, heading zero
+                qm = aided_attitude((1.0, 0.0, 0.0, 0.0), (gx, gy, gz), None, up, north)
+            else:
+                qm = aided_attitude(pq, (gx, gy, gz), m, up, north)
+        held[j] = m is None
+        qq_out[j] = qm
+        qw, qx, qy, qz = qm
+        if q_cf is None:
+            w, x, y, z = _initial(p, np.array(qm))
+            if gate is not None and ml is not None:
+                gate.accept(tuple(ml[j]), rotate_inverse((w, x, y, z), up))
+        else:
+            pw, px, py, pz = pq
+            if qw * pw + qx * px + qy * py + qz * pz < 0.0:
+                qw, qx, qy, qz = -qw, -qx, -qy, -qz
+            w = pw + (qw - pw) * g
+            x = px + (qx - px) * g
+            y = py + (qy - py) * g
+            z = pz + (qz - pz) * g
+            s = 1.0 / sqrt(w * w + x * x + y * y + z * z)
+            w, x, y, z = w * s, x * s, y * s, z * s
+        q_cf = (w, x, y, z)
+        out[j] = q_cf
+    return out, qq_out, held, None if gate is None else gate.state
 
 
 # ---------------------------------------------------------------------------- the arm
