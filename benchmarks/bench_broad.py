@@ -24,11 +24,16 @@ Tuning our methods (``--tune``)::
         [--trials ...] [--grid "m3-pure:k=100,286,1000"] [--jobs 2] [--out DIR]
 
 sweeps one or two parameters of each of our methods over :data:`TUNE_GRIDS` (every other
-parameter at :data:`imututorial.broad.OUR_DEFAULTS`), runs every setting on every selected trial
-(BROAD's rule: one common parameter set for all trials) and reports the setting with the lowest
-"all available" mean total RMSE; the trials run in ``--jobs`` processes. Methods 1 and 2 take
-≈ 35-45 µs/sample (filterpy), i.e. about a minute of CPU per setting on the 30 trials (1.6 M
-samples); the default grids (6 + 8 + 7 settings) take ≈ 15-25 min with 2 processes on 2 cores.
+parameter at ``Params.robust()`` and :data:`imututorial.broad.OUR_DEFAULTS`) and runs every
+setting on every selected trial (BROAD's rule: one common parameter set for all trials); the
+trials run in ``--jobs`` processes. It is **split-aware**: the trials are divided into the
+halves of :data:`imututorial.broad.TUNING_HALVES`, the best setting (lowest mean 9D total
+RMSE) is chosen on each half, and each trial is scored with the setting chosen on the *other*
+half (out of sample; the values to put in :data:`imututorial.broad.TUNED` are printed). The
+log of every (method, setting, trial) goes to ``_build/benchmarks/broad_tuning.csv`` (or
+``--out``), with ``broad_tuning.json`` (choices, out-of-sample means). Methods 1 and 2 take
+≈ 40-100 µs/sample, i.e. one to three minutes of CPU per setting on the 30 trials (1.6 M
+samples); run it with ``nice``.
 """
 
 from __future__ import annotations
@@ -63,32 +68,32 @@ def _axis(field: str, values: Sequence[float]) -> Axis:
 
 
 #: ``--tune`` grids: method → axis name → values; the settings are the product of the axes,
-#: merged over ``OUR_DEFAULTS`` (so with the QUEST continuity rule off for methods 1 and 2).
-#: These are the final grids run on all 30 trials; they were narrowed on the trials 3 7 16 25 29
-#: 33 (``--trials``, ``--grid``), where method 1 with kg = 25-6400 × km = 1-100 and method 2
-#: with r_quat = 1e-6-1e-4 were clearly worse; the values just outside (m1 km = 10000, m2 r_quat
-#: = 0.1, m3-pure k = 50, 8000) were run on all trials too and are worse (see OUR_DEFAULTS in
-#: imututorial/broad.py).
+#: merged over ``Params.robust()`` and :data:`imututorial.broad.OUR_DEFAULTS` (the decoupled
+#: aiding with magnetic rejection; no QUEST continuity rule). Physical units, so the same
+#: values serve every rate:
 #:
-#: Method 1: the measurement-covariance scales ``kg`` (R_g = kg·cov(acc at rest); authors 25)
-#: and ``km`` (R_m = km·cov(mag at rest); authors 1) against the process noise kproc = 1e-4:
-#: larger values trust the gyroscope longer. Method 2: the QUEST-measurement variance
-#: ``r_quat`` (authors 3.5e-6; with q_quat = 2e-9 it sets how fast QUEST corrects the gyro,
-#: roughly √(r_quat/q_quat) samples: ≈ 0.15 s at 3.5e-6, ≈ 8 s at 1e-2) and the ω process
-#: noise ``q_omega`` (authors 3.14e-5).
-#: Method 3-pure: the gain denominator ``k`` (samples; 286 = 1 s at BROAD's 285.7 Hz, the time
-#: constant of the authors' k = 100 at 100 Hz).
+#: * method 1: ``kg``, ``km`` scale the rest covariances of acc and mag (``R``) against the
+#:   process-noise density ``kproc`` (1e-2 /Hz): larger values trust the gyroscope longer;
+#: * method 2: ``r_quat`` (s), the density of the attitude-measurement noise against the
+#:   quaternion process density ``q_quat`` = 2e-7 /Hz: the correction time constant is roughly
+#:   ``√(r_quat/q_quat)`` (7 s at 1e-5, 28 s at 1.6e-4); ``q_omega`` ((rad/s)²/Hz) the ω
+#:   process density (how fast the rate state follows the gyro; one value, 3 (rad/s)²/Hz =
+#:   0.01 (rad/s)² per sample at 285.7 Hz, to keep the sweep within the CPU we had);
+#: * method 3-pure: ``tau``, the fusion time constant in s.
 TUNE_GRIDS: dict[str, dict[str, Axis]] = {
     "m1": {
-        "kg": _axis("kg", (6400.0, 25600.0, 102400.0)),
-        "km": _axis("km", (100.0, 1000.0)),
+        "kg": _axis("kg", (1e4, 4e4, 1.6e5)),
+        "km": _axis("km", (300.0, 3000.0)),
     },
     "m2": {
-        "r_quat": _axis("r_quat", (1e-3, 3e-3, 1e-2, 3e-2)),
-        "q_omega": _axis("q_omega", (1e-3, 1e-2)),
+        "r_quat": _axis("r_quat", (1e-5, 4e-5, 1.6e-4)),
+        "q_omega": _axis("q_omega", (3.0,)),
     },
-    "m3-pure": {"k": _axis("k", (100.0, 200.0, 286.0, 500.0, 1000.0, 2000.0, 4000.0))},
+    "m3-pure": {"tau": _axis("tau", (0.5, 1.0, 2.0, 4.0, 8.0, 16.0))},
 }
+
+#: Where ``--tune`` writes its log (relative to the repository root) unless ``--out`` is given.
+DEFAULT_TUNING_LOG = Path(__file__).resolve().parents[1] / "_build" / "benchmarks"
 
 
 def _cell(row: pd.Series | dict) -> str:
@@ -318,8 +323,11 @@ def tune_main(args: argparse.Namespace, root: Path) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     wall = time.perf_counter() - t0
+    df["half"] = df["number"].map(broad.tuning_half)
     table = sweep_table(df, grids)
     best = best_settings(df, grids)
+    split = split_choices(df, grids)
+    oos = out_of_sample(df, split)
     pd.set_option("display.width", 250)
     pd.set_option("display.max_rows", 200)
     n = df["trial"].nunique()
@@ -332,23 +340,100 @@ def tune_main(args: argparse.Namespace, root: Path) -> int:
     for m, params in best.items():
         row = table[(table["method"] == m) & (table["best"] == "*")].iloc[0]
         print(f"  {m}: {params}  ->  {_cell(row)} (total / heading / inclination)")
-    if args.out:
-        args.out.mkdir(parents=True, exist_ok=True)
-        per_trial = df.assign(setting=df["setting"].map(lambda t: ",".join(t)))
-        per_trial.to_csv(args.out / "tune_per_trial.csv", index=False)
-        table.to_csv(args.out / "tune.csv", index=False)
-        summary = {
-            "root": str(root),
-            "trials": sorted(df["trial"].unique().tolist()),
-            "grids": {m: {a: list(ax) for a, ax in axes.items()} for m, axes in grids.items()},
-            "best": best,
-            "sweep": table.to_dict(orient="records"),
-            "wall_s": wall,
-            "jobs": args.jobs,
-        }
-        (args.out / "tune.json").write_text(json.dumps(summary, indent=2, ensure_ascii=False))
-        print(f"\nwrote {args.out}/tune_per_trial.csv, tune.csv, tune.json")
+    print("\nSplit (tuned on one half, scored on the other; TUNING_HALVES):")
+    for m, halves in split.items():
+        for half, chosen in halves.items():
+            print(f"  {m}: tuned on {half} ({chosen['n_trials']} trials): {chosen['params']}")
+    print("\nOut of sample (each trial with the setting tuned on the other half), mean RMSE:")
+    print(oos.to_string(index=False, float_format=lambda x: f"{x:.3g}"))
+    tuned = {h: {m: split[m][h]["params"] for m in split} for h in ("A", "B")}
+    print("\nbroad.TUNED =", json.dumps(tuned))
+    out = args.out or DEFAULT_TUNING_LOG
+    out.mkdir(parents=True, exist_ok=True)
+    log = df.assign(
+        setting=df.apply(
+            lambda r: ", ".join(
+                f"{a}={v}" for a, v in zip(grids[r["method"]], r["setting"], strict=True)
+            ),
+            axis=1,
+        )
+    )
+    log["chosen_on_A"] = False
+    log["chosen_on_B"] = False
+    for m, halves in split.items():
+        for half, chosen in halves.items():
+            sel = (log["method"] == m) & (log["setting"] == chosen["setting"])
+            log.loc[sel, f"chosen_on_{half}"] = True
+    log.to_csv(out / "broad_tuning.csv", index=False)
+    table.to_csv(out / "broad_tuning_sweep.csv", index=False)
+    summary = {
+        "root": str(root),
+        "trials": sorted(df["trial"].unique().tolist()),
+        "halves": {h: list(v) for h, v in broad.TUNING_HALVES.items()},
+        "grids": {m: {a: list(ax) for a, ax in axes.items()} for m, axes in grids.items()},
+        "best_in_sample": best,
+        "tuned": tuned,
+        "out_of_sample": oos.to_dict(orient="records"),
+        "wall_s": wall,
+        "jobs": args.jobs,
+    }
+    (out / "broad_tuning.json").write_text(json.dumps(summary, indent=2, ensure_ascii=False))
+    print(f"\nwrote {out}/broad_tuning.csv, broad_tuning_sweep.csv, broad_tuning.json")
     return 0
+
+
+def split_choices(df: pd.DataFrame, grids: Mapping[str, dict[str, Axis]]) -> dict[str, dict]:
+    """Per method and half: the setting with the lowest mean total RMSE over that half's
+    trials (``setting`` label string, ``params``, ``n_trials``, ``total_deg``)."""
+    out: dict[str, dict] = {}
+    for method in grids:
+        sub = df[df["method"] == method]
+        if sub.empty:
+            continue
+        out[method] = {}
+        for half in ("A", "B"):
+            h = sub[sub["half"] == half]
+            if h.empty:
+                continue
+            means = h.groupby("setting", sort=False)["total_deg"].mean()
+            labels = means.idxmin()
+            params = dict(grid_settings(grids[method]))[labels]
+            out[method][half] = {
+                "setting": ", ".join(
+                    f"{a}={v}" for a, v in zip(grids[method], labels, strict=True)
+                ),
+                "labels": labels,
+                "params": params,
+                "n_trials": int(h["trial"].nunique()),
+                "total_deg": float(means.min()),
+            }
+    return out
+
+
+def out_of_sample(df: pd.DataFrame, split: Mapping[str, dict]) -> pd.DataFrame:
+    """Each trial scored with the setting chosen on the other half; per method and half of
+    the *scored* trials: mean total / heading / inclination RMSE."""
+    rows = []
+    for method, halves in split.items():
+        for half, other in (("A", "B"), ("B", "A")):
+            if other not in halves:
+                continue
+            labels = halves[other]["labels"]
+            sub = df[(df["method"] == method) & (df["half"] == half)]
+            sub = sub[sub["setting"].map(lambda t, lab=labels: tuple(t) == tuple(lab))]
+            if sub.empty:
+                continue
+            rows.append(
+                {
+                    "method": method,
+                    "scored_half": half,
+                    "tuned_on": other,
+                    "setting": halves[other]["setting"],
+                    "n_trials": int(sub["trial"].nunique()),
+                    **{c: float(sub[c].mean()) for c in COLUMNS},
+                }
+            )
+    return pd.DataFrame(rows)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -382,6 +467,11 @@ def main(argv: list[str] | None = None) -> int:
         help="with --tune: METHOD:FIELD=V1,V2,... replaces or adds an axis (repeatable)",
     )
     p.add_argument("--jobs", type=int, default=2, help="with --tune: processes (default 2)")
+    p.add_argument(
+        "--rate",
+        type=float,
+        help="resample every trial to this rate (Hz) first (broad.resample_trial)",
+    )
     args = p.parse_args(argv)
 
     root: Path = args.root
@@ -401,7 +491,12 @@ def main(argv: list[str] | None = None) -> int:
         params = _parse_params(args.param, estimators)
         t0 = time.perf_counter()
         df = broad.run_benchmark(
-            root, estimators, params, trials=args.trials, progress=not args.no_progress
+            root,
+            estimators,
+            params,
+            trials=args.trials,
+            progress=not args.no_progress,
+            rate_hz=args.rate,
         )
         wall = time.perf_counter() - t0
         published = broad.published_results(root)

@@ -25,17 +25,20 @@ class SegmentSignals:
     """One unit's signals over a run, in its sensor frame (drops already repaired).
 
     acc (n, 3) m/s² specific force; gyro (n, 3) rad/s; mag (n, 3) magnetometer units with the
-    hard-iron offset **already removed** by the calibration step.
+    hard-iron offset **already removed** by the calibration step, or ``None`` (a 6D unit, or a
+    magnetometer not to be used: methods 1-3 then run without it).
     """
 
     acc: np.ndarray
     gyro: np.ndarray
-    mag: np.ndarray
+    mag: np.ndarray | None = None
 
     def __post_init__(self):
         n = self.acc.shape[0]
         for name in ("acc", "gyro", "mag"):
             a = getattr(self, name)
+            if a is None and name == "mag":
+                continue
             if a.shape != (n, 3):
                 raise ConfigurationError(f"SegmentSignals.{name}: expected ({n}, 3), got {a.shape}")
             if not np.isfinite(a).all():
@@ -46,7 +49,8 @@ class SegmentSignals:
         return int(self.acc.shape[0])
 
     def select(self, index: slice | np.ndarray) -> SegmentSignals:
-        return SegmentSignals(self.acc[index], self.gyro[index], self.mag[index])
+        mag = None if self.mag is None else self.mag[index]
+        return SegmentSignals(self.acc[index], self.gyro[index], mag)
 
 
 @dataclass(frozen=True, eq=False)

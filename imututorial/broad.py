@@ -66,22 +66,34 @@ __all__ = [
     "BROAD_RATE_HZ",
     "ESTIMATORS",
     "GROUP_ORDER",
+    "OURS",
+    "OURS_6D",
+    "OUR_DEFAULTS",
     "PEERS",
+    "PEERS_6D",
     "PEER_DEFAULTS",
     "Q_ENU_NWU",
+    "SUFFIX_6D",
+    "TUNED",
+    "TUNING_HALVES",
     "BroadTrial",
     "Estimator",
     "group_table",
     "list_trials",
     "orientation_errors",
+    "our_params",
     "published_group_averages",
     "published_results",
     "read_trial",
+    "references",
     "register_estimator",
+    "resample_trial",
     "resolve_estimators",
     "run_benchmark",
     "trial_groups",
     "trial_rmse",
+    "tuned_params",
+    "tuning_half",
 ]
 
 #: BROAD's sampling rate, Hz (2000/7).
@@ -558,48 +570,128 @@ PEERS: Final[dict[str, Estimator]] = {
 }
 
 # --------------------------------------------------------------------------------------------
+# 6D peers (no magnetometer: only the inclination is meaningful)
+# --------------------------------------------------------------------------------------------
+
+
+def _vqf_6d(trial: BroadTrial, params: Mapping[str, float]) -> np.ndarray:
+    """VQF offline, 6D: ``offlineVQF(gyr, acc, None, ...)["quat6D"]`` (heading from the gyro)."""
+    from vqf import offlineVQF
+
+    p = _merge("vqf", params)
+    out = offlineVQF(
+        np.ascontiguousarray(trial.gyr, dtype=np.float64),
+        np.ascontiguousarray(trial.acc, dtype=np.float64),
+        None,
+        trial.dt,
+        p or None,
+    )
+    return np.asarray(out["quat6D"], dtype=float)
+
+
+def _fusion_6d(trial: BroadTrial, params: Mapping[str, float]) -> np.ndarray:
+    """x-io Fusion without the magnetometer (``update_no_magnetometer``), ENU, as ``_fusion``."""
+    import imufusion
+
+    p = _merge("fusion (revised Madgwick)", params)
+    settings = imufusion.AhrsSettings(
+        sample_rate=trial.rate_hz,
+        gain=p["gain"],
+        gyroscope_range=p["gyroscope_range"],
+        acceleration_rejection=p["acceleration_rejection"],
+        magnetic_rejection=p["magnetic_rejection"],
+        rejection_timeout=p["rejection_timeout"],
+    )
+    settings.convention = imufusion.CONVENTION_ENU
+    if settings.convention != imufusion.CONVENTION_ENU:
+        raise RuntimeError("imufusion: could not select the ENU earth convention")
+    ahrs = imufusion.Ahrs()
+    ahrs.set_settings(settings)
+    ahrs.set_sample_period(trial.dt)
+    gyr = np.ascontiguousarray(np.degrees(trial.gyr))
+    acc = np.ascontiguousarray(trial.acc / GRAVITY)
+    q = np.empty((trial.n_samples, 4))
+    for i in range(trial.n_samples):
+        ahrs.update_no_magnetometer(gyr[i], acc[i], trial.dt)
+        q[i] = ahrs.get_quaternion()
+    return q
+
+
+def _madgwick_ahrs_6d(trial: BroadTrial, params: Mapping[str, float]) -> np.ndarray:
+    """``ahrs.filters.Madgwick`` IMU update (gyro and accelerometer only)."""
+    from ahrs.filters import Madgwick
+
+    p = _merge("madgwick (ahrs)", params)
+    filt = Madgwick(
+        gyr=np.array(trial.gyr), acc=np.array(trial.acc), frequency=trial.rate_hz, gain=p["beta"]
+    )
+    return np.asarray(filt.Q, dtype=float)
+
+
+#: Suffix of the 6D estimators' names (``"vqf 6D"``, ``"m3-pure 6D"``).
+SUFFIX_6D: Final[str] = " 6D"
+
+#: The peers without the magnetometer (score their inclination only: the heading drifts).
+PEERS_6D: Final[dict[str, Estimator]] = {
+    "vqf" + SUFFIX_6D: _vqf_6d,
+    "fusion (revised Madgwick)" + SUFFIX_6D: _fusion_6d,
+    "madgwick (ahrs)" + SUFFIX_6D: _madgwick_ahrs_6d,
+}
+
+# --------------------------------------------------------------------------------------------
 # Our methods' per-segment estimators on BROAD (one unit: no chain, so 3-perfect does not apply)
 # --------------------------------------------------------------------------------------------
 
-#: The common parameter set of each of our methods on BROAD (one set for all trials, as BROAD
-#: prescribes); every other parameter is the method's ``Params.paper()`` default (``"pure"``
-#: for method 3). Chosen with ``benchmarks/bench_broad.py --tune`` (its ``TUNE_GRIDS``): each
-#: setting run on all 30 available trials, the one with the lowest "all available" mean total
-#: RMSE kept (mean of the per-trial RMSEs; total / heading / inclination, degrees).
-#:
-#: ``continuity`` (methods 1 and 2): the authors' ``questdebug`` rule (eigenvector nearest to the
-#: previous QUEST output, held while ĝ and m̂ are within 16.3°) locks onto a wrong eigenvector on
-#: long BROAD trials (Berlin dip ≈ 68°, so ĝ and m̂ are often nearly parallel): with it, method 2
-#: has 149.1° total / 149.1° heading RMSE on trial 01 (without it 5.2 / 4.9) and 39.5° on trial 02
-#: (3.5); method 1 has 148° on trial 07 (18.6 without) and 110° on trial 25 (19.4), at the authors'
-#: kg = 25, km = 1. Off for both; every setting below is with it off.
-#:
-#: ``m1``: ``kg``, ``km`` scale the rest covariances of acc and mag (``R``) against the process
-#: noise kproc = 1e-4: larger values trust the gyroscope longer. Grid kg ∈ {6400, 25600, 102400}
-#: × km ∈ {100, 1000} on 30 trials: 11.9-12.1 at kg = 6400, 10.4-10.8 at 25600, 11.1 / 9.85 at
-#: 102400 (km 100 / 1000). Bracketing checks: km = 10000 (kg 102400) gives 13.4 on 30 trials,
-#: kg = 409600 12.8 against 12.4 on the six trials 3 7 16 25 29 33, where the authors' kg = 25,
-#: km = 1 gave 41.1 and kg 25-6400 × km 1-100 13.7-41.1. Chosen kg = 102400, km = 1000: 9.85 /
-#: 8.21 / 5.07 (worst trial 18, fast translation: 56.6). QUEST weights stay equal (paper; the
-#: authors' a_m ≈ 1 was only compared with continuity on, which made both fail).
-#:
-#: ``m2``: ``r_quat`` is the QUEST-measurement variance (authors 3.5e-6; with q_quat = 2e-9 it
-#: sets how fast QUEST corrects the gyro: ≈ 0.15 s at 3.5e-6, ≈ 8 s at 1e-2), ``q_omega`` the ω
-#: process noise (authors 3.14e-5). Grid r_quat ∈ {1e-3, 3e-3, 1e-2, 3e-2} × q_omega ∈ {1e-3,
-#: 1e-2} on 30 trials: 12.3-12.4, 10.1-10.2, 9.2-9.3, 9.15-9.29; q_omega changes < 0.15°. r_quat
-#: = 0.1 gives 10.7 (30 trials); on the six trials above r_quat ≤ 1e-4 gave 20.7-47. Chosen
-#: r_quat = 0.03, q_omega = 0.01: 9.15 / 4.58 / 7.73 (worst trial 32, attached magnet: 24.8).
-#:
-#: ``m3-pure``: ``k`` is the gain denominator in samples (286 = 1 s at 285.7 Hz, the time constant
-#: of the authors' k = 100 at 100 Hz). Grid k ∈ {50, 100, 200, 286, 500, 1000, 2000, 4000, 8000} on
-#: 30 trials: 30.6, 23.5, 17.5, 15.2, 13.2, 10.4, 9.35, 10.0, 13.0. Chosen k = 2000 (≈ 7 s):
-#: 9.35 / 4.68 / 7.97 (worst trial 32, attached magnet: 29.4). None of our methods rejects
-#: linear acceleration or magnetic disturbances, hence the long time constants.
-OUR_DEFAULTS: Final[dict[str, dict[str, float | bool]]] = {
-    "m1": {"kg": 102400.0, "km": 1000.0, "continuity": False},
-    "m2": {"r_quat": 0.03, "q_omega": 0.01, "continuity": False},
-    "m3-pure": {"k": 2000.0},
+#: The fixed (untuned) settings of our methods on BROAD, over ``Params.robust()`` (``"pure"``
+#: for method 3): the decoupled aiding with VQF's magnetic rejection and, for methods 1 and 2,
+#: the exact rotation in the transition and no QUEST continuity rule. With the continuity rule
+#: the authors' ``questdebug`` locks onto a wrong eigenvector on long BROAD trials (the Berlin
+#: dip of ≈ 68° makes ĝ and m̂ nearly parallel): the robust presets switch it off.
+OUR_DEFAULTS: Final[dict[str, dict[str, float | bool | str]]] = {
+    "m1": {},
+    "m2": {},
+    "m3-pure": {},
 }
+
+#: The trials of each tuning half: BROAD's trial numbers sorted and dealt alternately (so that
+#: both halves hold every kind of motion and disturbance). Trials missing from the stored copy
+#: simply do not take part.
+TUNING_HALVES: Final[dict[str, tuple[int, ...]]] = {
+    "A": tuple(range(1, 40, 2)),
+    "B": tuple(range(2, 40, 2)),
+}
+
+#: The common parameter set of each method tuned on one half of the trials (BROAD's rule: one
+#: set for all trials), by ``benchmarks/bench_broad.py --tune --split`` (its ``TUNE_GRIDS``,
+#: the lowest mean 9D total RMSE over that half; the log of every setting is written to
+#: ``_build/benchmarks/broad_tuning.csv``). A trial is always run with the set tuned on the
+#: **other** half (:func:`tuned_params`): every BROAD number of our methods is out of sample.
+TUNED: Final[dict[str, dict[str, dict[str, float]]]] = {
+    "A": {"m1": {"kg": 40000.0, "km": 3000.0}, "m2": {"r_quat": 3e-5}, "m3-pure": {"tau": 4.0}},
+    "B": {"m1": {"kg": 40000.0, "km": 3000.0}, "m2": {"r_quat": 3e-5}, "m3-pure": {"tau": 4.0}},
+}
+
+
+def tuning_half(trial: BroadTrial | int) -> str:
+    """``"A"`` or ``"B"``: the tuning half that holds ``trial`` (a trial or its number)."""
+    number = trial if isinstance(trial, int | np.integer) else trial.number
+    for half, members in TUNING_HALVES.items():
+        if int(number) in members:
+            return half
+    raise ConfigurationError(f"trial number {number} is in no tuning half (1-39 expected)")
+
+
+def tuned_params(name: str, trial: BroadTrial | int) -> dict[str, float]:
+    """The parameters ``name`` (``"m1"``, ``"m2"``, ``"m3-pure"``, with or without the 6D
+    suffix) uses on ``trial`` by default: the set tuned on the half **not** holding it (for a
+    trial outside BROAD's numbers 1-39, e.g. one's own recording, the set tuned on half A:
+    out of sample too)."""
+    base = name.removesuffix(SUFFIX_6D)
+    number = trial if isinstance(trial, int | np.integer) else trial.number
+    if not 1 <= int(number) <= 39:
+        return dict(TUNED["A"][base])
+    other = "B" if tuning_half(trial) == "A" else "A"
+    return dict(TUNED[other][base])
 
 
 def references(trial: BroadTrial) -> tuple[np.ndarray, np.ndarray, slice]:
@@ -624,11 +716,21 @@ def references(trial: BroadTrial) -> tuple[np.ndarray, np.ndarray, slice]:
     return np.array([0.0, 0.0, 1.0]), m_ref, rest
 
 
-def _our_params(name: str, params_cls, params: Mapping[str, float] | None):
+def our_params(name: str, trial: BroadTrial | int | None, params: Mapping[str, Any] | None):
+    """The ``Params`` our estimator ``name`` runs with on ``trial``: ``Params.robust()``
+    (``"pure"`` for method 3), :data:`OUR_DEFAULTS`, the out-of-sample :func:`tuned_params`
+    (none if ``trial`` is ``None``), then ``params``; the 6D names set ``magnetometer=False``."""
     import dataclasses
 
-    merged = {**OUR_DEFAULTS[name], **(params or {})}
-    base = params_cls.paper("pure") if name == "m3-pure" else params_cls.paper()
+    from imututorial.methods import m1_kf_quest, m2_quat_ekf, m3_complementary
+
+    base_name = name.removesuffix(SUFFIX_6D)
+    cls = {"m1": m1_kf_quest, "m2": m2_quat_ekf, "m3-pure": m3_complementary}[base_name].Params
+    base = cls.robust("pure") if base_name == "m3-pure" else cls.robust()
+    tuned = {} if trial is None else tuned_params(base_name, trial)
+    merged = {**OUR_DEFAULTS[base_name], **tuned, **(params or {})}
+    if name.endswith(SUFFIX_6D):
+        merged["magnetometer"] = False
     fields = {f.name for f in dataclasses.fields(base)}
     unknown = set(merged) - fields
     if unknown:
@@ -636,22 +738,24 @@ def _our_params(name: str, params_cls, params: Mapping[str, float] | None):
     return dataclasses.replace(base, **merged)
 
 
-def _signals(trial: BroadTrial):
+def _signals(trial: BroadTrial, six_d: bool = False):
     from imututorial.arm import SegmentSignals
 
-    return SegmentSignals(np.asarray(trial.acc), np.asarray(trial.gyr), np.asarray(trial.mag))
+    mag = np.zeros_like(trial.acc) if six_d else np.asarray(trial.mag)
+    return SegmentSignals(np.asarray(trial.acc), np.asarray(trial.gyr), mag)
 
 
-def _m1(trial: BroadTrial, params: Mapping[str, float]) -> np.ndarray:
-    """Method 1 (KF on g, m + QUEST); R from the covariances of the trial's initial rest."""
+def _m1_run(name: str, trial: BroadTrial, params: Mapping[str, float]) -> np.ndarray:
+    """Method 1 (KF on g, m + attitude); R from the covariances of the trial's initial rest."""
     from imututorial.methods import m1_kf_quest as m1
 
     g_ref, m_ref, rest = references(trial)
-    p = _our_params("m1", m1.Params, params)
+    p = our_params(name, trial, params)
+    six_d = not p.magnetometer
     q, _, _ = m1.orientation(
-        _signals(trial),
+        _signals(trial, six_d),
         g_ref,
-        m_ref,
+        None if six_d else m_ref,
         p,
         dt=trial.dt,
         cov_acc=np.cov(np.asarray(trial.acc)[rest].T),
@@ -660,18 +764,19 @@ def _m1(trial: BroadTrial, params: Mapping[str, float]) -> np.ndarray:
     return q
 
 
-def _m2(trial: BroadTrial, params: Mapping[str, float]) -> np.ndarray:
-    """Method 2 (quaternion EKF); QUEST measured against the world references directly."""
+def _m2_run(name: str, trial: BroadTrial, params: Mapping[str, float]) -> np.ndarray:
+    """Method 2 (quaternion EKF); its attitude measured against the world references."""
     import dataclasses
 
     from imututorial.methods import m2_quat_ekf as m2
 
     g_ref, m_ref, rest = references(trial)
-    p = dataclasses.replace(_our_params("m2", m2.Params, params), quest_reference="world")
+    p = dataclasses.replace(our_params(name, trial, params), quest_reference="world")
+    six_d = not p.magnetometer
     q, _, _ = m2.orientation(
-        _signals(trial),
+        _signals(trial, six_d),
         g_ref,
-        m_ref,
+        None if six_d else m_ref,
         p,
         dt=trial.dt,
         cov_gyro=np.cov(np.asarray(trial.gyr)[rest].T),
@@ -679,21 +784,80 @@ def _m2(trial: BroadTrial, params: Mapping[str, float]) -> np.ndarray:
     return q
 
 
-def _m3_pure(trial: BroadTrial, params: Mapping[str, float]) -> np.ndarray:
-    """Method 3-pure (complementary filter), no pre-filter, from the first QUEST attitude."""
+def _m3_run(name: str, trial: BroadTrial, params: Mapping[str, float]) -> np.ndarray:
+    """Method 3-pure (complementary filter), no pre-filter, from the first attitude."""
     from imututorial.methods import m3_complementary as m3
 
     g_ref, m_ref, _ = references(trial)
-    p = _our_params("m3-pure", m3.Params, params)
-    return m3.orientation(_signals(trial), g_ref, m_ref, p, dt=trial.dt).q
+    p = our_params(name, trial, params)
+    six_d = not p.magnetometer
+    sig = _signals(trial, six_d)
+    return m3.orientation(sig, g_ref, None if six_d else m_ref, p, dt=trial.dt).q
 
 
-#: Our methods' estimators (registered in :data:`ESTIMATORS` beside the peers).
-OURS: Final[dict[str, Estimator]] = {"m1": _m1, "m2": _m2, "m3-pure": _m3_pure}
+def _estimator(run: Callable[..., np.ndarray], name: str) -> Estimator:
+    def estimator(trial: BroadTrial, params: Mapping[str, float]) -> np.ndarray:
+        return run(name, trial, params)
 
-#: The benchmark's registry: the peers and our methods; more can be added with
+    estimator.__name__ = f"broad_{name.replace(' ', '_').replace('-', '_')}"
+    estimator.__doc__ = run.__doc__
+    return estimator
+
+
+_RUNS: Final[dict[str, Callable[..., np.ndarray]]] = {
+    "m1": _m1_run,
+    "m2": _m2_run,
+    "m3-pure": _m3_run,
+}
+
+#: Our methods' estimators, 9D (registered in :data:`ESTIMATORS` beside the peers); their
+#: default parameters on a trial are :func:`our_params` (tuned on the other half).
+OURS: Final[dict[str, Estimator]] = {name: _estimator(run, name) for name, run in _RUNS.items()}
+#: The same without the magnetometer (``magnetometer=False``).
+OURS_6D: Final[dict[str, Estimator]] = {
+    name + SUFFIX_6D: _estimator(run, name + SUFFIX_6D) for name, run in _RUNS.items()
+}
+
+#: The benchmark's registry: the peers and our methods, 9D and 6D; more can be added with
 #: :func:`register_estimator`.
-ESTIMATORS: dict[str, Estimator] = {**PEERS, **OURS}
+ESTIMATORS: dict[str, Estimator] = {**PEERS, **OURS, **PEERS_6D, **OURS_6D}
+
+
+def resample_trial(trial: BroadTrial, rate_hz: float) -> BroadTrial:
+    """The trial as a ``rate_hz`` recording would have given it (:mod:`imututorial.signals`):
+    IMU signals and positions low-passed below the new Nyquist frequency and interpolated, the
+    optical reference by slerp (NaN next to an occluded sample), ``movement`` from the nearest
+    sample. The name gets ``@<rate>Hz``; the number stays (its tuning half too)."""
+    from imututorial import signals
+
+    if rate_hz == trial.rate_hz:
+        return trial
+    r0 = trial.rate_hz
+
+    def vec(x):
+        return signals.resample_signal(np.asarray(x), r0, rate_hz)
+
+    pos = np.asarray(trial.opt_pos)
+    pos_ok = np.isfinite(pos).all(axis=1)
+    if pos_ok.all():
+        new_pos = vec(pos)
+    else:  # positions are not scored: nearest sample, NaN kept
+        _, t_new = signals.new_times(trial.n_samples, r0, rate_hz)
+        new_pos = pos[np.clip(np.rint(t_new * r0).astype(int), 0, trial.n_samples - 1)]
+    out = replace(
+        trial,
+        name=f"{trial.name}@{rate_hz:g}Hz",
+        gyr=vec(trial.gyr),
+        acc=vec(trial.acc),
+        mag=vec(trial.mag),
+        opt_quat=signals.resample_quaternions(np.asarray(trial.opt_quat), r0, rate_hz),
+        opt_pos=new_pos,
+        movement=signals.resample_mask(np.asarray(trial.movement), r0, rate_hz),
+        rate_hz=float(rate_hz),
+    )
+    for arr in (out.gyr, out.acc, out.mag, out.opt_quat, out.opt_pos, out.movement):
+        arr.setflags(write=False)
+    return out
 
 
 def register_estimator(name: str, estimator: Estimator, *, overwrite: bool = False) -> Estimator:
@@ -771,6 +935,7 @@ def run_benchmark(
     *,
     trials: Iterable[int | str | Path] | None = None,
     progress: bool = True,
+    rate_hz: float | None = None,
 ) -> pd.DataFrame:
     """Run every estimator on every trial and score it (long format, one row per pair).
 
@@ -787,6 +952,8 @@ def run_benchmark(
         Subset: trial numbers, names or paths (default: all available).
     progress
         Show a tqdm progress bar.
+    rate_hz
+        Resample every trial to this rate first (:func:`resample_trial`); ``None``: as stored.
 
     Returns
     -------
@@ -808,6 +975,8 @@ def run_benchmark(
     try:
         for path in files:
             trial = read_trial(path)
+            if rate_hz is not None:
+                trial = resample_trial(trial, rate_hz)
             for name, estimator in estimators.items():
                 bar.set_postfix_str(f"{trial.number:02d} {name}")
                 t0 = time.perf_counter()

@@ -1,4 +1,5 @@
-"""BROAD: our methods' adapters (m1, m2, m3-pure), their references and tuned defaults."""
+"""BROAD: our methods' adapters (m1, m2, m3-pure; 9D and 6D), their references, the
+out-of-sample tuned defaults, resampled trials and the split-aware tuning of bench_broad.py."""
 
 from __future__ import annotations
 
@@ -48,8 +49,8 @@ def synthetic_trial(n: int = 50) -> broad.BroadTrial:
     movement = np.zeros(n, dtype=bool)
     movement[20:] = True
     return broad.BroadTrial(
-        name="99_synthetic",
-        number=99,
+        name="38_synthetic",
+        number=38,
         gyr=rng.normal(scale=0.01, size=(n, 3)),
         acc=np.tile([0.0, 0.0, 9.81], (n, 1)) + rng.normal(scale=0.01, size=(n, 3)),
         mag=np.tile([0.0, 20.0, -40.0], (n, 1)) + rng.normal(scale=0.1, size=(n, 3)),
@@ -72,25 +73,36 @@ def bench_module():
 
 def test_registry_holds_peers_and_ours():
     assert set(broad.OURS) == {"m1", "m2", "m3-pure"}
-    assert set(broad.PEERS) | set(broad.OURS) <= set(broad.ESTIMATORS)
-    for name, estimator in broad.OURS.items():
-        assert broad.ESTIMATORS[name] is estimator
-    assert list(broad.resolve_estimators(["m3"])) == ["m3-pure"]
+    assert set(broad.OURS_6D) == {"m1 6D", "m2 6D", "m3-pure 6D"}
+    assert set(broad.PEERS_6D) == {n + " 6D" for n in broad.PEERS}
+    for registry in (broad.PEERS, broad.OURS, broad.PEERS_6D, broad.OURS_6D):
+        for name, estimator in registry.items():
+            assert broad.ESTIMATORS[name] is estimator
+    assert list(broad.resolve_estimators(["m3-pure"])) == ["m3-pure"]
+    assert list(broad.resolve_estimators(["vqf"])) == ["vqf"]  # exact names first
 
 
-def test_defaults_are_params_fields():
-    from imututorial.methods import m1_kf_quest as m1
-    from imututorial.methods import m2_quat_ekf as m2
+def test_defaults_are_the_other_halfs_tuning():
     from imututorial.methods import m3_complementary as m3
 
-    assert set(broad.OUR_DEFAULTS) == set(broad.OURS)
-    for name, cls in (("m1", m1.Params), ("m2", m2.Params), ("m3-pure", m3.Params)):
-        p = broad._our_params(name, cls, None)
-        for key, value in broad.OUR_DEFAULTS[name].items():
-            assert getattr(p, key) == value
+    halves = broad.TUNING_HALVES
+    assert set(halves["A"]).isdisjoint(halves["B"])
+    assert set(halves["A"]) | set(halves["B"]) == set(range(1, 40))
+    for name in broad.OURS:
+        for number in (2, 7):  # one trial of each half
+            other = "A" if broad.tuning_half(number) == "B" else "B"
+            assert broad.tuned_params(name, number) == broad.TUNED[other][name]
+            p = broad.our_params(name, number, None)
+            for key, value in broad.TUNED[other][name].items():
+                assert getattr(p, key) == value
+            assert p.aiding == "decoupled" and p.mag_rejection and p.magnetometer
+            assert not broad.our_params(name + " 6D", number, None).magnetometer
     # the authors' continuity rule locks onto a wrong eigenvector on long BROAD trials
-    assert broad.OUR_DEFAULTS["m2"]["continuity"] is False
-    assert broad._our_params("m3-pure", m3.Params, None).variant == "pure"
+    assert broad.our_params("m2", 2, None).continuity is False
+    assert broad.our_params("m3-pure", 2, None).variant == "pure"
+    assert isinstance(broad.our_params("m3-pure", None, {"tau": 3.0}), m3.Params)
+    with pytest.raises(ConfigurationError, match="no tuning half"):
+        broad.tuning_half(40)
 
 
 @pytest.mark.parametrize("name", sorted(broad.OURS))
@@ -110,11 +122,11 @@ def test_references_synthetic():
     assert (rest.start, rest.stop) == (0, 20)  # the samples before the movement
 
 
-@pytest.mark.parametrize("name", sorted(broad.OURS))
+@pytest.mark.parametrize("name", sorted(broad.OURS) + sorted(broad.OURS_6D))
 def test_ours_on_synthetic_rest(name):
     """At rest in ENU with the sensor axes aligned, every method stays near the identity."""
     trial = synthetic_trial()
-    q = broad.OURS[name](trial, {})
+    q = broad.ESTIMATORS[name](trial, {})
     assert q.shape == (trial.n_samples, 4)
     assert broad.trial_rmse(q, trial)["total_deg"] < 2.0
 
@@ -151,7 +163,10 @@ def test_ours_on_trial02(trial02_head, estimates, name):
     assert r["inclination_deg"] < inclination
 
 
-@pytest.mark.parametrize(("name", "change"), [("m1", {"kg": 1.0}), ("m2", {"r_quat": 1e-1})])
+@pytest.mark.parametrize(
+    ("name", "change"),
+    [("m1", {"kg": 1.0}), ("m2", {"r_quat": 1e-8}), ("m3-pure", {"tau": 0.05})],
+)
 def test_params_reach_the_filter(name, change):
     """A parameter given to the adapter changes the result (it is not swallowed)."""
     trial = synthetic_trial()
@@ -182,12 +197,24 @@ def _params_cls(method):
 @needs_broad
 def test_bench_tune_one_trial(tmp_path, capsys):
     bench = bench_module()
+    """Split-aware tuning on trial 2 (half B) and 3 (half A): each half's
+    choice, the out-of-sample scores and the generated log."""
+    import pandas as pd
+
     out = tmp_path / "tune"
-    argv = ["--tune", "--estimators", "m3", "--trials", "2", "--grid", "m3-pure:k=286,2000"]
-    assert bench.main([*argv, "--jobs", "1", "--no-progress", "--out", str(out)]) == 0
+    argv = ["--tune", "--estimators", "m3-pure", "--trials", "2", "3"]
+    argv += ["--grid", "m3-pure:tau=0.5,4", "--jobs", "1", "--no-progress", "--out", str(out)]
+    assert bench.main(argv) == 0
     text = capsys.readouterr().out
-    assert "k=286" in text and "k=2000" in text and "Best common setting" in text
-    summary = json.loads((out / "tune.json").read_text())
-    assert set(summary["best"]) == {"m3-pure"}
-    assert summary["best"]["m3-pure"]["k"] in (286.0, 2000.0)
-    assert {p.name for p in out.iterdir()} == {"tune.json", "tune.csv", "tune_per_trial.csv"}
+    assert "tau=0.5" in text and "tau=4" in text and "Out of sample" in text
+    summary = json.loads((out / "broad_tuning.json").read_text())
+    assert set(summary["tuned"]) == {"A", "B"}
+    assert summary["tuned"]["A"]["m3-pure"]["tau"] in (0.5, 4.0)
+    oos = {r["scored_half"]: r for r in summary["out_of_sample"]}
+    assert oos["A"]["tuned_on"] == "B" and oos["B"]["tuned_on"] == "A"
+    log = pd.read_csv(out / "broad_tuning.csv")
+    assert len(log) == 4 and set(log["half"]) == {"A", "B"}
+    assert log["chosen_on_A"].sum() == 2 and log["chosen_on_B"].sum() == 2
+    # the out-of-sample score of trial 3 (half A) is its row with B's choice
+    row = log[(log["number"] == 3) & log["chosen_on_B"]].iloc[0]
+    assert oos["A"]["total_deg"] == pytest.approx(row["total_deg"])

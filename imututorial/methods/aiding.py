@@ -102,7 +102,9 @@ def horizontal_reference(g_ref: np.ndarray, m_ref: np.ndarray | None) -> tuple[V
     return (float(up[0]), float(up[1]), float(up[2])), (float(h[0]), float(h[1]), float(h[2]))
 
 
-def aided_attitude(q_pred: Quat, acc: Vec, mag: Vec | None, up: Vec, north: Vec) -> Quat:
+def aided_attitude(
+    q_pred: Quat, acc: Vec, mag: Vec | None, up: Vec, north: Vec, gain: float = 1.0
+) -> Quat:
     """The attitude measurement of ``q_pred``: inclination from ``acc``, heading from ``mag``.
 
     Parameters
@@ -118,6 +120,14 @@ def aided_attitude(q_pred: Quat, acc: Vec, mag: Vec | None, up: Vec, north: Vec)
     up, north
         Unit reference vertical and unit horizontal field direction
         (:func:`horizontal_reference`).
+    gain
+        Fraction of each correction angle applied (1: the full measurement). A fraction
+        ``g < 1`` turns the inclination and the heading by ``g`` times their own angles, one
+        after the other, which is the complementary filter of Eq. 14 with gain ``g`` applied
+        to each correction separately: blending toward the full measurement instead
+        (``q⁻ + g (q_meas − q⁻)``) mixes a large heading correction into the inclination (the
+        rotation between two attitudes that differ in both is not the product of the two
+        partial rotations).
 
     Returns
     -------
@@ -130,12 +140,13 @@ def aided_attitude(q_pred: Quat, acc: Vec, mag: Vec | None, up: Vec, north: Vec)
     q = q_pred
     if na > 0.0 and math.isfinite(na):
         ax, ay, az = ax / na, ay / na, az / na
-        # the smallest rotation taking a to up: (1 + a·u, a × u), normalised
-        cw = 1.0 + ax * ux + ay * uy + az * uz
+        # the smallest rotation taking a to up: angle atan2(|a × u|, a·u) about a × u
         cx, cy, cz = ay * uz - az * uy, az * ux - ax * uz, ax * uy - ay * ux
-        s = math.sqrt(cw * cw + cx * cx + cy * cy + cz * cz)
-        if s > 1e-12:  # a = −up (upside down by 180°): no unique smallest rotation, skip
-            q = _mul((cw / s, cx / s, cy / s, cz / s), q)
+        sn = math.sqrt(cx * cx + cy * cy + cz * cz)
+        if sn > 1e-12:  # (anti)parallel: nothing to correct, or no unique rotation (skip)
+            half = 0.5 * gain * math.atan2(sn, ax * ux + ay * uy + az * uz)
+            k = math.sin(half) / sn
+            q = _mul((math.cos(half), k * cx, k * cy, k * cz), q)
     if mag is not None:
         mx, my, mz = _rotate(q, mag)
         d = mx * ux + my * uy + mz * uz
@@ -145,7 +156,7 @@ def aided_attitude(q_pred: Quat, acc: Vec, mag: Vec | None, up: Vec, north: Vec)
         sin_d = ux * (hy * nz - hz * ny) + uy * (hz * nx - hx * nz) + uz * (hx * ny - hy * nx)
         cos_d = hx * nx + hy * ny + hz * nz
         if sin_d * sin_d + cos_d * cos_d > 1e-24:
-            half = 0.5 * math.atan2(sin_d, cos_d)
+            half = 0.5 * gain * math.atan2(sin_d, cos_d)
             sh = math.sin(half)
             q = _mul((math.cos(half), sh * ux, sh * uy, sh * uz), q)
     w, x, y, z = q

@@ -99,8 +99,10 @@ class Params:
         ``questdebug``'s hold threshold on ``|ĝ·m̂|`` (authors: 0.96).
     gyro_sample
         Which gyroscope sample drives the step from ``j − 1`` to ``j``: ``"previous"``
-        (``ω_{j−1}``, zero-order hold; Eq. 5 propagates ``X_j → X_{j+1}`` with ``ω_j``) or
-        ``"current"`` (``ω_j``, the authors' ``zhukalman``).
+        (``ω_{j−1}``, zero-order hold; Eq. 5 propagates ``X_j → X_{j+1}`` with ``ω_j``),
+        ``"current"`` (``ω_j``, the authors' ``zhukalman``) or ``"midpoint"`` (``½(ω_{j−1} +
+        ω_j)``, second order: at 40 Hz and fast motion the hold of either end lags by
+        degrees per step).
     discretization
         ``"euler"`` (``I − T S(ω)``, Eq. 5 and the authors) or ``"exact"`` (the rotation
         ``exp(−T[ω×])``; not in the paper, an option of ours).
@@ -139,7 +141,7 @@ class Params:
     sigma_wm: float = 0.1
     continuity: bool = True
     parallel_threshold: float = PARALLEL_THRESHOLD
-    gyro_sample: Literal["previous", "current"] = "previous"
+    gyro_sample: Literal["previous", "current", "midpoint"] = "previous"
     discretization: Literal["euler", "exact"] = "euler"
     use_gyro_bias: bool = False
     p0: float | None = None
@@ -169,10 +171,17 @@ class Params:
 
     @classmethod
     def robust(cls) -> Params:
-        """:meth:`paper` for recordings with a disturbed field (not the paper's): the exact
-        rotation in ``A_j``, the decoupled attitude, magnetic rejection, no QUEST continuity
-        rule (TRIAD's output is sign-matched to the previous sample instead)."""
-        return cls(discretization="exact", aiding="decoupled", mag_rejection=True, continuity=False)
+        """:meth:`paper` for recordings with a disturbed field and fast motion (not the
+        paper's): the exact rotation in ``A_j`` driven by the midpoint rate, the decoupled
+        attitude, magnetic rejection, no QUEST continuity rule (TRIAD's output is sign-matched
+        to the previous sample instead)."""
+        return cls(
+            discretization="exact",
+            gyro_sample="midpoint",
+            aiding="decoupled",
+            mag_rejection=True,
+            continuity=False,
+        )
 
     def process_noise(self, dt: float) -> np.ndarray:
         """``Q`` (6, 6) per step of ``dt`` s: ``kproc · dt · I₆``."""
@@ -192,7 +201,7 @@ class Params:
             raise ConfigurationError("m1 Params: kproc = 0 needs an explicit p0 > 0")
         if self.p0 is not None and not (np.isfinite(self.p0) and self.p0 > 0):
             raise ConfigurationError(f"m1 Params.p0 must be > 0 or None, got {self.p0}")
-        if self.gyro_sample not in ("previous", "current"):
+        if self.gyro_sample not in ("previous", "current", "midpoint"):
             raise ConfigurationError(f"m1 Params.gyro_sample: unknown {self.gyro_sample!r}")
         if self.discretization not in ("euler", "exact"):
             raise ConfigurationError(f"m1 Params.discretization: unknown {self.discretization!r}")
@@ -269,7 +278,7 @@ def orientation(
     params: Params | None = None,
     *,
     cov_acc: np.ndarray,
-    cov_mag: np.ndarray,
+    cov_mag: np.ndarray | None = None,
     dt: float,
     gyro_bias: np.ndarray | None = None,
     state: State | None = None,
@@ -288,7 +297,7 @@ def orientation(
         :class:`Params` (default :meth:`Params.paper`).
     cov_acc, cov_mag : (3, 3)
         Accelerometer and magnetometer covariances at rest (the N-pose): ``R`` is
-        ``blkdiag(kg · cov_acc, km · cov_mag)``.
+        ``blkdiag(kg · cov_acc, km · cov_mag)``; ``cov_mag`` is not needed in 6D.
     dt
         Sample period, s.
     gyro_bias : (3,) rad/s or None
@@ -322,6 +331,8 @@ def orientation(
     R = np.zeros((6, 6))
     R[:3, :3] = p.kg * _cov3(cov_acc, "cov_acc")
     if use_mag:
+        if cov_mag is None:
+            raise ConfigurationError("m1: a 9D run needs cov_mag (or magnetometer=False)")
         R[3:, 3:] = p.km * _cov3(cov_mag, "cov_mag")
     else:
         R[3:, 3:] = np.eye(3)  # never used: the field block is not updated in 6D
@@ -353,6 +364,8 @@ def orientation(
     else:
         first = gyro[:1] if state is None else state.gyro[None, :]
         omega = np.concatenate([first, gyro[:-1]]) if n else gyro
+        if p.gyro_sample == "midpoint":
+            omega = 0.5 * (omega + gyro)
     A = _transitions(omega, dt, p.discretization)
 
     kf = KalmanFilter(dim_x=6, dim_z=6)

@@ -28,6 +28,7 @@ Parameters and the differences between the paper and the authors' code are in :c
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from types import MappingProxyType
@@ -143,13 +144,24 @@ class Params:
         is not a rotation: it lengthens the quaternion by ``√(1 + (|ω|T/2)²)`` per step and
         rotates by ``2 atan(|ω|T/2)`` instead of ``|ω|T`` (at 16 rad/s and 40 Hz 1.3 % short),
         and the covariance it propagates grows by the same factor squared every step.
+    rate_integration
+        The rate that turns the quaternion over a step: ``"state"``: the posterior rate
+        ``ω_{j−1}`` held over the step (Eq. 8, a zero-order hold: at 40 Hz and rates changing
+        by tens of rad/s² the prediction falls behind by degrees per step, and a filter that
+        trusts its prediction accumulates it); ``"midpoint"``: ``½(ω_{j−1} + gyro_j)``, the
+        mean of the posterior and the new gyroscope sample (second order, as method 3's
+        ``integration="midpoint"``); the rate state itself still follows Eq. 10.
     magnetometer, aiding, mag_rejection, mag_norm_tol, mag_dip_tol, mag_reject_timeout
         6D mode, decoupled aiding and magnetic disturbance rejection, as in method 3
         (:class:`imututorial.methods.m3_complementary.Params`): with ``aiding="decoupled"``, no
         field (6D, ``mag`` None or zero) or a rejected sample, the quaternion measurement is
         the prediction with its inclination set by the accelerometer and its heading by the
         horizontal field if accepted
-        (:func:`~imututorial.methods.aiding.aided_attitude`).
+        (:func:`~imututorial.methods.aiding.aided_attitude`). In the decoupled aiding the
+        two corrections are two updates, each with the quaternion variance ``r_quat / T``:
+        first ``[gyro; q⁻ with the accelerometer's inclination]``, then the posterior with
+        the field's heading (a rotation about the vertical only). One update toward the
+        combined attitude would blend a large heading correction into the inclination.
     """
 
     tau: float = _TAU_AUTHORS
@@ -172,6 +184,7 @@ class Params:
     use_gyro_bias: bool = False
     authors_link_sign: bool = False
     transition_form: Literal["first_order", "exact"] = "first_order"
+    rate_integration: Literal["state", "midpoint"] = "state"
     magnetometer: bool = True
     aiding: Literal["quest", "decoupled"] = "quest"
     mag_rejection: bool = False
@@ -203,6 +216,7 @@ class Params:
         return cls(
             transition_form="exact",
             jacobian="full",
+            rate_integration="midpoint",
             aiding="decoupled",
             mag_rejection=True,
             continuity=False,
@@ -237,6 +251,7 @@ class Params:
             ("rate_frame", ("body", "world")),
             ("quest_reference", ("npose", "world")),
             ("transition_form", ("first_order", "exact")),
+            ("rate_integration", ("state", "midpoint")),
             ("aiding", ("quest", "decoupled")),
         ):
             if getattr(self, name) not in allowed:
@@ -286,17 +301,33 @@ class ArmState:
     forearm: State
 
 
-def transition(x: np.ndarray, dt: float, params: Params) -> tuple[np.ndarray, np.ndarray]:
+def transition(
+    x: np.ndarray, dt: float, params: Params, gyro_next: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
     """The process of one step: ``(f(x) (7,), F (7, 7))``.
 
     ``f`` is Eqs. 8/10 discretised as in the module docstring; ``F`` is the block-diagonal
     transition ``Φ`` (``params.jacobian == "transition"``, so ``f(x) = F x``) or the full
-    Jacobian ``∂f/∂x`` (``"full"``, with ``∂q/∂ω = ½ T ∂(Ω(ω) q)/∂ω``).
+    Jacobian ``∂f/∂x`` (``"full"``, with ``∂q/∂ω = ½ T ∂(Ω(ω) q)/∂ω``). With
+    ``params.rate_integration == "midpoint"`` the quaternion turns by ``½(ω + gyro_next) T``
+    (``gyro_next``: the gyroscope sample at the end of the step) and ``∂q/∂ω`` is halved.
     """
     w0, w1, w2, q0, q1, q2, q3 = (float(v) for v in x)
     h = 0.5 * dt
     a = math.exp(-dt / params.tau) if params.omega_decay else 1.0
     s = 1.0 if params.rate_frame == "world" else -1.0  # sign of the [ω×] block of Ω
+    if params.rate_integration == "midpoint":
+        if gyro_next is None:
+            raise ConfigurationError("m2: rate_integration='midpoint' needs gyro_next")
+        u0, u1, u2 = (0.5 * (float(w) + float(g)) for w, g in zip(x[:3], gyro_next, strict=True))
+        xn, F = transition(
+            np.array([u0, u1, u2, q0, q1, q2, q3]),
+            dt,
+            dataclasses.replace(params, rate_integration="state"),
+        )
+        xn[:3] = (a * w0, a * w1, a * w2)
+        F[3:, :3] *= 0.5
+        return xn, F
     if params.transition_form == "exact":
         return _transition_exact(w0, w1, w2, q0, q1, q2, q3, h, a, s, params.jacobian)
     hx, hy, hz = h * w0, h * w1, h * w2
@@ -384,9 +415,9 @@ class _YunEKF(ExtendedKalmanFilter):
         self._params = params
         self._x_next: np.ndarray | None = None
 
-    def linearise(self) -> None:
+    def linearise(self, gyro_next: np.ndarray | None = None) -> None:
         """Set ``F`` at the current posterior (and keep ``f(x)`` for :meth:`predict_x`)."""
-        self._x_next, self.F = transition(self.x, self._dt, self._params)
+        self._x_next, self.F = transition(self.x, self._dt, self._params, gyro_next)
 
     def predict_x(self, u=0):
         self.x = self._x_next
@@ -401,6 +432,15 @@ def _hx(x: np.ndarray) -> np.ndarray:
 
 
 _H = np.eye(7)
+_H_QUAT = np.eye(7)[3:]
+
+
+def _quat_h(x: np.ndarray) -> np.ndarray:
+    return _H_QUAT
+
+
+def _quat_hx(x: np.ndarray) -> np.ndarray:
+    return x[3:]
 
 
 def orientation(
@@ -524,6 +564,7 @@ def orientation(
     ekf = _YunEKF(dt, p)
     ekf.Q = p.process_noise(dt)
     ekf.R = p.measurement_noise(dt, cov_gyro)
+    R_quat = ekf.R[3:, 3:].copy()
     xs = np.empty((n, 7))
     ptr = np.empty(n)
     start = 0
@@ -541,7 +582,7 @@ def orientation(
         ekf.x = np.array(state.x, dtype=float)
         ekf.P = np.array(state.P, dtype=float)
     for j in range(start, n):
-        ekf.linearise()
+        ekf.linearise(gyro[j])
         ekf.predict()
         if per_sample:
             xq = ekf.x[3:]
@@ -562,8 +603,11 @@ def orientation(
                     qm = quest(b, ref, weights)
                 else:
                     m = None
+            heading = None
             if qm is None:
-                qm = aided_attitude(qp, tuple(acc[j].tolist()), m, up, north)
+                # inclination first; the heading as a second update (see the docstring)
+                qm = aided_attitude(qp, tuple(acc[j].tolist()), None, up, north)
+                heading = m
             held[j] = m is None
             z[j, 3:] = qm
         zj = z[j]
@@ -575,6 +619,14 @@ def orientation(
         ekf.update(zj, _identity_h, _hx)
         x = ekf.x
         x[3:] /= math.sqrt(x[3] * x[3] + x[4] * x[4] + x[5] * x[5] + x[6] * x[6])
+        if per_sample and heading is not None:
+            zh = np.array(
+                aided_attitude(tuple(x[3:].tolist()), (0.0, 0.0, 0.0), heading, up, north)
+            )
+            z[j, 3:] = zh
+            ekf.update(zh, _quat_h, _quat_hx, R=R_quat)
+            x = ekf.x
+            x[3:] /= math.sqrt(x[3] * x[3] + x[4] * x[4] + x[5] * x[5] + x[6] * x[6])
         xs[j] = x
         ptr[j] = np.trace(ekf.P)
 

@@ -866,12 +866,17 @@ def _loop_aided(
                         qm = (-qm[0], -qm[1], -qm[2], -qm[3])
             if qm is None:
                 m = None
+        partial = False
         if qm is None:
             if q_cf is None and m is None:
                 # a fresh 6D start: the inclination of the first sample, heading zero
                 qm = aided_attitude((1.0, 0.0, 0.0, 0.0), (gx, gy, gz), None, up, north)
-            else:
+            elif q_cf is None:
                 qm = aided_attitude(pq, (gx, gy, gz), m, up, north)
+            else:
+                # each correction by its own fraction g (aided_attitude's gain)
+                qm = aided_attitude(pq, (gx, gy, gz), m, up, north, g)
+                partial = True
         held[j] = m is None
         qq_out[j] = qm
         qw, qx, qy, qz = qm
@@ -879,6 +884,8 @@ def _loop_aided(
             w, x, y, z = _initial(p, np.array(qm))
             if gate is not None and ml is not None:
                 gate.accept(tuple(ml[j]), rotate_inverse((w, x, y, z), up))
+        elif partial:
+            w, x, y, z = qm
         else:
             pw, px, py, pz = pq
             if qw * pw + qx * px + qy * py + qz * pz < 0.0:
