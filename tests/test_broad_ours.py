@@ -218,3 +218,64 @@ def test_bench_tune_one_trial(tmp_path, capsys):
     # the out-of-sample score of trial 3 (half A) is its row with B's choice
     row = log[(log["number"] == 3) & log["chosen_on_B"]].iloc[0]
     assert oos["A"]["total_deg"] == pytest.approx(row["total_deg"])
+
+
+# ---------------------------------------------------------------- rate transfer
+
+TRIAL07 = BROAD_ROOT / "data_hdf5" / "07_undisturbed_fast_rotation_B.hdf5"
+#: Stated factors: at 100 Hz (40 Hz), with the same parameters, each method's RMSE (9D total,
+#: 6D inclination) stays within 2x (4x) of its native-rate value, plus 0.5° for sub-degree
+#: values. Resampling itself costs accuracy on fast motion: trial 07 peaks at 24 rad/s, and
+#: below 16 Hz (the 40 Hz anti-aliasing cut-off) the gyro no longer holds all of the rotation;
+#: VQF's own 9D total on the 07 slice goes from 1.74° to 2.82° (100 Hz) and 9.96° (40 Hz).
+#: Measured on the 07 slice (9D total, native / 100 / 40 Hz): m1 4.03 / 6.17 / 14.07, m2 8.53
+#: / 8.27 / 13.6, m3-pure 3.57 / 3.24 / 6.24 (with the TUNED sets of the commit).
+RATE_FACTOR = {100.0: 2.0, 40.0: 4.0}
+
+
+@pytest.fixture(scope="module")
+def rate_slices():
+    """Trial 02 (slow rotation) from 5 s before its movement, 40 s; trial 07 (fast rotation)
+    40 s from its start, each at 285.7 Hz and resampled to 100 and 40 Hz."""
+    t02 = broad.read_trial(TRIAL02)
+    start = MOVEMENT_START - round(5 * t02.rate_hz)
+    slices = {
+        2: t02.select(slice(start, start + round(40 * t02.rate_hz))),
+        7: broad.read_trial(TRIAL07).head(round(40 * broad.BROAD_RATE_HZ)),
+    }
+    return {
+        (n, rate): broad.resample_trial(t, rate) if rate else t
+        for n, t in slices.items()
+        for rate in (None, 100.0, 40.0)
+    }
+
+
+def test_resample_trial_synthetic():
+    trial = synthetic_trial(200)
+    low = broad.resample_trial(trial, 40.0)
+    assert low.rate_hz == 40.0 and low.name == "38_synthetic@40Hz" and low.number == 38
+    assert low.n_samples == 80 and low.movement.dtype == bool
+    assert low.gyr.shape == low.acc.shape == low.mag.shape == (80, 3)
+    np.testing.assert_allclose(np.linalg.norm(low.opt_quat, axis=1), 1.0)
+    assert not low.acc.flags.writeable
+    assert broad.resample_trial(trial, trial.rate_hz) is trial
+
+
+@needs_broad
+@pytest.mark.parametrize("name", ["m1", "m2", "m3-pure"])
+def test_one_parameter_set_at_285_100_and_40_hz(rate_slices, name):
+    """One parameter set (the out-of-sample BROAD default), no retuning: 9D total and 6D
+    inclination RMSE at 100 and 40 Hz within RATE_FACTOR of the native rate's (per rate)."""
+    for number in (2, 7):
+        scores = {}
+        for rate in (None, 100.0, 40.0):
+            trial = rate_slices[(number, rate)]
+            nine = broad.trial_rmse(broad.ESTIMATORS[name](trial, {}), trial)["total_deg"]
+            six_q = broad.ESTIMATORS[name + " 6D"](trial, {})
+            six = broad.trial_rmse(six_q, trial)["inclination_deg"]
+            scores[rate] = (nine, six)
+        native = scores[None]
+        for rate in (100.0, 40.0):
+            for got, ref in zip(scores[rate], native, strict=True):
+                assert np.isfinite(got)
+                assert got < RATE_FACTOR[rate] * ref + 0.5, (number, rate, scores)
