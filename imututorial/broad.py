@@ -612,7 +612,7 @@ def _fusion_6d(trial: BroadTrial, params: Mapping[str, float]) -> np.ndarray:
     acc = np.ascontiguousarray(trial.acc / GRAVITY)
     q = np.empty((trial.n_samples, 4))
     for i in range(trial.n_samples):
-        ahrs.update_no_magnetometer(gyr[i], acc[i], trial.dt)
+        ahrs.update_no_magnetometer(gyr[i], acc[i])
         q[i] = ahrs.get_quaternion()
     return q
 

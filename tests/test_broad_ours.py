@@ -122,7 +122,7 @@ def test_references_synthetic():
     assert (rest.start, rest.stop) == (0, 20)  # the samples before the movement
 
 
-@pytest.mark.parametrize("name", sorted(broad.OURS) + sorted(broad.OURS_6D))
+@pytest.mark.parametrize("name", [*broad.OURS, *broad.OURS_6D, *broad.PEERS_6D])
 def test_ours_on_synthetic_rest(name):
     """At rest in ENU with the sensor axes aligned, every method stays near the identity."""
     trial = synthetic_trial()
