@@ -37,6 +37,7 @@ __all__ = [
     "MagGate",
     "aided_attitude",
     "horizontal_reference",
+    "rotate",
     "rotate_inverse",
     "triad_gravity_first",
 ]
@@ -57,6 +58,11 @@ def _rotate(q: Quat, v: Vec) -> Vec:
         vy + w * ty + (z * tx - x * tz),
         vz + w * tz + (x * ty - y * tx),
     )
+
+
+def rotate(q: Quat, v: Vec) -> Vec:
+    """``R(q) v`` (a sensor-frame vector in the reference frame)."""
+    return _rotate(q, v)
 
 
 def rotate_inverse(q: Quat, v: Vec) -> Vec:

@@ -45,6 +45,7 @@ from imututorial.methods.aiding import (
     MagGate,
     aided_attitude,
     horizontal_reference,
+    rotate,
     rotate_inverse,
 )
 from imututorial.methods.base import (
@@ -162,6 +163,11 @@ class Params:
         first ``[gyro; q⁻ with the accelerometer's inclination]``, then the posterior with
         the field's heading (a rotation about the vertical only). One update toward the
         combined attitude would blend a large heading correction into the inclination.
+    acc_lowpass_tau
+        ``None`` (the paper) or a time constant, s: the accelerometer is rotated into the
+        reference frame with the prediction and low-passed there before it sets the
+        inclination of the measurement (VQF's ``tauAcc``; see method 3's ``Params``). Only
+        with the per-sample measurement (decoupled, 6D, rejection).
     """
 
     tau: float = _TAU_AUTHORS
@@ -191,6 +197,7 @@ class Params:
     mag_norm_tol: float = 0.1
     mag_dip_tol: float = math.radians(10.0)
     mag_reject_timeout: float = 60.0
+    acc_lowpass_tau: float | None = None
 
     @classmethod
     def paper(cls) -> Params:
@@ -210,13 +217,15 @@ class Params:
     def robust(cls) -> Params:
         """:meth:`paper` made robust at speed and against a disturbed field (not the paper's):
         the exact rotation for the quaternion transition with the full Jacobian (the
-        first-order ``Φ`` is what diverges at 15-20 rad/s and 40 Hz), the decoupled aiding
-        with magnetic rejection, no QUEST continuity rule (the measurement is built from the
-        prediction, so its sign follows it)."""
+        first-order ``Φ`` and the rate held over the step fall behind at 15-20 rad/s and 40
+        Hz; the midpoint rate), the decoupled aiding with magnetic rejection and the
+        acceleration low-pass at VQF's tauAcc = 3 s, no QUEST continuity rule (the
+        measurement is built from the prediction, so its sign follows it)."""
         return cls(
             transition_form="exact",
             jacobian="full",
             rate_integration="midpoint",
+            acc_lowpass_tau=3.0,
             aiding="decoupled",
             mag_rejection=True,
             continuity=False,
@@ -262,6 +271,10 @@ class Params:
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0):
                 raise ConfigurationError(f"m2 Params.{name} must be > 0, got {v!r}")
+        if self.acc_lowpass_tau is not None and not (
+            np.isfinite(self.acc_lowpass_tau) and self.acc_lowpass_tau > 0
+        ):
+            raise ConfigurationError("m2 Params.acc_lowpass_tau must be None or > 0 s")
         if self.continuity_start < 0:
             raise ConfigurationError("m2 Params.continuity_start must be ≥ 0")
         self.quest_weights  # noqa: B018 (validates the σ's)
@@ -284,6 +297,8 @@ class State:
         Samples processed so far.
     gate
         The magnetic gate's memory (``mag_rejection``), else ``None``.
+    acc_lp : (3,) or None
+        The low-passed acceleration in the reference frame (``acc_lowpass_tau``).
     """
 
     x: np.ndarray
@@ -291,6 +306,7 @@ class State:
     q_measured: np.ndarray
     n_steps: int
     gate: GateState | None = None
+    acc_lp: np.ndarray | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -560,6 +576,8 @@ def orientation(
             None if state is None else state.gate,
         )
     quest_fuse = p.aiding == "quest"
+    acc_alpha = 0.0 if p.acc_lowpass_tau is None else -math.expm1(-dt / p.acc_lowpass_tau)
+    acc_lp = None if state is None or state.acc_lp is None else list(state.acc_lp)
 
     ekf = _YunEKF(dt, p)
     ekf.Q = p.process_noise(dt)
@@ -605,8 +623,16 @@ def orientation(
                     m = None
             heading = None
             if qm is None:
+                a_j = tuple(acc[j].tolist())
+                if acc_alpha:  # low-passed in the reference frame (acc_lowpass_tau)
+                    aw = rotate(qp, a_j)
+                    if acc_lp is None:
+                        acc_lp = list(aw)
+                    else:
+                        acc_lp = [acc_lp[i] + acc_alpha * (aw[i] - acc_lp[i]) for i in range(3)]
+                    a_j = rotate_inverse(qp, tuple(acc_lp))
                 # inclination first; the heading as a second update (see the docstring)
-                qm = aided_attitude(qp, tuple(acc[j].tolist()), None, up, north)
+                qm = aided_attitude(qp, a_j, None, up, north)
                 heading = m
             held[j] = m is None
             z[j, 3:] = qm
@@ -639,6 +665,7 @@ def orientation(
             z[-1, 3:].copy(),
             n_before + n,
             None if gate is None else gate.state,
+            None if acc_lp is None else np.array(acc_lp),
         )
     else:
         new_state = state

@@ -46,6 +46,7 @@ from imututorial.attitude import PARALLEL_THRESHOLD, quest, quest_sequence
 from imututorial.conventions import MM_PER_M
 from imututorial.errors import ConfigurationError
 from imututorial.kinematics import elbow_flexion_angle, forward_kinematics, link_vectors
+from imututorial.methods import aiding
 from imututorial.methods.aiding import (
     GateState,
     MagGate,
@@ -177,6 +178,13 @@ class Params:
     mag_norm_tol, mag_dip_tol, mag_reject_timeout
         The rule's relative norm tolerance (0.1), dip tolerance (rad, 10°) and the seconds of
         uninterrupted rejection after which the current field becomes the reference (60 s).
+    acc_lowpass_tau
+        ``None`` (the paper) or a time constant, s: the gravity estimate ``g*`` is rotated into
+        the reference frame with the prediction and low-passed there (first order) before it
+        corrects the inclination, as VQF does with its ``tauAcc`` (Laidig & Seel 2023,
+        Sec. 3.2). A linear acceleration that averages to zero then cancels; corrected angle
+        by angle, it does not (on BROAD's fast translations, with peaks of 10 g, the angle
+        made with the vertical is biased). Only with the aided loop (decoupled, 6D, rejection).
     """
 
     variant: Variant = "perfect"
@@ -200,6 +208,7 @@ class Params:
     mag_norm_tol: float = 0.1
     mag_dip_tol: float = math.radians(10.0)
     mag_reject_timeout: float = 60.0
+    acc_lowpass_tau: float | None = None
 
     def __post_init__(self):
         def bad(name, value, allowed):
@@ -229,6 +238,12 @@ class Params:
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise ConfigurationError(f"Params.{name} must be > 0, got {v!r}")
+        if self.acc_lowpass_tau is not None and not (
+            math.isfinite(self.acc_lowpass_tau) and self.acc_lowpass_tau > 0
+        ):
+            raise ConfigurationError(
+                f"Params.acc_lowpass_tau must be None or > 0 s, got {self.acc_lowpass_tau!r}"
+            )
         if not (isinstance(self.filter_order, int) and self.filter_order >= 1):
             raise ConfigurationError("Params.filter_order must be a positive integer")
         cut = (*tuple(self.gyro_cutoff_hz), self.omega_dot_cutoff_hz)
@@ -257,13 +272,15 @@ class Params:
 
     @classmethod
     def robust(cls, variant: Variant = "perfect") -> Params:
-        """:meth:`paper` with the decoupled aiding and the magnetic disturbance rejection
-        (not in the paper: for recordings with a disturbed field, and the 6D base)."""
+        """:meth:`paper` with the decoupled aiding, the magnetic disturbance rejection and the
+        acceleration low-pass in the reference frame at VQF's default ``tauAcc`` = 3 s (not
+        in the paper: for recordings with a disturbed field and large accelerations)."""
         return cls(
             variant=variant,
             k=100.0 if variant == "pure" else 50.0,
             aiding="decoupled",
             mag_rejection=True,
+            acc_lowpass_tau=3.0,
         )
 
     def gain(self, dt: float) -> float:
@@ -311,6 +328,8 @@ class SegmentState:
         Samples processed so far.
     gate
         The magnetic gate's memory (``mag_rejection``), else ``None``.
+    acc_lp : (3,) or None
+        The low-passed acceleration in the reference frame (``acc_lowpass_tau``).
     """
 
     q: np.ndarray
@@ -320,6 +339,7 @@ class SegmentState:
     zi_omega_dot: np.ndarray | None = None
     n_samples: int = 0
     gate: GateState | None = None
+    acc_lp: np.ndarray | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -595,10 +615,11 @@ def orientation(
     start = 1 if fresh else 0
     gain = p.gain(dt)
     gate_state = None
+    acc_lp = None
     use_mag = p.magnetometer and mag is not None
     missing = use_mag and not (np.isfinite(mag).all() and np.linalg.norm(mag, axis=1).min() > 0)
     if not use_mag or missing or p.aiding == "decoupled" or p.mag_rejection:
-        q, qq, held, gate_state = _loop_aided(
+        q, qq, held, gate_state, acc_lp = _loop_aided(
             g_star, mag if use_mag else None, a_rot, refs, dq, p, state, gain, dt
         )
     elif rotate_in_loop:
@@ -631,6 +652,7 @@ def orientation(
             zi_omega_dot=zi_d,
             n_samples=(0 if fresh else state.n_samples) + n,
             gate=gate_state,
+            acc_lp=acc_lp,
         )
     return SegmentEstimate(q, qq, held, omega, omega_dot, lin, new_state)
 
@@ -824,6 +846,15 @@ def _loop_aided(
         )
     quest_fuse = p.aiding == "quest"
     thr = p.parallel_threshold
+    acc_lp = None
+    acc_lp_ready = False
+    acc_alpha = 0.0
+    if p.acc_lowpass_tau is not None:
+        acc_alpha = -math.expm1(-dt / p.acc_lowpass_tau)
+        acc_lp = [0.0, 0.0, 0.0]
+        if state is not None and state.acc_lp is not None:
+            acc_lp = [float(v) for v in state.acc_lp]
+            acc_lp_ready = True
     sqrt = math.sqrt
     q_cf = None if state is None else tuple(float(v) for v in state.q)
     for j in range(n):
@@ -842,6 +873,16 @@ def _loop_aided(
         if al is not None:
             sx, sy, sz = rotate_inverse(pq, tuple(al[j]))
             gx, gy, gz = gx - sx, gy - sy, gz - sz
+        if acc_lp is not None:
+            # VQF's acceleration low-pass in the reference frame: the mean of a zero-mean
+            # linear acceleration vanishes, the mean of the angles it makes does not
+            aw = aiding.rotate(pq, (gx, gy, gz))
+            if not acc_lp_ready:
+                acc_lp = list(aw)
+                acc_lp_ready = True
+            else:
+                acc_lp = [acc_lp[i] + acc_alpha * (aw[i] - acc_lp[i]) for i in range(3)]
+            gx, gy, gz = rotate_inverse(pq, tuple(acc_lp))
         m = None
         if ml is not None:
             m = tuple(ml[j])
@@ -898,7 +939,9 @@ def _loop_aided(
             w, x, y, z = w * s, x * s, y * s, z * s
         q_cf = (w, x, y, z)
         out[j] = q_cf
-    return out, qq_out, held, None if gate is None else gate.state
+    gate_state = None if gate is None else gate.state
+    lp = np.array(acc_lp) if acc_lp_ready else None
+    return out, qq_out, held, gate_state, lp
 
 
 # ---------------------------------------------------------------------------- the arm
