@@ -31,7 +31,8 @@ halves of :data:`imututorial.broad.TUNING_HALVES`, the best setting (lowest mean
 RMSE) is chosen on each half, and each trial is scored with the setting chosen on the *other*
 half (out of sample; the values to put in :data:`imututorial.broad.TUNED` are printed). The
 log of every (method, setting, trial) goes to ``_build/benchmarks/broad_tuning.csv`` (or
-``--out``), with ``broad_tuning.json`` (choices, out-of-sample means). Methods 1 and 2 take
+``--out``), with ``broad_tuning.json`` (choices, out-of-sample means); rows of methods not
+tuned in a run stay in the log, so methods can be tuned one run at a time. Methods 1 and 2 take
 ≈ 40-100 µs/sample, i.e. one to three minutes of CPU per setting on the 30 trials (1.6 M
 samples); run it with ``nice``.
 """
@@ -364,6 +365,18 @@ def tune_main(args: argparse.Namespace, root: Path) -> int:
         for half, chosen in halves.items():
             sel = (log["method"] == m) & (log["setting"] == chosen["setting"])
             log.loc[sel, f"chosen_on_{half}"] = True
+    # a log already there keeps the rows of the methods not tuned in this run
+    previous = out / "broad_tuning.csv"
+    if previous.is_file():
+        old = pd.read_csv(previous)
+        old = old[~old["method"].isin(list(grids))]
+        log = pd.concat([old, log], ignore_index=True)
+        sweep_file = out / "broad_tuning_sweep.csv"
+        if sweep_file.is_file():
+            old_sweep = pd.read_csv(sweep_file)
+            table = pd.concat(
+                [old_sweep[~old_sweep["method"].isin(list(grids))], table], ignore_index=True
+            )
     log.to_csv(out / "broad_tuning.csv", index=False)
     table.to_csv(out / "broad_tuning_sweep.csv", index=False)
     summary = {

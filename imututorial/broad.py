@@ -994,7 +994,7 @@ def run_benchmark(
                         "estimator": name,
                         "trial": trial.name,
                         "number": trial.number,
-                        "groups": ";".join(groups.get(trial.name, ("all_trials",))),
+                        "groups": ";".join(groups.get(path.stem, ("all_trials",))),
                         **{c: scores[c] for c in _ERROR_COLUMNS},
                         "runtime_s": runtime,
                         "n_samples": trial.n_samples,

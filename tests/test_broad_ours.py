@@ -279,3 +279,18 @@ def test_one_parameter_set_at_285_100_and_40_hz(rate_slices, name):
             for got, ref in zip(scores[rate], native, strict=True):
                 assert np.isfinite(got)
                 assert got < RATE_FACTOR[rate] * ref + 0.5, (number, rate, scores)
+
+
+@needs_broad
+def test_run_benchmark_resampled():
+    df = broad.run_benchmark(
+        BROAD_ROOT,
+        {"m3-pure": broad.ESTIMATORS["m3-pure"]},
+        trials=[2],
+        rate_hz=40.0,
+        progress=False,
+    )
+    row = df.iloc[0]
+    assert row["trial"] == "02_undisturbed_slow_rotation_B@40Hz"
+    assert "slow" in row["groups"].split(";")  # the groups of the stored trial
+    assert row["n_samples"] == pytest.approx(broad.read_trial(TRIAL02).duration_s * 40, abs=2)
