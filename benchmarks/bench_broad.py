@@ -77,17 +77,20 @@ def _axis(field: str, values: Sequence[float]) -> Axis:
 #:   process-noise density ``kproc`` (1e-2 /Hz): larger values trust the gyroscope longer;
 #: * method 2: ``r_quat`` (s), the density of the attitude-measurement noise against the
 #:   quaternion process density ``q_quat`` = 2e-7 /Hz: the correction time constant is roughly
-#:   ``√(r_quat/q_quat)`` (7 s at 1e-5, 28 s at 1.6e-4); ``q_omega`` ((rad/s)²/Hz) the ω
+#:   ``√(r_quat/q_quat)`` (7 s at 1e-5, 22 s at 1e-4); ``q_omega`` ((rad/s)²/Hz) the ω
 #:   process density (how fast the rate state follows the gyro; one value, 3 (rad/s)²/Hz =
-#:   0.01 (rad/s)² per sample at 285.7 Hz, to keep the sweep within the CPU we had);
+#:   0.01 (rad/s)² per sample at 285.7 Hz);
+#:
+#: The grids are small (4 + 2 + 6 settings): methods 1 and 2 cost 50-150 µs per sample, and
+#: the 30 trials hold 1.6 M samples.
 #: * method 3-pure: ``tau``, the fusion time constant in s.
 TUNE_GRIDS: dict[str, dict[str, Axis]] = {
     "m1": {
-        "kg": _axis("kg", (1e4, 4e4, 1.6e5)),
+        "kg": _axis("kg", (1e4, 1e5)),
         "km": _axis("km", (300.0, 3000.0)),
     },
     "m2": {
-        "r_quat": _axis("r_quat", (1e-5, 4e-5, 1.6e-4)),
+        "r_quat": _axis("r_quat", (1e-5, 1e-4)),
         "q_omega": _axis("q_omega", (3.0,)),
     },
     "m3-pure": {"tau": _axis("tau", (0.5, 1.0, 2.0, 4.0, 8.0, 16.0))},

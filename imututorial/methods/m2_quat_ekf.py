@@ -28,7 +28,6 @@ Parameters and the differences between the paper and the authors' code are in :c
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from dataclasses import dataclass
 from types import MappingProxyType
@@ -332,21 +331,20 @@ def transition(
     h = 0.5 * dt
     a = math.exp(-dt / params.tau) if params.omega_decay else 1.0
     s = 1.0 if params.rate_frame == "world" else -1.0  # sign of the [ω×] block of Ω
+    v0, v1, v2 = w0, w1, w2  # the rate that turns q over the step
     if params.rate_integration == "midpoint":
         if gyro_next is None:
             raise ConfigurationError("m2: rate_integration='midpoint' needs gyro_next")
-        u0, u1, u2 = (0.5 * (float(w) + float(g)) for w, g in zip(x[:3], gyro_next, strict=True))
-        xn, F = transition(
-            np.array([u0, u1, u2, q0, q1, q2, q3]),
-            dt,
-            dataclasses.replace(params, rate_integration="state"),
-        )
-        xn[:3] = (a * w0, a * w1, a * w2)
-        F[3:, :3] *= 0.5
-        return xn, F
+        v0 = 0.5 * (w0 + float(gyro_next[0]))
+        v1 = 0.5 * (w1 + float(gyro_next[1]))
+        v2 = 0.5 * (w2 + float(gyro_next[2]))
     if params.transition_form == "exact":
-        return _transition_exact(w0, w1, w2, q0, q1, q2, q3, h, a, s, params.jacobian)
-    hx, hy, hz = h * w0, h * w1, h * w2
+        xn, F = _transition_exact(v0, v1, v2, q0, q1, q2, q3, h, a, s, params.jacobian)
+        xn[:3] = (a * w0, a * w1, a * w2)
+        if params.rate_integration == "midpoint":
+            F[3:, :3] *= 0.5
+        return xn, F
+    hx, hy, hz = h * v0, h * v1, h * v2
     shx, shy, shz = s * hx, s * hy, s * hz
     F = np.array(
         [
@@ -382,6 +380,8 @@ def transition(
                 [s * q2, -s * q1, q0],
             ]
         )
+        if params.rate_integration == "midpoint":
+            F[3:, :3] *= 0.5
     return xn, F
 
 
