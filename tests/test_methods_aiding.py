@@ -340,3 +340,22 @@ def test_one_parameter_set_serves_every_rate(method):
     ref = errs[2000.0 / 7.0]
     for rate in (40.0, 100.0):
         np.testing.assert_allclose(errs[rate], ref, rtol=0.35, atol=0.3)
+
+
+def test_m3_rest_bias_removes_the_tilt_of_a_gyro_bias():
+    """At rest with a gyro bias of 1.1°/s on x: without the estimate the inclination keeps a
+    steady error (measured 1.15°); the rest detector estimates the bias and removes it."""
+    rate, n = 100.0, 3000
+    bias = np.array([0.02, 0.0, 0.0])
+    acc = np.tile(UP, (n, 1))
+    sig = SegmentSignals(acc, np.tile(bias, (n, 1)), np.tile(FIELD, (n, 1)))
+    q_true = np.tile([1.0, 0.0, 0.0, 0.0], (n, 1))
+    p = dataclasses.replace(m3.Params.robust("pure"), magnetometer=False)
+    errs = {}
+    for on in (False, True):
+        est = m3.orientation(sig, UP, None, dataclasses.replace(p, rest_bias=on), dt=1 / rate)
+        errs[on] = np.degrees(orientation_errors(est.q, q_true)[2][-500:]).mean()
+        if on:
+            np.testing.assert_allclose(est.state.rest[7:], bias, atol=1e-6)
+    assert errs[False] > 0.5, errs  # measured 1.15°
+    assert errs[True] < 0.2 * errs[False]

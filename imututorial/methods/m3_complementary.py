@@ -185,6 +185,16 @@ class Params:
         Sec. 3.2). A linear acceleration that averages to zero then cancels; corrected angle
         by angle, it does not (on BROAD's fast translations, with peaks of 10 g, the angle
         made with the vertical is biased). Only with the aided loop (decoupled, 6D, rejection).
+    rest_bias
+        Estimate the gyroscope bias at rest (VQF's rest detection, Laidig & Seel 2023,
+        Sec. 3.5): the gyro and the accelerometer are low-passed (``rest_filter_tau``, 0.5 s);
+        once both have stayed within ``rest_gyro_th`` (2°/s, rad/s) and ``rest_acc_th``
+        (0.5 m/s²) of their low-passed values for ``rest_min_time`` (1.5 s), the bias estimate
+        follows the low-passed gyro with time constant ``rest_bias_tau`` (2 s) and is removed
+        from every prediction. Only with the aided loop. A bias left in the gyro tilts the
+        estimate by about bias × τ.
+    rest_gyro_th, rest_acc_th, rest_min_time, rest_filter_tau, rest_bias_tau
+        The rest detector's thresholds and times (VQF's defaults for the first three).
     """
 
     variant: Variant = "perfect"
@@ -209,6 +219,12 @@ class Params:
     mag_dip_tol: float = math.radians(10.0)
     mag_reject_timeout: float = 60.0
     acc_lowpass_tau: float | None = None
+    rest_bias: bool = False
+    rest_gyro_th: float = math.radians(2.0)
+    rest_acc_th: float = 0.5
+    rest_min_time: float = 1.5
+    rest_filter_tau: float = 0.5
+    rest_bias_tau: float = 2.0
 
     def __post_init__(self):
         def bad(name, value, allowed):
@@ -238,6 +254,12 @@ class Params:
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise ConfigurationError(f"Params.{name} must be > 0, got {v!r}")
+        for name in ("rest_gyro_th", "rest_acc_th", "rest_min_time", "rest_filter_tau"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise ConfigurationError(f"Params.{name} must be > 0, got {v!r}")
+        if not (math.isfinite(self.rest_bias_tau) and self.rest_bias_tau > 0):
+            raise ConfigurationError("Params.rest_bias_tau must be > 0 s")
         if self.acc_lowpass_tau is not None and not (
             math.isfinite(self.acc_lowpass_tau) and self.acc_lowpass_tau > 0
         ):
@@ -272,15 +294,17 @@ class Params:
 
     @classmethod
     def robust(cls, variant: Variant = "perfect") -> Params:
-        """:meth:`paper` with the decoupled aiding, the magnetic disturbance rejection and the
-        acceleration low-pass in the reference frame at VQF's default ``tauAcc`` = 3 s (not
-        in the paper: for recordings with a disturbed field and large accelerations)."""
+        """:meth:`paper` with the decoupled aiding, the magnetic disturbance rejection, the
+        acceleration low-pass in the reference frame at VQF's default ``tauAcc`` = 3 s and the
+        gyro bias estimated at rest (not in the paper: for recordings with a disturbed field,
+        large accelerations and a gyro bias)."""
         return cls(
             variant=variant,
             k=100.0 if variant == "pure" else 50.0,
             aiding="decoupled",
             mag_rejection=True,
             acc_lowpass_tau=3.0,
+            rest_bias=True,
         )
 
     def gain(self, dt: float) -> float:
@@ -330,6 +354,9 @@ class SegmentState:
         The magnetic gate's memory (``mag_rejection``), else ``None``.
     acc_lp : (3,) or None
         The low-passed acceleration in the reference frame (``acc_lowpass_tau``).
+    rest : (10,) or None
+        The rest detector (``rest_bias``): low-passed gyro (3) and acceleration (3), the time
+        at rest so far (s), the gyro bias estimate (3, rad/s).
     """
 
     q: np.ndarray
@@ -340,6 +367,7 @@ class SegmentState:
     n_samples: int = 0
     gate: GateState | None = None
     acc_lp: np.ndarray | None = None
+    rest: np.ndarray | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -616,11 +644,12 @@ def orientation(
     gain = p.gain(dt)
     gate_state = None
     acc_lp = None
+    rest = None
     use_mag = p.magnetometer and mag is not None
     missing = use_mag and not (np.isfinite(mag).all() and np.linalg.norm(mag, axis=1).min() > 0)
     if not use_mag or missing or p.aiding == "decoupled" or p.mag_rejection:
-        q, qq, held, gate_state, acc_lp = _loop_aided(
-            g_star, mag if use_mag else None, a_rot, refs, dq, p, state, gain, dt
+        q, qq, held, gate_state, acc_lp, rest = _loop_aided(
+            g_star, mag if use_mag else None, a_rot, refs, dq, p, state, gain, dt, omega
         )
     elif rotate_in_loop:
         q, qq, held = _loop_rotated(g_star, mag, a_rot, refs, dq, p, state, gain)
@@ -653,6 +682,7 @@ def orientation(
             n_samples=(0 if fresh else state.n_samples) + n,
             gate=gate_state,
             acc_lp=acc_lp,
+            rest=rest,
         )
     return SegmentEstimate(q, qq, held, omega, omega_dot, lin, new_state)
 
@@ -817,7 +847,16 @@ def _loop_rotated(g_meas, mag, a_ref, refs, dq, p: Params, state: SegmentState |
 
 
 def _loop_aided(
-    g_meas, mag, a_ref, refs, dq, p: Params, state: SegmentState | None, g: float, dt: float
+    g_meas,
+    mag,
+    a_ref,
+    refs,
+    dq,
+    p: Params,
+    state: SegmentState | None,
+    g: float,
+    dt: float,
+    omega=None,
 ):
     """CF whose low-frequency attitude is built from the prediction (6D, decoupled 9D, gated
     field): per sample ``q⁻``, the parent's acceleration rotated into the sensor frame (if
@@ -857,12 +896,42 @@ def _loop_aided(
             acc_lp_ready = True
     sqrt = math.sqrt
     q_cf = None if state is None else tuple(float(v) for v in state.q)
+    use_rest = p.rest_bias and omega is not None
+    if use_rest:
+        wl = omega.tolist()
+        r_alpha = -math.expm1(-dt / p.rest_filter_tau)
+        b_alpha = -math.expm1(-dt / p.rest_bias_tau)
+        thg2, tha2 = p.rest_gyro_th**2, p.rest_acc_th**2
+        if state is not None and state.rest is not None:
+            rs = [float(v) for v in state.rest]
+        else:
+            rs = [*wl[0], *gl[0], 0.0, 0.0, 0.0, 0.0] if n else [0.0] * 10
+        lg, la, t_rest, bias = rs[0:3], rs[3:6], rs[6], rs[7:10]
     for j in range(n):
+        if use_rest:
+            # VQF's rest detection (Laidig & Seel 2023, Sec. 3.5): the gyro and the
+            # accelerometer stay near their low-passed values for rest_min_time
+            wj, aj = wl[j], gl[j]
+            lg = [lg[i] + r_alpha * (wj[i] - lg[i]) for i in range(3)]
+            la = [la[i] + r_alpha * (aj[i] - la[i]) for i in range(3)]
+            dg = sum((wj[i] - lg[i]) ** 2 for i in range(3))
+            da = sum((aj[i] - la[i]) ** 2 for i in range(3))
+            t_rest = t_rest + dt if (dg < thg2 and da < tha2) else 0.0
+            if t_rest >= p.rest_min_time:
+                bias = [bias[i] + b_alpha * (lg[i] - bias[i]) for i in range(3)]
         if q_cf is None:
             pq = (1.0, 0.0, 0.0, 0.0)
         else:
             w, x, y, z = q_cf
             a, b, c, d = dql[j]
+            if use_rest:  # dq ⊗ exp(−b Δt), to first order in the bias
+                hb0, hb1, hb2 = -0.5 * dt * bias[0], -0.5 * dt * bias[1], -0.5 * dt * bias[2]
+                a, b, c, d = (
+                    a - b * hb0 - c * hb1 - d * hb2,
+                    a * hb0 + b + c * hb2 - d * hb1,
+                    a * hb1 - b * hb2 + c + d * hb0,
+                    a * hb2 + b * hb1 - c * hb0 + d,
+                )
             pw = w * a - x * b - y * c - z * d
             px = w * b + x * a + y * d - z * c
             py = w * c - x * d + y * a + z * b
@@ -941,7 +1010,8 @@ def _loop_aided(
         out[j] = q_cf
     gate_state = None if gate is None else gate.state
     lp = np.array(acc_lp) if acc_lp_ready else None
-    return out, qq_out, held, gate_state, lp
+    rest = np.array([*lg, *la, t_rest, *bias]) if use_rest else None
+    return out, qq_out, held, gate_state, lp, rest
 
 
 # ---------------------------------------------------------------------------- the arm
