@@ -118,7 +118,13 @@ def _parse_params(items: list[str], registry) -> dict[str, dict[str, float]]:
     return out
 
 
+def _stored_names(df: pd.DataFrame) -> pd.DataFrame:
+    """Trial names without the ``@<rate>Hz`` of a resampled run (to meet the published ones)."""
+    return df.assign(trial=df["trial"].str.split("@").str[0])
+
+
 def per_trial_table(df: pd.DataFrame, published: pd.DataFrame) -> pd.DataFrame:
+    df = _stored_names(df)
     both = pd.concat([df, published[published["trial"].isin(df["trial"])]], ignore_index=True)
     both["cell"] = both.apply(_cell, axis=1)
     table = both.pivot(index="trial", columns="estimator", values="cell")
@@ -127,6 +133,7 @@ def per_trial_table(df: pd.DataFrame, published: pd.DataFrame) -> pd.DataFrame:
 
 
 def group_comparison(df: pd.DataFrame, root: Path) -> pd.DataFrame:
+    df = _stored_names(df)
     ours = broad.group_table(df)
     trials = list(df["trial"].unique())
     published = broad.published_results(root)

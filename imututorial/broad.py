@@ -667,8 +667,16 @@ TUNING_HALVES: Final[dict[str, tuple[int, ...]]] = {
 #: ``_build/benchmarks/broad_tuning.csv``). A trial is always run with the set tuned on the
 #: **other** half (:func:`tuned_params`): every BROAD number of our methods is out of sample.
 TUNED: Final[dict[str, dict[str, dict[str, float]]]] = {
-    "A": {"m1": {"kg": 40000.0, "km": 3000.0}, "m2": {"r_quat": 3e-5}, "m3-pure": {"tau": 4.0}},
-    "B": {"m1": {"kg": 40000.0, "km": 3000.0}, "m2": {"r_quat": 3e-5}, "m3-pure": {"tau": 4.0}},
+    "A": {
+        "m1": {"kg": 100000.0, "km": 3000.0},
+        "m2": {"r_quat": 3e-5},
+        "m3-pure": {"tau": 4.0},
+    },
+    "B": {
+        "m1": {"kg": 100000.0, "km": 300.0},
+        "m2": {"r_quat": 3e-5},
+        "m3-pure": {"tau": 4.0},
+    },
 }
 
 

@@ -294,3 +294,20 @@ def test_run_benchmark_resampled():
     assert row["trial"] == "02_undisturbed_slow_rotation_B@40Hz"
     assert "slow" in row["groups"].split(";")  # the groups of the stored trial
     assert row["n_samples"] == pytest.approx(broad.read_trial(TRIAL02).duration_s * 40, abs=2)
+
+
+@needs_broad
+def test_bench_resampled_run(tmp_path, capsys):
+    """``bench_broad.py --rate 40``: the resampled trials meet the published ones by name."""
+    bench = bench_module()
+    argv = ["--rate", "40", "--trials", "2", "--estimators", "m3-pure", "--no-progress"]
+    assert bench.main([*argv, "--out", str(tmp_path)]) == 0
+    assert "published Madgwick [same]" in capsys.readouterr().out
+    df = pd_read(tmp_path / "per_trial.csv")
+    assert df["trial"].tolist() == ["02_undisturbed_slow_rotation_B@40Hz"]
+
+
+def pd_read(path):
+    import pandas as pd
+
+    return pd.read_csv(path)
