@@ -666,16 +666,18 @@ TUNING_HALVES: Final[dict[str, tuple[int, ...]]] = {
 #: the lowest mean 9D total RMSE over that half; the log of every setting is written to
 #: ``_build/benchmarks/broad_tuning.csv``). A trial is always run with the set tuned on the
 #: **other** half (:func:`tuned_params`): every BROAD number of our methods is out of sample.
+#: Both halves chose the same value for methods 2 and 3; method 2's ``r_quat`` is the lowest
+#: value of its grid (a lower one may be better, not tried).
 TUNED: Final[dict[str, dict[str, dict[str, float]]]] = {
     "A": {
         "m1": {"kg": 100000.0, "km": 3000.0},
-        "m2": {"r_quat": 3e-5},
-        "m3-pure": {"tau": 4.0},
+        "m2": {"r_quat": 1e-05, "q_omega": 3.0},
+        "m3-pure": {"tau": 8.0},
     },
     "B": {
         "m1": {"kg": 100000.0, "km": 300.0},
-        "m2": {"r_quat": 3e-5},
-        "m3-pure": {"tau": 4.0},
+        "m2": {"r_quat": 1e-05, "q_omega": 3.0},
+        "m3-pure": {"tau": 8.0},
     },
 }
 

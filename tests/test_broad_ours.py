@@ -27,10 +27,12 @@ needs_broad = pytest.mark.skipif(
     reason=f"BROAD dataset not found at {BROAD_ROOT} (shared data folder absent)",
 )
 
-# Measured on trial 02[:20000] with OUR_DEFAULTS (total / heading / inclination RMSE, deg):
-# m1 2.49 / 1.78 / 1.75, m2 3.94 / 2.56 / 3.00, m3-pure 2.73 / 1.89 / 1.97. A wrong earth frame
-# or dip sign gives tens of degrees; the bounds (total, inclination) leave a margin of ≈ 1.8.
-BOUNDS = {"m1": (4.5, 3.2), "m2": (7.0, 5.5), "m3-pure": (5.0, 3.5)}
+# Measured on trial 02[:20000] with the out-of-sample defaults (broad.our_params: robust
+# presets, TUNED on half A since trial 02 is in half B), total / heading / inclination RMSE,
+# deg: m1 2.63 / 1.63 / 2.06, m2 3.66 / 2.99 / 2.12, m3-pure 1.22 / 1.10 / 0.55. A wrong earth
+# frame or dip sign gives tens of degrees; the bounds (total, inclination) leave a margin of
+# ≈ 1.8.
+BOUNDS = {"m1": (4.7, 3.7), "m2": (6.6, 3.8), "m3-pure": (2.2, 1.0)}
 
 
 @pytest.fixture(scope="module")
