@@ -230,8 +230,8 @@ TRIAL07 = BROAD_ROOT / "data_hdf5" / "07_undisturbed_fast_rotation_B.hdf5"
 #: values. Resampling itself costs accuracy on fast motion: trial 07 peaks at 24 rad/s, and
 #: below 16 Hz (the 40 Hz anti-aliasing cut-off) the gyro no longer holds all of the rotation;
 #: VQF's own 9D total on the 07 slice goes from 1.74° to 2.82° (100 Hz) and 9.96° (40 Hz).
-#: Measured on the 07 slice (9D total, native / 100 / 40 Hz): m1 4.03 / 6.17 / 14.07, m2 8.53
-#: / 8.27 / 13.6, m3-pure 3.57 / 3.24 / 6.24 (with the TUNED sets of the commit).
+#: Measured on the 07 slice (9D total, native / 100 / 40 Hz): m1 4.45 / 4.12 / 6.36, m2 5.10
+#: / 5.75 / 12.17, m3-pure 3.08 / 3.14 / 9.17 (with the TUNED sets of this commit).
 RATE_FACTOR = {100.0: 2.0, 40.0: 4.0}
 
 
