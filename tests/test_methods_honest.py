@@ -152,8 +152,8 @@ OTHER_BODY = Anthropometry(upper_arm=0.308, forearm=0.2385, clavicle=0.18)
 TAPE_ERROR_MM = (+10.0, -10.0)
 
 
-def _other_mounts(a):
-    out = dict(_TWIN_MOUNTS(a))
+def _other_mounts(a, placement=None):
+    out = dict(_TWIN_MOUNTS(a, placement))
     for limb, (f, r) in OTHER_MOUNTING.items():
         length = a.upper_arm if limb == "L_upper_arm" else a.forearm
         old = out[limb]
@@ -166,8 +166,9 @@ _TWIN_MOUNTS = twin_sensors.mounts
 
 @pytest.fixture(scope="module")
 def other_subject(tmp_path_factory):
-    """A realistic twin subject with another body and unit placement (the twin's mounting is
-    not yet configurable, so the test moves the units itself)."""
+    """A twin subject with another body and a fixed, other unit placement (the realistic
+    profile draws placements at random; this test wants these exact ones, so it moves the
+    units itself)."""
     mp = pytest.MonkeyPatch()
     # the module (``imututorial.twin.simulate`` the attribute is the function of that name)
     mp.setattr(importlib.import_module("imututorial.twin.simulate"), "mounts", _other_mounts)
