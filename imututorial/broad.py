@@ -891,7 +891,10 @@ def resolve_estimators(
 ) -> dict[str, Estimator]:
     """Pick estimators by name: exact names or unambiguous case-insensitive prefixes.
 
-    ``None`` selects the whole registry (default :data:`ESTIMATORS`).
+    A prefix that matches an estimator and variants of it whose names extend it (``"fusion"``:
+    ``"fusion (revised Madgwick)"`` and ``"fusion (revised Madgwick) 6D"``) picks the shortest,
+    the 9D estimator; ask for the variant by a longer prefix. ``None`` selects the whole
+    registry (default :data:`ESTIMATORS`).
     """
     registry = ESTIMATORS if registry is None else registry
     if names is None:
@@ -902,6 +905,9 @@ def resolve_estimators(
             chosen[want] = registry[want]
             continue
         hits = [k for k in registry if k.lower().startswith(want.lower())]
+        base = min(hits, key=len, default=None)
+        if base is not None and all(h.startswith(base) for h in hits):
+            hits = [base]  # an estimator and its variants (e.g. its 6D twin): the estimator
         if len(hits) != 1:
             what = "matches none" if not hits else f"is ambiguous ({', '.join(hits)})"
             raise ConfigurationError(

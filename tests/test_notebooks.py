@@ -233,3 +233,32 @@ def test_reproduction_chapter_without_data_says_so(tmp_path: Path):
     text = "".join(o.get("text", "") for c in nb.cells for o in c.get("outputs", []))
     assert "is not available on this machine" in text
     assert glued(nb)["m4_E"] == "n/a"
+
+
+#: The chapters that read BROAD, with the trials each needs (as :data:`datasets.BOOK_NEEDS`).
+BROAD_CHAPTERS = {
+    need.sections[0].split(":")[0]: need.trials
+    for need in datasets.BOOK_NEEDS
+    if need.name == "broad"
+}
+
+
+@pytest.mark.parametrize(
+    "stem", ["method1-kf-quest", "method2-quaternion-ekf", "method3-complementary"]
+)
+def test_broad_sections_run_when_broad_is_available(stem: str):
+    """Wherever the look-up finds BROAD (in CI: the cache, filled from ../shared by
+    `make data-from-shared`, with the fallback to ../shared switched off), the chapters' BROAD
+    sections run: the book tested is the book a reader with the fetched trials gets."""
+    label = {"method1-kf-quest": "Method 1", "method2-quaternion-ekf": "Method 2"}.get(
+        stem, "Method 3"
+    )
+    trials = BROAD_CHAPTERS[label]
+    if datasets.find("broad", trials=trials) is None:
+        pytest.skip(datasets.explain_missing("broad", trials=trials))
+    nb, values = executed(BOOK / f"{stem}.md")
+    text = _output_text(nb)
+    # the look-up's message when BROAD is missing (datasets.explain_missing)
+    assert "BROAD (trials" not in text, f"{stem}: its BROAD section was skipped"
+    broad_values = {k: v for k, v in values.items() if k.startswith("broad_")}
+    assert broad_values and "n/a" not in broad_values.values(), broad_values
