@@ -28,6 +28,9 @@ parts:
   - caption: Comparison
     chapters:
       - file: book/all-methods
+  - caption: Your own data
+    chapters:
+      - file: book/own-recordings
   - caption: Reference
     chapters:
       - file: book/api

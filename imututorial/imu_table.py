@@ -457,7 +457,8 @@ def _check_time(path, where, cols, units, resample, tolerance, repairs):
         raise DataFormatError(
             path,
             "time",
-            f"time goes backwards at {where.rows(back)} ({t[r]!r} s after {t[r - 1]!r} s): "
+            f"time goes backwards at {where.rows(back)} "
+            f"({float(t[r]):.9g} s after {float(t[r - 1]):.9g} s): "
             "expected increasing times in seconds",
         )
     steps = np.diff(t)
