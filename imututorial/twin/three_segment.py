@@ -5,8 +5,8 @@ implementation): gyro = the unit's body rate, accelerometer = the specific force
 point, magnetometer = the Earth field in the unit's frame, plus white noise. The chain is a
 free *base* (turning about its proximal point, z-y-x), a *mid* segment on a hinge about z and a
 *tip* on a universal joint; each segment carries one unit at a placement that is not aligned
-with the segment. :data:`CHAIN` is the matching chain description (the document of
-:func:`imututorial.chain.chain_from_dict`, i.e. what a ``CHAIN.yaml`` holds).
+with the segment. :data:`CHAIN` is the matching chain description (the document that
+:func:`imututorial.chain.chain_from_dict` reads, i.e. what a ``CHAIN.yaml`` holds).
 
 Used by the tests of methods 4 and 5 on any chain and by the chapter *Tracking your own
 recordings*; the truth only scores an estimate, it never reaches a method.
@@ -26,14 +26,14 @@ __all__ = ["BODY", "CHAIN", "DOFS", "DT", "M_WORLD", "PLACEMENT", "placement", "
 #: Sample period, s (100 Hz).
 DT: Final[float] = 0.01
 X, Y, Z = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
-#: Unit placements: sensor → segment rotation (quaternion, not normalised) and the unit's
-#: position in the segment (m).
+#: Unit placements, per segment the sensor → segment rotation (a quaternion, not normalised)
+#: and the unit's position in the segment (m).
 PLACEMENT: Final[dict[str, tuple[list[float], list[float]]]] = {
     "base": ([0.9, 0.1, -0.3, 0.3], [0.15, 0.03, 0.02]),
     "mid": ([0.2, 0.7, 0.1, -0.6], [0.02, 0.12, -0.03]),
     "tip": ([0.5, -0.5, 0.5, 0.5], [0.0, 0.03, -0.1]),
 }
-#: Earth field, µT, ENU-like: north and down.
+#: Earth field in µT, in the ENU-like world (north and down).
 M_WORLD: Final[np.ndarray] = np.array([0.0, 22.0, -40.0])
 
 
@@ -44,7 +44,7 @@ def placement(name: str) -> tuple[list[float], list[float]]:
     return q.tolist(), pos
 
 
-#: The chain description (as read from YAML): units ``b``, ``m``, ``t`` on base, mid and tip.
+#: The chain description (as read from YAML), units ``b``, ``m``, ``t`` on base, mid and tip.
 CHAIN: Final[dict[str, Any]] = {
     "segments": [
         {
@@ -83,8 +83,8 @@ CHAIN: Final[dict[str, Any]] = {
         },
     ]
 }
-#: The twin body of the same chain: a still world segment, the base turning about its
-#: proximal point (z-y-x), the hinge, the universal joint.
+#: The twin body of the same chain (a still world segment, the base turning about its
+#: proximal point in z-y-x order, the hinge, the universal joint).
 BODY: Final[Body] = Body(
     (
         Segment("world", None, (0.0, 0.0, 0.0)),
