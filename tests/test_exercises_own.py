@@ -21,3 +21,37 @@ def test_own_hinge_axis_accepts_the_estimate_and_explains_wrong_ones():
     assert "three numbers" in exercises.check_own_hinge_axis([1.0, 0.0]).message
     assert "zero" in exercises.check_own_hinge_axis(np.zeros(3)).message
     assert "check_own_hinge_axis" in exercises.available()
+
+
+def test_own_hinge_angle_accepts_the_tracked_errors_and_explains_wrong_ones():
+    from imututorial import quaternion as quat
+    from imututorial.chain import chain_from_dict
+    from imututorial.imu_table import table_from_arrays
+    from imututorial.tracking import calibrate_chain, track_chain
+
+    units, truth = three_segment.readings(seconds=20.0, seed=1)
+    unit_of = {"base": "b", "mid": "m", "tip": "t"}
+    table = table_from_arrays(
+        np.arange(units["base"][0].shape[0]) * three_segment.DT,
+        {unit_of[s]: {"acc": u[0], "gyro": u[1], "mag": u[2]} for s, u in units.items()},
+    )
+    chain = chain_from_dict(three_segment.CHAIN, "CHAIN.yaml")
+    cal = calibrate_chain(table, chain)
+    true = truth["values"][:, 3]
+    rmse, rmse_sensor = {}, {}
+    for method in ("m3-pure", "m5"):
+        tr = track_chain(table, chain, cal, method)
+        for out, q in ((rmse, tr.q_world_segment), (rmse_sensor, tr.q_world_sensor)):
+            q_rel = quat.multiply(quat.conjugate(q["base"]), q["mid"])
+            err = np.angle(np.exp(1j * (2 * np.arctan2(q_rel[:, 3], q_rel[:, 0]) - true)))
+            out[method] = float(np.degrees(np.sqrt(np.mean(err**2))))
+    print(f"hinge-angle RMSE: {rmse}")
+    assert all(0.0 < v < 10.0 for v in rmse.values())
+    fb = exercises.check_own_hinge_angle(rmse)
+    assert fb.ok and "Right" in fb.message, fb.message
+    assert not exercises.check_own_hinge_angle({k: np.radians(v) for k, v in rmse.items()}).ok
+    swapped = exercises.check_own_hinge_angle({"m3-pure": rmse["m5"], "m5": rmse["m3-pure"]})
+    assert not swapped.ok and "swapped" in swapped.message
+    wrong = exercises.check_own_hinge_angle(rmse_sensor)  # the units' frames, not the segments'
+    assert not wrong.ok and "q_world_segment" in wrong.message
+    assert "missing" in exercises.check_own_hinge_angle({"m5": 1.0}).message

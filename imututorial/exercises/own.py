@@ -2,19 +2,23 @@
 
 The input is public: :func:`imututorial.twin.three_segment.readings` (the three-segment chain
 with a moving root, written by the twin's exact kinematics). The expected axis comes from the
-chain's true unit placement (:func:`imututorial.twin.three_segment.placement`): the truth only
-scores the answer.
+chain's true unit placement (:func:`imututorial.twin.three_segment.placement`), the expected
+hinge-angle errors from :func:`imututorial.tracking.track_chain` on the same readings, in a
+few lines here: the truth only scores the answer.
 """
 
 from __future__ import annotations
+
+from functools import lru_cache
 
 import numpy as np
 
 from imututorial import quaternion as quat
 from imututorial.exercises.base import Feedback, register
+from imututorial.exercises.chapters import _compare_dict
 from imututorial.twin import three_segment
 
-__all__ = ["check_own_hinge_axis"]
+__all__ = ["check_own_hinge_angle", "check_own_hinge_axis"]
 
 #: Tolerance of :func:`check_own_hinge_axis`, degrees.
 AXIS_TOLERANCE_DEG = 1.0
@@ -58,4 +62,58 @@ def check_own_hinge_axis(axis) -> Feedback:
         True,
         f"Right: {err:.2f}° from the true hinge axis, with {sign} the segment's z axis "
         "(the sign of an axis from the gyroscopes alone is a convention).",
+    )
+
+
+@lru_cache(maxsize=1)
+def _hinge_angle_rmse() -> dict[str, float]:
+    """RMSE (deg) of the hinge angle from 3-pure's and method 5's segment orientations."""
+    from imututorial.chain import chain_from_dict
+    from imututorial.imu_table import table_from_arrays
+    from imututorial.tracking import calibrate_chain, track_chain
+
+    units, truth = three_segment.readings(seconds=20.0, seed=1)
+    unit_of = {s["name"]: s["unit"] for s in three_segment.CHAIN["segments"]}
+    n = units["base"][0].shape[0]
+    table = table_from_arrays(
+        np.arange(n) * three_segment.DT,
+        {unit_of[s]: {"acc": u[0], "gyro": u[1], "mag": u[2]} for s, u in units.items()},
+        name="three-segments.csv",
+    )
+    chain = chain_from_dict(three_segment.CHAIN, "CHAIN.yaml")
+    cal = calibrate_chain(table, chain)
+    true = truth["values"][:, three_segment.DOFS.index("hinge")]
+    out = {}
+    for method in ("m3-pure", "m5"):
+        q = track_chain(table, chain, cal, method).q_world_segment
+        q_rel = quat.multiply(quat.conjugate(q["base"]), q["mid"])
+        angle = 2.0 * np.arctan2(q_rel[:, 3], q_rel[:, 0])
+        err = np.angle(np.exp(1j * (angle - true)))  # wrapped to (-π, π]
+        out[method] = float(np.degrees(np.sqrt(np.mean(err**2))))
+    return out
+
+
+@register
+def check_own_hinge_angle(rmse) -> Feedback:
+    """*Tracking your own recordings*, exercise 2: the hinge angle from tracked orientations.
+
+    ``rmse``: dict ``"m3-pure"``, ``"m5"`` → the RMSE (deg) of the hinge angle
+    ``θ = 2 atan2(z, w)`` of ``q_rel = q_base⁻¹ ⊗ q_mid`` (the segments' orientations
+    ``track.q_world_segment`` of :func:`imututorial.tracking.track_chain` with the method's
+    paper preset) against ``truth["values"][:, DOFS.index("hinge")]``, over all samples of
+    ``three_segment.readings(seconds=20.0, seed=1)`` written with its ``CHAIN``.
+    """
+    exp = _hinge_angle_rmse()
+    fb = _compare_dict(rmse, exp, what="hinge-angle RMSE", unit="°", rel=0.05, floor=0.02)
+    if fb.ok:
+        return Feedback(
+            True,
+            f"Right: {exp['m3-pure']:.2f}° per segment against {exp['m5']:.2f}° with the "
+            "chain: method 5 keeps the mid segment on its hinge, 3-pure estimates each "
+            "segment on its own, so its relative rotation also turns about other axes.",
+        )
+    return Feedback(
+        False,
+        fb.message + " Did you take the segments' orientations (q_world_segment, not "
+        "q_world_sensor), wrap the difference to ±180° and use seed 1?",
     )
