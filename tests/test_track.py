@@ -108,12 +108,12 @@ def test_refuses_to_overwrite_unless_forced(own_files, tmp_path: Path, capsys) -
     assert _run(*args) == 0
     before = (out / "orientations.csv").read_text()
     capsys.readouterr()
-    assert _run(*args, "--set", "k=400") == 2
+    assert _run(*args, "--set", "tau=4") == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "exists" in err[0] and "--force" in err[0]
     assert (out / "orientations.csv").read_text() == before
-    assert _run(*args, "--set", "k=400", "--force") == 0
-    assert "k=400.0" in (out / "orientations.csv").read_text()
+    assert _run(*args, "--set", "tau=4", "--force") == 0
+    assert "tau=4.0" in (out / "orientations.csv").read_text()
     assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".")] == []
 
 
@@ -324,7 +324,9 @@ def test_broad_trial_as_own_file_gives_the_broad_errors(broad_trial, tmp_path: P
     chain = chain_from_dict({"segments": [{"name": "imu", "unit": "imu"}]})
     _, m_ref, rest = broad.references(trial)
     dip = math.degrees(math.atan2(-m_ref[2], m_ref[1]))
-    params = method_params("m3-pure", "paper", broad.OUR_DEFAULTS["m3-pure"])
+    # exactly the parameters the BROAD estimator runs with on this trial (robust preset, the
+    # set tuned on the other half of BROAD's trials)
+    params = broad.our_params("m3-pure", trial, {})
     assert dataclasses.replace(params) == params
     # the same world references (BROAD's dip rule) and rest: the same estimate
     cal = calibrate_chain(table, chain, rest_s=rest.stop * trial.dt, dip_deg=dip)
