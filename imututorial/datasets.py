@@ -60,7 +60,7 @@ with warnings.catch_warnings():
     import pooch
 
 from .errors import ConfigurationError, DataNotFoundError, DownloadError, VerificationError
-from .io_utils import temp_file_beside
+from .io_utils import shown_path, temp_file_beside
 
 __all__ = [
     "BOOK_NEEDS",
@@ -1309,8 +1309,13 @@ def explain_missing(
         label, where = remote.name, cache_dir(cache)
         refs = reference_data_dirs()
         hint = f"run `imututorial fetch {remote.name}`"
-    ref_text = ", ".join(str(d) for d in refs) if refs else "none"
-    return f"{label} is not in the cache ({where}) or the reference folders ({ref_text}): {hint}"
+    # folders as output cells print them (relative to the working folder, not the machine's
+    # absolute path): the book prints this sentence where a data set is missing
+    ref_text = ", ".join(shown_path(d) for d in refs) if refs else "none"
+    return (
+        f"{label} is not in the cache ({shown_path(where)}) or the reference folders "
+        f"({ref_text}): {hint}"
+    )
 
 
 def find(
