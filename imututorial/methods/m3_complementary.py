@@ -53,6 +53,7 @@ from imututorial.methods.aiding import (
     aided_attitude,
     horizontal_reference,
     rotate_inverse,
+    triad_gravity_first,
 )
 from imututorial.methods.base import (
     ArmInput,
@@ -942,9 +943,11 @@ def _loop_aided(
         if al is not None:
             sx, sy, sz = rotate_inverse(pq, tuple(al[j]))
             gx, gy, gz = gx - sx, gy - sy, gz - sz
-        if acc_lp is not None:
+        g_raw = (gx, gy, gz)
+        if acc_lp is not None and q_cf is not None:
             # VQF's acceleration low-pass in the reference frame: the mean of a zero-mean
-            # linear acceleration vanishes, the mean of the angles it makes does not
+            # linear acceleration vanishes, the mean of the angles it makes does not (a fresh
+            # run starts it below, from its first attitude)
             aw = aiding.rotate(pq, (gx, gy, gz))
             if not acc_lp_ready:
                 acc_lp = list(aw)
@@ -994,6 +997,12 @@ def _loop_aided(
             w, x, y, z = _initial(p, np.array(qm))
             if gate is not None and ml is not None:
                 gate.accept(tuple(ml[j]), rotate_inverse((w, x, y, z), up))
+            if acc_lp is not None:
+                # the low-pass starts from the first sample in the reference frame of the
+                # first attitude (not of the identity: the estimate must not depend on which
+                # reference frame the filter runs in)
+                acc_lp = list(aiding.rotate((w, x, y, z), g_raw))
+                acc_lp_ready = True
         elif partial:
             w, x, y, z = qm
         else:
@@ -1047,10 +1056,7 @@ def track(arm: ArmInput, params: Params | None = None, state: State | None = Non
     p_ua_mm, p_fa_mm = link_vectors(cal)
     p_ua, p_fa = p_ua_mm / MM_PER_M, p_fa_mm / MM_PER_M
     f_ua, f_fa = p.lever_arm_fraction
-    q_ref = {}
-    for seg in ("upper_arm", "forearm"):
-        body = np.stack([cal.g_npose[seg], cal.m_npose[seg]])
-        q_ref[seg] = quest(body, np.stack([cal.g_ref, cal.m_ref]))
+    q_ref = {seg: _npose_to_reference(p, cal, seg) for seg in ("upper_arm", "forearm")}
 
     def bias(seg):
         if not p.use_gyro_bias:
@@ -1115,6 +1121,36 @@ def track(arm: ArmInput, params: Params | None = None, state: State | None = Non
         diagnostics=MappingProxyType(diag),
         final_state=final,
     )
+
+
+def _npose_to_reference(p: Params, cal, seg: str) -> np.ndarray:
+    """``q_ref``: the rotation of segment ``seg``'s N-pose frame into the reference frame of
+    ``cal.g_ref``, ``cal.m_ref``, by the rule the filter's attitude measurement follows.
+
+    With QUEST aiding (the paper), QUEST of the N-pose vectors against the references. With
+    the decoupled aiding (gravity exact, the field only for the heading), TRIAD with gravity
+    first (:func:`~imututorial.methods.aiding.triad_gravity_first`): it maps the N-pose
+    vertical and horizontal field exactly onto the references', so that filtering against the
+    N-pose vectors and then rotating by ``q_ref`` is the same estimate as filtering against
+    ``g_ref``, ``m_ref`` directly (:func:`orientation` on the references, as the BROAD
+    estimator runs it). QUEST would tilt the vertical by a compromise with the field whenever
+    the N-pose angle between ĝ and m̂ differs from the references'.
+    """
+    if p.aiding == "decoupled":
+        up, north = horizontal_reference(cal.g_ref, cal.m_ref)
+        q = triad_gravity_first(
+            np.asarray(cal.g_npose[seg], float)[None],
+            np.asarray(cal.m_npose[seg], float)[None],
+            up,
+            north,
+        )[0]
+        if not np.isfinite(q).all():
+            raise ConfigurationError(
+                f"the N-pose field of {seg!r} is parallel to its gravity: no heading reference"
+            )
+        return q
+    body = np.stack([cal.g_npose[seg], cal.m_npose[seg]])
+    return quest(body, np.stack([cal.g_ref, cal.m_ref]))
 
 
 def _with_variant(params: Params | None, variant: Variant) -> Params:
