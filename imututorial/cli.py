@@ -439,7 +439,13 @@ def cmd_track(args: argparse.Namespace) -> int:
     from imututorial.chain import read_chain
     from imututorial.errors import ConfigurationError
     from imututorial.imu_table import read_imu_table
-    from imututorial.tracking import calibrate_chain, method_params, track_chain, write_outputs
+    from imututorial.tracking import (
+        SIX_D_NOTE,
+        calibrate_chain,
+        method_params,
+        track_chain,
+        write_outputs,
+    )
     from imututorial.validation import DataRepairWarning
 
     out = Path(args.out)
@@ -484,7 +490,10 @@ def cmd_track(args: argparse.Namespace) -> int:
     )
     for r in table.repairs:
         print(f"repair: {r}")
-    print(f"rest {args.rest_s:g} s; magnetic dip {cal.dip_deg:.2f}°")
+    dip = "no magnetometer" if cal.m_ref is None else f"magnetic dip {cal.dip_deg:.2f}°"
+    print(f"rest {args.rest_s:g} s; {dip}")
+    if result.six_d:
+        print(SIX_D_NOTE)
     for seg, e in result.rmse.items():
         print(
             f"{seg}: RMSE total {e['total_deg']:.3f}°, heading {e['heading_deg']:.3f}°, "

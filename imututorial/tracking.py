@@ -60,6 +60,7 @@ __all__ = [
     "UnitCalibration",
     "calibrate_chain",
     "method_params",
+    "six_d_units",
     "track_chain",
     "write_outputs",
 ]
@@ -139,6 +140,9 @@ class ChainTrack:
         Segment → ``{"total_deg", "heading_deg", "inclination_deg", "n_scored"}``.
     reference
         Segment → (n, 4) the file's reference orientation (ENU; NaN rows: none).
+    six_d
+        Run without the magnetometer: the heading is relative to the start (y is then not
+        magnetic north), only the inclination errors are meaningful.
     """
 
     method: str
@@ -150,6 +154,14 @@ class ChainTrack:
     errors: Mapping[str, Mapping[str, np.ndarray]]
     rmse: Mapping[str, Mapping[str, float]]
     reference: Mapping[str, np.ndarray] = field(default_factory=dict)
+    six_d: bool = False
+
+
+#: What a 6D run's outputs say about its heading.
+SIX_D_NOTE = (
+    "6D (no magnetometer): the heading is the gyroscopes' alone, relative to the start (y is "
+    "not magnetic north); only the inclination errors are meaningful"
+)
 
 
 # --------------------------------------------------------------------------------------------
@@ -375,20 +387,28 @@ def method_params(method: str, preset: str = "paper", overrides: Mapping[str, An
     return p
 
 
-def _signals(table: ImuTable, cal: ChainCalibration, unit: str, method: str) -> SegmentSignals:
+def _signals(table: ImuTable, cal: ChainCalibration, unit: str, six_d: bool) -> SegmentSignals:
     u = table.units[unit]
-    if u.mag is None or cal.m_ref is None:
-        raise DataFormatError(
-            table.path,
-            f"{unit}_mag_x",
-            f"missing: method {method} needs a magnetometer on unit {unit!r} (no 6D mode yet)",
-        )
+    if six_d:
+        return SegmentSignals(np.array(u.acc), np.array(u.gyro), None)
     mag = cal.units[unit].mag_calibration.apply(np.asarray(u.mag), soft=False)
     return SegmentSignals(np.array(u.acc), np.array(u.gyro), mag)
 
 
-def _pair_calibration(cal: ChainCalibration, chain: Chain, a: str, b: str) -> ArmCalibration:
-    """The ArmCalibration of units on segments ``a`` (as upper arm) and ``b`` (as forearm)."""
+def six_d_units(table: ImuTable, chain: Chain, calibration: ChainCalibration) -> list[str]:
+    """The chain's units without a magnetometer in ``table`` (all of them if the calibration
+    has no field reference): any of them makes a per-segment run 6D (:func:`track_chain`)."""
+    units = [s.unit for s in chain.segments.values() if s.unit is not None]
+    if calibration.m_ref is None:
+        return units
+    return [u for u in units if table.units[u].mag is None]
+
+
+def _pair_calibration(
+    cal: ChainCalibration, chain: Chain, a: str, b: str, six_d: bool = False
+) -> ArmCalibration:
+    """The ArmCalibration of units on segments ``a`` (as upper arm) and ``b`` (as forearm);
+    ``six_d``: without the field (``m_npose``, ``m_ref`` None)."""
     segs = {"upper_arm": chain.segments[a], "forearm": chain.segments[b]}
     uc = {k: cal.units[s.unit] for k, s in segs.items()}
     return ArmCalibration(
@@ -396,9 +416,9 @@ def _pair_calibration(cal: ChainCalibration, chain: Chain, a: str, b: str) -> Ar
         upper_arm_length_mm=(segs["upper_arm"].length_m or 0.0) * MM_PER_M,
         forearm_length_mm=(segs["forearm"].length_m or 0.0) * MM_PER_M,
         g_npose=MappingProxyType({k: u.g_rest for k, u in uc.items()}),
-        m_npose=MappingProxyType({k: u.m_rest for k, u in uc.items()}),
+        m_npose=MappingProxyType({k: None if six_d else u.m_rest for k, u in uc.items()}),
         g_ref=cal.g_ref,
-        m_ref=cal.m_ref,
+        m_ref=None if six_d else cal.m_ref,
         cov_npose=MappingProxyType({k: u.cov for k, u in uc.items()}),
         gyro_bias=MappingProxyType({k: u.gyro_bias for k, u in uc.items()}),
         mag_calibration=MappingProxyType({u.unit: u.mag_calibration for u in uc.values()}),
@@ -437,6 +457,12 @@ def track_chain(
     ----------
     params
         The method's ``Params`` (default: :func:`method_params` ``(method, "paper")``).
+        A per-segment method (``m1``-``m3``) runs **6D** (``magnetometer=False``, recorded in
+        the result's ``params`` and ``six_d``) when a unit of the chain has no magnetometer
+        in the file (:func:`six_d_units`) or ``params.magnetometer`` is False: the heading is
+        then the gyroscopes' alone, relative to the start, so only the inclination errors
+        against a reference are meaningful (the heading and total errors include the
+        arbitrary initial heading).
     scored
         (n,) bool rows that count in the RMSE (default: every row with a reference).
 
@@ -451,9 +477,15 @@ def track_chain(
         raise ConfigurationError(f"{method} takes {spec.params.__module__}.Params, got {type(p)}")
     if method in CHAIN_METHODS:
         q_ws, q_wseg, joints = _track_whole_chain(table, chain, calibration, method, p)
+        six_d = any(table.units[u].mag is None for u in calibration.units)
+        six_d = six_d or calibration.m_ref is None
     else:
+        six_d = bool(six_d_units(table, chain, calibration)) or not p.magnetometer
+        if six_d and p.magnetometer:
+            p = dataclasses.replace(p, magnetometer=False)
         q_ws, q_wseg, joints = _track_per_segment(table, chain, calibration, method, p, spec)
-    return _with_errors(table, chain, method, p, q_ws, q_wseg, joints, scored)
+    out = _with_errors(table, chain, method, p, q_ws, q_wseg, joints, scored)
+    return dataclasses.replace(out, six_d=six_d)
 
 
 def _track_whole_chain(table, chain, calibration, method, p):
@@ -500,6 +532,7 @@ def _track_whole_chain(table, chain, calibration, method, p):
 def _track_per_segment(table, chain, calibration, method, p, spec):
     """A per-segment method (m1-m3) on (parent, child) pairs: orientations, joint centres."""
     n = table.n_samples
+    six_d = not p.magnetometer
     q_ws: dict[str, np.ndarray] = {}
     with_unit = [s for s in chain.segments.values() if s.unit is not None]
     for seg in with_unit:
@@ -515,11 +548,11 @@ def _track_per_segment(table, chain, calibration, method, p, spec):
             table.dt,
             MappingProxyType(
                 {
-                    "upper_arm": _signals(table, calibration, chain.segments[a].unit, method),
-                    "forearm": _signals(table, calibration, chain.segments[b].unit, method),
+                    "upper_arm": _signals(table, calibration, chain.segments[a].unit, six_d),
+                    "forearm": _signals(table, calibration, chain.segments[b].unit, six_d),
                 }
             ),
-            _pair_calibration(calibration, chain, a, b),
+            _pair_calibration(calibration, chain, a, b, six_d),
         )
         traj = spec.track(arm, p)
         q_ws[b] = np.asarray(traj.q_forearm if a != b else traj.q_upper_arm)
@@ -615,6 +648,9 @@ def write_outputs(
         "source": source,
         "world": "ENU (x east, y magnetic north, z up)",
     }
+    if track.six_d:
+        header["world"] = "z up; heading relative to the start"
+        header["mode"] = SIX_D_NOTE
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
     try:
         cols: dict[str, np.ndarray] = {"time": track.time}

@@ -13,6 +13,7 @@ from rerun.chunk import RrdReader
 
 from imututorial import cli
 from imututorial import quaternion as quat
+from imututorial.arm import SegmentSignals
 from imututorial.chain import chain_from_dict
 from imututorial.errors import ConfigurationError, DataFormatError
 from imututorial.imu_table import read_imu_table, write_imu_table
@@ -193,19 +194,104 @@ def test_chain_methods_on_the_hand_written_file(own_files, tmp_path, method) -> 
         track_chain(table, bare, calibrate_chain(table, bare), method)
 
 
-def test_unit_without_magnetometer_is_a_clear_error(tmp_path: Path) -> None:
-    n = 200
+def _hand_written_csv_6d(path: Path) -> Path:
+    """A unit without a magnetometer: 1.5 s still, tilted about x at 0.5 rad/s for 1 s, 1.5 s
+    still. The reference (4 decimals) is the true orientation with a heading of 30° about z at
+    the start (which the file's own columns cannot reveal)."""
+    h = math.radians(30.0)
+    lines = [
+        "# an IMU without magnetometer, tilted by hand",
+        "# quat_world: ENU",
+        "time,u_acc_x,u_acc_y,u_acc_z,u_gyro_x,u_gyro_y,u_gyro_z,"
+        "u_quat_w,u_quat_x,u_quat_y,u_quat_z",
+    ]
+    for i in range(400):
+        t = i / 100
+        w = 0.5 if 1.5 <= t < 2.5 else 0.0
+        a = 0.5 * min(max(t - 1.5, 0.0), 1.0)  # tilt about x, rad
+        # q = q_z(30°) ⊗ q_x(a); the sensor sees up as (0, sin a, cos a)
+        cz, sz, cx, sx = math.cos(h / 2), math.sin(h / 2), math.cos(a / 2), math.sin(a / 2)
+        lines.append(
+            f"{t:.2f},0.0,{9.81 * math.sin(a):.4f},{9.81 * math.cos(a):.4f},{w:.1f},0.0,0.0,"
+            f"{cz * cx:.4f},{cz * sx:.4f},{sz * sx:.4f},{sz * cx:.4f}"
+        )
+    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    return path
+
+
+@pytest.mark.parametrize("method", ["m1", "m2", "m3-pure", "m3-perfect"])
+def test_unit_without_magnetometer_runs_6d(method: str, tmp_path: Path, capsys) -> None:
+    data = _hand_written_csv_6d(tmp_path / "no_mag.csv")
+    chain = tmp_path / "CHAIN.yaml"
+    chain.write_text(CHAIN.replace("unit: ua", "unit: u"), encoding="utf-8")
+    out = tmp_path / "out"
+    args = ["--data", str(data), "--chain", str(chain), "--method", method, "--out", str(out)]
+    assert _run(*args) == 0
+    printed = capsys.readouterr().out
+    assert "6D (no magnetometer)" in printed and "only the inclination" in printed
+    err_text = (out / "errors.csv").read_text(encoding="utf-8")
+    assert "only the inclination errors are meaningful" in err_text
+    assert "magnetometer=False" in err_text  # the parameters actually used
+    err = pd.read_csv(out / "errors.csv", comment="#").set_index("segment")
+    assert err.loc["upper", "n_scored"] == 400
+    # the tilt is tracked; the heading is relative to the start: off by the reference's 30°
+    assert err.loc["upper", "inclination_deg"] < 1.0
+    assert err.loc["upper", "heading_deg"] == pytest.approx(30.0, abs=1.5)
+    q = pd.read_csv(out / "orientations.csv", comment="#")
+    q_end = q[["upper_qw", "upper_qx", "upper_qy", "upper_qz"]].to_numpy()[-1]
+    up_sensor = quat.rotate(quat.conjugate(q_end), np.array([0.0, 0.0, 1.0]))
+    np.testing.assert_allclose(up_sensor, [0.0, math.sin(0.5), math.cos(0.5)], atol=0.01)
+
+
+def test_6d_run_equals_the_method_without_its_magnetometer(tmp_path: Path) -> None:
+    n = 300
+    rng = np.random.default_rng(3)
     t = np.arange(n) / 100
-    path = write_imu_table(
-        tmp_path / "x.csv",
-        t,
-        {"u": {"acc": np.tile([0, 0, 9.81], (n, 1)), "gyro": np.zeros((n, 3))}},
-    )
+    gyro = np.zeros((n, 3))
+    gyro[150:250] = [0.4, -0.2, 0.3]
+    acc = np.tile([0.0, 0.0, 9.81], (n, 1)) + 0.01 * rng.standard_normal((n, 3))
+    mag = np.tile([0.0, 20.0, -34.64], (n, 1))
+    units = {"u": {"acc": acc, "gyro": gyro, "mag": mag}}
+    with_mag = read_imu_table(write_imu_table(tmp_path / "m.csv", t, units))
+    units["u"] = {"acc": acc, "gyro": gyro}
+    no_mag = read_imu_table(write_imu_table(tmp_path / "n.csv", t, units))
+    chain = chain_from_dict({"segments": [{"name": "s", "unit": "u"}]})
+    p = method_params("m3-pure", "paper")
+    six = track_chain(no_mag, chain, calibrate_chain(no_mag, chain), "m3-pure", p)
+    assert six.six_d and not six.params.magnetometer
+    # the same file with its magnetometer, told not to use it: the same estimate
+    off = dataclasses.replace(p, magnetometer=False)
+    nine_off = track_chain(with_mag, chain, calibrate_chain(with_mag, chain), "m3-pure", off)
+    assert nine_off.six_d
+    np.testing.assert_allclose(six.q_world_sensor["s"], nine_off.q_world_sensor["s"], atol=1e-12)
+    nine = track_chain(with_mag, chain, calibrate_chain(with_mag, chain), "m3-pure", p)
+    assert not nine.six_d and nine.params.magnetometer
+
+
+def test_npose_path_equals_the_world_path_with_the_robust_preset(tmp_path: Path) -> None:
+    """Method 3 through ``track`` (filtered against the rest's vectors, then ``q_ref``) and
+    ``m3.orientation`` against the world references directly: one estimate, even when the dip
+    given differs from the rest's angle between ĝ and m̂ (no file of BROAD needed)."""
+    from imututorial.methods import m3_complementary as m3
+
+    n = 600
+    rng = np.random.default_rng(7)
+    t = np.arange(n) / 100
+    gyro = 0.002 * rng.standard_normal((n, 3)) + [0.01, -0.005, 0.0]  # a bias
+    gyro[250:450] += [0.6, -0.3, 0.8]
+    acc = 0.05 * rng.standard_normal((n, 3)) + [0.3, -0.2, 9.8]
+    mag = 0.2 * rng.standard_normal((n, 3)) + [5.0, 18.0, -36.0]
+    path = write_imu_table(tmp_path / "r.csv", t, {"u": {"acc": acc, "gyro": gyro, "mag": mag}})
     table = read_imu_table(path)
     chain = chain_from_dict({"segments": [{"name": "s", "unit": "u"}]})
-    cal = calibrate_chain(table, chain)
-    with pytest.raises(DataFormatError, match="needs a magnetometer on unit 'u'"):
-        track_chain(table, chain, cal, "m3-pure")
+    cal = calibrate_chain(table, chain, rest_s=2.0, dip_deg=55.0, check_rest=False)
+    assert abs(cal.dip_deg - 55.0) < 1e-12
+    p = m3.Params.robust("pure")
+    got = track_chain(table, chain, cal, "m3-pure", p).q_world_sensor["s"]
+    u = table.units["u"]
+    sig = SegmentSignals(np.asarray(u.acc), np.asarray(u.gyro), np.asarray(u.mag))
+    want = m3.orientation(sig, cal.g_ref, cal.m_ref, p, dt=table.dt).q
+    np.testing.assert_allclose(got, want, atol=1e-12)
 
 
 def _two_units(tmp_path: Path, n: int = 300) -> Path:

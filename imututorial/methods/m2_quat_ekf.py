@@ -489,7 +489,7 @@ def orientation(
         Sample period, s.
     g_npose, m_npose : (3,) or None
         The segment's N-pose mean accelerometer and magnetometer (sensor frame); required for
-        ``quest_reference="npose"``.
+        ``quest_reference="npose"`` (in 6D the N-pose field may be None: a horizontal stand-in).
     gyro_bias : (3,) rad/s or None
         Subtracted from the gyroscope when ``params.use_gyro_bias``.
     state
@@ -532,6 +532,8 @@ def orientation(
         m_ref = horizontal_reference(g_ref, None)[1]
     world = np.stack([np.asarray(g_ref, float).reshape(3), np.asarray(m_ref, float).reshape(3)])
     if p.quest_reference == "npose":
+        if m_npose is None and not use_mag and g_npose is not None:
+            m_npose = horizontal_reference(g_npose, None)[1]  # 6D: the stand-in, as m_ref
         if g_npose is None or m_npose is None:
             raise ConfigurationError(
                 "m2: quest_reference='npose' needs g_npose and m_npose (or use 'world')"

@@ -1135,15 +1135,16 @@ def _npose_to_reference(p: Params, cal, seg: str) -> np.ndarray:
     ``g_ref``, ``m_ref`` directly (:func:`orientation` on the references, as the BROAD
     estimator runs it). QUEST would tilt the vertical by a compromise with the field whenever
     the N-pose angle between ĝ and m̂ differs from the references'.
+    Without a field (``cal.m_ref`` or the N-pose field None: 6D), the horizontal stand-ins
+    of :func:`~imututorial.methods.aiding.horizontal_reference` in both frames, gravity exact
+    (the heading of a 6D run is relative to its start anyway).
     """
-    if p.aiding == "decoupled":
-        up, north = horizontal_reference(cal.g_ref, cal.m_ref)
-        q = triad_gravity_first(
-            np.asarray(cal.g_npose[seg], float)[None],
-            np.asarray(cal.m_npose[seg], float)[None],
-            up,
-            north,
-        )[0]
+    g_n = np.asarray(cal.g_npose[seg], float)
+    six_d = cal.m_ref is None or cal.m_npose[seg] is None
+    if p.aiding == "decoupled" or six_d:
+        up, north = horizontal_reference(cal.g_ref, None if six_d else cal.m_ref)
+        m_n = horizontal_reference(g_n, None)[1] if six_d else cal.m_npose[seg]
+        q = triad_gravity_first(g_n[None], np.asarray(m_n, float)[None], up, north)[0]
         if not np.isfinite(q).all():
             raise ConfigurationError(
                 f"the N-pose field of {seg!r} is parallel to its gravity: no heading reference"
