@@ -401,3 +401,39 @@ def test_gyro_bias_option_uses_the_calibration(realistic_gravity_only):
     assert not np.allclose(q, q0)
     e = _angle_deg(q, data.true_q("forearm"))[SETTLE:]
     assert e.mean() < 3.0
+
+
+def test_m2_npose_reference_equals_world_reference_with_decoupled_aiding() -> None:
+    """``quest_reference="npose"`` (filter against the rest's vectors, then ``q_ref``) and
+    ``"world"`` give one estimate with the decoupled aiding, even when the dip of ``m_ref``
+    differs from the rest's angle between ĝ and m̂ (``q_ref`` by the aiding's TRIAD rule); 6D:
+    the same inclination (the start heading is arbitrary)."""
+    from imututorial.arm import SegmentSignals
+
+    n = 600
+    rng = np.random.default_rng(7)
+    gyro = 0.002 * rng.standard_normal((n, 3)) + [0.01, -0.005, 0.0]
+    gyro[250:450] += [0.6, -0.3, 0.8]
+    acc = 0.05 * rng.standard_normal((n, 3)) + [0.3, -0.2, 9.8]
+    mag = 0.2 * rng.standard_normal((n, 3)) + [5.0, 18.0, -36.0]
+    sig = SegmentSignals(acc, gyro, mag)
+    d = np.radians(55.0)
+    g_ref, m_ref = np.array([0.0, 0.0, 1.0]), np.array([0.0, np.cos(d), -np.sin(d)])
+    g_n, m_n, cov = acc[:200].mean(0), mag[:200].mean(0), np.cov(gyro[:200].T)
+    p = m2.Params.robust()
+    world = dataclasses.replace(p, quest_reference="world")
+    q_n, _, _ = m2.orientation(
+        sig, g_ref, m_ref, p, dt=0.01, cov_gyro=cov, g_npose=g_n, m_npose=m_n
+    )
+    q_w, _, _ = m2.orientation(sig, g_ref, m_ref, world, dt=0.01, cov_gyro=cov)
+    np.testing.assert_allclose(q_n, q_w, atol=1e-12)
+    p6 = dataclasses.replace(p, magnetometer=False)
+    q_n6, _, _ = m2.orientation(sig, g_ref, None, p6, dt=0.01, cov_gyro=cov, g_npose=g_n)
+    w6 = dataclasses.replace(p6, quest_reference="world")
+    q_w6, _, _ = m2.orientation(sig, g_ref, None, w6, dt=0.01, cov_gyro=cov)
+    up = np.array([0.0, 0.0, 1.0])
+    np.testing.assert_allclose(
+        quaternion.rotate(quaternion.conjugate(q_n6), up),
+        quaternion.rotate(quaternion.conjugate(q_w6), up),
+        atol=1e-12,
+    )

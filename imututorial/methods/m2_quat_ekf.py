@@ -46,6 +46,7 @@ from imututorial.methods.aiding import (
     horizontal_reference,
     rotate,
     rotate_inverse,
+    triad_gravity_first,
 )
 from imututorial.methods.base import (
     ArmInput,
@@ -121,6 +122,8 @@ class Params:
     quest_reference
         ``"npose"``: QUEST against the segment's own N-pose vectors, then ``q_ref`` (paper's
         Fig. 2 and the authors); ``"world"``: QUEST directly against ``g_ref``, ``m_ref``.
+        With ``aiding="decoupled"`` (or 6D) ``q_ref`` follows the aiding's rule instead (TRIAD,
+        gravity exact), and the two give the same estimate (6D: the same inclination).
     sigma_vg, sigma_wg, sigma_vm, sigma_wm
         QUEST standard deviations (see :func:`~imututorial.attitude.quest_weights`). Paper
         ("equally weighted") and authors (σ's computed but not passed): σ = 0.1 everywhere,
@@ -541,7 +544,15 @@ def orientation(
         ref = np.stack(
             [np.asarray(g_npose, float).reshape(3), np.asarray(m_npose, float).reshape(3)]
         )
-        q_ref = quest(ref, world, weights)
+        if p.aiding == "decoupled" or not use_mag:
+            # the aiding's own rule (gravity exact, the field for the heading only): filtering
+            # against the N-pose vectors then q_ref is then the same as against the world's
+            up_w, north_w = horizontal_reference(world[0], world[1])
+            q_ref = triad_gravity_first(ref[:1], ref[1:], up_w, north_w)[0]
+            if not np.isfinite(q_ref).all():
+                raise ConfigurationError("m2: the N-pose field is parallel to its gravity")
+        else:
+            q_ref = quest(ref, world, weights)
     else:
         ref = world
         q_ref = None

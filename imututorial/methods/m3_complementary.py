@@ -23,8 +23,9 @@ comes from the convention, not from the data.
 :func:`orientation` runs one segment against any reference pair (e.g. ENU gravity and magnetic
 north on the BROAD benchmark); :func:`track` runs the arm as the authors did: each segment
 against its own N-pose vectors, then rotated into the reference unit's table frame by
-``q_ref = QUEST(N-pose → g_ref, m_ref)``, upper arm first (its acceleration at the elbow feeds the
-forearm), then forward kinematics (Eq. 7).
+``q_ref = QUEST(N-pose → g_ref, m_ref)`` (with the decoupled aiding: TRIAD, gravity exact, so
+that this equals filtering against ``g_ref``, ``m_ref`` directly), upper arm first (its
+acceleration at the elbow feeds the forearm), then forward kinematics (Eq. 7).
 
 Causality: the authors pre-filter the gyro and its derivative with a **zero-phase** (forward-
 backward, ``filtfilt``) 7th-order Butterworth. That is non-causal: every output depends on the
@@ -1034,7 +1035,8 @@ def track(arm: ArmInput, params: Params | None = None, state: State | None = Non
     Each segment is filtered against its own N-pose vectors (``calibration.g_npose``,
     ``m_npose``), so its estimate is ``q_N,sensor`` (identity in the N-pose), then expressed in
     the reference unit's table frame: ``q_ws = q_ref ⊗ q_N,sensor`` with ``q_ref`` = QUEST of the
-    N-pose vectors against ``calibration.g_ref``, ``m_ref`` (the authors' ``q_ref``). With the
+    N-pose vectors against ``calibration.g_ref``, ``m_ref`` (the authors' ``q_ref``; with the
+    decoupled aiding or 6D: :func:`_npose_to_reference`'s TRIAD rule). With the
     perfect variant the upper arm's acceleration at the elbow, ``(S(ω̇) + S(ω)²) p⁰_ua``, is the
     forearm's parent term (rotated with the estimates, or unrotated as the authors).
 
