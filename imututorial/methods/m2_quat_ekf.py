@@ -46,6 +46,7 @@ from imututorial.methods.aiding import (
     horizontal_reference,
     rotate,
     rotate_inverse,
+    triad_gravity_first,
 )
 from imututorial.methods.base import (
     ArmInput,
@@ -121,6 +122,8 @@ class Params:
     quest_reference
         ``"npose"``: QUEST against the segment's own N-pose vectors, then ``q_ref`` (paper's
         Fig. 2 and the authors); ``"world"``: QUEST directly against ``g_ref``, ``m_ref``.
+        With ``aiding="decoupled"`` (or 6D) ``q_ref`` follows the aiding's rule instead (TRIAD,
+        gravity exact), and the two give the same estimate (6D: the same inclination).
     sigma_vg, sigma_wg, sigma_vm, sigma_wm
         QUEST standard deviations (see :func:`~imututorial.attitude.quest_weights`). Paper
         ("equally weighted") and authors (σ's computed but not passed): σ = 0.1 everywhere,
@@ -489,7 +492,7 @@ def orientation(
         Sample period, s.
     g_npose, m_npose : (3,) or None
         The segment's N-pose mean accelerometer and magnetometer (sensor frame); required for
-        ``quest_reference="npose"``.
+        ``quest_reference="npose"`` (in 6D the N-pose field may be None: a horizontal stand-in).
     gyro_bias : (3,) rad/s or None
         Subtracted from the gyroscope when ``params.use_gyro_bias``.
     state
@@ -532,6 +535,8 @@ def orientation(
         m_ref = horizontal_reference(g_ref, None)[1]
     world = np.stack([np.asarray(g_ref, float).reshape(3), np.asarray(m_ref, float).reshape(3)])
     if p.quest_reference == "npose":
+        if m_npose is None and not use_mag and g_npose is not None:
+            m_npose = horizontal_reference(g_npose, None)[1]  # 6D: the stand-in, as m_ref
         if g_npose is None or m_npose is None:
             raise ConfigurationError(
                 "m2: quest_reference='npose' needs g_npose and m_npose (or use 'world')"
@@ -539,7 +544,15 @@ def orientation(
         ref = np.stack(
             [np.asarray(g_npose, float).reshape(3), np.asarray(m_npose, float).reshape(3)]
         )
-        q_ref = quest(ref, world, weights)
+        if p.aiding == "decoupled" or not use_mag:
+            # the aiding's own rule (gravity exact, the field for the heading only): filtering
+            # against the N-pose vectors then q_ref is then the same as against the world's
+            up_w, north_w = horizontal_reference(world[0], world[1])
+            q_ref = triad_gravity_first(ref[:1], ref[1:], up_w, north_w)[0]
+            if not np.isfinite(q_ref).all():
+                raise ConfigurationError("m2: the N-pose field is parallel to its gravity")
+        else:
+            q_ref = quest(ref, world, weights)
     else:
         ref = world
         q_ref = None

@@ -23,8 +23,9 @@ comes from the convention, not from the data.
 :func:`orientation` runs one segment against any reference pair (e.g. ENU gravity and magnetic
 north on the BROAD benchmark); :func:`track` runs the arm as the authors did: each segment
 against its own N-pose vectors, then rotated into the reference unit's table frame by
-``q_ref = QUEST(N-pose → g_ref, m_ref)``, upper arm first (its acceleration at the elbow feeds the
-forearm), then forward kinematics (Eq. 7).
+``q_ref = QUEST(N-pose → g_ref, m_ref)`` (with the decoupled aiding: TRIAD, gravity exact, so
+that this equals filtering against ``g_ref``, ``m_ref`` directly), upper arm first (its
+acceleration at the elbow feeds the forearm), then forward kinematics (Eq. 7).
 
 Causality: the authors pre-filter the gyro and its derivative with a **zero-phase** (forward-
 backward, ``filtfilt``) 7th-order Butterworth. That is non-causal: every output depends on the
@@ -53,6 +54,7 @@ from imututorial.methods.aiding import (
     aided_attitude,
     horizontal_reference,
     rotate_inverse,
+    triad_gravity_first,
 )
 from imututorial.methods.base import (
     ArmInput,
@@ -942,9 +944,11 @@ def _loop_aided(
         if al is not None:
             sx, sy, sz = rotate_inverse(pq, tuple(al[j]))
             gx, gy, gz = gx - sx, gy - sy, gz - sz
-        if acc_lp is not None:
+        g_raw = (gx, gy, gz)
+        if acc_lp is not None and q_cf is not None:
             # VQF's acceleration low-pass in the reference frame: the mean of a zero-mean
-            # linear acceleration vanishes, the mean of the angles it makes does not
+            # linear acceleration vanishes, the mean of the angles it makes does not (a fresh
+            # run starts it below, from its first attitude)
             aw = aiding.rotate(pq, (gx, gy, gz))
             if not acc_lp_ready:
                 acc_lp = list(aw)
@@ -994,6 +998,12 @@ def _loop_aided(
             w, x, y, z = _initial(p, np.array(qm))
             if gate is not None and ml is not None:
                 gate.accept(tuple(ml[j]), rotate_inverse((w, x, y, z), up))
+            if acc_lp is not None:
+                # the low-pass starts from the first sample in the reference frame of the
+                # first attitude (not of the identity: the estimate must not depend on which
+                # reference frame the filter runs in)
+                acc_lp = list(aiding.rotate((w, x, y, z), g_raw))
+                acc_lp_ready = True
         elif partial:
             w, x, y, z = qm
         else:
@@ -1025,7 +1035,8 @@ def track(arm: ArmInput, params: Params | None = None, state: State | None = Non
     Each segment is filtered against its own N-pose vectors (``calibration.g_npose``,
     ``m_npose``), so its estimate is ``q_N,sensor`` (identity in the N-pose), then expressed in
     the reference unit's table frame: ``q_ws = q_ref ⊗ q_N,sensor`` with ``q_ref`` = QUEST of the
-    N-pose vectors against ``calibration.g_ref``, ``m_ref`` (the authors' ``q_ref``). With the
+    N-pose vectors against ``calibration.g_ref``, ``m_ref`` (the authors' ``q_ref``; with the
+    decoupled aiding or 6D: :func:`_npose_to_reference`'s TRIAD rule). With the
     perfect variant the upper arm's acceleration at the elbow, ``(S(ω̇) + S(ω)²) p⁰_ua``, is the
     forearm's parent term (rotated with the estimates, or unrotated as the authors).
 
@@ -1047,10 +1058,7 @@ def track(arm: ArmInput, params: Params | None = None, state: State | None = Non
     p_ua_mm, p_fa_mm = link_vectors(cal)
     p_ua, p_fa = p_ua_mm / MM_PER_M, p_fa_mm / MM_PER_M
     f_ua, f_fa = p.lever_arm_fraction
-    q_ref = {}
-    for seg in ("upper_arm", "forearm"):
-        body = np.stack([cal.g_npose[seg], cal.m_npose[seg]])
-        q_ref[seg] = quest(body, np.stack([cal.g_ref, cal.m_ref]))
+    q_ref = {seg: _npose_to_reference(p, cal, seg) for seg in ("upper_arm", "forearm")}
 
     def bias(seg):
         if not p.use_gyro_bias:
@@ -1115,6 +1123,37 @@ def track(arm: ArmInput, params: Params | None = None, state: State | None = Non
         diagnostics=MappingProxyType(diag),
         final_state=final,
     )
+
+
+def _npose_to_reference(p: Params, cal, seg: str) -> np.ndarray:
+    """``q_ref``: the rotation of segment ``seg``'s N-pose frame into the reference frame of
+    ``cal.g_ref``, ``cal.m_ref``, by the rule the filter's attitude measurement follows.
+
+    With QUEST aiding (the paper), QUEST of the N-pose vectors against the references. With
+    the decoupled aiding (gravity exact, the field only for the heading), TRIAD with gravity
+    first (:func:`~imututorial.methods.aiding.triad_gravity_first`): it maps the N-pose
+    vertical and horizontal field exactly onto the references', so that filtering against the
+    N-pose vectors and then rotating by ``q_ref`` is the same estimate as filtering against
+    ``g_ref``, ``m_ref`` directly (:func:`orientation` on the references, as the BROAD
+    estimator runs it). QUEST would tilt the vertical by a compromise with the field whenever
+    the N-pose angle between ĝ and m̂ differs from the references'.
+    Without a field (``cal.m_ref`` or the N-pose field None: 6D), the horizontal stand-ins
+    of :func:`~imututorial.methods.aiding.horizontal_reference` in both frames, gravity exact
+    (the heading of a 6D run is relative to its start anyway).
+    """
+    g_n = np.asarray(cal.g_npose[seg], float)
+    six_d = cal.m_ref is None or cal.m_npose[seg] is None
+    if p.aiding == "decoupled" or six_d:
+        up, north = horizontal_reference(cal.g_ref, None if six_d else cal.m_ref)
+        m_n = horizontal_reference(g_n, None)[1] if six_d else cal.m_npose[seg]
+        q = triad_gravity_first(g_n[None], np.asarray(m_n, float)[None], up, north)[0]
+        if not np.isfinite(q).all():
+            raise ConfigurationError(
+                f"the N-pose field of {seg!r} is parallel to its gravity: no heading reference"
+            )
+        return q
+    body = np.stack([cal.g_npose[seg], cal.m_npose[seg]])
+    return quest(body, np.stack([cal.g_ref, cal.m_ref]))
 
 
 def _with_variant(params: Params | None, variant: Variant) -> Params:
