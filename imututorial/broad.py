@@ -633,7 +633,7 @@ def _madgwick_ahrs_6d(trial: BroadTrial, params: Mapping[str, float]) -> np.ndar
 #: Suffix of the 6D estimators' names (``"vqf 6D"``, ``"m3-pure 6D"``).
 SUFFIX_6D: Final[str] = " 6D"
 
-#: The peers without the magnetometer (score their inclination only: the heading drifts).
+#: The peers without the magnetometer — score their inclination only (the heading drifts).
 PEERS_6D: Final[dict[str, Estimator]] = {
     "vqf" + SUFFIX_6D: _vqf_6d,
     "fusion (revised Madgwick)" + SUFFIX_6D: _fusion_6d,
@@ -655,7 +655,7 @@ OUR_DEFAULTS: Final[dict[str, dict[str, float | bool | str]]] = {
     "m3-pure": {},
 }
 
-#: The trials of each tuning half: BROAD's trial numbers sorted and dealt alternately (so that
+#: The trials of each tuning half — BROAD's trial numbers sorted and dealt alternately (so that
 #: both halves hold every kind of motion and disturbance). Trials missing from the stored copy
 #: simply do not take part.
 TUNING_HALVES: Final[dict[str, tuple[int, ...]]] = {
@@ -663,7 +663,7 @@ TUNING_HALVES: Final[dict[str, tuple[int, ...]]] = {
     "B": tuple(range(2, 40, 2)),
 }
 
-#: The common parameter set of each method tuned on one half of the trials (BROAD's rule: one
+#: The common parameter set of each method tuned on one half of the trials (BROAD's rule — one
 #: set for all trials), by ``benchmarks/bench_broad.py --tune --split`` (its ``TUNE_GRIDS``,
 #: the lowest mean 9D total RMSE over that half; the log of every setting is written to
 #: ``_build/benchmarks/broad_tuning.csv``). A trial is always run with the set tuned on the
@@ -830,7 +830,7 @@ OURS_6D: Final[dict[str, Estimator]] = {
     name + SUFFIX_6D: _estimator(run, name + SUFFIX_6D) for name, run in _RUNS.items()
 }
 
-#: The benchmark's registry: the peers and our methods, 9D and 6D; more can be added with
+#: The benchmark's registry — the peers and our methods, 9D and 6D; more can be added with
 #: :func:`register_estimator`.
 ESTIMATORS: dict[str, Estimator] = {**PEERS, **OURS, **PEERS_6D, **OURS_6D}
 

@@ -223,7 +223,7 @@ class MagGate:
     dt
         Sample period, s.
     state
-        Where a previous run stopped (:attr:`state` of its gate).
+        Where a previous run stopped (the ``state`` of its gate).
     """
 
     def __init__(

@@ -1036,7 +1036,7 @@ def track(arm: ArmInput, params: Params | None = None, state: State | None = Non
     ``m_npose``), so its estimate is ``q_N,sensor`` (identity in the N-pose), then expressed in
     the reference unit's table frame: ``q_ws = q_ref ⊗ q_N,sensor`` with ``q_ref`` = QUEST of the
     N-pose vectors against ``calibration.g_ref``, ``m_ref`` (the authors' ``q_ref``; with the
-    decoupled aiding or 6D: :func:`_npose_to_reference`'s TRIAD rule). With the
+    decoupled aiding or 6D: the TRIAD rule of ``_npose_to_reference``). With the
     perfect variant the upper arm's acceleration at the elbow, ``(S(ω̇) + S(ω)²) p⁰_ua``, is the
     forearm's parent term (rotated with the estimates, or unrotated as the authors).
 
