@@ -568,9 +568,10 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--runs", help="comma-separated runs (default: L_EF,L_SF,L_SA)")
     rp.add_argument(
         "--preset",
-        choices=("authors_code", "paper"),
+        choices=("authors_code", "paper", "oracle"),
         default="authors_code",
-        help="parameters of every method (default: as in the authors' code)",
+        help="parameters of every method (default: as in the authors' code); oracle (twin "
+        "data only): methods 4 and 5 get the subject's true geometry, the others 'paper'",
     )
     rp.add_argument(
         "--alignment",
@@ -660,8 +661,9 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument(
         "--preset",
         default="authors_code",
-        help="parameter preset of every method: authors_code (default), paper, or any other "
-        "preset the methods register",
+        help="parameter preset of every method: authors_code (default), paper, oracle "
+        "(methods 4 and 5 get each subject's true geometry, the others 'paper'), or any "
+        "other preset the methods register",
     )
     ev.add_argument(
         "--set",

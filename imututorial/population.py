@@ -121,6 +121,7 @@ def _rows_of(result, index: int, seed: int) -> list[dict]:
         "seed": seed,
         **{c: float(truth[f"subject/{c}"]) for c in SUBJECT_COLUMNS if f"subject/{c}" in truth},
     }
+    got = result.presets
     rows = []
     for ev in result.evaluations:
         rows.append(
@@ -128,6 +129,7 @@ def _rows_of(result, index: int, seed: int) -> list[dict]:
                 **info,
                 "reference": "vicon",
                 "method": ev.method,
+                "preset": got.get(ev.method, result.preset),
                 "run": ev.run,
                 "E_mm": float(ev.evaluation.E),
                 "C": float(ev.evaluation.C),
@@ -139,6 +141,7 @@ def _rows_of(result, index: int, seed: int) -> list[dict]:
                 **info,
                 "reference": "truth",
                 "method": r.method,
+                "preset": got.get(r.method, result.preset),
                 "run": r.run,
                 "E_mm": float(r.E_mm),
                 "C": float(r.C),
@@ -160,7 +163,9 @@ def evaluate_subject(
     """Simulate subject ``index`` and evaluate ``methods`` on ``runs``.
 
     Returns ``(rows, failures)``: one row per reference, method and run (``subject``,
-    ``seed``, the subject's body, ``reference``, ``method``, ``run``, ``E_mm``, ``C``), and
+    ``seed``, the subject's body, ``reference``, ``method``, ``preset`` (the one the method
+    ran: with ``"oracle"``, ``"paper"`` for methods without an oracle variant), ``run``,
+    ``E_mm``, ``C``), and
     one record per method that could not be evaluated on this subject (``subject``,
     ``method``, ``error``) — kept, not hidden: the summary counts the subjects of each cell.
     ``in_memory=False`` goes through the files (:func:`imututorial.reproduce.twin_dataset`).
@@ -225,7 +230,8 @@ def _t975(dof: np.ndarray) -> np.ndarray:
 
 def summarize(per_subject: pd.DataFrame) -> pd.DataFrame:
     """Mean, standard deviation (ddof 1) and 95 % confidence interval of the mean (Student t)
-    of E and C across subjects, per reference, method and run; ``n`` = subjects in the cell.
+    of E and C across subjects, per reference, method (and ``preset`` when the rows have it)
+    and run; ``n`` = subjects in the cell.
 
     A cell with a single subject (the method failed on all the others, see
     :attr:`PopulationResult.failures`) has no spread: its sd and interval are NaN, and ``n``
@@ -238,7 +244,10 @@ def summarize(per_subject: pd.DataFrame) -> pd.DataFrame:
     """
     if per_subject.empty:
         raise ConfigurationError("no results to summarize (every method failed on every subject)")
-    g = per_subject.groupby(["reference", "method", "run"], sort=False)
+    keys = ["reference", "method", "run"]
+    if "preset" in per_subject:  # the preset each method ran (oracle: paper without a variant)
+        keys.insert(2, "preset")
+    g = per_subject.groupby(keys, sort=False)
     out = g.agg(n=("E_mm", "size"))
     n = out.n.to_numpy()
     for col in ("E_mm", "C"):
@@ -308,7 +317,9 @@ def evaluate(
     unknown = [m for m in names if m not in METHODS]
     if unknown:
         raise ConfigurationError(f"unknown method(s) {unknown}; known: {list(METHODS)}")
-    known = sorted({p for n in names for p in METHODS[n].presets})
+    from imututorial.reproduce import ORACLE
+
+    known = sorted({p for n in names for p in METHODS[n].presets} | {ORACLE})
     if preset not in known:
         raise ConfigurationError(f"unknown preset {preset!r} for these methods; known: {known}")
     run_list = list(runs) if runs else list(PAPER_RUNS)
@@ -385,6 +396,7 @@ def _markdown(result: PopulationResult) -> str:
         show = pd.DataFrame(
             {
                 "method": tab.method,
+                **({"preset": tab.preset} if "preset" in tab else {}),
                 "run": tab.run,
                 "n": tab.n,
                 "E (mm)": [

@@ -31,12 +31,14 @@ from imututorial.paper import RUNS, TRIALS, RunProtocol
 from imututorial.recording import Session, read_session
 
 __all__ = [
+    "ORACLE",
     "DataSet",
     "Reproduction",
     "aligned_arms",
     "arm_frames",
     "derive_protocol",
     "load_dataset",
+    "preset_params",
     "protocol_for",
     "reproduce",
     "time_methods",
@@ -493,6 +495,9 @@ class Reproduction:
         The :class:`~imututorial.errors.FallbackWarning` messages issued (each also warned).
     npose_convention
         How the calibration session was read (see :func:`imututorial.calibration.calibrate_arm`).
+    presets
+        Method label → the preset it ran (with ``preset="oracle"``, ``"paper"`` for the
+        methods without an oracle variant: :func:`preset_params`).
     """
 
     dataset: DataSet
@@ -505,6 +510,7 @@ class Reproduction:
     calibrations: dict[str, object] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
     npose_convention: str = "palms_to_thighs"
+    presets: dict[str, str] = field(default_factory=dict)
 
 
 def _choose_convention(dataset: DataSet, side: str, notes: list[str]) -> str:
@@ -536,6 +542,34 @@ def _choose_convention(dataset: DataSet, side: str, notes: list[str]) -> str:
     notes.append(msg)
     warnings.warn(msg, FallbackWarning, stacklevel=3)
     return best
+
+
+#: The preset name that feeds a method the twin's truth (``Params.oracle(truth)``).
+ORACLE = "oracle"
+
+
+def preset_params(spec, preset: str, dataset: DataSet, side: str) -> tuple[object, str]:
+    """A method's parameters for ``preset`` on ``dataset`` and the preset it actually got.
+
+    ``preset="oracle"`` builds ``Params.oracle(dataset.truth, side)`` for the methods whose
+    Params have that variant (methods 4 and 5: the subject's true geometry) and the ``paper``
+    preset for the others (they have no subject geometry to learn), returned as ``"paper"``
+    so that the output can say so. The oracle needs a truth file: a real data set has none,
+    which is a :class:`~imututorial.errors.ConfigurationError`. Other presets come from the
+    method's registered presets (``None`` when it has no such preset: its defaults).
+    """
+    if preset != ORACLE:
+        return (spec.presets[preset]() if preset in spec.presets else None), preset
+    if dataset.truth is None:
+        raise ConfigurationError(
+            f"{dataset.analysis.path}: preset 'oracle' feeds the methods the subject's true "
+            f"geometry from the twin's truth file, and this {dataset.kind} data set has none "
+            "(use preset 'paper' or 'authors_code')"
+        )
+    make = getattr(spec.params, "oracle", None)
+    if make is None:
+        return spec.presets["paper"](), "paper"
+    return make(dataset.truth, side), ORACLE
 
 
 def vicon_wrist(traj) -> np.ndarray:
@@ -579,7 +613,9 @@ def reproduce(
     methods
         Registry names (default: every registered method that runs on these data).
     preset
-        Parameter preset of every method: ``"authors_code"`` or ``"paper"``.
+        Parameter preset of every method: ``"authors_code"``, ``"paper"`` or ``"oracle"``
+        (twin data sets only: methods 4 and 5 get ``Params.oracle(truth)``, the subject's
+        true geometry; the others their paper preset, noted: :func:`preset_params`).
     mode
         Alignment of every estimate with the Vicon wrist (:func:`imututorial.alignment.align`):
         a proper rotation by default (our methods build right-handed arms); ``"best"`` is the
@@ -631,6 +667,12 @@ def reproduce(
             raise ConfigurationError(
                 f"{dataset.calibration.path}: calibration pose q.seg.{pose} is missing"
             )
+    if preset == ORACLE and dataset.truth is None:
+        raise ConfigurationError(
+            f"{dataset.analysis.path}: preset 'oracle' feeds the methods the subject's true "
+            f"geometry from the twin's truth file, and this {dataset.kind} data set has none "
+            "(use preset 'paper' or 'authors_code')"
+        )
     from imututorial.camera import with_camera
 
     notes: list[str] = []
@@ -655,6 +697,7 @@ def reproduce(
         convention = _choose_convention(dataset, runs[0].split("_")[0], notes)
 
     cameras = _Cameras.of(dataset)
+    presets_used: dict[str, str] = {}
     by_window: dict[tuple, object] = {}
     calibrations = {}
     evaluations, trajectories = [], {}
@@ -663,7 +706,14 @@ def reproduce(
         side = run.split("_")[0]
         proto = protocols[run]
         spec = METHODS[name]
-        params = spec.presets[preset]() if preset in spec.presets else None
+        params, got = preset_params(spec, preset, dataset, side)
+        if got != preset and spec.label not in presets_used:
+            msg = (
+                f"{spec.label} has no {preset!r} variant (no subject geometry to learn): "
+                f"it runs its {got!r} preset"
+            )
+            notes.append(msg)
+        presets_used.setdefault(spec.label, got)
         conv = convention
         if conv == "authors" and getattr(params, "npose_pronation", 0.0) is None:
             if getattr(params, "model", None) == "authors_5dof":
@@ -717,6 +767,7 @@ def reproduce(
         calibrations=calibrations,
         notes=notes,
         npose_convention=convention,
+        presets=presets_used,
     )
 
 

@@ -218,3 +218,22 @@ def test_cli_help_lists_evaluate():
 
     text = build_parser().format_help()
     assert "evaluate" in text and "95 % CI" in text
+
+
+def test_oracle_preset_beside_the_defaults_per_subject():
+    """``preset="oracle"``: method 4 gets each subject's true geometry, method 1 (no oracle
+    variant) its paper preset, and the rows and the Markdown say which each ran."""
+    kw = dict(subjects=2, methods=["m1", "m4"], runs=["L_EF"], seed=SEED, config=_small())
+    oracle = evaluate(preset="oracle", progress=False, **kw)
+    paper = evaluate(preset="paper", progress=False, **kw)
+    m1, m4 = METHODS["m1"].label, METHODS["m4"].label
+    got = oracle.per_subject.groupby("method").preset.unique()
+    assert list(got[m1]) == ["paper"] and list(got[m4]) == ["oracle"]
+    assert set(oracle.summary.preset) == {"paper", "oracle"}
+    assert oracle.settings["preset"] == "oracle"
+    key = ["reference", "method", "run", "subject"]
+    o = oracle.per_subject.set_index(key).sort_index()
+    p = paper.per_subject.set_index(key).sort_index()
+    # method 1 is the same run; method 4's estimate changes with the geometry it is given
+    np.testing.assert_array_equal(o.xs(m1, level="method").E_mm, p.xs(m1, level="method").E_mm)
+    assert not np.allclose(o.xs(m4, level="method").E_mm, p.xs(m4, level="method").E_mm)

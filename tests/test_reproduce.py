@@ -393,3 +393,39 @@ def test_arm_frames_sit_on_the_true_arm(twin_dir: Path):
     assert off_segment(fore, elbow, wrist).max() < 100.0
     cluster, _, valid = frames["vicon/L_lower_arm"]
     assert np.linalg.norm(cluster[valid] - fore[valid], axis=1).max() < 100.0
+
+
+def test_oracle_preset_feeds_methods_4_and_5_the_truth_and_says_so(twin_dir: Path):
+    from imututorial.methods import METHODS
+    from imututorial.methods.m4_chain_ekf import Params as P4
+    from imututorial.methods.m5_dh_ukf import Params as P5
+    from imututorial.reproduce import ORACLE, preset_params
+
+    ds = load_dataset(twin_dir)
+    p4, got4 = preset_params(METHODS["m4"], ORACLE, ds, "L")
+    p5, got5 = preset_params(METHODS["m5"], ORACLE, ds, "L")
+    p3, got3 = preset_params(METHODS["m3-pure"], ORACLE, ds, "L")
+    assert (got4, got5, got3) == ("oracle", "oracle", "paper")
+    assert p4 == P4.oracle(ds.truth, "L") and p4 != P4.paper()
+    assert p5 == P5.oracle(ds.truth, "L") and p5 != P5.paper()
+    assert p3 == METHODS["m3-pure"].presets["paper"]()
+    res = reproduce(ds, ["m3-pure", "m4"], ["L_EF"], preset=ORACLE, progress=False)
+    m3, m4 = METHODS["m3-pure"].label, METHODS["m4"].label
+    assert res.preset == ORACLE and res.presets == {m3: "paper", m4: "oracle"}
+    assert any(m3 in n and "'paper' preset" in n for n in res.notes)
+    assert not any(m4 in n and "'paper' preset" in n for n in res.notes)
+    # the same run with the realistic defaults differs only in method 4's result
+    nominal = reproduce(ds, ["m3-pure", "m4"], ["L_EF"], preset="paper", progress=False)
+    e = {
+        (r.method, p): r.evaluation.E
+        for p, x in (("o", res), ("n", nominal))
+        for r in x.evaluations
+    }
+    assert e[(m3, "o")] == pytest.approx(e[(m3, "n")], rel=1e-12)
+    assert e[(m4, "o")] != pytest.approx(e[(m4, "n")], rel=1e-6)
+    # a real data set has no truth: one clear error, before any computation
+    real = dataclasses.replace(ds, kind="real", truth=None)
+    with pytest.raises(ConfigurationError, match=r"preset 'oracle'.*real data set has none"):
+        reproduce(real, ["m4"], ["L_EF"], preset=ORACLE, progress=False)
+    with pytest.raises(ConfigurationError, match="real data set has none"):
+        preset_params(METHODS["m4"], ORACLE, real, "L")
