@@ -4,13 +4,16 @@ The real recordings have no camera stream (the authors' video log and its 2-D de
 are not available, matlab reference §2.1); the digital twin writes one as ``q.cam`` in the
 session file: ``row`` (m,) 1-based sample rows of the session, ``time`` (m,) s, and per arm
 ``L_wrist``/``R_wrist`` (m, 3) = ``[u, v, valid]`` pixels of the forearm unit (its marker)
-seen by the camera on the head unit (``cam_imu``).
+seen by the camera on the head unit (``cam_imu``), and the result of the user's off-line
+calibration of the camera: ``intrinsics`` (4,) ``(fx, fy, cx, cy)`` px and ``R_unit_camera``
+(3, 3) camera → head-unit frame (a checkerboard and a camera-IMU calibration, with their
+errors: :class:`imututorial.twin.config.CameraModel`).
 
 :func:`read_camera` reads that struct, :func:`camera_for_run` cuts it to one run and adds what
-the method needs besides the pixels (the camera's intrinsics and its rotation relative to the
-head unit: a camera-IMU calibration done once, off-line, that the paper assumes known; the
-twin's truth file has both, :func:`camera_calibration_from_truth`), and :func:`with_camera`
-puts it into an :class:`~imututorial.methods.base.ArmInput`.
+the method needs besides the pixels (the calibration, :func:`camera_calibration`; the twin's
+exact values from its truth file, :func:`camera_calibration_from_truth`, only for the
+``oracle`` preset), and :func:`with_camera` puts it into an
+:class:`~imututorial.methods.base.ArmInput`.
 """
 
 from __future__ import annotations
@@ -28,6 +31,7 @@ from imututorial.matfile import load_mat
 from imututorial.recording import Session
 
 __all__ = [
+    "camera_calibration",
     "camera_calibration_from_truth",
     "camera_for_run",
     "read_camera",
@@ -39,7 +43,8 @@ def read_camera(source: str | Path | Session) -> dict[str, np.ndarray] | None:
     """The ``q.cam`` struct of a session file, or ``None`` when the file has none (real data).
 
     Returns ``{"sample": (m,) 0-based session rows, "time": (m,) s, "L_wrist": (m, 3),
-    "R_wrist": (m, 3)}`` (``[u, v, valid]``, px).
+    "R_wrist": (m, 3)}`` (``[u, v, valid]``, px), and the camera calibration
+    ``"intrinsics"`` (4,) and ``"R_unit_camera"`` (3, 3) when the file has it.
 
     Raises
     ------
@@ -76,12 +81,48 @@ def camera_from_struct(q, path: str | Path) -> dict[str, np.ndarray] | None:
         if a.shape != (rows.size, 3):
             raise DataFormatError(path, f"q.cam.{key}", f"expected ({rows.size}, 3) [u, v, valid]")
         out[key] = a
+    for key, shape in (("intrinsics", (4,)), ("R_unit_camera", (3, 3))):
+        if key not in cam:
+            continue
+        a = np.asarray(cam[key], dtype=float)
+        if a.size != int(np.prod(shape)) or not np.all(np.isfinite(a)):
+            raise DataFormatError(path, f"q.cam.{key}", f"expected {shape} finite values")
+        a = a.reshape(shape)
+        if key == "R_unit_camera" and (
+            not np.allclose(a @ a.T, np.eye(3), atol=1e-6) or np.linalg.det(a) < 0
+        ):
+            raise DataFormatError(path, f"q.cam.{key}", "expected a rotation matrix")
+        out[key] = a
     return out
 
 
+def camera_calibration(cam: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """The camera calibration a user has, from a session's camera data (:func:`read_camera`):
+    the intrinsics ``(fx, fy, cx, cy)`` and ``R_unit_camera`` (camera → head-unit frame), as
+    an off-line checkerboard and camera-IMU calibration gave them (in the twin: the truth
+    with the errors of :class:`imututorial.twin.config.CameraModel`).
+
+    Raises
+    ------
+    ConfigurationError
+        The camera data have no calibration (``q.cam.intrinsics``, ``q.cam.R_unit_camera``).
+    """
+    missing = [k for k in ("intrinsics", "R_unit_camera") if k not in cam]
+    if missing:
+        raise ConfigurationError(
+            f"the camera data have no calibration ({', '.join('q.cam.' + k for k in missing)}"
+            " missing): a session written by an older twin; write it again"
+        )
+    return {
+        "intrinsics": np.asarray(cam["intrinsics"], float),
+        "R_unit_camera": np.asarray(cam["R_unit_camera"], float),
+    }
+
+
 def camera_calibration_from_truth(truth: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
-    """The twin camera's intrinsics ``(fx, fy, cx, cy)`` and its rotation relative to the head
-    unit, ``R_unit_camera`` (camera → unit frame), from the truth file."""
+    """The twin camera's exact intrinsics ``(fx, fy, cx, cy)`` and its rotation relative to the
+    head unit, ``R_unit_camera`` (camera → unit frame), from the truth file: only for the
+    ``oracle`` preset (a user has :func:`camera_calibration`)."""
     try:
         R_head_cam = np.asarray(truth["camera/R_head_camera"], dtype=float)
         K = np.asarray(truth["camera/intrinsics"], dtype=float)

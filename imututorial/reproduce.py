@@ -449,24 +449,32 @@ def _unit(side: str, segment: str) -> str:
 
 @dataclass(frozen=True)
 class _Cameras:
-    """The head camera's observations of a twin data set (real data have none)."""
+    """The head camera's observations of a twin data set (real data have none), with the
+    session's camera calibration (:func:`imututorial.camera.camera_calibration`) or, for the
+    ``oracle`` preset, the truth's (:func:`imututorial.camera.camera_calibration_from_truth`)."""
 
     analysis: Mapping[str, np.ndarray]
     calibration_session: Mapping[str, np.ndarray] | None
     calibration: Mapping[str, np.ndarray]
 
     @classmethod
-    def of(cls, dataset: DataSet) -> _Cameras | None:
-        from imututorial.camera import camera_calibration_from_truth
+    def of(cls, dataset: DataSet, *, oracle: bool = False) -> _Cameras | None:
+        """``None`` without camera observations, or without a calibration of the camera
+        (session files of an older twin: no ``q.cam.intrinsics``; the caller notes it)."""
+        from imututorial.camera import camera_calibration, camera_calibration_from_truth
 
-        if dataset.truth is None or "camera/intrinsics" not in dataset.truth:
-            return None
         cam = dataset.camera.get("analysis")
         if cam is None:
             return None
-        return cls(
-            cam, dataset.camera.get("calibration"), camera_calibration_from_truth(dataset.truth)
-        )
+        if oracle:
+            if dataset.truth is None or "camera/intrinsics" not in dataset.truth:
+                return None
+            calibration = camera_calibration_from_truth(dataset.truth)
+        elif "intrinsics" in cam and "R_unit_camera" in cam:
+            calibration = camera_calibration(cam)
+        else:
+            return None
+        return cls(cam, dataset.camera.get("calibration"), calibration)
 
     def for_run(self, dataset: DataSet, run: str, side: str):
         from imututorial.camera import camera_for_run
@@ -696,7 +704,12 @@ def reproduce(
     if convention == "auto":
         convention = _choose_convention(dataset, runs[0].split("_")[0], notes)
 
-    cameras = _Cameras.of(dataset)
+    cameras = {False: _Cameras.of(dataset), True: _Cameras.of(dataset, oracle=True)}
+    if dataset.camera.get("analysis") is not None and cameras[False] is None:
+        notes.append(
+            f"{dataset.analysis.path.name}: the camera data have no calibration "
+            "(q.cam.intrinsics, q.cam.R_unit_camera): the methods run without the camera"
+        )
     presets_used: dict[str, str] = {}
     by_window: dict[tuple, object] = {}
     calibrations = {}
@@ -748,8 +761,9 @@ def reproduce(
             calibrations[run] = cal
         segments = tuple(cal.units)
         arm = arm_input(dataset.analysis, run, cal, segments=segments)
-        if cameras is not None:
-            arm = with_camera(arm, cameras.for_run(dataset, run, side))
+        camera = cameras[got == ORACLE]
+        if camera is not None:
+            arm = with_camera(arm, camera.for_run(dataset, run, side))
         traj = spec.track(arm, params)
         trajectories[(name, run)] = traj
         reference = dataset.analysis.segment(run).cluster(f"{side}_lower_arm").position_mm

@@ -483,3 +483,50 @@ def test_no_heading_and_no_trunk_still_track(ideal):
 def test_params_validate(change):
     with pytest.raises(ConfigurationError):
         m4.Params(**change)
+
+
+def test_the_sessions_carry_a_camera_calibration_with_realistic_errors(real, tmp_path, monkeypatch):
+    """The twin writes what a user's checkerboard and camera-IMU calibration gives (q.cam),
+    not the truth; reproduce gives it to the honest presets and the truth only to the oracle."""
+    from imututorial.methods import base
+    from imututorial.reproduce import reproduce
+
+    model = CameraModel(**WIDE)
+    user = cam.camera_calibration(real.cam_a)
+    exact = cam.camera_calibration_from_truth(real.ds.truth)
+    # the same camera in both sessions (one calibration)
+    for k in ("intrinsics", "R_unit_camera"):
+        np.testing.assert_array_equal(user[k], cam.camera_calibration(real.cam_c)[k])
+    dK = user["intrinsics"] - exact["intrinsics"]
+    assert np.all(dK != 0.0)
+    assert np.abs(dK[:2]).max() < 5 * model.calibration_focal_sd_px
+    assert np.abs(dK[2:]).max() < 5 * model.calibration_principal_sd_px
+    R = exact["R_unit_camera"].T @ user["R_unit_camera"]
+    angle = np.degrees(np.arccos(np.clip((np.trace(R) - 1) / 2, -1, 1)))
+    assert 0.0 < angle < 5 * np.sqrt(3) * model.calibration_rotation_sd_deg
+    np.testing.assert_allclose(
+        user["R_unit_camera"] @ user["R_unit_camera"].T, np.eye(3), atol=1e-9
+    )
+    # a noise-free camera calibrates exactly
+    nf = Twin(
+        _config(True, slow=1, fast=1).replace(camera=TwinConfig.noise_free().camera), tmp_path
+    )
+    exact_nf = cam.camera_calibration_from_truth(nf.ds.truth)
+    for k, v in cam.camera_calibration(nf.cam_a).items():
+        np.testing.assert_allclose(v, exact_nf[k], atol=1e-12)
+    # the pipeline: the user's calibration for the paper preset, the truth's for the oracle
+    seen = {}
+    orig = m4.track
+
+    def spy(arm, params=None):
+        seen.setdefault(params == m4.Params.paper(), arm.camera["intrinsics"])
+        return orig(arm, params)
+
+    monkeypatch.setitem(base._REGISTRY, "m4", dataclasses.replace(METHODS["m4"], track=spy))
+    for preset in ("paper", "oracle"):
+        reproduce(real.ds, ["m4"], ["L_EF"], preset=preset, progress=False)
+    np.testing.assert_array_equal(seen[True], user["intrinsics"])
+    np.testing.assert_array_equal(seen[False], exact["intrinsics"])
+    # a camera read without a calibration is a clear error
+    with pytest.raises(ConfigurationError, match="no calibration"):
+        cam.camera_calibration({k: v for k, v in real.cam_a.items() if k != "intrinsics"})

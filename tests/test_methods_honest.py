@@ -152,8 +152,8 @@ OTHER_BODY = Anthropometry(upper_arm=0.308, forearm=0.2385, clavicle=0.18)
 TAPE_ERROR_MM = (+10.0, -10.0)
 
 
-def _other_mounts(a):
-    out = dict(_TWIN_MOUNTS(a))
+def _other_mounts(a, placement=None):
+    out = dict(_TWIN_MOUNTS(a, placement))
     for limb, (f, r) in OTHER_MOUNTING.items():
         length = a.upper_arm if limb == "L_upper_arm" else a.forearm
         old = out[limb]
@@ -193,15 +193,17 @@ def _wrist_error(ds, run, traj) -> float:
     return float(ev.evaluation.E)
 
 
-def _arm(ds, cal, run, camera: bool):
+def _arm(ds, cal, run, camera: bool, oracle: bool = False):
     arm = arm_input(ds.analysis, run, cal, segments=SEGMENTS)
     if not camera:
         return arm
+    observed = cam.read_camera(ds.analysis)
     c = cam.camera_for_run(
-        cam.read_camera(ds.analysis),
+        observed,
         ds.analysis.segments[run],
         "L",
-        cam.camera_calibration_from_truth(ds.truth),
+        # the user's camera calibration (with its errors); the exact one only for the oracle
+        cam.camera_calibration_from_truth(ds.truth) if oracle else cam.camera_calibration(observed),
         npose_camera=cam.read_camera(ds.calibration),
         npose_rows=ds.calibration.segments["N"],
     )
@@ -209,8 +211,9 @@ def _arm(ds, cal, run, camera: bool):
 
 
 #: Wrist error E bounds (mm) on the other subject, measured first (printed with ``pytest -s``)
-#: and set with a margin. Measured (seed 5): method 4 honest defaults 11.4 / 24.2 / 5.6 mm
-#: (L_EF / L_SF / L_SA, with the camera), oracle 11.6 / 15.2 / 7.7 mm; method 5 honest 6.2 /
+#: and set with a margin. Measured (seed 5): method 4 honest defaults 11.4 / 24.2 / 5.1 mm
+#: (L_EF / L_SF / L_SA, with the camera and the session's camera calibration), oracle (the
+#: exact camera calibration) 11.6 / 15.2 / 7.5 mm; method 5 honest 6.2 /
 #: 15.1 / 3.0 mm, oracle 6.2 / 15.0 / 2.4 mm. The oracle knows the mounting, rhythm and camera
 #: but not the lengths (the tape's ±10 mm stay), hence its errors of the same order.
 BOUNDS = {
@@ -229,7 +232,9 @@ def test_another_body_is_tracked_within_the_bounds(other_subject, method, run):
     out = {}
     for preset in ("paper", "oracle"):
         params = mod.Params.paper() if preset == "paper" else mod.Params.oracle(ds.truth)
-        traj = mod.track(_arm(ds, cal, run, camera=method == "m4"), params)
+        traj = mod.track(
+            _arm(ds, cal, run, camera=method == "m4", oracle=preset == "oracle"), params
+        )
         E = _wrist_error(ds, run, traj)
         out[preset] = E
         print(f"{method} {preset} {run}: E = {E:.2f} mm")

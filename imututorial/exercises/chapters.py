@@ -538,7 +538,7 @@ def method_arm(run: str, tw: MethodTwin | None = None):
 @functools.lru_cache(maxsize=16)
 def _method_arm(run: str, tw: MethodTwin):
     from imututorial.calibration import arm_input, calibrate_arm, segment_units
-    from imututorial.camera import camera_calibration_from_truth, camera_for_run, with_camera
+    from imututorial.camera import camera_calibration, camera_for_run, with_camera
     from imututorial.reproduce import SEGMENTS
 
     d = tw.data
@@ -550,7 +550,7 @@ def _method_arm(run: str, tw: MethodTwin):
         d.camera["analysis"],
         d.analysis.segments[run],
         "L",
-        camera_calibration_from_truth(d.truth),
+        camera_calibration(d.camera["analysis"]),
         npose_camera=d.camera.get("calibration"),
         npose_rows=d.calibration.segments.get("N"),
     )

@@ -284,6 +284,21 @@ class CameraModel:
     """The head camera that sees the wrist markers (method 4's aid), a pinhole model.
 
     ``tilt_deg`` is how far the optical axis points below the head's forward direction.
+
+    The session files carry what a user has of the camera: the result of an off-line
+    calibration (``q.cam.intrinsics``, ``q.cam.R_unit_camera``), not the truth. Its errors,
+    drawn once per seed (the same camera in every session):
+
+    ``calibration_focal_sd_px``, ``calibration_principal_sd_px``
+        Standard deviation of the calibrated focal lengths and principal point (px). A
+        checkerboard calibration (Zhang, IEEE TPAMI 22(11), 2000; OpenCV ``calibrateCamera``)
+        with a few tens of views reaches a reprojection error of a few tenths of a pixel; the
+        standard errors it reports for ``fx, fy, cx, cy`` of a 1280 × 1024 camera are then a
+        few pixels, and the principal point is the least determined. 3 px each.
+    ``calibration_rotation_sd_deg``
+        Standard deviation, per axis, of the camera-to-head-unit rotation of a camera-IMU
+        calibration (e.g. Kalibr, Furgale et al., IROS 2013, reports a few tenths of a
+        degree with a calibration target; a hand-held or repeated calibration about 1°). 1°.
     """
 
     rate_hz: float = 12.5
@@ -292,6 +307,9 @@ class CameraModel:
     focal_px: float = 500.0
     pixel_noise: float = 1.0
     tilt_deg: float = 60.0
+    calibration_focal_sd_px: float = 3.0
+    calibration_principal_sd_px: float = 3.0
+    calibration_rotation_sd_deg: float = 1.0
 
 
 @dataclass(frozen=True)
@@ -389,7 +407,12 @@ class TwinConfig:
         base = cls(
             imu=ImuErrors.none(),
             vicon=ViconErrors.none(),
-            camera=CameraModel(pixel_noise=0.0),
+            camera=CameraModel(
+                pixel_noise=0.0,
+                calibration_focal_sd_px=0.0,
+                calibration_principal_sd_px=0.0,
+                calibration_rotation_sd_deg=0.0,
+            ),
             motion=MotionOptions(trunk_sway_deg=0.0, mount_jitter_deg=0.0),
         )
         return dataclasses.replace(base, **changes)

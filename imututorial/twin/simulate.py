@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
+from imututorial import so3
 from imututorial.conventions import DT, MM_PER_M, SAMPLE_RATE_HZ
 from imututorial.quaternion import conjugate, multiply
 from imututorial.recording import IMU_COLUMNS, LIMB_MATRIX_COLUMNS
@@ -326,6 +327,15 @@ def _camera(config, states, truth, rng, n) -> dict[str, np.ndarray]:
     truth["camera/intrinsics"] = np.array(
         [cam.focal_px, cam.focal_px, cam.width / 2, cam.height / 2]
     )
+    # what the user's off-line calibration gives (CameraModel: the errors and their basis),
+    # from a generator of its own so that the other draws of the session do not change
+    crng = np.random.default_rng([int(config.seed), 0xCA3])
+    K = truth["camera/intrinsics"]
+    f_sd, c_sd = cam.calibration_focal_sd_px, cam.calibration_principal_sd_px
+    out["intrinsics"] = K + crng.normal(0.0, 1.0, 4) * np.array([f_sd, f_sd, c_sd, c_sd])
+    R_unit_cam = truth["units/cam_imu/R_segment_sensor"].T @ R_head_cam
+    dtheta = np.deg2rad(cam.calibration_rotation_sd_deg) * crng.normal(0.0, 1.0, 3)
+    out["R_unit_camera"] = R_unit_cam @ so3.exp_so3(dtheta)
     for side in ("L", "R"):
         marker = truth[f"units/{side}_lower_arm/position_m"][rows]
         pc = np.einsum("nji,nj->ni", R_wc, marker - p_wc)
