@@ -429,3 +429,28 @@ def test_oracle_preset_feeds_methods_4_and_5_the_truth_and_says_so(twin_dir: Pat
         reproduce(real, ["m4"], ["L_EF"], preset=ORACLE, progress=False)
     with pytest.raises(ConfigurationError, match="real data set has none"):
         preset_params(METHODS["m4"], ORACLE, real, "L")
+
+
+def test_cli_reproduce_oracle_says_which_preset_each_method_ran(
+    twin_dir: Path, tmp_path: Path, capsys
+):
+    rc = main(
+        [
+            "reproduce",
+            "--data",
+            str(twin_dir),
+            "--methods",
+            "m3-pure,m4",
+            "--runs",
+            "L_EF",
+            "--preset",
+            "oracle",
+            "--out",
+            str(tmp_path / "out"),
+            "--no-progress",
+        ]
+    )
+    assert rc == 0
+    captured = capsys.readouterr()
+    assert "preset 'oracle'" in captured.out
+    assert "3-pure has no 'oracle' variant" in captured.err and "'paper' preset" in captured.err
