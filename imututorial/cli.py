@@ -390,6 +390,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     written = write_population(study, args.out)
     s = study.summary
     cols = ["reference", "method", "run", "n", "E_mm_mean", "E_mm_sd", "C_mean", "C_sd"]
+    if "preset" in s:  # the preset each method ran (oracle: paper without an oracle variant)
+        cols.insert(2, "preset")
     print(
         f"profile '{args.profile}', {args.subjects} subjects, seed {args.seed}, "
         f"{elapsed:.1f} s; E and C across subjects (mean, sd):"

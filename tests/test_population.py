@@ -199,9 +199,11 @@ def test_cli_evaluate(study, tmp_path, capsys):
         args += ["--set", s]
     assert main(args) == 0
     out = capsys.readouterr().out
-    assert "2 subjects" in out and "Written:" in out
+    assert "2 subjects" in out and "Written:" in out and " preset " in out
     back = pd.read_csv(tmp_path / "population_per_subject.csv", dtype={"method": str})
     np.testing.assert_allclose(back.E_mm, study.per_subject.E_mm, rtol=1e-12)
+    assert set(back.preset) == {"authors_code"}
+    assert "| method | preset | run |" in (tmp_path / "population_summary.md").read_text()
 
 
 def test_cli_evaluate_bad_input_is_one_line(tmp_path, capsys):
