@@ -39,21 +39,32 @@ def one_seed(seed: int) -> list[dict]:
         ds = twin_dataset(cfg, tmp)
         cal = calibrate_arm(ds.static, ds.calibration, ds.analysis, "L", segments=SEGMENTS)
         cam_a, cam_c = cam.read_camera(ds.analysis), cam.read_camera(ds.calibration)
-        camcal = cam.camera_calibration_from_truth(ds.truth)
+        # the user's camera calibration (the session's); the exact one only for the oracle
+        camcal = {
+            "paper": cam.camera_calibration(cam_a),
+            "oracle": cam.camera_calibration_from_truth(ds.truth),
+        }
         rows = []
         for run in RUNS:
             idx = ds.analysis.segments[run]
             t = ds.truth
             ref = (t["points/L_wrist_m"][idx] - t["points/L_shoulder_m"][idx]) * 1000.0
             arm = arm_input(ds.analysis, run, cal, segments=SEGMENTS)
-            obs = cam.camera_for_run(
-                cam_a, idx, "L", camcal, npose_camera=cam_c, npose_rows=ds.calibration.segments["N"]
-            )
-            inputs = {"m4": cam.with_camera(arm, obs), "m5": arm}
             for name, mod in (("m4", m4), ("m5", m5)):
                 for preset in ("paper", "oracle"):
                     p = mod.Params.paper() if preset == "paper" else mod.Params.oracle(t)
-                    traj = mod.track(inputs[name], p)
+                    if name == "m4":
+                        obs = cam.camera_for_run(
+                            cam_a,
+                            idx,
+                            "L",
+                            camcal[preset],
+                            npose_camera=cam_c,
+                            npose_rows=ds.calibration.segments["N"],
+                        )
+                        traj = mod.track(cam.with_camera(arm, obs), p)
+                    else:
+                        traj = mod.track(arm, p)
                     ev = evaluate_wrist(
                         name, traj.wrist_mm, ref, protocol_for(ds, run), mode="proper"
                     )
