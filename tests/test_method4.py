@@ -64,9 +64,13 @@ class Twin:
         )
         self.camcal = cam.camera_calibration_from_truth(self.ds.truth)
         self.cam_a = cam.read_camera(self.ds.analysis)
+        #: what a user has: the session's camera calibration (with its errors)
+        self.user_camcal = cam.camera_calibration(self.cam_a)
         self.cam_c = cam.read_camera(self.ds.calibration)
 
-    def arm(self, run: str, camera: bool = True, session=None) -> ArmInput:
+    def arm(self, run: str, camera: bool = True, session=None, user: bool = False) -> ArmInput:
+        """One run's input; the camera with the truth's calibration, or with the session's
+        (``user=True``, what the honest presets get in the pipeline)."""
         session = session or self.ds.analysis
         arm = arm_input(session, run, self.cal, segments=SEGMENTS)
         if not camera:
@@ -75,7 +79,7 @@ class Twin:
             self.cam_a,
             session.segments[run],
             "L",
-            self.camcal,
+            self.user_camcal if user else self.camcal,
             npose_camera=self.cam_c,
             npose_rows=self.ds.calibration.segments["N"],
         )
@@ -181,7 +185,7 @@ def test_accuracy_against_the_truth(request, which, run, preset):
     twin = request.getfixturevalue(which)
     params = m4.Params.paper() if preset == "paper" else m4.Params.oracle(twin.ds.truth)
     for camera in (True, False):
-        traj = m4.track(twin.arm(run, camera), params)
+        traj = m4.track(twin.arm(run, camera, user=preset == "paper"), params)
         assert not traj.diagnostics["diverged"].any()
         E, rmse = twin.errors(run, traj)
         used = np.isfinite(traj.diagnostics["camera_innovation_px"]).sum()
