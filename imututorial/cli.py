@@ -390,6 +390,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     written = write_population(study, args.out)
     s = study.summary
     cols = ["reference", "method", "run", "n", "E_mm_mean", "E_mm_sd", "C_mean", "C_sd"]
+    if "preset" in s:  # the preset each method ran (oracle: paper without an oracle variant)
+        cols.insert(2, "preset")
     print(
         f"profile '{args.profile}', {args.subjects} subjects, seed {args.seed}, "
         f"{elapsed:.1f} s; E and C across subjects (mean, sd):"
@@ -577,9 +579,10 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--runs", help="comma-separated runs (default: L_EF,L_SF,L_SA)")
     rp.add_argument(
         "--preset",
-        choices=("authors_code", "paper"),
+        choices=("authors_code", "paper", "oracle"),
         default="authors_code",
-        help="parameters of every method (default: as in the authors' code)",
+        help="parameters of every method (default: as in the authors' code); oracle (twin "
+        "data only): methods 4 and 5 get the subject's true geometry, the others 'paper'",
     )
     rp.add_argument(
         "--alignment",
@@ -669,8 +672,9 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument(
         "--preset",
         default="authors_code",
-        help="parameter preset of every method: authors_code (default), paper, or any other "
-        "preset the methods register",
+        help="parameter preset of every method: authors_code (default), paper, oracle "
+        "(methods 4 and 5 get each subject's true geometry, the others 'paper'), or any "
+        "other preset the methods register",
     )
     ev.add_argument(
         "--set",

@@ -31,12 +31,14 @@ from imututorial.paper import RUNS, TRIALS, RunProtocol
 from imututorial.recording import Session, read_session
 
 __all__ = [
+    "ORACLE",
     "DataSet",
     "Reproduction",
     "aligned_arms",
     "arm_frames",
     "derive_protocol",
     "load_dataset",
+    "preset_params",
     "protocol_for",
     "reproduce",
     "time_methods",
@@ -447,24 +449,32 @@ def _unit(side: str, segment: str) -> str:
 
 @dataclass(frozen=True)
 class _Cameras:
-    """The head camera's observations of a twin data set (real data have none)."""
+    """The head camera's observations of a twin data set (real data have none), with the
+    session's camera calibration (:func:`imututorial.camera.camera_calibration`) or, for the
+    ``oracle`` preset, the truth's (:func:`imututorial.camera.camera_calibration_from_truth`)."""
 
     analysis: Mapping[str, np.ndarray]
     calibration_session: Mapping[str, np.ndarray] | None
     calibration: Mapping[str, np.ndarray]
 
     @classmethod
-    def of(cls, dataset: DataSet) -> _Cameras | None:
-        from imututorial.camera import camera_calibration_from_truth
+    def of(cls, dataset: DataSet, *, oracle: bool = False) -> _Cameras | None:
+        """``None`` without camera observations, or without a calibration of the camera
+        (session files of an older twin: no ``q.cam.intrinsics``; the caller notes it)."""
+        from imututorial.camera import camera_calibration, camera_calibration_from_truth
 
-        if dataset.truth is None or "camera/intrinsics" not in dataset.truth:
-            return None
         cam = dataset.camera.get("analysis")
         if cam is None:
             return None
-        return cls(
-            cam, dataset.camera.get("calibration"), camera_calibration_from_truth(dataset.truth)
-        )
+        if oracle:
+            if dataset.truth is None or "camera/intrinsics" not in dataset.truth:
+                return None
+            calibration = camera_calibration_from_truth(dataset.truth)
+        elif "intrinsics" in cam and "R_unit_camera" in cam:
+            calibration = camera_calibration(cam)
+        else:
+            return None
+        return cls(cam, dataset.camera.get("calibration"), calibration)
 
     def for_run(self, dataset: DataSet, run: str, side: str):
         from imututorial.camera import camera_for_run
@@ -493,6 +503,9 @@ class Reproduction:
         The :class:`~imututorial.errors.FallbackWarning` messages issued (each also warned).
     npose_convention
         How the calibration session was read (see :func:`imututorial.calibration.calibrate_arm`).
+    presets
+        Method label → the preset it ran (with ``preset="oracle"``, ``"paper"`` for the
+        methods without an oracle variant: :func:`preset_params`).
     """
 
     dataset: DataSet
@@ -505,6 +518,7 @@ class Reproduction:
     calibrations: dict[str, object] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
     npose_convention: str = "palms_to_thighs"
+    presets: dict[str, str] = field(default_factory=dict)
 
 
 def _choose_convention(dataset: DataSet, side: str, notes: list[str]) -> str:
@@ -536,6 +550,34 @@ def _choose_convention(dataset: DataSet, side: str, notes: list[str]) -> str:
     notes.append(msg)
     warnings.warn(msg, FallbackWarning, stacklevel=3)
     return best
+
+
+#: The preset name that feeds a method the twin's truth (``Params.oracle(truth)``).
+ORACLE = "oracle"
+
+
+def preset_params(spec, preset: str, dataset: DataSet, side: str) -> tuple[object, str]:
+    """A method's parameters for ``preset`` on ``dataset`` and the preset it actually got.
+
+    ``preset="oracle"`` builds ``Params.oracle(dataset.truth, side)`` for the methods whose
+    Params have that variant (methods 4 and 5: the subject's true geometry) and the ``paper``
+    preset for the others (they have no subject geometry to learn), returned as ``"paper"``
+    so that the output can say so. The oracle needs a truth file: a real data set has none,
+    which is a :class:`~imututorial.errors.ConfigurationError`. Other presets come from the
+    method's registered presets (``None`` when it has no such preset: its defaults).
+    """
+    if preset != ORACLE:
+        return (spec.presets[preset]() if preset in spec.presets else None), preset
+    if dataset.truth is None:
+        raise ConfigurationError(
+            f"{dataset.analysis.path}: preset 'oracle' feeds the methods the subject's true "
+            f"geometry from the twin's truth file, and this {dataset.kind} data set has none "
+            "(use preset 'paper' or 'authors_code')"
+        )
+    make = getattr(spec.params, "oracle", None)
+    if make is None:
+        return spec.presets["paper"](), "paper"
+    return make(dataset.truth, side), ORACLE
 
 
 def vicon_wrist(traj) -> np.ndarray:
@@ -579,7 +621,9 @@ def reproduce(
     methods
         Registry names (default: every registered method that runs on these data).
     preset
-        Parameter preset of every method: ``"authors_code"`` or ``"paper"``.
+        Parameter preset of every method: ``"authors_code"``, ``"paper"`` or ``"oracle"``
+        (twin data sets only: methods 4 and 5 get ``Params.oracle(truth)``, the subject's
+        true geometry; the others their paper preset, noted: :func:`preset_params`).
     mode
         Alignment of every estimate with the Vicon wrist (:func:`imututorial.alignment.align`):
         a proper rotation by default (our methods build right-handed arms); ``"best"`` is the
@@ -631,6 +675,12 @@ def reproduce(
             raise ConfigurationError(
                 f"{dataset.calibration.path}: calibration pose q.seg.{pose} is missing"
             )
+    if preset == ORACLE and dataset.truth is None:
+        raise ConfigurationError(
+            f"{dataset.analysis.path}: preset 'oracle' feeds the methods the subject's true "
+            f"geometry from the twin's truth file, and this {dataset.kind} data set has none "
+            "(use preset 'paper' or 'authors_code')"
+        )
     from imututorial.camera import with_camera
 
     notes: list[str] = []
@@ -654,7 +704,13 @@ def reproduce(
     if convention == "auto":
         convention = _choose_convention(dataset, runs[0].split("_")[0], notes)
 
-    cameras = _Cameras.of(dataset)
+    cameras = {False: _Cameras.of(dataset), True: _Cameras.of(dataset, oracle=True)}
+    if dataset.camera.get("analysis") is not None and cameras[False] is None:
+        notes.append(
+            f"{dataset.analysis.path.name}: the camera data have no calibration "
+            "(q.cam.intrinsics, q.cam.R_unit_camera): the methods run without the camera"
+        )
+    presets_used: dict[str, str] = {}
     by_window: dict[tuple, object] = {}
     calibrations = {}
     evaluations, trajectories = [], {}
@@ -663,7 +719,14 @@ def reproduce(
         side = run.split("_")[0]
         proto = protocols[run]
         spec = METHODS[name]
-        params = spec.presets[preset]() if preset in spec.presets else None
+        params, got = preset_params(spec, preset, dataset, side)
+        if got != preset and spec.label not in presets_used:
+            msg = (
+                f"{spec.label} has no {preset!r} variant (no subject geometry to learn): "
+                f"it runs its {got!r} preset"
+            )
+            notes.append(msg)
+        presets_used.setdefault(spec.label, got)
         conv = convention
         if conv == "authors" and getattr(params, "npose_pronation", 0.0) is None:
             if getattr(params, "model", None) == "authors_5dof":
@@ -698,8 +761,9 @@ def reproduce(
             calibrations[run] = cal
         segments = tuple(cal.units)
         arm = arm_input(dataset.analysis, run, cal, segments=segments)
-        if cameras is not None:
-            arm = with_camera(arm, cameras.for_run(dataset, run, side))
+        camera = cameras[got == ORACLE]
+        if camera is not None:
+            arm = with_camera(arm, camera.for_run(dataset, run, side))
         traj = spec.track(arm, params)
         trajectories[(name, run)] = traj
         reference = dataset.analysis.segment(run).cluster(f"{side}_lower_arm").position_mm
@@ -717,6 +781,7 @@ def reproduce(
         calibrations=calibrations,
         notes=notes,
         npose_convention=convention,
+        presets=presets_used,
     )
 
 

@@ -64,9 +64,13 @@ class Twin:
         )
         self.camcal = cam.camera_calibration_from_truth(self.ds.truth)
         self.cam_a = cam.read_camera(self.ds.analysis)
+        #: what a user has: the session's camera calibration (with its errors)
+        self.user_camcal = cam.camera_calibration(self.cam_a)
         self.cam_c = cam.read_camera(self.ds.calibration)
 
-    def arm(self, run: str, camera: bool = True, session=None) -> ArmInput:
+    def arm(self, run: str, camera: bool = True, session=None, user: bool = False) -> ArmInput:
+        """One run's input; the camera with the truth's calibration, or with the session's
+        (``user=True``, what the honest presets get in the pipeline)."""
         session = session or self.ds.analysis
         arm = arm_input(session, run, self.cal, segments=SEGMENTS)
         if not camera:
@@ -75,7 +79,7 @@ class Twin:
             self.cam_a,
             session.segments[run],
             "L",
-            self.camcal,
+            self.user_camcal if user else self.camcal,
             npose_camera=self.cam_c,
             npose_rows=self.ds.calibration.segments["N"],
         )
@@ -181,7 +185,7 @@ def test_accuracy_against_the_truth(request, which, run, preset):
     twin = request.getfixturevalue(which)
     params = m4.Params.paper() if preset == "paper" else m4.Params.oracle(twin.ds.truth)
     for camera in (True, False):
-        traj = m4.track(twin.arm(run, camera), params)
+        traj = m4.track(twin.arm(run, camera, user=preset == "paper"), params)
         assert not traj.diagnostics["diverged"].any()
         E, rmse = twin.errors(run, traj)
         used = np.isfinite(traj.diagnostics["camera_innovation_px"]).sum()
@@ -483,3 +487,50 @@ def test_no_heading_and_no_trunk_still_track(ideal):
 def test_params_validate(change):
     with pytest.raises(ConfigurationError):
         m4.Params(**change)
+
+
+def test_the_sessions_carry_a_camera_calibration_with_realistic_errors(real, tmp_path, monkeypatch):
+    """The twin writes what a user's checkerboard and camera-IMU calibration gives (q.cam),
+    not the truth; reproduce gives it to the honest presets and the truth only to the oracle."""
+    from imututorial.methods import base
+    from imututorial.reproduce import reproduce
+
+    model = CameraModel(**WIDE)
+    user = cam.camera_calibration(real.cam_a)
+    exact = cam.camera_calibration_from_truth(real.ds.truth)
+    # the same camera in both sessions (one calibration)
+    for k in ("intrinsics", "R_unit_camera"):
+        np.testing.assert_array_equal(user[k], cam.camera_calibration(real.cam_c)[k])
+    dK = user["intrinsics"] - exact["intrinsics"]
+    assert np.all(dK != 0.0)
+    assert np.abs(dK[:2]).max() < 5 * model.calibration_focal_sd_px
+    assert np.abs(dK[2:]).max() < 5 * model.calibration_principal_sd_px
+    R = exact["R_unit_camera"].T @ user["R_unit_camera"]
+    angle = np.degrees(np.arccos(np.clip((np.trace(R) - 1) / 2, -1, 1)))
+    assert 0.0 < angle < 5 * np.sqrt(3) * model.calibration_rotation_sd_deg
+    np.testing.assert_allclose(
+        user["R_unit_camera"] @ user["R_unit_camera"].T, np.eye(3), atol=1e-9
+    )
+    # a noise-free camera calibrates exactly
+    nf = Twin(
+        _config(True, slow=1, fast=1).replace(camera=TwinConfig.noise_free().camera), tmp_path
+    )
+    exact_nf = cam.camera_calibration_from_truth(nf.ds.truth)
+    for k, v in cam.camera_calibration(nf.cam_a).items():
+        np.testing.assert_allclose(v, exact_nf[k], atol=1e-12)
+    # the pipeline: the user's calibration for the paper preset, the truth's for the oracle
+    seen = {}
+    orig = m4.track
+
+    def spy(arm, params=None):
+        seen.setdefault(params == m4.Params.paper(), arm.camera["intrinsics"])
+        return orig(arm, params)
+
+    monkeypatch.setitem(base._REGISTRY, "m4", dataclasses.replace(METHODS["m4"], track=spy))
+    for preset in ("paper", "oracle"):
+        reproduce(real.ds, ["m4"], ["L_EF"], preset=preset, progress=False)
+    np.testing.assert_array_equal(seen[True], user["intrinsics"])
+    np.testing.assert_array_equal(seen[False], exact["intrinsics"])
+    # a camera read without a calibration is a clear error
+    with pytest.raises(ConfigurationError, match="no calibration"):
+        cam.camera_calibration({k: v for k, v in real.cam_a.items() if k != "intrinsics"})
