@@ -517,6 +517,18 @@ def _fusion(trial: BroadTrial, params: Mapping[str, float]) -> np.ndarray:
     Starts from the identity with Fusion's own start-up phase (gain ramped from 10 to ``gain``
     over 3 s); no bias estimation (imufusion's separate ``Bias`` object is not used).
     """
+    ahrs, gyr, acc = _fusion_ahrs(trial, params)
+    mag = np.ascontiguousarray(trial.mag)
+    q = np.empty((trial.n_samples, 4))
+    for i in range(trial.n_samples):
+        ahrs.update(gyr[i], acc[i], mag[i])
+        q[i] = ahrs.get_quaternion()
+    return q
+
+
+def _fusion_ahrs(trial: BroadTrial, params: Mapping[str, float]):
+    """A Fusion ``Ahrs`` set up for ``trial`` (ENU, the trial's exact period), and the trial's
+    gyro (deg/s) and accelerometer (g) as Fusion takes them."""
     import imufusion
 
     p = _merge("fusion (revised Madgwick)", params)
@@ -537,12 +549,7 @@ def _fusion(trial: BroadTrial, params: Mapping[str, float]) -> np.ndarray:
     ahrs.set_sample_period(trial.dt)  # settings hold the rate as float32; use the exact period
     gyr = np.ascontiguousarray(np.degrees(trial.gyr))
     acc = np.ascontiguousarray(trial.acc / GRAVITY)
-    mag = np.ascontiguousarray(trial.mag)
-    q = np.empty((trial.n_samples, 4))
-    for i in range(trial.n_samples):
-        ahrs.update(gyr[i], acc[i], mag[i])
-        q[i] = ahrs.get_quaternion()
-    return q
+    return ahrs, gyr, acc
 
 
 def _madgwick_ahrs(trial: BroadTrial, params: Mapping[str, float]) -> np.ndarray:
@@ -593,25 +600,7 @@ def _vqf_6d(trial: BroadTrial, params: Mapping[str, float]) -> np.ndarray:
 
 def _fusion_6d(trial: BroadTrial, params: Mapping[str, float]) -> np.ndarray:
     """x-io Fusion without the magnetometer (``update_no_magnetometer``), ENU, as ``_fusion``."""
-    import imufusion
-
-    p = _merge("fusion (revised Madgwick)", params)
-    settings = imufusion.AhrsSettings(
-        sample_rate=trial.rate_hz,
-        gain=p["gain"],
-        gyroscope_range=p["gyroscope_range"],
-        acceleration_rejection=p["acceleration_rejection"],
-        magnetic_rejection=p["magnetic_rejection"],
-        rejection_timeout=p["rejection_timeout"],
-    )
-    settings.convention = imufusion.CONVENTION_ENU
-    if settings.convention != imufusion.CONVENTION_ENU:
-        raise RuntimeError("imufusion: could not select the ENU earth convention")
-    ahrs = imufusion.Ahrs()
-    ahrs.set_settings(settings)
-    ahrs.set_sample_period(trial.dt)
-    gyr = np.ascontiguousarray(np.degrees(trial.gyr))
-    acc = np.ascontiguousarray(trial.acc / GRAVITY)
+    ahrs, gyr, acc = _fusion_ahrs(trial, params)
     q = np.empty((trial.n_samples, 4))
     for i in range(trial.n_samples):
         ahrs.update_no_magnetometer(gyr[i], acc[i])
