@@ -208,9 +208,17 @@ def compare_with_paper(ours: pd.DataFrame, which: int) -> pd.DataFrame:
     return m[[*cols, "E_decimals", "C_decimals"]]
 
 
-def formatted(table: pd.DataFrame) -> pd.DataFrame:
-    """A comparison table as text: ours with 2 (E) / 3 (C) decimals, the paper's as printed."""
-    out = table.drop(columns=["E_decimals", "C_decimals"]).copy()
+def formatted(table: pd.DataFrame, *, agreement: bool = True) -> pd.DataFrame:
+    """A comparison table as text: ours with 2 (E) / 3 (C) decimals, the paper's as printed.
+
+    ``agreement=False`` leaves out the cell-by-cell agreement columns: for results that are not
+    the paper's subject (the twin) "differs" on every row says nothing; the paper's values stay
+    beside ours for scale. Keep them for the authors' stored results and the real sessions.
+    """
+    drop = ["E_decimals", "C_decimals"]
+    if not agreement:
+        drop += [c for c in ("E_agreement", "C_agreement") if c in table.columns]
+    out = table.drop(columns=drop).copy()
     out["E_mm"] = table["E_mm"].map(lambda v: f"{v:.2f}")
     out["C"] = table["C"].map(lambda v: f"{v:.3f}")
     for col, dec in (("E_paper", "E_decimals"), ("C_paper", "C_decimals")):

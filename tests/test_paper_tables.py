@@ -161,6 +161,13 @@ def test_write_four_files_atomically(tables: PaperTables, tmp_path: Path) -> Non
     assert sorted(p.name for p in out.iterdir()) == sorted(names)
 
 
+def test_formatted_without_agreement_keeps_the_values(tables: PaperTables) -> None:
+    full, bare = formatted(tables.table1), formatted(tables.table1, agreement=False)
+    assert {"E_agreement", "C_agreement"} <= set(full.columns)
+    assert not {"E_agreement", "C_agreement"} & set(bare.columns)
+    pd.testing.assert_frame_equal(bare, full.drop(columns=["E_agreement", "C_agreement"]))
+
+
 def test_formatted_keeps_printed_precision(tables: PaperTables) -> None:
     f = formatted(tables.table2)
     assert "E_decimals" not in f.columns
