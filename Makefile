@@ -67,13 +67,3 @@ SHARED ?= ../shared
 data-from-shared: $(STAMP)
 	@if [ -d $(SHARED)/data ]; then $(BIN)/imututorial fetch --from-dir $(SHARED)/data; else echo "no $(SHARED)/data"; fi
 	@if [ -d $(SHARED)/datasets/broad ]; then $(BIN)/imututorial fetch broad --from-dir $(SHARED)/datasets/broad; else echo "no $(SHARED)/datasets/broad"; fi
-
-lab: $(STAMP)
-	$(BIN)/jupyter lab book/
-
-lock:
-	uv pip compile requirements.in --generate-hashes --python-version 3.11.7 \
-	  --python-platform x86_64-manylinux_2_28 -o environment.lock
-
-clean:
-	rm -rf _build
