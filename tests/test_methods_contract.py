@@ -108,3 +108,43 @@ def test_split_run_equals_one_run(arm, name, preset):
     for field in ("q_upper_arm", "q_forearm", "wrist_mm"):
         joined = np.concatenate([getattr(first, field), getattr(second, field)])
         np.testing.assert_allclose(joined, getattr(whole, field), atol=1e-9, err_msg=field)
+
+
+ENGINE_CASES = [
+    (name, preset, engine)
+    for name, spec in METHODS.items()
+    for preset in spec.presets
+    for engine in spec.engines[1:]
+]
+
+
+@pytest.mark.parametrize(("name", "preset", "engine"), ENGINE_CASES)
+def test_engines_give_the_same_trajectory(arm, name, preset, engine):
+    """Every engine of a method equals its default engine (1e-9 relative), split runs included."""
+    spec = METHODS[name]
+    params = spec.presets[preset]()
+    ref = spec.track(arm, params, engine=spec.engines[0])
+    other = spec.track(arm, params, engine=engine)
+    fields = ("q_upper_arm", "q_forearm", "elbow_mm", "wrist_mm")
+    for field in fields:
+        np.testing.assert_allclose(
+            getattr(other, field), getattr(ref, field), rtol=1e-9, atol=1e-9, err_msg=field
+        )
+    cut = 333
+    first = spec.track(arm.select(slice(0, cut)), params, engine=engine)
+    if first.final_state is None:
+        return
+    # the state one engine returns continues in the other: the engines share one State
+    second = spec.track(
+        arm.select(slice(cut, N)), params, first.final_state, engine=spec.engines[0]
+    )
+    for field in fields:
+        joined = np.concatenate([getattr(first, field), getattr(second, field)])
+        np.testing.assert_allclose(joined, getattr(ref, field), rtol=1e-9, atol=1e-9, err_msg=field)
+
+
+@pytest.mark.parametrize("name", list(METHODS))
+def test_unknown_engine_is_refused(arm, name):
+    spec = METHODS[name]
+    with pytest.raises(ConfigurationError, match="engine"):
+        spec.track(arm.select(slice(0, 10)), spec.presets["paper"](), engine="no-such-engine")

@@ -5,8 +5,14 @@ A method is a module with
 * a frozen ``Params`` dataclass (documented defaults with the paper's symbols; class-level
   presets ``Params.paper()`` and ``Params.authors_code()`` where the two differ);
 * a ``State`` (explicit filter state, so a run can be split and continued);
-* ``track(arm: ArmInput, params: Params | None = None, state: State | None = None)
-  -> Trajectory``.
+* ``track(arm: ArmInput, params: Params | None = None, state: State | None = None, *,
+  engine: str = "fast") -> Trajectory``.
+
+Engines: ``"filterpy"`` is the implementation the chapters read (filterpy's filter objects for
+methods 1, 2, 4 and 5; plain numpy for method 3); ``"fast"`` runs the same arithmetic as a
+compiled per-sample loop (numba, cached on disk), and gives the same trajectory to rounding (the
+contract test checks it). A method lists its engines in :attr:`MethodSpec.engines`, its default
+first.
 
 Methods never read files, plot, or import rerun: they get arrays and return arrays.
 """
@@ -24,14 +30,19 @@ from imututorial.arm import ArmCalibration, ArmInput, SegmentSignals, Trajectory
 from imututorial.errors import ConfigurationError
 
 __all__ = [
+    "ENGINES",
     "METHODS",
     "ArmCalibration",
     "ArmInput",
     "MethodSpec",
     "SegmentSignals",
     "Trajectory",
+    "check_engine",
     "register",
 ]
+
+#: The engines a method may offer (see the module docstring).
+ENGINES = ("fast", "filterpy")
 
 
 @dataclass(frozen=True)
@@ -44,6 +55,25 @@ class MethodSpec:
     track: Callable[..., Trajectory]
     params: type
     presets: Mapping[str, Callable[[], Any]]
+    #: the engines ``track`` accepts (:data:`ENGINES`), the default first
+    engines: tuple[str, ...] = ("filterpy",)
+
+    def __post_init__(self):
+        unknown = [e for e in self.engines if e not in ENGINES]
+        if not self.engines or unknown:
+            raise ConfigurationError(
+                f"method {self.name!r}: engines must be a non-empty subset of {ENGINES}, "
+                f"got {self.engines!r}"
+            )
+
+
+def check_engine(method: str, engine: str, engines: tuple[str, ...]) -> str:
+    """Return ``engine`` if ``method`` offers it, else raise :class:`ConfigurationError`."""
+    if engine not in engines:
+        raise ConfigurationError(
+            f"method {method!r}: engine={engine!r} is not available; choose one of {engines}"
+        )
+    return engine
 
 
 def segment_chain_trajectory(

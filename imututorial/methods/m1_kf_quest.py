@@ -47,6 +47,7 @@ from imututorial.methods.base import (
     MethodSpec,
     SegmentSignals,
     Trajectory,
+    check_engine,
     register,
     segment_chain_trajectory,
 )
@@ -60,6 +61,10 @@ DT_AUTHORS = 0.01
 
 #: Segments tracked by :func:`track`, root first.
 SEGMENTS: tuple[str, ...] = ("upper_arm", "forearm")
+
+#: engines of :func:`track` (:data:`~imututorial.methods.base.ENGINES`), the default first
+ENGINES = ("filterpy",)
+_ENGINE_OWNER = "m1"
 
 
 @dataclass(frozen=True)
@@ -463,7 +468,13 @@ def _decoupled(xs: np.ndarray, up, north, q_previous: np.ndarray | None):
     return q, held
 
 
-def track(arm: ArmInput, params: Params | None = None, state: ArmState | None = None) -> Trajectory:
+def track(
+    arm: ArmInput,
+    params: Params | None = None,
+    state: ArmState | None = None,
+    *,
+    engine: str = ENGINES[0],
+) -> Trajectory:
     """Method 1 on both arm segments, then the forward kinematics of Eq. 7.
 
     Each segment runs :func:`orientation` against the calibration's global reference
@@ -472,6 +483,7 @@ def track(arm: ArmInput, params: Params | None = None, state: ArmState | None = 
     :func:`imututorial.kinematics.forward_kinematics` with
     :func:`imututorial.kinematics.link_vectors`.
     """
+    check_engine(_ENGINE_OWNER, engine, ENGINES)
     p = Params() if params is None else params
     cal = arm.calibration
     qs: dict[str, np.ndarray] = {}
@@ -515,6 +527,7 @@ SPEC = register(
         "+ QUEST",
         track=track,
         params=Params,
+        engines=ENGINES,
         presets=MappingProxyType({"paper": Params.paper, "authors_code": Params.authors_code}),
     )
 )

@@ -53,6 +53,7 @@ from imututorial.methods.base import (
     MethodSpec,
     SegmentSignals,
     Trajectory,
+    check_engine,
     register,
     segment_chain_trajectory,
 )
@@ -71,6 +72,10 @@ _TAU_AUTHORS = 0.5
 _Q_OMEGA_AUTHORS = (
     0.02 * 0.5 * 0.04 * (1.0 - math.exp(-2.0 * DT_AUTHORS / _TAU_AUTHORS)) / _TAU_AUTHORS
 )
+
+#: engines of :func:`track` (:data:`~imututorial.methods.base.ENGINES`), the default first
+ENGINES = ("filterpy",)
+_ENGINE_OWNER = "m2"
 
 
 @dataclass(frozen=True)
@@ -692,13 +697,20 @@ def orientation(
     return q, new_state, diagnostics
 
 
-def track(arm: ArmInput, params: Params | None = None, state: ArmState | None = None) -> Trajectory:
+def track(
+    arm: ArmInput,
+    params: Params | None = None,
+    state: ArmState | None = None,
+    *,
+    engine: str = ENGINES[0],
+) -> Trajectory:
     """Method 2 on both arm segments, then the forward kinematics of Eq. 7.
 
     Each segment runs :func:`orientation` with the calibration's N-pose vectors and gyro
     covariance, and the global reference ``g_ref``, ``m_ref`` (the reference unit on the
     table); elbow and wrist in mm relative to the shoulder, in that unit's frame.
     """
+    check_engine(_ENGINE_OWNER, engine, ENGINES)
     p = Params() if params is None else params
     cal = arm.calibration
     qs: dict[str, np.ndarray] = {}
@@ -743,6 +755,7 @@ SPEC = register(
         "state, QUEST quaternion as measurement",
         track=track,
         params=Params,
+        engines=ENGINES,
         presets=MappingProxyType({"paper": Params.paper, "authors_code": Params.authors_code}),
     )
 )

@@ -61,6 +61,7 @@ from imututorial.methods.base import (
     MethodSpec,
     SegmentSignals,
     Trajectory,
+    check_engine,
     register,
 )
 
@@ -80,6 +81,10 @@ Prefilter = Literal["authors", "causal"] | None
 
 #: The authors' sample period (100 Hz), at which their k is counted.
 DT_AUTHORS = 0.01
+
+#: engines of :func:`track` (:data:`~imututorial.methods.base.ENGINES`), the default first
+ENGINES = ("filterpy",)
+_ENGINE_OWNER = "m3"
 
 
 def tau_from_k(k: float, dt: float = DT_AUTHORS) -> float:
@@ -1029,7 +1034,13 @@ def _method_name(p: Params) -> str:
     return f"m3-{p.variant}"
 
 
-def track(arm: ArmInput, params: Params | None = None, state: State | None = None) -> Trajectory:
+def track(
+    arm: ArmInput,
+    params: Params | None = None,
+    state: State | None = None,
+    *,
+    engine: str = ENGINES[0],
+) -> Trajectory:
     """Method 3 on one arm: upper arm, then forearm, then forward kinematics (Eq. 7).
 
     Each segment is filtered against its own N-pose vectors (``calibration.g_npose``,
@@ -1046,6 +1057,7 @@ def track(arm: ArmInput, params: Params | None = None, state: State | None = Non
     ``diagnostics``: per segment ``q_quest_*``, ``held_*``, ``a_lin_*`` (perfect), and
     ``elbow_angle`` (rad). ``final_state`` is ``None`` with the non-causal authors' prefilter.
     """
+    check_engine(_ENGINE_OWNER, engine, ENGINES)
     p = Params() if params is None else params
     if state is not None and not isinstance(state, State):
         raise ConfigurationError(f"state must be a m3_complementary.State, got {type(state)}")
@@ -1166,14 +1178,26 @@ def _with_variant(params: Params | None, variant: Variant) -> Params:
     return params
 
 
-def track_pure(arm: ArmInput, params: Params | None = None, state: State | None = None):
+def track_pure(
+    arm: ArmInput,
+    params: Params | None = None,
+    state: State | None = None,
+    *,
+    engine: str = ENGINES[0],
+):
     """:func:`track` with the pure variant (default ``Params.paper("pure")``)."""
-    return track(arm, _with_variant(params, "pure"), state)
+    return track(arm, _with_variant(params, "pure"), state, engine=engine)
 
 
-def track_perfect(arm: ArmInput, params: Params | None = None, state: State | None = None):
+def track_perfect(
+    arm: ArmInput,
+    params: Params | None = None,
+    state: State | None = None,
+    *,
+    engine: str = ENGINES[0],
+):
     """:func:`track` with the perfect variant (default ``Params.paper("perfect")``)."""
-    return track(arm, _with_variant(params, "perfect"), state)
+    return track(arm, _with_variant(params, "perfect"), state, engine=engine)
 
 
 for _variant, _track in (("pure", track_pure), ("perfect", track_perfect)):
@@ -1192,6 +1216,7 @@ for _variant, _track in (("pure", track_pure), ("perfect", track_perfect)):
             ),
             track=_track,
             params=Params,
+            engines=ENGINES,
             presets=MappingProxyType(
                 {
                     "paper": (lambda v=_variant: Params.paper(v)),

@@ -95,7 +95,14 @@ from imututorial.conventions import GRAVITY, MM_PER_M
 from imututorial.errors import ConfigurationError
 from imututorial.methods import m3_complementary as m3
 from imututorial.methods import nominal
-from imututorial.methods.base import ArmCalibration, ArmInput, MethodSpec, Trajectory, register
+from imututorial.methods.base import (
+    ArmCalibration,
+    ArmInput,
+    MethodSpec,
+    Trajectory,
+    check_engine,
+    register,
+)
 
 __all__ = [
     "JOINTS",
@@ -374,6 +381,11 @@ def _axes(side: str) -> tuple[tuple[int, float], ...]:
     """Per chain angle (elevation, retraction, q1..q5): (coordinate axis 0/1/2, sign)."""
     s = 1.0 if side == "L" else -1.0
     return ((0, s), (2, s), (1, -1.0), (0, s), (2, -s), (1, -1.0), (2, -s))
+
+
+#: engines of :func:`track` (:data:`~imututorial.methods.base.ENGINES`), the default first
+ENGINES = ("filterpy",)
+_ENGINE_OWNER = "m4"
 
 
 def _skew(v) -> np.ndarray:
@@ -999,7 +1011,13 @@ def _cholesky_min(P: np.ndarray) -> float:
         return -1.0
 
 
-def track(arm: ArmInput, params: Params | None = None, state: State | None = None) -> Trajectory:
+def track(
+    arm: ArmInput,
+    params: Params | None = None,
+    state: State | None = None,
+    *,
+    engine: str = ENGINES[0],
+) -> Trajectory:
     """Method 4 on one arm (see the module docstring for the equations).
 
     ``arm.segments`` needs ``upper_arm`` and ``forearm`` (and optionally ``trunk``, and
@@ -1029,6 +1047,7 @@ def track(arm: ArmInput, params: Params | None = None, state: State | None = Non
     * ``diverged`` (n,) bool: true from the sample the divergence was declared (sustained NIS
       beyond its bound, or a numerical failure); also ``final_state.diverged``.
     """
+    check_engine(_ENGINE_OWNER, engine, ENGINES)
     p = Params() if params is None else params
     if not isinstance(p, Params):
         raise ConfigurationError(f"params must be m4_chain_ekf.Params, got {type(p).__name__}")
@@ -1423,6 +1442,7 @@ register(
         ),
         track=track,
         params=Params,
+        engines=ENGINES,
         presets=MappingProxyType({"paper": Params.paper, "authors_code": Params.authors_code}),
     )
 )

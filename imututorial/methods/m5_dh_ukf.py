@@ -108,7 +108,7 @@ from imututorial import quaternion as quat
 from imututorial.conventions import GRAVITY, MM_PER_M
 from imututorial.errors import ConfigurationError
 from imututorial.methods import nominal
-from imututorial.methods.base import ArmInput, MethodSpec, Trajectory, register
+from imututorial.methods.base import ArmInput, MethodSpec, Trajectory, check_engine, register
 from imututorial.methods.joint_chain import (
     ChainTrajectory,
     ChainUnit,
@@ -166,6 +166,11 @@ def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     out[..., 1] = a2 * b0 - a0 * b2
     out[..., 2] = a0 * b1 - a1 * b0
     return out
+
+
+#: engines of :func:`track` (:data:`~imututorial.methods.base.ENGINES`), the default first
+ENGINES = ("filterpy",)
+_ENGINE_OWNER = "m5"
 
 
 def _wrap(a: np.ndarray) -> np.ndarray:
@@ -1240,7 +1245,13 @@ def _unscented_positions(model, xs, Ps, points, sqrt_fn, shoulder_frame_sub):
     return el_m, wr_m, cov
 
 
-def track(arm: ArmInput, params: Params | None = None, state: State | None = None) -> Trajectory:
+def track(
+    arm: ArmInput,
+    params: Params | None = None,
+    state: State | None = None,
+    *,
+    engine: str = ENGINES[0],
+) -> Trajectory:
     """Method 5 on one arm and one run.
 
     Builds the DH model with the calibration's segment lengths, the units' mountings and
@@ -1260,6 +1271,7 @@ def track(arm: ArmInput, params: Params | None = None, state: State | None = Non
     the NIS summed over ``divergence_window`` samples exceeds its χ² bound (``nis_factor`` ×
     the ``nis_probability`` quantile of ``divergence_window · dim_z`` degrees of freedom).
     """
+    check_engine(_ENGINE_OWNER, engine, ENGINES)
     p = Params() if params is None else params
     if state is not None and not isinstance(state, State):
         raise ConfigurationError(f"state must be a m5_dh_ukf.State, got {type(state)}")
@@ -1738,6 +1750,7 @@ register(
         ),
         track=track,
         params=Params,
+        engines=ENGINES,
         presets=MappingProxyType({"paper": Params.paper, "authors_code": Params.authors_code}),
     )
 )
