@@ -126,9 +126,13 @@ def test_engines_give_the_same_trajectory(arm, name, preset, engine):
     ref = spec.track(arm, params, engine=spec.engines[0])
     other = spec.track(arm, params, engine=engine)
     fields = ("q_upper_arm", "q_forearm", "elbow_mm", "wrist_mm")
+    # 1e-9 relative to each field's scale (quaternions: 1; positions: the arm's length in mm).
+    # Two eigensolvers agree only to about 1e-16 / (eigenvalue gap): with the authors' QUEST
+    # weights of method 1 (a_g = 1e-4) that is 1e-11 in q, 1e-8 mm on a 300 mm arm.
+    atol = {f: 1e-9 * max(1.0, float(np.abs(getattr(ref, f)).max())) for f in fields}
     for field in fields:
         np.testing.assert_allclose(
-            getattr(other, field), getattr(ref, field), rtol=1e-9, atol=1e-9, err_msg=field
+            getattr(other, field), getattr(ref, field), rtol=1e-9, atol=atol[field], err_msg=field
         )
     cut = 333
     first = spec.track(arm.select(slice(0, cut)), params, engine=engine)
@@ -140,7 +144,9 @@ def test_engines_give_the_same_trajectory(arm, name, preset, engine):
     )
     for field in fields:
         joined = np.concatenate([getattr(first, field), getattr(second, field)])
-        np.testing.assert_allclose(joined, getattr(ref, field), rtol=1e-9, atol=1e-9, err_msg=field)
+        np.testing.assert_allclose(
+            joined, getattr(ref, field), rtol=1e-9, atol=atol[field], err_msg=field
+        )
 
 
 @pytest.mark.parametrize("name", list(METHODS))

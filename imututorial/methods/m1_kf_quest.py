@@ -63,7 +63,7 @@ DT_AUTHORS = 0.01
 SEGMENTS: tuple[str, ...] = ("upper_arm", "forearm")
 
 #: engines of :func:`track` (:data:`~imututorial.methods.base.ENGINES`), the default first
-ENGINES = ("filterpy",)
+ENGINES = ("fast", "filterpy")
 _ENGINE_OWNER = "m1"
 
 
@@ -287,6 +287,7 @@ def orientation(
     dt: float,
     gyro_bias: np.ndarray | None = None,
     state: State | None = None,
+    engine: str = ENGINES[0],
 ) -> tuple[np.ndarray, State, dict[str, np.ndarray]]:
     """Method 1 for one segment: Kalman filter on ``[g; m]`` (Eqs. 4-6), then QUEST.
 
@@ -310,6 +311,9 @@ def orientation(
     state
         The :class:`State` a previous call returned, to continue the run; ``None`` starts at
         the first measurement.
+    engine
+        ``"fast"`` (the compiled loop) or ``"filterpy"`` (filterpy's ``KalmanFilter``, what
+        the chapter reads); both give the same result to rounding.
 
     Returns
     -------
@@ -321,6 +325,7 @@ def orientation(
         ``"g"``, ``"m"`` (n, 3) filtered vectors; ``"P_trace"`` (n,); ``"held"`` (n,) bool,
         samples where QUEST kept the previous output.
     """
+    check_engine(_ENGINE_OWNER, engine, ENGINES)
     p = Params() if params is None else params
     p._check()
     if not (np.isfinite(dt) and dt > 0):
@@ -361,7 +366,6 @@ def orientation(
             None if state is None else state.gate,
         )
     R_g = R[:3, :3].copy()
-    H_g = np.eye(3, 6)
 
     # the rate that drives the step into sample j (row j of A; row 0 unused at a fresh start)
     if p.gyro_sample == "current":
@@ -373,10 +377,6 @@ def orientation(
             omega = 0.5 * (omega + gyro)
     A = _transitions(omega, dt, p.discretization)
 
-    kf = KalmanFilter(dim_x=6, dim_z=6)
-    kf.H = np.eye(6)
-    kf.R = R
-    kf.Q = Q
     xs = np.empty((n, 6))
     ptr = np.empty(n)
     start = 0
@@ -384,37 +384,37 @@ def orientation(
     if state is None:
         if n == 0:
             raise ConfigurationError("m1: an empty run needs a state to continue from")
-        kf.x = z[0].copy()
+        x = z[0].copy()
         if not usable[0]:
             # 6D (or no field yet): a horizontal stand-in for the field, turned by the gyro
             q0 = aided_attitude((1.0, 0.0, 0.0, 0.0), tuple(acc[0].tolist()), None, up, north)
-            kf.x[3:] = rotate_inverse(q0, north)
+            x[3:] = rotate_inverse(q0, north)
         elif gate is not None:
-            gate.accept(tuple(mag[0].tolist()), _unit3(kf.x[:3]))
+            gate.accept(tuple(mag[0].tolist()), _unit3(x[:3]))
         used[0] = usable[0]
-        kf.P = (p.kproc * dt if p.p0 is None else p.p0) * np.eye(6)
-        xs[0] = kf.x
-        ptr[0] = np.trace(kf.P)
+        P = (p.kproc * dt if p.p0 is None else p.p0) * np.eye(6)
+        xs[0] = x
+        ptr[0] = np.trace(P)
         start = 1
     else:
-        kf.x = np.array(state.x, dtype=float)
-        kf.P = np.array(state.P, dtype=float)
-    for j in range(start, n):
-        kf.predict(F=A[j])
-        ok = bool(usable[j])
-        if ok and gate is not None:
-            ok = gate.accept(tuple(z[j, 3:].tolist()), _unit3(kf.x[:3]))
-        if ok:
-            kf.update(z[j])
-        else:
-            kf.update(z[j, :3], R=R_g, H=H_g)
-        used[j] = ok
-        xs[j] = kf.x
-        ptr[j] = kf.P[0, 0] + kf.P[1, 1] + kf.P[2, 2] + kf.P[3, 3] + kf.P[4, 4] + kf.P[5, 5]
+        x = np.array(state.x, dtype=float)
+        P = np.array(state.P, dtype=float)
+    if engine == "fast":
+        from imututorial.methods._fast import m1 as fast
+
+        x, P, gate_state = fast.filter_loop(
+            x, P, A, z, usable, Q, R, R_g, gate, start, xs, ptr, used
+        )
+    else:
+        x, P, gate_state = _filter_loop(x, P, A, z, usable, Q, R, R_g, gate, start, xs, ptr, used)
 
     n_before = 0 if state is None else state.n_steps
     if p.aiding == "quest" and use_mag:
-        q, held = quest_sequence(
+        if engine == "fast":
+            from imututorial.methods._fast.quest import quest_sequence as sequence
+        else:
+            sequence = quest_sequence
+        q, held = sequence(
             np.stack([xs[:, :3], xs[:, 3:]], axis=1),
             refs,
             np.array(p.quest_weights),
@@ -424,15 +424,10 @@ def orientation(
             q_previous=None if state is None else state.q,
         )
     else:
-        q, held = _decoupled(xs, up, north, None if state is None else state.q)
+        q, held = _decoupled(xs, up, north, None if state is None else state.q, engine)
     if n:
         new_state = State(
-            kf.x.copy(),
-            kf.P.copy(),
-            q[-1].copy(),
-            gyro[-1].copy(),
-            n_before + n,
-            None if gate is None else gate.state,
+            x.copy(), P.copy(), q[-1].copy(), gyro[-1].copy(), n_before + n, gate_state
         )
     else:
         new_state = state
@@ -446,6 +441,33 @@ def orientation(
     return q, new_state, diagnostics
 
 
+def _filter_loop(x, P, A, z, usable, Q, R, R_g, gate, start, xs, ptr, used):
+    """The filter from sample ``start`` on, with filterpy (Eqs. 5-6): predict with ``A[j]``,
+    update with ``[ã; m̃]`` (``H = I₆``), or with ``ã`` alone (``R_g``) where the field sample is
+    not usable or the ``gate`` rejects it. Fills rows ``start:`` of ``xs`` (posterior), ``ptr``
+    (trace of ``P``) and ``used``; returns the last ``(x, P)`` and the gate's state."""
+    kf = KalmanFilter(dim_x=6, dim_z=6)
+    kf.H = np.eye(6)
+    kf.R = R
+    kf.Q = Q
+    kf.x = x
+    kf.P = P
+    H_g = np.eye(3, 6)
+    for j in range(start, z.shape[0]):
+        kf.predict(F=A[j])
+        ok = bool(usable[j])
+        if ok and gate is not None:
+            ok = gate.accept(tuple(z[j, 3:].tolist()), _unit3(kf.x[:3]))
+        if ok:
+            kf.update(z[j])
+        else:
+            kf.update(z[j, :3], R=R_g, H=H_g)
+        used[j] = ok
+        xs[j] = kf.x
+        ptr[j] = kf.P[0, 0] + kf.P[1, 1] + kf.P[2, 2] + kf.P[3, 3] + kf.P[4, 4] + kf.P[5, 5]
+    return kf.x, kf.P, None if gate is None else gate.state
+
+
 def _unit3(v: np.ndarray) -> tuple[float, float, float]:
     n = float(np.linalg.norm(v))
     if not n > 0:
@@ -453,11 +475,15 @@ def _unit3(v: np.ndarray) -> tuple[float, float, float]:
     return (float(v[0]) / n, float(v[1]) / n, float(v[2]) / n)
 
 
-def _decoupled(xs: np.ndarray, up, north, q_previous: np.ndarray | None):
+def _decoupled(xs: np.ndarray, up, north, q_previous: np.ndarray | None, engine: str):
     """TRIAD with gravity exact of the filtered ``[g; m]``, sign-continuous; a row whose
     filtered field is parallel to gravity holds the previous output (``held``)."""
     q = triad_gravity_first(xs[:, :3], xs[:, 3:], up, north)
     held = ~np.isfinite(q).all(axis=1)
+    if engine == "fast":
+        from imututorial.methods._fast import m1 as fast
+
+        return fast.sign_continuous(q, held, q_previous), held
     prev = None if q_previous is None else np.asarray(q_previous, dtype=float)
     for j in range(q.shape[0]):
         if held[j]:
@@ -504,6 +530,7 @@ def track(
             dt=arm.dt,
             gyro_bias=cal.gyro_bias.get(seg),
             state=None if state is None else getattr(state, seg),
+            engine=engine,
         )
         qs[seg], states[seg] = q, st
         diag.update({f"{seg}/{k}": v for k, v in d.items()})
