@@ -64,19 +64,28 @@ def fast():
     return spin()
 
 
-def _run(method: str, params, sig: SegmentSignals, dt: float, m_ref=FIELD) -> np.ndarray:
+def _run(
+    method: str, params, sig: SegmentSignals, dt: float, m_ref=FIELD, engine=None
+) -> np.ndarray:
+    kw = {} if engine is None else {"engine": engine}
     if method == "m1":
         cov = 1e-4 * np.eye(3)
-        q, _, _ = m1.orientation(sig, UP, m_ref, params, cov_acc=cov, cov_mag=cov, dt=dt)
+        q, _, _ = m1.orientation(sig, UP, m_ref, params, cov_acc=cov, cov_mag=cov, dt=dt, **kw)
     elif method == "m2":
         p = dataclasses.replace(params, quest_reference="world")
-        q, _, _ = m2.orientation(sig, UP, m_ref, p, cov_gyro=1e-6 * np.eye(3), dt=dt)
+        q, _, _ = m2.orientation(sig, UP, m_ref, p, cov_gyro=1e-6 * np.eye(3), dt=dt, **kw)
     else:
         q = m3.orientation(sig, UP, m_ref, params, dt=dt).q
     return q
 
 
 ROBUST = {"m1": m1.Params.robust(), "m2": m2.Params.robust(), "m3": m3.Params.robust("pure")}
+#: (method, engine) of the tests at speed and with disturbances: every engine of methods 1, 2
+#: (None: the method's default)
+METHOD_ENGINES = [
+    *((m, e) for m, mod in (("m1", m1), ("m2", m2)) for e in mod.ENGINES),
+    ("m3", None),
+]
 
 
 # ------------------------------------------------------------------------- the helpers
@@ -174,9 +183,9 @@ def test_resample_quaternions_slerp_and_nan():
 # ------------------------------------------------------------------------- at speed
 
 
-@pytest.mark.parametrize("method", ["m1", "m2", "m3"])
+@pytest.mark.parametrize(("method", "engine"), METHOD_ENGINES)
 @pytest.mark.parametrize("six_d", [False, True], ids=["9D", "6D"])
-def test_bounded_at_18_rad_s_and_40_hz(fast, method, six_d):
+def test_bounded_at_18_rad_s_and_40_hz(fast, method, engine, six_d):
     """Peaks of 18 rad/s at 40 Hz (0.45 rad per sample): the robust presets stay bounded.
 
     Measured (max total error over the 10 s, 9D / max inclination 6D): m1 0.21 / 0.11°, m2
@@ -185,7 +194,7 @@ def test_bounded_at_18_rad_s_and_40_hz(fast, method, six_d):
     """
     q_true, sig, dt = fast
     p = dataclasses.replace(ROBUST[method], magnetometer=not six_d)
-    q = _run(method, p, sig, dt)
+    q = _run(method, p, sig, dt, engine=engine)
     assert np.isfinite(q).all()
     np.testing.assert_allclose(np.linalg.norm(q, axis=1), 1.0, atol=1e-9)
     total, _, inc = orientation_errors(q, q_true)
@@ -193,7 +202,8 @@ def test_bounded_at_18_rad_s_and_40_hz(fast, method, six_d):
     assert worst < 8.0, worst
 
 
-def test_m2_why_it_falls_behind_at_speed(fast):
+@pytest.mark.parametrize("engine", m2.ENGINES)
+def test_m2_why_it_falls_behind_at_speed(fast, engine):
     """Method 2 at 18 rad/s and 40 Hz with exact QUEST measurements (paper preset, continuity
     off): its prediction turns q with the posterior rate of the previous sample held over the
     step (a zero-order hold) and propagates the covariance without the ∂q/∂ω terms, so the
@@ -204,7 +214,7 @@ def test_m2_why_it_falls_behind_at_speed(fast):
     paper = dataclasses.replace(m2.Params.paper(), continuity=False)
 
     def worst(**kw):
-        q = _run("m2", dataclasses.replace(paper, **kw), sig, dt)
+        q = _run("m2", dataclasses.replace(paper, **kw), sig, dt, engine=engine)
         return np.degrees(quat.angle_between(q, q_true)).max()
 
     e_paper = worst()
@@ -226,15 +236,16 @@ def test_m2_why_it_falls_behind_at_speed(fast):
 # ------------------------------------------------------------------------- 6D and disturbances
 
 
-@pytest.mark.parametrize("method", ["m1", "m2", "m3"])
-def test_6d_without_magnetometer(fast, method):
+@pytest.mark.parametrize(("method", "engine"), METHOD_ENGINES)
+def test_6d_without_magnetometer(fast, method, engine):
     """``mag=None``, a zero field, or ``magnetometer=False``: no exception, same 6D run."""
     q_true, sig, dt = fast
     p = ROBUST[method]
+    e = {"engine": engine}
     runs = [
-        _run(method, p, SegmentSignals(sig.acc, sig.gyro, None), dt, m_ref=None),
-        _run(method, p, SegmentSignals(sig.acc, sig.gyro, np.zeros_like(sig.acc)), dt),
-        _run(method, dataclasses.replace(p, magnetometer=False), sig, dt, m_ref=None),
+        _run(method, p, SegmentSignals(sig.acc, sig.gyro, None), dt, m_ref=None, engine=engine),
+        _run(method, p, SegmentSignals(sig.acc, sig.gyro, np.zeros_like(sig.acc)), dt, **e),
+        _run(method, dataclasses.replace(p, magnetometer=False), sig, dt, m_ref=None, **e),
     ]
     _, _, inc = orientation_errors(runs[0], q_true)
     for q in runs[1:]:  # the heading's stand-in north may differ, the inclination may not
@@ -242,7 +253,7 @@ def test_6d_without_magnetometer(fast, method):
     assert np.degrees(inc).max() < 12.0
     # the paper presets too (zero field samples are treated as missing)
     paper = {"m1": m1.Params.paper(), "m2": m2.Params.paper(), "m3": m3.Params.paper("pure")}
-    q = _run(method, paper[method], SegmentSignals(sig.acc, sig.gyro, None), dt, m_ref=None)
+    q = _run(method, paper[method], SegmentSignals(sig.acc, sig.gyro, None), dt, m_ref=None, **e)
     assert np.isfinite(q).all()
 
 
@@ -261,16 +272,18 @@ def slow():
     return spin(rate_hz=100.0, seconds=9.0, peak=2.0, fine=10)
 
 
-@pytest.mark.parametrize("method", ["m1", "m2", "m3"])
-def test_disturbed_field_cannot_tilt_the_inclination(slow, method):
+@pytest.mark.parametrize(("method", "engine"), METHOD_ENGINES)
+def test_disturbed_field_cannot_tilt_the_inclination(slow, method, engine):
     """Decoupled 9D with rejection: the inclination is the 6D one (m1, m3 exactly; m2's two
     updates share one covariance, so nearly) and the disturbance is rejected; the paper's
     QUEST fusion tilts under the same field."""
     q_true, sig, dt = slow
     bad = _disturbed(sig, 1 / dt)
     p = ROBUST[method]
-    q9 = _run(method, p, bad, dt)
-    q6 = _run(method, dataclasses.replace(p, magnetometer=False), bad, dt, m_ref=None)
+    q9 = _run(method, p, bad, dt, engine=engine)
+    q6 = _run(
+        method, dataclasses.replace(p, magnetometer=False), bad, dt, m_ref=None, engine=engine
+    )
     _, _, inc9 = orientation_errors(q9, q_true)
     _, _, inc6 = orientation_errors(q6, q_true)
     if method == "m2":
@@ -281,13 +294,13 @@ def test_disturbed_field_cannot_tilt_the_inclination(slow, method):
     assert np.degrees(total9).max() < 3.0  # the heading survives the 3 s disturbance
     paper = {"m1": m1.Params.paper(), "m2": m2.Params.paper(), "m3": m3.Params.paper("pure")}
     p_quest = dataclasses.replace(paper[method], continuity=False) if method != "m3" else None
-    q_paper = _run(method, p_quest or paper[method], bad, dt)
+    q_paper = _run(method, p_quest or paper[method], bad, dt, engine=engine)
     _, _, inc_paper = orientation_errors(q_paper, q_true)
     assert np.degrees(inc_paper).max() > 3.0 * max(np.degrees(inc9).max(), 0.3)
 
 
-@pytest.mark.parametrize("method", ["m1", "m2", "m3"])
-def test_robust_split_run_equals_one_run(slow, method):
+@pytest.mark.parametrize(("method", "engine"), METHOD_ENGINES)
+def test_robust_split_run_equals_one_run(slow, method, engine):
     """The robust presets carry their gate in the state: two halves = one run."""
     _, sig, dt = slow
     bad = _disturbed(sig, 1 / dt)
@@ -296,13 +309,13 @@ def test_robust_split_run_equals_one_run(slow, method):
     a, b = bad.select(slice(0, half)), bad.select(slice(half, None))
     cov = 1e-4 * np.eye(3)
     if method == "m1":
-        kw = dict(cov_acc=cov, cov_mag=cov, dt=dt)
+        kw = dict(cov_acc=cov, cov_mag=cov, dt=dt, engine=engine)
         q, _, _ = m1.orientation(bad, UP, FIELD, p, **kw)
         q1, st, _ = m1.orientation(a, UP, FIELD, p, **kw)
         q2, _, _ = m1.orientation(b, UP, FIELD, p, state=st, **kw)
     elif method == "m2":
         p = dataclasses.replace(p, quest_reference="world")
-        kw = dict(cov_gyro=1e-6 * np.eye(3), dt=dt)
+        kw = dict(cov_gyro=1e-6 * np.eye(3), dt=dt, engine=engine)
         q, _, _ = m2.orientation(bad, UP, FIELD, p, **kw)
         q1, st, _ = m2.orientation(a, UP, FIELD, p, **kw)
         q2, _, _ = m2.orientation(b, UP, FIELD, p, state=st, **kw)
@@ -317,8 +330,8 @@ def test_robust_split_run_equals_one_run(slow, method):
 # ------------------------------------------------------------------------- physical units
 
 
-@pytest.mark.parametrize("method", ["m1", "m2", "m3"])
-def test_one_parameter_set_serves_every_rate(method):
+@pytest.mark.parametrize(("method", "engine"), METHOD_ENGINES)
+def test_one_parameter_set_serves_every_rate(method, engine):
     """The same Params at 40, 100 and 285.7 Hz: the settling after a start 20° off is the same
     in seconds (the per-sample values are derived from densities and time constants)."""
     errs = {}
@@ -333,7 +346,7 @@ def test_one_parameter_set_serves_every_rate(method):
         off = quat.exp(np.array([0.0, 0.0, math.radians(20.0)]))
         acc[0] = quat.rotate(off, acc[0])
         mag[0] = quat.rotate(off, mag[0])
-        q = _run(method, p, SegmentSignals(acc, gyro, mag), dt)
+        q = _run(method, p, SegmentSignals(acc, gyro, mag), dt, engine=engine)
         err = np.degrees(quat.angle_between(q, q_true))
         t = np.arange(err.size) * dt
         errs[rate] = np.interp([0.25, 0.5, 1.0, 2.0], t, err)

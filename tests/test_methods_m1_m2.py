@@ -437,3 +437,105 @@ def test_m2_npose_reference_equals_world_reference_with_decoupled_aiding() -> No
         quaternion.rotate(quaternion.conjugate(q_w6), up),
         atol=1e-12,
     )
+
+
+# ----------------------------------------------------- (f) the engines agree
+ENGINE_CASES = [
+    ("m1", m1.Params.paper()),
+    ("m1", m1.Params.authors_code()),
+    ("m1", m1.Params.robust()),
+    ("m1", dataclasses.replace(m1.Params.robust(), magnetometer=False)),
+    ("m1", m1.Params(discretization="exact", gyro_sample="midpoint", p0=0.5)),
+    ("m2", m2.Params.paper()),
+    ("m2", m2.Params.authors_code()),
+    ("m2", m2.Params(jacobian="full", quest_reference="world", continuity=False)),
+    ("m2", m2.Params.robust()),
+    ("m2", dataclasses.replace(m2.Params.robust(), aiding="quest", acc_lowpass_tau=None)),
+    ("m2", dataclasses.replace(m2.Params.robust(), magnetometer=False)),
+    ("m2", dataclasses.replace(m2.Params.robust(), rate_frame="world", mag_rejection=False)),
+]
+ENGINE_IDS = [
+    "m1-paper", "m1-authors", "m1-robust", "m1-robust-6D", "m1-exact",
+    "m2-paper", "m2-authors", "m2-full-world", "m2-robust", "m2-robust-quest", "m2-robust-6D",
+    "m2-robust-world-frame",
+]  # fmt: skip
+
+
+def _orientation(data, name, params, sig, **kw):
+    c = data.calibration
+    if name == "m1":
+        cov = c.cov_npose["forearm"]
+        return m1.orientation(
+            sig, UP, data.field, params, cov_acc=cov["acc"], cov_mag=cov["mag"], dt=0.01, **kw
+        )
+    npose = {"g_npose": c.g_npose["forearm"], "m_npose": c.m_npose["forearm"]}
+    return m2.orientation(
+        sig, UP, data.field, params, cov_gyro=c.cov_npose["forearm"]["gyro"], dt=0.01,
+        **npose, **kw,
+    )  # fmt: skip
+
+
+@pytest.mark.parametrize(("name", "params"), ENGINE_CASES, ids=ENGINE_IDS)
+def test_fast_engine_equals_filterpy_with_diagnostics_and_state(realistic, name, params):
+    """Per segment, every option: the fast engine's q, diagnostics and final state equal the
+    filterpy engine's (a disturbed field from sample 300 to 600 exercises the gate), and a
+    state of one engine continues in the other."""
+    sig = realistic.arm("L_EF").segments["forearm"].select(slice(0, 900))
+    mag = sig.mag.copy()
+    mag[300:600] = 1.5 * mag[300:600] + 5.0
+    if name == "m1":  # a missing field sample (m2 would switch to its per-sample measurement
+        mag[650] = 0.0  # for the whole run, and a split run could not continue it)
+    from imututorial.arm import SegmentSignals
+
+    sig = SegmentSignals(sig.acc, sig.gyro, mag)
+    out = {e: _orientation(realistic, name, params, sig, engine=e) for e in ("fast", "filterpy")}
+    (q_f, st_f, d_f), (q_r, st_r, d_r) = out["fast"], out["filterpy"]
+    np.testing.assert_allclose(q_f, q_r, rtol=0, atol=1e-9)
+    assert d_f.keys() == d_r.keys()
+    for key in d_r:
+        np.testing.assert_allclose(d_f[key], d_r[key], rtol=1e-9, atol=1e-9, err_msg=key)
+    assert type(st_f) is type(st_r)
+    for field in dataclasses.fields(st_r):
+        a, b = getattr(st_f, field.name), getattr(st_r, field.name)
+        if dataclasses.is_dataclass(b):  # the gate's memory
+            np.testing.assert_allclose(dataclasses.astuple(a), dataclasses.astuple(b), atol=1e-12)
+        elif b is None:
+            assert a is None, field.name
+        else:
+            np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-12, err_msg=field.name)
+    cut = 450
+    first = _orientation(realistic, name, params, sig.select(slice(0, cut)), engine="filterpy")
+    second = _orientation(
+        realistic, name, params, sig.select(slice(cut, None)), state=first[1], engine="fast"
+    )
+    np.testing.assert_allclose(np.concatenate([first[0], second[0]]), q_r, atol=1e-9)
+
+
+@pytest.mark.parametrize("engine", ["fast", "filterpy"])
+def test_both_engines_refuse_bad_input(ideal, engine):
+    arm = ideal.arm("L_EF").select(slice(0, 50))
+    sig = arm.segments["forearm"]
+    cov = np.eye(3)
+    kw1 = dict(cov_acc=cov, cov_mag=cov, dt=0.01, engine=engine)
+    with pytest.raises(ConfigurationError, match="kg"):
+        m1.orientation(sig, UP, ideal.field, m1.Params(kg=-1.0), **kw1)
+    with pytest.raises(ConfigurationError, match="cov_acc"):
+        m1.orientation(sig, UP, ideal.field, m1.Params(), **{**kw1, "cov_acc": np.eye(2)})
+    with pytest.raises(ConfigurationError, match="empty run"):
+        m1.orientation(sig.select(slice(0, 0)), UP, ideal.field, m1.Params(), **kw1)
+    with pytest.raises(ConfigurationError, match="engine"):
+        m1.orientation(sig, UP, ideal.field, m1.Params(), **{**kw1, "engine": "numba"})
+    kw2 = dict(cov_gyro=cov, dt=0.01, engine=engine)
+    with pytest.raises(ConfigurationError, match="g_npose"):
+        m2.orientation(sig, UP, ideal.field, m2.Params(), **kw2)
+    with pytest.raises(ConfigurationError, match="cov_gyro"):
+        m2.orientation(
+            sig, UP, ideal.field, m2.Params(quest_reference="world"), **{**kw2, "cov_gyro": 1.0}
+        )
+    from imututorial.arm import SegmentSignals
+
+    bad = SegmentSignals(np.where(np.arange(50)[:, None] == 7, 0.0, sig.acc), sig.gyro, sig.mag)
+    with pytest.raises(ConfigurationError, match="sample 7"):
+        m2.orientation(bad, UP, ideal.field, m2.Params(quest_reference="world"), **kw2)
+    with pytest.raises(ConfigurationError, match="engine"):
+        m2.track(arm, m2.Params(), engine="numba")

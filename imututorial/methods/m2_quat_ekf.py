@@ -74,7 +74,7 @@ _Q_OMEGA_AUTHORS = (
 )
 
 #: engines of :func:`track` (:data:`~imututorial.methods.base.ENGINES`), the default first
-ENGINES = ("filterpy",)
+ENGINES = ("fast", "filterpy")
 _ENGINE_OWNER = "m2"
 
 
@@ -467,6 +467,114 @@ def _quat_hx(x: np.ndarray) -> np.ndarray:
     return x[3:]
 
 
+@dataclass(eq=False)
+class _Loop:
+    """What the filter loop of :func:`orientation` works on (its setup, for either engine).
+
+    ``z`` (n, 7) ``[gyro; q_measured]``, ``held`` (n,), ``xs`` (n, 7) and ``ptr`` (n,) are
+    filled in place from row ``start`` on; ``x``, ``P`` the filter before that row.
+    """
+
+    params: Params
+    dt: float
+    x: np.ndarray
+    P: np.ndarray
+    Q: np.ndarray
+    R: np.ndarray
+    z: np.ndarray
+    gyro: np.ndarray
+    acc: np.ndarray
+    mag: np.ndarray | None
+    held: np.ndarray
+    xs: np.ndarray
+    ptr: np.ndarray
+    start: int
+    per_sample: bool
+    use_mag: bool
+    ref: np.ndarray
+    weights: np.ndarray
+    up: tuple[float, float, float]
+    north: tuple[float, float, float]
+    acc_alpha: float
+    acc_lp: list[float] | None
+    gate: MagGate | None
+
+
+def _filter_loop(c: _Loop):
+    """The filter from row ``c.start`` on with filterpy's EKF: predict with :func:`transition`,
+    the per-sample measurement if ``c.per_sample`` (QUEST of the sample, or the aided
+    attitude of the prediction, the magnetic gate, the acceleration low-pass), the sign
+    match, the update with ``[gyro; q]`` and the renormalisation, the heading update (decoupled
+    aiding). Returns ``(x, P, acc_lp, gate_state)``."""
+    p, z, acc, mag, held, xs, ptr = c.params, c.z, c.acc, c.mag, c.held, c.xs, c.ptr
+    up, north, ref, weights, acc_lp = c.up, c.north, c.ref, c.weights, c.acc_lp
+    gate, acc_alpha = c.gate, c.acc_alpha
+    quest_fuse = p.aiding == "quest"
+    ekf = _YunEKF(c.dt, p)
+    ekf.Q = c.Q
+    ekf.R = c.R
+    ekf.x = c.x
+    ekf.P = c.P
+    R_quat = c.R[3:, 3:].copy()
+    for j in range(c.start, z.shape[0]):
+        ekf.linearise(c.gyro[j])
+        ekf.predict()
+        heading = None
+        if c.per_sample:
+            xq = ekf.x[3:]
+            qp = tuple((xq / math.sqrt(float(xq @ xq))).tolist())
+            m = None
+            if c.use_mag:
+                m = tuple(mag[j].tolist())
+                nm = m[0] * m[0] + m[1] * m[1] + m[2] * m[2]
+                if not (nm > 0.0 and math.isfinite(nm)):
+                    m = None
+                elif gate is not None and not gate.accept(m, rotate_inverse(qp, up)):
+                    m = None
+            qm = None
+            if m is not None and quest_fuse:
+                b = np.stack([acc[j], mag[j]])
+                bu = b / np.linalg.norm(b, axis=1, keepdims=True)
+                if abs(float(bu[0] @ bu[1])) <= p.parallel_threshold:
+                    qm = quest(b, ref, weights)
+                else:
+                    m = None
+            if qm is None:
+                a_j = tuple(acc[j].tolist())
+                if acc_alpha:  # low-passed in the reference frame (acc_lowpass_tau)
+                    aw = rotate(qp, a_j)
+                    if acc_lp is None:
+                        acc_lp = list(aw)
+                    else:
+                        acc_lp = [acc_lp[i] + acc_alpha * (aw[i] - acc_lp[i]) for i in range(3)]
+                    a_j = rotate_inverse(qp, tuple(acc_lp))
+                # inclination first; the heading as a second update (see the docstring)
+                qm = aided_attitude(qp, a_j, None, up, north)
+                heading = m
+            held[j] = m is None
+            z[j, 3:] = qm
+        zj = z[j]
+        xq = ekf.x
+        if zj[3] * xq[3] + zj[4] * xq[4] + zj[5] * xq[5] + zj[6] * xq[6] < 0.0:
+            zj = zj.copy()
+            zj[3:] = -zj[3:]
+            z[j] = zj
+        ekf.update(zj, _identity_h, _hx)
+        x = ekf.x
+        x[3:] /= math.sqrt(x[3] * x[3] + x[4] * x[4] + x[5] * x[5] + x[6] * x[6])
+        if heading is not None:
+            zh = np.array(
+                aided_attitude(tuple(x[3:].tolist()), (0.0, 0.0, 0.0), heading, up, north)
+            )
+            z[j, 3:] = zh
+            ekf.update(zh, _quat_h, _quat_hx, R=R_quat)
+            x = ekf.x
+            x[3:] /= math.sqrt(x[3] * x[3] + x[4] * x[4] + x[5] * x[5] + x[6] * x[6])
+        xs[j] = x
+        ptr[j] = np.trace(ekf.P)
+    return ekf.x, ekf.P, acc_lp, None if gate is None else gate.state
+
+
 def orientation(
     signals: SegmentSignals,
     g_ref: np.ndarray,
@@ -479,6 +587,7 @@ def orientation(
     m_npose: np.ndarray | None = None,
     gyro_bias: np.ndarray | None = None,
     state: State | None = None,
+    engine: str = ENGINES[0],
 ) -> tuple[np.ndarray, State, dict[str, np.ndarray]]:
     """Method 2 for one segment.
 
@@ -502,6 +611,9 @@ def orientation(
         Subtracted from the gyroscope when ``params.use_gyro_bias``.
     state
         A previous call's :class:`State`, to continue the run.
+    engine
+        ``"fast"`` (the compiled loop) or ``"filterpy"`` (filterpy's
+        ``ExtendedKalmanFilter``, what the chapter reads); the same result to rounding.
 
     Returns
     -------
@@ -515,6 +627,7 @@ def orientation(
         measurement, sign-matched to the prediction; ``"P_trace"`` (n,); ``"held"`` (n,)
         samples where QUEST kept the previous measurement.
     """
+    check_engine(_ENGINE_OWNER, engine, ENGINES)
     p = Params() if params is None else params
     p._check()
     if not (np.isfinite(dt) and dt > 0):
@@ -574,7 +687,11 @@ def orientation(
             else:
                 q_meas[0] = aided_attitude((1.0, 0.0, 0.0, 0.0), tuple(acc[0]), first, up, north)
     else:
-        q_meas, held = quest_sequence(
+        if engine == "fast":
+            from imututorial.methods._fast.quest import quest_sequence as sequence
+        else:
+            sequence = quest_sequence
+        q_meas, held = sequence(
             np.stack([acc, mag], axis=1),
             ref,
             weights,
@@ -593,96 +710,48 @@ def orientation(
             dt,
             None if state is None else state.gate,
         )
-    quest_fuse = p.aiding == "quest"
     acc_alpha = 0.0 if p.acc_lowpass_tau is None else -math.expm1(-dt / p.acc_lowpass_tau)
     acc_lp = None if state is None or state.acc_lp is None else list(state.acc_lp)
 
-    ekf = _YunEKF(dt, p)
-    ekf.Q = p.process_noise(dt)
-    ekf.R = p.measurement_noise(dt, cov_gyro)
-    R_quat = ekf.R[3:, 3:].copy()
+    Q = p.process_noise(dt)
+    R = p.measurement_noise(dt, cov_gyro)
     xs = np.empty((n, 7))
     ptr = np.empty(n)
     start = 0
     if state is None:
         if n == 0:
             raise ConfigurationError("m2: an empty run needs a state to continue from")
-        ekf.x = z[0].copy()
-        ekf.P = p.p0 * np.eye(7)
-        xs[0] = ekf.x
-        ptr[0] = np.trace(ekf.P)
+        x = z[0].copy()
+        P = p.p0 * np.eye(7)
+        xs[0] = x
+        ptr[0] = np.trace(P)
         start = 1
         if gate is not None:
             gate.accept(tuple(mag[0].tolist()), rotate_inverse(tuple(z[0, 3:]), up))
     else:
-        ekf.x = np.array(state.x, dtype=float)
-        ekf.P = np.array(state.P, dtype=float)
-    for j in range(start, n):
-        ekf.linearise(gyro[j])
-        ekf.predict()
-        if per_sample:
-            xq = ekf.x[3:]
-            qp = tuple((xq / math.sqrt(float(xq @ xq))).tolist())
-            m = None
-            if use_mag:
-                m = tuple(mag[j].tolist())
-                nm = m[0] * m[0] + m[1] * m[1] + m[2] * m[2]
-                if not (nm > 0.0 and math.isfinite(nm)):
-                    m = None
-                elif gate is not None and not gate.accept(m, rotate_inverse(qp, up)):
-                    m = None
-            qm = None
-            if m is not None and quest_fuse:
-                b = np.stack([acc[j], mag[j]])
-                bu = b / np.linalg.norm(b, axis=1, keepdims=True)
-                if abs(float(bu[0] @ bu[1])) <= p.parallel_threshold:
-                    qm = quest(b, ref, weights)
-                else:
-                    m = None
-            heading = None
-            if qm is None:
-                a_j = tuple(acc[j].tolist())
-                if acc_alpha:  # low-passed in the reference frame (acc_lowpass_tau)
-                    aw = rotate(qp, a_j)
-                    if acc_lp is None:
-                        acc_lp = list(aw)
-                    else:
-                        acc_lp = [acc_lp[i] + acc_alpha * (aw[i] - acc_lp[i]) for i in range(3)]
-                    a_j = rotate_inverse(qp, tuple(acc_lp))
-                # inclination first; the heading as a second update (see the docstring)
-                qm = aided_attitude(qp, a_j, None, up, north)
-                heading = m
-            held[j] = m is None
-            z[j, 3:] = qm
-        zj = z[j]
-        xq = ekf.x
-        if zj[3] * xq[3] + zj[4] * xq[4] + zj[5] * xq[5] + zj[6] * xq[6] < 0.0:
-            zj = zj.copy()
-            zj[3:] = -zj[3:]
-            z[j] = zj
-        ekf.update(zj, _identity_h, _hx)
-        x = ekf.x
-        x[3:] /= math.sqrt(x[3] * x[3] + x[4] * x[4] + x[5] * x[5] + x[6] * x[6])
-        if per_sample and heading is not None:
-            zh = np.array(
-                aided_attitude(tuple(x[3:].tolist()), (0.0, 0.0, 0.0), heading, up, north)
-            )
-            z[j, 3:] = zh
-            ekf.update(zh, _quat_h, _quat_hx, R=R_quat)
-            x = ekf.x
-            x[3:] /= math.sqrt(x[3] * x[3] + x[4] * x[4] + x[5] * x[5] + x[6] * x[6])
-        xs[j] = x
-        ptr[j] = np.trace(ekf.P)
+        x = np.array(state.x, dtype=float)
+        P = np.array(state.P, dtype=float)
+    loop = _Loop(
+        p, dt, x, P, Q, R, z, gyro, acc, mag if use_mag else None, held, xs, ptr, start,
+        per_sample, use_mag, ref, weights, up if per_sample else (0.0, 0.0, 1.0),
+        north if per_sample else (1.0, 0.0, 0.0), acc_alpha, acc_lp, gate,
+    )  # fmt: skip
+    if engine == "fast":
+        from imututorial.methods._fast import m2 as fast
+
+        x, P, acc_lp, gate_state = fast.filter_loop(loop)
+    else:
+        x, P, acc_lp, gate_state = _filter_loop(loop)
 
     q_filter = xs[:, 3:]
     q = q_filter if q_ref is None else quaternion.multiply(q_ref, q_filter)
     if n:
         new_state = State(
-            ekf.x.copy(),
-            ekf.P.copy(),
+            x.copy(),
+            P.copy(),
             z[-1, 3:].copy(),
             n_before + n,
-            None if gate is None else gate.state,
+            gate_state,
             None if acc_lp is None else np.array(acc_lp),
         )
     else:
@@ -732,6 +801,7 @@ def track(
             m_npose=cal.m_npose[seg],
             gyro_bias=cal.gyro_bias.get(seg),
             state=None if state is None else getattr(state, seg),
+            engine=engine,
         )
         qs[seg], states[seg] = q, st
         diag.update({f"{seg}/{k}": v for k, v in d.items()})
