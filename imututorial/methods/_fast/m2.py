@@ -94,12 +94,26 @@ def _loop(
     n = z.shape[0]
     xn = np.empty(7)
     F = np.empty((7, 7))
+    # the transition Jacobian is block-diagonal: so are P (from P₀ = p0 I) and the updates
+    # (H = I, R diagonal), and the 7-state filter is a 3-state and a 4-state one
+    blocks = not full and np.all(P[:3, 3:] == 0.0) and np.all(P[3:, :3] == 0.0)
+    blocks = blocks and np.all(R[:3, 3:] == 0.0) and np.all(Q[:3, 3:] == 0.0)
+    Pw, Pq = P[:3, :3].copy(), P[3:, 3:].copy()
+    Qw, Qq, Rw = Q[:3, :3].copy(), Q[3:, 3:].copy(), R[:3, :3].copy()
+    xw, xq = x[:3], x[3:]  # views: the blocks update x itself
+    W3, W4, W7 = np.empty((6, 3, 3)), np.empty((6, 4, 4)), np.empty((6, 7, 7))
     b = np.empty((2, 3))
     zero3 = np.zeros(3)
     for j in range(start, n):
         _transition(x, h, a, s, midpoint, gyro[j], exact, full, xn, F)
-        x = xn.copy()
-        P = kernels.cov_predict(P, F, Q)
+        x[:] = xn
+        if blocks:  # P = blkdiag(P_ω, P_q) and F = blkdiag(a I₃, M): two products
+            for i in range(3):
+                for k in range(3):
+                    Pw[i, k] = (a * Pw[i, k]) * a + Qw[i, k]
+            kernels.cov_predict_into(Pq, F[3:, 3:], Qq, W4[0])
+        else:
+            kernels.cov_predict_into(P, F, Q, W7[0])
         heading = False
         if per_sample:
             nq = math.sqrt(x[3] * x[3] + x[4] * x[4] + x[5] * x[5] + x[6] * x[6])
@@ -145,18 +159,34 @@ def _loop(
         if z[j, 3] * x[3] + z[j, 4] * x[4] + z[j, 5] * x[5] + z[j, 6] * x[6] < 0.0:
             for i in range(3, 7):
                 z[j, i] = -z[j, i]
-        x, P = kernels.kf_update_block(x, P, z[j], R, 0)
+        if blocks:  # H = I₇ and R diagonal: the ω and q blocks update separately
+            kernels.kf_update_block_into(xw, Pw, z[j, :3], Rw, 0, W3)
+            kernels.kf_update_block_into(xq, Pq, z[j, 3:], R_quat, 0, W4)
+        else:
+            kernels.kf_update_block_into(x, P, z[j], R, 0, W7)
         _normalise_q(x)
         if heading:
             zh = kernels.aided_attitude(x[3:].copy(), zero3, mag[j], True, up, north, 1.0)
             z[j, 3:] = zh
-            x, P = kernels.kf_update_block(x, P, zh, R_quat, 3)
+            if blocks:
+                kernels.kf_update_block_into(xq, Pq, zh, R_quat, 0, W4)
+            else:
+                kernels.kf_update_block_into(x, P, zh, R_quat, 3, W7)
             _normalise_q(x)
         xs[j] = x
         tr = 0.0
-        for i in range(7):
-            tr += P[i, i]
+        if blocks:
+            for i in range(3):
+                tr += Pw[i, i]
+            for i in range(4):
+                tr += Pq[i, i]
+        else:
+            for i in range(7):
+                tr += P[i, i]
         ptr[j] = tr
+    if blocks:
+        P[:3, :3] = Pw
+        P[3:, 3:] = Pq
     return x, P, has_lp
 
 
