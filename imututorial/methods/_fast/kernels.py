@@ -340,12 +340,26 @@ def davenport4_into(b, r, a, K, B, z):
 
 @njit
 def quest1(b, r, a):
-    """:func:`imututorial.attitude.quest` of one sample (``w ≥ 0``) with :func:`eigh4`."""
-    _, V = eigh4(davenport4(b, r, a))
-    q = V[:, 3].copy()
-    if q[0] < 0.0:
-        q = -q
+    """:func:`imututorial.attitude.quest` of one sample (``w ≥ 0``) with :func:`jacobi4`."""
+    A = davenport4(b, r, a)
+    V = np.empty((4, 4))
+    jacobi4(A, V)
+    q = np.empty(4)
+    _top_eigenvector(A, V, q)
     return q
+
+
+@njit
+def _top_eigenvector(A, V, out):
+    """The eigenvector of the largest eigenvalue after :func:`jacobi4` (the last of numpy's
+    ascending order on ties), sign chosen ``w ≥ 0`` (:func:`imututorial.quaternion.canonical`)."""
+    top = 0
+    for c in range(1, 4):
+        if A[c, c] >= A[top, top]:
+            top = c
+    sg = -1.0 if V[0, top] < 0.0 else 1.0
+    for i in range(4):
+        out[i] = sg * V[i, top]
 
 
 @njit
@@ -373,13 +387,7 @@ def quest_sequence_loop(b, r, a, bad, continuity, threshold, start_index, prev, 
         jacobi4(A, V)
         finite = np.isfinite(V).all()
         if not continuity or k < start_index or not has_prev:
-            top = 0  # the largest eigenvalue (the last of numpy's ascending order on ties)
-            for c in range(1, 4):
-                if A[c, c] >= A[top, top]:
-                    top = c
-            sg = -1.0 if V[0, top] < 0.0 else 1.0
-            for i in range(4):
-                out[k, i] = sg * V[i, top]
+            _top_eigenvector(A, V, out[k])
         else:
             par = np.inf
             for i in range(m):  # every pair |b̂ᵢ·b̂ⱼ| above the threshold: hold

@@ -102,6 +102,7 @@ def _loop(
     Qw, Qq, Rw = Q[:3, :3].copy(), Q[3:, 3:].copy(), R[:3, :3].copy()
     xw, xq = x[:3], x[3:]  # views: the blocks update x itself
     W3, W4, W7 = np.empty((6, 3, 3)), np.empty((6, 4, 4)), np.empty((6, 7, 7))
+    F4 = np.empty((4, 4))
     b = np.empty((2, 3))
     zero3 = np.zeros(3)
     for j in range(start, n):
@@ -111,7 +112,8 @@ def _loop(
             for i in range(3):
                 for k in range(3):
                     Pw[i, k] = (a * Pw[i, k]) * a + Qw[i, k]
-            kernels.cov_predict_into(Pq, F[3:, 3:], Qq, W4[0])
+            F4[:] = F[3:, 3:]  # (a contiguous copy: one compiled signature of the kernel)
+            kernels.cov_predict_into(Pq, F4, Qq, W4[0])
         else:
             kernels.cov_predict_into(P, F, Q, W7[0])
         heading = False
