@@ -539,3 +539,37 @@ def test_both_engines_refuse_bad_input(ideal, engine):
         m2.orientation(bad, UP, ideal.field, m2.Params(quest_reference="world"), **kw2)
     with pytest.raises(ConfigurationError, match="engine"):
         m2.track(arm, m2.Params(), engine="numba")
+
+
+@pytest.mark.parametrize(("name", "params"), ENGINE_CASES, ids=ENGINE_IDS)
+def test_engines_agree_at_40_hz_on_the_fast_repetitions(realistic, name, params):
+    """The twin's forearm over the whole elbow run (its fast repetitions turn at the twin's
+    highest rates), resampled to 40 Hz: the engines give the same orientation."""
+    from imututorial.arm import SegmentSignals
+    from imututorial.signals import resample_signal
+
+    sig = realistic.arm("L_EF").segments["forearm"]
+    sig = SegmentSignals(*(resample_signal(getattr(sig, f), 100.0, 40.0) for f in SIG_FIELDS))
+    assert np.abs(sig.gyro).max() > 5.0  # rad/s
+    c = realistic.calibration
+    if name == "m1":
+        cov = c.cov_npose["forearm"]
+        kw = dict(cov_acc=cov["acc"], cov_mag=cov["mag"], dt=1 / 40)
+        run = m1.orientation
+    else:
+        npose = {"g_npose": c.g_npose["forearm"], "m_npose": c.m_npose["forearm"]}
+        kw = dict(cov_gyro=c.cov_npose["forearm"]["gyro"], dt=1 / 40, **npose)
+        run = m2.orientation
+    q_f, _, d_f = run(sig, UP, realistic.field, params, engine="fast", **kw)
+    q_r, _, d_r = run(sig, UP, realistic.field, params, engine="filterpy", **kw)
+    # method 2 in 6D with the full Jacobian amplifies rounding: the heading is unobservable and
+    # coupled to the rate state (measured on the filterpy engine alone: a relative change of
+    # 1e-15 in one gyro sample grows to 5e-10 in q over 1500 samples at 40 Hz)
+    sensitive = name == "m2" and not params.magnetometer and params.jacobian == "full"
+    tol = 1e-7 if sensitive else 1e-9
+    np.testing.assert_allclose(q_f, q_r, rtol=0, atol=tol)
+    for key in d_r:
+        np.testing.assert_allclose(d_f[key], d_r[key], rtol=tol, atol=tol, err_msg=key)
+
+
+SIG_FIELDS = ("acc", "gyro", "mag")
