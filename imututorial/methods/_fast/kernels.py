@@ -265,20 +265,23 @@ def jacobi4(A, V):
                     t = -t
                 c = 1.0 / np.sqrt(t * t + 1.0)
                 s = t * c
-                for k in range(4):  # A ← Jᵀ A J, columns then rows
-                    akp, akq = A[k, p], A[k, q]
-                    A[k, p] = c * akp - s * akq
-                    A[k, q] = s * akp + c * akq
-                for k in range(4):
-                    apk, aqk = A[p, k], A[q, k]
-                    A[p, k] = c * apk - s * aqk
-                    A[q, k] = s * apk + c * aqk
+                tau = s / (1.0 + c)
+                # A ← Jᵀ A J on the entries it changes (rows and columns p, q; symmetric)
+                A[p, p] -= t * apq
+                A[q, q] += t * apq
                 A[p, q] = 0.0
                 A[q, p] = 0.0
                 for k in range(4):
-                    vkp, vkq = V[k, p], V[k, q]
-                    V[k, p] = c * vkp - s * vkq
-                    V[k, q] = s * vkp + c * vkq
+                    if k != p and k != q:
+                        g, h = A[k, p], A[k, q]
+                        A[k, p] = g - s * (h + g * tau)
+                        A[k, q] = h + s * (g - h * tau)
+                        A[p, k] = A[k, p]
+                        A[q, k] = A[k, q]
+                for k in range(4):
+                    g, h = V[k, p], V[k, q]
+                    V[k, p] = g - s * (h + g * tau)
+                    V[k, q] = h + s * (g - h * tau)
 
 
 @njit
