@@ -573,3 +573,18 @@ def test_engines_agree_at_40_hz_on_the_fast_repetitions(realistic, name, params)
 
 
 SIG_FIELDS = ("acc", "gyro", "mag")
+
+
+@pytest.mark.parametrize("name", ["m1", "m2"])
+@pytest.mark.parametrize("engine", ["fast", "filterpy"])
+def test_one_sample_then_an_empty_run_continue(realistic, name, engine):
+    """Runs of 1 and 0 samples continue like any other (state in, the same state out)."""
+    arm = realistic.arm("L_EF").select(slice(0, 300))
+    spec, p = METHODS[name], METHODS[name].presets["paper"]()
+    a = spec.track(arm.select(slice(0, 1)), p, engine=engine)
+    b = spec.track(arm.select(slice(1, 1)), p, a.final_state, engine=engine)
+    assert b.q_forearm.shape == (0, 4) and b.final_state.forearm is a.final_state.forearm
+    c = spec.track(arm.select(slice(1, None)), p, b.final_state, engine=engine)
+    whole = spec.track(arm, p, engine=engine)
+    joined = np.concatenate([a.q_forearm, b.q_forearm, c.q_forearm])
+    np.testing.assert_allclose(joined, whole.q_forearm, rtol=0, atol=1e-12)

@@ -643,7 +643,7 @@ def orientation(
     use_mag = p.magnetometer and mag is not None
     if use_mag:
         mag = np.asarray(mag, dtype=float)
-        missing = not (np.isfinite(mag).all() and np.linalg.norm(mag, axis=1).min() > 0)
+        missing = n > 0 and not (np.isfinite(mag).all() and np.linalg.norm(mag, axis=1).min() > 0)
     else:
         missing = False
     per_sample = (not use_mag) or missing or p.aiding == "decoupled" or p.mag_rejection
