@@ -104,8 +104,10 @@ def _loop(x, P, A, z, usable, Q, R, gate_on, gate, tol, start, xs, ptr, used):
             xs[j, i] = xg[i]
             xs[j, 3 + i] = xm[i]
         ptr[j] = Pg[0, 0] + Pg[1, 1] + Pg[2, 2] + Pm[0, 0] + Pm[1, 1] + Pm[2, 2]
-    x[:3], x[3:] = xg, xm
-    P[:3, :3], P[3:, 3:] = Pg, Pm
+    for i in range(3):  # element loops (an array assignment compiles a shape check)
+        x[i], x[3 + i] = xg[i], xm[i]
+        for k in range(3):
+            P[i, k], P[3 + i, 3 + k] = Pg[i, k], Pm[i, k]
     return x, P
 
 
@@ -153,12 +155,15 @@ def _sign_continuous(q, held, prev, has_prev):
     one = np.array([1.0, 0.0, 0.0, 0.0])
     for j in range(q.shape[0]):
         if held[j]:
-            q[j] = prev if has_prev else one
+            for i in range(4):
+                q[j, i] = prev[i] if has_prev else one[i]
         elif has_prev:
             d = q[j, 0] * prev[0] + q[j, 1] * prev[1] + q[j, 2] * prev[2] + q[j, 3] * prev[3]
             if d < 0.0:
-                q[j] = -q[j]
-        prev = q[j].copy()
+                for i in range(4):
+                    q[j, i] = -q[j, i]
+        for i in range(4):
+            prev[i] = q[j, i]
         has_prev = True
 
 

@@ -71,6 +71,12 @@ def _transition(x, h, a, s, midpoint, gyro_next, exact, full, xn, F):
 
 
 @njit
+def _set_q(z, j, q):
+    for i in range(4):
+        z[j, 3 + i] = q[i]
+
+
+@njit
 def _normalise_q(x):
     nq = math.sqrt(x[3] * x[3] + x[4] * x[4] + x[5] * x[5] + x[6] * x[6])
     for i in range(3, 7):
@@ -100,19 +106,29 @@ def _loop(
     blocks = blocks and np.all(R[:3, 3:] == 0.0) and np.all(Q[:3, 3:] == 0.0)
     Pw, Pq = P[:3, :3].copy(), P[3:, 3:].copy()
     Qw, Qq, Rw = Q[:3, :3].copy(), Q[3:, 3:].copy(), R[:3, :3].copy()
-    xw, xq = x[:3], x[3:]  # views: the blocks update x itself
+    # contiguous block copies (slices of x would compile the kernels a second time)
+    xw, xq, zw = np.empty(3), np.empty(4), np.empty(3)
     W3, W4, W7 = np.empty((6, 3, 3)), np.empty((6, 4, 4)), np.empty((6, 7, 7))
     F4 = np.empty((4, 4))
     b = np.empty((2, 3))
     zero3 = np.zeros(3)
+    # run-time values, not constants: a literal argument (0 or 3, True or False) would
+    # compile the kernel once per value
+    lo0 = n - n
+    lo3 = lo0 + 3
+    yes = n >= 0
+    no = not yes
     for j in range(start, n):
         _transition(x, h, a, s, midpoint, gyro[j], exact, full, xn, F)
-        x[:] = xn
+        for i in range(7):
+            x[i] = xn[i]
         if blocks:  # P = blkdiag(P_ω, P_q) and F = blkdiag(a I₃, M): two products
             for i in range(3):
                 for k in range(3):
                     Pw[i, k] = (a * Pw[i, k]) * a + Qw[i, k]
-            F4[:] = F[3:, 3:]  # (a contiguous copy: one compiled signature of the kernel)
+            for i in range(4):  # a contiguous copy: one compiled signature of the kernel
+                for k in range(4):
+                    F4[i, k] = F[3 + i, 3 + k]
             kernels.cov_predict_into(Pq, F4, Qq, W4[0])
         else:
             kernels.cov_predict_into(P, F, Q, W7[0])
@@ -138,9 +154,9 @@ def _loop(
                     + (acc[j, 2] / na) * (mag[j, 2] / nm)
                 )
                 if abs(d) <= thr:
-                    b[0] = acc[j]
-                    b[1] = mag[j]
-                    z[j, 3:] = kernels.quest1(b, ref, weights)
+                    for i in range(3):
+                        b[0, i], b[1, i] = acc[j, i], mag[j, i]
+                    _set_q(z, j, kernels.quest1(b, ref, weights))
                     have_qm = True
                 else:
                     m_ok = False
@@ -149,33 +165,47 @@ def _loop(
                 if acc_alpha != 0.0:  # low-passed in the reference frame (acc_lowpass_tau)
                     aw = kernels.rotate_vec(qp, a_j)
                     if not has_lp:
-                        acc_lp[:] = aw
+                        for i in range(3):
+                            acc_lp[i] = aw[i]
                         has_lp = True
                     else:
                         for i in range(3):
                             acc_lp[i] = acc_lp[i] + acc_alpha * (aw[i] - acc_lp[i])
                     a_j = kernels.rotate_inverse(qp, acc_lp)
-                z[j, 3:] = kernels.aided_attitude(qp, a_j, zero3, False, up, north, 1.0)
+                _set_q(z, j, kernels.aided_attitude(qp, a_j, zero3, no, up, north, 1.0))
                 heading = m_ok
             held[j] = not m_ok
         if z[j, 3] * x[3] + z[j, 4] * x[4] + z[j, 5] * x[5] + z[j, 6] * x[6] < 0.0:
             for i in range(3, 7):
                 z[j, i] = -z[j, i]
         if blocks:  # H = I₇ and R diagonal: the ω and q blocks update separately
-            kernels.kf_update_block_into(xw, Pw, z[j, :3], Rw, 0, W3)
-            kernels.kf_update_block_into(xq, Pq, z[j, 3:], R_quat, 0, W4)
+            for i in range(3):
+                xw[i], zw[i] = x[i], z[j, i]
+            for i in range(4):
+                xq[i] = x[3 + i]
+            kernels.kf_update_block_into(xw, Pw, zw, Rw, lo0, W3)
+            kernels.kf_update_block_into(xq, Pq, z[j, 3:].copy(), R_quat, lo0, W4)
+            for i in range(3):
+                x[i] = xw[i]
+            for i in range(4):
+                x[3 + i] = xq[i]
         else:
-            kernels.kf_update_block_into(x, P, z[j], R, 0, W7)
+            kernels.kf_update_block_into(x, P, z[j], R, lo0, W7)
         _normalise_q(x)
         if heading:
-            zh = kernels.aided_attitude(x[3:].copy(), zero3, mag[j], True, up, north, 1.0)
-            z[j, 3:] = zh
+            zh = kernels.aided_attitude(x[3:].copy(), zero3, mag[j], yes, up, north, 1.0)
+            _set_q(z, j, zh)
             if blocks:
-                kernels.kf_update_block_into(xq, Pq, zh, R_quat, 0, W4)
+                for i in range(4):
+                    xq[i] = x[3 + i]
+                kernels.kf_update_block_into(xq, Pq, zh, R_quat, lo0, W4)
+                for i in range(4):
+                    x[3 + i] = xq[i]
             else:
-                kernels.kf_update_block_into(x, P, zh, R_quat, 3, W7)
+                kernels.kf_update_block_into(x, P, zh, R_quat, lo3, W7)
             _normalise_q(x)
-        xs[j] = x
+        for i in range(7):
+            xs[j, i] = x[i]
         tr = 0.0
         if blocks:
             for i in range(3):
@@ -187,8 +217,11 @@ def _loop(
                 tr += P[i, i]
         ptr[j] = tr
     if blocks:
-        P[:3, :3] = Pw
-        P[3:, 3:] = Pq
+        for i in range(4):
+            for k in range(4):
+                if i < 3 and k < 3:
+                    P[i, k] = Pw[i, k]
+                P[3 + i, 3 + k] = Pq[i, k]
     return x, P, has_lp
 
 
