@@ -192,48 +192,48 @@ def kf_update_block(x, P, z, R, lo):
 
 @njit
 def kf_update_block_into(x, P, z, R, lo, W):
-    """:func:`kf_update_block` in place (``x``, ``P``), with the work array ``W`` (6, n, n)."""
+    """:func:`kf_update_block` in place (``x``, ``P``), with the work array ``W`` (6, n, n):
+    ``W[0]`` S, ``W[1]`` S⁻¹, ``W[2]`` K, ``W[3]`` (I − K H) P, ``W[4]`` K R, ``W[5, 0]`` the
+    innovation (indexed directly: no views)."""
     n = x.shape[0]
     m = z.shape[0]
-    S, SI, K, A, KR = W[0, :m, :m], W[1, :m, :m], W[2, :, :m], W[3], W[4, :, :m]
     for k in range(m):
         for c in range(m):
-            S[k, c] = P[lo + k, lo + c] + R[k, c]
-    inv_small_into(S, SI)
+            W[0, k, c] = P[lo + k, lo + c] + R[k, c]
+    inv_small_into(W[0, :m, :m], W[1, :m, :m])
     for i in range(n):  # K = P Hᵀ S⁻¹
         for c in range(m):
             s = 0.0
             for k in range(m):
-                s += P[i, lo + k] * SI[k, c]
-            K[i, c] = s
-    y = W[5, 0, :m]
+                s += P[i, lo + k] * W[1, k, c]
+            W[2, i, c] = s
     for k in range(m):
-        y[k] = z[k] - x[lo + k]
+        W[5, 0, k] = z[k] - x[lo + k]
     for i in range(n):
         s = 0.0
         for k in range(m):
-            s += K[i, k] * y[k]
+            s += W[2, i, k] * W[5, 0, k]
         x[i] += s
-    for i in range(n):  # A = (I − K H) P, KR = K R
+    for i in range(n):  # (I − K H) P and K R
         for j in range(n):
             s = 0.0
             for k in range(m):
-                s += K[i, k] * P[lo + k, j]
-            A[i, j] = P[i, j] - s
+                s += W[2, i, k] * P[lo + k, j]
+            W[3, i, j] = P[i, j] - s
         for c in range(m):
             s = 0.0
             for k in range(m):
-                s += K[i, k] * R[k, c]
-            KR[i, c] = s
-    for i in range(n):  # P = A (I − K H)ᵀ + K R Kᵀ
+                s += W[2, i, k] * R[k, c]
+            W[4, i, c] = s
+    for i in range(n):  # P = (I − K H) P (I − K H)ᵀ + K R Kᵀ
         for j in range(n):
             s = 0.0
             for k in range(m):
-                s += A[i, lo + k] * K[j, k]
+                s += W[3, i, lo + k] * W[2, j, k]
             t = 0.0
             for c in range(m):
-                t += KR[i, c] * K[j, c]
-            P[i, j] = (A[i, j] - s) + t
+                t += W[4, i, c] * W[2, j, c]
+            P[i, j] = (W[3, i, j] - s) + t
 
 
 @njit
