@@ -83,7 +83,7 @@ Prefilter = Literal["authors", "causal"] | None
 DT_AUTHORS = 0.01
 
 #: engines of :func:`track` (:data:`~imututorial.methods.base.ENGINES`), the default first
-ENGINES = ("filterpy",)
+ENGINES = ("fast", "filterpy")
 _ENGINE_OWNER = "m3"
 
 
@@ -553,6 +553,7 @@ def orientation(
     lever_arm: np.ndarray | None = None,
     a_parent: np.ndarray | None = None,
     gyro_bias: np.ndarray | None = None,
+    engine: str = ENGINES[0],
 ) -> SegmentEstimate:
     """The complementary filter on one unit: ``q_ref_sensor`` per sample.
 
@@ -584,11 +585,16 @@ def orientation(
         ``"authors"`` it is taken as sensor-frame components and added as is.
     gyro_bias : (3,) rad/s, optional
         Subtracted from the gyro.
+    engine
+        ``"fast"`` (the default: the per-sample loop compiled, :mod:`._fast.m3`) or
+        ``"filterpy"`` (the plain Python and numpy loops this module shows); the same estimate
+        to rounding.
 
     Returns
     -------
     SegmentEstimate
     """
+    check_engine(_ENGINE_OWNER, engine, ENGINES)
     p = Params() if params is None else params
     if not (isinstance(dt, float | int) and math.isfinite(dt) and dt > 0):
         raise ConfigurationError(f"dt must be a positive number of seconds, got {dt!r}")
@@ -646,38 +652,30 @@ def orientation(
         g_star = acc
 
     fresh = state is None
-    q_prev_quest = None if fresh else state.q_quest
-    start = 1 if fresh else 0
     gain = p.gain(dt)
     gate_state = None
     acc_lp = None
     rest = None
     use_mag = p.magnetometer and mag is not None
     missing = use_mag and not (np.isfinite(mag).all() and np.linalg.norm(mag, axis=1).min() > 0)
+    fast = None
+    if engine == "fast":
+        from imututorial.methods._fast import m3 as fast
     if not use_mag or missing or p.aiding == "decoupled" or p.mag_rejection:
-        q, qq, held, gate_state, acc_lp, rest = _loop_aided(
+        q, qq, held, gate_state, acc_lp, rest = (fast.aided if fast else _loop_aided)(
             g_star, mag if use_mag else None, a_rot, refs, dq, p, state, gain, dt, omega
         )
     elif rotate_in_loop:
-        q, qq, held = _loop_rotated(g_star, mag, a_rot, refs, dq, p, state, gain)
+        loop = fast.rotated if fast else _loop_rotated
+        q, qq, held = loop(g_star, mag, a_rot, refs, dq, p, state, gain)
     else:
-        body = np.stack([g_star, mag], axis=1)
-        if p.quest_selection == "authors":
-            qq, held = quest_sequence(
-                body,
-                refs,
-                continuity=True,
-                parallel_threshold=p.parallel_threshold,
-                start_index=start,
-                q_previous=q_prev_quest,
-            )
-            skip = None
+        zero = ~(np.einsum("ij,ij->i", g_star, g_star) > 0.0)
+        if zero.any():  # QUEST needs a direction of g* (the field is non-zero here)
+            raise _zero_vector_error(int(np.flatnonzero(zero)[0]))
+        if fast:
+            q, qq, held = fast.quest_fuse(g_star, mag, refs, dq, p, state, gain)
         else:
-            qq, _ = quest_sequence(body, refs, continuity=False)
-            unit = body / np.linalg.norm(body, axis=-1, keepdims=True)
-            held = np.abs(np.einsum("ij,ij->i", unit[:, 0], unit[:, 1])) > p.parallel_threshold
-            skip = held
-        q = _loop_fuse(qq, dq, p, state, skip, gain)
+            q, qq, held = _quest_then_fuse(g_star, mag, refs, dq, p, state, gain)
     new_state = None
     if p.prefilter != "authors":
         new_state = SegmentState(
@@ -694,11 +692,53 @@ def orientation(
     return SegmentEstimate(q, qq, held, omega, omega_dot, lin, new_state)
 
 
+def _quest_then_fuse(g_star, mag, refs, dq, p: Params, state: SegmentState | None, gain: float):
+    """QUEST of every sample (:func:`~imututorial.attitude.quest_sequence`: the optimum, or
+    the authors' continuity), then the fusion loop: ``(q, q_quest, held)``."""
+    body = np.stack([g_star, mag], axis=1)
+    if p.quest_selection == "authors":
+        qq, held = quest_sequence(
+            body,
+            refs,
+            continuity=True,
+            parallel_threshold=p.parallel_threshold,
+            start_index=1 if state is None else 0,
+            q_previous=None if state is None else state.q_quest,
+        )
+        skip = None
+    else:
+        qq, _ = quest_sequence(body, refs, continuity=False)
+        unit = body / np.linalg.norm(body, axis=-1, keepdims=True)
+        held = np.abs(np.einsum("ij,ij->i", unit[:, 0], unit[:, 1])) > p.parallel_threshold
+        skip = held
+    return _loop_fuse(qq, dq, p, state, skip, gain), qq, held
+
+
 def _initial(p: Params, q_quest0: np.ndarray) -> tuple[float, float, float, float]:
     if p.initial == "identity":
         return 1.0, 0.0, 0.0, 0.0
     w, x, y, z = (float(v) for v in q_quest0)
     return w, x, y, z
+
+
+def _zero_vector_error(j: int) -> ConfigurationError:
+    """The error of a sample whose ``g*`` or ``m`` is zero or non-finite (both engines)."""
+    return ConfigurationError(f"sample {j}: zero or non-finite g* or m")
+
+
+def _blend(q_pred, q_meas, g: float) -> tuple[float, float, float, float]:
+    """Eq. 14 for one sample: ``normalise(q⁻ + (q^Q − q⁻) g)``, ``q^Q`` first sign-matched to
+    ``q⁻`` (the normalised linear interpolation of the two, plain floats)."""
+    pw, px, py, pz = q_pred
+    qw, qx, qy, qz = q_meas
+    if qw * pw + qx * px + qy * py + qz * pz < 0.0:
+        qw, qx, qy, qz = -qw, -qx, -qy, -qz
+    w = pw + (qw - pw) * g
+    x = px + (qx - px) * g
+    y = py + (qy - py) * g
+    z = pz + (qz - pz) * g
+    s = 1.0 / math.sqrt(w * w + x * x + y * y + z * z)
+    return w * s, x * s, y * s, z * s
 
 
 def _loop_fuse(
@@ -737,15 +777,7 @@ def _loop_fuse(
             w, x, y, z = pw, px, py, pz
             out[j] = (w, x, y, z)
             continue
-        qw, qx, qy, qz = qql[j]
-        if qw * pw + qx * px + qy * py + qz * pz < 0.0:
-            qw, qx, qy, qz = -qw, -qx, -qy, -qz
-        w = pw + (qw - pw) * g
-        x = px + (qx - px) * g
-        y = py + (qy - py) * g
-        z = pz + (qz - pz) * g
-        s = 1.0 / sqrt(w * w + x * x + y * y + z * z)
-        w, x, y, z = w * s, x * s, y * s, z * s
+        w, x, y, z = _blend((pw, px, py, pz), qql[j], g)
         out[j] = (w, x, y, z)
     return out
 
@@ -814,7 +846,7 @@ def _loop_rotated(g_meas, mag, a_ref, refs, dq, p: Params, state: SegmentState |
         ng = sqrt(gx * gx + gy * gy + gz * gz)
         nm = sqrt(mx * mx + my * my + mz * mz)
         if ng == 0.0 or nm == 0.0 or not math.isfinite(ng + nm):
-            raise ConfigurationError(f"sample {j}: zero or non-finite g* or m")
+            raise _zero_vector_error(j)
         gb = (gx / ng, gy / ng, gz / ng)
         mb = (mx / nm, my / nm, mz / nm)
         continuous = authors and q_prev_quest is not None
@@ -840,14 +872,7 @@ def _loop_rotated(g_meas, mag, a_ref, refs, dq, p: Params, state: SegmentState |
             held[j] = True  # not fused: the prediction
             w, x, y, z = pw, px, py, pz
         else:
-            if qw * pw + qx * px + qy * py + qz * pz < 0.0:
-                qw, qx, qy, qz = -qw, -qx, -qy, -qz
-            w = pw + (qw - pw) * g
-            x = px + (qx - px) * g
-            y = py + (qy - py) * g
-            z = pz + (qz - pz) * g
-            s = 1.0 / sqrt(w * w + x * x + y * y + z * z)
-            w, x, y, z = w * s, x * s, y * s, z * s
+            w, x, y, z = _blend((pw, px, py, pz), (qw, qx, qy, qz), g)
         q_cf = (w, x, y, z)
         out[j] = q_cf
     return out, qq_out, held
@@ -875,44 +900,20 @@ def _loop_aided(
     out = np.empty((n, 4))
     qq_out = np.empty((n, 4))
     held = np.zeros(n, dtype=bool)
-    up, north = horizontal_reference(refs[0], refs[1] if mag is not None else None)
-    gr = tuple(refs[0].tolist())
-    mr = tuple(refs[1].tolist())
+    su = _aided_setup(g_meas, mag, refs, p, state, dt, omega)
+    up, north, gr, mr, gate = su.up, su.north, su.gr, su.mr, su.gate
     gl, dql = g_meas.tolist(), dq.tolist()
     ml = None if mag is None else mag.tolist()
     al = None if a_ref is None else a_ref.tolist()
-    gate = None
-    if p.mag_rejection and mag is not None:
-        gate = MagGate(
-            p.mag_norm_tol,
-            p.mag_dip_tol,
-            p.mag_reject_timeout,
-            dt,
-            None if state is None else state.gate,
-        )
-    quest_fuse = p.aiding == "quest"
-    thr = p.parallel_threshold
-    acc_lp = None
-    acc_lp_ready = False
-    acc_alpha = 0.0
-    if p.acc_lowpass_tau is not None:
-        acc_alpha = -math.expm1(-dt / p.acc_lowpass_tau)
-        acc_lp = [0.0, 0.0, 0.0]
-        if state is not None and state.acc_lp is not None:
-            acc_lp = [float(v) for v in state.acc_lp]
-            acc_lp_ready = True
+    quest_fuse, thr = su.quest_fuse, su.thr
+    acc_lp, acc_lp_ready, acc_alpha = su.acc_lp, su.acc_lp_ready, su.acc_alpha
     sqrt = math.sqrt
     q_cf = None if state is None else tuple(float(v) for v in state.q)
-    use_rest = p.rest_bias and omega is not None
+    use_rest = su.rest is not None
     if use_rest:
         wl = omega.tolist()
-        r_alpha = -math.expm1(-dt / p.rest_filter_tau)
-        b_alpha = -math.expm1(-dt / p.rest_bias_tau)
-        thg2, tha2 = p.rest_gyro_th**2, p.rest_acc_th**2
-        if state is not None and state.rest is not None:
-            rs = [float(v) for v in state.rest]
-        else:
-            rs = [*wl[0], *gl[0], 0.0, 0.0, 0.0, 0.0] if n else [0.0] * 10
+        r_alpha, b_alpha, thg2, tha2 = su.r_alpha, su.b_alpha, su.thg2, su.tha2
+        rs = su.rest
         lg, la, t_rest, bias = rs[0:3], rs[3:6], rs[6], rs[7:10]
     for j in range(n):
         if use_rest:
@@ -998,7 +999,6 @@ def _loop_aided(
                 partial = True
         held[j] = m is None
         qq_out[j] = qm
-        qw, qx, qy, qz = qm
         if q_cf is None:
             w, x, y, z = _initial(p, np.array(qm))
             if gate is not None and ml is not None:
@@ -1012,21 +1012,97 @@ def _loop_aided(
         elif partial:
             w, x, y, z = qm
         else:
-            pw, px, py, pz = pq
-            if qw * pw + qx * px + qy * py + qz * pz < 0.0:
-                qw, qx, qy, qz = -qw, -qx, -qy, -qz
-            w = pw + (qw - pw) * g
-            x = px + (qx - px) * g
-            y = py + (qy - py) * g
-            z = pz + (qz - pz) * g
-            s = 1.0 / sqrt(w * w + x * x + y * y + z * z)
-            w, x, y, z = w * s, x * s, y * s, z * s
+            w, x, y, z = _blend(pq, qm, g)
         q_cf = (w, x, y, z)
         out[j] = q_cf
-    gate_state = None if gate is None else gate.state
-    lp = np.array(acc_lp) if acc_lp_ready else None
-    rest = np.array([*lg, *la, t_rest, *bias]) if use_rest else None
-    return out, qq_out, held, gate_state, lp, rest
+    rest = [*lg, *la, t_rest, *bias] if use_rest else None
+    return (
+        out,
+        qq_out,
+        held,
+        *_aided_result(None if gate is None else gate.state, acc_lp, acc_lp_ready, rest),
+    )
+
+
+@dataclass(frozen=True)
+class _AidedSetup:
+    """What the aided loop starts from (both engines): the references (unit up, horizontal
+    north, unit g_ref, m_ref as float tuples), the magnetic gate, the fusion options, the
+    acceleration low-pass and the rest detector's memory (``rest`` None: no rest bias)."""
+
+    up: tuple
+    north: tuple
+    gr: tuple
+    mr: tuple
+    gate: MagGate | None
+    quest_fuse: bool
+    thr: float
+    acc_alpha: float
+    acc_lp: list | None
+    acc_lp_ready: bool
+    r_alpha: float
+    b_alpha: float
+    thg2: float
+    tha2: float
+    rest: list | None
+
+
+def _aided_setup(g_meas, mag, refs, p: Params, state: SegmentState | None, dt: float, omega):
+    n = g_meas.shape[0]
+    up, north = horizontal_reference(refs[0], refs[1] if mag is not None else None)
+    gate = None
+    if p.mag_rejection and mag is not None:
+        gate = MagGate(
+            p.mag_norm_tol,
+            p.mag_dip_tol,
+            p.mag_reject_timeout,
+            dt,
+            None if state is None else state.gate,
+        )
+    acc_lp = None
+    acc_lp_ready = False
+    acc_alpha = 0.0
+    if p.acc_lowpass_tau is not None:
+        acc_alpha = -math.expm1(-dt / p.acc_lowpass_tau)
+        acc_lp = [0.0, 0.0, 0.0]
+        if state is not None and state.acc_lp is not None:
+            acc_lp = [float(v) for v in state.acc_lp]
+            acc_lp_ready = True
+    rest = None
+    r_alpha = b_alpha = thg2 = tha2 = 0.0
+    if p.rest_bias and omega is not None:
+        r_alpha = -math.expm1(-dt / p.rest_filter_tau)
+        b_alpha = -math.expm1(-dt / p.rest_bias_tau)
+        thg2, tha2 = p.rest_gyro_th**2, p.rest_acc_th**2
+        if state is not None and state.rest is not None:
+            rest = [float(v) for v in state.rest]
+        else:
+            rest = (
+                [*omega[0].tolist(), *g_meas[0].tolist(), 0.0, 0.0, 0.0, 0.0] if n else [0.0] * 10
+            )
+    return _AidedSetup(
+        up,
+        north,
+        tuple(refs[0].tolist()),
+        tuple(refs[1].tolist()),
+        gate,
+        p.aiding == "quest",
+        p.parallel_threshold,
+        acc_alpha,
+        acc_lp,
+        acc_lp_ready,
+        r_alpha,
+        b_alpha,
+        thg2,
+        tha2,
+        rest,
+    )
+
+
+def _aided_result(gate_state: GateState | None, acc_lp, acc_lp_ready: bool, rest):
+    """The aided loop's memories as :class:`SegmentState` fields (both engines)."""
+    lp = np.array(acc_lp, dtype=float) if acc_lp_ready else None
+    return gate_state, lp, None if rest is None else np.array(rest, dtype=float)
 
 
 # ---------------------------------------------------------------------------- the arm
@@ -1089,6 +1165,7 @@ def track(
         state=None if state is None else state.upper_arm,
         lever_arm=f_ua * p_ua if perfect else None,
         gyro_bias=bias("upper_arm"),
+        engine=engine,
     )
     q_ua = quat.multiply(q_ref["upper_arm"], ua.q)
     a_parent = None
@@ -1110,6 +1187,7 @@ def track(
         lever_arm=f_fa * p_fa if perfect else None,
         a_parent=a_parent,
         gyro_bias=bias("forearm"),
+        engine=engine,
     )
     q_fa = quat.multiply(q_ref["forearm"], fa.q)
     elbow, wrist = forward_kinematics(q_ua, q_fa, p_ua_mm, p_fa_mm)
