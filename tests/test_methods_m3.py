@@ -353,3 +353,160 @@ def test_euler_prediction_equals_the_authors_conjugate_form():
     u = np.concatenate([np.zeros((50, 1)), -w], 1)
     theirs = quat.normalize(q_s + 0.5 * dt * quat.multiply(u, q_s))
     np.testing.assert_allclose(quat.conjugate(theirs), ours, atol=1e-15)
+
+
+# ----------------------------------------------------------------------------- (f) engines
+_R = dataclasses.replace
+#: every loop of :func:`m3.orientation` and each of its options (name → params, perfect input)
+ENGINE_CASES = {
+    "quest-optimal": (m3.Params.paper("pure"), None),
+    "quest-authors": (_R(m3.Params.authors_code("pure"), prefilter="causal"), None),
+    "quest-authors-identity-euler": (
+        _R(m3.Params.authors_code("pure"), prefilter=None, omega_dot="difference"),
+        None,
+    ),
+    "lever-arm": (m3.Params.paper("perfect"), "lever"),
+    "rotated-optimal": (m3.Params.paper("perfect"), "parent"),
+    "rotated-authors": (_R(m3.Params.paper("perfect"), quest_selection="authors"), "parent"),
+    "aided-6d": (_R(m3.Params.paper("pure"), magnetometer=False), None),
+    "aided-decoupled": (_R(m3.Params.paper("pure"), aiding="decoupled"), None),
+    "aided-gate-quest": (_R(m3.Params.paper("pure"), mag_rejection=True, mag_norm_tol=0.02), None),
+    "aided-robust": (m3.Params.robust("pure"), None),
+    # thresholds so wide that the run counts as rest: the bias estimate follows the gyro
+    "aided-rest-everywhere": (
+        _R(m3.Params.robust("pure"), rest_gyro_th=10.0, rest_acc_th=50.0, rest_min_time=0.2),
+        None,
+    ),
+    "aided-robust-parent": (_R(m3.Params.robust("perfect"), initial="identity"), "parent"),
+    "aided-6d-lowpass-rest": (
+        _R(m3.Params.paper("pure"), magnetometer=False, acc_lowpass_tau=1.0, rest_bias=True),
+        None,
+    ),
+}
+
+
+def _engine_run(twin, name, engine, rows=slice(None), state=None):
+    p, extra = ENGINE_CASES[name]
+    g_ref, m_ref = _world_refs(twin)
+    sig = twin["arms"]["L_SF"].segments["forearm"]
+    n = sig.n_samples
+    kw = {}
+    if extra is not None:
+        kw["lever_arm"] = np.array([0.0, -0.25, 0.0])
+    if extra == "parent":  # a made-up parent term, reference frame, m/s²
+        t = np.arange(n) * 0.01
+        kw["a_parent"] = (np.stack([np.sin(t), np.cos(2 * t), 0.3 * t / t[-1]], 1) * 2.0)[rows]
+    return m3.orientation(
+        sig.select(rows), g_ref, m_ref, p, dt=0.01, state=state, engine=engine, **kw
+    )
+
+
+def _assert_states_close(a, b):
+    for f in dataclasses.fields(m3.SegmentState):
+        x, y = getattr(a, f.name), getattr(b, f.name)
+        if f.name == "gate":
+            assert (x is None) == (y is None)
+            if x is not None:
+                np.testing.assert_allclose(dataclasses.astuple(y), dataclasses.astuple(x))
+        elif x is None or y is None:
+            assert x is None and y is None, f.name
+        else:
+            np.testing.assert_allclose(y, x, rtol=1e-9, atol=1e-12, err_msg=f.name)
+
+
+@pytest.mark.parametrize("name", list(ENGINE_CASES))
+def test_engines_agree_on_every_loop(twin, name):
+    """The fast engine equals the reference on each loop and option: estimate, QUEST
+    attitudes, held flags, diagnostics, final state; a run split between the two engines
+    equals one run."""
+    ref = _engine_run(twin, name, "filterpy")
+    fast = _engine_run(twin, name, "fast")
+    for field in ("q", "q_quest", "omega", "omega_dot"):
+        np.testing.assert_allclose(getattr(fast, field), getattr(ref, field), atol=1e-12)
+    np.testing.assert_array_equal(fast.held, ref.held)
+    if ref.a_lin is not None:
+        np.testing.assert_allclose(fast.a_lin, ref.a_lin, atol=1e-12)
+    _assert_states_close(ref.state, fast.state)
+    cut = 555
+    for first, second in (("fast", "filterpy"), ("filterpy", "fast")):
+        a = _engine_run(twin, name, first, slice(0, cut))
+        b = _engine_run(twin, name, second, slice(cut, None), state=a.state)
+        np.testing.assert_allclose(np.concatenate([a.q, b.q]), ref.q, atol=1e-12)
+        _assert_states_close(ref.state, b.state)
+
+
+def test_engine_cases_reach_every_branch(twin):
+    """The cases above do exercise holds, the field gate and the rest detector."""
+    held = {n: _engine_run(twin, n, "fast").held for n in ENGINE_CASES}
+    assert held["aided-6d"].all()
+    assert 0 < held["aided-gate-quest"].sum() < held["aided-gate-quest"].size
+    rest = _engine_run(twin, "aided-rest-everywhere", "fast").state.rest
+    assert rest[6] > 1.0  # s at rest at the end of the run
+    assert np.abs(rest[7:]).max() > 1e-3  # rad/s: the bias estimate moved
+
+
+@pytest.mark.parametrize("preset", ["paper", "authors_code"])
+def test_track_engines_same_diagnostics_and_state(twin, preset):
+    arm = twin["arms"]["L_SF"]
+    p = getattr(m3.Params, preset)("perfect")
+    ref = m3.track(arm, p, engine="filterpy")
+    fast = m3.track(arm, p, engine="fast")
+    assert set(fast.diagnostics) == set(ref.diagnostics)
+    for key, value in ref.diagnostics.items():
+        np.testing.assert_allclose(fast.diagnostics[key], value, atol=1e-12, err_msg=key)
+    assert (fast.final_state is None) == (ref.final_state is None)
+    if ref.final_state is not None:
+        _assert_states_close(ref.final_state.upper_arm, fast.final_state.upper_arm)
+        _assert_states_close(ref.final_state.forearm, fast.final_state.forearm)
+
+
+@pytest.mark.parametrize("engine", ["fast", "filterpy"])
+def test_engines_raise_the_same_errors(twin, engine):
+    sig = twin["arms"]["L_EF"].segments["forearm"].select(slice(0, 50))
+    g_ref, m_ref = _world_refs(twin)
+    acc = sig.acc.copy()
+    acc[7] = 0.0  # no direction of gravity for QUEST
+    zero = SegmentSignals(acc, sig.gyro, sig.mag)
+    with pytest.raises(ConfigurationError, match="sample 7: zero or non-finite g"):
+        m3.orientation(zero, g_ref, m_ref, m3.Params.paper("pure"), dt=0.01, engine=engine)
+    # the rotated loop: the parent term cancels the first sample's specific force
+    a_parent = np.zeros((50, 3))
+    a_parent[0] = sig.acc[0]
+    with pytest.raises(ConfigurationError, match="sample 0: zero or non-finite g"):
+        m3.orientation(
+            sig,
+            g_ref,
+            m_ref,
+            m3.Params.paper("perfect"),
+            dt=0.01,
+            lever_arm=np.zeros(3),
+            a_parent=a_parent,
+            engine=engine,
+        )
+    with pytest.raises(ConfigurationError, match="lever_arm"):
+        m3.orientation(sig, g_ref, m_ref, m3.Params.paper("perfect"), dt=0.01, engine=engine)
+    with pytest.raises(ConfigurationError, match="dt must be"):
+        m3.orientation(sig, g_ref, m_ref, m3.Params.robust("pure"), dt=0.0, engine=engine)
+    with pytest.raises(ConfigurationError, match="SegmentState"):
+        m3.orientation(sig, g_ref, m_ref, m3.Params.robust("pure"), dt=0.01, state=1, engine=engine)
+
+
+def test_unknown_engine_is_refused_by_orientation(twin):
+    sig = twin["arms"]["L_EF"].segments["forearm"].select(slice(0, 10))
+    with pytest.raises(ConfigurationError, match="engine"):
+        m3.orientation(sig, UP, SOME_FIELD, m3.Params.paper("pure"), dt=0.01, engine="numpy")
+
+
+def test_fast_helpers_equal_the_reference():
+    """The compiled copies of the module's own helpers (Eq. 14's blend, Davenport's K)."""
+    from imututorial.methods._fast import m3 as fast
+
+    rng = np.random.default_rng(3)
+    for p, q in zip(quat.random(20, rng), quat.random(20, rng), strict=True):
+        ref = m3._blend(tuple(p), tuple(q), 0.02)
+        np.testing.assert_array_equal(fast.blend(*p, *q, 0.02), ref)
+        gb, mb, gr, mr = (v / np.linalg.norm(v) for v in rng.normal(size=(4, 3)))
+        np.testing.assert_array_equal(
+            fast.davenport(gb, mb, gr, mr),
+            m3._davenport(tuple(gb), tuple(mb), tuple(gr), tuple(mr)),
+        )
