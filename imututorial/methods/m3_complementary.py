@@ -31,6 +31,12 @@ Causality: the authors pre-filter the gyro and its derivative with a **zero-phas
 backward, ``filtfilt``) 7th-order Butterworth. That is non-causal: every output depends on the
 whole run, so such a run cannot be split and continued from a state (passing ``state`` raises).
 ``prefilter="causal"`` applies the same design forward only; ``None`` does not filter.
+
+Engines (``engine=``, :func:`track` and :func:`orientation`): ``"filterpy"`` runs the plain
+Python loops of this module (the ones the chapter reads; there is no filterpy filter in
+method 3, the name is the methods' common one for the reference implementation), ``"fast"``
+(the default) the same loops compiled (``imututorial.methods._fast.m3``). Both share the
+setup before the loop and the assembly after it, and give the same estimate to rounding.
 """
 
 from __future__ import annotations
@@ -82,7 +88,8 @@ Prefilter = Literal["authors", "causal"] | None
 #: The authors' sample period (100 Hz), at which their k is counted.
 DT_AUTHORS = 0.01
 
-#: engines of :func:`track` (:data:`~imututorial.methods.base.ENGINES`), the default first
+#: engines of :func:`track` and :func:`orientation` (:data:`~imututorial.methods.base.ENGINES`),
+#: the default first
 ENGINES = ("fast", "filterpy")
 _ENGINE_OWNER = "m3"
 
@@ -586,9 +593,8 @@ def orientation(
     gyro_bias : (3,) rad/s, optional
         Subtracted from the gyro.
     engine
-        ``"fast"`` (the default: the per-sample loop compiled, :mod:`._fast.m3`) or
-        ``"filterpy"`` (the plain Python and numpy loops this module shows); the same estimate
-        to rounding.
+        ``"fast"`` (the default: the per-sample loop compiled) or ``"filterpy"`` (the plain
+        Python and numpy loops this module shows); the same estimate to rounding.
 
     Returns
     -------
@@ -1132,6 +1138,7 @@ def track(
     (link vectors ``p⁰ = −l ĝ_N``: the physical arm, not the authors' point reflection).
     ``diagnostics``: per segment ``q_quest_*``, ``held_*``, ``a_lin_*`` (perfect), and
     ``elbow_angle`` (rad). ``final_state`` is ``None`` with the non-causal authors' prefilter.
+    ``engine``: as :func:`orientation`'s (both segments run on it).
     """
     check_engine(_ENGINE_OWNER, engine, ENGINES)
     p = Params() if params is None else params
