@@ -350,6 +350,56 @@ def quest_sequence(
     choice of the eigenvector (which depends on the previous output) is a loop over samples.
     Row ``k ≥ start_index`` is ``quest_continuous(q[k-1], ...)``.
     """
+    b_raw, r_raw, _, prev, bad = _sequence_inputs(
+        body_vectors,
+        ref_vectors,
+        weights,
+        parallel_threshold=parallel_threshold,
+        start_index=start_index,
+        q_previous=q_previous,
+        invalid=invalid,
+    )
+    n = b_raw.shape[0]
+    if n == 0:
+        return np.empty((0, 4)), np.zeros(0, dtype=bool)
+
+    K = davenport_matrix(b_raw, r_raw, weights)
+    _, V = np.linalg.eigh(K)  # (n, 4, 4), columns sorted by ascending eigenvalue
+    plain = quaternion.canonical(V[:, :, -1])
+    held = np.zeros(n, dtype=bool)
+    if not continuity and not np.any(bad):
+        return plain, held
+    b_unit = b_raw / np.linalg.norm(b_raw, axis=-1, keepdims=True)
+    hold = _nearly_parallel(b_unit, parallel_threshold) | ~np.all(np.isfinite(V), axis=(1, 2))
+    out = np.empty((n, 4))
+    for k in range(n):
+        if bad[k]:
+            if prev is None:
+                raise ConfigurationError(
+                    f"body_vectors: sample {k} is non-finite or zero and has no previous output"
+                )
+            out[k] = prev
+            held[k] = True
+        elif not continuity or k < start_index or prev is None:
+            out[k] = plain[k]
+        elif hold[k]:
+            out[k] = prev
+            held[k] = True
+        else:
+            out[k] = _closest_eigenvector(prev, V[k])
+        prev = out[k]
+    return out, held
+
+
+def _sequence_inputs(
+    body_vectors, ref_vectors, weights, *, parallel_threshold, start_index, q_previous, invalid
+):
+    """The input checks of :func:`quest_sequence` (shared with the methods' fast engines).
+
+    Returns ``(b, r, w, q_previous, bad)``: body vectors (n, m, 3) with placeholder directions
+    in the ``bad`` rows (non-finite or zero vectors, ``invalid="hold"``), references, weights
+    (or ``None``), the previous output (4,) or ``None``, and the (n,) bool ``bad``.
+    """
     b_raw = np.asarray(body_vectors, dtype=float)
     if b_raw.ndim != 3 or b_raw.shape[-1] != 3:
         raise ConfigurationError(f"body_vectors: expected shape (n, m, 3), got {b_raw.shape}")
@@ -386,35 +436,8 @@ def quest_sequence(
             )
         # placeholder directions for the bad rows (they are held, never used)
         b_raw = np.where(bad[:, None, None], np.eye(3)[np.arange(m) % 3], b_raw)
-    if n == 0:
-        return np.empty((0, 4)), np.zeros(0, dtype=bool)
-
-    K = davenport_matrix(b_raw, r_raw, weights)
-    _, V = np.linalg.eigh(K)  # (n, 4, 4), columns sorted by ascending eigenvalue
-    plain = quaternion.canonical(V[:, :, -1])
-    held = np.zeros(n, dtype=bool)
-    if not continuity and not np.any(bad):
-        return plain, held
-    b_unit = b_raw / np.linalg.norm(b_raw, axis=-1, keepdims=True)
-    hold = _nearly_parallel(b_unit, parallel_threshold) | ~np.all(np.isfinite(V), axis=(1, 2))
-    out = np.empty((n, 4))
-    for k in range(n):
-        if bad[k]:
-            if prev is None:
-                raise ConfigurationError(
-                    f"body_vectors: sample {k} is non-finite or zero and has no previous output"
-                )
-            out[k] = prev
-            held[k] = True
-        elif not continuity or k < start_index or prev is None:
-            out[k] = plain[k]
-        elif hold[k]:
-            out[k] = prev
-            held[k] = True
-        else:
-            out[k] = _closest_eigenvector(prev, V[k])
-        prev = out[k]
-    return out, held
+    w_arr = None if weights is None else np.asarray(weights, dtype=float)
+    return b_raw, r_raw, w_arr, prev, bad
 
 
 @dataclass

@@ -54,65 +54,120 @@ def test_kf_steps_equal_filterpy():
         np.testing.assert_allclose(S, kf.S, rtol=1e-12, atol=1e-12)
 
 
-def _davenport_matrices(n, noise):
-    from imututorial.attitude import davenport_matrix
-
-    q = quat.random(n, RNG)
-    g, m = np.array([0.0, 0.0, 1.0]), np.array([0.0, np.cos(1.2), -np.sin(1.2)])
-    gb = quat.rotate(quat.conjugate(q), g) + noise * RNG.normal(size=(n, 3))
-    mb = quat.rotate(quat.conjugate(q), m) + noise * RNG.normal(size=(n, 3))
-    return davenport_matrix(np.stack([gb, mb], 1), np.stack([g, m]))
+# --- the kernels of methods 1 and 2's engines ----------------------------------------------
 
 
-@pytest.mark.parametrize("kind", ["davenport", "davenport_noisy", "symmetric"])
-def test_eigh4_equals_numpy_eigh(kind):
-    """Same ascending eigenvalues and, column by column, the same eigenvectors up to sign."""
-    if kind == "symmetric":
-        A = RNG.normal(size=(200, 4, 4))
-        K = A + np.swapaxes(A, 1, 2)
-    else:
-        K = _davenport_matrices(200, 0.0 if kind == "davenport" else 0.3)
-    w_ref, V_ref = np.linalg.eigh(K)
-    for Kj, wr, Vr in zip(K, w_ref, V_ref, strict=True):
-        w, V = k.eigh4(Kj)
-        np.testing.assert_allclose(w, wr, rtol=0, atol=1e-13)
-        sign = np.sign(np.einsum("ij,ij->j", V, Vr))
-        np.testing.assert_allclose(V * sign, Vr, rtol=0, atol=1e-11)
-        np.testing.assert_allclose(V.T @ V, np.eye(4), atol=1e-14)
+def test_small_dense_algebra_equals_numpy_and_filterpy():
+    n = 7
+    A = RNG.normal(size=(n, n))
+    P = A @ A.T + np.eye(n)
+    F = np.eye(n) + 0.1 * RNG.normal(size=(n, n))
+    Q = 1e-3 * np.eye(n)
+    np.testing.assert_allclose(k.cov_predict(P, F, Q), F @ P @ F.T + Q, rtol=1e-13, atol=1e-13)
+    np.testing.assert_allclose(k.inv_small(P), np.linalg.inv(P), rtol=1e-12, atol=1e-12)
+    x = RNG.normal(size=n)
+    for lo, m in ((0, n), (0, 3), (3, 4)):
+        H = np.eye(n)[lo : lo + m]
+        R = 0.1 * np.eye(m) + 0.01
+        z = RNG.normal(size=m)
+        kf = KalmanFilter(dim_x=n, dim_z=m)
+        kf.x, kf.P = x[:, None].copy(), P.copy()
+        kf.update(z[:, None], R=R, H=H)
+        xn, Pn = k.kf_update_block(x, P, z, R, lo)
+        np.testing.assert_allclose(xn, kf.x[:, 0], rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(Pn, kf.P, rtol=1e-12, atol=1e-12)
 
 
-def test_aiding_kernels_equal_the_library(quats):
+def test_eigh4_equals_numpy_eigh():
+    for _ in range(50):
+        M = RNG.normal(size=(4, 4))
+        M = M + M.T
+        w0, V0 = np.linalg.eigh(M)
+        w1, V1 = k.eigh4(M)
+        np.testing.assert_allclose(w1, w0, rtol=0, atol=1e-14)
+        # the same eigenvectors up to sign
+        np.testing.assert_allclose(np.abs(V0.T @ V1), np.eye(4), rtol=0, atol=1e-13)
+    np.testing.assert_array_equal(k.eigh4(np.diag([3.0, 1.0, 2.0, 0.0]))[0], [0, 1, 2, 3])
+
+
+def _observations(n):
+    g = np.array([0.0, 0.0, 9.81]) + 0.3 * RNG.normal(size=(n, 3))
+    m = np.array([0.0, 20.0, -40.0]) + 2.0 * RNG.normal(size=(n, 3))
+    return np.stack([g, m], axis=1)
+
+
+def test_quest_kernels_equal_attitude():
+    from imututorial import attitude
+
+    b = _observations(30)
+    r = np.array([[0.0, 0.0, 1.0], [0.0, 22.0, -41.0]])
+    a = np.array([0.3, 0.7])
+    for i in range(b.shape[0]):
+        np.testing.assert_allclose(
+            k.davenport4(b[i], r, a), attitude.davenport_matrix(b[i], r, a), atol=1e-15
+        )
+        np.testing.assert_allclose(k.quest1(b[i], r, a), attitude.quest(b[i], r, a), atol=1e-13)
+
+
+@pytest.mark.parametrize("continuity", [True, False])
+def test_fast_quest_sequence_equals_the_original(continuity):
+    from imututorial import attitude
+    from imututorial.errors import ConfigurationError
+    from imututorial.methods._fast import quest
+
+    b = _observations(400)
+    b[50:60, 1] = b[50:60, 0] * 3.0  # parallel: held with continuity
+    b[70, 0] = np.nan  # invalid: held
+    b[80, 1] = 0.0
+    r = np.array([[0.0, 0.0, 1.0], [0.0, 22.0, -41.0]])
+    for w in (None, np.array([1e-4, 0.9999])):
+        for prev in (None, np.array([0.5, 0.5, 0.5, 0.5])):
+            kw = dict(continuity=continuity, start_index=3, q_previous=prev, invalid="hold")
+            q0, h0 = attitude.quest_sequence(b, r, w, **kw)
+            q1, h1 = quest.quest_sequence(b, r, w, **kw)
+            # parallel vectors without continuity: the eigenvector is not unique (any will do)
+            ok = np.ones(len(b), bool) if continuity else np.r_[0:50, 60 : len(b)]
+            np.testing.assert_allclose(q1[ok], q0[ok], rtol=0, atol=1e-11)
+            np.testing.assert_array_equal(h1, h0)
+    # the same errors
+    for bad_kw in (dict(invalid="raise"), dict(invalid="hold", q_previous=None)):
+        bb = b.copy()
+        bb[0, 0] = np.nan
+        for f in (attitude.quest_sequence, quest.quest_sequence):
+            with pytest.raises(ConfigurationError, match="sample 0"):
+                f(bb, r, None, **bad_kw)
+    for f in (attitude.quest_sequence, quest.quest_sequence):
+        with pytest.raises(ConfigurationError, match="weights"):
+            f(b, r, np.array([-1.0, 1.0]), invalid="hold")
+        with pytest.raises(ConfigurationError, match="ref_vectors"):
+            f(b, np.zeros((2, 3)), None, invalid="hold")
+
+
+def test_aiding_kernels_equal_the_aiding():
     from imututorial.methods import aiding
 
-    up, north = aiding.horizontal_reference(np.array([0.1, 0.2, 1.0]), np.array([0, 1.0, -1]))
-    up_a, north_a = np.array(up), np.array(north)
-    for q in quats:
-        v = RNG.normal(size=3)
-        t = tuple(q.tolist())
-        np.testing.assert_array_equal(k.rotate_vec(q, v), aiding.rotate(t, tuple(v)))
-        np.testing.assert_array_equal(k.rotate_inverse(q, v), aiding.rotate_inverse(t, tuple(v)))
-        acc, mag = RNG.normal(size=3), RNG.normal(size=3)
-        for gain in (1.0, 0.05):
-            for use_mag in (True, False):
+    up, north = aiding.horizontal_reference(np.array([0.1, 0.0, 9.8]), np.array([1.0, 20, -40]))
+    qs = quat.random(20, RNG)
+    v = RNG.normal(size=(20, 2, 3))
+    for q, (acc, mag) in zip(qs, v, strict=True):
+        np.testing.assert_array_equal(k.rotate_vec(q, acc), aiding.rotate(tuple(q), tuple(acc)))
+        np.testing.assert_array_equal(
+            k.rotate_inverse(q, acc), aiding.rotate_inverse(tuple(q), tuple(acc))
+        )
+        for m, use in ((mag, True), (np.zeros(3), False)):
+            for gain in (1.0, 0.3):
                 ref = aiding.aided_attitude(
-                    t, tuple(acc), tuple(mag) if use_mag else None, up, north, gain
+                    tuple(q), tuple(acc), tuple(m) if use else None, up, north, gain
                 )
-                got = k.aided_attitude(q, acc, mag, use_mag, up_a, north_a, gain)
+                got = k.aided_attitude(q, acc, m, use, np.array(up), np.array(north), gain)
                 np.testing.assert_allclose(got, ref, rtol=0, atol=1e-15)
-
-
-def test_mag_gate_kernel_equals_the_gate():
-    """A field that drifts out of tolerance, is rejected, then becomes the new reference."""
-    from imututorial.methods.aiding import MagGate
-
-    dt, timeout = 0.1, 1.0
-    ref = MagGate(0.1, np.radians(10.0), timeout, dt)
-    memory = np.full(3, np.nan)
-    up = np.array([0.0, 0.0, 1.0])
-    fields = [np.array([0.0, 1.0, -1.0]) * s for s in np.r_[np.ones(5), np.full(20, 1.5)]]
-    fields += [np.zeros(3), np.array([0.0, 1.4, -1.6])]
-    for m in fields:
-        expect = ref.accept(tuple(m), tuple(up))
-        assert k.mag_gate_accept(memory, m, up, 0.1, np.radians(10.0), timeout, dt) == expect
-        s = ref.state
-        np.testing.assert_array_equal(memory, [s.norm_ref, s.dip_ref, s.rejected_s])
+    # the magnetic gate: the same decisions and memory over a disturbed sequence
+    gate = aiding.MagGate(0.1, np.radians(10.0), 0.05, 0.01)
+    mem = np.full(3, np.nan)
+    u = np.array([0.0, 0.0, 1.0])
+    for i in range(60):
+        m = np.array([0.0, 20.0, -40.0]) * (1.5 if 10 <= i < 30 else 1.0) + RNG.normal(size=3)
+        ok = gate.accept(tuple(m), tuple(u))
+        assert k.mag_gate_accept(mem, m, u, 0.1, np.radians(10.0), 0.05, 0.01) == ok
+        s = gate.state
+        np.testing.assert_allclose(mem, [s.norm_ref, s.dip_ref, s.rejected_s], rtol=0, atol=0)

@@ -467,7 +467,7 @@ def test_engines_raise_the_same_errors(twin, engine):
     acc = sig.acc.copy()
     acc[7] = 0.0  # no direction of gravity for QUEST
     zero = SegmentSignals(acc, sig.gyro, sig.mag)
-    with pytest.raises(ConfigurationError, match="sample 7: zero or non-finite g"):
+    with pytest.raises(ConfigurationError, match="sample 7"):
         m3.orientation(zero, g_ref, m_ref, m3.Params.paper("pure"), dt=0.01, engine=engine)
     # the rotated loop: the parent term cancels the first sample's specific force
     a_parent = np.zeros((50, 3))
@@ -498,15 +498,10 @@ def test_unknown_engine_is_refused_by_orientation(twin):
 
 
 def test_fast_helpers_equal_the_reference():
-    """The compiled copies of the module's own helpers (Eq. 14's blend, Davenport's K)."""
+    """The compiled copy of the module's own helper (Eq. 14's blend)."""
     from imututorial.methods._fast import m3 as fast
 
     rng = np.random.default_rng(3)
     for p, q in zip(quat.random(20, rng), quat.random(20, rng), strict=True):
         ref = m3._blend(tuple(p), tuple(q), 0.02)
         np.testing.assert_array_equal(fast.blend(*p, *q, 0.02), ref)
-        gb, mb, gr, mr = (v / np.linalg.norm(v) for v in rng.normal(size=(4, 3)))
-        np.testing.assert_array_equal(
-            fast.davenport(gb, mb, gr, mr),
-            m3._davenport(tuple(gb), tuple(mb), tuple(gr), tuple(mr)),
-        )

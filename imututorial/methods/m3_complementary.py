@@ -675,13 +675,7 @@ def orientation(
         loop = fast.rotated if fast else _loop_rotated
         q, qq, held = loop(g_star, mag, a_rot, refs, dq, p, state, gain)
     else:
-        zero = ~(np.einsum("ij,ij->i", g_star, g_star) > 0.0)
-        if zero.any():  # QUEST needs a direction of g* (the field is non-zero here)
-            raise _zero_vector_error(int(np.flatnonzero(zero)[0]))
-        if fast:
-            q, qq, held = fast.quest_fuse(g_star, mag, refs, dq, p, state, gain)
-        else:
-            q, qq, held = _quest_then_fuse(g_star, mag, refs, dq, p, state, gain)
+        q, qq, held = _quest_then_fuse(g_star, mag, refs, dq, p, state, gain, fast)
     new_state = None
     if p.prefilter != "authors":
         new_state = SegmentState(
@@ -698,12 +692,14 @@ def orientation(
     return SegmentEstimate(q, qq, held, omega, omega_dot, lin, new_state)
 
 
-def _quest_then_fuse(g_star, mag, refs, dq, p: Params, state: SegmentState | None, gain: float):
+def _quest_then_fuse(g_star, mag, refs, dq, p: Params, state, gain: float, fast=None):
     """QUEST of every sample (:func:`~imututorial.attitude.quest_sequence`: the optimum, or
-    the authors' continuity), then the fusion loop: ``(q, q_quest, held)``."""
+    the authors' continuity), then the fusion loop: ``(q, q_quest, held)``. ``fast``: the
+    fast engine's module (its compiled QUEST sequence and loop), or None (this module's)."""
     body = np.stack([g_star, mag], axis=1)
+    sequence = quest_sequence if fast is None else fast.quest_sequence
     if p.quest_selection == "authors":
-        qq, held = quest_sequence(
+        qq, held = sequence(
             body,
             refs,
             continuity=True,
@@ -713,11 +709,12 @@ def _quest_then_fuse(g_star, mag, refs, dq, p: Params, state: SegmentState | Non
         )
         skip = None
     else:
-        qq, _ = quest_sequence(body, refs, continuity=False)
+        qq, _ = sequence(body, refs, continuity=False)
         unit = body / np.linalg.norm(body, axis=-1, keepdims=True)
         held = np.abs(np.einsum("ij,ij->i", unit[:, 0], unit[:, 1])) > p.parallel_threshold
         skip = held
-    return _loop_fuse(qq, dq, p, state, skip, gain), qq, held
+    loop = _loop_fuse if fast is None else fast.fuse
+    return loop(qq, dq, p, state, skip, gain), qq, held
 
 
 def _initial(p: Params, q_quest0: np.ndarray) -> tuple[float, float, float, float]:

@@ -108,73 +108,291 @@ def qrotate(q, v):
     return v + q[0] * t + np.cross(u, t)
 
 
-# --- QUEST's eigen-solver and the aiding (imututorial.attitude, methods.aiding) ------------
+# --- small dense algebra with explicit loops (no BLAS call per 6×6 product) -------------
 
 
 @njit
-def eigh4(K):
-    """Eigenvalues (ascending) and eigenvectors (columns) of a symmetric 4×4 matrix by cyclic
-    Jacobi rotations — ``numpy.linalg.eigh`` of QUEST's Davenport matrices (eigenvectors equal
-    up to sign, to rounding over the eigenvalue gap; about 0.6 µs against numpy's 3 µs).
+def cov_predict(P, F, Q):
+    """``F P Fᵀ + Q`` with explicit loops — the covariance of filterpy's ``predict`` (as
+    :func:`kf_predict`, which calls BLAS once per product)."""
+    n = P.shape[0]
+    FP = np.zeros((n, n))
+    for i in range(n):
+        for k in range(n):
+            f = F[i, k]
+            if f != 0.0:
+                for j in range(n):
+                    FP[i, j] += f * P[k, j]
+    out = Q.copy()
+    for i in range(n):
+        for j in range(n):
+            s = 0.0
+            for k in range(n):
+                s += FP[i, k] * F[j, k]
+            out[i, j] += s
+    return out
 
-    A rotation is skipped once its off-diagonal entry is below ``1e-18`` times the Frobenius
-    norm of ``K`` (it could only move the eigenvectors by that over the gap)."""
-    A = K.copy()
-    V = np.eye(4)
-    fro = 0.0
+
+@njit
+def inv_small(S):
+    """Inverse of a small non-singular matrix: Gauss-Jordan with partial pivoting (the
+    ``numpy.linalg.inv`` of filterpy's update; equal to rounding)."""
+    m = S.shape[0]
+    A = S.copy()
+    out = np.eye(m)
+    for c in range(m):
+        p = c
+        big = abs(A[c, c])
+        for r in range(c + 1, m):
+            if abs(A[r, c]) > big:
+                big, p = abs(A[r, c]), r
+        if p != c:
+            for k in range(m):
+                A[c, k], A[p, k] = A[p, k], A[c, k]
+                out[c, k], out[p, k] = out[p, k], out[c, k]
+        d = 1.0 / A[c, c]
+        for k in range(m):
+            A[c, k] *= d
+            out[c, k] *= d
+        for r in range(m):
+            if r != c:
+                f = A[r, c]
+                if f != 0.0:
+                    for k in range(m):
+                        A[r, k] -= f * A[c, k]
+                        out[r, k] -= f * out[c, k]
+    return out
+
+
+@njit
+def kf_update_block(x, P, z, R, lo):
+    """Joseph-form update for a measurement of the state block ``x[lo:lo + m]`` (``H`` = those
+    rows of the identity, ``m = z.size``) — filterpy ``KalmanFilter.update`` /
+    :func:`kf_update` with that ``H``, the zeros of ``H`` skipped. Returns ``(x, P)``."""
+    n = x.shape[0]
+    m = z.shape[0]
+    S = R.copy()
+    for k in range(m):
+        for c in range(m):
+            S[k, c] += P[lo + k, lo + c]
+    SI = inv_small(S)
+    K = np.zeros((n, m))  # P Hᵀ S⁻¹
+    for i in range(n):
+        for c in range(m):
+            s = 0.0
+            for k in range(m):
+                s += P[i, lo + k] * SI[k, c]
+            K[i, c] = s
+    xn = x.copy()
+    for i in range(n):
+        s = 0.0
+        for k in range(m):
+            s += K[i, k] * (z[k] - x[lo + k])
+        xn[i] += s
+    A = P.copy()  # (I − K H) P
+    for i in range(n):
+        for j in range(n):
+            s = 0.0
+            for k in range(m):
+                s += K[i, k] * P[lo + k, j]
+            A[i, j] -= s
+    KR = np.zeros((n, m))
+    for i in range(n):
+        for c in range(m):
+            s = 0.0
+            for k in range(m):
+                s += K[i, k] * R[k, c]
+            KR[i, c] = s
+    Pn = np.empty((n, n))  # A (I − K H)ᵀ + K R Kᵀ
+    for i in range(n):
+        for j in range(n):
+            s = 0.0
+            for k in range(m):
+                s += A[i, lo + k] * K[j, k]
+            t = 0.0
+            for c in range(m):
+                t += KR[i, c] * K[j, c]
+            Pn[i, j] = (A[i, j] - s) + t
+    return xn, Pn
+
+
+@njit
+def jacobi4(A, V):
+    """Diagonalise the symmetric 4×4 ``A`` in place by cyclic Jacobi rotations, ``V`` (set to
+    the identity here) collecting them: afterwards ``diag(A)`` are the eigenvalues and the
+    columns of ``V`` the eigenvectors (unsorted). The core of :func:`eigh4`."""
     for i in range(4):
-        for j in range(4):
-            fro += K[i, j] * K[i, j]
-    tiny = 1e-18 * np.sqrt(fro)
+        for k in range(4):
+            V[i, k] = 1.0 if i == k else 0.0
     for _ in range(50):
-        rotated = False
+        off = 0.0
+        for p in range(3):
+            for q in range(p + 1, 4):
+                off += A[p, q] * A[p, q]
+        if off == 0.0:
+            break
         for p in range(3):
             for q in range(p + 1, 4):
                 apq = A[p, q]
-                if abs(apq) <= tiny:
+                g = 100.0 * abs(apq)
+                if abs(A[p, p]) + g == abs(A[p, p]) and abs(A[q, q]) + g == abs(A[q, q]):
+                    A[p, q] = 0.0  # below the rounding of both diagonal entries
+                    A[q, p] = 0.0
                     continue
-                rotated = True
                 theta = (A[q, q] - A[p, p]) / (2.0 * apq)
                 t = 1.0 / (abs(theta) + np.sqrt(theta * theta + 1.0))
                 if theta < 0.0:
                     t = -t
                 c = 1.0 / np.sqrt(t * t + 1.0)
                 s = t * c
-                tau = s / (1.0 + c)
-                A[p, p] -= t * apq
-                A[q, q] += t * apq
+                for k in range(4):  # A ← Jᵀ A J, columns then rows
+                    akp, akq = A[k, p], A[k, q]
+                    A[k, p] = c * akp - s * akq
+                    A[k, q] = s * akp + c * akq
+                for k in range(4):
+                    apk, aqk = A[p, k], A[q, k]
+                    A[p, k] = c * apk - s * aqk
+                    A[q, k] = s * apk + c * aqk
                 A[p, q] = 0.0
                 A[q, p] = 0.0
-                for r in range(4):
-                    if r != p and r != q:
-                        arp, arq = A[r, p], A[r, q]
-                        A[r, p] = arp - s * (arq + arp * tau)
-                        A[p, r] = A[r, p]
-                        A[r, q] = arq + s * (arp - arq * tau)
-                        A[q, r] = A[r, q]
-                for r in range(4):
-                    vrp, vrq = V[r, p], V[r, q]
-                    V[r, p] = vrp - s * (vrq + vrp * tau)
-                    V[r, q] = vrq + s * (vrp - vrq * tau)
-        if not rotated:
-            break
+                for k in range(4):
+                    vkp, vkq = V[k, p], V[k, q]
+                    V[k, p] = c * vkp - s * vkq
+                    V[k, q] = s * vkp + c * vkq
+
+
+@njit
+def eigh4(K):
+    """Eigenvalues (ascending) and eigenvectors (columns) of a symmetric 4×4 matrix by
+    :func:`jacobi4` — ``numpy.linalg.eigh`` for QUEST's Davenport matrices (several times
+    faster per matrix than LAPACK through numpy; eigenvectors equal up to sign and rounding)."""
+    A = K.copy()
+    V = np.empty((4, 4))
+    jacobi4(A, V)
     w = np.empty(4)
     for i in range(4):
         w[i] = A[i, i]
-    for i in range(1, 4):  # insertion sort, ascending (LAPACK's order)
-        j = i
-        while j > 0 and w[j - 1] > w[j]:
-            w[j - 1], w[j] = w[j], w[j - 1]
-            for r in range(4):
-                V[r, j - 1], V[r, j] = V[r, j], V[r, j - 1]
-            j -= 1
-    return w, V
+    order = np.argsort(w)
+    return w[order], V[:, order]
+
+
+# --- attitude from vectors and the aiding (imututorial.attitude, methods.aiding) -----------
+
+
+@njit
+def davenport4(b, r, a):
+    """Davenport's ``K`` (4, 4) of one sample — :func:`imututorial.attitude.davenport_matrix`
+    for body and reference vectors ``b``, ``r`` (m, 3) (normalised here) and weights ``a`` (m,)."""
+    K = np.empty((4, 4))
+    davenport4_into(b, r, a, K, np.empty((3, 3)), np.empty(3))
+    return K
+
+
+@njit
+def davenport4_into(b, r, a, K, B, z):
+    """:func:`davenport4` into ``K``, with work arrays ``B`` (3, 3) and ``z`` (3,)."""
+    m = b.shape[0]
+    B[:] = 0.0
+    z[:] = 0.0
+    for i in range(m):
+        nb = np.sqrt(b[i, 0] * b[i, 0] + b[i, 1] * b[i, 1] + b[i, 2] * b[i, 2])
+        nr = np.sqrt(r[i, 0] * r[i, 0] + r[i, 1] * r[i, 1] + r[i, 2] * r[i, 2])
+        b0, b1, b2 = b[i, 0] / nb, b[i, 1] / nb, b[i, 2] / nb
+        r0, r1, r2 = r[i, 0] / nr, r[i, 1] / nr, r[i, 2] / nr
+        ai = a[i]
+        bv = (b0, b1, b2)
+        rv = (r0, r1, r2)
+        for j in range(3):
+            for k in range(3):
+                B[j, k] += ai * rv[j] * bv[k]
+        z[0] += ai * (b1 * r2 - b2 * r1)
+        z[1] += ai * (b2 * r0 - b0 * r2)
+        z[2] += ai * (b0 * r1 - b1 * r0)
+    sigma = B[0, 0] + B[1, 1] + B[2, 2]
+    K[0, 0] = sigma
+    for j in range(3):
+        K[0, 1 + j] = z[j]
+        K[1 + j, 0] = z[j]
+        for k in range(3):
+            K[1 + j, 1 + k] = B[j, k] + B[k, j]
+        K[1 + j, 1 + j] -= sigma
+
+
+@njit
+def quest1(b, r, a):
+    """:func:`imututorial.attitude.quest` of one sample (``w ≥ 0``) with :func:`eigh4`."""
+    _, V = eigh4(davenport4(b, r, a))
+    q = V[:, 3].copy()
+    if q[0] < 0.0:
+        q = -q
+    return q
+
+
+@njit
+def quest_sequence_loop(b, r, a, bad, continuity, threshold, start_index, prev, out, held):
+    """The loop of :func:`imututorial.attitude.quest_sequence` (after its input checks) for
+    constant references ``r`` (m, 3) and weights ``a`` (m,): fills ``out`` (n, 4) and ``held``
+    (n,); ``prev`` (4,) is the output before row 0 (NaN: none). Returns −1, or the first bad row
+    that has no previous output (the caller raises)."""
+    n, m = b.shape[0], b.shape[1]
+    has_prev = np.isfinite(prev).all()
+    p = prev.copy()
+    A = np.empty((4, 4))
+    V = np.empty((4, 4))
+    B = np.empty((3, 3))
+    zb = np.empty(3)
+    for k in range(n):
+        if bad[k]:
+            if not has_prev:
+                return k
+            for i in range(4):
+                out[k, i] = p[i]
+            held[k] = True
+            continue
+        davenport4_into(b[k], r, a, A, B, zb)
+        jacobi4(A, V)
+        finite = np.isfinite(V).all()
+        if not continuity or k < start_index or not has_prev:
+            top = 0  # the largest eigenvalue (the last of numpy's ascending order on ties)
+            for c in range(1, 4):
+                if A[c, c] >= A[top, top]:
+                    top = c
+            sg = -1.0 if V[0, top] < 0.0 else 1.0
+            for i in range(4):
+                out[k, i] = sg * V[i, top]
+        else:
+            par = np.inf
+            for i in range(m):  # every pair |b̂ᵢ·b̂ⱼ| above the threshold: hold
+                ni = np.sqrt(b[k, i, 0] ** 2 + b[k, i, 1] ** 2 + b[k, i, 2] ** 2)
+                for j in range(i + 1, m):
+                    nj = np.sqrt(b[k, j, 0] ** 2 + b[k, j, 1] ** 2 + b[k, j, 2] ** 2)
+                    d = abs(
+                        (b[k, i, 0] / ni) * (b[k, j, 0] / nj)
+                        + (b[k, i, 1] / ni) * (b[k, j, 1] / nj)
+                        + (b[k, i, 2] / ni) * (b[k, j, 2] / nj)
+                    )
+                    par = min(par, d)
+            if par > threshold or not finite:
+                for i in range(4):
+                    out[k, i] = p[i]
+                held[k] = True
+            else:  # the eigenvector nearest to the previous output, sign-matched
+                best, ib, sb = -1.0, 0, 1.0
+                for c in range(4):
+                    d = p[0] * V[0, c] + p[1] * V[1, c] + p[2] * V[2, c] + p[3] * V[3, c]
+                    if abs(d) > best:
+                        best, ib, sb = abs(d), c, (1.0 if d >= 0.0 else -1.0)
+                for i in range(4):
+                    out[k, i] = sb * V[i, ib]
+        for i in range(4):
+            p[i] = out[k, i]
+        has_prev = True
+    return -1
 
 
 @njit
 def rotate_inverse(q, v):
-    """``R(q)ᵀ v`` — copy of :func:`imututorial.methods.aiding.rotate_inverse` (float order
-    kept)."""
+    """``R(q)ᵀ v`` — copy of :func:`imututorial.methods.aiding.rotate_inverse`."""
     w, x, y, z = q[0], -q[1], -q[2], -q[3]
     vx, vy, vz = v[0], v[1], v[2]
     tx = 2.0 * (y * vz - z * vy)
@@ -212,7 +430,7 @@ def mag_gate_accept(gate, mag, up_sensor, norm_tol, dip_tol, timeout, dt):
 
 @njit
 def rotate_vec(q, v):
-    """``R(q) v`` — copy of :func:`imututorial.methods.aiding.rotate` (float order kept)."""
+    """``R(q) v`` — copy of :func:`imututorial.methods.aiding.rotate`."""
     w, x, y, z = q[0], q[1], q[2], q[3]
     vx, vy, vz = v[0], v[1], v[2]
     tx = 2.0 * (y * vz - z * vy)

@@ -3,20 +3,20 @@ compiled with numba.
 
 One compiled loop per loop of the reference, each doing its arithmetic in the same order:
 
-* :func:`loop_quest_fuse`: QUEST of ``(g*, m)`` per sample (the reference runs
-  :func:`imututorial.attitude.quest_sequence` first, optimum or the authors' continuity) and
-  the fusion of Eq. 14 (``_loop_fuse``);
+* :func:`loop_fuse`: the fusion of Eq. 14 with precomputed QUEST attitudes (``_loop_fuse``;
+  the QUEST sequence before it is the shared compiled one, :func:`quest_sequence`);
 * :func:`loop_rotated`: the parent's acceleration rotated by the prediction, then QUEST and
   Eq. 14 (``_loop_rotated``);
 * :func:`loop_aided`: 6D, decoupled 9D, the magnetic gate, the acceleration low-pass and the
   rest bias (``_loop_aided``).
 
-QUEST's eigenvectors come from :func:`~imututorial.methods._fast.kernels.eigh4` (Jacobi) rather
-than LAPACK: equal up to sign, to rounding over the eigenvalue gap, and every use of them fixes
-the sign the same way as the reference. The setup (rates, increments, linear acceleration,
-references, the gate and rest detector's initial memory) and the assembly of the results are
-the reference's own (``m3_complementary._aided_setup``, ``_aided_result``): only the loops are
-here. Inputs are C-contiguous float64 arrays; states travel as small arrays.
+QUEST's eigenvectors come from the Jacobi kernels (:func:`~imututorial.methods._fast.kernels.
+jacobi4`) rather than LAPACK: equal up to sign, to rounding over the eigenvalue gap, and every
+use of them fixes the sign as the reference does. The setup (rates, increments, linear
+acceleration, references, the gate's and the rest detector's initial memory) and the assembly
+of the results are the reference's own (``m3_complementary._aided_setup``, ``_aided_result``):
+only the loops are here. Inputs are C-contiguous float64 arrays; memories travel as small
+arrays.
 """
 
 from __future__ import annotations
@@ -25,12 +25,16 @@ import numpy as np
 
 from imututorial.methods._fast.kernels import (
     aided_attitude,
-    eigh4,
+    davenport4_into,
+    jacobi4,
     mag_gate_accept,
     njit,
     rotate_inverse,
     rotate_vec,
 )
+from imututorial.methods._fast.quest import quest_sequence
+
+__all__ = ["aided", "fuse", "quest_sequence", "rotated"]
 
 
 @njit
@@ -59,34 +63,27 @@ def predict(w, x, y, z, dq):
 
 
 @njit
-def davenport(gb, mb, gr, mr):
-    """Davenport's ``K`` of two unit pairs — copy of ``m3_complementary._davenport``."""
-    B = np.empty((3, 3))
-    for i in range(3):
-        for j in range(3):
-            B[i, j] = gr[i] * gb[j] + mr[i] * mb[j]
-    sig = B[0, 0] + B[1, 1] + B[2, 2]
-    zx = (gb[1] * gr[2] - gb[2] * gr[1]) + (mb[1] * mr[2] - mb[2] * mr[1])
-    zy = (gb[2] * gr[0] - gb[0] * gr[2]) + (mb[2] * mr[0] - mb[0] * mr[2])
-    zz = (gb[0] * gr[1] - gb[1] * gr[0]) + (mb[0] * mr[1] - mb[1] * mr[0])
-    s01, s02, s12 = B[0, 1] + B[1, 0], B[0, 2] + B[2, 0], B[1, 2] + B[2, 1]
-    K = np.empty((4, 4))
-    K[0, 0], K[0, 1], K[0, 2], K[0, 3] = sig, zx, zy, zz
-    K[1, 0], K[1, 1], K[1, 2], K[1, 3] = zx, 2 * B[0, 0] - sig, s01, s02
-    K[2, 0], K[2, 1], K[2, 2], K[2, 3] = zy, s01, 2 * B[1, 1] - sig, s12
-    K[3, 0], K[3, 1], K[3, 2], K[3, 3] = zz, s02, s12, 2 * B[2, 2] - sig
-    return K
+def _pair(b, gx, gy, gz, mx, my, mz):
+    """The unit ``g*`` and ``m`` into the rows of ``b`` (2, 3), as the reference divides."""
+    ng = np.sqrt(gx * gx + gy * gy + gz * gz)
+    nm = np.sqrt(mx * mx + my * my + mz * mz)
+    b[0, 0], b[0, 1], b[0, 2] = gx / ng, gy / ng, gz / ng
+    b[1, 0], b[1, 1], b[1, 2] = mx / nm, my / nm, mz / nm
+    return abs(b[0, 0] * b[1, 0] + b[0, 1] * b[1, 1] + b[0, 2] * b[1, 2])
 
 
 @njit
-def _unit_pair(gx, gy, gz, mx, my, mz):
-    ng = np.sqrt(gx * gx + gy * gy + gz * gz)
-    nm = np.sqrt(mx * mx + my * my + mz * mz)
-    gb = np.empty(3)
-    mb = np.empty(3)
-    gb[0], gb[1], gb[2] = gx / ng, gy / ng, gz / ng
-    mb[0], mb[1], mb[2] = mx / nm, my / nm, mz / nm
-    return gb, mb
+def _quest(b, r, a, K, B, z, V):
+    """QUEST's eigen-decomposition of one sample, in place: ``diag(K)`` the eigenvalues, the
+    columns of ``V`` the eigenvectors (unsorted); returns the column of the largest one (the
+    last on ties, as numpy's ascending order)."""
+    davenport4_into(b, r, a, K, B, z)
+    jacobi4(K, V)
+    top = 0
+    for c in range(1, 4):
+        if K[c, c] >= K[top, top]:
+            top = c
+    return top
 
 
 @njit
@@ -102,62 +99,37 @@ def _closest(prev, V, out):
 
 
 @njit
-def _finite(V):
-    for i in range(4):
-        for j in range(4):
-            if not np.isfinite(V[i, j]):
-                return False
-    return True
-
-
-@njit
-def loop_quest_fuse(g_star, mag, gr, mr, dq, thr, authors, q0, qq0, identity, g, out, qq, held):
-    """``quest_sequence`` (optimal, or the authors' continuity with ``start_index`` 1 on a
-    fresh run) then ``_loop_fuse``. ``q0``/``qq0``: the state's ``q`` and ``q_quest``, NaN on a
-    fresh run. Fills ``out``, ``qq`` (n, 4) and ``held`` (n,)."""
-    n = g_star.shape[0]
-    fresh = not np.isfinite(q0[0])
-    has_prev = not fresh
-    prev = qq0.copy()
-    w, x, y, z = q0[0], q0[1], q0[2], q0[3]
-    for j in range(n):
-        gb, mb = _unit_pair(
-            g_star[j, 0], g_star[j, 1], g_star[j, 2], mag[j, 0], mag[j, 1], mag[j, 2]
-        )
-        parallel = abs(gb[0] * mb[0] + gb[1] * mb[1] + gb[2] * mb[2]) > thr
-        _, V = eigh4(davenport(gb, mb, gr, mr))
-        if authors and has_prev:
-            if parallel or not _finite(V):
-                qq[j] = prev
-                held[j] = True
-            else:
-                _closest(prev, V, qq[j])
+def loop_fuse(qq, dq, skip, q0, identity, g, out):
+    """``_loop_fuse``: predict and fuse the QUEST attitudes ``qq``; ``skip`` (n,) samples keep
+    the prediction; ``q0`` NaN on a fresh run. Fills ``out`` (n, 4)."""
+    n = qq.shape[0]
+    j0 = 0
+    if not np.isfinite(q0[0]):
+        if identity:
+            w, x, y, z = 1.0, 0.0, 0.0, 0.0
         else:
-            s = -1.0 if V[0, 3] < 0.0 else 1.0
-            for i in range(4):
-                qq[j, i] = s * V[i, 3]
-            held[j] = parallel and not authors
-        prev[:] = qq[j]
-        has_prev = True
-        if j == 0 and fresh:
-            if identity:
-                w, x, y, z = 1.0, 0.0, 0.0, 0.0
-            else:
-                w, x, y, z = qq[0, 0], qq[0, 1], qq[0, 2], qq[0, 3]
+            w, x, y, z = qq[0, 0], qq[0, 1], qq[0, 2], qq[0, 3]
+        out[0, 0], out[0, 1], out[0, 2], out[0, 3] = w, x, y, z
+        j0 = 1
+    else:
+        w, x, y, z = q0[0], q0[1], q0[2], q0[3]
+    for j in range(j0, n):
+        pw, px, py, pz = predict(w, x, y, z, dq[j])
+        if skip[j]:
+            w, x, y, z = pw, px, py, pz
         else:
-            pw, px, py, pz = predict(w, x, y, z, dq[j])
-            if held[j] and not authors:
-                w, x, y, z = pw, px, py, pz
-            else:
-                w, x, y, z = blend(pw, px, py, pz, qq[j, 0], qq[j, 1], qq[j, 2], qq[j, 3], g)
+            w, x, y, z = blend(pw, px, py, pz, qq[j, 0], qq[j, 1], qq[j, 2], qq[j, 3], g)
         out[j, 0], out[j, 1], out[j, 2], out[j, 3] = w, x, y, z
 
 
 @njit
-def loop_rotated(g_meas, mag, a_ref, gr, mr, dq, thr, authors, q0, qq0, identity, g, out, qq, held):
+def loop_rotated(g_meas, mag, a_ref, refs, dq, thr, authors, q0, qq0, identity, g, out, qq, held):
     """``_loop_rotated``: fills ``out``, ``qq``, ``held``; returns −1, or the first sample whose
-    ``g*`` or ``m`` is zero or non-finite (the caller raises)."""
+    ``g*`` or ``m`` is zero or non-finite (the caller raises). ``refs`` (2, 3): the unit
+    references."""
     n = g_meas.shape[0]
+    bv, wts = np.empty((2, 3)), np.ones(2)
+    K, B, zb, V = np.empty((4, 4)), np.empty((3, 3)), np.empty(3), np.empty((4, 4))
     fresh = not np.isfinite(q0[0])
     prev = qq0.copy()
     has_prev = not fresh
@@ -180,20 +152,19 @@ def loop_rotated(g_meas, mag, a_ref, gr, mr, dq, thr, authors, q0, qq0, identity
         nm = np.sqrt(mx * mx + my * my + mz * mz)
         if ng == 0.0 or nm == 0.0 or not np.isfinite(ng + nm):
             return j
-        gb, mb = _unit_pair(gx, gy, gz, mx, my, mz)
         continuous = authors and has_prev
-        parallel = abs(gb[0] * mb[0] + gb[1] * mb[1] + gb[2] * mb[2]) > thr
+        parallel = _pair(bv, gx, gy, gz, mx, my, mz) > thr
         if continuous and parallel:
             qq[j] = prev
             held[j] = True
         else:
-            _, V = eigh4(davenport(gb, mb, gr, mr))
+            top = _quest(bv, refs, wts, K, B, zb, V)
             if continuous:
                 _closest(prev, V, qq[j])
             else:
-                s = 1.0 if V[0, 3] >= 0 else -1.0
+                s = 1.0 if V[0, top] >= 0 else -1.0
                 for i in range(4):
-                    qq[j, i] = s * V[i, 3]
+                    qq[j, i] = s * V[i, top]
         prev[:] = qq[j]
         has_prev = True
         if fresh and j == 0:
@@ -219,8 +190,7 @@ def loop_aided(
     use_aref,
     up,
     north,
-    gr,
-    mr,
+    refs,
     dq,
     omega,
     q0,
@@ -254,6 +224,8 @@ def loop_aided(
     r_alpha, b_alpha, thg2, tha2, min_time = rest_par
     norm_tol, dip_tol, timeout = gate_tol
     pq = np.empty(4)
+    bv, wts = np.empty((2, 3)), np.ones(2)
+    K, B, zb, V = np.empty((4, 4)), np.empty((3, 3)), np.empty(3), np.empty((4, 4))
     gv = np.empty(3)
     g_raw = np.empty(3)
     mj = np.empty(3)
@@ -321,14 +293,13 @@ def loop_aided(
             gx, gy, gz = gv[0], gv[1], gv[2]
             ng = np.sqrt(gx * gx + gy * gy + gz * gz)
             if ng > 0.0:
-                gb, mb = _unit_pair(gx, gy, gz, mj[0], mj[1], mj[2])
-                if abs(gb[0] * mb[0] + gb[1] * mb[1] + gb[2] * mb[2]) <= thr:
-                    _, V = eigh4(davenport(gb, mb, gr, mr))
+                if _pair(bv, gx, gy, gz, mj[0], mj[1], mj[2]) <= thr:
+                    t = _quest(bv, refs, wts, K, B, zb, V)
                     s = 1.0
-                    if V[0, 3] * pq[0] + V[1, 3] * pq[1] + V[2, 3] * pq[2] + V[3, 3] * pq[3] < 0.0:
+                    if V[0, t] * pq[0] + V[1, t] * pq[1] + V[2, t] * pq[2] + V[3, t] * pq[3] < 0:
                         s = -1.0
                     for i in range(4):
-                        qq[j, i] = s * V[i, 3]
+                        qq[j, i] = s * V[i, t]
                     have_q = True
             if not have_q:
                 have_m = False
@@ -384,28 +355,14 @@ def _c(a):
     return np.require(a, np.float64, ["C", "W"])
 
 
-def quest_fuse(g_star, mag, refs, dq, p, state, g):
-    """``quest_sequence`` + ``_loop_fuse`` of the reference: ``(q, q_quest, held)``."""
-    n = g_star.shape[0]
-    out, qq, held = np.empty((n, 4)), np.empty((n, 4)), np.zeros(n, dtype=bool)
-    q0, qq0, identity = _start(p, state)
-    loop_quest_fuse(
-        _c(g_star),
-        _c(mag),
-        _c(refs[0]),
-        _c(refs[1]),
-        _c(dq),
-        float(p.parallel_threshold),
-        p.quest_selection == "authors",
-        q0,
-        qq0,
-        identity,
-        float(g),
-        out,
-        qq,
-        held,
-    )
-    return out, qq, held
+def fuse(qq, dq, p, state, skip, g):
+    """``_loop_fuse`` of the reference (same arguments): the estimate (n, 4)."""
+    n = qq.shape[0]
+    out = np.empty((n, 4))
+    q0, _, identity = _start(p, state)
+    no_skip = np.zeros(n, dtype=bool) if skip is None else np.ascontiguousarray(skip, dtype=bool)
+    loop_fuse(_c(qq), _c(dq), no_skip, q0, identity, float(g), out)
+    return out
 
 
 def rotated(g_meas, mag, a_ref, refs, dq, p, state, g):
@@ -419,8 +376,7 @@ def rotated(g_meas, mag, a_ref, refs, dq, p, state, g):
         _c(g_meas),
         _c(mag),
         _c(a_ref),
-        _c(refs[0]),
-        _c(refs[1]),
+        _c(refs),
         _c(dq),
         float(p.parallel_threshold),
         p.quest_selection == "authors",
@@ -461,8 +417,7 @@ def aided(g_meas, mag, a_ref, refs, dq, p, state, g, dt, omega=None):
         a_ref is not None,
         np.array(su.up),
         np.array(su.north),
-        np.array(su.gr),
-        np.array(su.mr),
+        _c(refs),
         _c(dq),
         empty if omega is None else _c(omega),
         q0,
