@@ -63,6 +63,13 @@ def predict(w, x, y, z, dq):
 
 
 @njit
+def _copy(dst, src):
+    """``dst[:] = src`` for 1-D arrays, as a loop (quicker to compile than the slice)."""
+    for i in range(src.shape[0]):
+        dst[i] = src[i]
+
+
+@njit
 def _pair(b, gx, gy, gz, mx, my, mz):
     """The unit ``g*`` and ``m`` into the rows of ``b`` (2, 3), as the reference divides."""
     ng = np.sqrt(gx * gx + gy * gy + gz * gz)
@@ -155,7 +162,7 @@ def loop_rotated(g_meas, mag, a_ref, refs, dq, thr, authors, q0, qq0, identity, 
         continuous = authors and has_prev
         parallel = _pair(bv, gx, gy, gz, mx, my, mz) > thr
         if continuous and parallel:
-            qq[j] = prev
+            _copy(qq[j], prev)
             held[j] = True
         else:
             top = _quest(bv, refs, wts, K, B, zb, V)
@@ -165,7 +172,7 @@ def loop_rotated(g_meas, mag, a_ref, refs, dq, thr, authors, q0, qq0, identity, 
                 s = 1.0 if V[0, top] >= 0 else -1.0
                 for i in range(4):
                     qq[j, i] = s * V[i, top]
-        prev[:] = qq[j]
+        _copy(prev, qq[j])
         has_prev = True
         if fresh and j == 0:
             if identity:
@@ -269,16 +276,16 @@ def loop_aided(
         if use_aref:
             sv = rotate_inverse(pq, a_ref[j])
             gv[0], gv[1], gv[2] = gv[0] - sv[0], gv[1] - sv[1], gv[2] - sv[2]
-        g_raw[:] = gv
+        _copy(g_raw, gv)
         if use_lp and not (fresh and j == 0):
             aw = rotate_vec(pq, gv)
             if not lp_ready:
-                acc_lp[:] = aw
+                _copy(acc_lp, aw)
                 lp_ready = True
             else:
                 for i in range(3):
                     acc_lp[i] = acc_lp[i] + acc_alpha * (aw[i] - acc_lp[i])
-            gv[:] = rotate_inverse(pq, acc_lp)
+            _copy(gv, rotate_inverse(pq, acc_lp))
         have_m = False
         if use_mag:
             mj[0], mj[1], mj[2] = mag[j, 0], mag[j, 1], mag[j, 2]
@@ -306,9 +313,9 @@ def loop_aided(
         partial = False
         if not have_q:
             if fresh and j == 0:
-                qq[j] = aided_attitude(pq, gv, mj, have_m, up, north, 1.0)
+                _copy(qq[j], aided_attitude(pq, gv, mj, have_m, up, north, 1.0))
             else:
-                qq[j] = aided_attitude(pq, gv, mj, have_m, up, north, g)
+                _copy(qq[j], aided_attitude(pq, gv, mj, have_m, up, north, g))
                 partial = True
         held[j] = not have_m
         if fresh and j == 0:
@@ -325,7 +332,7 @@ def loop_aided(
             if use_lp:
                 q_init = np.empty(4)
                 q_init[0], q_init[1], q_init[2], q_init[3] = w, x, y, z
-                acc_lp[:] = rotate_vec(q_init, g_raw)
+                _copy(acc_lp, rotate_vec(q_init, g_raw))
                 lp_ready = True
         elif partial:
             w, x, y, z = qq[j, 0], qq[j, 1], qq[j, 2], qq[j, 3]
