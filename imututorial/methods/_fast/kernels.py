@@ -115,31 +115,47 @@ def qrotate(q, v):
 def cov_predict(P, F, Q):
     """``F P Fᵀ + Q`` with explicit loops — the covariance of filterpy's ``predict`` (as
     :func:`kf_predict`, which calls BLAS once per product)."""
+    out = P.copy()
+    cov_predict_into(out, F, Q, np.empty(P.shape))
+    return out
+
+
+@njit
+def cov_predict_into(P, F, Q, FP):
+    """:func:`cov_predict` in place (``P``), with the work array ``FP`` (n, n)."""
     n = P.shape[0]
-    FP = np.zeros((n, n))
     for i in range(n):
+        for j in range(n):
+            FP[i, j] = 0.0
         for k in range(n):
             f = F[i, k]
             if f != 0.0:
                 for j in range(n):
                     FP[i, j] += f * P[k, j]
-    out = Q.copy()
     for i in range(n):
         for j in range(n):
             s = 0.0
             for k in range(n):
                 s += FP[i, k] * F[j, k]
-            out[i, j] += s
-    return out
+            P[i, j] = s + Q[i, j]
 
 
 @njit
 def inv_small(S):
     """Inverse of a small non-singular matrix: Gauss-Jordan with partial pivoting (the
     ``numpy.linalg.inv`` of filterpy's update; equal to rounding)."""
-    m = S.shape[0]
-    A = S.copy()
-    out = np.eye(m)
+    out = np.empty(S.shape)
+    inv_small_into(S.copy(), out)
+    return out
+
+
+@njit
+def inv_small_into(A, out):
+    """:func:`inv_small` of ``A`` into ``out`` (``A`` is overwritten)."""
+    m = A.shape[0]
+    for i in range(m):
+        for k in range(m):
+            out[i, k] = 1.0 if i == k else 0.0
     for c in range(m):
         p = c
         big = abs(A[c, c])
@@ -161,7 +177,6 @@ def inv_small(S):
                     for k in range(m):
                         A[r, k] -= f * A[c, k]
                         out[r, k] -= f * out[c, k]
-    return out
 
 
 @njit
@@ -170,41 +185,47 @@ def kf_update_block(x, P, z, R, lo):
     rows of the identity, ``m = z.size``) — filterpy ``KalmanFilter.update`` /
     :func:`kf_update` with that ``H``, the zeros of ``H`` skipped. Returns ``(x, P)``."""
     n = x.shape[0]
+    xn, Pn = x.copy(), P.copy()
+    kf_update_block_into(xn, Pn, z, R, lo, np.empty((6, n, n)))
+    return xn, Pn
+
+
+@njit
+def kf_update_block_into(x, P, z, R, lo, W):
+    """:func:`kf_update_block` in place (``x``, ``P``), with the work array ``W`` (6, n, n)."""
+    n = x.shape[0]
     m = z.shape[0]
-    S = R.copy()
+    S, SI, K, A, KR = W[0, :m, :m], W[1, :m, :m], W[2, :, :m], W[3], W[4, :, :m]
     for k in range(m):
         for c in range(m):
-            S[k, c] += P[lo + k, lo + c]
-    SI = inv_small(S)
-    K = np.zeros((n, m))  # P Hᵀ S⁻¹
-    for i in range(n):
+            S[k, c] = P[lo + k, lo + c] + R[k, c]
+    inv_small_into(S, SI)
+    for i in range(n):  # K = P Hᵀ S⁻¹
         for c in range(m):
             s = 0.0
             for k in range(m):
                 s += P[i, lo + k] * SI[k, c]
             K[i, c] = s
-    xn = x.copy()
+    y = W[5, 0, :m]
+    for k in range(m):
+        y[k] = z[k] - x[lo + k]
     for i in range(n):
         s = 0.0
         for k in range(m):
-            s += K[i, k] * (z[k] - x[lo + k])
-        xn[i] += s
-    A = P.copy()  # (I − K H) P
-    for i in range(n):
+            s += K[i, k] * y[k]
+        x[i] += s
+    for i in range(n):  # A = (I − K H) P, KR = K R
         for j in range(n):
             s = 0.0
             for k in range(m):
                 s += K[i, k] * P[lo + k, j]
-            A[i, j] -= s
-    KR = np.zeros((n, m))
-    for i in range(n):
+            A[i, j] = P[i, j] - s
         for c in range(m):
             s = 0.0
             for k in range(m):
                 s += K[i, k] * R[k, c]
             KR[i, c] = s
-    Pn = np.empty((n, n))  # A (I − K H)ᵀ + K R Kᵀ
-    for i in range(n):
+    for i in range(n):  # P = A (I − K H)ᵀ + K R Kᵀ
         for j in range(n):
             s = 0.0
             for k in range(m):
@@ -212,8 +233,7 @@ def kf_update_block(x, P, z, R, lo):
             t = 0.0
             for c in range(m):
                 t += KR[i, c] * K[j, c]
-            Pn[i, j] = (A[i, j] - s) + t
-    return xn, Pn
+            P[i, j] = (A[i, j] - s) + t
 
 
 @njit
@@ -320,12 +340,26 @@ def davenport4_into(b, r, a, K, B, z):
 
 @njit
 def quest1(b, r, a):
-    """:func:`imututorial.attitude.quest` of one sample (``w ≥ 0``) with :func:`eigh4`."""
-    _, V = eigh4(davenport4(b, r, a))
-    q = V[:, 3].copy()
-    if q[0] < 0.0:
-        q = -q
+    """:func:`imututorial.attitude.quest` of one sample (``w ≥ 0``) with :func:`jacobi4`."""
+    A = davenport4(b, r, a)
+    V = np.empty((4, 4))
+    jacobi4(A, V)
+    q = np.empty(4)
+    _top_eigenvector(A, V, q)
     return q
+
+
+@njit
+def _top_eigenvector(A, V, out):
+    """The eigenvector of the largest eigenvalue after :func:`jacobi4` (the last of numpy's
+    ascending order on ties), sign chosen ``w ≥ 0`` (:func:`imututorial.quaternion.canonical`)."""
+    top = 0
+    for c in range(1, 4):
+        if A[c, c] >= A[top, top]:
+            top = c
+    sg = -1.0 if V[0, top] < 0.0 else 1.0
+    for i in range(4):
+        out[i] = sg * V[i, top]
 
 
 @njit
@@ -353,13 +387,7 @@ def quest_sequence_loop(b, r, a, bad, continuity, threshold, start_index, prev, 
         jacobi4(A, V)
         finite = np.isfinite(V).all()
         if not continuity or k < start_index or not has_prev:
-            top = 0  # the largest eigenvalue (the last of numpy's ascending order on ties)
-            for c in range(1, 4):
-                if A[c, c] >= A[top, top]:
-                    top = c
-            sg = -1.0 if V[0, top] < 0.0 else 1.0
-            for i in range(4):
-                out[k, i] = sg * V[i, top]
+            _top_eigenvector(A, V, out[k])
         else:
             par = np.inf
             for i in range(m):  # every pair |b̂ᵢ·b̂ⱼ| above the threshold: hold
