@@ -505,3 +505,16 @@ def test_fast_helpers_equal_the_reference():
     for p, q in zip(quat.random(20, rng), quat.random(20, rng), strict=True):
         ref = m3._blend(tuple(p), tuple(q), 0.02)
         np.testing.assert_array_equal(fast.blend(*p, *q, 0.02), ref)
+
+
+def test_prefilter_design_is_cached_and_copied():
+    """The Butterworth designs are computed once, and each caller gets its own copy."""
+    from scipy.signal import butter
+
+    sos = m3._butter(7, 2.7, 0.01, "sos")
+    np.testing.assert_array_equal(sos, butter(7, 0.054, output="sos"))
+    sos[:] = 0.0  # a caller writing to its copy does not change the next one
+    np.testing.assert_array_equal(m3._butter(7, 2.7, 0.01, "sos"), butter(7, 0.054, output="sos"))
+    for got, ref in zip(m3._butter(7, 2.7, 0.01, "ba"), butter(7, 0.054), strict=True):
+        np.testing.assert_array_equal(got, ref)
+    assert m3._butter_design.cache_info().hits >= 1

@@ -41,6 +41,7 @@ setup before the loop and the assembly after it, and give the same estimate to r
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from types import MappingProxyType
@@ -426,14 +427,25 @@ class SegmentEstimate:
 
 # ---------------------------------------------------------------------------- rates
 def _butter(order: int, cutoff_hz: float, dt: float, output: str):
-    from scipy.signal import butter
-
     wn = 2.0 * cutoff_hz * dt  # cut-off / Nyquist
     if not 0.0 < wn < 1.0:
         raise ConfigurationError(
             f"prefilter cut-off {cutoff_hz} Hz is not below the Nyquist frequency {0.5 / dt:g} Hz"
         )
-    return butter(order, wn, output=output)
+    design = _butter_design(int(order), float(wn), output)  # copies: scipy may write to them
+    return tuple(a.copy() for a in design) if isinstance(design, tuple) else design.copy()
+
+
+@functools.lru_cache(maxsize=64)
+def _butter_design(order: int, wn: float, output: str):
+    """``scipy.signal.butter``, designed once per (order, cut-off, output): the design costs
+    more than filtering a short run (the cached arrays are read-only; :func:`_butter` copies)."""
+    from scipy.signal import butter
+
+    design = butter(order, wn, output=output)
+    for a in design if isinstance(design, tuple) else (design,):
+        a.flags.writeable = False
+    return design
 
 
 def _zero_phase(x: np.ndarray, cutoffs, order: int, dt: float) -> np.ndarray:
