@@ -511,10 +511,11 @@ def test_prefilter_design_is_cached_and_copied():
     """The Butterworth designs are computed once, and each caller gets its own copy."""
     from scipy.signal import butter
 
+    wn = 2.0 * 2.7 * 0.01  # cut-off / Nyquist, as _butter computes it
     sos = m3._butter(7, 2.7, 0.01, "sos")
-    np.testing.assert_array_equal(sos, butter(7, 0.054, output="sos"))
+    np.testing.assert_array_equal(sos, butter(7, wn, output="sos"))
     sos[:] = 0.0  # a caller writing to its copy does not change the next one
-    np.testing.assert_array_equal(m3._butter(7, 2.7, 0.01, "sos"), butter(7, 0.054, output="sos"))
-    for got, ref in zip(m3._butter(7, 2.7, 0.01, "ba"), butter(7, 0.054), strict=True):
+    np.testing.assert_array_equal(m3._butter(7, 2.7, 0.01, "sos"), butter(7, wn, output="sos"))
+    for got, ref in zip(m3._butter(7, 2.7, 0.01, "ba"), butter(7, wn), strict=True):
         np.testing.assert_array_equal(got, ref)
     assert m3._butter_design.cache_info().hits >= 1
