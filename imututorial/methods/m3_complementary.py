@@ -1063,6 +1063,8 @@ class _AidedSetup:
 
 
 def _aided_setup(g_meas, mag, refs, p: Params, state: SegmentState | None, dt: float, omega):
+    """The :class:`_AidedSetup` of a run: from ``state`` when it continues one, else fresh
+    (the rest detector's low-passes start at the first sample)."""
     n = g_meas.shape[0]
     up, north = horizontal_reference(refs[0], refs[1] if mag is not None else None)
     gate = None
