@@ -24,6 +24,7 @@ from __future__ import annotations
 import numpy as np
 
 from imututorial.methods._fast.kernels import (
+    _top_eigenvector,
     aided_attitude,
     davenport4_into,
     jacobi4,
@@ -82,15 +83,9 @@ def _pair(b, gx, gy, gz, mx, my, mz):
 @njit
 def _quest(b, r, a, K, B, z, V):
     """QUEST's eigen-decomposition of one sample, in place: ``diag(K)`` the eigenvalues, the
-    columns of ``V`` the eigenvectors (unsorted); returns the column of the largest one (the
-    last on ties, as numpy's ascending order)."""
+    columns of ``V`` the eigenvectors (unsorted)."""
     davenport4_into(b, r, a, K, B, z)
     jacobi4(K, V)
-    top = 0
-    for c in range(1, 4):
-        if K[c, c] >= K[top, top]:
-            top = c
-    return top
 
 
 @njit
@@ -165,13 +160,11 @@ def loop_rotated(g_meas, mag, a_ref, refs, dq, thr, authors, q0, qq0, identity, 
             _copy(qq[j], prev)
             held[j] = True
         else:
-            top = _quest(bv, refs, wts, K, B, zb, V)
+            _quest(bv, refs, wts, K, B, zb, V)
             if continuous:
                 _closest(prev, V, qq[j])
-            else:
-                s = 1.0 if V[0, top] >= 0 else -1.0
-                for i in range(4):
-                    qq[j, i] = s * V[i, top]
+            else:  # the optimum, w ≥ 0
+                _top_eigenvector(K, V, qq[j])
         _copy(prev, qq[j])
         has_prev = True
         if fresh and j == 0:
@@ -301,12 +294,12 @@ def loop_aided(
             ng = np.sqrt(gx * gx + gy * gy + gz * gz)
             if ng > 0.0:
                 if _pair(bv, gx, gy, gz, mj[0], mj[1], mj[2]) <= thr:
-                    t = _quest(bv, refs, wts, K, B, zb, V)
-                    s = 1.0
-                    if V[0, t] * pq[0] + V[1, t] * pq[1] + V[2, t] * pq[2] + V[3, t] * pq[3] < 0:
-                        s = -1.0
-                    for i in range(4):
-                        qq[j, i] = s * V[i, t]
+                    _quest(bv, refs, wts, K, B, zb, V)
+                    qm = qq[j]
+                    _top_eigenvector(K, V, qm)  # the optimum, on q⁻'s side
+                    if qm[0] * pq[0] + qm[1] * pq[1] + qm[2] * pq[2] + qm[3] * pq[3] < 0.0:
+                        for i in range(4):
+                            qm[i] = -qm[i]
                     have_q = True
             if not have_q:
                 have_m = False
