@@ -126,10 +126,15 @@ def test_engines_give_the_same_trajectory(arm, name, preset, engine):
     ref = spec.track(arm, params, engine=spec.engines[0])
     other = spec.track(arm, params, engine=engine)
     fields = ("q_upper_arm", "q_forearm", "elbow_mm", "wrist_mm")
+
+    def close(actual, desired, field):
+        # 1e-9 relative to the vectors' size (a unit quaternion: 1; a position: the arm's
+        # reach, so that a coordinate near zero is not held to picometres)
+        scale = max(1.0, float(np.linalg.norm(desired, axis=-1).max()))
+        np.testing.assert_allclose(actual, desired, rtol=1e-9, atol=1e-9 * scale, err_msg=field)
+
     for field in fields:
-        np.testing.assert_allclose(
-            getattr(other, field), getattr(ref, field), rtol=1e-9, atol=1e-9, err_msg=field
-        )
+        close(getattr(other, field), getattr(ref, field), field)
     cut = 333
     first = spec.track(arm.select(slice(0, cut)), params, engine=engine)
     if first.final_state is None:
@@ -140,7 +145,7 @@ def test_engines_give_the_same_trajectory(arm, name, preset, engine):
     )
     for field in fields:
         joined = np.concatenate([getattr(first, field), getattr(second, field)])
-        np.testing.assert_allclose(joined, getattr(ref, field), rtol=1e-9, atol=1e-9, err_msg=field)
+        close(joined, getattr(ref, field), field)
 
 
 @pytest.mark.parametrize("name", list(METHODS))

@@ -169,7 +169,7 @@ def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 #: engines of :func:`track` (:data:`~imututorial.methods.base.ENGINES`), the default first
-ENGINES = ("filterpy",)
+ENGINES = ("fast", "filterpy")
 _ENGINE_OWNER = "m5"
 
 
@@ -1245,6 +1245,320 @@ def _unscented_positions(model, xs, Ps, points, sqrt_fn, shoulder_frame_sub):
     return el_m, wr_m, cov
 
 
+@dataclass(frozen=True, eq=False)
+class _Setup:
+    """What both engines of :func:`track` run on (built once by :func:`_setup`)."""
+
+    p: Params
+    dt: float
+    model_name: str
+    model: ArmModel
+    sensors: tuple[SensorModel, ...]
+    R: np.ndarray
+    F: np.ndarray
+    Q: np.ndarray
+    Z: np.ndarray
+    angle_idx: np.ndarray
+    gsign: float
+    x0: np.ndarray
+    P0: np.ndarray
+    diverged: bool
+    nis_window: np.ndarray
+    n_done: int
+    points: MerweScaledSigmaPoints
+    sqrt_fn: _RobustSqrt
+    residual_x: object
+    state_add: object
+    x_mean: object
+
+
+@dataclass(frozen=True, eq=False)
+class _Loop:
+    """What an engine's per-sample loop returns (per sample, and the final ``x``, ``P``)."""
+
+    xs: np.ndarray
+    x_prior: np.ndarray
+    x_lag: np.ndarray
+    P_diag: np.ndarray
+    nis: np.ndarray
+    jitter: np.ndarray
+    rejected: np.ndarray
+    x: np.ndarray
+    P: np.ndarray
+    elbow_unscented: np.ndarray | None = None
+    wrist_unscented: np.ndarray | None = None
+    wrist_cov: np.ndarray | None = None
+
+
+#: samples per batch of the unscented position output (:func:`_unscented_positions`)
+_UNSCENTED_CHUNK = 256
+
+
+def _setup(arm: ArmInput, p: Params, state: State | None) -> _Setup:
+    """The model, the units, R, F, Q, the measurements and the initial state of :func:`track`
+    (the input checks of both engines)."""
+    if state is not None and not isinstance(state, State):
+        raise ConfigurationError(f"state must be a m5_dh_ukf.State, got {type(state)}")
+    cal = arm.calibration
+    model_name = _resolve_model(arm, p)
+    if state is not None and state.model != model_name:
+        raise ConfigurationError(
+            f"state is from model {state.model!r}, this run uses {model_name!r}"
+        )
+    model = arm_model(
+        model_name,
+        cal.upper_arm_length_mm / MM_PER_M,
+        cal.forearm_length_mm / MM_PER_M,
+        arm.side,
+        p.clavicle_offset_m,
+    )
+    if p.npose_pronation is not None:
+        qn = model.q_npose.copy()
+        qn[-1] = float(p.npose_pronation)
+        model = dataclasses.replace(model, q_npose=qn)
+    segments = _segments_for(model)
+    for seg in segments:
+        if seg not in arm.segments:
+            raise ConfigurationError(f"method 5 ({model_name}) needs the {seg!r} signals")
+    sensors = _sensor_models(model, segments, arm, p)
+    R = _noise(segments, arm, p)
+    nj = model.n_joints
+    dim_x = 3 * nj
+    F, Q = _process(nj, arm.dt, p.q_process)
+    angle_idx = np.arange(0, dim_x, 3)
+    gsign = 1.0 if p.gravity == "physical" else -1.0
+
+    # measurements (n, dim_z): [gyro, acc/g, mag] per unit, root first
+    cols = []
+    for seg in segments:
+        s = arm.segments[seg]
+        gyro = s.gyro
+        if p.use_gyro_bias:
+            if seg not in cal.gyro_bias:
+                raise ConfigurationError(f"use_gyro_bias: no gyro bias for {seg!r}")
+            gyro = gyro - np.asarray(cal.gyro_bias[seg])
+        cols += [gyro, s.acc / GRAVITY, s.mag]
+    Z = np.concatenate(cols, axis=1)
+
+    sqrt_fn = _RobustSqrt()
+    residual_x, state_add, x_mean = _angle_functions(angle_idx)
+    points = _SigmaPoints(
+        dim_x, alpha=p.alpha, beta=p.beta, kappa=p.kappa, sqrt_method=sqrt_fn, subtract=residual_x
+    )
+    if state is None:
+        x0 = np.zeros(dim_x)
+        if p.initial == "npose":
+            x0[angle_idx] = model.q_npose
+        P0 = p.p0 * np.eye(dim_x)
+        diverged, nis_window, n_done = False, np.zeros(0), 0
+    else:
+        x0 = np.array(state.x, dtype=float)
+        P0 = np.array(state.P, dtype=float)
+        diverged = bool(state.diverged)
+        nis_window = np.array(state.nis_window, dtype=float)[-p.divergence_window :]
+        n_done = state.n_samples
+    return _Setup(
+        p, arm.dt, model_name, model, sensors, R, F, Q, Z, angle_idx, gsign, x0, P0, diverged,
+        nis_window, n_done, points, sqrt_fn, residual_x, state_add, x_mean,
+    )  # fmt: skip
+
+
+class _UnscentedOutput:
+    """The unscented elbow/wrist output (``position_output="unscented"``), computed from the
+    posteriors in batches of :data:`_UNSCENTED_CHUNK` samples (both engines)."""
+
+    def __init__(self, run: _Setup, n: int):
+        self.run = run
+        self.el = np.empty((n, 3))
+        self.wr = np.empty((n, 3))
+        self.cov = np.empty((n, 3, 3))
+
+    def add(self, start: int, xs: np.ndarray, Ps: np.ndarray) -> None:
+        """The posteriors ``xs`` (k, dim_x), ``Ps`` (k, dim_x, dim_x) of samples ``start…``."""
+        if len(xs):
+            e, w, c = _unscented_positions(
+                self.run.model, xs, Ps, self.run.points, self.run.sqrt_fn, None
+            )
+            end = start + len(xs)
+            self.el[start:end], self.wr[start:end], self.cov[start:end] = e, w, c
+
+
+def _loop_filterpy(run: _Setup) -> _Loop:
+    """The reference loop: :class:`BatchedUKF` sample by sample."""
+    p, model, sensors, Z = run.p, run.model, run.sensors, run.Z
+    n, dim_z = Z.shape
+    dim_x = run.x0.shape[0]
+    sqrt_fn, angle_idx = run.sqrt_fn, run.angle_idx
+
+    def hx_batch(sig):
+        return measurement(model, sensors, sig, run.gsign)
+
+    ukf = BatchedUKF(
+        dim_x,
+        dim_z,
+        run.dt,
+        hx_batch,
+        run.F,
+        run.points,
+        angle_idx,
+        unscented=p.prediction == "unscented",
+        x_mean_fn=run.x_mean,
+        residual_x=run.residual_x,
+        state_add=run.state_add,
+    )
+    ukf.Q = run.Q
+    ukf.R = run.R
+    ukf.x = run.x0.copy()
+    ukf.P = run.P0.copy()
+
+    xs = np.empty((n, dim_x))
+    x_prior = np.empty((n, dim_x))
+    x_lag = np.empty((n, dim_x))
+    P_diag = np.empty((n, dim_x))
+    nis = np.full(n, np.nan)
+    jitter = np.zeros(n, dtype=np.int64)
+    rejected = np.zeros(n, dtype=bool)
+    unscented = _UnscentedOutput(run, n) if p.position_output == "unscented" else None
+    buf_x, buf_P, buf_start = [], [], 0
+    for j in range(n):
+        ev0 = sqrt_fn.events
+        x_keep, P_keep = ukf.x.copy(), ukf.P.copy()
+        x_lag[j] = x_keep
+        xp, Pp = x_keep, P_keep
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+            try:
+                ukf.predict()
+                xp, Pp = ukf.x.copy(), ukf.P.copy()
+                ukf.update(Z[j])
+                ok = bool(np.isfinite(ukf.x).all() and np.isfinite(ukf.y).all())
+                if ok:  # P must stay symmetric positive definite (jitter if needed)
+                    ukf.P = sqrt_fn.regularise(ukf.P)[0]
+                    nis[j] = float(ukf.y @ ukf.SI @ ukf.y)
+                    ok = bool(np.isfinite(nis[j]))
+            except (np.linalg.LinAlgError, ValueError):
+                ok = False
+        x_prior[j] = xp
+        if not ok:  # undo the update: keep the prior (or the last posterior)
+            rejected[j] = True
+            nis[j] = np.nan
+            ukf.x, ukf.P = xp, Pp
+        jitter[j] = sqrt_fn.events - ev0
+        xs[j] = ukf.x
+        P_diag[j] = np.diag(ukf.P)
+        if unscented is not None:
+            buf_x.append(ukf.x.copy())
+            buf_P.append(ukf.P.copy())
+            if len(buf_x) >= _UNSCENTED_CHUNK or j == n - 1:
+                unscented.add(buf_start, np.asarray(buf_x), np.asarray(buf_P))
+                buf_x, buf_P, buf_start = [], [], j + 1
+    return _Loop(
+        xs, x_prior, x_lag, P_diag, nis, jitter, rejected, ukf.x.copy(), ukf.P.copy(),
+        *((unscented.el, unscented.wr, unscented.cov) if unscented is not None else ()),
+    )  # fmt: skip
+
+
+def _divergence(
+    nis: np.ndarray,
+    P_diag: np.ndarray,
+    rejected: np.ndarray,
+    angle_idx: np.ndarray,
+    p: Params,
+    dim_z: int,
+    diverged: bool,
+    nis_window: np.ndarray,
+) -> tuple[np.ndarray, bool, np.ndarray]:
+    """The divergence bookkeeping of :func:`track` and :func:`track_chain`, from a run's
+    per-sample values.
+
+    ``diverged`` (sticky) from the first sample whose update was undone (``rejected``), whose
+    joint-angle variance exceeds ``divergence_angle_std²``, or where the NIS summed over the
+    last ``divergence_window`` finite values (the window continued from ``nis_window``; summed
+    oldest first) exceeds ``nis_factor`` × the χ² quantile ``nis_probability`` of
+    ``divergence_window · dim_z`` degrees of freedom (``nis_probability=None``: no NIS test
+    and the window is kept as it is). Returns ``(diverged (n,), diverged after the run, the
+    NIS window after the run)``.
+    """
+    n = nis.shape[0]
+    win = p.divergence_window
+    flag = np.asarray(rejected, dtype=bool).copy()
+    flag |= (P_diag[:, angle_idx] > p.divergence_angle_std**2).any(axis=1)
+    window = np.asarray(nis_window, dtype=float)
+    if p.nis_probability is not None:
+        bound = p.nis_factor * _chi2(win * dim_z, p.nis_probability)
+        good = np.flatnonzero(np.isfinite(nis))
+        seq = np.concatenate([window, nis[good]])
+        L0 = window.size
+        if L0 <= win and seq.size >= win:  # a longer window never has `win` values
+            n_sums = seq.size - win + 1
+            sums = np.zeros(n_sums)
+            for i in range(win):  # sequential, oldest first (the order of `sum(list)`)
+                sums = sums + seq[i : i + n_sums]
+            # after the k-th new value the window is seq[L0 + k − win : L0 + k]
+            start = L0 + np.arange(1, good.size + 1) - win
+            full = start >= 0
+            flag[good[full]] |= sums[start[full]] > bound
+        window = seq[-max(L0, win) :]
+    div = np.logical_or.accumulate(flag) | bool(diverged)
+    return div, bool(div[-1]) if n else bool(diverged), window
+
+
+def _assemble(arm: ArmInput, run: _Setup, out: _Loop) -> Trajectory:
+    """The Trajectory of :func:`track` from an engine's loop output (both engines)."""
+    p, model, angle_idx = run.p, run.model, run.angle_idx
+    cal = arm.calibration
+    div, diverged, window = _divergence(
+        out.nis, out.P_diag, out.rejected, angle_idx, p, run.Z.shape[1], run.diverged,
+        run.nis_window,
+    )  # fmt: skip
+    xs = out.xs
+    q_post = xs[:, angle_idx]
+    R_all, o_all, _ = model.chain.forward(q_post)
+    sh = o_all[:, model.shoulder_frame]
+    el_mean = (o_all[:, model.elbow_frame] - sh) * MM_PER_M
+    wr_mean = (o_all[:, model.wrist_frame] - sh) * MM_PER_M
+    la, lf = cal.upper_arm_length_mm, cal.forearm_length_mm
+    diag = {
+        "P_diag": out.P_diag,
+        "nis": out.nis,
+        "jitter": out.jitter,
+        "rejected": out.rejected,
+        "diverged": div,
+        "shoulder_mm": sh * MM_PER_M,
+        "joint_angles_posterior": q_post,
+        "joint_angles_prior": out.x_prior[:, angle_idx],
+        "joint_angles_lagged": out.x_lag[:, angle_idx],
+        "joint_rates": xs[:, 1::3],
+    }
+    if p.position_output == "unscented":
+        el_raw = out.elbow_unscented * MM_PER_M
+        wr_raw = out.wrist_unscented * MM_PER_M
+        elbow = la * el_raw / np.linalg.norm(el_raw, axis=1, keepdims=True)
+        fore = wr_raw - el_raw
+        wrist = elbow + lf * fore / np.linalg.norm(fore, axis=1, keepdims=True)
+        diag["wrist_unscented_mm"] = wr_raw
+        diag["elbow_unscented_mm"] = el_raw
+        diag["wrist_cov_mm2"] = out.wrist_cov * MM_PER_M**2
+    else:
+        elbow, wrist = el_mean, wr_mean
+    # the wrist relative to the chain root (the Vicon comparison, reproduce.vicon_wrist):
+    # the reported wrist plus the shoulder centre the girdle DoFs moved (constant in 5 DoF)
+    diag["wrist_root_mm"] = wrist + diag["shoulder_mm"]
+    Rs = _sensor_frames(R_all, run.sensors, q_post)
+    q_units = {s.segment: quat.from_matrix(Rk) for s, Rk in zip(run.sensors, Rs, strict=True)}
+    angles = diag["joint_angles_lagged"] if p.angles_output == "lagged" else q_post
+    final = State(out.x, out.P, run.model_name, run.n_done + xs.shape[0], diverged, window)
+    return Trajectory(
+        method="m5",
+        q_upper_arm=q_units["upper_arm"],
+        q_forearm=q_units["forearm"],
+        elbow_mm=elbow,
+        wrist_mm=wrist,
+        joint_angles=angles,
+        diagnostics=MappingProxyType(diag),
+        final_state=final,
+    )
+
+
 def track(
     arm: ArmInput,
     params: Params | None = None,
@@ -1272,217 +1586,14 @@ def track(
     the ``nis_probability`` quantile of ``divergence_window · dim_z`` degrees of freedom).
     """
     check_engine(_ENGINE_OWNER, engine, ENGINES)
-    p = Params() if params is None else params
-    if state is not None and not isinstance(state, State):
-        raise ConfigurationError(f"state must be a m5_dh_ukf.State, got {type(state)}")
-    cal = arm.calibration
-    model_name = _resolve_model(arm, p)
-    if state is not None and state.model != model_name:
-        raise ConfigurationError(
-            f"state is from model {state.model!r}, this run uses {model_name!r}"
-        )
-    model = arm_model(
-        model_name,
-        cal.upper_arm_length_mm / MM_PER_M,
-        cal.forearm_length_mm / MM_PER_M,
-        arm.side,
-        p.clavicle_offset_m,
-    )
-    if p.npose_pronation is not None:
-        qn = model.q_npose.copy()
-        qn[-1] = float(p.npose_pronation)
-        model = dataclasses.replace(model, q_npose=qn)
-    segments = _segments_for(model)
-    for seg in segments:
-        if seg not in arm.segments:
-            raise ConfigurationError(f"method 5 ({model_name}) needs the {seg!r} signals")
-    sensors = _sensor_models(model, segments, arm, p)
-    R = _noise(segments, arm, p)
-    nj = model.n_joints
-    dim_x, dim_z = 3 * nj, 9 * len(segments)
-    F, Q = _process(nj, arm.dt, p.q_process)
-    angle_idx = np.arange(0, dim_x, 3)
-    gsign = 1.0 if p.gravity == "physical" else -1.0
+    run = _setup(arm, Params() if params is None else params, state)
+    if engine == "fast":
+        from imututorial.methods._fast import m5 as fast
 
-    # measurements (n, dim_z): [gyro, acc/g, mag] per unit, root first
-    cols = []
-    for seg in segments:
-        s = arm.segments[seg]
-        gyro = s.gyro
-        if p.use_gyro_bias:
-            if seg not in cal.gyro_bias:
-                raise ConfigurationError(f"use_gyro_bias: no gyro bias for {seg!r}")
-            gyro = gyro - np.asarray(cal.gyro_bias[seg])
-        cols += [gyro, s.acc / GRAVITY, s.mag]
-    Z = np.concatenate(cols, axis=1)
-    n = Z.shape[0]
-
-    sqrt_fn = _RobustSqrt()
-    residual_x, state_add, x_mean = _angle_functions(angle_idx)
-    points = _SigmaPoints(
-        dim_x, alpha=p.alpha, beta=p.beta, kappa=p.kappa, sqrt_method=sqrt_fn, subtract=residual_x
-    )
-
-    def hx_batch(sig):
-        return measurement(model, sensors, sig, gsign)
-
-    ukf = BatchedUKF(
-        dim_x,
-        dim_z,
-        arm.dt,
-        hx_batch,
-        F,
-        points,
-        angle_idx,
-        unscented=p.prediction == "unscented",
-        x_mean_fn=x_mean,
-        residual_x=residual_x,
-        state_add=state_add,
-    )
-    ukf.Q = Q
-    ukf.R = R
-    if state is None:
-        x0 = np.zeros(dim_x)
-        if p.initial == "npose":
-            x0[angle_idx] = model.q_npose
-        ukf.x = x0
-        ukf.P = p.p0 * np.eye(dim_x)
-        diverged = False
-        nis_hist = np.zeros(0)
-        n_done = 0
+        out = fast.loop(run)
     else:
-        ukf.x = np.array(state.x, dtype=float)
-        ukf.P = np.array(state.P, dtype=float)
-        diverged = bool(state.diverged)
-        nis_hist = np.array(state.nis_window, dtype=float)
-        n_done = state.n_samples
-
-    xs = np.empty((n, dim_x))
-    x_prior = np.empty((n, dim_x))
-    x_lag = np.empty((n, dim_x))
-    P_diag = np.empty((n, dim_x))
-    nis = np.full(n, np.nan)
-    jitter = np.zeros(n, dtype=np.int64)
-    rejected = np.zeros(n, dtype=bool)
-    div = np.zeros(n, dtype=bool)
-    unscented = p.position_output == "unscented"
-    el_u = np.empty((n, 3)) if unscented else None
-    wr_u = np.empty((n, 3)) if unscented else None
-    cov_u = np.empty((n, 3, 3)) if unscented else None
-    chunk = 256
-    buf_x, buf_P, buf_start = [], [], 0
-    win = p.divergence_window
-    nis_buf = list(nis_hist[-win:])
-    nis_bound = (
-        None if p.nis_probability is None else p.nis_factor * _chi2(win * dim_z, p.nis_probability)
-    )
-    angle_var_limit = p.divergence_angle_std**2
-
-    def flush(end):
-        nonlocal buf_x, buf_P, buf_start
-        if unscented and buf_x:
-            e, w, c = _unscented_positions(
-                model, np.asarray(buf_x), np.asarray(buf_P), points, sqrt_fn, None
-            )
-            el_u[buf_start:end], wr_u[buf_start:end], cov_u[buf_start:end] = e, w, c
-        buf_x, buf_P, buf_start = [], [], end
-
-    for j in range(n):
-        ev0 = sqrt_fn.events
-        x_keep, P_keep = ukf.x.copy(), ukf.P.copy()
-        x_lag[j] = x_keep
-        xp, Pp = x_keep, P_keep
-        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
-            try:
-                ukf.predict()
-                xp, Pp = ukf.x.copy(), ukf.P.copy()
-                ukf.update(Z[j])
-                ok = bool(np.isfinite(ukf.x).all() and np.isfinite(ukf.y).all())
-                if ok:  # P must stay symmetric positive definite (jitter if needed)
-                    ukf.P = sqrt_fn.regularise(ukf.P)[0]
-                    nis[j] = float(ukf.y @ ukf.SI @ ukf.y)
-                    ok = bool(np.isfinite(nis[j]))
-            except (np.linalg.LinAlgError, ValueError):
-                ok = False
-        x_prior[j] = xp
-        if not ok:  # undo the update: keep the prior (or the last posterior)
-            rejected[j] = True
-            diverged = True
-            nis[j] = np.nan
-            ukf.x, ukf.P = xp, Pp
-        jitter[j] = sqrt_fn.events - ev0
-        xs[j] = ukf.x
-        P_diag[j] = np.diag(ukf.P)
-        if np.any(P_diag[j][angle_idx] > angle_var_limit):
-            diverged = True
-        if nis_bound is not None and np.isfinite(nis[j]):
-            nis_buf.append(nis[j])
-            if len(nis_buf) > win:
-                nis_buf.pop(0)
-            if len(nis_buf) == win and sum(nis_buf) > nis_bound:
-                diverged = True
-        div[j] = diverged
-        if unscented:
-            buf_x.append(ukf.x.copy())
-            buf_P.append(ukf.P.copy())
-            if len(buf_x) >= chunk:
-                flush(j + 1)
-    flush(n)
-
-    # outputs
-    q_post = xs[:, angle_idx]
-    R_all, o_all, _ = model.chain.forward(q_post)
-    sh = o_all[:, model.shoulder_frame]
-    el_mean = (o_all[:, model.elbow_frame] - sh) * MM_PER_M
-    wr_mean = (o_all[:, model.wrist_frame] - sh) * MM_PER_M
-    la, lf = cal.upper_arm_length_mm, cal.forearm_length_mm
-    diag = {
-        "P_diag": P_diag,
-        "nis": nis,
-        "jitter": jitter,
-        "rejected": rejected,
-        "diverged": div,
-        "shoulder_mm": sh * MM_PER_M,
-        "joint_angles_posterior": q_post,
-        "joint_angles_prior": x_prior[:, angle_idx],
-        "joint_angles_lagged": x_lag[:, angle_idx],
-        "joint_rates": xs[:, 1::3],
-    }
-    if unscented:
-        el_raw = el_u * MM_PER_M
-        wr_raw = wr_u * MM_PER_M
-        elbow = la * el_raw / np.linalg.norm(el_raw, axis=1, keepdims=True)
-        fore = wr_raw - el_raw
-        wrist = elbow + lf * fore / np.linalg.norm(fore, axis=1, keepdims=True)
-        diag["wrist_unscented_mm"] = wr_raw
-        diag["elbow_unscented_mm"] = el_raw
-        diag["wrist_cov_mm2"] = cov_u * MM_PER_M**2
-    else:
-        elbow, wrist = el_mean, wr_mean
-    # the wrist relative to the chain root (the Vicon comparison, reproduce.vicon_wrist):
-    # the reported wrist plus the shoulder centre the girdle DoFs moved (constant in 5 DoF)
-    diag["wrist_root_mm"] = wrist + diag["shoulder_mm"]
-    Rs = _sensor_frames(R_all, sensors, q_post)
-    q_units = {s.segment: quat.from_matrix(Rk) for s, Rk in zip(sensors, Rs, strict=True)}
-    angles = diag["joint_angles_lagged"] if p.angles_output == "lagged" else q_post
-    final = State(
-        ukf.x.copy(),
-        ukf.P.copy(),
-        model_name,
-        n_done + n,
-        diverged,
-        np.asarray(nis_buf, dtype=float),
-    )
-    return Trajectory(
-        method="m5",
-        q_upper_arm=q_units["upper_arm"],
-        q_forearm=q_units["forearm"],
-        elbow_mm=elbow,
-        wrist_mm=wrist,
-        joint_angles=angles,
-        diagnostics=MappingProxyType(diag),
-        final_state=final,
-    )
+        out = _loop_filterpy(run)
+    return _assemble(arm, run, out)
 
 
 # ---------------------------------------------------------------------------- any chain
@@ -1598,23 +1709,17 @@ def track_chain(
         x0[0::3] = pb.x0_values
         ukf.x = x0
         ukf.P = p.p0 * np.eye(dim_x)
-        diverged, nis_buf, n_done = False, [], 0
+        diverged, nis_window, n_done = False, np.zeros(0), 0
     else:
         if state.model != "chain" or state.x.shape != (dim_x,):
             raise ConfigurationError("track_chain: state is not from this chain")
         ukf.x, ukf.P = np.array(state.x, dtype=float), np.array(state.P, dtype=float)
-        diverged, nis_buf, n_done = state.diverged, list(state.nis_window), state.n_samples
+        diverged, nis_window, n_done = state.diverged, state.nis_window, state.n_samples
 
     xs = np.empty((n, dim_x))
     P_diag = np.empty((n, dim_x))
     nis = np.full(n, np.nan)
     rejected = np.zeros(n, dtype=bool)
-    div = np.zeros(n, dtype=bool)
-    win = p.divergence_window
-    nis_bound = (
-        None if p.nis_probability is None else p.nis_factor * _chi2(win * dim_z, p.nis_probability)
-    )
-    angle_var_limit = p.divergence_angle_std**2
     for j in range(n):
         xp, Pp = ukf.x.copy(), ukf.P.copy()
         with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
@@ -1630,26 +1735,18 @@ def track_chain(
             except (np.linalg.LinAlgError, ValueError):
                 ok = False
         if not ok:
-            rejected[j] = diverged = True
+            rejected[j] = True
             nis[j] = np.nan
             ukf.x, ukf.P = xp, Pp
         xs[j] = ukf.x
         P_diag[j] = np.diag(ukf.P)
-        if np.any(P_diag[j][angle_idx] > angle_var_limit):
-            diverged = True
-        if nis_bound is not None and np.isfinite(nis[j]):
-            nis_buf.append(nis[j])
-            if len(nis_buf) > win:
-                nis_buf.pop(0)
-            if len(nis_buf) == win and sum(nis_buf) > nis_bound:
-                diverged = True
-        div[j] = diverged
+    div, diverged, nis_window = _divergence(
+        nis, P_diag, rejected, angle_idx, p, dim_z, diverged, nis_window
+    )
 
     values = xs[:, 0::3]
     q_seg, q_sensor, joints = chain_outputs(pb, values)
-    final = State(
-        ukf.x.copy(), ukf.P.copy(), "chain", n_done + n, diverged, np.asarray(nis_buf, float)
-    )
+    final = State(ukf.x.copy(), ukf.P.copy(), "chain", n_done + n, diverged, nis_window)
     return ChainTrajectory(
         method="m5",
         dofs=model.chain.names,

@@ -1,0 +1,683 @@
+"""Fast engine of method 5 (:func:`imututorial.methods.m5_dh_ukf.track`, ``engine="fast"``).
+
+The per-sample loop of :class:`~imututorial.methods.m5_dh_ukf.BatchedUKF` as one compiled
+function: the linear (or filterpy's sigma-point) prediction, filterpy's Merwe sigma points
+(upper Cholesky factor of ``(λ+n)P`` with the jitter of ``_RobustSqrt``), the measurement of
+Eq. 22 (:func:`~imututorial.methods.m5_dh_ukf.measurement`: the DH frames and the outward
+Newton–Euler recursion of :meth:`DHChain.kinematics`) on every sigma point, the unscented
+transform with the weights ``Wm``/``Wc``, filterpy's update (``S⁻¹`` by LU with partial
+pivoting, ``K = Pxz S⁻¹``, ``P − K S Kᵀ``) and the undo of a failed update, in the reference's
+operation order (sums over the sigma points in their order), so the two engines agree to
+rounding. Setup (models, mountings, R) and the outputs are the reference's own functions.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from imututorial.methods._fast.kernels import njit
+
+_PI = math.pi
+_TWO_PI = 2.0 * math.pi
+
+
+@njit
+def _wrap1(v):
+    """``π − mod(π − v, 2π)`` (``m5_dh_ukf._wrap``, numpy's float ``mod``)."""
+    a = _PI - v
+    m = np.fmod(a, _TWO_PI)
+    if m != 0.0:
+        if m < 0.0:
+            m += _TWO_PI
+    else:
+        m = 0.0
+    return _PI - m
+
+
+@njit
+def _chol_upper(A, U, n):
+    """Upper factor ``U`` with ``Uᵀ U = A[:n, :n]``; False if ``A`` is not positive definite."""
+    for j in range(n):
+        for k in range(j, n):
+            U[j, k] = A[j, k]
+        for i in range(j):
+            f = U[i, j]
+            for k in range(j, n):
+                U[j, k] -= f * U[i, k]
+        dj = U[j, j]
+        if not dj > 0.0:
+            return False
+        s = math.sqrt(dj)
+        U[j, j] = s
+        for k in range(j + 1, n):
+            U[j, k] /= s
+        for k in range(j):
+            U[j, k] = 0.0
+    return True
+
+
+@njit
+def _regularise(A, U, B, n, jit):
+    """``_RobustSqrt.regularise`` in place: ``A ← ½(A + Aᵀ)`` (+ jitter), ``U`` its factor
+    (``B`` work space). Returns ``(ok, events)``; ``ok`` False where the reference raises
+    ``LinAlgError``."""
+    for i in range(n):
+        for k in range(i + 1, n):
+            s = 0.5 * (A[i, k] + A[k, i])
+            A[i, k] = s
+            A[k, i] = s
+    for i in range(n):
+        for k in range(n):
+            if not math.isfinite(A[i, k]):
+                return False, 0
+    if _chol_upper(A, U, n):
+        return True, 0
+    scale = 0.0
+    for i in range(n):
+        scale = max(scale, abs(A[i, i]))
+    scale = max(scale, 1e-300)
+    ev = 0
+    for f in jit:
+        ev += 1
+        eps = f * scale
+        for i in range(n):
+            for k in range(n):
+                B[i, k] = A[i, k]
+            B[i, i] = A[i, i] + eps
+        if _chol_upper(B, U, n):
+            for i in range(n):
+                for k in range(n):
+                    A[i, k] = B[i, k]
+            return True, ev
+    return False, ev
+
+
+@njit
+def _inv(S, SI, W, n):
+    """``S⁻¹`` by Gauss–Jordan elimination with partial pivoting (False if singular)."""
+    for i in range(n):
+        for k in range(n):
+            W[i, k] = S[i, k]
+            SI[i, k] = 0.0
+        SI[i, i] = 1.0
+    for c in range(n):
+        piv = c
+        best = abs(W[c, c])
+        for r in range(c + 1, n):
+            if abs(W[r, c]) > best:
+                best = abs(W[r, c])
+                piv = r
+        if not best > 0.0:
+            return False
+        if piv != c:
+            for k in range(n):
+                t = W[c, k]
+                W[c, k] = W[piv, k]
+                W[piv, k] = t
+                t = SI[c, k]
+                SI[c, k] = SI[piv, k]
+                SI[piv, k] = t
+        d = W[c, c]
+        for k in range(n):
+            W[c, k] /= d
+            SI[c, k] /= d
+        for r in range(n):
+            if r != c:
+                f = W[r, c]
+                if f != 0.0:
+                    for k in range(n):
+                        W[r, k] -= f * W[c, k]
+                        SI[r, k] -= f * SI[c, k]
+    return True
+
+
+@njit
+def _sigma_points(x, P, c_sig, angle_idx, jit, A, U, B, sig):
+    """filterpy's Merwe points of ``(x, P)`` into ``sig`` (2n+1, n); ``(ok, jitter events)``."""
+    n = x.shape[0]
+    for i in range(n):
+        for k in range(n):
+            A[i, k] = c_sig * P[i, k]
+    ok, ev = _regularise(A, U, B, n, jit)
+    if not ok:
+        return False, ev
+    for k in range(n):
+        sig[0, k] = x[k]
+    for r in range(n):
+        for k in range(n):
+            sig[1 + r, k] = x[k] - (-U[r, k])
+            sig[1 + n + r, k] = x[k] - U[r, k]
+        for a in angle_idx:
+            sig[1 + r, a] = _wrap1(sig[1 + r, a])
+            sig[1 + n + r, a] = _wrap1(sig[1 + n + r, a])
+    return True, ev
+
+
+@njit
+def _block_apply(F1, v, out):
+    """``out = F v`` for ``F = I ⊗ F1`` (Eq. 17)."""
+    for b in range(v.shape[0] // 3):
+        i = 3 * b
+        for r in range(3):
+            out[i + r] = F1[r, 0] * v[i] + F1[r, 1] * v[i + 1] + F1[r, 2] * v[i + 2]
+
+
+@njit
+def _block_cov(F1, P, Q, T, out):
+    """``out = F P Fᵀ + Q`` for ``F = I ⊗ F1``, then ``½(out + outᵀ)``."""
+    n = P.shape[0]
+    for b in range(n // 3):
+        i = 3 * b
+        for r in range(3):
+            for k in range(n):
+                T[i + r, k] = F1[r, 0] * P[i, k] + F1[r, 1] * P[i + 1, k] + F1[r, 2] * P[i + 2, k]
+    for b in range(n // 3):
+        i = 3 * b
+        for r in range(3):
+            for k in range(n):
+                out[k, i + r] = (
+                    T[k, i] * F1[r, 0] + T[k, i + 1] * F1[r, 1] + T[k, i + 2] * F1[r, 2]
+                ) + Q[k, i + r]
+    for i in range(n):
+        for k in range(i + 1, n):
+            s = 0.5 * (out[i, k] + out[k, i])
+            out[i, k] = s
+            out[k, i] = s
+
+
+@njit
+def _cross(a, b, out):
+    out[0] = a[1] * b[2] - a[2] * b[1]
+    out[1] = a[2] * b[0] - a[0] * b[2]
+    out[2] = a[0] * b[1] - a[1] * b[0]
+
+
+@njit
+def _measure(
+    xs, offset, d, a, ca, sa, T0, mirror, s_link, s_prox, s_dist, s_Rm, s_dc, s_mode, s_lever,
+    s_m0, gsign, g, R, o, u, w, wd, acc, H,
+):  # fmt: skip
+    """Eq. 22 (``m5_dh_ukf.measurement``) of every row of ``xs`` (m, 3·nj) into ``H``."""
+    nj = offset.shape[0]
+    nu = s_link.shape[0]
+    t1 = np.empty(3)
+    t2 = np.empty(3)
+    t3 = np.empty(3)
+    r = np.empty(3)
+    acc_s = np.empty(3)
+    Rk = np.empty((3, 3))
+    R0s = np.empty((3, 3))
+    for s in range(xs.shape[0]):
+        x = xs[s]
+        # DHChain.forward: column form of R_i = R_{i-1} Rz(θ_i) Rx(α_i)
+        X0, X1, X2 = T0[0, 0], T0[1, 0], T0[2, 0]
+        Y0, Y1, Y2 = T0[0, 1], T0[1, 1], T0[2, 1]
+        Z0, Z1, Z2 = T0[0, 2], T0[1, 2], T0[2, 2]
+        for ii in range(3):
+            for jj in range(3):
+                R[0, ii, jj] = T0[ii, jj]
+            o[0, ii] = 0.0
+        for i in range(nj):
+            th = x[3 * i] + offset[i]
+            c = math.cos(th)
+            sn = math.sin(th)
+            Xn0, Xn1, Xn2 = c * X0 + sn * Y0, c * X1 + sn * Y1, c * X2 + sn * Y2
+            Yr0, Yr1, Yr2 = c * Y0 - sn * X0, c * Y1 - sn * X1, c * Y2 - sn * X2
+            o[i + 1, 0] = o[i, 0] + a[i] * Xn0 + d[i] * Z0
+            o[i + 1, 1] = o[i, 1] + a[i] * Xn1 + d[i] * Z1
+            o[i + 1, 2] = o[i, 2] + a[i] * Xn2 + d[i] * Z2
+            Y0, Z0 = ca[i] * Yr0 + sa[i] * Z0, ca[i] * Z0 - sa[i] * Yr0
+            Y1, Z1 = ca[i] * Yr1 + sa[i] * Z1, ca[i] * Z1 - sa[i] * Yr1
+            Y2, Z2 = ca[i] * Yr2 + sa[i] * Z2, ca[i] * Z2 - sa[i] * Yr2
+            X0, X1, X2 = Xn0, Xn1, Xn2
+            R[i + 1, 0, 0], R[i + 1, 1, 0], R[i + 1, 2, 0] = X0, X1, X2
+            R[i + 1, 0, 1], R[i + 1, 1, 1], R[i + 1, 2, 1] = Y0, Y1, Y2
+            R[i + 1, 0, 2], R[i + 1, 1, 2], R[i + 1, 2, 2] = Z0, Z1, Z2
+        for i in range(nj):
+            u[i, 0], u[i, 1], u[i, 2] = R[i, 0, 2], R[i, 1, 2], R[i, 2, 2]
+        if mirror:  # M R M, M o, −M u with M = diag(−1, 1, 1)
+            for i in range(nj + 1):
+                R[i, 0, 1] = -R[i, 0, 1]
+                R[i, 0, 2] = -R[i, 0, 2]
+                R[i, 1, 0] = -R[i, 1, 0]
+                R[i, 2, 0] = -R[i, 2, 0]
+                o[i, 0] = -o[i, 0]
+            for i in range(nj):
+                u[i, 1] = -u[i, 1]
+                u[i, 2] = -u[i, 2]
+        # DHChain.kinematics: the outward recursion
+        for k in range(3):
+            w[0, k] = 0.0
+            wd[0, k] = 0.0
+            acc[0, k] = 0.0
+        for i in range(nj):
+            qd = x[3 * i + 1]
+            qdd = x[3 * i + 2]
+            for k in range(3):
+                t1[k] = qd * u[i, k]  # wu
+            _cross(w[i], t1, t2)
+            for k in range(3):
+                w[i + 1, k] = w[i, k] + t1[k]
+                wd[i + 1, k] = wd[i, k] + (qdd * u[i, k] + t2[k])
+                r[k] = o[i + 1, k] - o[i, k]
+            _cross(wd[i + 1], r, t1)
+            _cross(w[i + 1], r, t2)
+            _cross(w[i + 1], t2, t3)
+            for k in range(3):
+                acc[i + 1, k] = acc[i, k] + (t1[k] + t3[k])
+        # the units
+        for iu in range(nu):
+            lk = s_link[iu]
+            if s_dc[iu]:  # R_0k Rz(q_k)
+                c = math.cos(x[3 * (lk - 1)])
+                sn = math.sin(x[3 * (lk - 1)])
+                for ii in range(3):
+                    Rk[ii, 0] = R[lk, ii, 0] * c + R[lk, ii, 1] * sn + R[lk, ii, 2] * -0.0
+                    Rk[ii, 1] = R[lk, ii, 0] * -sn + R[lk, ii, 1] * c + R[lk, ii, 2] * 0.0
+                    Rk[ii, 2] = R[lk, ii, 0] * 0.0 + R[lk, ii, 1] * 0.0 + R[lk, ii, 2] * 1.0
+            else:
+                for ii in range(3):
+                    for jj in range(3):
+                        Rk[ii, jj] = R[lk, ii, jj]
+            for ii in range(3):
+                for jj in range(3):
+                    R0s[ii, jj] = (
+                        Rk[ii, 0] * s_Rm[iu, 0, jj]
+                        + Rk[ii, 1] * s_Rm[iu, 1, jj]
+                        + Rk[ii, 2] * s_Rm[iu, 2, jj]
+                    )
+            lev = s_lever[iu]
+            if s_mode[iu] == 0:  # "sensor_x": R_0s · lever
+                for ii in range(3):
+                    r[ii] = R0s[ii, 0] * lev[0] + R0s[ii, 1] * lev[1] + R0s[ii, 2] * lev[2]
+            else:  # "link": f (distal − proximal) + δ z_s
+                pd, ds = s_prox[iu], s_dist[iu]
+                for ii in range(3):
+                    r[ii] = lev[0] * (o[ds, ii] - o[pd, ii]) + lev[2] * R0s[ii, 2]
+            _cross(wd[lk], r, t1)
+            _cross(w[lk], r, t2)
+            _cross(w[lk], t2, t3)
+            pd = s_prox[iu]
+            for k in range(3):
+                acc_s[k] = acc[pd, k] + t1[k] + t3[k]
+            acc_s[2] += gsign * g
+            for k in range(3):
+                acc_s[k] = acc_s[k] / g
+            m0 = s_m0[iu]
+            b = 9 * iu
+            for jj in range(3):
+                H[s, b + jj] = R0s[0, jj] * w[lk, 0] + R0s[1, jj] * w[lk, 1] + R0s[2, jj] * w[lk, 2]
+                H[s, b + 3 + jj] = (
+                    R0s[0, jj] * acc_s[0] + R0s[1, jj] * acc_s[1] + R0s[2, jj] * acc_s[2]
+                )
+                H[s, b + 6 + jj] = R0s[0, jj] * m0[0] + R0s[1, jj] * m0[1] + R0s[2, jj] * m0[2]
+
+
+@njit
+def _gain_chol(SU, Pxz, y, xp, Pp, Y, wv, xn, Pn, T):
+    """The update with ``S = Uᵀ U``: ``Y = U⁻ᵀ Pxzᵀ``, ``w = U⁻ᵀ y``; ``x = x⁻ + Yᵀ w``
+    (= ``K y``), ``P = P⁻ − Yᵀ Y`` (= ``K S Kᵀ``). Returns the NIS ``wᵀ w`` (= ``yᵀ S⁻¹ y``)."""
+    n, nz = xp.shape[0], y.shape[0]
+    for i in range(nz):
+        for a in range(n):
+            Y[i, a] = Pxz[a, i]
+        wv[i] = y[i]
+        for k in range(i):
+            f = SU[k, i]
+            for a in range(n):
+                Y[i, a] -= f * Y[k, a]
+            wv[i] -= f * wv[k]
+        d = SU[i, i]
+        for a in range(n):
+            Y[i, a] /= d
+        wv[i] /= d
+    v = 0.0
+    for i in range(nz):
+        v += wv[i] * wv[i]
+    for a in range(n):
+        xn[a] = 0.0
+        for b in range(a, n):
+            T[a, b] = 0.0
+    for i in range(nz):
+        f = wv[i]
+        for a in range(n):
+            xn[a] += Y[i, a] * f
+    for a in range(n):
+        xn[a] = xp[a] + xn[a]
+    for i in range(nz):
+        for a in range(n):
+            f = Y[i, a]
+            for b in range(a, n):
+                T[a, b] += f * Y[i, b]
+    for a in range(n):
+        for b in range(a, n):
+            Pn[a, b] = Pp[a, b] - T[a, b]
+            Pn[b, a] = Pn[a, b]
+    return v
+
+
+@njit
+def _gain_inv(S, SI, Pxz, y, xp, Pp, K, KS, yS, xn, Pn, T):
+    """filterpy's update with ``S⁻¹``: ``K = Pxz S⁻¹``, ``x = x⁻ + K y``,
+    ``P = P⁻ − K S Kᵀ`` (symmetrised). Returns the NIS ``yᵀ S⁻¹ y``."""
+    n, nz = xp.shape[0], y.shape[0]
+    for i in range(n):
+        for k in range(nz):
+            K[i, k] = 0.0
+            KS[i, k] = 0.0
+        for c in range(nz):
+            f = Pxz[i, c]
+            for k in range(nz):
+                K[i, k] += f * SI[c, k]
+        for c in range(nz):
+            f = K[i, c]
+            for k in range(nz):
+                KS[i, k] += f * S[c, k]
+    for i in range(n):
+        acc = 0.0
+        for k in range(nz):
+            acc += K[i, k] * y[k]
+        xn[i] = xp[i] + acc
+    for i in range(n):
+        for k in range(n):
+            T[i, k] = 0.0
+        for c in range(nz):
+            f = KS[i, c]
+            for k in range(n):
+                T[i, k] += f * K[k, c]
+    for i in range(n):
+        for k in range(n):
+            Pn[i, k] = Pp[i, k] - T[i, k]
+    for i in range(n):
+        for k in range(i + 1, n):
+            sm = 0.5 * (Pn[i, k] + Pn[k, i])
+            Pn[i, k] = sm
+            Pn[k, i] = sm
+    for k in range(nz):
+        yS[k] = 0.0
+    for c in range(nz):
+        f = y[c]
+        for k in range(nz):
+            yS[k] += f * SI[c, k]
+    v = 0.0
+    for k in range(nz):
+        v += yS[k] * y[k]
+    return v
+
+
+@njit
+def run_filter(
+    x, P, Z, F1, Q, Rn, Wm, Wc, c_sig, angle_idx, unscented, jit, offset, d, a, ca, sa, T0,
+    mirror, s_link, s_prox, s_dist, s_Rm, s_dc, s_mode, s_lever, s_m0, gsign, g, xs, x_prior,
+    x_lag, P_diag, nis, jitter, rejected, P_hist, keep_P,
+):  # fmt: skip
+    """The filter over the rows of ``Z``; ``x``, ``P`` (the state) are updated in place.
+
+    Writes per sample: ``xs`` posterior, ``x_prior``, ``x_lag`` (the state before the step),
+    ``P_diag``, ``nis`` (NaN where undone), ``jitter`` (Cholesky regularisations),
+    ``rejected``, and with ``keep_P`` the posterior covariance into ``P_hist``.
+    """
+    n = x.shape[0]
+    nz = Z.shape[1]
+    m = 2 * n + 1
+    nj = offset.shape[0]
+    A = np.empty((n, n))
+    U = np.empty((n, n))
+    T = np.empty((n, n))
+    sig = np.empty((m, n))
+    sigp = np.empty((m, n))
+    xp = np.empty(n)
+    Pp = np.empty((n, n))
+    xn = np.empty(n)
+    Pn = np.empty((n, n))
+    x_keep = np.empty(n)
+    P_keep = np.empty((n, n))
+    H = np.empty((m, nz))
+    dy = np.empty((m, nz))
+    dx = np.empty((m, n))
+    zp = np.empty(nz)
+    y = np.empty(nz)
+    S = np.empty((nz, nz))
+    SI = np.empty((nz, nz))
+    SU = np.empty((nz, nz))
+    Y = np.empty((nz, n))
+    wv = np.empty(nz)
+    W = np.empty((nz, nz))
+    Pxz = np.empty((n, nz))
+    K = np.empty((n, nz))
+    KS = np.empty((n, nz))
+    yS = np.empty(nz)
+    ssum = np.empty(nj)
+    csum = np.empty(nj)
+    Rf = np.empty((nj + 1, 3, 3))
+    of = np.empty((nj + 1, 3))
+    uf = np.empty((nj, 3))
+    wf = np.empty((nj + 1, 3))
+    wdf = np.empty((nj + 1, 3))
+    accf = np.empty((nj + 1, 3))
+    for j in range(Z.shape[0]):
+        ev = 0
+        v = np.nan
+        for i in range(n):
+            x_keep[i] = x[i]
+            x_lag[j, i] = x[i]
+            for k in range(n):
+                P_keep[i, k] = P[i, k]
+        # ---- predict
+        if not unscented:  # x⁻ = F x (angles wrapped), P⁻ = F P Fᵀ + Q
+            _block_apply(F1, x, xp)
+            for ai in angle_idx:
+                xp[ai] = _wrap1(xp[ai])
+            _block_cov(F1, P, Q, T, Pp)
+            ok, e = _sigma_points(xp, Pp, c_sig, angle_idx, jit, A, U, T, sig)
+            ev += e
+        else:  # filterpy: sigma points → F → circular mean, covariance + Q
+            ok, e = _sigma_points(x, P, c_sig, angle_idx, jit, A, U, T, sigp)
+            ev += e
+            if ok:
+                for s in range(m):
+                    _block_apply(F1, sigp[s], dx[s])
+                    for ai in angle_idx:
+                        dx[s, ai] = _wrap1(dx[s, ai])
+                for k in range(n):
+                    xp[k] = 0.0
+                for s in range(m):
+                    for k in range(n):
+                        xp[k] += Wm[s] * dx[s, k]
+                for ia in range(nj):
+                    ssum[ia] = 0.0
+                    csum[ia] = 0.0
+                for s in range(m):
+                    for ia in range(nj):
+                        ang = dx[s, angle_idx[ia]]
+                        ssum[ia] += Wm[s] * math.sin(ang)
+                        csum[ia] += Wm[s] * math.cos(ang)
+                for ia in range(nj):
+                    xp[angle_idx[ia]] = math.atan2(ssum[ia], csum[ia])
+                for s in range(m):
+                    for k in range(n):
+                        sigp[s, k] = dx[s, k] - xp[k]
+                    for ai in angle_idx:
+                        sigp[s, ai] = _wrap1(sigp[s, ai])
+                for i in range(n):
+                    for k in range(n):
+                        Pp[i, k] = 0.0
+                for s in range(m):
+                    for i in range(n):
+                        f = sigp[s, i] * Wc[s]
+                        for k in range(n):
+                            Pp[i, k] += f * sigp[s, k]
+                for i in range(n):
+                    for k in range(n):
+                        Pp[i, k] += Q[i, k]
+                ok, e = _sigma_points(xp, Pp, c_sig, angle_idx, jit, A, U, T, sig)
+                ev += e
+                for i in range(n):
+                    for k in range(i + 1, n):
+                        sm = 0.5 * (Pp[i, k] + Pp[k, i])
+                        Pp[i, k] = sm
+                        Pp[k, i] = sm
+        if not ok:  # the prediction failed: keep the last posterior
+            for i in range(n):
+                xp[i] = x_keep[i]
+                for k in range(n):
+                    Pp[i, k] = P_keep[i, k]
+        else:
+            # ---- update: unscented transform of the measurement
+            _measure(
+                sig, offset, d, a, ca, sa, T0, mirror, s_link, s_prox, s_dist, s_Rm, s_dc,
+                s_mode, s_lever, s_m0, gsign, g, Rf, of, uf, wf, wdf, accf, H,
+            )  # fmt: skip
+            for k in range(nz):
+                zp[k] = 0.0
+            for s in range(m):
+                for k in range(nz):
+                    zp[k] += Wm[s] * H[s, k]
+            for s in range(m):
+                for k in range(nz):
+                    dy[s, k] = H[s, k] - zp[k]
+                for k in range(n):
+                    dx[s, k] = sig[s, k] - xp[k]
+                for ai in angle_idx:
+                    dx[s, ai] = _wrap1(dx[s, ai])
+            for i in range(nz):
+                for k in range(i, nz):
+                    S[i, k] = 0.0
+            for s in range(m):
+                for i in range(nz):
+                    f = dy[s, i] * Wc[s]
+                    for k in range(i, nz):
+                        S[i, k] += f * dy[s, k]
+            for i in range(nz):
+                for k in range(i, nz):
+                    S[i, k] += Rn[i, k]
+                    S[k, i] = S[i, k]
+            for i in range(n):
+                for k in range(nz):
+                    Pxz[i, k] = 0.0
+            for s in range(m):
+                for i in range(n):
+                    f = dx[s, i] * Wc[s]
+                    for k in range(nz):
+                        Pxz[i, k] += f * dy[s, k]
+            for k in range(nz):
+                y[k] = Z[j, k] - zp[k]
+            if _chol_upper(S, SU, nz):  # S = Uᵀ U: the gain through U
+                v = _gain_chol(SU, Pxz, y, xp, Pp, Y, wv, xn, Pn, T)
+                ok = True
+            else:  # S not positive definite (negative weights): filterpy's S⁻¹
+                ok = _inv(S, SI, W, nz)
+                if ok:
+                    v = _gain_inv(S, SI, Pxz, y, xp, Pp, K, KS, yS, xn, Pn, T)
+            if ok:
+                for ai in angle_idx:
+                    xn[ai] = _wrap1(xn[ai])
+                for i in range(n):
+                    if not math.isfinite(xn[i]):
+                        ok = False
+                for k in range(nz):
+                    if not math.isfinite(y[k]):
+                        ok = False
+            if ok:  # P must stay symmetric positive definite (jitter if needed)
+                ok, e = _regularise(Pn, U, T, n, jit)
+                ev += e
+            if ok:
+                ok = math.isfinite(v)
+        for i in range(n):
+            x_prior[j, i] = xp[i]
+        if ok:
+            nis[j] = v
+            for i in range(n):
+                x[i] = xn[i]
+                for k in range(n):
+                    P[i, k] = Pn[i, k]
+        else:  # undo the update: keep the prior (or the last posterior)
+            rejected[j] = True
+            nis[j] = np.nan
+            for i in range(n):
+                x[i] = xp[i]
+                for k in range(n):
+                    P[i, k] = Pp[i, k]
+        jitter[j] = ev
+        for i in range(n):
+            xs[j, i] = x[i]
+            P_diag[j, i] = P[i, i]
+        if keep_P:
+            for i in range(n):
+                for k in range(n):
+                    P_hist[j, i, k] = P[i, k]
+
+
+#: the jitter factors ``10^k``, k = −12 … −4, of ``_RobustSqrt`` (Python's ``10.0**k``)
+_JITTER = np.array([10.0**k for k in range(-12, -3)])
+
+
+def loop(run):
+    """The fast loop over a :func:`~imututorial.methods.m5_dh_ukf._setup` result.
+
+    Returns the same ``_Loop`` as the reference loop (the unscented position output from the
+    posteriors in the same batches, by the reference's own function).
+    """
+    from imututorial.conventions import GRAVITY
+    from imututorial.methods.m5_dh_ukf import _UNSCENTED_CHUNK, _Loop, _UnscentedOutput
+
+    p, chain, sensors = run.p, run.model.chain, run.sensors
+    Z = np.ascontiguousarray(run.Z, dtype=float)
+    n = Z.shape[0]
+    dim_x = run.x0.shape[0]
+    pts = run.points
+    lam = pts.alpha**2 * (pts.n + pts.kappa) - pts.n
+    x = np.array(run.x0, dtype=float)
+    P = np.array(run.P0, dtype=float)
+    xs = np.empty((n, dim_x))
+    x_prior = np.empty((n, dim_x))
+    x_lag = np.empty((n, dim_x))
+    P_diag = np.empty((n, dim_x))
+    nis = np.full(n, np.nan)
+    jitter = np.zeros(n, dtype=np.int64)
+    rejected = np.zeros(n, dtype=bool)
+    unscented = _UnscentedOutput(run, n) if p.position_output == "unscented" else None
+    step = _UNSCENTED_CHUNK if unscented is not None else max(n, 1)
+    P_hist = np.empty((step if unscented is not None else 0, dim_x, dim_x))
+    consts = (
+        np.ascontiguousarray(run.F[:3, :3]),
+        np.ascontiguousarray(run.Q, dtype=float),
+        np.ascontiguousarray(run.R, dtype=float),
+        np.asarray(pts.Wm, dtype=float),
+        np.asarray(pts.Wc, dtype=float),
+        float(lam + pts.n),
+        np.asarray(run.angle_idx, dtype=np.int64),
+        p.prediction == "unscented",
+        _JITTER,
+        np.asarray(chain.offset, dtype=float),
+        np.asarray(chain.d, dtype=float),
+        np.asarray(chain.a, dtype=float),
+        np.cos(chain.alpha),
+        np.sin(chain.alpha),
+        np.ascontiguousarray(chain.T0, dtype=float),
+        bool(chain.mirror),
+        np.array([s.link for s in sensors], dtype=np.int64),
+        np.array([s.proximal for s in sensors], dtype=np.int64),
+        np.array([s.distal for s in sensors], dtype=np.int64),
+        np.ascontiguousarray(np.stack([s.R_mount for s in sensors]), dtype=float),
+        np.array([s.double_count for s in sensors], dtype=np.bool_),
+        np.array([0 if s.lever_mode == "sensor_x" else 1 for s in sensors], dtype=np.int64),
+        np.ascontiguousarray(np.stack([s.lever for s in sensors]), dtype=float),
+        np.ascontiguousarray(np.stack([s.m0 for s in sensors]), dtype=float),
+        float(run.gsign),
+        float(GRAVITY),
+    )
+    for a in range(0, n, step):
+        b = min(a + step, n)
+        run_filter(
+            x, P, Z[a:b], *consts, xs[a:b], x_prior[a:b], x_lag[a:b], P_diag[a:b], nis[a:b],
+            jitter[a:b], rejected[a:b], P_hist, unscented is not None,
+        )  # fmt: skip
+        if unscented is not None:
+            unscented.add(a, xs[a:b], P_hist[: b - a])
+    return _Loop(
+        xs, x_prior, x_lag, P_diag, nis, jitter, rejected, x, P,
+        *((unscented.el, unscented.wr, unscented.cov) if unscented is not None else ()),
+    )  # fmt: skip
