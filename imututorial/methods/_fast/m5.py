@@ -15,9 +15,13 @@ from __future__ import annotations
 
 import math
 
+import numba
 import numpy as np
 
-from imututorial.methods._fast.kernels import njit
+from imututorial.methods._fast.kernels import JIT, njit
+
+#: small helpers inlined into their callers (no call or reference-count overhead per point)
+inline = numba.njit(inline="always", **JIT)
 
 _PI = math.pi
 _TWO_PI = 2.0 * math.pi
@@ -194,125 +198,221 @@ def _cross(a, b, out):
     out[2] = a[0] * b[1] - a[1] * b[0]
 
 
-@njit
-def _measure(
-    xs, offset, d, a, ca, sa, T0, mirror, s_link, s_prox, s_dist, s_Rm, s_dc, s_mode, s_lever,
-    s_m0, gsign, g, R, o, u, w, wd, acc, H,
-):  # fmt: skip
-    """Eq. 22 (``m5_dh_ukf.measurement``) of every row of ``xs`` (m, 3·nj) into ``H``."""
+@inline
+def _chain_point(x, i0, offset, d, a, ca, sa, T0, mirror, Ru, ou, R, o, u, w, wd, acc):
+    """Frames and Newton–Euler recursion (``DHChain.forward`` + ``kinematics``) of the state
+    ``x`` for joints ``i0…``; frames ``0…i0`` must already hold the values of a state equal
+    to ``x`` in its first ``3·i0`` components (they depend on those only).
+
+    ``Ru``, ``ou``: the frames before the mirror; ``R``, ``o``, ``u``, ``w``, ``wd``, ``acc``
+    as :meth:`DHChain.kinematics` (mirrored for the right arm).
+    """
     nj = offset.shape[0]
-    nu = s_link.shape[0]
-    t1 = np.empty(3)
-    t2 = np.empty(3)
-    t3 = np.empty(3)
-    r = np.empty(3)
-    acc_s = np.empty(3)
-    Rk = np.empty((3, 3))
-    R0s = np.empty((3, 3))
-    for s in range(xs.shape[0]):
-        x = xs[s]
-        # DHChain.forward: column form of R_i = R_{i-1} Rz(θ_i) Rx(α_i)
-        X0, X1, X2 = T0[0, 0], T0[1, 0], T0[2, 0]
-        Y0, Y1, Y2 = T0[0, 1], T0[1, 1], T0[2, 1]
-        Z0, Z1, Z2 = T0[0, 2], T0[1, 2], T0[2, 2]
+    if i0 == 0:
         for ii in range(3):
             for jj in range(3):
-                R[0, ii, jj] = T0[ii, jj]
-            o[0, ii] = 0.0
-        for i in range(nj):
-            th = x[3 * i] + offset[i]
-            c = math.cos(th)
-            sn = math.sin(th)
-            Xn0, Xn1, Xn2 = c * X0 + sn * Y0, c * X1 + sn * Y1, c * X2 + sn * Y2
-            Yr0, Yr1, Yr2 = c * Y0 - sn * X0, c * Y1 - sn * X1, c * Y2 - sn * X2
-            o[i + 1, 0] = o[i, 0] + a[i] * Xn0 + d[i] * Z0
-            o[i + 1, 1] = o[i, 1] + a[i] * Xn1 + d[i] * Z1
-            o[i + 1, 2] = o[i, 2] + a[i] * Xn2 + d[i] * Z2
-            Y0, Z0 = ca[i] * Yr0 + sa[i] * Z0, ca[i] * Z0 - sa[i] * Yr0
-            Y1, Z1 = ca[i] * Yr1 + sa[i] * Z1, ca[i] * Z1 - sa[i] * Yr1
-            Y2, Z2 = ca[i] * Yr2 + sa[i] * Z2, ca[i] * Z2 - sa[i] * Yr2
-            X0, X1, X2 = Xn0, Xn1, Xn2
-            R[i + 1, 0, 0], R[i + 1, 1, 0], R[i + 1, 2, 0] = X0, X1, X2
-            R[i + 1, 0, 1], R[i + 1, 1, 1], R[i + 1, 2, 1] = Y0, Y1, Y2
-            R[i + 1, 0, 2], R[i + 1, 1, 2], R[i + 1, 2, 2] = Z0, Z1, Z2
-        for i in range(nj):
-            u[i, 0], u[i, 1], u[i, 2] = R[i, 0, 2], R[i, 1, 2], R[i, 2, 2]
-        if mirror:  # M R M, M o, −M u with M = diag(−1, 1, 1)
-            for i in range(nj + 1):
-                R[i, 0, 1] = -R[i, 0, 1]
-                R[i, 0, 2] = -R[i, 0, 2]
-                R[i, 1, 0] = -R[i, 1, 0]
-                R[i, 2, 0] = -R[i, 2, 0]
-                o[i, 0] = -o[i, 0]
-            for i in range(nj):
-                u[i, 1] = -u[i, 1]
-                u[i, 2] = -u[i, 2]
-        # DHChain.kinematics: the outward recursion
+                Ru[0, ii, jj] = T0[ii, jj]
+            ou[0, ii] = 0.0
+    X0, X1, X2 = Ru[i0, 0, 0], Ru[i0, 1, 0], Ru[i0, 2, 0]
+    Y0, Y1, Y2 = Ru[i0, 0, 1], Ru[i0, 1, 1], Ru[i0, 2, 1]
+    Z0, Z1, Z2 = Ru[i0, 0, 2], Ru[i0, 1, 2], Ru[i0, 2, 2]
+    for i in range(i0, nj):  # column form of R_i = R_{i-1} Rz(θ_i) Rx(α_i)
+        th = x[3 * i] + offset[i]
+        c = math.cos(th)
+        sn = math.sin(th)
+        Xn0, Xn1, Xn2 = c * X0 + sn * Y0, c * X1 + sn * Y1, c * X2 + sn * Y2
+        Yr0, Yr1, Yr2 = c * Y0 - sn * X0, c * Y1 - sn * X1, c * Y2 - sn * X2
+        ou[i + 1, 0] = ou[i, 0] + a[i] * Xn0 + d[i] * Z0
+        ou[i + 1, 1] = ou[i, 1] + a[i] * Xn1 + d[i] * Z1
+        ou[i + 1, 2] = ou[i, 2] + a[i] * Xn2 + d[i] * Z2
+        Y0, Z0 = ca[i] * Yr0 + sa[i] * Z0, ca[i] * Z0 - sa[i] * Yr0
+        Y1, Z1 = ca[i] * Yr1 + sa[i] * Z1, ca[i] * Z1 - sa[i] * Yr1
+        Y2, Z2 = ca[i] * Yr2 + sa[i] * Z2, ca[i] * Z2 - sa[i] * Yr2
+        X0, X1, X2 = Xn0, Xn1, Xn2
+        Ru[i + 1, 0, 0], Ru[i + 1, 1, 0], Ru[i + 1, 2, 0] = X0, X1, X2
+        Ru[i + 1, 0, 1], Ru[i + 1, 1, 1], Ru[i + 1, 2, 1] = Y0, Y1, Y2
+        Ru[i + 1, 0, 2], Ru[i + 1, 1, 2], Ru[i + 1, 2, 2] = Z0, Z1, Z2
+    # M R M, M o, −M u with M = diag(−1, 1, 1) for the right arm (exact sign flips)
+    sg = -1.0 if mirror else 1.0
+    f0 = 0 if i0 == 0 else i0 + 1
+    for f in range(f0, nj + 1):
+        for ii in range(3):
+            for jj in range(3):
+                R[f, ii, jj] = Ru[f, ii, jj]
+        R[f, 0, 1] *= sg
+        R[f, 0, 2] *= sg
+        R[f, 1, 0] *= sg
+        R[f, 2, 0] *= sg
+        o[f, 0] = sg * ou[f, 0]
+        o[f, 1] = ou[f, 1]
+        o[f, 2] = ou[f, 2]
+        if f < nj:
+            u[f, 0] = Ru[f, 0, 2]
+            u[f, 1] = sg * Ru[f, 1, 2]
+            u[f, 2] = sg * Ru[f, 2, 2]
+    if i0 == 0:
         for k in range(3):
             w[0, k] = 0.0
             wd[0, k] = 0.0
             acc[0, k] = 0.0
-        for i in range(nj):
-            qd = x[3 * i + 1]
-            qdd = x[3 * i + 2]
-            for k in range(3):
-                t1[k] = qd * u[i, k]  # wu
-            _cross(w[i], t1, t2)
-            for k in range(3):
-                w[i + 1, k] = w[i, k] + t1[k]
-                wd[i + 1, k] = wd[i, k] + (qdd * u[i, k] + t2[k])
-                r[k] = o[i + 1, k] - o[i, k]
-            _cross(wd[i + 1], r, t1)
-            _cross(w[i + 1], r, t2)
-            _cross(w[i + 1], t2, t3)
-            for k in range(3):
-                acc[i + 1, k] = acc[i, k] + (t1[k] + t3[k])
-        # the units
+    for i in range(i0, nj):  # the outward recursion
+        qd = x[3 * i + 1]
+        qdd = x[3 * i + 2]
+        wu0, wu1, wu2 = qd * u[i, 0], qd * u[i, 1], qd * u[i, 2]
+        c0 = w[i, 1] * wu2 - w[i, 2] * wu1
+        c1 = w[i, 2] * wu0 - w[i, 0] * wu2
+        c2 = w[i, 0] * wu1 - w[i, 1] * wu0
+        w[i + 1, 0] = w[i, 0] + wu0
+        w[i + 1, 1] = w[i, 1] + wu1
+        w[i + 1, 2] = w[i, 2] + wu2
+        wd[i + 1, 0] = wd[i, 0] + (qdd * u[i, 0] + c0)
+        wd[i + 1, 1] = wd[i, 1] + (qdd * u[i, 1] + c1)
+        wd[i + 1, 2] = wd[i, 2] + (qdd * u[i, 2] + c2)
+        r0 = o[i + 1, 0] - o[i, 0]
+        r1 = o[i + 1, 1] - o[i, 1]
+        r2 = o[i + 1, 2] - o[i, 2]
+        W0, W1, W2 = w[i + 1, 0], w[i + 1, 1], w[i + 1, 2]
+        D0, D1, D2 = wd[i + 1, 0], wd[i + 1, 1], wd[i + 1, 2]
+        t0, t1, t2 = W1 * r2 - W2 * r1, W2 * r0 - W0 * r2, W0 * r1 - W1 * r0
+        acc[i + 1, 0] = acc[i, 0] + ((D1 * r2 - D2 * r1) + (W1 * t2 - W2 * t1))
+        acc[i + 1, 1] = acc[i, 1] + ((D2 * r0 - D0 * r2) + (W2 * t0 - W0 * t2))
+        acc[i + 1, 2] = acc[i, 2] + ((D0 * r1 - D1 * r0) + (W0 * t1 - W1 * t0))
+
+
+@inline
+def _unit_measurement(
+    x, iu, R, o, w, wd, acc, s_link, s_prox, s_dist, s_Rm, s_dc, s_mode, s_lever, s_m0,
+    gsign, g, out, row,
+):  # fmt: skip
+    """Unit ``iu``'s ``[ω_s; f_s/g; m_s]`` (``m5_dh_ukf.measurement``) into ``out[row]``."""
+    lk = s_link[iu]
+    Rk = R[lk]
+    Rm = s_Rm[iu]
+    if s_dc[iu]:  # R_0k Rz(q_k)
+        c = math.cos(x[3 * (lk - 1)])
+        sn = math.sin(x[3 * (lk - 1)])
+        k00 = Rk[0, 0] * c + Rk[0, 1] * sn + Rk[0, 2] * -0.0
+        k01 = Rk[0, 0] * -sn + Rk[0, 1] * c + Rk[0, 2] * 0.0
+        k02 = Rk[0, 0] * 0.0 + Rk[0, 1] * 0.0 + Rk[0, 2] * 1.0
+        k10 = Rk[1, 0] * c + Rk[1, 1] * sn + Rk[1, 2] * -0.0
+        k11 = Rk[1, 0] * -sn + Rk[1, 1] * c + Rk[1, 2] * 0.0
+        k12 = Rk[1, 0] * 0.0 + Rk[1, 1] * 0.0 + Rk[1, 2] * 1.0
+        k20 = Rk[2, 0] * c + Rk[2, 1] * sn + Rk[2, 2] * -0.0
+        k21 = Rk[2, 0] * -sn + Rk[2, 1] * c + Rk[2, 2] * 0.0
+        k22 = Rk[2, 0] * 0.0 + Rk[2, 1] * 0.0 + Rk[2, 2] * 1.0
+    else:
+        k00, k01, k02 = Rk[0, 0], Rk[0, 1], Rk[0, 2]
+        k10, k11, k12 = Rk[1, 0], Rk[1, 1], Rk[1, 2]
+        k20, k21, k22 = Rk[2, 0], Rk[2, 1], Rk[2, 2]
+    # R_0s = R_0k R_mount
+    s00 = k00 * Rm[0, 0] + k01 * Rm[1, 0] + k02 * Rm[2, 0]
+    s01 = k00 * Rm[0, 1] + k01 * Rm[1, 1] + k02 * Rm[2, 1]
+    s02 = k00 * Rm[0, 2] + k01 * Rm[1, 2] + k02 * Rm[2, 2]
+    s10 = k10 * Rm[0, 0] + k11 * Rm[1, 0] + k12 * Rm[2, 0]
+    s11 = k10 * Rm[0, 1] + k11 * Rm[1, 1] + k12 * Rm[2, 1]
+    s12 = k10 * Rm[0, 2] + k11 * Rm[1, 2] + k12 * Rm[2, 2]
+    s20 = k20 * Rm[0, 0] + k21 * Rm[1, 0] + k22 * Rm[2, 0]
+    s21 = k20 * Rm[0, 1] + k21 * Rm[1, 1] + k22 * Rm[2, 1]
+    s22 = k20 * Rm[0, 2] + k21 * Rm[1, 2] + k22 * Rm[2, 2]
+    lev = s_lever[iu]
+    if s_mode[iu] == 0:  # "sensor_x": R_0s · lever
+        r0 = s00 * lev[0] + s01 * lev[1] + s02 * lev[2]
+        r1 = s10 * lev[0] + s11 * lev[1] + s12 * lev[2]
+        r2 = s20 * lev[0] + s21 * lev[1] + s22 * lev[2]
+    else:  # "link": f (distal − proximal) + δ z_s
+        pd, ds = s_prox[iu], s_dist[iu]
+        r0 = lev[0] * (o[ds, 0] - o[pd, 0]) + lev[2] * s02
+        r1 = lev[0] * (o[ds, 1] - o[pd, 1]) + lev[2] * s12
+        r2 = lev[0] * (o[ds, 2] - o[pd, 2]) + lev[2] * s22
+    W0, W1, W2 = w[lk, 0], w[lk, 1], w[lk, 2]
+    D0, D1, D2 = wd[lk, 0], wd[lk, 1], wd[lk, 2]
+    t0, t1, t2 = W1 * r2 - W2 * r1, W2 * r0 - W0 * r2, W0 * r1 - W1 * r0
+    pd = s_prox[iu]
+    a0 = acc[pd, 0] + (D1 * r2 - D2 * r1) + (W1 * t2 - W2 * t1)
+    a1 = acc[pd, 1] + (D2 * r0 - D0 * r2) + (W2 * t0 - W0 * t2)
+    a2 = acc[pd, 2] + (D0 * r1 - D1 * r0) + (W0 * t1 - W1 * t0)
+    a2 += gsign * g
+    a0, a1, a2 = a0 / g, a1 / g, a2 / g
+    m0, m1, m2 = s_m0[iu, 0], s_m0[iu, 1], s_m0[iu, 2]
+    b = 9 * iu
+    # R_0sᵀ (ω, f/g, m₀)
+    out[row, b + 0] = s00 * W0 + s10 * W1 + s20 * W2
+    out[row, b + 1] = s01 * W0 + s11 * W1 + s21 * W2
+    out[row, b + 2] = s02 * W0 + s12 * W1 + s22 * W2
+    out[row, b + 3] = s00 * a0 + s10 * a1 + s20 * a2
+    out[row, b + 4] = s01 * a0 + s11 * a1 + s21 * a2
+    out[row, b + 5] = s02 * a0 + s12 * a1 + s22 * a2
+    out[row, b + 6] = s00 * m0 + s10 * m1 + s20 * m2
+    out[row, b + 7] = s01 * m0 + s11 * m1 + s21 * m2
+    out[row, b + 8] = s02 * m0 + s12 * m1 + s22 * m2
+
+
+@njit
+def _measure(
+    xs, base, offset, d, a, ca, sa, T0, mirror, s_link, s_prox, s_dist, s_Rm, s_dc, s_mode,
+    s_lever, s_m0, gsign, g, ws, H,
+):  # fmt: skip
+    """Eq. 22 (``m5_dh_ukf.measurement``) of every row of ``xs`` (m, 3·nj) into ``H``.
+
+    ``base``: a state whose first ``k`` components equal those of every row ``k`` of
+    ``xs[1:k+1]`` / ``xs[n+1:n+k+1]`` (``base < 0``: rows independent): the sigma points
+    ``x ± U[k]`` of an upper factor ``U`` share the frames of the joints before component
+    ``k`` with the (angle-wrapped) mean, computed once. ``ws``: work arrays.
+    """
+    Rb_u, ob_u, Rb, ob, ub, wb, wdb, accb, Ru, ou, R, o, u, w, wd, acc, Hb = ws
+    nj = offset.shape[0]
+    nu = s_link.shape[0]
+    m, n = xs.shape
+    maxf = np.empty(nu, dtype=np.int64)
+    for iu in range(nu):
+        maxf[iu] = max(s_link[iu], s_dist[iu])
+    shared = base.shape[0] == n
+    if shared:
+        _chain_point(
+            base, 0, offset, d, a, ca, sa, T0, mirror, Rb_u, ob_u, Rb, ob, ub, wb, wdb, accb
+        )
         for iu in range(nu):
-            lk = s_link[iu]
-            if s_dc[iu]:  # R_0k Rz(q_k)
-                c = math.cos(x[3 * (lk - 1)])
-                sn = math.sin(x[3 * (lk - 1)])
-                for ii in range(3):
-                    Rk[ii, 0] = R[lk, ii, 0] * c + R[lk, ii, 1] * sn + R[lk, ii, 2] * -0.0
-                    Rk[ii, 1] = R[lk, ii, 0] * -sn + R[lk, ii, 1] * c + R[lk, ii, 2] * 0.0
-                    Rk[ii, 2] = R[lk, ii, 0] * 0.0 + R[lk, ii, 1] * 0.0 + R[lk, ii, 2] * 1.0
-            else:
+            _unit_measurement(
+                base, iu, Rb, ob, wb, wdb, accb, s_link, s_prox, s_dist, s_Rm, s_dc, s_mode,
+                s_lever, s_m0, gsign, g, Hb, 0,
+            )  # fmt: skip
+    for s in range(m):
+        i0 = 0
+        if shared and s > 0:
+            i0 = ((s - 1) % n) // 3
+        if i0 > 0:
+            for f in range(i0 + 1):
                 for ii in range(3):
                     for jj in range(3):
-                        Rk[ii, jj] = R[lk, ii, jj]
-            for ii in range(3):
-                for jj in range(3):
-                    R0s[ii, jj] = (
-                        Rk[ii, 0] * s_Rm[iu, 0, jj]
-                        + Rk[ii, 1] * s_Rm[iu, 1, jj]
-                        + Rk[ii, 2] * s_Rm[iu, 2, jj]
-                    )
-            lev = s_lever[iu]
-            if s_mode[iu] == 0:  # "sensor_x": R_0s · lever
-                for ii in range(3):
-                    r[ii] = R0s[ii, 0] * lev[0] + R0s[ii, 1] * lev[1] + R0s[ii, 2] * lev[2]
-            else:  # "link": f (distal − proximal) + δ z_s
-                pd, ds = s_prox[iu], s_dist[iu]
-                for ii in range(3):
-                    r[ii] = lev[0] * (o[ds, ii] - o[pd, ii]) + lev[2] * R0s[ii, 2]
-            _cross(wd[lk], r, t1)
-            _cross(w[lk], r, t2)
-            _cross(w[lk], t2, t3)
-            pd = s_prox[iu]
-            for k in range(3):
-                acc_s[k] = acc[pd, k] + t1[k] + t3[k]
-            acc_s[2] += gsign * g
-            for k in range(3):
-                acc_s[k] = acc_s[k] / g
-            m0 = s_m0[iu]
-            b = 9 * iu
-            for jj in range(3):
-                H[s, b + jj] = R0s[0, jj] * w[lk, 0] + R0s[1, jj] * w[lk, 1] + R0s[2, jj] * w[lk, 2]
-                H[s, b + 3 + jj] = (
-                    R0s[0, jj] * acc_s[0] + R0s[1, jj] * acc_s[1] + R0s[2, jj] * acc_s[2]
-                )
-                H[s, b + 6 + jj] = R0s[0, jj] * m0[0] + R0s[1, jj] * m0[1] + R0s[2, jj] * m0[2]
+                        Ru[f, ii, jj] = Rb_u[f, ii, jj]
+                        R[f, ii, jj] = Rb[f, ii, jj]
+                    ou[f, ii] = ob_u[f, ii]
+                    o[f, ii] = ob[f, ii]
+                    w[f, ii] = wb[f, ii]
+                    wd[f, ii] = wdb[f, ii]
+                    acc[f, ii] = accb[f, ii]
+                    if f < nj:
+                        u[f, ii] = ub[f, ii]
+        _chain_point(xs[s], i0, offset, d, a, ca, sa, T0, mirror, Ru, ou, R, o, u, w, wd, acc)
+        for iu in range(nu):
+            if maxf[iu] <= i0:  # the unit sees none of the changed joints
+                for k in range(9 * iu, 9 * iu + 9):
+                    H[s, k] = Hb[0, k]
+            else:
+                _unit_measurement(
+                    xs[s], iu, R, o, w, wd, acc, s_link, s_prox, s_dist, s_Rm, s_dc, s_mode,
+                    s_lever, s_m0, gsign, g, H, s,
+                )  # fmt: skip
+
+
+def measure_workspace(nj: int, nz: int):
+    """Work arrays of :func:`_measure` for ``nj`` joints and ``nz`` measurements."""
+    frames = []
+    for _ in range(2):
+        frames += [np.zeros((nj + 1, 3, 3)), np.zeros((nj + 1, 3)), np.zeros((nj + 1, 3, 3))]
+        frames += [np.zeros((nj + 1, 3)), np.zeros((nj, 3)), np.zeros((nj + 1, 3))]
+        frames += [np.zeros((nj + 1, 3)), np.zeros((nj + 1, 3))]
+    return (*frames, np.zeros((1, nz)))
 
 
 @njit
@@ -411,7 +511,7 @@ def _gain_inv(S, SI, Pxz, y, xp, Pp, K, KS, yS, xn, Pn, T):
 def run_filter(
     x, P, Z, F1, Q, Rn, Wm, Wc, c_sig, angle_idx, unscented, jit, offset, d, a, ca, sa, T0,
     mirror, s_link, s_prox, s_dist, s_Rm, s_dc, s_mode, s_lever, s_m0, gsign, g, xs, x_prior,
-    x_lag, P_diag, nis, jitter, rejected, P_hist, keep_P,
+    x_lag, P_diag, nis, jitter, rejected, P_hist, keep_P, ws,
 ):  # fmt: skip
     """The filter over the rows of ``Z``; ``x``, ``P`` (the state) are updated in place.
 
@@ -451,12 +551,7 @@ def run_filter(
     yS = np.empty(nz)
     ssum = np.empty(nj)
     csum = np.empty(nj)
-    Rf = np.empty((nj + 1, 3, 3))
-    of = np.empty((nj + 1, 3))
-    uf = np.empty((nj, 3))
-    wf = np.empty((nj + 1, 3))
-    wdf = np.empty((nj + 1, 3))
-    accf = np.empty((nj + 1, 3))
+    xb = np.empty(n)
     for j in range(Z.shape[0]):
         ev = 0
         v = np.nan
@@ -526,9 +621,13 @@ def run_filter(
                     Pp[i, k] = P_keep[i, k]
         else:
             # ---- update: unscented transform of the measurement
+            for k in range(n):
+                xb[k] = xp[k]
+            for ai in angle_idx:
+                xb[ai] = _wrap1(xb[ai])
             _measure(
-                sig, offset, d, a, ca, sa, T0, mirror, s_link, s_prox, s_dist, s_Rm, s_dc,
-                s_mode, s_lever, s_m0, gsign, g, Rf, of, uf, wf, wdf, accf, H,
+                sig, xb, offset, d, a, ca, sa, T0, mirror, s_link, s_prox, s_dist, s_Rm, s_dc,
+                s_mode, s_lever, s_m0, gsign, g, ws, H,
             )  # fmt: skip
             for k in range(nz):
                 zp[k] = 0.0
@@ -543,17 +642,21 @@ def run_filter(
                 for ai in angle_idx:
                     dx[s, ai] = _wrap1(dx[s, ai])
             for i in range(nz):
-                for k in range(i, nz):
+                for k in range(nz):
                     S[i, k] = 0.0
             for s in range(m):
                 for i in range(nz):
                     f = dy[s, i] * Wc[s]
-                    for k in range(i, nz):
+                    for k in range(nz):
                         S[i, k] += f * dy[s, k]
-            for i in range(nz):
-                for k in range(i, nz):
+            for i in range(nz):  # + R, then ½(S + Sᵀ)
+                for k in range(nz):
                     S[i, k] += Rn[i, k]
-                    S[k, i] = S[i, k]
+            for i in range(nz):
+                for k in range(i + 1, nz):
+                    sm = 0.5 * (S[i, k] + S[k, i])
+                    S[i, k] = sm
+                    S[k, i] = sm
             for i in range(n):
                 for k in range(nz):
                     Pxz[i, k] = 0.0
@@ -669,11 +772,12 @@ def loop(run):
         float(run.gsign),
         float(GRAVITY),
     )
+    ws = measure_workspace(run.model.n_joints, Z.shape[1])
     for a in range(0, n, step):
         b = min(a + step, n)
         run_filter(
             x, P, Z[a:b], *consts, xs[a:b], x_prior[a:b], x_lag[a:b], P_diag[a:b], nis[a:b],
-            jitter[a:b], rejected[a:b], P_hist, unscented is not None,
+            jitter[a:b], rejected[a:b], P_hist, unscented is not None, ws,
         )  # fmt: skip
         if unscented is not None:
             unscented.add(a, xs[a:b], P_hist[: b - a])
