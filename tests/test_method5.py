@@ -361,3 +361,173 @@ def test_linear_and_sigma_point_predictions_agree(realistic):
     uns = m5.track(arm, dataclasses.replace(m5.Params.paper(), prediction="unscented"))
     np.testing.assert_allclose(uns.wrist_mm, lin.wrist_mm, atol=1e-3)
     np.testing.assert_allclose(uns.joint_angles, lin.joint_angles, atol=1e-6)
+
+
+# ---------------------------------------------------------------------------- fast engine
+@pytest.mark.parametrize("model_name", ["paper_7dof", "authors_5dof", "paper_5dof"])
+@pytest.mark.parametrize("side", ["L", "R"])
+@pytest.mark.parametrize("authors_options", [False, True])
+def test_fast_measurement_equals_measurement(model_name, side, authors_options):
+    """The fast engine's Eq. 22 on sigma points equals :func:`m5.measurement`; sharing the
+    frames of the unchanged joints with the wrapped mean changes no bit."""
+    from imututorial.methods._fast import m5 as fast
+
+    rng = np.random.default_rng(5)
+    model = m5.arm_model(model_name, LA, LF, side)
+    mode = "sensor_x" if authors_options else "link"
+    sensors = tuple(
+        m5.SensorModel(
+            seg,
+            *model.links[seg],
+            m5.euler_zyx(*rng.normal(size=3)),
+            authors_options,
+            mode,
+            rng.normal(size=3) * 0.3,
+            rng.normal(size=3),
+        )
+        for seg in ("shoulder", "upper_arm", "forearm")
+        if seg in model.links
+    )
+    n = 3 * model.n_joints
+    angles = np.arange(0, n, 3)
+    x = rng.normal(size=n)
+    A = rng.normal(size=(n, n))
+    U = np.linalg.cholesky(0.01 * A @ A.T + 1e-3 * np.eye(n)).T
+    sig = np.concatenate([x[None], x[None] + U, x[None] - U])
+    sig[1:, angles] = m5._wrap(sig[1:, angles])
+    base = x.copy()
+    base[angles] = m5._wrap(base[angles])
+    gsign = -1.0 if authors_options else 1.0
+    ref = m5.measurement(model, sensors, sig, gsign)
+    ch = model.chain
+    args = (
+        ch.offset, ch.d, ch.a, np.cos(ch.alpha), np.sin(ch.alpha), ch.T0, ch.mirror,
+        np.array([s.link for s in sensors]), np.array([s.proximal for s in sensors]),
+        np.array([s.distal for s in sensors]), np.stack([s.R_mount for s in sensors]),
+        np.array([s.double_count for s in sensors]),
+        np.array([0 if s.lever_mode == "sensor_x" else 1 for s in sensors]),
+        np.stack([s.lever for s in sensors]), np.stack([s.m0 for s in sensors]), gsign,
+        m5.GRAVITY, fast.measure_workspace(model.n_joints, ref.shape[1], ch.mirror),
+    )  # fmt: skip
+    shared, alone = np.empty_like(ref), np.empty_like(ref)
+    fast._measure(sig, base, *args, shared)
+    fast._measure(sig, np.zeros(0), *args, alone)
+    np.testing.assert_allclose(shared, ref, rtol=0, atol=1e-14)
+    np.testing.assert_array_equal(shared, alone)
+
+
+def _arm(realistic, run="L_SF", segments=SEG, n=400):
+    ds, cal = realistic
+    return arm_input(ds.analysis, run, cal, segments=segments).select(slice(0, n))
+
+
+FAST_CASES = {
+    "paper_7dof": (SEG, m5.Params.paper()),
+    "unscented_prediction": (SEG, dataclasses.replace(m5.Params.paper(), prediction="unscented")),
+    "authors": (SEG[:2], m5.Params.authors_code()),
+}
+
+
+@pytest.mark.parametrize("case", list(FAST_CASES))
+def test_fast_engine_diagnostics_and_final_state(realistic, case):
+    segments, params = FAST_CASES[case]
+    arm = _arm(realistic, segments=segments)
+    ref = m5.track(arm, params, engine="filterpy")
+    fast = m5.track(arm, params, engine="fast")
+    assert set(fast.diagnostics) == set(ref.diagnostics)
+    for key, value in ref.diagnostics.items():
+        value, other = np.asarray(value), np.asarray(fast.diagnostics[key])
+        assert other.shape == value.shape and other.dtype == value.dtype, key
+        if value.dtype == bool or value.dtype.kind == "i":
+            np.testing.assert_array_equal(other, value, err_msg=key)
+        else:
+            scale = max(1.0, float(np.nanmax(np.abs(value))))
+            np.testing.assert_allclose(other, value, rtol=1e-9, atol=1e-9 * scale, err_msg=key)
+    np.testing.assert_allclose(fast.joint_angles, ref.joint_angles, rtol=0, atol=1e-8)
+    a, b = ref.final_state, fast.final_state
+    assert (b.model, b.n_samples, b.diverged) == (a.model, a.n_samples, a.diverged)
+    np.testing.assert_allclose(b.x, a.x, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(b.P, a.P, rtol=1e-9, atol=1e-15)
+    np.testing.assert_allclose(b.nis_window, a.nis_window, rtol=1e-9)
+
+
+@pytest.mark.parametrize("engine", m5.ENGINES)
+def test_both_engines_check_the_input(realistic, engine):
+    arm = _arm(realistic, n=20)
+    first = m5.track(arm, m5.Params.paper(), engine=engine)
+    with pytest.raises(ConfigurationError, match="state must be"):
+        m5.track(arm, m5.Params.paper(), state=first.final_state.x, engine=engine)
+    with pytest.raises(ConfigurationError, match="model"):
+        m5.track(arm, m5.Params.authors_code(), first.final_state, engine=engine)
+    no_clavicle = dataclasses.replace(m5.Params.paper(), clavicle_fallback=False)
+    with pytest.raises(ConfigurationError, match="clavicle"):
+        m5.track(_arm(realistic, segments=SEG[:2], n=20), no_clavicle, engine=engine)
+    segs = {k: v for k, v in arm.segments.items() if k != "forearm"}
+    no_forearm = ArmInput(arm.side, arm.dt, MappingProxyType(segs), arm.calibration)
+    with pytest.raises(ConfigurationError, match="forearm"):
+        m5.track(no_forearm, m5.Params.paper(), engine=engine)
+
+
+def test_engines_undo_the_same_updates(realistic):
+    """Updates that overflow: both engines undo them (keep the prior) alike."""
+    arm = _arm(realistic, n=300)
+    fa = arm.segments["forearm"]
+    gyro = fa.gyro.copy()
+    gyro[100:103] = 1e308  # K y overflows
+    segs = dict(arm.segments)
+    segs["forearm"] = SegmentSignals(fa.acc, gyro, fa.mag)
+    bad = ArmInput(arm.side, arm.dt, MappingProxyType(segs), arm.calibration)
+    ref = m5.track(bad, m5.Params.paper(), engine="filterpy")
+    fast = m5.track(bad, m5.Params.paper(), engine="fast")
+    rejected = ref.diagnostics["rejected"]
+    assert rejected[100:103].all() and rejected.sum() == 3
+    np.testing.assert_array_equal(fast.diagnostics["rejected"], rejected)
+    np.testing.assert_array_equal(fast.diagnostics["diverged"], ref.diagnostics["diverged"])
+    np.testing.assert_allclose(fast.wrist_mm, ref.wrist_mm, rtol=1e-9, atol=1e-6)
+
+
+def _divergence_loop(nis, P_diag, rejected, angle_idx, p, dim_z, diverged, window):
+    """The per-sample bookkeeping :func:`m5._divergence` replaces (as the loops had it)."""
+    buf = list(window)
+    bound = None if p.nis_probability is None else p.nis_factor * m5._chi2(
+        p.divergence_window * dim_z, p.nis_probability
+    )  # fmt: skip
+    div = np.zeros(len(nis), dtype=bool)
+    for j in range(len(nis)):
+        if rejected[j]:
+            diverged = True
+        if np.any(P_diag[j][angle_idx] > p.divergence_angle_std**2):
+            diverged = True
+        if bound is not None and np.isfinite(nis[j]):
+            buf.append(nis[j])
+            if len(buf) > p.divergence_window:
+                buf.pop(0)
+            if len(buf) == p.divergence_window and sum(buf) > bound:
+                diverged = True
+        div[j] = diverged
+    return div, diverged, np.asarray(buf, dtype=float)
+
+
+@pytest.mark.parametrize(
+    ("window_size", "prob", "start"), [(0, 0.999, False), (7, 0.999, False), (12, 0.999, True),
+                                       (3, None, False)]
+)  # fmt: skip
+def test_divergence_bookkeeping_equals_the_per_sample_loop(window_size, prob, start):
+    rng = np.random.default_rng(2)
+    p = dataclasses.replace(
+        m5.Params.paper(), divergence_window=10, nis_probability=prob, nis_factor=0.05
+    )
+    n, dim_z = 200, 3
+    nis = rng.chisquare(dim_z, n) * np.where(np.arange(n) > 120, 3.0, 1.0)
+    nis[rng.random(n) < 0.1] = np.nan
+    P_diag = rng.random((n, 6)) * 0.5
+    P_diag[150, 3] = 2.0
+    rejected = np.zeros(n, dtype=bool)
+    rejected[170] = True
+    window = rng.chisquare(dim_z, window_size)
+    angle_idx = np.array([0, 3])
+    got = m5._divergence(nis, P_diag, rejected, angle_idx, p, dim_z, start, window)
+    want = _divergence_loop(nis, P_diag, rejected, angle_idx, p, dim_z, start, window)
+    np.testing.assert_array_equal(got[0], want[0])
+    assert got[1] == want[1]
+    np.testing.assert_array_equal(got[2], want[2])

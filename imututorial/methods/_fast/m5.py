@@ -31,6 +31,8 @@ _TWO_PI = 2.0 * math.pi
 def _wrap1(v):
     """``π − mod(π − v, 2π)`` (``m5_dh_ukf._wrap``, numpy's float ``mod``)."""
     a = _PI - v
+    if 0.0 <= a < _TWO_PI:  # fmod(a, 2π) = a exactly: skip the call
+        return _PI - a
     m = np.fmod(a, _TWO_PI)
     if m != 0.0:
         if m < 0.0:
@@ -233,19 +235,22 @@ def _chain_point(x, i0, offset, d, a, ca, sa, T0, mirror, Ru, ou, R, o, u, w, wd
         Ru[i + 1, 0, 1], Ru[i + 1, 1, 1], Ru[i + 1, 2, 1] = Y0, Y1, Y2
         Ru[i + 1, 0, 2], Ru[i + 1, 1, 2], Ru[i + 1, 2, 2] = Z0, Z1, Z2
     # M R M, M o, −M u with M = diag(−1, 1, 1) for the right arm (exact sign flips)
+    # the right arm: M R M, M o, −M u with M = diag(−1, 1, 1) (exact sign flips); the left
+    # arm's R, o are Ru, ou (the same arrays, see measure_workspace)
     sg = -1.0 if mirror else 1.0
     f0 = 0 if i0 == 0 else i0 + 1
     for f in range(f0, nj + 1):
-        for ii in range(3):
-            for jj in range(3):
-                R[f, ii, jj] = Ru[f, ii, jj]
-        R[f, 0, 1] *= sg
-        R[f, 0, 2] *= sg
-        R[f, 1, 0] *= sg
-        R[f, 2, 0] *= sg
-        o[f, 0] = sg * ou[f, 0]
-        o[f, 1] = ou[f, 1]
-        o[f, 2] = ou[f, 2]
+        if mirror:
+            for ii in range(3):
+                for jj in range(3):
+                    R[f, ii, jj] = Ru[f, ii, jj]
+            R[f, 0, 1] = -R[f, 0, 1]
+            R[f, 0, 2] = -R[f, 0, 2]
+            R[f, 1, 0] = -R[f, 1, 0]
+            R[f, 2, 0] = -R[f, 2, 0]
+            o[f, 0] = -ou[f, 0]
+            o[f, 1] = ou[f, 1]
+            o[f, 2] = ou[f, 2]
         if f < nj:
             u[f, 0] = Ru[f, 0, 2]
             u[f, 1] = sg * Ru[f, 1, 2]
@@ -286,44 +291,41 @@ def _unit_measurement(
 ):  # fmt: skip
     """Unit ``iu``'s ``[ω_s; f_s/g; m_s]`` (``m5_dh_ukf.measurement``) into ``out[row]``."""
     lk = s_link[iu]
-    Rk = R[lk]
-    Rm = s_Rm[iu]
     if s_dc[iu]:  # R_0k Rz(q_k)
         c = math.cos(x[3 * (lk - 1)])
         sn = math.sin(x[3 * (lk - 1)])
-        k00 = Rk[0, 0] * c + Rk[0, 1] * sn + Rk[0, 2] * -0.0
-        k01 = Rk[0, 0] * -sn + Rk[0, 1] * c + Rk[0, 2] * 0.0
-        k02 = Rk[0, 0] * 0.0 + Rk[0, 1] * 0.0 + Rk[0, 2] * 1.0
-        k10 = Rk[1, 0] * c + Rk[1, 1] * sn + Rk[1, 2] * -0.0
-        k11 = Rk[1, 0] * -sn + Rk[1, 1] * c + Rk[1, 2] * 0.0
-        k12 = Rk[1, 0] * 0.0 + Rk[1, 1] * 0.0 + Rk[1, 2] * 1.0
-        k20 = Rk[2, 0] * c + Rk[2, 1] * sn + Rk[2, 2] * -0.0
-        k21 = Rk[2, 0] * -sn + Rk[2, 1] * c + Rk[2, 2] * 0.0
-        k22 = Rk[2, 0] * 0.0 + Rk[2, 1] * 0.0 + Rk[2, 2] * 1.0
+        k00 = R[lk, 0, 0] * c + R[lk, 0, 1] * sn + R[lk, 0, 2] * -0.0
+        k01 = R[lk, 0, 0] * -sn + R[lk, 0, 1] * c + R[lk, 0, 2] * 0.0
+        k02 = R[lk, 0, 0] * 0.0 + R[lk, 0, 1] * 0.0 + R[lk, 0, 2] * 1.0
+        k10 = R[lk, 1, 0] * c + R[lk, 1, 1] * sn + R[lk, 1, 2] * -0.0
+        k11 = R[lk, 1, 0] * -sn + R[lk, 1, 1] * c + R[lk, 1, 2] * 0.0
+        k12 = R[lk, 1, 0] * 0.0 + R[lk, 1, 1] * 0.0 + R[lk, 1, 2] * 1.0
+        k20 = R[lk, 2, 0] * c + R[lk, 2, 1] * sn + R[lk, 2, 2] * -0.0
+        k21 = R[lk, 2, 0] * -sn + R[lk, 2, 1] * c + R[lk, 2, 2] * 0.0
+        k22 = R[lk, 2, 0] * 0.0 + R[lk, 2, 1] * 0.0 + R[lk, 2, 2] * 1.0
     else:
-        k00, k01, k02 = Rk[0, 0], Rk[0, 1], Rk[0, 2]
-        k10, k11, k12 = Rk[1, 0], Rk[1, 1], Rk[1, 2]
-        k20, k21, k22 = Rk[2, 0], Rk[2, 1], Rk[2, 2]
+        k00, k01, k02 = R[lk, 0, 0], R[lk, 0, 1], R[lk, 0, 2]
+        k10, k11, k12 = R[lk, 1, 0], R[lk, 1, 1], R[lk, 1, 2]
+        k20, k21, k22 = R[lk, 2, 0], R[lk, 2, 1], R[lk, 2, 2]
     # R_0s = R_0k R_mount
-    s00 = k00 * Rm[0, 0] + k01 * Rm[1, 0] + k02 * Rm[2, 0]
-    s01 = k00 * Rm[0, 1] + k01 * Rm[1, 1] + k02 * Rm[2, 1]
-    s02 = k00 * Rm[0, 2] + k01 * Rm[1, 2] + k02 * Rm[2, 2]
-    s10 = k10 * Rm[0, 0] + k11 * Rm[1, 0] + k12 * Rm[2, 0]
-    s11 = k10 * Rm[0, 1] + k11 * Rm[1, 1] + k12 * Rm[2, 1]
-    s12 = k10 * Rm[0, 2] + k11 * Rm[1, 2] + k12 * Rm[2, 2]
-    s20 = k20 * Rm[0, 0] + k21 * Rm[1, 0] + k22 * Rm[2, 0]
-    s21 = k20 * Rm[0, 1] + k21 * Rm[1, 1] + k22 * Rm[2, 1]
-    s22 = k20 * Rm[0, 2] + k21 * Rm[1, 2] + k22 * Rm[2, 2]
-    lev = s_lever[iu]
+    s00 = k00 * s_Rm[iu, 0, 0] + k01 * s_Rm[iu, 1, 0] + k02 * s_Rm[iu, 2, 0]
+    s01 = k00 * s_Rm[iu, 0, 1] + k01 * s_Rm[iu, 1, 1] + k02 * s_Rm[iu, 2, 1]
+    s02 = k00 * s_Rm[iu, 0, 2] + k01 * s_Rm[iu, 1, 2] + k02 * s_Rm[iu, 2, 2]
+    s10 = k10 * s_Rm[iu, 0, 0] + k11 * s_Rm[iu, 1, 0] + k12 * s_Rm[iu, 2, 0]
+    s11 = k10 * s_Rm[iu, 0, 1] + k11 * s_Rm[iu, 1, 1] + k12 * s_Rm[iu, 2, 1]
+    s12 = k10 * s_Rm[iu, 0, 2] + k11 * s_Rm[iu, 1, 2] + k12 * s_Rm[iu, 2, 2]
+    s20 = k20 * s_Rm[iu, 0, 0] + k21 * s_Rm[iu, 1, 0] + k22 * s_Rm[iu, 2, 0]
+    s21 = k20 * s_Rm[iu, 0, 1] + k21 * s_Rm[iu, 1, 1] + k22 * s_Rm[iu, 2, 1]
+    s22 = k20 * s_Rm[iu, 0, 2] + k21 * s_Rm[iu, 1, 2] + k22 * s_Rm[iu, 2, 2]
     if s_mode[iu] == 0:  # "sensor_x": R_0s · lever
-        r0 = s00 * lev[0] + s01 * lev[1] + s02 * lev[2]
-        r1 = s10 * lev[0] + s11 * lev[1] + s12 * lev[2]
-        r2 = s20 * lev[0] + s21 * lev[1] + s22 * lev[2]
+        r0 = s00 * s_lever[iu, 0] + s01 * s_lever[iu, 1] + s02 * s_lever[iu, 2]
+        r1 = s10 * s_lever[iu, 0] + s11 * s_lever[iu, 1] + s12 * s_lever[iu, 2]
+        r2 = s20 * s_lever[iu, 0] + s21 * s_lever[iu, 1] + s22 * s_lever[iu, 2]
     else:  # "link": f (distal − proximal) + δ z_s
         pd, ds = s_prox[iu], s_dist[iu]
-        r0 = lev[0] * (o[ds, 0] - o[pd, 0]) + lev[2] * s02
-        r1 = lev[0] * (o[ds, 1] - o[pd, 1]) + lev[2] * s12
-        r2 = lev[0] * (o[ds, 2] - o[pd, 2]) + lev[2] * s22
+        r0 = s_lever[iu, 0] * (o[ds, 0] - o[pd, 0]) + s_lever[iu, 2] * s02
+        r1 = s_lever[iu, 0] * (o[ds, 1] - o[pd, 1]) + s_lever[iu, 2] * s12
+        r2 = s_lever[iu, 0] * (o[ds, 2] - o[pd, 2]) + s_lever[iu, 2] * s22
     W0, W1, W2 = w[lk, 0], w[lk, 1], w[lk, 2]
     D0, D1, D2 = wd[lk, 0], wd[lk, 1], wd[lk, 2]
     t0, t1, t2 = W1 * r2 - W2 * r1, W2 * r0 - W0 * r2, W0 * r1 - W1 * r0
@@ -354,65 +356,59 @@ def _measure(
 ):  # fmt: skip
     """Eq. 22 (``m5_dh_ukf.measurement``) of every row of ``xs`` (m, 3·nj) into ``H``.
 
-    ``base``: a state whose first ``k`` components equal those of every row ``k`` of
-    ``xs[1:k+1]`` / ``xs[n+1:n+k+1]`` (``base < 0``: rows independent): the sigma points
-    ``x ± U[k]`` of an upper factor ``U`` share the frames of the joints before component
-    ``k`` with the (angle-wrapped) mean, computed once. ``ws``: work arrays.
+    ``base`` (3·nj,): the rows are the sigma points ``x`` (row 0) and ``x ± U[k]`` (rows
+    ``1 + k``, ``1 + n + k``) of an upper factor ``U``, and ``base`` is ``x`` with its angles
+    wrapped, which equals the rows ``x ± U[k]`` in their first ``k`` components: those rows
+    share the frames of the joints before component ``k`` with ``base`` (computed once,
+    rows in decreasing ``k`` so that no frame needs copying). ``base`` of size 0: the rows
+    are independent. ``ws``: :func:`measure_workspace`.
     """
-    Rb_u, ob_u, Rb, ob, ub, wb, wdb, accb, Ru, ou, R, o, u, w, wd, acc, Hb = ws
-    nj = offset.shape[0]
+    Ru, ou, R, o, u, w, wd, acc, Hb = ws
     nu = s_link.shape[0]
     m, n = xs.shape
     maxf = np.empty(nu, dtype=np.int64)
     for iu in range(nu):
         maxf[iu] = max(s_link[iu], s_dist[iu])
-    shared = base.shape[0] == n
-    if shared:
-        _chain_point(
-            base, 0, offset, d, a, ca, sa, T0, mirror, Rb_u, ob_u, Rb, ob, ub, wb, wdb, accb
-        )
+    if base.shape[0] == n:
+        _chain_point(base, 0, offset, d, a, ca, sa, T0, mirror, Ru, ou, R, o, u, w, wd, acc)
         for iu in range(nu):
             _unit_measurement(
-                base, iu, Rb, ob, wb, wdb, accb, s_link, s_prox, s_dist, s_Rm, s_dc, s_mode,
+                base, iu, R, o, w, wd, acc, s_link, s_prox, s_dist, s_Rm, s_dc, s_mode,
                 s_lever, s_m0, gsign, g, Hb, 0,
             )  # fmt: skip
+        for k in range(n - 1, -1, -1):
+            i0 = k // 3  # joints before i0 have none of the components ≥ k
+            for s in (1 + k, 1 + n + k):
+                _chain_point(
+                    xs[s], i0, offset, d, a, ca, sa, T0, mirror, Ru, ou, R, o, u, w, wd, acc
+                )
+                for iu in range(nu):
+                    if maxf[iu] <= i0:  # the unit sees none of the changed joints
+                        for c in range(9 * iu, 9 * iu + 9):
+                            H[s, c] = Hb[0, c]
+                    else:
+                        _unit_measurement(
+                            xs[s], iu, R, o, w, wd, acc, s_link, s_prox, s_dist, s_Rm, s_dc,
+                            s_mode, s_lever, s_m0, gsign, g, H, s,
+                        )  # fmt: skip
+        m = 1
     for s in range(m):
-        i0 = 0
-        if shared and s > 0:
-            i0 = ((s - 1) % n) // 3
-        if i0 > 0:
-            for f in range(i0 + 1):
-                for ii in range(3):
-                    for jj in range(3):
-                        Ru[f, ii, jj] = Rb_u[f, ii, jj]
-                        R[f, ii, jj] = Rb[f, ii, jj]
-                    ou[f, ii] = ob_u[f, ii]
-                    o[f, ii] = ob[f, ii]
-                    w[f, ii] = wb[f, ii]
-                    wd[f, ii] = wdb[f, ii]
-                    acc[f, ii] = accb[f, ii]
-                    if f < nj:
-                        u[f, ii] = ub[f, ii]
-        _chain_point(xs[s], i0, offset, d, a, ca, sa, T0, mirror, Ru, ou, R, o, u, w, wd, acc)
+        _chain_point(xs[s], 0, offset, d, a, ca, sa, T0, mirror, Ru, ou, R, o, u, w, wd, acc)
         for iu in range(nu):
-            if maxf[iu] <= i0:  # the unit sees none of the changed joints
-                for k in range(9 * iu, 9 * iu + 9):
-                    H[s, k] = Hb[0, k]
-            else:
-                _unit_measurement(
-                    xs[s], iu, R, o, w, wd, acc, s_link, s_prox, s_dist, s_Rm, s_dc, s_mode,
-                    s_lever, s_m0, gsign, g, H, s,
-                )  # fmt: skip
+            _unit_measurement(
+                xs[s], iu, R, o, w, wd, acc, s_link, s_prox, s_dist, s_Rm, s_dc, s_mode,
+                s_lever, s_m0, gsign, g, H, s,
+            )  # fmt: skip
 
 
-def measure_workspace(nj: int, nz: int):
-    """Work arrays of :func:`_measure` for ``nj`` joints and ``nz`` measurements."""
-    frames = []
-    for _ in range(2):
-        frames += [np.zeros((nj + 1, 3, 3)), np.zeros((nj + 1, 3)), np.zeros((nj + 1, 3, 3))]
-        frames += [np.zeros((nj + 1, 3)), np.zeros((nj, 3)), np.zeros((nj + 1, 3))]
-        frames += [np.zeros((nj + 1, 3)), np.zeros((nj + 1, 3))]
-    return (*frames, np.zeros((1, nz)))
+def measure_workspace(nj: int, nz: int, mirror: bool):
+    """Work arrays of :func:`_measure` for ``nj`` joints, ``nz`` measurements (the left arm's
+    mirrored frames are its frames: the same arrays)."""
+    Ru, ou = np.zeros((nj + 1, 3, 3)), np.zeros((nj + 1, 3))
+    R, o = (np.zeros((nj + 1, 3, 3)), np.zeros((nj + 1, 3))) if mirror else (Ru, ou)
+    u = np.zeros((nj, 3))
+    w, wd, acc = np.zeros((nj + 1, 3)), np.zeros((nj + 1, 3)), np.zeros((nj + 1, 3))
+    return Ru, ou, R, o, u, w, wd, acc, np.zeros((1, nz))
 
 
 @njit
@@ -438,7 +434,7 @@ def _gain_chol(SU, Pxz, y, xp, Pp, Y, wv, xn, Pn, T):
         v += wv[i] * wv[i]
     for a in range(n):
         xn[a] = 0.0
-        for b in range(a, n):
+        for b in range(n):
             T[a, b] = 0.0
     for i in range(nz):
         f = wv[i]
@@ -449,11 +445,13 @@ def _gain_chol(SU, Pxz, y, xp, Pp, Y, wv, xn, Pn, T):
     for i in range(nz):
         for a in range(n):
             f = Y[i, a]
-            for b in range(a, n):
+            for b in range(n):
                 T[a, b] += f * Y[i, b]
     for a in range(n):
-        for b in range(a, n):
+        for b in range(n):
             Pn[a, b] = Pp[a, b] - T[a, b]
+    for a in range(n):  # exactly symmetric
+        for b in range(a + 1, n):
             Pn[b, a] = Pn[a, b]
     return v
 
@@ -772,7 +770,7 @@ def loop(run):
         float(run.gsign),
         float(GRAVITY),
     )
-    ws = measure_workspace(run.model.n_joints, Z.shape[1])
+    ws = measure_workspace(run.model.n_joints, Z.shape[1], bool(chain.mirror))
     for a in range(0, n, step):
         b = min(a + step, n)
         run_filter(
