@@ -369,36 +369,32 @@ def _measure(
     maxf = np.empty(nu, dtype=np.int64)
     for iu in range(nu):
         maxf[iu] = max(s_link[iu], s_dist[iu])
-    if base.shape[0] == n:
-        _chain_point(base, 0, offset, d, a, ca, sa, T0, mirror, Ru, ou, R, o, u, w, wd, acc)
+    shared = base.shape[0] == n
+    # the order of evaluation: [base,] rows 1+k and 1+n+k for k = n−1 … 0, row 0 (shared)
+    # or the rows in order; one call site per helper (each is inlined: compile time)
+    for t in range(m + 1 if shared else m):
+        s, i0, out = t, 0, H
+        if shared:
+            if t == 0:
+                s, out = -1, Hb
+            elif t < m:
+                k = n - 1 - (t - 1) // 2
+                s = 1 + k if (t - 1) % 2 == 0 else 1 + n + k
+                i0 = k // 3  # joints before i0 have none of the components ≥ k
+            else:
+                s = 0
+        x = base if s < 0 else xs[s]
+        row = 0 if s < 0 else s
+        _chain_point(x, i0, offset, d, a, ca, sa, T0, mirror, Ru, ou, R, o, u, w, wd, acc)
         for iu in range(nu):
-            _unit_measurement(
-                base, iu, R, o, w, wd, acc, s_link, s_prox, s_dist, s_Rm, s_dc, s_mode,
-                s_lever, s_m0, gsign, g, Hb, 0,
-            )  # fmt: skip
-        for k in range(n - 1, -1, -1):
-            i0 = k // 3  # joints before i0 have none of the components ≥ k
-            for s in (1 + k, 1 + n + k):
-                _chain_point(
-                    xs[s], i0, offset, d, a, ca, sa, T0, mirror, Ru, ou, R, o, u, w, wd, acc
-                )
-                for iu in range(nu):
-                    if maxf[iu] <= i0:  # the unit sees none of the changed joints
-                        for c in range(9 * iu, 9 * iu + 9):
-                            H[s, c] = Hb[0, c]
-                    else:
-                        _unit_measurement(
-                            xs[s], iu, R, o, w, wd, acc, s_link, s_prox, s_dist, s_Rm, s_dc,
-                            s_mode, s_lever, s_m0, gsign, g, H, s,
-                        )  # fmt: skip
-        m = 1
-    for s in range(m):
-        _chain_point(xs[s], 0, offset, d, a, ca, sa, T0, mirror, Ru, ou, R, o, u, w, wd, acc)
-        for iu in range(nu):
-            _unit_measurement(
-                xs[s], iu, R, o, w, wd, acc, s_link, s_prox, s_dist, s_Rm, s_dc, s_mode,
-                s_lever, s_m0, gsign, g, H, s,
-            )  # fmt: skip
+            if i0 > 0 and maxf[iu] <= i0:  # the unit sees none of the changed joints
+                for c in range(9 * iu, 9 * iu + 9):
+                    H[row, c] = Hb[0, c]
+            else:
+                _unit_measurement(
+                    x, iu, R, o, w, wd, acc, s_link, s_prox, s_dist, s_Rm, s_dc, s_mode,
+                    s_lever, s_m0, gsign, g, out, row,
+                )  # fmt: skip
 
 
 def measure_workspace(nj: int, nz: int, mirror: bool):
