@@ -24,6 +24,18 @@ measurement function is evaluated on all sigma points in one numpy call instead 
 per-point loop. Sigma points, weights, the update equations and the angle functions are
 filterpy's.
 
+Engines (:func:`track`'s ``engine``): ``"filterpy"`` runs :class:`BatchedUKF` (the filter
+the chapter reads); ``"fast"`` (the default) runs the same arithmetic as one compiled loop
+(``imututorial.methods._fast.m5``: the sigma points from the upper Cholesky factor of
+``(λ+n)P`` with the same jitter, Eq. 22 on every point, filterpy's weights and update, the
+gain through a Cholesky factor of ``S``). Both share the setup (:func:`_setup`: model,
+mountings, R, the input checks) and the assembly of the Trajectory; they agree to rounding
+(``tests/test_methods_contract.py``). With the authors' preset ``S`` is ill-conditioned in
+the first samples (x₀ = 0 and the authors' tiny R; condition numbers of order 1e7 measured on
+the contract test's twin run): there the reference itself moves by a few 1e-9 rad when
+numpy's inverse is replaced by scipy's, and the engines differ by a few 1e-10 rad (below
+1e-10 of the arm's reach in the positions); after the start-up both agree to ≈ 1e-13.
+
 Kinematic models (:func:`arm_model`; theory in the book's method-5 chapter):
 
 ``"authors_5dof"``
@@ -1584,6 +1596,9 @@ def track(
     on, as it is when a joint-angle standard deviation exceeds ``divergence_angle_std`` or
     the NIS summed over ``divergence_window`` samples exceeds its χ² bound (``nis_factor`` ×
     the ``nis_probability`` quantile of ``divergence_window · dim_z`` degrees of freedom).
+
+    ``engine``: ``"fast"`` (default, compiled loop) or ``"filterpy"`` (:class:`BatchedUKF`);
+    the same trajectory to rounding (module doc).
     """
     check_engine(_ENGINE_OWNER, engine, ENGINES)
     run = _setup(arm, Params() if params is None else params, state)
