@@ -707,6 +707,80 @@ def run_filter(
                     P_hist[j, i, k] = P[i, k]
 
 
+@njit
+def positions_unscented(
+    xs, Ps, c_sig, Wm, Wc, jit, offset, d, a, ca, sa, T0, mirror, frames, el, wr, cov
+):  # fmt: skip
+    """``m5_dh_ukf._unscented_positions`` for the rows of ``xs``, ``Ps``: elbow and wrist
+    (relative to the shoulder centre; ``frames`` = shoulder, elbow, wrist frame) averaged over
+    the unwrapped sigma points ``x``, ``x ± U`` of the posterior (``UᵀU = (λ+n)P`` as the
+    reference's factor, jitter included), and the wrist covariance. False if a factor fails
+    (the reference then raises)."""
+    n = xs.shape[1]
+    nj = offset.shape[0]
+    m = 2 * n + 1
+    A = np.empty((n, n))
+    U = np.empty((n, n))
+    B = np.empty((n, n))
+    pe = np.empty((m, 3))
+    pw = np.empty((m, 3))
+    o = np.empty((nj + 1, 3))
+    sf, ef, wf = frames[0], frames[1], frames[2]
+    sg = -1.0 if mirror else 1.0
+    for j in range(xs.shape[0]):
+        for i in range(n):
+            for k in range(n):
+                A[i, k] = c_sig * Ps[j, i, k]
+        ok, _ = _regularise(A, U, B, n, jit)
+        if not ok:
+            return False
+        for s in range(m):
+            r = (s - 1) % n
+            sign = 0.0 if s == 0 else (1.0 if s <= n else -1.0)
+            X0, X1, X2 = T0[0, 0], T0[1, 0], T0[2, 0]
+            Y0, Y1, Y2 = T0[0, 1], T0[1, 1], T0[2, 1]
+            Z0, Z1, Z2 = T0[0, 2], T0[1, 2], T0[2, 2]
+            o[0, 0] = o[0, 1] = o[0, 2] = 0.0
+            for i in range(nj):
+                q = xs[j, 3 * i]
+                if sign > 0.0:
+                    q = q + U[r, 3 * i]
+                elif sign < 0.0:
+                    q = q - U[r, 3 * i]
+                th = q + offset[i]
+                c = math.cos(th)
+                sn = math.sin(th)
+                Xn0, Xn1, Xn2 = c * X0 + sn * Y0, c * X1 + sn * Y1, c * X2 + sn * Y2
+                Yr0, Yr1, Yr2 = c * Y0 - sn * X0, c * Y1 - sn * X1, c * Y2 - sn * X2
+                o[i + 1, 0] = o[i, 0] + a[i] * Xn0 + d[i] * Z0
+                o[i + 1, 1] = o[i, 1] + a[i] * Xn1 + d[i] * Z1
+                o[i + 1, 2] = o[i, 2] + a[i] * Xn2 + d[i] * Z2
+                Y0, Z0 = ca[i] * Yr0 + sa[i] * Z0, ca[i] * Z0 - sa[i] * Yr0
+                Y1, Z1 = ca[i] * Yr1 + sa[i] * Z1, ca[i] * Z1 - sa[i] * Yr1
+                Y2, Z2 = ca[i] * Yr2 + sa[i] * Z2, ca[i] * Z2 - sa[i] * Yr2
+                X0, X1, X2 = Xn0, Xn1, Xn2
+            for k in range(3):
+                f = sg if k == 0 else 1.0
+                pe[s, k] = f * o[ef, k] - f * o[sf, k]
+                pw[s, k] = f * o[wf, k] - f * o[sf, k]
+        for k in range(3):
+            el[j, k] = 0.0
+            wr[j, k] = 0.0
+        for s in range(m):
+            for k in range(3):
+                el[j, k] += Wm[s] * pe[s, k]
+                wr[j, k] += Wm[s] * pw[s, k]
+        for i in range(3):
+            for k in range(3):
+                cov[j, i, k] = 0.0
+        for s in range(m):
+            for i in range(3):
+                di = pw[s, i] - wr[j, i]
+                for k in range(3):
+                    cov[j, i, k] += Wc[s] * di * (pw[s, k] - wr[j, k])
+    return True
+
+
 #: the jitter factors ``10^k``, k = −12 … −4, of ``_RobustSqrt`` (Python's ``10.0**k``)
 _JITTER = np.array([10.0**k for k in range(-12, -3)])
 
@@ -714,8 +788,8 @@ _JITTER = np.array([10.0**k for k in range(-12, -3)])
 def loop(run):
     """The fast loop over a :func:`~imututorial.methods.m5_dh_ukf._setup` result.
 
-    Returns the same ``_Loop`` as the reference loop (the unscented position output from the
-    posteriors in the same batches, by the reference's own function).
+    Returns the same ``_Loop`` as the reference loop (the unscented position output by
+    :func:`positions_unscented`, in batches of ``_UNSCENTED_CHUNK`` posteriors).
     """
     from imututorial.conventions import GRAVITY
     from imututorial.methods.m5_dh_ukf import _UNSCENTED_CHUNK, _Loop, _UnscentedOutput
@@ -767,14 +841,19 @@ def loop(run):
         float(GRAVITY),
     )
     ws = measure_workspace(run.model.n_joints, Z.shape[1], bool(chain.mirror))
+    mdl = run.model
+    frames = np.array([mdl.shoulder_frame, mdl.elbow_frame, mdl.wrist_frame], dtype=np.int64)
     for a in range(0, n, step):
         b = min(a + step, n)
         run_filter(
             x, P, Z[a:b], *consts, xs[a:b], x_prior[a:b], x_lag[a:b], P_diag[a:b], nis[a:b],
             jitter[a:b], rejected[a:b], P_hist, unscented is not None, ws,
         )  # fmt: skip
-        if unscented is not None:
-            unscented.add(a, xs[a:b], P_hist[: b - a])
+        if unscented is not None and not positions_unscented(
+            xs[a:b], P_hist[: b - a], *consts[5:6], *consts[3:5], _JITTER, *consts[9:16],
+            frames, unscented.el[a:b], unscented.wr[a:b], unscented.cov[a:b],
+        ):  # fmt: skip
+            unscented.add(a, xs[a:b], P_hist[: b - a])  # the reference's (and its error)
     return _Loop(
         xs, x_prior, x_lag, P_diag, nis, jitter, rejected, x, P,
         *((unscented.el, unscented.wr, unscented.cov) if unscented is not None else ()),
