@@ -531,3 +531,29 @@ def test_divergence_bookkeeping_equals_the_per_sample_loop(window_size, prob, st
     np.testing.assert_array_equal(got[0], want[0])
     assert got[1] == want[1]
     np.testing.assert_array_equal(got[2], want[2])
+
+
+@pytest.mark.parametrize("model_name", ["authors_5dof", "paper_7dof"])
+@pytest.mark.parametrize("side", ["L", "R"])
+def test_fast_unscented_positions_equal_the_reference(model_name, side):
+    from imututorial.methods._fast import m5 as fast
+
+    rng = np.random.default_rng(9)
+    model = m5.arm_model(model_name, LA, LF, side)
+    n, k = 3 * model.n_joints, 6
+    xs = rng.normal(size=(k, n))
+    A = rng.normal(size=(k, n, n))
+    Ps = 1e-3 * A @ np.swapaxes(A, -1, -2) + 1e-4 * np.eye(n)
+    points = m5._SigmaPoints(n, alpha=1.0, beta=2.0, kappa=1.0)
+    el, wr, cov = m5._unscented_positions(model, xs, Ps, points, m5._RobustSqrt(), None)
+    ch = model.chain
+    out = np.empty((k, 3)), np.empty((k, 3)), np.empty((k, 3, 3))
+    frames = np.array([model.shoulder_frame, model.elbow_frame, model.wrist_frame])
+    lam = points.alpha**2 * (n + points.kappa) - n
+    assert fast.positions_unscented(
+        xs, Ps, lam + n, points.Wm, points.Wc, fast._JITTER, ch.offset, ch.d, ch.a,
+        np.cos(ch.alpha), np.sin(ch.alpha), ch.T0, ch.mirror, frames, *out,
+    )  # fmt: skip
+    np.testing.assert_allclose(out[0], el, rtol=0, atol=1e-14)
+    np.testing.assert_allclose(out[1], wr, rtol=0, atol=1e-14)
+    np.testing.assert_allclose(out[2], cov, rtol=1e-12, atol=1e-18)
