@@ -4,11 +4,16 @@ The per-sample loop of :class:`~imututorial.methods.m5_dh_ukf.BatchedUKF` as one
 function: the linear (or filterpy's sigma-point) prediction, filterpy's Merwe sigma points
 (upper Cholesky factor of ``(λ+n)P`` with the jitter of ``_RobustSqrt``), the measurement of
 Eq. 22 (:func:`~imututorial.methods.m5_dh_ukf.measurement`: the DH frames and the outward
-Newton–Euler recursion of :meth:`DHChain.kinematics`) on every sigma point, the unscented
-transform with the weights ``Wm``/``Wc``, filterpy's update (``S⁻¹`` by LU with partial
-pivoting, ``K = Pxz S⁻¹``, ``P − K S Kᵀ``) and the undo of a failed update, in the reference's
-operation order (sums over the sigma points in their order), so the two engines agree to
-rounding. Setup (models, mountings, R) and the outputs are the reference's own functions.
+Newton–Euler recursion of :meth:`DHChain.kinematics`) on every sigma point (the points
+``x ± U[k]`` share the frames of the joints before component ``k`` with the mean: the same
+bits, fewer operations), the unscented transform with the weights ``Wm``/``Wc`` (sums over
+the sigma points in their order), filterpy's update and the undo of a failed update. The
+gain goes through ``S = UᵀU`` (``x⁺ = x⁻ + Yᵀw``, ``P⁺ = P⁻ − YᵀY`` with ``Y = U⁻ᵀPxzᵀ``,
+``w = U⁻ᵀy``: filterpy's ``K y`` and ``K S Kᵀ``); where ``S`` is not positive definite
+(negative weights) filterpy's own ``S⁻¹`` (Gauss–Jordan), ``K = Pxz S⁻¹``, ``P − K S Kᵀ``.
+The two engines agree to rounding (amplified only by the condition of ``S``, see
+:mod:`~imututorial.methods.m5_dh_ukf`). Setup (models, mountings, R), the divergence
+bookkeeping and the outputs are the reference's own functions.
 """
 
 from __future__ import annotations
