@@ -126,14 +126,17 @@ def test_engines_give_the_same_trajectory(arm, name, preset, engine):
     ref = spec.track(arm, params, engine=spec.engines[0])
     other = spec.track(arm, params, engine=engine)
     fields = ("q_upper_arm", "q_forearm", "elbow_mm", "wrist_mm")
-    # 1e-9 relative to each field's scale (quaternions: 1; positions: the arm's length in mm).
-    # Two eigensolvers agree only to about 1e-16 / (eigenvalue gap): with the authors' QUEST
-    # weights of method 1 (a_g = 1e-4) that is 1e-11 in q, 1e-8 mm on a 300 mm arm.
-    atol = {f: 1e-9 * max(1.0, float(np.abs(getattr(ref, f)).max())) for f in fields}
+
+    def close(actual, desired, field):
+        # 1e-9 relative to the vectors' size (a unit quaternion: 1; a position: the arm's
+        # reach, so that a coordinate near zero is not held to picometres). Two correct
+        # eigensolvers agree only to ~1e-16 / (eigenvalue gap): with method 1's authors' QUEST
+        # weights that is 1e-11 in q; method 5's authors' preset starts with cond(S) ~ 1e7.
+        scale = max(1.0, float(np.linalg.norm(desired, axis=-1).max()))
+        np.testing.assert_allclose(actual, desired, rtol=1e-9, atol=1e-9 * scale, err_msg=field)
+
     for field in fields:
-        np.testing.assert_allclose(
-            getattr(other, field), getattr(ref, field), rtol=1e-9, atol=atol[field], err_msg=field
-        )
+        close(getattr(other, field), getattr(ref, field), field)
     cut = 333
     first = spec.track(arm.select(slice(0, cut)), params, engine=engine)
     if first.final_state is None:
@@ -144,9 +147,7 @@ def test_engines_give_the_same_trajectory(arm, name, preset, engine):
     )
     for field in fields:
         joined = np.concatenate([getattr(first, field), getattr(second, field)])
-        np.testing.assert_allclose(
-            joined, getattr(ref, field), rtol=1e-9, atol=atol[field], err_msg=field
-        )
+        close(joined, getattr(ref, field), field)
 
 
 @pytest.mark.parametrize("name", list(METHODS))
