@@ -91,6 +91,7 @@ import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
 
 from imututorial import quaternion as quat
+from imututorial import so3
 from imututorial.conventions import GRAVITY, MM_PER_M
 from imututorial.errors import ConfigurationError
 from imututorial.methods import m3_complementary as m3
@@ -388,11 +389,6 @@ ENGINES = ("filterpy",)
 _ENGINE_OWNER = "m4"
 
 
-def _skew(v) -> np.ndarray:
-    x, y, z = v
-    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
-
-
 def _cross(a, b) -> np.ndarray:
     """``a × b`` of two 3-vectors (np.cross is slow on single vectors)."""
     a0, a1, a2 = a
@@ -406,7 +402,7 @@ def _axis_constants(side: str):
     for a_i, sg in _axes(side):
         a = np.zeros(3)
         a[a_i] = sg
-        out.append((a_i, sg, a, -_skew(a)))
+        out.append((a_i, sg, a, -so3.skew(a)))
     return tuple(out)
 
 
@@ -476,7 +472,7 @@ class ArmModel:
         # derived constants of the recursion (recomputed by dataclasses.replace)
         object.__setattr__(self, "columns", _joint_columns(self.M, self.side))
         pts = (self.clavicle, self.elbow, self.r_ua, self.r_fa)
-        object.__setattr__(self, "skews", tuple(_skew(r) for r in pts))
+        object.__setattr__(self, "skews", tuple(so3.skew(r) for r in pts))
 
     @property
     def elbow(self) -> np.ndarray:
@@ -770,7 +766,7 @@ def camera_noise(x: np.ndarray, model: ArmModel, inp: Inputs, p: Params) -> np.n
     fx, fy, _, _ = inp.intrinsics
     X, Y, Z = pc
     J = np.array([[fx / Z, 0.0, -fx * X / (Z * Z)], [0.0, fy / Z, -fy * Y / (Z * Z)]])
-    S = _skew(pc)
+    S = so3.skew(pc)
     sd = p.camera_position_std_mm / MM_PER_M
     C = p.camera_orientation_std**2 * (S @ S.T) + sd * sd * np.eye(3)
     return p.pixel_noise**2 * np.eye(2) + J @ C @ J.T
@@ -1048,6 +1044,82 @@ def track(
       beyond its bound, or a numerical failure); also ``final_state.diverged``.
     """
     check_engine(_ENGINE_OWNER, engine, ENGINES)
+    s = _setup(arm, params, state)
+    if engine == "fast":
+        from imututorial.methods._fast.m4 import loop as fast_loop
+
+        out = fast_loop(s)
+    else:
+        out = _loop_filterpy(s)
+    return _assemble(s, out)
+
+
+class _Setup(NamedTuple):
+    """Everything :func:`track`'s per-sample loop needs (shared by both engines)."""
+
+    p: Params
+    model: ArmModel
+    c: Calibration
+    n: int
+    R_WT: np.ndarray
+    st_t: m3.SegmentState | None
+    st_h: m3.SegmentState | None
+    #: (n, 12) gyro, acc upper arm, gyro, acc forearm (sensor frames)
+    z_imu: np.ndarray
+    w_T: np.ndarray
+    g_T: np.ndarray
+    m_ua_T: np.ndarray
+    m_fa_T: np.ndarray
+    mag_ua: np.ndarray
+    mag_fa: np.ndarray
+    #: samples of the run before this call (camera indices count from the run's start)
+    offset: int
+    #: sample → observed (u, v) of the camera frames used in this call
+    cam_at: dict[int, np.ndarray]
+    #: (n, 3, 3) camera → trunk, and the intrinsics (None without camera frames)
+    R_T_cam: np.ndarray | None
+    K: np.ndarray | None
+    n_imu: int
+    R_imu: np.ndarray
+    sig_imu: np.ndarray
+    F: np.ndarray
+    Q: np.ndarray
+    #: the prior covariance (N-pose start, and the re-initialisation after a failure)
+    P0: np.ndarray
+    #: the filter's state at the first sample of this call
+    x: np.ndarray
+    P: np.ndarray
+    exceed: np.ndarray
+    diverged: bool
+    #: NIS bound per measurement dimension (n_imu, n_imu + 2)
+    bound: dict[int, float]
+
+
+class _Loop(NamedTuple):
+    """What :func:`track`'s per-sample loop returns (each engine the same)."""
+
+    X: np.ndarray
+    P_diag: np.ndarray
+    innov: np.ndarray
+    cam_innov: np.ndarray
+    nis: np.ndarray
+    nis_ratio: np.ndarray
+    nis_frac: np.ndarray
+    cam_d2: np.ndarray
+    cam_rejected: np.ndarray
+    chol: np.ndarray
+    failure: np.ndarray
+    diverged_at: np.ndarray
+    lock_w: np.ndarray
+    x: np.ndarray
+    P: np.ndarray
+    exceed: np.ndarray
+    diverged: bool
+
+
+def _setup(arm: ArmInput, params: Params | None, state: State | None) -> _Setup:
+    """Check the input and prepare the loop: calibration, trunk and head filters, the
+    per-sample measurement inputs, noise and process model, the initial state."""
     p = Params() if params is None else params
     if not isinstance(p, Params):
         raise ConfigurationError(f"params must be m4_chain_ekf.Params, got {type(p).__name__}")
@@ -1060,7 +1132,6 @@ def track(
     model = ArmModel.build(cal, p)
     c = calibrate(arm, p)
     n = arm.n_samples
-    dt = float(arm.dt)
     R_WT, w_T, R_Wh, st_t, st_h = _orientations(arm, p, c, state)
     ua, fa = arm.segments["upper_arm"], arm.segments["forearm"]
     gyro_ua, gyro_fa = np.asarray(ua.gyro, float), np.asarray(fa.gyro, float)
@@ -1076,6 +1147,7 @@ def track(
     # camera frames of this call
     offset = 0 if state is None else state.n_samples
     cam_at: dict[int, np.ndarray] = {}
+    R_T_cam = K = None
     cam = arm.camera
     if cam is not None and p.use_camera and c.camera_shoulder_m is not None:
         idx = np.asarray(cam["index"], dtype=int) - offset
@@ -1093,26 +1165,65 @@ def track(
         + [p.acc_noise**2] * 3
         + ([p.heading_noise**2] * 2 if p.use_heading else [])
     )
-    R_cam = np.diag(np.r_[np.diag(R_imu), [p.pixel_noise**2] * 2])
-    sig_imu = np.sqrt(np.diag(R_imu))
-
-    F, Q = process_model(dt, p)
+    F, Q = process_model(float(arm.dt), p)
     s0 = np.array(p.initial_std, dtype=float)
     P0 = np.diag(np.tile(s0**2, 5))
-    ekf = ExtendedKalmanFilter(dim_x=_NX, dim_z=n_imu)
-    ekf.F, ekf.Q = F, Q
     if state is None:
-        ekf.x = np.zeros(_NX)
-        ekf.P = P0.copy()
+        x, P = np.zeros(_NX), P0.copy()
         exceed = np.zeros(p.nis_window, dtype=bool)
         diverged = False
     else:
-        ekf.x = np.array(state.x, dtype=float)
-        ekf.P = np.array(state.P, dtype=float)
+        x = np.array(state.x, dtype=float)
+        P = np.array(state.P, dtype=float)
         exceed = np.array(state.exceed, dtype=bool)
         diverged = bool(state.diverged)
         if exceed.shape != (p.nis_window,):
             raise ConfigurationError("state.exceed does not match Params.nis_window")
+    return _Setup(
+        p=p,
+        model=model,
+        c=c,
+        n=n,
+        R_WT=R_WT,
+        st_t=st_t,
+        st_h=st_h,
+        z_imu=z_imu,
+        w_T=w_T,
+        g_T=g_T,
+        m_ua_T=m_ua_T,
+        m_fa_T=m_fa_T,
+        mag_ua=np.asarray(ua.mag, float),
+        mag_fa=np.asarray(fa.mag, float),
+        offset=offset,
+        cam_at=cam_at,
+        R_T_cam=R_T_cam,
+        K=K,
+        n_imu=n_imu,
+        R_imu=R_imu,
+        sig_imu=np.sqrt(np.diag(R_imu)),
+        F=F,
+        Q=Q,
+        P0=P0,
+        x=x,
+        P=P,
+        exceed=exceed,
+        diverged=diverged,
+        bound={m: p.nis_factor * _chi2(m, p.nis_probability) for m in (n_imu, n_imu + 2)},
+    )
+
+
+def _loop_filterpy(s: _Setup) -> _Loop:
+    """The per-sample loop with filterpy's :class:`~filterpy.kalman.ExtendedKalmanFilter` (the
+    reference engine)."""
+    p, model, c, n, n_imu = s.p, s.model, s.c, s.n, s.n_imu
+    R_imu, sig_imu, P0, bound, cam_at = s.R_imu, s.sig_imu, s.P0, s.bound, s.cam_at
+    w_T, g_T, m_ua_T, m_fa_T, mag_ua, mag_fa = s.w_T, s.g_T, s.m_ua_T, s.m_fa_T, s.mag_ua, s.mag_fa
+    R_T_cam, K = s.R_T_cam, s.K
+    R_cam = np.diag(np.r_[np.diag(R_imu), [p.pixel_noise**2] * 2])
+    ekf = ExtendedKalmanFilter(dim_x=_NX, dim_z=n_imu)
+    ekf.F, ekf.Q = s.F, s.Q
+    ekf.x, ekf.P = s.x.copy(), s.P.copy()
+    exceed, diverged = s.exceed.copy(), s.diverged
     ekf._I = np.eye(_NX)
 
     X = np.empty((n, _NX))
@@ -1128,7 +1239,6 @@ def track(
     failure = np.zeros(n, dtype=bool)
     div_out = np.zeros(n, dtype=bool)
     lock_w = np.zeros(n)
-    mag_ua, mag_fa = np.asarray(ua.mag, float), np.asarray(fa.mag, float)
 
     # h and H are computed once per sample (below) and handed to filterpy's update
     def hjac(x, h_H):
@@ -1137,9 +1247,8 @@ def track(
     def hx(x, h_H):
         return h_H[0]
 
-    pos = (offset + np.arange(n)) % p.nis_window
-    z_all = np.hstack([z_imu, np.zeros((n, 2))]) if p.use_heading else z_imu
-    bound = {m: p.nis_factor * _chi2(m, p.nis_probability) for m in (n_imu, n_imu + 2)}
+    pos = (s.offset + np.arange(n)) % p.nis_window
+    z_all = np.hstack([s.z_imu, np.zeros((n, 2))]) if p.use_heading else s.z_imu
     n_exceed = int(exceed.sum())
     heading = p.use_heading
     # non-finite values are detected and handled below (never returned silently)
@@ -1208,6 +1317,16 @@ def track(
             X[j] = ekf.x
             P_diag[j] = np.diag(ekf.P)
 
+    return _Loop(
+        X, P_diag, innov, cam_innov, nis_out, nis_ratio, nis_frac, cam_d2, cam_rejected, chol,
+        failure, div_out, lock_w, ekf.x.copy(), ekf.P.copy(), exceed, diverged,
+    )  # fmt: skip
+
+
+def _assemble(s: _Setup, out: _Loop) -> Trajectory:
+    """The Trajectory from the loop's output: orientations, positions, diagnostics, state."""
+    p, model, R_WT = s.p, s.model, s.R_WT
+    X = out.X
     angles = X[:, 0::3]
     _, R_TU, R_TF = chain_rotations(angles, model)
     q_ua = quat.from_matrix(R_WT @ R_TU @ model.R_ua)
@@ -1226,27 +1345,27 @@ def track(
     if not (np.isfinite(elbow).all() and np.isfinite(wrist).all()):  # pragma: no cover
         raise ConfigurationError("method 4 produced non-finite positions")
     final = State(
-        x=ekf.x.copy(),
-        P=ekf.P.copy(),
-        trunk=st_t,
-        head=st_h,
-        n_samples=offset + n,
-        exceed=exceed,
-        diverged=diverged,
+        x=out.x,
+        P=out.P,
+        trunk=s.st_t,
+        head=s.st_h,
+        n_samples=s.offset + s.n,
+        exceed=out.exceed,
+        diverged=out.diverged,
     )
     diag = {
-        "P_diag": P_diag,
-        "innovation_norm": innov,
-        "camera_innovation_px": cam_innov,
-        "nis": nis_out,
-        "nis_ratio": nis_ratio,
-        "nis_exceed_fraction": nis_frac,
-        "lock_weight": lock_w,
-        "numerical_failure": failure,
-        "P_cholesky_min": chol,
-        "camera_gate_d2": cam_d2,
-        "camera_rejected": cam_rejected,
-        "diverged": div_out,
+        "P_diag": out.P_diag,
+        "innovation_norm": out.innov,
+        "camera_innovation_px": out.cam_innov,
+        "nis": out.nis,
+        "nis_ratio": out.nis_ratio,
+        "nis_exceed_fraction": out.nis_frac,
+        "lock_weight": out.lock_w,
+        "numerical_failure": out.failure,
+        "P_cholesky_min": out.chol,
+        "camera_gate_d2": out.cam_d2,
+        "camera_rejected": out.cam_rejected,
+        "diverged": out.diverged_at,
         "joint_rates": X[:, 1::3],
         "R_W_trunk": np.asarray(R_WT),
         # Vicon comparison (reproduce.vicon_wrist): wrist relative to the chain root
