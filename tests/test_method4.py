@@ -534,3 +534,93 @@ def test_the_sessions_carry_a_camera_calibration_with_realistic_errors(real, tmp
     # a camera read without a calibration is a clear error
     with pytest.raises(ConfigurationError, match="no calibration"):
         cam.camera_calibration({k: v for k, v in real.cam_a.items() if k != "intrinsics"})
+
+
+# ---------------------------------------------------------------------------- engines
+def _same_run(a, b):
+    """Two engines' trajectories: outputs, every diagnostic and the final state agree."""
+    for name in ("q_upper_arm", "q_forearm", "elbow_mm", "wrist_mm", "joint_angles"):
+        np.testing.assert_allclose(getattr(b, name), getattr(a, name), rtol=1e-9, atol=1e-9)
+    assert set(a.diagnostics) == set(b.diagnostics)
+    for key, value in a.diagnostics.items():
+        other = b.diagnostics[key]
+        assert np.asarray(other).dtype == np.asarray(value).dtype, key
+        np.testing.assert_allclose(other, value, rtol=1e-7, atol=1e-9, err_msg=key)
+    fa, fb = a.final_state, b.final_state
+    np.testing.assert_allclose(fb.x, fa.x, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(fb.P, fa.P, rtol=1e-7, atol=1e-12)
+    np.testing.assert_array_equal(fb.exceed, fa.exceed)
+    assert (fb.n_samples, fb.diverged) == (fa.n_samples, fa.diverged)
+    for sa, sb in ((fa.trunk, fb.trunk), (fa.head, fb.head)):  # the shared trunk/head filters
+        assert (sa is None) == (sb is None)
+        if sa is not None:
+            np.testing.assert_array_equal(sb.q, sa.q)
+
+
+@pytest.mark.parametrize("preset", ["paper", "oracle", "no_heading"])
+def test_fast_engine_equals_filterpy_with_camera_and_lock(real, preset):
+    """The camera (gate, pose noise), the gimbal-lock band (L_SA) and the trunk/head filters:
+    both engines give the same trajectory, diagnostics and state; a split run continues
+    across engines."""
+    params = {
+        "paper": m4.Params.paper(),
+        "oracle": m4.Params.oracle(real.ds.truth),
+        "no_heading": m4.Params(use_heading=False),
+    }[preset]
+    for run in ("L_EF", "L_SA"):
+        arm = real.arm(run, camera=True, user=preset != "oracle")
+        ref = m4.track(arm, params, engine="filterpy")
+        fast = m4.track(arm, params, engine="fast")
+        _same_run(ref, fast)
+        assert np.isfinite(ref.diagnostics["camera_innovation_px"]).sum() > 20
+        if run == "L_SA":
+            assert ref.diagnostics["lock_weight"].max() > 0.5
+    cut = 333
+    first = m4.track(arm.select(slice(0, cut)), params, engine="fast")
+    second = m4.track(arm.select(slice(cut, None)), params, first.final_state, engine="filterpy")
+    joined = np.concatenate([first.wrist_mm, second.wrist_mm])
+    np.testing.assert_allclose(joined, ref.wrist_mm, rtol=1e-9, atol=1e-9)
+
+
+def test_fast_engine_reports_failures_like_filterpy(real):
+    """The numerical failure (an overflowing gyro), the divergence after a gyro spike and a
+    wrong calibration: the same flags, re-initialisations and NIS in both engines."""
+    arm = real.arm("L_EF", camera=False).select(slice(0, 1000))
+    gyro = arm.segments["forearm"].gyro.copy()
+    gyro[100, :] = 1e200
+    gyro[600:620, 1] += 20.0
+    bad = _with_forearm_gyro(arm, gyro)
+    ref = m4.track(bad, engine="filterpy")
+    fast = m4.track(bad, engine="fast")
+    assert ref.diagnostics["numerical_failure"][100] and ref.diagnostics["diverged"][-1]
+    _same_run(ref, fast)
+    R = dict(arm.calibration.R_segment_sensor)
+    R["forearm"] = R["forearm"] @ rotation_about(np.array([0, 1.0, 0]), np.array(np.pi / 4))
+    wrong = ArmInput(
+        arm.side,
+        arm.dt,
+        arm.segments,
+        dataclasses.replace(arm.calibration, R_segment_sensor=MappingProxyType(R)),
+    )
+    _same_run(m4.track(wrong, engine="filterpy"), m4.track(wrong, engine="fast"))
+
+
+@pytest.mark.parametrize("engine", m4.ENGINES)
+def test_both_engines_check_the_input(ideal, engine):
+    arm = ideal.arm("L_EF", camera=True).select(slice(0, 50))
+    with pytest.raises(ConfigurationError, match="Params"):
+        m4.track(arm, METHODS["m1"].params(), engine=engine)
+    with pytest.raises(ConfigurationError, match="State"):
+        m4.track(arm, state=object(), engine=engine)
+    segs = {k: v for k, v in arm.segments.items() if k != "forearm"}
+    with pytest.raises(ConfigurationError, match="forearm"):
+        m4.track(dataclasses.replace(arm, segments=MappingProxyType(segs)), engine=engine)
+    first = m4.track(arm, engine=engine)
+    with pytest.raises(ConfigurationError, match="nis_window"):
+        m4.track(arm, m4.Params(nis_window=10), first.final_state, engine=engine)
+    camera = dict(arm.camera)
+    del camera["intrinsics"]
+    with pytest.raises(ConfigurationError, match="intrinsics"):
+        m4.track(cam.with_camera(arm, camera), engine=engine)
+    with pytest.raises(ConfigurationError, match="engine"):
+        m4.track(arm, engine="numba")

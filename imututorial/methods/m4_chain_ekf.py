@@ -385,7 +385,7 @@ def _axes(side: str) -> tuple[tuple[int, float], ...]:
 
 
 #: engines of :func:`track` (:data:`~imututorial.methods.base.ENGINES`), the default first
-ENGINES = ("filterpy",)
+ENGINES = ("fast", "filterpy")
 _ENGINE_OWNER = "m4"
 
 
