@@ -425,15 +425,18 @@ def _rot_t(axis: int, phi: float) -> np.ndarray:
 
 
 def _rot_batch(axis: int, phi: np.ndarray, *, authors: bool = False) -> np.ndarray:
+    """:func:`_rot` for an array of angles: (..., 3, 3)."""
     c, s = np.cos(phi), np.sin(phi)
-    o, z = np.ones_like(phi), np.zeros_like(phi)
-    if axis == 0:
-        m = [[o, z, z], [z, c, -s], [z, s, c]]
-    elif axis == 1:
-        m = [[c, z, s], [z, o, z], [s if authors else -s, z, c]]
-    else:
-        m = [[c, -s, z], [s, c, z], [z, z, o]]
-    return np.stack([np.stack(r, -1) for r in m], -2)
+    out = np.zeros((*np.shape(phi), 3, 3))
+    i1, i2 = (axis + 1) % 3, (axis + 2) % 3
+    out[..., axis, axis] = 1.0
+    out[..., i1, i1] = c
+    out[..., i1, i2] = -s
+    out[..., i2, i1] = s
+    out[..., i2, i2] = c
+    if authors and axis == 1:  # the authors' RPYTrasf: +sin in both off-diagonal places
+        out[..., 2, 0] = s
+    return out
 
 
 @dataclass(frozen=True, eq=False)
@@ -551,8 +554,7 @@ def positions_from_angles(
     e_lf = np.array([0.0, 0.0, -model.lf])
     if not authors:
         _, R_TU, R_TF = chain_rotations(q, model)
-        elbow = R_TU @ e_la
-        return elbow, elbow + R_TF @ e_lf
+        return _chain_positions(R_TU, R_TF, model)
     R_UA = (
         _rot_batch(2, -s * q[:, 2])
         @ _rot_batch(1, -q[:, 0], authors=True)
@@ -561,6 +563,12 @@ def positions_from_angles(
     R_LA = _rot_batch(2, -s * q[:, 4]) @ _rot_batch(1, -q[:, 3], authors=True)
     elbow = R_UA @ e_la
     return elbow, elbow + R_LA @ R_UA @ e_lf
+
+
+def _chain_positions(R_TU: np.ndarray, R_TF: np.ndarray, model: ArmModel):
+    """Elbow and wrist (n, 3) of the chain from the link orientations (trunk frame, m)."""
+    elbow = R_TU @ np.array([0.0, 0.0, -model.la])
+    return elbow, elbow + R_TF @ np.array([0.0, 0.0, -model.lf])
 
 
 class Inputs(NamedTuple):
@@ -1328,10 +1336,13 @@ def _assemble(s: _Setup, out: _Loop) -> Trajectory:
     p, model, R_WT = s.p, s.model, s.R_WT
     X = out.X
     angles = X[:, 0::3]
-    _, R_TU, R_TF = chain_rotations(angles, model)
+    R_TC, R_TU, R_TF = chain_rotations(angles, model)
     q_ua = quat.from_matrix(R_WT @ R_TU @ model.R_ua)
     q_fa = quat.from_matrix(R_WT @ R_TF @ model.R_fa)
-    elbow_T, wrist_T = positions_from_angles(angles, model, authors=p.positions == "authors")
+    if p.positions == "authors":
+        elbow_T, wrist_T = positions_from_angles(angles, model, authors=True)
+    else:
+        elbow_T, wrist_T = _chain_positions(R_TU, R_TF, model)
     elbow = (R_WT @ elbow_T[..., None])[..., 0]
     wrist = (R_WT @ wrist_T[..., None])[..., 0]
     # the shoulder joint relative to the chain root (the sternoclavicular joint), moved by
@@ -1339,7 +1350,6 @@ def _assemble(s: _Setup, out: _Loop) -> Trajectory:
     if p.positions == "authors":
         shoulder_T = np.zeros_like(wrist_T)
     else:
-        R_TC = chain_rotations(angles, model)[0]
         shoulder_T = R_TC @ model.clavicle
     shoulder = (R_WT @ shoulder_T[..., None])[..., 0]
     if not (np.isfinite(elbow).all() and np.isfinite(wrist).all()):  # pragma: no cover

@@ -39,16 +39,17 @@ _W = 16  # packed vector: value and 15 partial derivatives
 
 
 @njit
-def _joint(V, k, axis, sign, M, th, thd, thdd):
+def _joint(V, k, axis, sign, M, th, thd, thdd, ncol):
     """``m4_chain_ekf.measurement``'s ``joint``: the packed vectors ``V[v]`` (3, 16) through
-    chain angle k (``v ← R(a, θ)ᵀ v`` and the rate terms of ω = V[0] and α = V[1])."""
+    chain angle k (``v ← R(a, θ)ᵀ v`` and the rate terms of ω = V[0] and α = V[1]); columns
+    from ``ncol`` on are zero (derivatives with respect to joints not yet in the chain)."""
     a_i = axis[k]
     sg = sign[k]
     ph = -(sg * th[k])
     c, s = math.cos(ph), math.sin(ph)
     i1, i2 = (a_i + 1) % 3, (a_i + 2) % 3
     for v in range(6):
-        for col in range(_W):
+        for col in range(ncol):
             p = V[v, i1, col]
             q = V[v, i2, col]
             V[v, i1, col] = c * p - s * q
@@ -65,7 +66,7 @@ def _joint(V, k, axis, sign, M, th, thd, thdd):
     # α += (ω × a) θ̇ (value and derivatives), then its ∂/∂θ̇ column
     w1 = sg * V[0, i2, 0]
     w2 = -sg * V[0, i1, 0]
-    for col in range(_W):
+    for col in range(ncol):
         V[1, i1, col] += sg * V[0, i2, col] * thd[k]
         V[1, i2, col] += -sg * V[0, i1, col] * thd[k]
     for jj in range(5):
@@ -83,9 +84,9 @@ def _joint(V, k, axis, sign, M, th, thd, thdd):
 
 
 @njit
-def _point(V, r, Sr, out):
+def _point(V, r, Sr, out, ncol):
     """``measurement``'s ``point``: packed acceleration (3, 16) of the point r of the current
-    link, ``a_o + α × r + ω × (ω × r)``, written into ``out``."""
+    link, ``a_o + α × r + ω × (ω × r)``, written into ``out[:, :ncol]``."""
     w0, w1, w2 = V[0, 0, 0], V[0, 1, 0], V[0, 2, 0]
     r0, r1, r2 = r[0], r[1], r[2]
     c0, c1, c2 = w1 * r2 - w2 * r1, w2 * r0 - w0 * r2, w0 * r1 - w1 * r0
@@ -100,7 +101,7 @@ def _point(V, r, Sr, out):
         else:
             m0, m1, m2 = c1 - ri * w0, -c0 - ri * w1, d - ri * w2
         s0, s1, s2 = Sr[i, 0], Sr[i, 1], Sr[i, 2]
-        for col in range(_W):
+        for col in range(ncol):
             a = s0 * V[1, 0, col] + s1 * V[1, 1, col] + s2 * V[1, 2, col]
             b = m0 * V[0, 0, col] + m1 * V[0, 1, col] + m2 * V[0, 2, col]
             out[i, col] = V[2, i, col] - a + b
@@ -108,16 +109,17 @@ def _point(V, r, Sr, out):
 
 
 @njit
-def _to_sensor(Rs, A, out):
-    """``out = Rsᵀ A`` for packed A (3, 16)."""
+def _to_sensor(Rs, A, out, ncol):
+    """``out = Rsᵀ A`` for packed A (3, 16), the first ``ncol`` columns."""
     for i in range(3):
-        for col in range(_W):
+        for col in range(ncol):
             out[i, col] = Rs[0, i] * A[0, col] + Rs[1, i] * A[1, col] + Rs[2, i] * A[2, col]
 
 
 @njit
-def _heading(g, mp, mm, H, row):
-    """``m4_chain_ekf._heading``: ψ (returned) and ∂ψ/∂x into ``H[row]``."""
+def _heading(g, mp, mm, H, row, ncol):
+    """``m4_chain_ekf._heading``: ψ (returned) and ∂ψ/∂x into ``H[row]`` (columns of g and mp
+    from ``ncol`` on are zero)."""
     gv0, gv1, gv2 = g[0, 0], g[1, 0], g[2, 0]
     mv0, mv1, mv2 = mp[0, 0], mp[1, 0], mp[2, 0]
     m0, m1, m2 = mm[0], mm[1], mm[2]
@@ -137,6 +139,9 @@ def _heading(g, mp, mm, H, row):
     e0, e1, e2 = m0 - mg * gh0, m1 - mg * gh1, m2 - mg * gh2
     f0, f1, f2 = mg * mv0 + pg * m0, mg * mv1 + pg * m1, mg * mv2 + pg * m2
     for col in range(_NX):
+        if col + 1 >= ncol:
+            H[row, col] = 0.0
+            continue
         j0, j1, j2 = g[0, col + 1] / gn, g[1, col + 1] / gn, g[2, col + 1] / gn
         k0, k1, k2 = mp[0, col + 1], mp[1, col + 1], mp[2, col + 1]
         ds = (cr0 * j0 + cr1 * j1 + cr2 * j2) + (x0 * k0 + x1 * k1 + x2 * k2)
@@ -202,13 +207,16 @@ def _angles(x, M, th, thd, thdd):
 
 
 @njit
-def measurement(th, thd, thdd, M, axis, sign, pts, skews, R_ua, R_fa, inputs, heading, h, H, ws):
+def measurement(
+    th, thd, thdd, M, axis, sign, pts, skews, R_ua, R_fa, inputs, heading, h, H, ws, nc_shoulder
+):
     """``m4_chain_ekf.measurement`` without the camera rows: ``h`` (12 or 14,) and ``H``
     (…, 15) written in place (rows 0-11, and 12-13 with ``heading``).
 
     ``pts`` (4, 3): clavicle, elbow, r_ua, r_fa (m) and ``skews`` (4, 3, 3) their cross-product
     matrices; ``inputs`` (6, 3): ω_T, g_T, m_ua_T, m_fa_T, measured mag_ua, mag_fa; ``ws``
-    (10, 3, 16) workspace (0-5: the packed vectors, then scratch).
+    (10, 3, 16) workspace (0-5: the packed vectors, then scratch); ``nc_shoulder``: the packed
+    columns the girdle and shoulder angles reach (value + 3 per joint they depend on).
     """
     V = ws[:6]  # V[v] (3, 16): 0 ω, 1 α, 2 origin acceleration, 3 gravity up, 4, 5 fields
     for v in range(6):
@@ -224,35 +232,34 @@ def measurement(th, thd, thdd, M, axis, sign, pts, skews, R_ua, R_fa, inputs, he
     S = ws[7]
     gs = ws[8]
     ms = ws[9]
+    ncol = nc_shoulder
     for k in range(5):
         if k == 2:  # the shoulder joint: the origin moves to the end of the clavicle
-            _point(V, pts[0], skews[0], V[2])
-        _joint(V, k, axis, sign, M, th, thd, thdd)
+            _point(V, pts[0], skews[0], V[2], ncol)
+        _joint(V, k, axis, sign, M, th, thd, thdd, ncol)
     for link in range(2):
         if link == 1:
-            _point(V, pts[1], skews[1], V[2])
+            ncol = H.shape[1] + 1  # all columns (a run-time value: one specialisation)
+            _point(V, pts[1], skews[1], V[2], ncol)
             for k in range(5, 7):
-                _joint(V, k, axis, sign, M, th, thd, thdd)
+                _joint(V, k, axis, sign, M, th, thd, thdd, ncol)
         Rs = R_ua if link == 0 else R_fa
-        _point(V, pts[2 + link], skews[2 + link], acc)
+        _point(V, pts[2 + link], skews[2 + link], acc, ncol)
         for i in range(3):
-            for col in range(_W):
+            for col in range(ncol):
                 acc[i, col] += V[3, i, col]
         row = 6 * link
-        _to_sensor(Rs, V[0], S)
-        for i in range(3):
-            h[row + i] = S[i, 0]
-            for col in range(_NX):
-                H[row + i, col] = S[i, col + 1]
-        _to_sensor(Rs, acc, S)
-        for i in range(3):
-            h[row + 3 + i] = S[i, 0]
-            for col in range(_NX):
-                H[row + 3 + i, col] = S[i, col + 1]
+        for part in range(2):
+            _to_sensor(Rs, V[0] if part == 0 else acc, S, ncol)
+            for i in range(3):
+                r = row + 3 * part + i
+                h[r] = S[i, 0]
+                for col in range(_NX):
+                    H[r, col] = S[i, col + 1] if col + 1 < ncol else 0.0
         if heading:
-            _to_sensor(Rs, V[3], gs)
-            _to_sensor(Rs, V[4 + link], ms)
-            h[12 + link] = _heading(gs, ms, inputs[4 + link], H, 12 + link)
+            _to_sensor(Rs, V[3], gs, ncol)
+            _to_sensor(Rs, V[4 + link], ms, ncol)
+            h[12 + link] = _heading(gs, ms, inputs[4 + link], H, 12 + link, ncol)
 
 
 @njit
@@ -260,7 +267,7 @@ def _camera(th, M, axis, sign, pts, R_T_cam, d_T, intr, h, H, row, v, pc):
     """``m4_chain_ekf._camera``: the pixel [u, v] into ``h[row:row + 2]`` and its Jacobian into
     ``H[row:row + 2]``; ``v`` (3, 16) gets the packed marker (trunk frame)."""
     _marker(th, axis, sign, M, pts[0], pts[1], pts[3], v)
-    _to_sensor(R_T_cam, v, pc)
+    _to_sensor(R_T_cam, v, pc, v.shape[1])
     for i in range(3):
         pc[i, 0] -= R_T_cam[0, i] * d_T[0] + R_T_cam[1, i] * d_T[1] + R_T_cam[2, i] * d_T[2]
     fx, fy, cx, cy = intr[0], intr[1], intr[2], intr[3]
@@ -357,7 +364,8 @@ def _cholesky_min(P, L):
 
 @njit
 def _predict(x, P, F, Q, FP):
-    """``x ← F x``, ``P ← F P Fᵀ + Q`` for the block-diagonal F of Eq. 17 (3 × 3 per joint)."""
+    """``x ← F x``, ``P ← F P Fᵀ + Q`` for the block-diagonal F of Eq. 17 (3 × 3 per joint);
+    P is computed on and above the diagonal and mirrored (exactly symmetric)."""
     xn = np.empty(_NX)
     for i in range(_NX):
         b = 3 * (i // 3)
@@ -367,11 +375,42 @@ def _predict(x, P, F, Q, FP):
     for i in range(_NX):
         x[i] = xn[i]
     for i in range(_NX):
-        for j in range(_NX):
+        for j in range(i, _NX):
             b = 3 * (j // 3)
-            P[i, j] = (
-                FP[i, b] * F[j, b] + FP[i, b + 1] * F[j, b + 1] + FP[i, b + 2] * F[j, b + 2]
-            ) + Q[i, j]
+            v = (FP[i, b] * F[j, b] + FP[i, b + 1] * F[j, b + 1] + FP[i, b + 2] * F[j, b + 2]) + Q[
+                i, j
+            ]
+            P[i, j] = v
+            P[j, i] = v
+
+
+@njit
+def _update_scalar(P, Hi, r, nu, dx, PH):
+    """One scalar measurement row (noise variance r, innovation ν against the running state):
+    ``P ← P − P hᵀ h P / s``, ``dx += P hᵀ ν / s``; returns ``ν²/s`` (NaN if s ≤ 0). P must
+    be exactly symmetric (it stays so): ``P hᵀ`` is summed over P's rows where h ≠ 0."""
+    for a in range(_NX):
+        PH[a] = 0.0
+    for c in range(_NX):
+        hc = Hi[c]
+        if hc != 0.0:
+            for a in range(_NX):
+                PH[a] += hc * P[c, a]
+    s = r
+    for a in range(_NX):
+        s += Hi[a] * PH[a]
+    if not s > 0.0:
+        return math.nan
+    inv = 1.0 / s
+    for a in range(_NX):
+        dx[a] += PH[a] * inv * nu
+    for a in range(_NX):  # on and above the diagonal, mirrored
+        pa = PH[a] * inv
+        for b in range(a, _NX):
+            v = P[a, b] - pa * PH[b]
+            P[a, b] = v
+            P[b, a] = v
+    return nu * nu * inv
 
 
 @njit
@@ -430,17 +469,41 @@ def _update_pair(P, H2, Rc, nu0, nu1, dx, PH2):
 
 @njit
 def _all_finite(A):
+    """Whether every entry of the 2-D ``A`` is finite (a vectorisable reduction)."""
+    ok = True
     for i in range(A.shape[0]):
         for j in range(A.shape[1]):
-            if not math.isfinite(A[i, j]):
-                return False
-    return True
+            ok &= math.isfinite(A[i, j])
+    return ok
+
+
+@njit
+def _sum_is_finite(x, P):
+    """``math.isfinite(x.sum() + P.sum())`` of the reference: every entry finite and the sum
+    not overflowing (summed only when an entry is large enough for that)."""
+    ok = True
+    big = False
+    for i in range(_NX):
+        ok &= math.isfinite(x[i])
+        big |= abs(x[i]) > 1e300
+        for k in range(_NX):
+            ok &= math.isfinite(P[i, k])
+            big |= abs(P[i, k]) > 1e300
+    if not ok or not big:
+        return ok
+    sx = 0.0
+    sp = 0.0
+    for i in range(_NX):
+        sx += x[i]
+        for k in range(_NX):
+            sp += P[i, k]
+    return math.isfinite(sx + sp)
 
 
 @njit
 def _run(
     x, P, P0, F, Q, z_imu, inputs, has_cam, cam_uv, R_T_cam, d_T, intr,
-    M, axis, sign, pts, skews, R_ua, R_fa, heading, r_imu, sig_imu, cam, lock_std,
+    M, axis, sign, pts, skews, R_ua, R_fa, nc_shoulder, heading, r_imu, sig_imu, cam, lock_std,
     window, nis_fraction, bound_imu, bound_cam, offset, exceed, diverged,
     X, P_diag, innov, cam_innov, nis_out, nis_ratio, nis_frac, cam_d2, chol, lock_w,
     cam_rejected, failure, div_out,
@@ -475,8 +538,9 @@ def _run(
         ok = _angles(x, M, th, thd, thdd)
         if ok:
             measurement(
-                th, thd, thdd, M, axis, sign, pts, skews, R_ua, R_fa, inputs[j], heading, h, H, ws
-            )
+                th, thd, thdd, M, axis, sign, pts, skews, R_ua, R_fa, inputs[j], heading, h, H, ws,
+                nc_shoulder,
+            )  # fmt: skip
             for i in range(12):
                 y[i] = z_imu[j, i] - h[i]
             if heading:
@@ -546,13 +610,7 @@ def _run(
                 P[i, k] = v
                 P[k, i] = v
         if ok:
-            sx = 0.0
-            sp = 0.0
-            for i in range(_NX):
-                sx += x[i]
-                for k in range(_NX):
-                    sp += P[i, k]
-            ok = math.isfinite(sx + sp)
+            ok = _sum_is_finite(x, P)
         chol[j] = _cholesky_min(P, L) if ok else -1.0
         if not ok:
             nis = math.inf
@@ -602,6 +660,10 @@ def loop(s):
     sign = np.array([sg for _, sg in ax], dtype=float)
     pts = np.array([model.clavicle, model.elbow, model.r_ua, model.r_fa], dtype=float)
     skews = f64(np.array(model.skews, dtype=float))
+    # the girdle and shoulder angles (chain angles 0-4) depend on the joints up to the last
+    # non-zero column of M's first five rows: their packed vectors have 1 + 3 (j + 1) columns
+    used = np.flatnonzero(np.any(model.M[:5] != 0.0, axis=0))
+    nc_shoulder = int(1 + 3 * (used.max() + 1))
     inputs = f64(np.stack([s.w_T, s.g_T, s.m_ua_T, s.m_fa_T, s.mag_ua, s.mag_fa], axis=1))
     has_cam = np.zeros(n, dtype=bool)
     cam_uv = np.zeros((n, 2))
@@ -642,7 +704,8 @@ def loop(s):
     diverged = _run(
         x, P, f64(s.P0), f64(s.F), f64(s.Q), f64(s.z_imu, dtype=float), inputs, has_cam,
         cam_uv, R_T_cam, d_T, intr, f64(model.M, dtype=float), axis, sign, pts, skews,
-        f64(model.R_ua, dtype=float), f64(model.R_fa, dtype=float), bool(p.use_heading),
+        f64(model.R_ua, dtype=float), f64(model.R_fa, dtype=float), nc_shoulder,
+        bool(p.use_heading),
         f64(np.diag(s.R_imu)), f64(s.sig_imu), cam, float(p.lock_rate_std),
         int(p.nis_window), float(p.nis_fraction), float(s.bound[n_imu]),
         float(s.bound[n_imu + 2]), int(s.offset), exceed, bool(s.diverged),
