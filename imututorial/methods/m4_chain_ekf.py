@@ -1031,6 +1031,12 @@ def track(
     ``uv`` (m, 2) px, ``valid`` (m,), ``intrinsics``, ``R_unit_camera`` (camera → head unit),
     ``npose_uv`` (k, 2) the N-pose observations of the calibration session.
 
+    ``engine``: ``"fast"`` (default) runs the per-sample loop compiled with numba
+    (:mod:`imututorial.methods._fast.m4`), ``"filterpy"`` the reference loop with filterpy's
+    ExtendedKalmanFilter (what the chapter reads); both share the setup (calibration, trunk and
+    head filters) and the assembly, and give the same trajectory, diagnostics and state to
+    rounding (a state from one continues in the other).
+
     Returns a :class:`~imututorial.arm.Trajectory` in W (shoulder at the origin, mm) with
     ``joint_angles``
     (n, 5) rad (order :data:`JOINTS`) and ``diagnostics``:
