@@ -1032,7 +1032,7 @@ def track(
     ``npose_uv`` (k, 2) the N-pose observations of the calibration session.
 
     ``engine``: ``"fast"`` (default) runs the per-sample loop compiled with numba
-    (:mod:`imututorial.methods._fast.m4`), ``"filterpy"`` the reference loop with filterpy's
+    (``imututorial.methods._fast.m4``), ``"filterpy"`` the reference loop with filterpy's
     ExtendedKalmanFilter (what the chapter reads); both share the setup (calibration, trunk and
     head filters) and the assembly, and give the same trajectory, diagnostics and state to
     rounding (a state from one continues in the other).
