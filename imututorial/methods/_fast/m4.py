@@ -12,7 +12,10 @@ trunk and head filters, inputs) and assembly are shared with the filterpy engine
 Where the arithmetic differs (the results agree to rounding; ``tests/test_method4.py`` and the
 contract test compare the two engines):
 
-* the prediction uses the block-diagonal structure of ``F`` (3 × 3 per joint);
+* the prediction uses the block-diagonal structure of ``F`` (3 × 3 per joint) and computes P on
+  and above the diagonal (P stays exactly symmetric through the prediction and the IMU rows);
+* the Jacobian recursion carries only the columns the girdle and shoulder angles reach until the
+  elbow (the others are zero there);
 * the update processes the measurement rows one after another (scalar updates for the IMU rows,
   whose noise is diagonal, one 2 × 2 update for the camera's pixel), each against the same
   linearisation: algebraically the batch update ``K = P Hᵀ S⁻¹``, ``P ← (I − K H) P (I − K H)ᵀ
@@ -28,17 +31,22 @@ from __future__ import annotations
 
 import math
 
+import numba
 import numpy as np
 
 from imututorial.conventions import MM_PER_M
-from imututorial.methods._fast.kernels import njit, skew
+from imututorial.methods._fast.kernels import JIT, njit, skew
 from imututorial.methods.m4_chain_ekf import _axes, _Loop
+
+#: the helpers below are only called from compiled code: no Python wrappers (a quarter less
+#: compile time)
+_inner = numba.njit(no_cpython_wrapper=True, no_cfunc_wrapper=True, **JIT)
 
 _NX = 15
 _W = 16  # packed vector: value and 15 partial derivatives
 
 
-@njit
+@_inner
 def _joint(V, k, axis, sign, M, th, thd, thdd, ncol):
     """``m4_chain_ekf.measurement``'s ``joint``: the packed vectors ``V[v]`` (3, 16) through
     chain angle k (``v ← R(a, θ)ᵀ v`` and the rate terms of ω = V[0] and α = V[1]); columns
@@ -83,7 +91,7 @@ def _joint(V, k, axis, sign, M, th, thd, thdd, ncol):
             V[0, a_i, 2 + 3 * jj] += sg * m
 
 
-@njit
+@_inner
 def _point(V, r, Sr, out, ncol):
     """``measurement``'s ``point``: packed acceleration (3, 16) of the point r of the current
     link, ``a_o + α × r + ω × (ω × r)``, written into ``out[:, :ncol]``."""
@@ -108,7 +116,7 @@ def _point(V, r, Sr, out, ncol):
         out[i, 0] -= 0.5 * (m0 * w0 + m1 * w1 + m2 * w2)  # M2 ω = 2 ω × (ω × r)
 
 
-@njit
+@_inner
 def _to_sensor(Rs, A, out, ncol):
     """``out = Rsᵀ A`` for packed A (3, 16), the first ``ncol`` columns."""
     for i in range(3):
@@ -116,7 +124,7 @@ def _to_sensor(Rs, A, out, ncol):
             out[i, col] = Rs[0, i] * A[0, col] + Rs[1, i] * A[1, col] + Rs[2, i] * A[2, col]
 
 
-@njit
+@_inner
 def _heading(g, mp, mm, H, row, ncol):
     """``m4_chain_ekf._heading``: ψ (returned) and ∂ψ/∂x into ``H[row]`` (columns of g and mp
     from ``ncol`` on are zero)."""
@@ -150,7 +158,7 @@ def _heading(g, mp, mm, H, row, ncol):
     return math.atan2(s, c)
 
 
-@njit
+@_inner
 def _marker(th, axis, sign, M, clavicle, elbow, r_fa, v):
     """``m4_chain_ekf._marker``: packed (3, 16) forearm unit relative to the shoulder's rest
     position (trunk frame), into ``v``."""
@@ -187,7 +195,7 @@ def _marker(th, axis, sign, M, clavicle, elbow, r_fa, v):
         v[i, 0] -= clavicle[i]
 
 
-@njit
+@_inner
 def _angles(x, M, th, thd, thdd):
     """Chain angles θ = M q and their rates (7,) from the state; False where the reference
     raises (an infinite angle: ``math.cos(inf)``)."""
@@ -206,7 +214,7 @@ def _angles(x, M, th, thd, thdd):
     return ok
 
 
-@njit
+@_inner
 def measurement(
     th, thd, thdd, M, axis, sign, pts, skews, R_ua, R_fa, inputs, heading, h, H, ws, nc_shoulder
 ):
@@ -262,7 +270,7 @@ def measurement(
             h[12 + link] = _heading(gs, ms, inputs[4 + link], H, 12 + link, ncol)
 
 
-@njit
+@_inner
 def _camera(th, M, axis, sign, pts, R_T_cam, d_T, intr, h, H, row, v, pc):
     """``m4_chain_ekf._camera``: the pixel [u, v] into ``h[row:row + 2]`` and its Jacobian into
     ``H[row:row + 2]``; ``v`` (3, 16) gets the packed marker (trunk frame)."""
@@ -279,7 +287,7 @@ def _camera(th, M, axis, sign, pts, R_T_cam, d_T, intr, h, H, row, v, pc):
         H[row + 1, col] = fy * (pc[1, col + 1] * Z - Y * pc[2, col + 1]) / (Z * Z)
 
 
-@njit
+@_inner
 def _camera_noise(v, R_T_cam, d_T, intr, cam, Rc):
     """``m4_chain_ekf.camera_noise`` (2, 2) into ``Rc`` from the marker's value ``v[:, 0]``;
     ``cam`` = (σ_px, σ_θ, σ_d in m, gate)."""
@@ -314,7 +322,7 @@ def _camera_noise(v, R_T_cam, d_T, intr, cam, Rc):
             Rc[a, b] = (px2 if a == b else 0.0) + (JC0 * J[b, 0] + JC1 * J[b, 1] + JC2 * J[b, 2])
 
 
-@njit
+@_inner
 def _lock(x, P, std, PH):
     """``m4_chain_ekf.lock_update`` in place; returns the weight, or −1 where the reference
     raises (``math.cos`` of an infinite q₂)."""
@@ -339,7 +347,7 @@ def _lock(x, P, std, PH):
     return w
 
 
-@njit
+@_inner
 def _cholesky_min(P, L):
     """``m4_chain_ekf._cholesky_min``: smallest diagonal of P's Cholesky factor, −1 if P is not
     positive definite."""
@@ -362,7 +370,7 @@ def _cholesky_min(P, L):
     return low
 
 
-@njit
+@_inner
 def _predict(x, P, F, Q, FP):
     """``x ← F x``, ``P ← F P Fᵀ + Q`` for the block-diagonal F of Eq. 17 (3 × 3 per joint);
     P is computed on and above the diagonal and mirrored (exactly symmetric)."""
@@ -384,7 +392,7 @@ def _predict(x, P, F, Q, FP):
             P[j, i] = v
 
 
-@njit
+@_inner
 def _update_scalar(P, Hi, r, nu, dx, PH):
     """One scalar measurement row (noise variance r, innovation ν against the running state):
     ``P ← P − P hᵀ h P / s``, ``dx += P hᵀ ν / s``; returns ``ν²/s`` (NaN if s ≤ 0). P must
@@ -413,7 +421,7 @@ def _update_scalar(P, Hi, r, nu, dx, PH):
     return nu * nu * inv
 
 
-@njit
+@_inner
 def _update_scalar(P, Hi, r, nu, dx, PH):
     """One scalar measurement row (noise variance r, innovation ν against the running state):
     ``P ← P − P hᵀ h P / s``, ``dx += P hᵀ ν / s``; returns ``ν²/s`` (NaN if s ≤ 0)."""
@@ -436,7 +444,7 @@ def _update_scalar(P, Hi, r, nu, dx, PH):
     return nu * nu / s
 
 
-@njit
+@_inner
 def _update_pair(P, H2, Rc, nu0, nu1, dx, PH2):
     """The camera's two rows together (2 × 2 noise ``Rc``); returns ``νᵀ S⁻¹ ν`` (NaN if S is
     not positive definite)."""
@@ -467,7 +475,7 @@ def _update_pair(P, H2, Rc, nu0, nu1, dx, PH2):
     return nu0 * (i00 * nu0 + i01 * nu1) + nu1 * (i10 * nu0 + i11 * nu1)
 
 
-@njit
+@_inner
 def _all_finite(A):
     """Whether every entry of the 2-D ``A`` is finite (a vectorisable reduction)."""
     ok = True
@@ -477,7 +485,7 @@ def _all_finite(A):
     return ok
 
 
-@njit
+@_inner
 def _sum_is_finite(x, P):
     """``math.isfinite(x.sum() + P.sum())`` of the reference: every entry finite and the sum
     not overflowing (summed only when an entry is large enough for that)."""
