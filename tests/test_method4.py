@@ -551,10 +551,11 @@ def _same_run(a, b):
     np.testing.assert_allclose(fb.P, fa.P, rtol=1e-7, atol=1e-12)
     np.testing.assert_array_equal(fb.exceed, fa.exceed)
     assert (fb.n_samples, fb.diverged) == (fa.n_samples, fa.diverged)
-    for sa, sb in ((fa.trunk, fb.trunk), (fa.head, fb.head)):  # the shared trunk/head filters
+    # the trunk/head sub-filters (method 3) run with the same engine as method 4
+    for sa, sb in ((fa.trunk, fb.trunk), (fa.head, fb.head)):
         assert (sa is None) == (sb is None)
         if sa is not None:
-            np.testing.assert_array_equal(sb.q, sa.q)
+            np.testing.assert_allclose(sb.q, sa.q, rtol=0, atol=1e-12)
 
 
 @pytest.mark.parametrize("preset", ["paper", "oracle", "no_heading"])

@@ -932,9 +932,11 @@ def _cf_params(p: Params) -> m3.Params:
     return m3.Params(variant="pure", k=p.orientation_k, integration="midpoint", initial="quest")
 
 
-def _orientations(arm: ArmInput, p: Params, c: Calibration, state: State | None):
+def _orientations(
+    arm: ArmInput, p: Params, c: Calibration, state: State | None, engine: str = ENGINES[0]
+):
     """R_W,T (n, 3, 3), ω_T (n, 3) trunk frame, R_W,head-unit (n, 3, 3) or None, and the CF
-    states."""
+    states (method 3 as sub-filter, with the same engine as method 4)."""
     n = arm.n_samples
     cal = arm.calibration
     cfp = _cf_params(p)
@@ -949,6 +951,7 @@ def _orientations(arm: ArmInput, p: Params, c: Calibration, state: State | None)
             cfp,
             dt=arm.dt,
             state=None if state is None else state.trunk,
+            engine=engine,
         )
         A = c.R_W_trunk_unit
         R_WT = A @ quat.matrix_from_quat(est.q) @ A.T
@@ -964,6 +967,7 @@ def _orientations(arm: ArmInput, p: Params, c: Calibration, state: State | None)
             cfp,
             dt=arm.dt,
             state=None if state is None else state.head,
+            engine=engine,
         )
         R_Wh = c.R_W_head_unit @ quat.matrix_from_quat(est.q)
         st_h = est.state
@@ -1058,7 +1062,7 @@ def track(
       beyond its bound, or a numerical failure); also ``final_state.diverged``.
     """
     check_engine(_ENGINE_OWNER, engine, ENGINES)
-    s = _setup(arm, params, state)
+    s = _setup(arm, params, state, engine)
     if engine == "fast":
         from imututorial.methods._fast.m4 import loop as fast_loop
 
@@ -1131,7 +1135,9 @@ class _Loop(NamedTuple):
     diverged: bool
 
 
-def _setup(arm: ArmInput, params: Params | None, state: State | None) -> _Setup:
+def _setup(
+    arm: ArmInput, params: Params | None, state: State | None, engine: str = ENGINES[0]
+) -> _Setup:
     """Check the input and prepare the loop: calibration, trunk and head filters, the
     per-sample measurement inputs, noise and process model, the initial state."""
     p = Params() if params is None else params
@@ -1146,7 +1152,7 @@ def _setup(arm: ArmInput, params: Params | None, state: State | None) -> _Setup:
     model = ArmModel.build(cal, p)
     c = calibrate(arm, p)
     n = arm.n_samples
-    R_WT, w_T, R_Wh, st_t, st_h = _orientations(arm, p, c, state)
+    R_WT, w_T, R_Wh, st_t, st_h = _orientations(arm, p, c, state, engine)
     ua, fa = arm.segments["upper_arm"], arm.segments["forearm"]
     gyro_ua, gyro_fa = np.asarray(ua.gyro, float), np.asarray(fa.gyro, float)
     if p.use_gyro_bias:
