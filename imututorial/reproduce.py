@@ -793,41 +793,25 @@ def time_methods(
     methods=None,
     repeat: int = 1,
 ) -> pd.DataFrame:
-    """Wall-clock time of every method on ``seconds`` of one arm's data (both presets).
+    """Wall-clock time of every method on ``seconds`` of one arm's data (every preset, each
+    method's default engine; best of ``repeat``).
 
-    The run's samples are repeated to reach the length (speed does not depend on the motion);
-    ``x_real_time`` is the recorded duration over the computing time.
+    The run's samples are repeated to reach the length (speed does not depend on the motion;
+    :func:`imututorial.speed.timing_arm`); ``x_real_time`` is the recorded duration over the
+    computing time. The per-sample table beside published filters, every engine, is
+    :func:`imututorial.speed.speed_table`.
     """
-    import time
-
-    from imututorial.arm import ArmInput, SegmentSignals
-    from imututorial.calibration import arm_input, calibrate_arm
     from imututorial.methods import METHODS
+    from imututorial.speed import best_time, timing_arm
 
-    side = run.split("_")[0]
-    segments = tuple(s for s in SEGMENTS if _unit(side, s) in dataset.analysis.imu)
-    cal = calibrate_arm(
-        dataset.static, dataset.calibration, dataset.analysis, side, segments=segments
-    )
-    segments = tuple(cal.units)  # without the optional units that did not calibrate
-    arm = arm_input(dataset.analysis, run, cal, segments=segments)
-    n = round(seconds / arm.dt)
-    reps = -(-n // arm.n_samples)
-    segs = {
-        k: SegmentSignals(*(np.tile(getattr(s, f), (reps, 1))[:n] for f in ("acc", "gyro", "mag")))
-        for k, s in arm.segments.items()
-    }
-    arm = ArmInput(side, arm.dt, segs, cal)
+    arm = timing_arm(dataset, run, seconds=seconds)
+    seconds = arm.n_samples * arm.dt
     rows = []
     for name in methods or list(METHODS):
         spec = METHODS[name]
         for preset, make in spec.presets.items():
             params = make()
-            best = float("inf")
-            for _ in range(repeat):
-                t0 = time.perf_counter()
-                spec.track(arm, params)
-                best = min(best, time.perf_counter() - t0)
+            best = best_time(lambda spec=spec, params=params: spec.track(arm, params), repeat)
             rows.append(
                 {
                     "method": spec.label,
