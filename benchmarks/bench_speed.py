@@ -20,9 +20,11 @@ engine it offers (``METHODS[name].engines``) × every preset, through
   :func:`imututorial.reproduce.time_methods`): the peers (on the upper-arm unit) and every
   method (methods 4 and 5 per arm-sample).
 
-Every timing is the best of ``--repeat`` calls. An estimator whose probe call predicts more than
-``--budget`` seconds per call is timed on a prefix of the input (the ``samples`` column): this
-is how the pure-Python ``ahrs`` filters and the filterpy engines are timed on a shorter slice.
+Every timing is the best of ``--repeat`` calls, in CPU time of the process (``--clock cpu``; on
+a shared machine a long call's wall-clock time grows with the other processes' load). An
+estimator whose probe call predicts more than ``--budget`` seconds per call is timed on a prefix
+of the input (the ``samples`` column): this is how the pure-Python ``ahrs`` filters and the
+filterpy engines are timed on a shorter slice.
 JIT compile time is measured separately (:func:`imututorial.speed.jit_times`): a fresh process
 with an empty ``NUMBA_CACHE_DIR`` (compile), then a second fresh process (cache load).
 Writes ``speed.csv``, ``speed_jit.csv`` and ``speed.png`` into ``--out``.
@@ -146,7 +148,8 @@ def run_table(args) -> None:
     segment_methods = [n for n in METHODS if is_per_segment(n)]
     print(
         f"{platform.node()} · {os.cpu_count()} CPUs · load {os.getloadavg()[0]:.2f} · "
-        f"python {platform.python_version()} · best of {repeat} · budget {budget:g} s per call"
+        f"python {platform.python_version()} · best of {repeat} ({args.clock} time) · "
+        f"budget {budget:g} s per call"
     )
     print("engines:", ", ".join(f"{n}: {'/'.join(s.engines)}" for n, s in METHODS.items()))
     tables = []
@@ -162,6 +165,7 @@ def run_table(args) -> None:
                 data=label,
                 repeat=repeat,
                 budget_s=budget,
+                clock=args.clock,
                 progress=True,
             )
         )
@@ -170,7 +174,15 @@ def run_table(args) -> None:
     label = f"twin arm {seconds:g} s ({1 / arm.dt:.0f} Hz)"
     print(f"timing on {label}, {arm.n_samples} samples ...", flush=True)
     tables.append(
-        speed_table(arm, presets=None, data=label, repeat=repeat, budget_s=budget, progress=True)
+        speed_table(
+            arm,
+            presets=None,
+            data=label,
+            repeat=repeat,
+            budget_s=budget,
+            clock=args.clock,
+            progress=True,
+        )
     )
     table = pd.concat(tables, ignore_index=True)
     pd.set_option("display.width", 200)
@@ -228,9 +240,9 @@ arm = tile_arm(base, n)
 import gc
 gc.collect()
 rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
-t0 = time.perf_counter()
+t0, c0 = time.perf_counter(), time.process_time()
 traj = spec.track(arm, params, engine=engine)
-seconds = time.perf_counter() - t0
+seconds, cpu = time.perf_counter() - t0, time.process_time() - c0
 rss1 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
 out_bytes = sum(
     a.nbytes for a in (traj.q_upper_arm, traj.q_forearm, traj.elbow_mm, traj.wrist_mm)
@@ -240,8 +252,9 @@ out_bytes = sum(
 in_bytes = sum(
     a.nbytes for s in arm.segments.values() for a in (s.acc, s.gyro, s.mag) if a is not None
 )
-print("SIZE-RESULT " + json.dumps({"seconds": seconds, "rss_before": rss0, "rss_after": rss1,
-                                   "output_bytes": out_bytes, "input_bytes": in_bytes}))
+result = {"seconds": seconds, "cpu_s": cpu, "rss_before": rss0, "rss_after": rss1,
+          "output_bytes": out_bytes, "input_bytes": in_bytes}
+print("SIZE-RESULT " + json.dumps(result))
 """
 
 
@@ -280,14 +293,15 @@ def scaling_lengths(minutes: list[float], max_call: float, tmp: Path) -> pd.Data
                 rows.append({**row, "status": f"skipped (predicted {predicted:.0f} s)"})
                 continue
             r = _size_run(name, engine, n, path, timeout=max(600.0, 3 * (predicted or 0)))
-            per_sample = r["seconds"] / n
+            per_sample = r["seconds"] / n  # wall: what the next length will take
             growth = max(0, r["rss_after"] - r["rss_before"])
             rows.append(
                 {
                     **row,
                     "status": "ok",
                     "seconds": r["seconds"],
-                    "us_per_sample": 1e6 * per_sample,
+                    "cpu_s": r["cpu_s"],
+                    "cpu_us_per_sample": 1e6 * r["cpu_s"] / n,
                     "per": "segment-sample x2" if is_per_segment(name) else "arm-sample",
                     "peak_growth_MB": growth / 2**20,
                     "output_MB": r["output_bytes"] / 2**20,
@@ -330,9 +344,9 @@ def _plot_scaling(lengths: pd.DataFrame, subjects: pd.DataFrame) -> bytes:
     ok = lengths[lengths.status == "ok"]
     for (name, engine), g in ok.groupby(["method", "engine"], sort=False):
         label = f"{name} [{engine}]"
-        axes[0].loglog(g.minutes, g.seconds, "o-", label=label)
+        axes[0].loglog(g.minutes, g.cpu_s, "o-", label=label)
         axes[1].semilogx(g.minutes, g.peak_growth_bytes_per_sample, "o-", label=label)
-    axes[0].set(xlabel="recording (min)", ylabel="time of one call (s)", title="cost vs length")
+    axes[0].set(xlabel="recording (min)", ylabel="CPU time of one call (s)", title="cost vs length")
     axes[1].set(
         xlabel="recording (min)",
         ylabel="peak-memory growth / sample (bytes)",
@@ -377,6 +391,9 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--quick", action="store_true", help="a short smoke run")
     p.add_argument("--repeat", type=int, default=3, help="calls per timing (the best counts)")
     p.add_argument("--budget", type=float, default=4.0, help="seconds per call before slicing")
+    p.add_argument(
+        "--clock", default="cpu", choices=("cpu", "wall"), help="process CPU time or wall clock"
+    )
     p.add_argument("--out", default=str(DEFAULT_OUT))
     p.add_argument("--no-jit", action="store_true", help="skip the JIT compile measurement")
     p.add_argument("--scaling", action="store_true", help="the scaling run instead")

@@ -793,8 +793,8 @@ def time_methods(
     methods=None,
     repeat: int = 1,
 ) -> pd.DataFrame:
-    """Wall-clock time of every method on ``seconds`` of one arm's data (every preset, each
-    method's default engine; best of ``repeat``).
+    """Time of every method on ``seconds`` of one arm's data (every preset, each method's
+    default engine; the best of ``repeat``, CPU time: :func:`imututorial.speed.best_time`).
 
     The run's samples are repeated to reach the length (speed does not depend on the motion;
     :func:`imututorial.speed.timing_arm`); ``x_real_time`` is the recorded duration over the

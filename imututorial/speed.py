@@ -14,11 +14,14 @@ the arm's two segments and divided by two); one **arm-sample** for the chain met
 every unit of the arm in one filter). A method counts as per-segment when its module offers a
 per-unit ``orientation`` function.
 
-Each timing is the minimum of ``repeat`` calls (a shared machine only ever makes a call
-slower). An estimator whose first, short probe call predicts more than ``budget_s`` seconds per
-call on the whole input is timed on a prefix of the input instead (the ``samples`` column says
-on how many); the probe call also absorbs a JIT compilation, so the timed calls never include
-it (:func:`jit_times` measures compilation separately, in fresh processes).
+Each timing is the minimum of ``repeat`` calls of the process's CPU time (``clock="cpu"``, the
+default; see :func:`best_time`: on a shared machine the wall-clock time of a long call grows
+with the other processes' load, its CPU time hardly), and a shared machine only ever makes a
+call slower. ``x_real_time`` is the recorded duration over that time. An estimator whose first,
+short probe call predicts more than ``budget_s`` seconds (wall clock) per call on the whole
+input is timed on a prefix of the input instead (the ``samples`` column says on how many); the
+probe call also absorbs a JIT compilation, so the timed calls never include it
+(:func:`jit_times` measures compilation separately, in fresh processes).
 
 The timings depend on the machine and on its load: this module measures, it never asserts.
 
@@ -45,6 +48,7 @@ from imututorial.arm import ArmCalibration, ArmInput, SegmentSignals
 from imututorial.errors import ConfigurationError
 
 __all__ = [
+    "CLOCKS",
     "COLUMNS",
     "PEERS",
     "Peer",
@@ -53,6 +57,7 @@ __all__ = [
     "is_per_segment",
     "jit_times",
     "speed_table",
+    "state_size",
     "tile_arm",
     "time_method",
     "time_peer",
@@ -68,6 +73,7 @@ COLUMNS: tuple[str, ...] = (
     "data",
     "samples",
     "repeat",
+    "clock",
     "seconds",
     "us_per_sample",
     "ratio_to_vqf",
@@ -79,15 +85,28 @@ REFERENCE_PEER = "vqf (offline)"
 ARM_SEGMENTS: tuple[str, ...] = ("upper_arm", "forearm")
 
 
-def best_time(call: Callable[[], object], repeat: int = 3) -> float:
-    """The shortest wall-clock time (s) of ``repeat`` calls of ``call``."""
+#: The clocks :func:`best_time` reads: the process's CPU time (every thread of it; the
+#: default) or the wall clock.
+CLOCKS: Mapping[str, Callable[[], float]] = {"cpu": time.process_time, "wall": time.perf_counter}
+
+
+def best_time(call: Callable[[], object], repeat: int = 3, clock: str = "cpu") -> float:
+    """The shortest time (s) of ``repeat`` calls of ``call`` on ``clock`` (:data:`CLOCKS`).
+
+    CPU time is the default: on a machine shared with other work the wall-clock time of a call
+    grows with the other processes' load (they take turns on the cores), its CPU time much
+    less, and the filters timed here run on one thread.
+    """
     if repeat < 1:
         raise ConfigurationError(f"repeat must be >= 1, not {repeat}")
+    if clock not in CLOCKS:
+        raise ConfigurationError(f"clock must be one of {list(CLOCKS)}, not {clock!r}")
+    read = CLOCKS[clock]
     best = float("inf")
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        t0 = read()
         call()
-        best = min(best, time.perf_counter() - t0)
+        best = min(best, read() - t0)
     return best
 
 
@@ -254,7 +273,13 @@ PEERS: Mapping[str, Peer] = {
 
 
 def _timed(
-    run: Callable[[int], object], n_full: int, *, repeat: int, budget_s: float, probe: int
+    run: Callable[[int], object],
+    n_full: int,
+    *,
+    repeat: int,
+    budget_s: float,
+    probe: int,
+    clock: str,
 ) -> tuple[int, float]:
     """(samples timed, best seconds): a probe call on ``probe`` samples, then ``repeat``
     calls on the whole input, or on the prefix that fits ``budget_s`` per call."""
@@ -265,10 +290,10 @@ def _timed(
     n = n_full
     if per_sample * n_full > budget_s:
         n = max(n_probe, min(n_full, int(budget_s / per_sample)))
-    return n, best_time(lambda: run(n), repeat)
+    return n, best_time(lambda: run(n), repeat, clock)
 
 
-def _row(estimator, engine, preset, per, data, n, divisor, repeat, seconds, dt) -> dict:
+def _row(estimator, engine, preset, per, data, n, divisor, repeat, clock, seconds, dt) -> dict:
     return {
         "estimator": estimator,
         "engine": engine,
@@ -277,6 +302,7 @@ def _row(estimator, engine, preset, per, data, n, divisor, repeat, seconds, dt) 
         "data": data,
         "samples": n,
         "repeat": repeat,
+        "clock": clock,
         "seconds": seconds,
         "us_per_sample": 1e6 * seconds / (n * divisor),
         "ratio_to_vqf": np.nan,
@@ -293,6 +319,7 @@ def time_peer(
     repeat: int = 3,
     budget_s: float = 5.0,
     probe: int = 500,
+    clock: str = "cpu",
 ) -> dict:
     """One row of :func:`speed_table` for the peer ``name`` of :data:`PEERS` on one unit."""
     if name not in PEERS:
@@ -306,8 +333,9 @@ def time_peer(
         repeat=repeat,
         budget_s=budget_s,
         probe=probe,
+        clock=clock,
     )
-    return _row(name, peer.core, "", "sample", data, n, 1, repeat, seconds, dt)
+    return _row(name, peer.core, "", "sample", data, n, 1, repeat, clock, seconds, dt)
 
 
 def is_per_segment(name: str) -> bool:
@@ -329,6 +357,7 @@ def time_method(
     repeat: int = 3,
     budget_s: float = 5.0,
     probe: int = 500,
+    clock: str = "cpu",
 ) -> dict:
     """One row of :func:`speed_table`: the method ``name`` with ``engine`` (its default if
     ``None``) and ``preset`` on ``arm``; per segment-sample or per arm-sample
@@ -351,10 +380,22 @@ def time_method(
         repeat=repeat,
         budget_s=budget_s,
         probe=probe,
+        clock=clock,
     )
     divisor = len(ARM_SEGMENTS) if per_segment else 1
     per = "segment-sample" if per_segment else "arm-sample"
-    return _row(name, engine, preset, per, data, n, divisor, repeat, seconds, arm.dt)
+    return _row(name, engine, preset, per, data, n, divisor, repeat, clock, seconds, arm.dt)
+
+
+def state_size(final_state) -> int | None:
+    """The length of the filter state ``x`` in a method's ``Trajectory.final_state`` (one
+    segment's for the per-segment methods, whose state holds one per segment); ``None`` for a
+    filter without a state vector and covariance (method 3: one quaternion per segment)."""
+    for st in (final_state, getattr(final_state, "upper_arm", None)):
+        x = getattr(st, "x", None)
+        if x is not None and getattr(st, "P", None) is not None:
+            return int(np.asarray(x).size)
+    return None
 
 
 def speed_table(
@@ -368,6 +409,7 @@ def speed_table(
     repeat: int = 3,
     budget_s: float = 5.0,
     probe: int = 500,
+    clock: str = "cpu",
     progress: bool = False,
 ) -> pd.DataFrame:
     """The timing table on one input: the peers on one unit of ``arm`` (``peer_segment``),
@@ -407,6 +449,7 @@ def speed_table(
                 repeat=repeat,
                 budget_s=budget_s,
                 probe=probe,
+                clock=clock,
             )
         else:
             _, name, engine, preset = task
@@ -419,6 +462,7 @@ def speed_table(
                 repeat=repeat,
                 budget_s=budget_s,
                 probe=probe,
+                clock=clock,
             )
         rows.append(row)
     table = pd.DataFrame(rows, columns=list(COLUMNS))

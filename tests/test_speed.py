@@ -94,6 +94,7 @@ def test_speed_table_rows_columns_and_derived_columns(arm):
         (e[0], e[2]) for e in dict.fromkeys(expected)
     ]
     assert (table.data == "still").all() and (table.repeat == 1).all()
+    assert (table.clock == "cpu").all()
     assert (table.samples == arm.n_samples).all()  # the default budget never slices 400 samples
     # derived columns from the same run
     segs = np.where(table.per == "segment-sample", 2, 1)
@@ -132,6 +133,10 @@ def test_bad_requests_raise_our_error(arm):
         speed.speed_table(arm, methods=[], peer_segment="head")
     with pytest.raises(ConfigurationError, match="repeat"):
         speed.best_time(lambda: None, 0)
+    with pytest.raises(ConfigurationError, match="clock"):
+        speed.best_time(lambda: None, 1, clock="sundial")
+    row = speed.time_peer("vqf (offline)", arm.segments["upper_arm"], arm.dt, clock="wall")
+    assert row["clock"] == "wall"
     six_d = dataclasses.replace(arm.segments["upper_arm"], mag=None)
     with pytest.raises(ConfigurationError, match="magnetometer"):
         speed.time_peer("vqf (offline)", six_d, arm.dt)
@@ -198,3 +203,13 @@ def test_bench_speed_quick_smoke(tmp_path):
     assert set(speed.PEERS) <= set(table.estimator)
     assert (tmp_path / "speed.png").stat().st_size > 0
     assert (tmp_path / "speed_jit.csv").is_file()
+
+
+def test_state_size(arm):
+    sizes = {}
+    for name in ("m1", "m2", "m3-pure"):
+        spec = METHODS[name]
+        traj = spec.track(arm.select(slice(0, 50)), spec.presets["paper"]())
+        sizes[name] = speed.state_size(traj.final_state)
+    assert sizes == {"m1": 6, "m2": 7, "m3-pure": None}
+    assert speed.state_size(SimpleNamespace(x=np.zeros(15), P=np.eye(15))) == 15
