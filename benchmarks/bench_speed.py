@@ -31,8 +31,9 @@ Writes ``speed.csv``, ``speed_jit.csv`` and ``speed.png`` into ``--out``.
 
 **The scaling run** (``--scaling``): each method × engine (paper preset) on 1, 10 and 100
 minutes of the twin arm (the 30-s realistic arm tiled, 100 Hz), each length in a fresh
-process that reports the call's time and its peak memory (``resource.getrusage`` maxrss, before
-and after the call, beside the bytes of the returned arrays); a length whose time predicted
+process that reports the call's time and its peak memory (the peak resident set size of the
+call: Linux's ``VmHWM`` reset just before it, else ``getrusage`` maxrss; beside the bytes of
+the returned arrays); a length whose time predicted
 from the previous one exceeds ``--max-call`` seconds is skipped and listed as such. Then the
 population study (:func:`imututorial.population.evaluate`, joblib, ``--jobs`` workers, each
 method's default engine) on 2 to 64 subjects (run L_EF). Writes ``scaling.csv``,
@@ -51,6 +52,7 @@ for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(var, "1")
 
 import argparse  # noqa: E402
+import copyreg  # noqa: E402
 import dataclasses  # noqa: E402
 import io  # noqa: E402
 import json  # noqa: E402
@@ -62,6 +64,7 @@ import tempfile  # noqa: E402
 import time  # noqa: E402
 import warnings  # noqa: E402
 from pathlib import Path  # noqa: E402
+from types import MappingProxyType  # noqa: E402
 
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
@@ -239,11 +242,26 @@ spec.track(base.select(slice(0, 200)), params, engine=engine)  # imports, JIT
 arm = tile_arm(base, n)
 import gc
 gc.collect()
-rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+
+
+def status(key):
+    with open("/proc/self/status") as fh:
+        return next(int(x.split()[1]) * 1024 for x in fh if x.startswith(key + ":"))
+
+
+try:  # Linux: reset the peak RSS (VmHWM) to the current RSS, so the peak is the call's own
+    with open("/proc/self/clear_refs", "w") as fh:
+        fh.write("5")
+    rss0, how = status("VmRSS"), "VmHWM"
+except OSError:
+    rss0, how = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024, "ru_maxrss"
 t0, c0 = time.perf_counter(), time.process_time()
 traj = spec.track(arm, params, engine=engine)
 seconds, cpu = time.perf_counter() - t0, time.process_time() - c0
-rss1 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+if how == "VmHWM":
+    rss1 = status("VmHWM")
+else:
+    rss1 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
 out_bytes = sum(
     a.nbytes for a in (traj.q_upper_arm, traj.q_forearm, traj.elbow_mm, traj.wrist_mm)
 ) + (0 if traj.joint_angles is None else traj.joint_angles.nbytes) + sum(
@@ -252,7 +270,7 @@ out_bytes = sum(
 in_bytes = sum(
     a.nbytes for s in arm.segments.values() for a in (s.acc, s.gyro, s.mag) if a is not None
 )
-result = {"seconds": seconds, "cpu_s": cpu, "rss_before": rss0, "rss_after": rss1,
+result = {"seconds": seconds, "cpu_s": cpu, "rss_before": rss0, "rss_after": rss1, "how": how,
           "output_bytes": out_bytes, "input_bytes": in_bytes}
 print("SIZE-RESULT " + json.dumps(result))
 """
@@ -280,6 +298,8 @@ def scaling_lengths(minutes: list[float], max_call: float, tmp: Path) -> pd.Data
 
     arm = twin_arm(30.0)
     path = tmp / "arm.pkl"
+    # the calibration holds read-only mappings: pickle them as the dicts they wrap
+    copyreg.pickle(MappingProxyType, lambda m: (dict, (dict(m),)))
     path.write_bytes(pickle.dumps(arm))
     rows = []
     tasks = [(n, e) for n, s in METHODS.items() for e in s.engines]
@@ -304,6 +324,7 @@ def scaling_lengths(minutes: list[float], max_call: float, tmp: Path) -> pd.Data
                     "cpu_us_per_sample": 1e6 * r["cpu_s"] / n,
                     "per": "segment-sample x2" if is_per_segment(name) else "arm-sample",
                     "peak_growth_MB": growth / 2**20,
+                    "memory": r["how"],
                     "output_MB": r["output_bytes"] / 2**20,
                     "input_MB": r["input_bytes"] / 2**20,
                     "peak_growth_bytes_per_sample": growth / n,
@@ -350,7 +371,7 @@ def _plot_scaling(lengths: pd.DataFrame, subjects: pd.DataFrame) -> bytes:
     axes[1].set(
         xlabel="recording (min)",
         ylabel="peak-memory growth / sample (bytes)",
-        title="memory vs length (maxrss, fresh process)",
+        title="peak memory of the call vs length (fresh process)",
     )
     axes[0].legend(fontsize=7)
     if len(subjects):
@@ -367,7 +388,7 @@ def run_scaling(args) -> None:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     minutes = [0.1, 0.3] if args.quick else args.minutes
-    counts = [2] if args.quick else args.subjects
+    counts = ([2] if args.subjects else []) if args.quick else args.subjects
     with tempfile.TemporaryDirectory(prefix="bench-scaling-") as tmp:
         lengths = scaling_lengths(minutes, args.max_call, Path(tmp))
     pd.set_option("display.width", 200)
