@@ -19,9 +19,10 @@ default; see :func:`best_time`: on a shared machine the wall-clock time of a lon
 with the other processes' load, its CPU time hardly), and a shared machine only ever makes a
 call slower. ``x_real_time`` is the recorded duration over that time. An estimator whose first,
 short probe call predicts more than ``budget_s`` seconds (wall clock) per call on the whole
-input is timed on a prefix of the input instead (the ``samples`` column says on how many); the
-probe call also absorbs a JIT compilation, so the timed calls never include it
-(:func:`jit_times` measures compilation separately, in fresh processes).
+input (a second probe confirms it, in case the first one was a JIT compilation) is timed on a
+prefix of the input instead (the ``samples`` column says on how many); the probe calls absorb a
+JIT compilation, so the timed calls never include it (:func:`jit_times` measures compilation
+separately, in fresh processes).
 
 The timings depend on the machine and on its load: this module measures, it never asserts.
 
@@ -281,12 +282,17 @@ def _timed(
     probe: int,
     clock: str,
 ) -> tuple[int, float]:
-    """(samples timed, best seconds): a probe call on ``probe`` samples, then ``repeat``
-    calls on the whole input, or on the prefix that fits ``budget_s`` per call."""
+    """(samples timed, best seconds): a probe call on ``probe`` samples (twice if the first
+    one, which may include a JIT compilation, predicts more than ``budget_s`` for the whole
+    input), then ``repeat`` calls on the whole input, or on the prefix that fits ``budget_s``."""
     n_probe = min(probe, n_full)
     t0 = time.perf_counter()
     run(n_probe)  # warm-up: imports, caches, JIT compilation
     per_sample = (time.perf_counter() - t0) / n_probe
+    if per_sample * n_full > budget_s:  # slow, or was it the warm-up? probe once more
+        t0 = time.perf_counter()
+        run(n_probe)
+        per_sample = (time.perf_counter() - t0) / n_probe
     n = n_full
     if per_sample * n_full > budget_s:
         n = max(n_probe, min(n_full, int(budget_s / per_sample)))
