@@ -365,17 +365,26 @@ def _plot_scaling(lengths: pd.DataFrame, subjects: pd.DataFrame) -> bytes:
     ok = lengths[lengths.status == "ok"]
     for (name, engine), g in ok.groupby(["method", "engine"], sort=False):
         label = f"{name} [{engine}]"
-        axes[0].loglog(g.minutes, g.cpu_s, "o-", label=label)
-        axes[1].semilogx(g.minutes, g.peak_growth_bytes_per_sample, "o-", label=label)
+        (line,) = axes[0].loglog(g.minutes, g.cpu_s, "o-", label=label)
+        axes[1].semilogx(g.minutes, g.peak_growth_bytes_per_sample, "o-", color=line.get_color())
+        axes[1].semilogx(g.minutes, g.output_bytes_per_sample, ":", color=line.get_color())
     axes[0].set(xlabel="recording (min)", ylabel="CPU time of one call (s)", title="cost vs length")
     axes[1].set(
         xlabel="recording (min)",
         ylabel="peak-memory growth / sample (bytes)",
-        title="peak memory of the call vs length (fresh process)",
+        title="peak memory of the call (dotted: the arrays it returns)",
     )
     axes[0].legend(fontsize=7)
     if len(subjects):
-        axes[2].loglog(subjects.subjects, subjects.seconds, "o-")
+        axes[2].loglog(subjects.subjects, subjects.seconds, "o-", label="measured")
+        last = subjects.iloc[-1]
+        axes[2].loglog(
+            subjects.subjects,
+            last.seconds * subjects.subjects / last.subjects,
+            "k:",
+            label="linear through the last point",
+        )
+        axes[2].legend(fontsize=7)
     axes[2].set(xlabel="subjects", ylabel="wall-clock (s)", title="population study (L_EF)")
     fig.tight_layout()
     buf = io.BytesIO()
