@@ -290,7 +290,9 @@ def _size_run(name: str, engine: str, n: int, arm_path: Path, timeout: float) ->
     return json.loads(line.removeprefix("SIZE-RESULT "))
 
 
-def scaling_lengths(minutes: list[float], max_call: float, tmp: Path) -> pd.DataFrame:
+def scaling_lengths(
+    minutes: list[float], max_call: float, tmp: Path, engines: list[str] | None = None
+) -> pd.DataFrame:
     from tqdm.auto import tqdm
 
     from imututorial.methods import METHODS
@@ -302,7 +304,7 @@ def scaling_lengths(minutes: list[float], max_call: float, tmp: Path) -> pd.Data
     copyreg.pickle(MappingProxyType, lambda m: (dict, (dict(m),)))
     path.write_bytes(pickle.dumps(arm))
     rows = []
-    tasks = [(n, e) for n, s in METHODS.items() for e in s.engines]
+    tasks = [(n, e) for n, s in METHODS.items() for e in s.engines if not engines or e in engines]
     for name, engine in tqdm(tasks, desc="scaling", unit="method"):
         per_sample = None
         for m in sorted(minutes):
@@ -399,7 +401,7 @@ def run_scaling(args) -> None:
     minutes = [0.1, 0.3] if args.quick else args.minutes
     counts = ([2] if args.subjects else []) if args.quick else args.subjects
     with tempfile.TemporaryDirectory(prefix="bench-scaling-") as tmp:
-        lengths = scaling_lengths(minutes, args.max_call, Path(tmp))
+        lengths = scaling_lengths(minutes, args.max_call, Path(tmp), args.engines)
     pd.set_option("display.width", 200)
     pd.set_option("display.max_columns", 20)
     print("\nCost and peak memory vs recording length (twin arm tiled, paper preset):\n")
@@ -431,6 +433,7 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--subjects", type=int, nargs="*", default=[2, 4, 16, 64])
     p.add_argument("--max-call", type=float, default=300.0, help="longest predicted call (s)")
     p.add_argument("--jobs", type=int, default=2)
+    p.add_argument("--engines", nargs="*", help="--scaling: only these engines (default: all)")
     args = p.parse_args(argv)
     if args.scaling:
         run_scaling(args)
