@@ -218,8 +218,9 @@ def run_table(args) -> None:
             print("\nJIT (fresh process, empty NUMBA_CACHE_DIR; then a second fresh process):")
             print(jit.round(3).to_string(index=False))
             print(
-                f"all methods: compile {jit.compile_s.sum():.1f} s, "
-                f"cache load {jit.cache_load_s.sum():.2f} s"
+                f"all methods: compile {jit.compile_s.sum():.1f} s wall "
+                f"({jit.compile_cpu_s.sum():.1f} s CPU), cache load "
+                f"{jit.cache_load_s.sum():.2f} s wall ({jit.cache_load_cpu_s.sum():.2f} s CPU)"
             )
         written.append(atomic_write_text(out / "speed_jit.csv", jit.to_csv(index=False)))
     print("\nwrote", ", ".join(str(p) for p in written))

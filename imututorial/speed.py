@@ -498,12 +498,13 @@ out = {"import_s": import_s, "methods": {}}
 for name in json.loads(sys.argv[1]):
     spec = METHODS[name]
     params = spec.presets["paper"]() if "paper" in spec.presets else None
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     spec.track(arm, params, engine=sys.argv[2])
-    first = time.perf_counter() - t0
-    t0 = time.perf_counter()
+    first, first_cpu = time.perf_counter() - t0, time.process_time() - c0
+    t0, c0 = time.perf_counter(), time.process_time()
     spec.track(arm, params, engine=sys.argv[2])
-    out["methods"][name] = {"first_s": first, "second_s": time.perf_counter() - t0}
+    out["methods"][name] = {"first_s": first, "second_s": time.perf_counter() - t0,
+                            "first_cpu_s": first_cpu, "second_cpu_s": time.process_time() - c0}
 print("JIT-RESULT " + json.dumps(out))
 """
 
@@ -520,7 +521,9 @@ def jit_times(
     Process 1 starts with the empty numba cache ``cache_dir`` (``NUMBA_CACHE_DIR``) and calls
     each method twice on a 2-s twin arm: the first call compiles, the second runs compiled.
     Process 2 does the same with the cache process 1 wrote. ``compile_s`` and ``cache_load_s``
-    are each process's first call minus its second (the time not spent running the filter);
+    are each process's first call minus its second (the time not spent running the filter), on
+    the wall clock; ``compile_cpu_s`` and ``cache_load_cpu_s`` the same in CPU time (the
+    compiler is single-threaded: on a loaded machine the CPU time is the one to compare);
     kernels shared by several methods compile at the first method that calls them, so the
     column's sum is the compile time of all methods. ``import_s`` (and the second process's)
     is the time to import :mod:`imututorial.methods` (numba included). An empty table when no
@@ -540,6 +543,8 @@ def jit_times(
         "estimator",
         "compile_s",
         "cache_load_s",
+        "compile_cpu_s",
+        "cache_load_cpu_s",
         "first_call_s",
         "second_process_first_s",
         "import_s",
@@ -571,6 +576,8 @@ def jit_times(
                 "estimator": n,
                 "compile_s": a["first_s"] - a["second_s"],
                 "cache_load_s": b["first_s"] - b["second_s"],
+                "compile_cpu_s": a["first_cpu_s"] - a["second_cpu_s"],
+                "cache_load_cpu_s": b["first_cpu_s"] - b["second_cpu_s"],
                 "first_call_s": a["first_s"],
                 "second_process_first_s": b["first_s"],
                 "import_s": runs[0]["import_s"],
