@@ -39,9 +39,10 @@ population study (:func:`imututorial.population.evaluate`, joblib, ``--jobs`` wo
 method's default engine) on 2 to 64 subjects (run L_EF). Writes ``scaling.csv``,
 ``scaling_subjects.csv`` and ``scaling.png``.
 
-``--quick`` is a smoke run (a short BROAD slice, a 5-s arm, one repeat; scaling at 0.1 and
-0.3 minutes and 2 subjects). The machine's load changes every number: run it with ``nice`` on
-an otherwise idle machine and read ratios, not absolute times.
+``--quick`` is a smoke run (a short BROAD slice, a 5-s arm, one repeat, the JIT compile time of
+the first compiled method only; scaling at 0.1 and 0.3 minutes and 2 subjects). The machine's
+load changes every number: run it with ``nice`` on an otherwise idle machine and read ratios,
+not absolute times.
 """
 
 from __future__ import annotations
@@ -210,8 +211,12 @@ def run_table(args) -> None:
     if args.no_jit:
         print("\nJIT compile time: not measured (--no-jit)")
     else:
+        compiled = [n for n, s in METHODS.items() if "fast" in s.engines]
+        if args.quick and compiled:  # a smoke run: one method's compilation
+            print(f"\n--quick: JIT compile time of {compiled[0]} only")
+            compiled = compiled[:1]
         with tempfile.TemporaryDirectory(prefix="numba-cache-") as cache:
-            jit = jit_times(cache_dir=Path(cache) / "cache")
+            jit = jit_times(compiled, cache_dir=Path(cache) / "cache")
         if jit.empty:
             print("\nJIT compile time: no registered method offers a 'fast' engine yet")
         else:
