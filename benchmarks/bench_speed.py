@@ -126,7 +126,10 @@ def _plot_table(table: pd.DataFrame) -> bytes:
             else r.estimator
             for r in t.itertuples()
         ]
-        colors = ["tab:gray" if not r.preset else "tab:blue" for r in t.itertuples()]
+        palette = {"fast": "tab:orange", "filterpy": "tab:blue"}  # peers: gray
+        colors = [
+            palette.get(r.engine, "tab:gray") if r.preset else "tab:gray" for r in t.itertuples()
+        ]
         ax.barh(range(len(t)), t.ratio_to_vqf, color=colors)
         ax.set_yticks(range(len(t)), labels, fontsize=8)
         ax.invert_yaxis()
