@@ -226,7 +226,7 @@ def run_table(args) -> None:
             print("\nJIT (fresh process, empty NUMBA_CACHE_DIR; then a second fresh process):")
             print(jit.round(3).to_string(index=False))
             print(
-                f"all methods: compile {jit.compile_s.sum():.1f} s wall "
+                f"sum over these methods: compile {jit.compile_s.sum():.1f} s wall "
                 f"({jit.compile_cpu_s.sum():.1f} s CPU), cache load "
                 f"{jit.cache_load_s.sum():.2f} s wall ({jit.cache_load_cpu_s.sum():.2f} s CPU)"
             )
