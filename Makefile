@@ -25,6 +25,7 @@ $(STAMP): environment.lock pyproject.toml
 book: $(STAMP)
 	@$(BIN)/imututorial fetch --all --retries 1 --no-progress || echo "*** Could not fetch every data set (offline?): building the book on what is available."
 	@$(BIN)/imututorial fetch --check || echo "*** The sections listed above will be skipped in this build."
+	rm -rf _build/population-cache
 	$(BIN)/jupyter-book build . --all
 	@echo ""
 	@echo "The book is in $(CURDIR)/_build/html: open file://$(CURDIR)/_build/html/index.html"
@@ -35,12 +36,13 @@ book: $(STAMP)
 # tests may read _build/html, and pytest does not delete it. The data come from the cache only
 # (filled from ../shared where it exists, as `imututorial fetch --from-dir` would for a reader):
 # IMUTUTORIAL_REFERENCE_DATA= switches the fallback to ../shared off, so the book tested is the
-# book a reader builds.
+# book a reader builds. The method chapters share one population evaluation
+# (imututorial.population.compare_methods), cached in _build/population-cache for one build.
 test: $(STAMP)
 	$(BIN)/ruff check imututorial tests benchmarks
 	$(BIN)/ruff format --check imututorial tests benchmarks
 	$(MAKE) --no-print-directory data-from-shared
-	rm -rf _build/html _build/.doctrees _build/jupyter_execute
+	rm -rf _build/html _build/.doctrees _build/jupyter_execute _build/population-cache
 	IMUTUTORIAL_REFERENCE_DATA= $(BIN)/jupyter-book build . --all -W -n --keep-going
 	@echo "Book built strictly: $(CURDIR)/_build/html/index.html"
 	IMUTUTORIAL_REFERENCE_DATA= $(BIN)/python -m pytest -n 2 --dist loadfile

@@ -29,8 +29,16 @@ import pandas as pd
 from imututorial.errors import ConfigurationError, ImututorialError
 
 __all__ = [
+    "CHAPTER_CACHE_DIR",
+    "CHAPTER_PRESETS",
+    "CHAPTER_REPETITIONS",
+    "CHAPTER_SUBJECTS",
     "REFERENCES",
+    "MethodComparison",
     "PopulationResult",
+    "Standing",
+    "code_fingerprint",
+    "compare_methods",
     "evaluate",
     "evaluate_subject",
     "memory_dataset",
@@ -170,24 +178,35 @@ def evaluate_subject(
     ``method``, ``error``) — kept, not hidden: the summary counts the subjects of each cell.
     ``in_memory=False`` goes through the files (:func:`imututorial.reproduce.twin_dataset`).
     """
-    from imututorial.methods import METHODS
-    from imututorial.reproduce import reproduce, twin_dataset
+    from imututorial.reproduce import twin_dataset
 
     config = subject_config(base, seed, index)
     dataset = memory_dataset(config) if in_memory else twin_dataset(config)
+    return _evaluate_dataset(dataset, index, config.seed, methods, runs, preset, mode)
+
+
+def _evaluate_dataset(dataset, index, seed, methods, runs, preset, mode, engine=None):
+    """:func:`evaluate_subject` on a simulated ``dataset`` (subject ``index``, twin ``seed``);
+    ``engine``, when given, is passed on to :func:`~imututorial.reproduce.reproduce`."""
+    from imututorial.methods import METHODS
+    from imututorial.reproduce import reproduce
+
+    opts = {} if engine is None else {"engine": engine}
     try:
-        result = reproduce(dataset, methods, runs, preset=preset, mode=mode, progress=False)
-        return _rows_of(result, index, config.seed), []
+        result = reproduce(dataset, methods, runs, preset=preset, mode=mode, progress=False, **opts)
+        return _rows_of(result, index, seed), []
     except _FAILURES:
         pass  # one method (or the calibration) failed: try them one at a time
     rows, failures = [], []
     for name in methods:
         try:
-            result = reproduce(dataset, [name], runs, preset=preset, mode=mode, progress=False)
+            result = reproduce(
+                dataset, [name], runs, preset=preset, mode=mode, progress=False, **opts
+            )
         except _FAILURES as exc:
             failures.append({"subject": index, "method": METHODS[name].label, "error": str(exc)})
             continue
-        rows += _rows_of(result, index, config.seed)
+        rows += _rows_of(result, index, seed)
     return rows, failures
 
 
@@ -267,6 +286,43 @@ def _progress(total: int, enabled: bool):
     return tqdm(total=total, desc="subjects", disable=not enabled)
 
 
+def _run_tasks(func, tasks, *, jobs: int, scheduler: str | None, progress: bool) -> dict:
+    """``func(task)`` for every task, serially, with joblib (``jobs``) or on a Dask scheduler;
+    ``func`` returns ``(subject index, result)``. Returns ``{index: result}``."""
+    if jobs == 0:
+        raise ConfigurationError("jobs must be >= 1 or -1 (every core)")
+    results: dict = {}
+    with _progress(len(tasks), progress) as bar:
+        if scheduler is not None:
+            from distributed import Client, as_completed
+
+            try:
+                client = Client(scheduler, timeout="10s")
+            except (OSError, TimeoutError) as exc:
+                raise ConfigurationError(
+                    f"--scheduler {scheduler}: cannot reach a Dask scheduler there ({exc})"
+                ) from None
+            with client:
+                futures = client.map(func, tasks, pure=False)
+                for fut in as_completed(futures):
+                    i, res = fut.result()
+                    results[i] = res
+                    bar.update()
+        elif jobs == 1:
+            for t in tasks:
+                i, res = func(t)
+                results[i] = res
+                bar.update()
+        else:
+            from joblib import Parallel, delayed
+
+            par = Parallel(n_jobs=jobs, return_as="generator_unordered")
+            for i, res in par(delayed(func)(t) for t in tasks):
+                results[i] = res
+                bar.update()
+    return results
+
+
 def evaluate(
     profile: str = "realistic",
     subjects: int = 20,
@@ -332,35 +388,7 @@ def evaluate(
     if jobs == 0:
         raise ConfigurationError("jobs must be >= 1 or -1 (every core)")
     tasks = [(base, seed, i, names, run_list, preset, mode) for i in range(subjects)]
-    results: dict[int, tuple[list[dict], list[dict]]] = {}
-    with _progress(subjects, progress) as bar:
-        if scheduler is not None:
-            from distributed import Client, as_completed
-
-            try:
-                client = Client(scheduler, timeout="10s")
-            except (OSError, TimeoutError) as exc:
-                raise ConfigurationError(
-                    f"--scheduler {scheduler}: cannot reach a Dask scheduler there ({exc})"
-                ) from None
-            with client:
-                futures = client.map(_task, tasks, pure=False)
-                for fut in as_completed(futures):
-                    i, res = fut.result()
-                    results[i] = res
-                    bar.update()
-        elif jobs == 1:
-            for t in tasks:
-                i, res = _task(t)
-                results[i] = res
-                bar.update()
-        else:
-            from joblib import Parallel, delayed
-
-            par = Parallel(n_jobs=jobs, return_as="generator_unordered")
-            for i, res in par(delayed(_task)(t) for t in tasks):
-                results[i] = res
-                bar.update()
+    results = _run_tasks(_task, tasks, jobs=jobs, scheduler=scheduler, progress=progress)
     rows = [r for i in sorted(results) for r in results[i][0]]
     fails = [f for i in sorted(results) for f in results[i][1]]
     per_subject = pd.DataFrame(rows)
@@ -473,3 +501,598 @@ def write_population(result: PopulationResult, out_dir: str | Path) -> list[Path
     plt.close(fig)
     written.append(atomic_write_bytes(out / "population_E.png", buf.getvalue()))
     return written
+
+
+# ---------------------------------------------------------------- the chapters' comparison
+#: Subjects of the population every method chapter shows (:func:`compare_methods`): few, so
+#: that a chapter stays cheap; the full study is ``imututorial evaluate --subjects 20``.
+CHAPTER_SUBJECTS = 3
+#: Slow and fast repetitions per run in the chapters' population (the paper has 7 and 2).
+CHAPTER_REPETITIONS = (2, 1)
+#: Parameter presets of the chapters' comparison; the ``oracle`` preset comes on top, for the
+#: methods that have one.
+CHAPTER_PRESETS = ("paper", "authors_code")
+#: Where the chapters keep :func:`compare_methods`'s cache: ``_build/population-cache`` of the
+#: checkout, relative to ``book/`` (where the chapters execute). ``make book`` and ``make
+#: test`` empty it before building, so that the book computes its population once per build.
+CHAPTER_CACHE_DIR = Path("..") / "_build" / "population-cache"
+#: Version of the cache file layout of :func:`compare_methods` (part of its key).
+CACHE_FORMAT = 1
+
+
+def code_fingerprint() -> str:
+    """SHA-256 of every file of the installed ``imututorial`` package (sources and package
+    data, ``__pycache__`` left out) and of the versions of the numerical libraries the
+    results depend on: a cached evaluation computed by other code is never reused."""
+    import hashlib
+    from importlib import metadata
+
+    import imututorial
+
+    root = Path(imututorial.__file__).resolve().parent
+    h = hashlib.sha256()
+    for f in sorted(p for p in root.rglob("*") if p.is_file() and "__pycache__" not in p.parts):
+        if f.suffix in (".pyc", ".pyo"):
+            continue
+        h.update(f.relative_to(root).as_posix().encode() + b"\0" + f.read_bytes() + b"\0")
+    for dist in ("numpy", "scipy", "pandas", "numba"):
+        try:
+            version = metadata.version(dist)
+        except metadata.PackageNotFoundError:
+            version = "-"
+        h.update(f"{dist} {version}\n".encode())
+    return h.hexdigest()
+
+
+@dataclass(frozen=True)
+class Standing:
+    """Where one method stands among the methods of one preset, per subject averaged over
+    the runs (:meth:`MethodComparison.standing`).
+
+    Attributes
+    ----------
+    method, preset, reference
+        The method's label, the preset compared and the reference of E.
+    n
+        Subjects with every run of the method.
+    mean, ci95
+        The method's run-averaged E (mm): mean across subjects, 95 % t interval of the mean.
+    rank, of
+        Its rank by mean (1 = lowest E) among ``of`` methods.
+    best, best_mean
+        The method with the lowest mean and that mean.
+    lower, higher, unresolved
+        The other methods whose paired difference (theirs minus this method's, per subject)
+        has a 95 % interval below 0, above 0, or containing 0.
+    table
+        Per method: ``n``, ``mean``, ``sd`` of the run-averaged E, and the paired difference
+        to this method (``diff_mean``, ``diff_lo``, ``diff_hi``, ``verdict``).
+    """
+
+    method: str
+    preset: str
+    reference: str
+    n: int
+    mean: float
+    ci95: tuple[float, float]
+    rank: int
+    of: int
+    best: str
+    best_mean: float
+    lower: tuple[str, ...]
+    higher: tuple[str, ...]
+    unresolved: tuple[str, ...]
+    table: pd.DataFrame = field(repr=False, compare=False)
+
+    def describe(self) -> str:
+        """The standing as a sentence fragment, computed from the numbers (for ``glue``)."""
+
+        def some(labels):
+            if not labels:
+                return "no method"
+            names = ", ".join(labels[:-1]) + (" and " if len(labels) > 1 else "") + labels[-1]
+            return f"method{'s' if len(labels) > 1 else ''} {names}"
+
+        if self.rank == 1:
+            text = f"has the lowest mean of the {self.of} methods ({self.mean:.1f} mm)"
+        else:
+            text = (
+                f"ranks {self.rank} of {self.of} by its mean ({self.mean:.1f} mm; the lowest, "
+                f"{self.best_mean:.1f} mm, is method {self.best}'s)"
+            )
+        text += (
+            f"; paired over the same subjects, the 95 % interval of the difference puts "
+            f"{some(self.lower)} below it and {some(self.higher)} above it"
+        )
+        if self.unresolved:
+            text += f", and does not separate it from {some(self.unresolved)}"
+        return text
+
+
+def _t_interval(x: np.ndarray) -> tuple[float, float, float, float]:
+    """Mean, sd and the 95 % t interval of the mean of ``x`` (NaN spread for one value)."""
+    x = np.asarray(x, float)
+    mean = float(x.mean())
+    if x.size < 2:
+        return mean, float("nan"), float("nan"), float("nan")
+    sd = float(x.std(ddof=1))
+    half = float(_t975(x.size - 1)) * sd / np.sqrt(x.size)
+    return mean, sd, mean - half, mean + half
+
+
+def _pm(mean: float, sd: float, digits: int) -> str:
+    return f"{mean:.{digits}f} ± {sd:.{digits}f}"
+
+
+@dataclass(frozen=True, eq=False)
+class MethodComparison:
+    """What :func:`compare_methods` computed (or read back from its cache).
+
+    Attributes
+    ----------
+    per_subject, summary, failures
+        As in :class:`PopulationResult`; every row has the ``preset`` it ran, the oracle's
+        rows the preset ``oracle``; the failures say which preset failed.
+    settings
+        Profile, subjects, seed, methods, runs, presets, oracle methods, repetitions,
+        alignment mode and engine.
+    focus
+        Labels of the method(s) the chapter is about (shown first).
+    seconds
+        Wall time of the evaluation when it was computed.
+    cached
+        True when read from the cache file (computed earlier, with the same key).
+    cache_file
+        The cache file, or None without a cache.
+    """
+
+    per_subject: pd.DataFrame
+    summary: pd.DataFrame
+    failures: pd.DataFrame
+    settings: dict
+    focus: tuple[str, ...]
+    seconds: float
+    cached: bool
+    cache_file: Path | None = None
+
+    @property
+    def n(self) -> int:
+        """Subjects of the study (a cell's own count is the summary's ``n``)."""
+        return int(self.settings["subjects"])
+
+    def _order(self, labels) -> list[str]:
+        """``labels`` in registry order, the chapter's method(s) first."""
+        from imututorial.methods import METHODS
+
+        place = {METHODS[n].label: i for i, n in enumerate(self.settings["methods"])}
+        labels = sorted(set(labels), key=lambda m: place.get(m, len(place)))
+        return [m for m in self.focus if m in labels] + [m for m in labels if m not in self.focus]
+
+    def table(self, reference: str = "vicon") -> pd.DataFrame:
+        """E (mm) and C as mean ± sd across subjects, per method and preset (rows, the
+        chapter's method first) and run (columns), against ``reference`` (``"vicon"``: the
+        paper's E and C, or ``"truth"``: the true wrist). The oracle is in
+        :meth:`oracle_table`; ``subjects`` is the smallest cell count of the row."""
+        if reference not in REFERENCES:
+            raise ConfigurationError(f"reference {reference!r}: expected one of {REFERENCES}")
+        s = self.summary[(self.summary.reference == reference) & (self.summary.preset != "oracle")]
+        runs = list(self.settings["runs"])
+        rows = []
+        for method in self._order(s.method):
+            for preset in self.settings["presets"]:
+                cells = s[(s.method == method) & (s.preset == preset)].set_index("run")
+                if cells.empty:
+                    continue
+                row = {("", "method"): method, ("", "preset"): preset}
+                for run in runs:
+                    if run in cells.index:
+                        c = cells.loc[run]
+                        row[(run, "E (mm)")] = _pm(c.E_mm_mean, c.E_mm_sd, 1)
+                        row[(run, "C")] = _pm(c.C_mean, c.C_sd, 2)
+                    else:
+                        row[(run, "E (mm)")] = row[(run, "C")] = "failed"
+                row[("", "subjects")] = int(cells.n.min())
+                rows.append(row)
+        out = pd.DataFrame(rows)
+        out.columns = pd.MultiIndex.from_tuples(out.columns)
+        return out.set_index([("", "method"), ("", "preset")]).rename_axis(["method", "preset"])
+
+    def oracle_gain(self, method: str, reference: str = "truth") -> pd.DataFrame:
+        """Paired, per subject: E of the ``paper`` preset minus E of the ``oracle`` preset of
+        ``method`` (a label), per run and averaged over the runs (row ``mean of runs``):
+        ``n``, ``paper``/``oracle`` means, ``diff_mean``, ``diff_sd``, ``diff_lo``,
+        ``diff_hi`` (95 % t interval). Positive: the true geometry lowers the error."""
+        ps = self.per_subject
+        ps = ps[(ps.reference == reference) & (ps.method == method)]
+        wide = ps.pivot_table(index="subject", columns=["preset", "run"], values="E_mm")
+        if "oracle" not in wide.columns.get_level_values(0):
+            raise ConfigurationError(f"method {method}: no oracle results in this comparison")
+        runs = [r for r in self.settings["runs"] if ("paper", r) in wide and ("oracle", r) in wide]
+        paper = wide["paper"][runs]
+        oracle = wide["oracle"][runs]
+        rows = {}
+        pairs = {r: (paper[r], oracle[r]) for r in runs}
+        pairs["mean of runs"] = (
+            paper.mean(axis=1, skipna=False),
+            oracle.mean(axis=1, skipna=False),
+        )
+        for name, (p, o) in pairs.items():
+            ok = p.notna() & o.notna()
+            d = (p - o)[ok].to_numpy()
+            mean, sd, lo, hi = _t_interval(d) if d.size else (np.nan,) * 4
+            rows[name] = {
+                "n": int(ok.sum()),
+                "paper": float(p[ok].mean()),
+                "oracle": float(o[ok].mean()),
+                "diff_mean": mean,
+                "diff_sd": sd,
+                "diff_lo": lo,
+                "diff_hi": hi,
+            }
+        return pd.DataFrame(rows).T.rename_axis("run").astype({"n": int})
+
+    def describe_oracle(self, method: str, reference: str = "truth") -> str:
+        """What the oracle preset of ``method`` (a label) changes, as a sentence fragment
+        computed from :meth:`oracle_gain` (for ``glue``)."""
+        g = self.oracle_gain(method, reference)
+        per_run = g.drop("mean of runs")
+        avg = g.loc["mean of runs"]
+        text = (
+            f"lowers the mean error in {int((per_run.diff_mean > 0).sum())} of {len(per_run)} "
+            f"runs; averaged over the runs, the paired difference (paper − oracle) is "
+            f"{avg.diff_mean:.1f} mm, 95 % interval {avg.diff_lo:.1f} to {avg.diff_hi:.1f} mm"
+        )
+        if avg.diff_lo > 0:
+            return text + ", so on these subjects the true geometry lowers the error"
+        if avg.diff_hi < 0:
+            return text + ", so on these subjects the true geometry raises the error"
+        return text + ", which contains 0: these subjects do not separate the two presets"
+
+    def oracle_table(self, reference: str = "truth") -> pd.DataFrame:
+        """The oracle apart: for each method with an oracle variant, E (mm) mean ± sd of the
+        ``paper`` and ``oracle`` presets on the same subjects, and their paired difference
+        (paper − oracle), per run."""
+        methods = self._order(self.per_subject.method[self.per_subject.preset == "oracle"])
+        rows = []
+        for method in methods:
+            g = self.oracle_gain(method, reference)
+            s = self.summary[
+                (self.summary.reference == reference) & (self.summary.method == method)
+            ].set_index(["preset", "run"])
+            row = {("", "method"): method}
+            for run in g.index.drop("mean of runs"):
+                for preset in ("paper", "oracle"):
+                    c = s.loc[(preset, run)]
+                    row[(run, preset)] = _pm(c.E_mm_mean, c.E_mm_sd, 1)
+                row[(run, "paper − oracle")] = _pm(
+                    g.loc[run, "diff_mean"], g.loc[run, "diff_sd"], 1
+                )
+            rows.append(row)
+        if not rows:
+            raise ConfigurationError("no method of this comparison ran an oracle preset")
+        out = pd.DataFrame(rows)
+        out.columns = pd.MultiIndex.from_tuples(out.columns)
+        return out.set_index(("", "method")).rename_axis("method")
+
+    def standing(self, method: str, preset: str = "paper", reference: str = "truth") -> Standing:
+        """Where ``method`` (a label) stands among the methods of ``preset``: each subject's
+        E averaged over the runs, ranked by the mean across subjects, with the paired
+        difference to every other method (same subjects) and its 95 % t interval."""
+        ps = self.per_subject
+        ps = ps[(ps.reference == reference) & (ps.preset == preset)]
+        if method not in set(ps.method):
+            raise ConfigurationError(
+                f"method {method!r} has no {preset!r} results against {reference!r} here; "
+                f"methods: {sorted(set(ps.method))}"
+            )
+        n_runs = len(self.settings["runs"])
+        g = ps.groupby(["method", "subject"]).E_mm
+        avg = g.mean()[g.size() == n_runs].unstack("method")  # subjects x methods, all runs
+        labels = self._order([m for m in ps.method.unique() if m in avg])
+        avg = avg[labels]
+        rows = {}
+        for other in labels:
+            x = avg[other].dropna()
+            mean, sd, _, _ = _t_interval(x.to_numpy())
+            both = avg[[other, method]].dropna()
+            d = (both[other] - both[method]).to_numpy()
+            if other == method:
+                dm, lo, hi, verdict = 0.0, 0.0, 0.0, "-"
+            else:
+                dm, _, lo, hi = _t_interval(d)
+                verdict = "lower" if hi < 0 else "higher" if lo > 0 else "not separated"
+            rows[other] = {
+                "n": int(x.size),
+                "mean": mean,
+                "sd": sd,
+                "diff_mean": dm,
+                "diff_lo": lo,
+                "diff_hi": hi,
+                "verdict": verdict,
+            }
+        table = pd.DataFrame(rows).T.rename_axis("method")
+        table = table.astype({"n": int, "mean": float, "sd": float, "diff_mean": float})
+        table = table.astype({"diff_lo": float, "diff_hi": float})
+        means = table["mean"]
+        own = avg[method].dropna().to_numpy()
+        mean, _, lo, hi = _t_interval(own)
+        return Standing(
+            method=method,
+            preset=preset,
+            reference=reference,
+            n=int(own.size),
+            mean=mean,
+            ci95=(lo, hi),
+            rank=1 + int((means.drop(method) < mean).sum()),
+            of=int(means.size),
+            best=str(means.idxmin()),
+            best_mean=float(means.min()),
+            lower=tuple(table.index[table.verdict == "lower"]),
+            higher=tuple(table.index[table.verdict == "higher"]),
+            unresolved=tuple(table.index[table.verdict == "not separated"]),
+            table=table,
+        )
+
+
+def _comparison_task(args):
+    """One subject of :func:`compare_methods`: simulated once, every step of the plan run on
+    it. A step is ``(preset, names, copies)``; ``copies`` maps a method whose parameters under
+    this preset equal those of an earlier preset to that preset: its rows are that preset's
+    (the same inputs give the same results), relabelled, instead of a second run."""
+    from imututorial.methods import METHODS
+
+    base, seed, index, plan, runs, mode, engine = args
+    config = subject_config(base, seed, index)
+    dataset = memory_dataset(config)
+    rows, failures = [], []
+    for preset, names, copies in plan:
+        todo = [n for n in names if n not in copies]
+        got, failed = (
+            _evaluate_dataset(dataset, index, config.seed, todo, runs, preset, mode, engine)
+            if todo
+            else ([], [])
+        )
+        for name, source in copies.items():
+            label = METHODS[name].label
+            got += [
+                {**r, "preset": preset}
+                for r in rows
+                if r["method"] == label and r["preset"] == source
+            ]
+            failed += [f for f in failures if f["method"] == label and f["preset"] == source]
+        rows += got
+        failures += [{**f, "preset": preset} for f in failed]
+    return index, (rows, failures)
+
+
+def _frame_to_json(df: pd.DataFrame) -> dict:
+    return {"columns": list(df.columns), "data": {c: df[c].tolist() for c in df.columns}}
+
+
+def _frame_from_json(obj: dict) -> pd.DataFrame:
+    return pd.DataFrame({c: obj["data"][c] for c in obj["columns"]}, columns=obj["columns"])
+
+
+def _read_cache(path: Path, key: dict):
+    """The cached payload at ``path`` if it was computed for exactly ``key``, else None."""
+    import json
+
+    try:
+        payload = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None  # absent or unreadable: computed again (and rewritten)
+    if not isinstance(payload, dict) or payload.get("key") != key:
+        return None  # another key (other code, data or settings): never reused
+    return payload
+
+
+class _FileLock:
+    """An exclusive lock on ``path`` while computing (POSIX ``flock``; no lock elsewhere), so
+    that two chapters executed at the same time compute one evaluation once."""
+
+    def __init__(self, path: Path):
+        self.path, self.fd = path, None
+
+    def __enter__(self):
+        try:
+            import fcntl
+        except ImportError:  # pragma: no cover - not POSIX
+            return self
+        import os
+
+        self.fd = os.open(self.path, os.O_CREAT | os.O_RDWR, 0o644)
+        fcntl.flock(self.fd, fcntl.LOCK_EX)
+        return self
+
+    def __exit__(self, *exc):
+        if self.fd is not None:
+            import fcntl
+            import os
+
+            fcntl.flock(self.fd, fcntl.LOCK_UN)
+            os.close(self.fd)
+        return False
+
+
+def compare_methods(
+    focus: str | Sequence[str] | None = None,
+    *,
+    profile: str = "realistic",
+    subjects: int = CHAPTER_SUBJECTS,
+    seed: int = 0,
+    methods: Sequence[str] | None = None,
+    runs: Sequence[str] | None = None,
+    presets: Sequence[str] = CHAPTER_PRESETS,
+    oracle: bool = True,
+    repetitions: tuple[int, int] | None = CHAPTER_REPETITIONS,
+    config=None,
+    mode: str = "proper",
+    engine: str | None = None,
+    jobs: int = 2,
+    scheduler: str | None = None,
+    cache_dir: str | Path | None = None,
+    progress: bool = False,
+) -> MethodComparison:
+    """Every method beside the others on a small population of twin subjects, for a chapter.
+
+    Each subject (:func:`subject_config`, seeds as in :func:`evaluate`) is simulated once and
+    every method runs on it with each of ``presets`` (once when two presets are the same
+    parameters, as method 4's: its rows are repeated under each name), then, with
+    ``oracle``, the methods that have an oracle variant (``Params.oracle``: methods 4 and 5)
+    with the preset ``oracle``, kept apart (:meth:`MethodComparison.oracle_table`). To stay
+    cheap the subjects perform only the evaluated ``runs``, each with ``repetitions`` =
+    (slow, fast) repetitions (``None``: the profile's, 7 and 2 as in the paper), so the
+    numbers are those of a shorter protocol than the full study's (``imututorial
+    evaluate``), which the chapters say.
+
+    Parameters
+    ----------
+    focus
+        Registry name(s) of the method(s) the caller is about: their rows come first. Not
+        part of the evaluation: every caller gets the same numbers.
+    profile, subjects, seed, methods, runs, config, mode, jobs, scheduler, progress
+        As in :func:`evaluate` (``methods``: default all; ``runs``: the paper's three).
+    presets
+        The presets of the main table (``"paper"``, ``"authors_code"``).
+    oracle
+        Also run the oracle preset of the methods that have one.
+    repetitions
+        Slow and fast repetitions per run (``None``: the profile's).
+    engine
+        ``None``: each method's default implementation. Another name is passed on as
+        ``reproduce(..., engine=engine)`` and needs a :func:`~imututorial.reproduce.reproduce`
+        that takes it (a :class:`~imututorial.errors.ConfigurationError` otherwise).
+    cache_dir
+        Folder of the cache (e.g. ``"../_build/population-cache"`` from ``book/``), or None
+        for no cache. The evaluation is stored there as JSON (written atomically) under its
+        key: profile, the full twin configuration, subjects, seed, methods, runs, presets,
+        oracle methods, alignment mode, engine and :func:`code_fingerprint`. A later call
+        with the same key reads it back instead of computing (``cached`` is True); a file
+        with another key is never reused (computed again and overwritten). ``jobs`` and
+        ``scheduler`` are not in the key: the results do not depend on them.
+    """
+    import hashlib
+    import inspect
+    import json
+    import time
+
+    from imututorial.methods import METHODS
+    from imututorial.reproduce import ORACLE, PAPER_RUNS, reproduce
+
+    if subjects < 2:
+        raise ConfigurationError(f"subjects={subjects}: a population needs at least 2 subjects")
+    names = list(methods) if methods else list(METHODS)
+    focus_names = [focus] if isinstance(focus, str) else list(focus or [])
+    unknown = [m for m in names + focus_names if m not in METHODS]
+    if unknown:
+        raise ConfigurationError(f"unknown method(s) {unknown}; known: {list(METHODS)}")
+    missing = [m for m in focus_names if m not in names]
+    if missing:
+        raise ConfigurationError(f"focus {missing} is not among the methods compared {names}")
+    preset_list = list(presets)
+    bad = [p for p in preset_list if any(p not in METHODS[n].presets for n in names)]
+    if not preset_list or bad:
+        raise ConfigurationError(
+            f"presets {preset_list}: every method compared must have each of them "
+            f"(common: {sorted(set.intersection(*(set(METHODS[n].presets) for n in names)))})"
+        )
+    run_list = list(runs) if runs else list(PAPER_RUNS)
+    from imututorial.twin.config import ALL_RUNS
+
+    bad = [r for r in run_list if r not in ALL_RUNS]
+    if bad:
+        raise ConfigurationError(f"unknown run(s) {bad}; known: {list(ALL_RUNS)}")
+    if engine is not None and "engine" not in inspect.signature(reproduce).parameters:
+        raise ConfigurationError(
+            f"engine={engine!r}: this imututorial's reproduce() has no engine choice "
+            "(use engine=None, the methods' default implementation)"
+        )
+    base = _base_config(profile, config)
+    motion = {"runs": tuple(run_list)}
+    if repetitions is not None:
+        slow, fast = (int(r) for r in repetitions)
+        motion.update(slow=slow, fast=fast)
+    import dataclasses
+
+    base = base.replace(motion=dataclasses.replace(base.motion, **motion))
+    oracle_names = [n for n in names if oracle and hasattr(METHODS[n].params, ORACLE)]
+    plan = []
+    for i, p in enumerate(preset_list):
+        copies = {}
+        for n in names:
+            same = [
+                q for q in preset_list[:i] if METHODS[n].presets[q]() == METHODS[n].presets[p]()
+            ]
+            if same:
+                copies[n] = same[0]
+        plan.append((p, names, copies))
+    if oracle_names:
+        plan.append((ORACLE, oracle_names, {}))
+    settings = {
+        "profile": profile if config is None else "custom",
+        "subjects": int(subjects),
+        "seed": int(seed),
+        "methods": names,
+        "runs": run_list,
+        "presets": preset_list,
+        "oracle": oracle_names,
+        "repetitions": [base.motion.slow, base.motion.fast],
+        "mode": mode,
+        "engine": engine,
+    }
+    key = {
+        "format": CACHE_FORMAT,
+        **settings,
+        "config": hashlib.sha256(repr(base).encode()).hexdigest(),
+        "code": code_fingerprint(),
+    }
+    labels = tuple(METHODS[n].label for n in focus_names)
+    path = None
+    if cache_dir is not None:
+        folder = Path(cache_dir)
+        folder.mkdir(parents=True, exist_ok=True)
+        digest = hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:16]
+        path = folder / f"comparison-{digest}.json"
+
+    def result(payload, cached):
+        per_subject = _frame_from_json(payload["per_subject"])
+        return MethodComparison(
+            per_subject=per_subject,
+            summary=summarize(per_subject),
+            failures=_frame_from_json(payload["failures"]),
+            settings=settings,
+            focus=labels,
+            seconds=float(payload["seconds"]),
+            cached=cached,
+            cache_file=path,
+        )
+
+    def compute():
+        t0 = time.perf_counter()
+        tasks = [(base, seed, i, plan, run_list, mode, engine) for i in range(subjects)]
+        done = _run_tasks(
+            _comparison_task, tasks, jobs=jobs, scheduler=scheduler, progress=progress
+        )
+        per_subject = pd.DataFrame([r for i in sorted(done) for r in done[i][0]])
+        failures = pd.DataFrame(
+            [f for i in sorted(done) for f in done[i][1]],
+            columns=["subject", "method", "preset", "error"],
+        )
+        return {
+            "key": key,
+            "seconds": time.perf_counter() - t0,
+            "per_subject": _frame_to_json(per_subject),
+            "failures": _frame_to_json(failures),
+        }
+
+    if path is None:
+        return result(compute(), cached=False)
+    with _FileLock(path.with_suffix(".lock")):
+        payload = _read_cache(path, key)
+        if payload is not None:
+            return result(payload, cached=True)
+        payload = compute()
+        from imututorial.io_utils import atomic_write_text
+
+        atomic_write_text(path, json.dumps(payload, allow_nan=True))
+    return result(payload, cached=False)

@@ -1,8 +1,9 @@
 """Population evaluation (:mod:`imututorial.population`, ``imututorial evaluate``).
 
 Small studies only: two subjects with short runs (two slow and one fast repetition), one fast
-method, one run. The reproducibility tests compare exactly: every subject is computed from its
-own seed, so 1 or 2 workers, joblib or Dask must give bit-identical tables.
+method (and method 4 for the oracle of the chapters' comparison), one run. The
+reproducibility tests compare exactly: every subject is computed from its own seed, so 1 or
+2 workers, joblib or Dask must give bit-identical tables.
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ from imututorial.cli import main
 from imututorial.errors import ConfigurationError
 from imututorial.methods import METHODS
 from imututorial.population import (
+    compare_methods,
     evaluate,
     evaluate_subject,
     subject_config,
@@ -239,3 +241,234 @@ def test_oracle_preset_beside_the_defaults_per_subject():
     # method 1 is the same run; method 4's estimate changes with the geometry it is given
     np.testing.assert_array_equal(o.xs(m1, level="method").E_mm, p.xs(m1, level="method").E_mm)
     assert not np.allclose(o.xs(m4, level="method").E_mm, p.xs(m4, level="method").E_mm)
+
+
+# ------------------------------------------------------------ the chapters' comparison
+CMP = dict(methods=["m1", "m4"], runs=["L_EF"], subjects=2, seed=SEED, repetitions=(2, 1))
+
+
+@pytest.fixture(scope="module")
+def cache_dir(tmp_path_factory):
+    return tmp_path_factory.mktemp("population-cache")
+
+
+@pytest.fixture(scope="module")
+def comparison(cache_dir):
+    """Two subjects, methods 1 and 4 on a short L_EF, computed serially into a cache."""
+    return compare_methods("m4", jobs=1, cache_dir=cache_dir, **CMP)
+
+
+def test_compare_methods_evaluates_every_preset_and_the_oracle_apart(comparison):
+    c = comparison
+    assert not c.cached and c.cache_file is not None and c.cache_file.is_file()
+    assert c.n == 2 and c.focus == ("4",) and c.failures.empty
+    assert c.settings["repetitions"] == [2, 1] and c.settings["oracle"] == ["m4"]
+    ps = c.per_subject
+    got = ps.groupby("method").preset.unique().map(sorted).to_dict()
+    assert got == {"1": ["authors_code", "paper"], "4": ["authors_code", "oracle", "paper"]}
+    assert sorted(ps.subject.unique()) == [0, 1] and set(ps.run) == {"L_EF"}
+    # the subjects perform only the evaluated run, with the chapters' repetitions
+    assert ps.seed.nunique() == 2
+    # method 4's two presets are one parameter set: one run, its rows under both names
+    key = ["reference", "subject", "run"]
+    m4 = ps[ps.method == "4"]
+    a = m4[m4.preset == "paper"].set_index(key)[["E_mm", "C"]].sort_index()
+    b = m4[m4.preset == "authors_code"].set_index(key)[["E_mm", "C"]].sort_index()
+    pd.testing.assert_frame_equal(a, b, check_exact=True)
+    o = m4[m4.preset == "oracle"].set_index(key)[["E_mm", "C"]].sort_index()
+    assert not np.allclose(o.E_mm, a.E_mm)  # the true geometry changes the estimate
+    m1 = ps[ps.method == "1"]
+    assert not np.allclose(
+        m1[m1.preset == "paper"].E_mm.to_numpy(), m1[m1.preset == "authors_code"].E_mm.to_numpy()
+    )
+
+
+def test_a_comparison_equals_evaluate_on_the_same_subjects(comparison):
+    """The same pipeline as :func:`evaluate`: one preset of the comparison is `evaluate` with
+    that preset on the subjects the comparison simulates."""
+    cfg = profile("realistic")
+    cfg = cfg.replace(motion=dataclasses.replace(cfg.motion, runs=("L_EF",), slow=2, fast=1))
+    paper = evaluate(
+        subjects=2,
+        methods=["m1"],
+        runs=["L_EF"],
+        seed=SEED,
+        config=cfg,
+        preset="paper",
+        progress=False,
+    )
+    mine = comparison.per_subject
+    mine = mine[(mine.method == "1") & (mine.preset == "paper")].reset_index(drop=True)
+    pd.testing.assert_frame_equal(mine, paper.per_subject, check_exact=True)
+
+
+def test_the_comparison_tables(comparison):
+    c = comparison
+    vic = c.table("vicon")
+    assert list(vic.index) == [
+        ("4", "paper"),
+        ("4", "authors_code"),
+        ("1", "paper"),
+        ("1", "authors_code"),
+    ]  # the chapter's method first, the oracle apart
+    s = c.summary.set_index(["reference", "method", "preset", "run"])
+    cell = s.loc[("vicon", "1", "paper", "L_EF")]
+    assert vic.loc[("1", "paper"), ("L_EF", "E (mm)")] == (
+        f"{cell.E_mm_mean:.1f} ± {cell.E_mm_sd:.1f}"
+    )
+    assert vic.loc[("1", "paper"), ("L_EF", "C")] == f"{cell.C_mean:.2f} ± {cell.C_sd:.2f}"
+    assert (vic[("", "subjects")] == 2).all()
+    orc = c.oracle_table("truth")
+    assert list(orc.index) == ["4"]
+    g = c.oracle_gain("4", "truth")
+    ps = c.per_subject.query("reference == 'truth' and method == '4'")
+    d = (
+        ps[ps.preset == "paper"].set_index("subject").E_mm
+        - ps[ps.preset == "oracle"].set_index("subject").E_mm
+    )
+    assert g.loc["L_EF", "diff_mean"] == pytest.approx(d.mean())
+    assert g.loc["L_EF", "diff_sd"] == pytest.approx(d.std(ddof=1))
+    lo, hi = stats.t.interval(0.95, 1, loc=d.mean(), scale=stats.sem(d))
+    assert (g.loc["L_EF", "diff_lo"], g.loc["L_EF", "diff_hi"]) == pytest.approx((lo, hi))
+    assert orc.loc["4", ("L_EF", "paper − oracle")] == f"{d.mean():.1f} ± {d.std(ddof=1):.1f}"
+    assert "paired difference (paper − oracle)" in c.describe_oracle("4")
+    with pytest.raises(ConfigurationError, match="no oracle"):
+        c.oracle_gain("1")
+    with pytest.raises(ConfigurationError, match="reference"):
+        c.table("camera")
+
+
+def test_the_standing_agrees_with_the_summary(comparison):
+    c = comparison
+    st = c.standing("1", preset="paper", reference="truth")
+    means = (
+        c.summary.query("reference == 'truth' and preset == 'paper'")
+        .groupby("method")
+        .E_mm_mean.mean()
+    )  # one run: the run average is the run
+    assert st.mean == pytest.approx(means["1"]) and st.of == 2 and st.n == 2
+    assert st.rank == 1 + int((means.drop("1") < means["1"]).sum())
+    assert st.best == means.idxmin() and st.best_mean == pytest.approx(means.min())
+    ps = c.per_subject.query("reference == 'truth' and preset == 'paper'")
+    d = (
+        ps[ps.method == "4"].set_index("subject").E_mm
+        - ps[ps.method == "1"].set_index("subject").E_mm
+    )
+    row = st.table.loc["4"]
+    assert row.diff_mean == pytest.approx(d.mean())
+    lo, hi = stats.t.interval(0.95, 1, loc=d.mean(), scale=stats.sem(d))
+    assert (row.diff_lo, row.diff_hi) == pytest.approx((lo, hi))
+    verdict = "lower" if hi < 0 else "higher" if lo > 0 else "not separated"
+    assert row.verdict == verdict
+    assert {"lower": st.lower, "higher": st.higher, "not separated": st.unresolved}[verdict] == (
+        "4",
+    )
+    text = st.describe()
+    assert (f"{st.mean:.1f} mm" in text) and ("lowest" in text)
+    with pytest.raises(ConfigurationError, match="has no"):
+        c.standing("5")
+
+
+def test_the_comparison_is_the_same_with_two_workers(comparison):
+    other = compare_methods("m4", jobs=2, **CMP)  # no cache: computed again
+    assert not other.cached and other.cache_file is None
+    pd.testing.assert_frame_equal(other.per_subject, comparison.per_subject, check_exact=True)
+    pd.testing.assert_frame_equal(other.summary, comparison.summary, check_exact=True)
+
+
+def test_a_cached_comparison_is_reused(comparison, cache_dir, monkeypatch):
+    from imututorial import population
+
+    def boom(args):
+        raise AssertionError("computed again")
+
+    monkeypatch.setattr(population, "_comparison_task", boom)
+    again = compare_methods("m1", jobs=1, cache_dir=cache_dir, **CMP)  # another focus
+    assert again.cached and again.cache_file == comparison.cache_file
+    assert again.seconds == comparison.seconds and again.focus == ("1",)
+    pd.testing.assert_frame_equal(again.per_subject, comparison.per_subject, check_exact=True)
+    pd.testing.assert_frame_equal(again.summary, comparison.summary, check_exact=True)
+    pd.testing.assert_frame_equal(again.failures, comparison.failures, check_exact=True)
+    assert again.table("truth").index[0] == ("1", "paper")
+    # workers are not part of the key: the results do not depend on them
+    assert compare_methods(jobs=2, cache_dir=cache_dir, **CMP).cached
+    with pytest.raises(AssertionError, match="computed again"):  # other settings: computed
+        compare_methods(jobs=1, cache_dir=cache_dir, **{**CMP, "seed": SEED + 1})
+
+
+def test_a_stale_cache_is_not_reused(comparison, tmp_path, monkeypatch):
+    import json
+    import shutil
+
+    from imututorial import population
+
+    path = tmp_path / comparison.cache_file.name
+    shutil.copy(comparison.cache_file, path)
+    assert compare_methods(jobs=1, cache_dir=tmp_path, **CMP).cached
+    calls = []
+    real = population._comparison_task
+
+    def counted(args):
+        calls.append(args[2])
+        return real(args)
+
+    monkeypatch.setattr(population, "_comparison_task", counted)
+    # the code changed: the same settings give another key, so another file, computed anew
+    monkeypatch.setattr(population, "code_fingerprint", lambda: "other code")
+    fresh = compare_methods(jobs=1, cache_dir=tmp_path, **CMP)
+    assert not fresh.cached and calls == [0, 1] and fresh.cache_file != path
+    assert json.loads(fresh.cache_file.read_text())["key"]["code"] == "other code"
+    pd.testing.assert_frame_equal(fresh.per_subject, comparison.per_subject, check_exact=True)
+    monkeypatch.undo()
+    monkeypatch.setattr(population, "_comparison_task", counted)
+    # a file at the right place whose stored key differs (e.g. written by other code) is
+    # computed again and overwritten, and so is an unreadable one
+    payload = json.loads(path.read_text())
+    payload["key"]["subjects"] = 3
+    path.write_text(json.dumps(payload))
+    calls.clear()
+    redone = compare_methods(jobs=1, cache_dir=tmp_path, **CMP)
+    assert not redone.cached and calls == [0, 1]
+    assert json.loads(path.read_text())["key"]["subjects"] == 2
+    path.write_text('{"key": ')
+    calls.clear()
+    assert not compare_methods(jobs=1, cache_dir=tmp_path, **CMP).cached and calls == [0, 1]
+    assert compare_methods(jobs=1, cache_dir=tmp_path, **CMP).cached
+
+
+def test_the_code_fingerprint_follows_the_package_files(tmp_path, monkeypatch):
+    import imututorial
+    from imututorial.population import code_fingerprint
+
+    pkg = tmp_path / "pkg"
+    (pkg / "__pycache__").mkdir(parents=True)
+    (pkg / "__init__.py").write_text("x = 1\n")
+    (pkg / "data.csv").write_text("a,b\n")
+    monkeypatch.setattr(imututorial, "__file__", str(pkg / "__init__.py"))
+    first = code_fingerprint()
+    (pkg / "__pycache__" / "x.cpython-311.pyc").write_bytes(b"compiled")
+    assert code_fingerprint() == first  # byte code is not the code
+    (pkg / "data.csv").write_text("a,c\n")
+    assert code_fingerprint() != first
+    monkeypatch.undo()
+    assert code_fingerprint() == code_fingerprint()
+
+
+def test_compare_methods_refuses_bad_arguments():
+    import inspect
+
+    from imututorial.reproduce import reproduce
+
+    with pytest.raises(ConfigurationError, match="at least 2 subjects"):
+        compare_methods(subjects=1)
+    with pytest.raises(ConfigurationError, match="unknown method"):
+        compare_methods("m9")
+    with pytest.raises(ConfigurationError, match="not among the methods"):
+        compare_methods("m5", methods=["m1"])
+    with pytest.raises(ConfigurationError, match="presets"):
+        compare_methods(presets=("best",))
+    with pytest.raises(ConfigurationError, match="unknown run"):
+        compare_methods(runs=["L_XX"])
+    if "engine" not in inspect.signature(reproduce).parameters:
+        with pytest.raises(ConfigurationError, match="no engine choice"):
+            compare_methods(engine="numba")
