@@ -504,7 +504,7 @@ def write_population(result: PopulationResult, out_dir: str | Path) -> list[Path
 
 
 # ---------------------------------------------------------------- the chapters' comparison
-#: Subjects of the population every method chapter shows (:func:`compare_methods`): few, so
+#: Subjects of the population every method chapter shows (:func:`compare_methods`) — few, so
 #: that a chapter stays cheap; the full study is ``imututorial evaluate --subjects 20``.
 CHAPTER_SUBJECTS = 3
 #: Slow and fast repetitions per run in the chapters' population (the paper has 7 and 2).
@@ -512,8 +512,8 @@ CHAPTER_REPETITIONS = (2, 1)
 #: Parameter presets of the chapters' comparison; the ``oracle`` preset comes on top, for the
 #: methods that have one.
 CHAPTER_PRESETS = ("paper", "authors_code")
-#: Where the chapters keep :func:`compare_methods`'s cache: ``_build/population-cache`` of the
-#: checkout, relative to ``book/`` (where the chapters execute). ``make book`` and ``make
+#: Where the chapters keep the cache of :func:`compare_methods` — ``_build/population-cache``
+#: of the checkout, relative to ``book/`` (where the chapters execute). ``make book`` and ``make
 #: test`` empty it before building, so that the book computes its population once per build.
 CHAPTER_CACHE_DIR = Path("..") / "_build" / "population-cache"
 #: Version of the cache file layout of :func:`compare_methods` (part of its key).
@@ -551,19 +551,33 @@ class Standing:
 
     Attributes
     ----------
-    method, preset, reference
-        The method's label, the preset compared and the reference of E.
+    method
+        The method's label.
+    preset
+        The preset compared.
+    reference
+        The reference of E (``"truth"`` or ``"vicon"``).
     n
         Subjects with every run of the method.
-    mean, ci95
-        The method's run-averaged E (mm): mean across subjects, 95 % t interval of the mean.
-    rank, of
+    mean
+        The method's run-averaged E (mm), mean across subjects.
+    ci95
+        The 95 % t interval of that mean.
+    rank
         Its rank by mean (1 = lowest E) among ``of`` methods.
-    best, best_mean
-        The method with the lowest mean and that mean.
-    lower, higher, unresolved
+    of
+        Number of methods ranked.
+    best
+        The method with the lowest mean.
+    best_mean
+        That mean (mm).
+    lower
         The other methods whose paired difference (theirs minus this method's, per subject)
-        has a 95 % interval below 0, above 0, or containing 0.
+        has a 95 % interval below 0.
+    higher
+        Those whose interval is above 0.
+    unresolved
+        Those whose interval contains 0.
     table
         Per method: ``n``, ``mean``, ``sd`` of the run-averaged E, and the paired difference
         to this method (``diff_mean``, ``diff_lo``, ``diff_hi``, ``verdict``).
@@ -630,9 +644,13 @@ class MethodComparison:
 
     Attributes
     ----------
-    per_subject, summary, failures
-        As in :class:`PopulationResult`; every row has the ``preset`` it ran, the oracle's
-        rows the preset ``oracle``; the failures say which preset failed.
+    per_subject
+        As in :class:`PopulationResult`; every row has the ``preset`` it ran (the oracle's
+        rows the preset ``oracle``).
+    summary
+        :func:`summarize` of ``per_subject``.
+    failures
+        Methods that could not be evaluated on a subject, with the preset and the error.
     settings
         Profile, subjects, seed, methods, runs, presets, oracle methods, repetitions,
         alignment mode and engine.
