@@ -472,3 +472,21 @@ def test_compare_methods_refuses_bad_arguments():
     if "engine" not in inspect.signature(reproduce).parameters:
         with pytest.raises(ConfigurationError, match="no engine choice"):
             compare_methods(engine="numba")
+
+
+def test_every_method_chapter_shows_the_population_section():
+    """The same section in each method chapter, from the one library function and its cache
+    (the chapters execute in ``book/``, the cache is the checkout's ``_build``)."""
+    from pathlib import Path
+
+    from imututorial.population import CHAPTER_CACHE_DIR
+
+    book = Path(__file__).resolve().parents[1] / "book"
+    chapters = sorted(book.glob("method[1-5]-*.md"))
+    assert len(chapters) == 5
+    for path in chapters:
+        text = path.read_text()
+        assert text.count("\n## Beside the other methods, over a population\n") == 1, path.name
+        assert text.count("compare_methods(") == 1, path.name
+        assert "cache_dir=CHAPTER_CACHE_DIR" in text, path.name
+    assert (book / CHAPTER_CACHE_DIR).resolve() == book.parent / "_build" / "population-cache"
