@@ -695,12 +695,12 @@ class MethodComparison:
             raise ConfigurationError(f"reference {reference!r}: expected one of {REFERENCES}")
         s = self.summary[(self.summary.reference == reference) & (self.summary.preset != "oracle")]
         runs = list(self.settings["runs"])
-        rows = []
-        for method in self._order(s.method):
+        from imututorial.methods import METHODS
+
+        rows = []  # every method compared, also one that failed on every subject
+        for method in self._order(METHODS[n].label for n in self.settings["methods"]):
             for preset in self.settings["presets"]:
                 cells = s[(s.method == method) & (s.preset == preset)].set_index("run")
-                if cells.empty:
-                    continue
                 row = {("", "method"): method, ("", "preset"): preset}
                 for run in runs:
                     if run in cells.index:
@@ -709,7 +709,7 @@ class MethodComparison:
                         row[(run, "C")] = _pm(c.C_mean, c.C_sd, 2)
                     else:
                         row[(run, "E (mm)")] = row[(run, "C")] = "failed"
-                row[("", "subjects")] = int(cells.n.min())
+                row[("", "subjects")] = int(cells.n.min()) if len(cells) == len(runs) else 0
                 rows.append(row)
         out = pd.DataFrame(rows)
         out.columns = pd.MultiIndex.from_tuples(out.columns)

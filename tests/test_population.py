@@ -490,3 +490,23 @@ def test_every_method_chapter_shows_the_population_section():
         assert text.count("compare_methods(") == 1, path.name
         assert "cache_dir=CHAPTER_CACHE_DIR" in text, path.name
     assert (book / CHAPTER_CACHE_DIR).resolve() == book.parent / "_build" / "population-cache"
+
+
+def test_a_method_that_fails_everywhere_stays_in_the_comparison(monkeypatch):
+    from imututorial.methods import base
+
+    spec = METHODS["m1"]
+
+    def boom(arm, params=None):
+        raise ConfigurationError("diverged (test)")
+
+    monkeypatch.setitem(base._REGISTRY, "m1", dataclasses.replace(spec, track=boom))
+    c = compare_methods(**{**CMP, "methods": ["m1", "m3-pure"]}, jobs=1)
+    assert len(c.failures) == 4  # two subjects, two presets
+    assert set(c.failures.preset) == {"paper", "authors_code"}
+    assert set(c.failures.error) == {"diverged (test)"}
+    tab = c.table("truth")
+    assert (tab.loc[spec.label] == "failed").drop(columns=("", "subjects")).all().all()
+    assert (tab.loc[spec.label][("", "subjects")] == 0).all()
+    assert (tab.loc["3-pure"][("", "subjects")] == 2).all()
+    assert c.standing("3-pure").of == 1
