@@ -607,11 +607,12 @@ class Standing:
             names = ", ".join(labels[:-1]) + (" and " if len(labels) > 1 else "") + labels[-1]
             return f"method{'s' if len(labels) > 1 else ''} {names}"
 
+        among = f"the {self.of} methods with the {self.preset} preset"
         if self.rank == 1:
-            text = f"has the lowest mean of the {self.of} methods ({self.mean:.1f} mm)"
+            text = f"has the lowest mean of {among} ({self.mean:.1f} mm)"
         else:
             text = (
-                f"ranks {self.rank} of {self.of} by its mean ({self.mean:.1f} mm; the lowest, "
+                f"ranks {self.rank} of {among} by its mean ({self.mean:.1f} mm; the lowest, "
                 f"{self.best_mean:.1f} mm, is method {self.best}'s)"
             )
         text += (
