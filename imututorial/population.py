@@ -679,12 +679,16 @@ class MethodComparison:
         """Subjects of the study (a cell's own count is the summary's ``n``)."""
         return int(self.settings["subjects"])
 
-    def _order(self, labels) -> list[str]:
-        """``labels`` in registry order, the chapter's method(s) first."""
+    def _registry_order(self, labels) -> list[str]:
+        """``labels`` in the order of the methods compared (the registry's)."""
         from imututorial.methods import METHODS
 
         place = {METHODS[n].label: i for i, n in enumerate(self.settings["methods"])}
-        labels = sorted(set(labels), key=lambda m: place.get(m, len(place)))
+        return sorted(set(labels), key=lambda m: place.get(m, len(place)))
+
+    def _order(self, labels) -> list[str]:
+        """``labels`` in registry order, the chapter's method(s) first."""
+        labels = self._registry_order(labels)
         return [m for m in self.focus if m in labels] + [m for m in labels if m not in self.focus]
 
     def table(self, reference: str = "vicon") -> pd.DataFrame:
@@ -846,9 +850,9 @@ class MethodComparison:
             of=int(means.size),
             best=str(means.idxmin()),
             best_mean=float(means.min()),
-            lower=tuple(table.index[table.verdict == "lower"]),
-            higher=tuple(table.index[table.verdict == "higher"]),
-            unresolved=tuple(table.index[table.verdict == "not separated"]),
+            lower=tuple(self._registry_order(table.index[table.verdict == "lower"])),
+            higher=tuple(self._registry_order(table.index[table.verdict == "higher"])),
+            unresolved=tuple(self._registry_order(table.index[table.verdict == "not separated"])),
             table=table,
         )
 
