@@ -2,7 +2,9 @@
 
 Each method, with each of its presets, on the same short twin run: shapes and units of the
 Trajectory, unit quaternions, finite values, determinism, inputs left untouched, and split-run
-equality (running in two halves with the returned state equals one run) for the causal ones.
+equality (running in two halves with the returned state equals one run) for the causal ones
+(with a fixed lag: on the final outputs, the provisional ones as the continued call revises
+them).
 The accuracy the book quotes is checked in tests/test_methods_accuracy.py.
 """
 
@@ -35,12 +37,21 @@ def arm():
 CASES = [(name, preset) for name, spec in METHODS.items() for preset in spec.presets]
 
 
+#: Registered methods the paper does not have (their labels are not in paper.METHOD_LABELS):
+#: method 6, the smoother on method 4 (issue 13). They have no "paper" or "authors_code"
+#: preset to honour; they name their own.
+BEYOND_THE_PAPER = {"6"}
+
+
 def test_registry_covers_the_papers_methods_1_to_3():
     labels = {spec.label for spec in METHODS.values()}
     assert {"1", "2", "3-pure", "3-perfect"} <= labels
-    assert labels <= set(METHOD_LABELS)
+    assert labels <= set(METHOD_LABELS) | BEYOND_THE_PAPER
     for spec in METHODS.values():
-        assert {"paper", "authors_code"} <= set(spec.presets), spec.name
+        if spec.label in METHOD_LABELS:
+            assert {"paper", "authors_code"} <= set(spec.presets), spec.name
+        else:
+            assert spec.presets, spec.name
         assert spec.description
 
 
@@ -105,6 +116,17 @@ def test_split_run_equals_one_run(arm, name, preset):
             spec.track(arm.select(slice(cut, N)), params, donor)
         return
     second = spec.track(arm.select(slice(cut, N)), params, first.final_state)
+    # a preset with a fixed lag (method 6 sliding) marks the outputs of a call's end whose
+    # lag is incomplete as provisional; the continued call returns their final values
+    provisional = np.asarray(first.diagnostics.get("provisional", np.zeros(cut, bool)))
+    m = int(provisional.sum())
+    assert not provisional[: cut - m].any()
     for field in ("q_upper_arm", "q_forearm", "wrist_mm"):
-        joined = np.concatenate([getattr(first, field), getattr(second, field)])
+        joined = np.concatenate(
+            [
+                getattr(first, field)[: cut - m],
+                second.diagnostics[f"revised_{field}"] if m else getattr(first, field)[:0],
+                getattr(second, field),
+            ]
+        )
         np.testing.assert_allclose(joined, getattr(whole, field), atol=1e-9, err_msg=field)

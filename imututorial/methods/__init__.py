@@ -1,4 +1,5 @@
-"""The tracking methods of the paper (Sec. 3), one module each, and the registry.
+"""The tracking methods of the paper (Sec. 3), one module each, method 6 beyond the paper
+(a smoother on method 4), and the registry.
 
 Importing this package registers every method in :data:`~imututorial.methods.base.METHODS`
 (name → :class:`MethodSpec`).
@@ -10,6 +11,7 @@ from imututorial.methods import (
     m3_complementary,  # noqa: F401  (registers m3-pure, m3-perfect)
     m4_chain_ekf,  # noqa: F401  (registers m4)
     m5_dh_ukf,  # noqa: F401  (registers m5)
+    m6_smoother,  # noqa: F401  (registers m6, beyond the paper)
 )
 from imututorial.methods.base import (
     METHODS,

@@ -1,0 +1,586 @@
+"""Method 6 (beyond the paper): a Rauch–Tung–Striebel smoother on method 4's kinematic-chain
+EKF.
+
+The paper (Sec. 4.3.4, Sec. 5) points at estimation that uses the whole recording as the
+promising direction. Method 4's process model (Eq. 17: constant angular acceleration per joint,
+white jerk) is *linear*, ``x_{k+1} = F x_k + w_k`` with ``w_k ~ N(0, Q)``
+(:func:`imututorial.methods.m4_chain_ekf.process_model`); all the nonlinearity is in the
+measurement (Eq. 18-19). A forward pass of method 4's EKF that keeps the posterior ``x̂⁺_k``,
+``P⁺_k`` of every sample and a backward pass give the smoothed estimate
+``x̂ˢ_k = E[x_k | z_0 … z_{N−1}]`` (the RTS equations, linearised about the forward estimate):
+
+* ``P⁻_{k+1} = F P⁺_k Fᵀ + Q`` (the forward prediction),
+* ``G_k = P⁺_k Fᵀ (P⁻_{k+1})⁻¹`` (the smoother gain),
+* ``x̂ˢ_k = x̂⁺_k + G_k (x̂ˢ_{k+1} − F x̂⁺_k)``,
+* ``Pˢ_k = P⁺_k + G_k (Pˢ_{k+1} − P⁻_{k+1}) G_kᵀ``,
+
+from ``x̂ˢ_{N−1} = x̂⁺_{N−1}``. Two modes (``Params.mode``):
+
+* ``"offline"`` — the full-batch smoother over the whole input. Every output depends on every
+  sample, so a run cannot be continued (``state=`` is a
+  :class:`~imututorial.errors.ConfigurationError`); ``final_state`` is ``None``.
+* ``"sliding"`` — the fixed-lag smoother: the output at sample k is ``x̂(k | k + L)``, the
+  smoothed estimate from the window of samples up to ``k + L`` (``L = round(lag_s / dt)``),
+  available ``L`` samples (``lag_s``) after sample k. It runs online: the state carries the
+  forward filter and the last ``L`` posteriors. A call cannot see past its own last sample,
+  so its last ``L`` outputs are **provisional** (``x̂(k | N−1)``, a shorter lag; flagged in
+  ``diagnostics["provisional"]``); the next call, continued with ``final_state``, returns
+  their final values in ``diagnostics["revised_*"]``. The split-run rule: a run split in two
+  equals one run on every final sample, and the revised values equal the one run's on the
+  provisional ones.
+
+With ``lag_s = 0`` the sliding mode is method 4's filter itself (``x̂(k | k)``): the forward
+pass here is a copy of :func:`imututorial.methods.m4_chain_ekf.track`'s loop that also keeps
+the full covariance of every sample; a test checks that it equals method 4. The measurement
+model, its Jacobian, the calibration, the trunk/head filters, the camera gate and the
+gimbal-lock pseudo-measurement are method 4's own functions.
+
+A forward sample that method 4 would re-initialise (a numerical failure) breaks the chain: the
+smoother does not smooth across it (``G = 0`` there). The outputs (orientations, elbow, wrist)
+are built from the smoothed joint angles exactly as method 4 builds them from its filtered
+ones.
+
+What the smoother adds over the filter: the filter's estimate at k uses only the past, so
+during fast motion its angles lag and its noise is that of one side of the data; the smoother
+uses both sides (the chapter derives it and measures it). What it cannot remove: errors that
+are the same on both sides (a wrong lever arm, soft tissue, a magnetic disturbance).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from types import MappingProxyType
+from typing import Any, Literal
+
+import numpy as np
+import scipy.linalg
+
+from imututorial import quaternion as quat
+from imututorial.conventions import GRAVITY, MM_PER_M
+from imututorial.errors import ConfigurationError
+from imututorial.methods import m4_chain_ekf as m4
+from imututorial.methods.base import ArmInput, MethodSpec, Trajectory, register
+
+__all__ = [
+    "Forward",
+    "Params",
+    "State",
+    "fixed_lag",
+    "forward_pass",
+    "rts",
+    "track",
+]
+
+_NX = 15
+
+
+# ---------------------------------------------------------------------------- parameters
+@dataclass(frozen=True)
+class Params:
+    """Tunables of method 6. Defaults = :meth:`offline`.
+
+    Attributes
+    ----------
+    mode
+        ``"offline"`` (full-batch RTS smoother, not continuable) or ``"sliding"`` (fixed-lag
+        smoother with lag ``lag_s``, continuable; see the module docstring).
+    lag_s
+        The fixed lag ``L·dt`` of the sliding mode (s): the output at k uses the samples up to
+        ``k + L``. 0.5 s by default: longer than the filter's own memory of an angle (its
+        gain settles the angle within a few tenths of a second at the budgets' noise values),
+        so the window holds most of what the future can add; the chapter shows E against the
+        lag. Not used offline. 0: the forward filter (method 4).
+    filter
+        The forward filter's parameters (method 4's
+        :class:`~imututorial.methods.m4_chain_ekf.Params`: the paper's Eqs. 17-19 with the
+        nominal geometry and the noise budgets); the smoother uses the same model and noise
+        values, nothing tuned for it.
+    """
+
+    mode: Literal["offline", "sliding"] = "offline"
+    lag_s: float = 0.5
+    filter: m4.Params = field(default_factory=m4.Params)
+
+    def __post_init__(self):
+        if self.mode not in ("offline", "sliding"):
+            raise ConfigurationError(
+                f"Params.mode must be 'offline' or 'sliding', got {self.mode!r}"
+            )
+        if not (
+            isinstance(self.lag_s, int | float) and math.isfinite(self.lag_s) and self.lag_s >= 0
+        ):
+            raise ConfigurationError(
+                f"Params.lag_s must be a finite number ≥ 0, got {self.lag_s!r}"
+            )
+        if not isinstance(self.filter, m4.Params):
+            raise ConfigurationError(
+                f"Params.filter must be m4_chain_ekf.Params, got {type(self.filter).__name__}"
+            )
+
+    @classmethod
+    def offline(cls) -> Params:
+        """The full-batch RTS smoother on method 4's paper filter."""
+        return cls()
+
+    @classmethod
+    def sliding(cls, lag_s: float = 0.5) -> Params:
+        """The fixed-lag smoother (lag ``lag_s`` s) on method 4's paper filter."""
+        return cls(mode="sliding", lag_s=lag_s)
+
+    @classmethod
+    def oracle(cls, truth: Mapping[str, Any], side: str = "L", **changes) -> Params:
+        """The offline smoother on method 4's truth-fed filter
+        (:meth:`imututorial.methods.m4_chain_ekf.Params.oracle`): only for showing what a
+        perfect model of the subject buys."""
+        return cls(filter=m4.Params.oracle(truth, side), **changes)
+
+
+@dataclass(frozen=True, eq=False)
+class State:
+    """The sliding smoother's state after a call (pass it as ``state=`` to continue).
+
+    Attributes
+    ----------
+    filter
+        Method 4's filter state after the call's last sample.
+    x_post, P_post : (m, 15), (m, 15, 15)
+        The forward posteriors of the call's last ``m ≤ L`` samples (the provisional ones).
+    broken : (m,) bool
+        Whether each of them was re-initialised (a numerical failure).
+    R_WT : (m, 3, 3)
+        The trunk orientation at each of them (their outputs are rebuilt from it).
+    """
+
+    filter: m4.State
+    x_post: np.ndarray
+    P_post: np.ndarray
+    broken: np.ndarray
+    R_WT: np.ndarray
+
+
+# ---------------------------------------------------------------------------- forward pass
+@dataclass(frozen=True, eq=False)
+class Forward:
+    """Method 4's forward pass with every sample's posterior.
+
+    Attributes
+    ----------
+    x : (n, 15)
+        ``x̂⁺_k`` (joint-major ``[q, q̇, q̈]``).
+    P : (n, 15, 15)
+        ``P⁺_k``.
+    F, Q : (15, 15)
+        The process model (Eq. 17).
+    broken : (n,) bool
+        True where the filter was re-initialised after a numerical failure (no process-model
+        link from the sample before).
+    model, R_WT
+        Method 4's :class:`~imututorial.methods.m4_chain_ekf.ArmModel` and the trunk
+        orientation (n, 3, 3) in W.
+    diagnostics
+        Method 4's per-sample diagnostics of the forward pass.
+    state
+        Method 4's filter state after the last sample.
+    """
+
+    x: np.ndarray
+    P: np.ndarray
+    F: np.ndarray
+    Q: np.ndarray
+    broken: np.ndarray
+    model: m4.ArmModel
+    R_WT: np.ndarray
+    diagnostics: Mapping[str, np.ndarray]
+    state: m4.State
+
+
+def forward_pass(arm: ArmInput, p: m4.Params, state: m4.State | None = None) -> Forward:
+    """Method 4's EKF over ``arm`` (:func:`imututorial.methods.m4_chain_ekf.track`'s loop,
+    written without filterpy's object and keeping the full ``P⁺`` of every sample).
+
+    Same update as filterpy's ``ExtendedKalmanFilter`` (Joseph form), the camera gate, the
+    gimbal-lock pseudo-measurement and the re-initialisation on a numerical failure; the NIS
+    divergence bookkeeping as method 4.
+    """
+    for seg in ("upper_arm", "forearm"):
+        if seg not in arm.segments:
+            raise ConfigurationError(f"method 6 needs the {seg!r} signals")
+    cal = arm.calibration
+    model = m4.ArmModel.build(cal, p)
+    c = m4.calibrate(arm, p)
+    n = arm.n_samples
+    dt = float(arm.dt)
+    R_WT, w_T, R_Wh, st_t, st_h = m4._orientations(arm, p, c, state)
+    ua, fa = arm.segments["upper_arm"], arm.segments["forearm"]
+    gyro_ua, gyro_fa = np.asarray(ua.gyro, float), np.asarray(fa.gyro, float)
+    if p.use_gyro_bias:
+        gyro_ua = gyro_ua - np.asarray(cal.gyro_bias["upper_arm"])
+        gyro_fa = gyro_fa - np.asarray(cal.gyro_bias["forearm"])
+    z_imu = np.hstack([gyro_ua, np.asarray(ua.acc, float), gyro_fa, np.asarray(fa.acc, float)])
+    R_TW = np.swapaxes(R_WT, 1, 2)
+    g_T = R_TW @ np.array([0.0, 0.0, GRAVITY])
+    m_ua_T = R_TW @ c.m_W_ua
+    m_fa_T = R_TW @ c.m_W_fa
+    offset = 0 if state is None else state.n_samples
+    cam_at: dict[int, np.ndarray] = {}
+    cam = arm.camera
+    R_T_cam = K = None
+    if cam is not None and p.use_camera and c.camera_shoulder_m is not None:
+        idx = np.asarray(cam["index"], dtype=int) - offset
+        uv = np.asarray(cam["uv"], dtype=float)
+        valid = np.asarray(cam.get("valid", np.ones(idx.size, bool)), dtype=bool)
+        keep = valid & (idx >= 0) & (idx < n) & np.isfinite(uv).all(axis=1)
+        cam_at = {int(i): uv[j] for j, i in zip(np.flatnonzero(keep), idx[keep], strict=True)}
+        R_T_cam = R_TW @ R_Wh @ np.asarray(cam["R_unit_camera"], dtype=float)
+        K = np.asarray(cam["intrinsics"], dtype=float)
+    heading = p.use_heading
+    n_imu = 12 + (2 if heading else 0)
+    r_imu = np.array(
+        [p.gyro_noise**2] * 3
+        + [p.acc_noise**2] * 3
+        + [p.gyro_noise**2] * 3
+        + [p.acc_noise**2] * 3
+        + ([p.heading_noise**2] * 2 if heading else [])
+    )
+    R_imu = np.diag(r_imu)
+    R_cam = np.diag(np.r_[r_imu, [p.pixel_noise**2] * 2])
+    sig_imu = np.sqrt(r_imu)
+    F, Q = m4.process_model(dt, p)
+    P0 = np.diag(np.tile(np.array(p.initial_std, dtype=float) ** 2, 5))
+    if state is None:
+        x, P = np.zeros(_NX), P0.copy()
+        exceed = np.zeros(p.nis_window, dtype=bool)
+        diverged = False
+    else:
+        x, P = np.array(state.x, dtype=float), np.array(state.P, dtype=float)
+        exceed = np.array(state.exceed, dtype=bool)
+        diverged = bool(state.diverged)
+        if exceed.shape != (p.nis_window,):
+            raise ConfigurationError("state.exceed does not match Params.nis_window")
+    eye = np.eye(_NX)
+    Ft = F.T
+    X = np.empty((n, _NX))
+    PP = np.empty((n, _NX, _NX))
+    broken = np.zeros(n, dtype=bool)
+    nis_out = np.empty(n)
+    innov = np.empty(n)
+    cam_rejected = np.zeros(n, dtype=bool)
+    div_out = np.zeros(n, dtype=bool)
+    pos = (offset + np.arange(n)) % p.nis_window
+    z_all = np.hstack([z_imu, np.zeros((n, 2))]) if heading else z_imu
+    bound = {m: p.nis_factor * m4._chi2(m, p.nis_probability) for m in (n_imu, n_imu + 2)}
+    n_exceed = int(exceed.sum())
+    mag_ua, mag_fa = np.asarray(ua.mag, float), np.asarray(fa.mag, float)
+    with np.errstate(over="ignore", invalid="ignore"):
+        for j in range(n):
+            x_good = x.copy()
+            x = F @ x
+            P = F @ P @ Ft + Q
+            uvj = cam_at.get(j)
+            if uvj is not None:
+                inp = m4.Inputs(
+                    w_T[j], g_T[j], m_ua_T[j], m_fa_T[j], mag_ua[j], mag_fa[j],
+                    R_T_cam[j], c.camera_shoulder_m, K,
+                )  # fmt: skip
+            else:
+                inp = m4.Inputs(w_T[j], g_T[j], m_ua_T[j], m_fa_T[j], mag_ua[j], mag_fa[j])
+            z, Rj = z_all[j], R_imu
+            y = SI = None
+            try:
+                h, H = m4.measurement(x, model, inp, heading=heading)
+                if uvj is not None:
+                    Hc = H[-2:]
+                    yc = uvj - h[-2:]
+                    R_cam[-2:, -2:] = m4.camera_noise(x, model, inp, p)
+                    Sc = Hc @ P @ Hc.T + R_cam[-2:, -2:]
+                    a, b, d = Sc[0, 0], Sc[0, 1], Sc[1, 1]
+                    d2 = float(d * yc[0] ** 2 - 2 * b * yc[0] * yc[1] + a * yc[1] ** 2)
+                    d2 /= float(a * d - b * b)
+                    if d2 <= p.camera_gate:
+                        z, Rj = np.concatenate([z, uvj]), R_cam
+                    else:
+                        cam_rejected[j] = True
+                        h, H = h[:-2], H[:-2]
+                # filterpy's ExtendedKalmanFilter.update (Joseph form)
+                PHT = P @ H.T
+                S = H @ PHT + Rj
+                SI = scipy.linalg.inv(S)  # as filterpy (bit-equal to method 4)
+                Kg = PHT @ SI
+                y = z - h
+                x = x + Kg @ y
+                I_KH = eye - Kg @ H
+                P = I_KH @ P @ I_KH.T + Kg @ Rj @ Kg.T
+                x, P, _ = m4.lock_update(x, P, p.lock_rate_std)
+                ok = True
+            except (ValueError, np.linalg.LinAlgError):
+                ok = False
+            P = 0.5 * (P + P.T)
+            ok = ok and math.isfinite(float(x.sum() + P.sum()))
+            chol = m4._cholesky_min(P) if ok else -1.0
+            nis = float(y @ SI @ y) if ok else math.inf
+            if ok and chol > 0.0 and math.isfinite(nis):
+                e = y[:n_imu] / sig_imu
+                innov[j] = math.sqrt(e @ e)
+            else:
+                broken[j] = True
+                diverged = True
+                x = np.where(np.isfinite(x_good), x_good, 0.0)
+                P = P0.copy()
+                nis = innov[j] = float("inf")
+            ratio = nis / bound[z.size]
+            over = not ratio <= 1.0
+            n_exceed += int(over) - int(exceed[pos[j]])
+            exceed[pos[j]] = over
+            if n_exceed / p.nis_window >= p.nis_fraction:
+                diverged = True
+            nis_out[j] = nis
+            div_out[j] = diverged
+            X[j] = x
+            PP[j] = P
+    final = m4.State(
+        x=x.copy(),
+        P=P.copy(),
+        trunk=st_t,
+        head=st_h,
+        n_samples=offset + n,
+        exceed=exceed,
+        diverged=diverged,
+    )
+    diag = {
+        "nis": nis_out,
+        "innovation_norm": innov,
+        "camera_rejected": cam_rejected,
+        "numerical_failure": broken.copy(),
+        "diverged": div_out,
+    }
+    return Forward(X, PP, F, Q, broken, model, np.asarray(R_WT), MappingProxyType(diag), final)
+
+
+# ---------------------------------------------------------------------------- smoothing
+def _gains(x: np.ndarray, P: np.ndarray, F: np.ndarray, Q: np.ndarray, broken: np.ndarray):
+    """Per sample k < n − 1: the smoother gain ``G_k`` (n−1, 15, 15), the prediction
+    ``F x̂⁺_k`` (n−1, 15) and ``P⁻_{k+1}`` (n−1, 15, 15); ``G_k = 0`` where sample k + 1 was
+    re-initialised."""
+    Pm = F @ P[:-1] @ F.T + Q  # P⁻_{k+1}
+    Pm = 0.5 * (Pm + np.swapaxes(Pm, 1, 2))
+    # G = P⁺ Fᵀ (P⁻)⁻¹  ⇔  P⁻ Gᵀ = F P⁺ (P⁻ symmetric)
+    G = np.swapaxes(np.linalg.solve(Pm, F @ P[:-1]), 1, 2)
+    G[broken[1:]] = 0.0
+    return G, x[:-1] @ F.T, Pm
+
+
+def rts(
+    x: np.ndarray,
+    P: np.ndarray,
+    F: np.ndarray,
+    Q: np.ndarray,
+    broken: np.ndarray | None = None,
+    *,
+    covariance: bool = True,
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """The Rauch–Tung–Striebel backward pass (see the module docstring).
+
+    Parameters
+    ----------
+    x, P : (n, d), (n, d, d)
+        The forward posteriors ``x̂⁺_k``, ``P⁺_k``.
+    F, Q : (d, d)
+        The (linear, time-invariant) process model ``x_{k+1} = F x_k + w``, ``w ~ N(0, Q)``.
+    broken : (n,) bool, optional
+        Samples without a process-model link from the sample before (not smoothed across).
+    covariance
+        Also return ``Pˢ`` (else None).
+
+    Returns
+    -------
+    xs : (n, d)
+        ``x̂ˢ_k``.
+    Ps : (n, d, d) or None
+        ``Pˢ_k``.
+    """
+    x = np.asarray(x, dtype=float)
+    P = np.asarray(P, dtype=float)
+    n = x.shape[0]
+    broken = np.zeros(n, dtype=bool) if broken is None else np.asarray(broken, dtype=bool)
+    xs = x.copy()
+    Ps = P.copy() if covariance else None
+    if n < 2:
+        return xs, Ps
+    G, xp, Pm = _gains(x, P, F, Q, broken)
+    for k in range(n - 2, -1, -1):
+        xs[k] = x[k] + G[k] @ (xs[k + 1] - xp[k])
+        if covariance:
+            Ps[k] = P[k] + G[k] @ (Ps[k + 1] - Pm[k]) @ G[k].T
+    return xs, Ps
+
+
+def fixed_lag(
+    x: np.ndarray,
+    P: np.ndarray,
+    F: np.ndarray,
+    Q: np.ndarray,
+    lag: int,
+    broken: np.ndarray | None = None,
+) -> np.ndarray:
+    """The fixed-lag smoother: ``x̂(k | min(k + lag, n − 1))`` for every k (n, d).
+
+    The RTS backward pass over the window ``k … k + lag`` ending at each sample, vectorised
+    over the windows (``lag`` backward steps of all windows at once).
+    """
+    x = np.asarray(x, dtype=float)
+    n = x.shape[0]
+    if lag < 0:
+        raise ConfigurationError(f"fixed_lag: lag must be ≥ 0, got {lag}")
+    if n < 2 or lag == 0:
+        return x.copy()
+    broken = np.zeros(n, dtype=bool) if broken is None else np.asarray(broken, dtype=bool)
+    G, xp, _ = _gains(x, np.asarray(P, dtype=float), F, Q, broken)
+    k = np.arange(n)
+    end = np.minimum(k + lag, n - 1)
+    s = x[end].copy()  # x̂(e | e) at each window's end
+    for i in range(lag - 1, -1, -1):
+        t = k + i  # the sample each window is at in this backward step
+        act = t < end  # windows that have reached their own samples
+        tt = t[act]
+        s[act] = x[tt] + np.einsum("kij,kj->ki", G[tt], s[act] - xp[tt])
+    return s
+
+
+# ---------------------------------------------------------------------------- outputs
+def _outputs(X: np.ndarray, model: m4.ArmModel, R_WT: np.ndarray, p: m4.Params):
+    """Orientations, elbow, wrist and the Vicon-comparison points from the states (n, 15),
+    as :func:`imututorial.methods.m4_chain_ekf.track` builds them."""
+    angles = X[:, 0::3]
+    R_TC, R_TU, R_TF = m4.chain_rotations(angles, model)
+    q_ua = quat.normalize(quat.from_matrix(R_WT @ R_TU @ model.R_ua))
+    q_fa = quat.normalize(quat.from_matrix(R_WT @ R_TF @ model.R_fa))
+    elbow_T, wrist_T = m4.positions_from_angles(angles, model, authors=p.positions == "authors")
+    elbow = (R_WT @ elbow_T[..., None])[..., 0]
+    wrist = (R_WT @ wrist_T[..., None])[..., 0]
+    if p.positions == "authors":
+        shoulder_T = np.zeros_like(wrist_T)
+    else:
+        shoulder_T = R_TC @ model.clavicle
+    shoulder = (R_WT @ shoulder_T[..., None])[..., 0]
+    if not (np.isfinite(elbow).all() and np.isfinite(wrist).all()):  # pragma: no cover
+        raise ConfigurationError("method 6 produced non-finite positions")
+    return {
+        "joint_angles": angles,
+        "q_upper_arm": q_ua,
+        "q_forearm": q_fa,
+        "elbow_mm": elbow * MM_PER_M,
+        "wrist_mm": wrist * MM_PER_M,
+        "shoulder_mm": shoulder * MM_PER_M,
+        "wrist_root_mm": (shoulder + wrist) * MM_PER_M,
+    }
+
+
+def track(arm: ArmInput, params: Params | None = None, state: State | None = None) -> Trajectory:
+    """Method 6 on one arm: method 4's forward EKF, then the RTS (offline) or fixed-lag
+    (sliding) smoother (see the module docstring). Inputs as
+    :func:`imututorial.methods.m4_chain_ekf.track`.
+
+    Returns a :class:`~imututorial.arm.Trajectory` (method ``"m6"``) like method 4's, with
+    ``diagnostics``:
+
+    * ``filtered_joint_angles``, ``filtered_wrist_mm`` (n, 5), (n, 3): method 4's forward
+      estimate (what the smoother started from);
+    * ``P_diag`` (n, 15): the smoothed variances (offline) or the forward ones (sliding);
+    * ``lag_samples`` (n,): the lag each output had (offline: ``n − 1 − k``);
+    * ``provisional`` (n,) bool (sliding): outputs whose lag is shorter than ``L`` because
+      the call ended; ``revised_joint_angles``, ``revised_q_upper_arm``,
+      ``revised_q_forearm``, ``revised_elbow_mm``, ``revised_wrist_mm`` (m, …): the final
+      values of the previous call's ``m`` provisional outputs (empty without a state);
+    * the forward pass's ``nis``, ``innovation_norm``, ``camera_rejected``,
+      ``numerical_failure`` and ``diverged``;
+    * ``shoulder_mm``, ``wrist_root_mm`` as method 4 (the Vicon comparison).
+    """
+    p = Params() if params is None else params
+    if not isinstance(p, Params):
+        raise ConfigurationError(f"params must be m6_smoother.Params, got {type(p).__name__}")
+    if p.mode == "offline" and state is not None:
+        raise ConfigurationError(
+            "method 6 offline is a full-batch smoother: every output depends on every sample, "
+            "so it is not causal and a run cannot be continued from a state (use "
+            "Params.sliding() to stream)"
+        )
+    if state is not None and not isinstance(state, State):
+        raise ConfigurationError(f"state must be a m6_smoother.State, got {type(state)}")
+    fp = p.filter
+    fw = forward_pass(arm, fp, None if state is None else state.filter)
+    n = fw.x.shape[0]
+    lag = round(p.lag_s / float(arm.dt))
+    diag: dict[str, Any] = dict(fw.diagnostics)
+    filtered = _outputs(fw.x, fw.model, fw.R_WT, fp)
+    diag["filtered_joint_angles"] = filtered["joint_angles"]
+    diag["filtered_wrist_mm"] = filtered["wrist_mm"]
+    final = None
+    if p.mode == "offline":
+        xs, Ps = rts(fw.x, fw.P, fw.F, fw.Q, fw.broken)
+        diag["P_diag"] = np.diagonal(Ps, axis1=1, axis2=2).copy()
+        diag["lag_samples"] = (n - 1 - np.arange(n)).astype(float)
+        out = _outputs(xs, fw.model, fw.R_WT, fp)
+    else:
+        m = 0 if state is None else state.x_post.shape[0]
+        # the previous call's provisional samples lead the window of this one
+        x_all = np.concatenate([state.x_post, fw.x]) if m else fw.x
+        P_all = np.concatenate([state.P_post, fw.P]) if m else fw.P
+        b_all = np.concatenate([state.broken, fw.broken]) if m else fw.broken
+        xs_all = fixed_lag(x_all, P_all, fw.F, fw.Q, lag, b_all)
+        xs = xs_all[m:]
+        diag["P_diag"] = np.diagonal(fw.P, axis1=1, axis2=2).copy()
+        diag["lag_samples"] = (np.minimum(np.arange(n) + lag, n - 1) - np.arange(n)).astype(float)
+        provisional = np.zeros(n, dtype=bool)
+        provisional[max(n - lag, 0) :] = True
+        diag["provisional"] = provisional
+        # the previous call's provisional samples, with the lag this call adds (their own
+        # trunk orientations come with the state)
+        keys = ("joint_angles", "q_upper_arm", "q_forearm", "elbow_mm", "wrist_mm")
+        if m:
+            rev = _outputs(xs_all[:m], fw.model, state.R_WT, fp)
+        else:
+            widths = {"joint_angles": 5, "q_upper_arm": 4, "q_forearm": 4}
+            rev = {k: np.zeros((0, widths.get(k, 3))) for k in keys}
+        for key in keys:
+            diag[f"revised_{key}"] = rev[key]
+        keep = min(lag, n + m)
+        R_all = np.concatenate([state.R_WT, fw.R_WT]) if m else fw.R_WT
+        final = State(
+            filter=fw.state,
+            x_post=x_all[len(x_all) - keep :].copy(),
+            P_post=P_all[len(P_all) - keep :].copy(),
+            broken=b_all[len(b_all) - keep :].copy(),
+            R_WT=np.array(R_all[len(R_all) - keep :]),
+        )
+        out = _outputs(xs, fw.model, fw.R_WT, fp)
+    diag["shoulder_mm"] = out["shoulder_mm"]
+    diag["wrist_root_mm"] = out["wrist_root_mm"]
+    diag["R_W_trunk"] = fw.R_WT
+    return Trajectory(
+        method="m6",
+        q_upper_arm=out["q_upper_arm"],
+        q_forearm=out["q_forearm"],
+        elbow_mm=out["elbow_mm"],
+        wrist_mm=out["wrist_mm"],
+        joint_angles=out["joint_angles"],
+        diagnostics=MappingProxyType(diag),
+        final_state=final,
+    )
+
+
+register(
+    MethodSpec(
+        name="m6",
+        label="6",
+        description=(
+            "Beyond the paper: a Rauch–Tung–Striebel smoother on method 4's kinematic-chain "
+            "EKF (the same model and noise values), offline over the whole run or as a "
+            "fixed-lag sliding window"
+        ),
+        track=track,
+        params=Params,
+        presets=MappingProxyType({"offline": Params.offline, "sliding": Params.sliding}),
+    )
+)
