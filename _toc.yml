@@ -25,6 +25,7 @@ parts:
       - file: book/method3-complementary
       - file: book/method4-chain-ekf
       - file: book/method5-dh-ukf
+      - file: book/method6-smoother
   - caption: Comparison
     chapters:
       - file: book/all-methods

@@ -642,6 +642,7 @@ OUR_DEFAULTS: Final[dict[str, dict[str, float | bool | str]]] = {
     "m1": {},
     "m2": {},
     "m3-pure": {},
+    "m6": {},
 }
 
 #: The trials of each tuning half — BROAD's trial numbers sorted and dealt alternately (so that
@@ -664,11 +665,13 @@ TUNED: Final[dict[str, dict[str, dict[str, float]]]] = {
         "m1": {"kg": 100000.0, "km": 3000.0},
         "m2": {"r_quat": 1e-05, "q_omega": 3.0},
         "m3-pure": {"tau": 8.0},
+        "m6": {"tau": 8.0},
     },
     "B": {
         "m1": {"kg": 100000.0, "km": 300.0},
         "m2": {"r_quat": 1e-05, "q_omega": 3.0},
         "m3-pure": {"tau": 8.0},
+        "m6": {"tau": 8.0},
     },
 }
 
@@ -726,8 +729,9 @@ def our_params(name: str, trial: BroadTrial | int | None, params: Mapping[str, A
     from imututorial.methods import m1_kf_quest, m2_quat_ekf, m3_complementary
 
     base_name = name.removesuffix(SUFFIX_6D)
-    cls = {"m1": m1_kf_quest, "m2": m2_quat_ekf, "m3-pure": m3_complementary}[base_name].Params
-    base = cls.robust("pure") if base_name == "m3-pure" else cls.robust()
+    modules = {"m1": m1_kf_quest, "m2": m2_quat_ekf, "m3-pure": m3_complementary}
+    cls = modules.get(base_name, m3_complementary).Params  # m6: method 3's, both directions
+    base = cls.robust("pure") if base_name in ("m3-pure", "m6") else cls.robust()
     tuned = {} if trial is None else tuned_params(base_name, trial)
     merged = {**OUR_DEFAULTS[base_name], **tuned, **(params or {})}
     if name.endswith(SUFFIX_6D):
@@ -796,6 +800,18 @@ def _m3_run(name: str, trial: BroadTrial, params: Mapping[str, float]) -> np.nda
     return m3.orientation(sig, g_ref, None if six_d else m_ref, p, dt=trial.dt).q
 
 
+def _m6_run(name: str, trial: BroadTrial, params: Mapping[str, float]) -> np.ndarray:
+    """Method 6 on one unit: method 3-pure forward and backward, fused
+    (:func:`imututorial.methods.m6_smoother.orientation`)."""
+    from imututorial.methods import m6_smoother as m6
+
+    g_ref, m_ref, _ = references(trial)
+    p = our_params(name, trial, params)
+    six_d = not p.magnetometer
+    sig = _signals(trial, six_d)
+    return m6.orientation(sig, g_ref, None if six_d else m_ref, p, dt=trial.dt)
+
+
 def _estimator(run: Callable[..., np.ndarray], name: str) -> Estimator:
     def estimator(trial: BroadTrial, params: Mapping[str, float]) -> np.ndarray:
         return run(name, trial, params)
@@ -809,6 +825,7 @@ _RUNS: Final[dict[str, Callable[..., np.ndarray]]] = {
     "m1": _m1_run,
     "m2": _m2_run,
     "m3-pure": _m3_run,
+    "m6": _m6_run,
 }
 
 #: Our methods' estimators, 9D (registered in :data:`ESTIMATORS` beside the peers); their

@@ -69,6 +69,7 @@ __all__ = [
     "State",
     "fixed_lag",
     "forward_pass",
+    "orientation",
     "rts",
     "track",
 ]
@@ -446,6 +447,54 @@ def fixed_lag(
         tt = t[act]
         s[act] = x[tt] + np.einsum("kij,kj->ki", G[tt], s[act] - xp[tt])
     return s
+
+
+# ---------------------------------------------------------------------------- one unit
+def orientation(
+    signals,
+    g_ref: np.ndarray,
+    m_ref: np.ndarray | None,
+    params=None,
+    *,
+    dt: float,
+) -> np.ndarray:
+    """The single-unit smoother (BROAD): method 3's complementary filter forward and on the
+    time-reversed recording, fused (``q_ref_sensor`` (n, 4) per sample).
+
+    The backward pass runs :func:`imututorial.methods.m3_complementary.orientation` on the
+    samples in reverse order with the gyroscope negated (the same motion played backwards).
+    Each pass's error is its low-pass of the accelerometer and magnetometer attitude: a lag
+    behind the motion of opposite sign in the two directions, which the fusion (the midpoint
+    of the two unit quaternions, the slerp at ½) cancels to first order, like a zero-phase
+    ``filtfilt`` of the attitude correction.
+
+    Parameters
+    ----------
+    signals
+        The unit's :class:`~imututorial.arm.SegmentSignals` (mag all zero: 6D).
+    g_ref, m_ref
+        As :func:`imututorial.methods.m3_complementary.orientation` (``m_ref`` ``None``: 6D).
+    params
+        Method 3's :class:`~imututorial.methods.m3_complementary.Params` (both passes); its
+        ``prefilter`` must be causal or None (the passes are the smoother's two sides).
+    dt
+        Sample period, s.
+    """
+    from imututorial.arm import SegmentSignals
+    from imututorial.methods import m3_complementary as m3
+
+    p = m3.Params() if params is None else params
+    if p.prefilter == "authors":
+        raise ConfigurationError(
+            "m6_smoother.orientation: method 3's prefilter 'authors' is already zero-phase; "
+            "use a causal prefilter or None"
+        )
+    acc, gyr, mag = (np.asarray(getattr(signals, f), dtype=float) for f in ("acc", "gyro", "mag"))
+    fwd = m3.orientation(signals, g_ref, m_ref, p, dt=dt).q
+    rev = SegmentSignals(acc[::-1].copy(), -gyr[::-1].copy(), mag[::-1].copy())
+    bwd = m3.orientation(rev, g_ref, m_ref, p, dt=dt).q[::-1]
+    bwd = np.where((np.einsum("ij,ij->i", fwd, bwd) < 0.0)[:, None], -bwd, bwd)
+    return quat.normalize(fwd + bwd)
 
 
 # ---------------------------------------------------------------------------- outputs
