@@ -659,7 +659,10 @@ TUNING_HALVES: Final[dict[str, tuple[int, ...]]] = {
 #: ``_build/benchmarks/broad_tuning.csv``). A trial is always run with the set tuned on the
 #: **other** half (:func:`tuned_params`): every BROAD number of our methods is out of sample.
 #: Both halves chose the same value for methods 2 and 3; method 2's ``r_quat`` is the lowest
-#: value of its grid (a lower one may be better, not tried).
+#: value of its grid (a lower one may be better, not tried). Method 6 (method 3-pure forward
+#: and backward) is **not tuned yet**: it runs method 3-pure's τ of the same half (tuned on
+#: that half for method 3, so still out of sample); ``bench_broad.py --tune --estimators m6``
+#: tunes it.
 TUNED: Final[dict[str, dict[str, dict[str, float]]]] = {
     "A": {
         "m1": {"kg": 100000.0, "km": 3000.0},

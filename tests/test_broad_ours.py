@@ -30,10 +30,11 @@ needs_broad = pytest.mark.skipif(
 
 # Measured on trial 02[:20000] with the out-of-sample defaults (broad.our_params: robust
 # presets, TUNED on half A since trial 02 is in half B), total / heading / inclination RMSE,
-# deg: m1 2.63 / 1.63 / 2.06, m2 3.66 / 2.99 / 2.12, m3-pure 1.22 / 1.10 / 0.55. A wrong earth
+# deg: m1 2.63 / 1.63 / 2.06, m2 3.66 / 2.99 / 2.12, m3-pure 1.22 / 1.10 / 0.55, m6 3.30 /
+# 3.23 / 0.65 (its backward pass starts in motion at the cut: worse than m3 here). A wrong earth
 # frame or dip sign gives tens of degrees; the bounds (total, inclination) leave a margin of
 # ≈ 1.8.
-BOUNDS = {"m1": (4.7, 3.7), "m2": (6.6, 3.8), "m3-pure": (2.2, 1.0)}
+BOUNDS = {"m1": (4.7, 3.7), "m2": (6.6, 3.8), "m3-pure": (2.2, 1.0), "m6": (5.9, 1.2)}
 
 
 @pytest.fixture(scope="module")
@@ -75,8 +76,8 @@ def bench_module():
 
 
 def test_registry_holds_peers_and_ours():
-    assert set(broad.OURS) == {"m1", "m2", "m3-pure"}
-    assert set(broad.OURS_6D) == {"m1 6D", "m2 6D", "m3-pure 6D"}
+    assert set(broad.OURS) == {"m1", "m2", "m3-pure", "m6"}
+    assert set(broad.OURS_6D) == {"m1 6D", "m2 6D", "m3-pure 6D", "m6 6D"}
     assert set(broad.PEERS_6D) == {n + " 6D" for n in broad.PEERS}
     for registry in (broad.PEERS, broad.OURS, broad.PEERS_6D, broad.OURS_6D):
         for name, estimator in registry.items():
@@ -168,7 +169,12 @@ def test_ours_on_trial02(trial02_head, estimates, name):
 
 @pytest.mark.parametrize(
     ("name", "change"),
-    [("m1", {"kg": 1.0}), ("m2", {"r_quat": 1e-8}), ("m3-pure", {"tau": 0.05})],
+    [
+        ("m1", {"kg": 1.0}),
+        ("m2", {"r_quat": 1e-8}),
+        ("m3-pure", {"tau": 0.05}),
+        ("m6", {"tau": 0.05}),
+    ],
 )
 def test_params_reach_the_filter(name, change):
     """A parameter given to the adapter changes the result (it is not swallowed)."""
@@ -194,7 +200,8 @@ def test_grid_settings_product():
 def _params_cls(method):
     from imututorial.methods import m1_kf_quest, m2_quat_ekf, m3_complementary
 
-    return {"m1": m1_kf_quest, "m2": m2_quat_ekf, "m3-pure": m3_complementary}[method].Params
+    modules = {"m1": m1_kf_quest, "m2": m2_quat_ekf, "m3-pure": m3_complementary}
+    return modules.get(method, m3_complementary).Params  # m6: method 3's, both directions
 
 
 @needs_broad

@@ -462,11 +462,15 @@ def orientation(
     time-reversed recording, fused (``q_ref_sensor`` (n, 4) per sample).
 
     The backward pass runs :func:`imututorial.methods.m3_complementary.orientation` on the
-    samples in reverse order with the gyroscope negated (the same motion played backwards).
+    samples in reverse order with the gyroscope negated (the same motion played backwards),
+    starting with the forward pass's gyro bias estimate (``Params.rest_bias``).
     Each pass's error is its low-pass of the accelerometer and magnetometer attitude: a lag
-    behind the motion of opposite sign in the two directions, which the fusion (the midpoint
-    of the two unit quaternions, the slerp at ½) cancels to first order, like a zero-phase
-    ``filtfilt`` of the attitude correction.
+    behind the motion of opposite sign in the two directions, which the fusion (the weighted
+    mean of the two unit quaternions, equal weights once both passes have settled) cancels to
+    first order, like a zero-phase ``filtfilt`` of the attitude correction. Each pass is
+    weighted with ``1 − exp(−t/τ)``, ``t`` the time since its own start (its start-up
+    transient); without a magnetometer the backward pass is first turned about the vertical
+    onto the forward one (each 6D pass has its own heading).
 
     Parameters
     ----------
@@ -490,11 +494,32 @@ def orientation(
             "use a causal prefilter or None"
         )
     acc, gyr, mag = (np.asarray(getattr(signals, f), dtype=float) for f in ("acc", "gyro", "mag"))
-    fwd = m3.orientation(signals, g_ref, m_ref, p, dt=dt).q
+    n = acc.shape[0]
+    est = m3.orientation(signals, g_ref, m_ref, p, dt=dt)
+    fwd = est.q
+    # the backward pass starts where the forward one ended, with its gyro bias estimate
+    # (``rest_bias``; the reversed gyro −ω̃ carries the bias −b)
+    rest = est.state.rest if est.state is not None else None
+    bias = None if rest is None else -np.asarray(rest[7:10], dtype=float)
     rev = SegmentSignals(acc[::-1].copy(), -gyr[::-1].copy(), mag[::-1].copy())
-    bwd = m3.orientation(rev, g_ref, m_ref, p, dt=dt).q[::-1]
+    bwd = m3.orientation(rev, g_ref, m_ref, p, dt=dt, gyro_bias=bias).q[::-1]
+    if m_ref is None:
+        # 6D: each pass's heading is its own start's; turn the backward pass about the
+        # vertical onto the forward one (the circular mean of the heading difference)
+        up = np.asarray(g_ref, dtype=float) / np.linalg.norm(g_ref)
+        d = quat.multiply(fwd, quat.conjugate(bwd))  # world rotation bwd → fwd per sample
+        psi = 2.0 * np.arctan2(d[:, 1:] @ up, d[:, 0])
+        mean = math.atan2(np.sin(psi).mean(), np.cos(psi).mean())
+        turn = np.r_[math.cos(mean / 2), math.sin(mean / 2) * up]
+        bwd = quat.multiply(np.broadcast_to(turn, bwd.shape), bwd)
     bwd = np.where((np.einsum("ij,ij->i", fwd, bwd) < 0.0)[:, None], -bwd, bwd)
-    return quat.normalize(fwd + bwd)
+    # each pass starts with a transient of its own (its first attitude, its bias not yet
+    # estimated): weight it up with its time since its start, 1 − exp(−t/τ)
+    tau = max(float(p.tau), dt)
+    k = np.arange(n) * dt
+    w_f = -np.expm1(-k / tau) + 1e-12
+    w_b = -np.expm1(-k[::-1] / tau) + 1e-12
+    return quat.normalize(w_f[:, None] * fwd + w_b[:, None] * bwd)
 
 
 # ---------------------------------------------------------------------------- outputs
