@@ -89,10 +89,11 @@ class Params:
         smoother with lag ``lag_s``, continuable; see the module docstring).
     lag_s
         The fixed lag ``L·dt`` of the sliding mode (s): the output at k uses the samples up to
-        ``k + L``. 0.5 s by default: longer than the filter's own memory of an angle (its
-        gain settles the angle within a few tenths of a second at the budgets' noise values),
-        so the window holds most of what the future can add; the chapter shows E against the
-        lag. Not used offline. 0: the forward filter (method 4).
+        ``k + L``. 0.5 s by default: a latency budget (an arm shown half a second late), not
+        a convergence claim; in the weakly observed directions of the angles the smoother's
+        memory is longer (the product of its gains over 1 s does not decay on the twin), and
+        the method-6 chapter measures E against the lag. Not used offline. 0: the forward
+        filter (method 4).
     filter
         The forward filter's parameters (method 4's
         :class:`~imututorial.methods.m4_chain_ekf.Params`: the paper's Eqs. 17-19 with the
