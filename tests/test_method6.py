@@ -222,3 +222,41 @@ def test_offline_refuses_a_state(realistic_result):
 def test_bad_params(changes, match):
     with pytest.raises(ConfigurationError, match=match):
         m6.Params(**changes)
+
+
+# ---------------------------------------------------------------------------- one unit
+def test_single_unit_smoother_cancels_the_lag_of_a_gyro_bias():
+    """A unit turning about the vertical at 30°/s with a gyro bias of 0.5°/s: the forward
+    complementary filter settles a heading error of about b·τ behind; the backward pass, on
+    the reversed recording, one of the opposite sign; their fusion cancels it."""
+    from imututorial import quaternion as quat
+    from imututorial.arm import SegmentSignals
+    from imututorial.methods import m3_complementary as m3
+
+    dt, n = 0.01, 6000
+    rate, bias = np.radians(30.0), np.radians(0.5)
+    t = np.arange(n) * dt
+    q_true = np.column_stack([np.cos(rate * t / 2), 0 * t, 0 * t, np.sin(rate * t / 2)])
+    g_ref, m_ref = np.array([0.0, 0.0, 1.0]), np.array([0.0, 0.4, -0.9])
+    R_bw = np.swapaxes(quat.matrix_from_quat(q_true), 1, 2)  # world → body
+    acc = R_bw @ (9.81 * g_ref)
+    mag = R_bw @ (40.0 * m_ref)
+    gyr = np.tile([0.0, 0.0, rate + bias], (n, 1))
+    sig = SegmentSignals(acc, gyr, mag)
+    p = dataclasses.replace(m3.Params.robust("pure"), tau=2.0, rest_bias=False)
+
+    def heading_error(q):
+        d = quat.multiply(q, quat.conjugate(q_true))
+        return np.degrees(2 * np.arctan2(d[:, 3], d[:, 0]))
+
+    mid = slice(n // 4, 3 * n // 4)
+    fwd = heading_error(m3.orientation(sig, g_ref, m_ref, p, dt=dt).q)[mid]
+    both = heading_error(m6.orientation(sig, g_ref, m_ref, p, dt=dt))[mid]
+    print(f"heading error forward {np.abs(fwd).mean():.3f}°, fused {np.abs(both).mean():.3f}°")
+    assert np.abs(fwd).mean() > 0.5  # b·τ = 1°
+    assert np.abs(both).mean() < 0.1 * np.abs(fwd).mean()
+    # 6D: the backward pass is turned onto the forward one's heading
+    sig6 = SegmentSignals(acc, gyr, np.zeros_like(mag))
+    q6 = m6.orientation(sig6, g_ref, None, dataclasses.replace(p, magnetometer=False), dt=dt)
+    assert np.isfinite(q6).all()
+    np.testing.assert_allclose(np.linalg.norm(q6, axis=1), 1.0, atol=1e-12)
