@@ -6,8 +6,10 @@ shape, determinism and split-run checks on the plain input.
 * the forward pass equals method 4's filter exactly (with the camera and the trunk and head
   filters): the smoother starts from method 4, nothing else;
 * noise-free twin, truth-fed geometry: the smoothed wrist follows the true wrist;
-* a realistic twin run: the smoother is not worse than the forward filter it smooths (E
-  against the true wrist, each run; a finding on the twin, asserted as such);
+* a realistic twin subject (profile seed 0): the smoother is not worse than the forward filter
+  it smooths (E against the true wrist, each run; a finding on this twin subject, asserted as
+  such: on other subjects of the profile it is worse on some runs, see
+  ``benchmarks/bench_smoother.py``), and its angle variances are below the filter's;
 * split-run rules of the sliding mode (with the camera): final outputs equal one run, the
   provisional ones are revised to it; the offline mode refuses to continue;
 * bad parameters.
