@@ -660,15 +660,14 @@ TUNING_HALVES: Final[dict[str, tuple[int, ...]]] = {
 #: **other** half (:func:`tuned_params`): every BROAD number of our methods is out of sample.
 #: Both halves chose the same value for methods 2 and 3; method 2's ``r_quat`` is the lowest
 #: value of its grid (a lower one may be better, not tried). Method 6 (method 3-pure forward
-#: and backward) is **not tuned yet**: it runs method 3-pure's τ of the same half (tuned on
-#: that half for method 3, so still out of sample); ``bench_broad.py --tune --estimators m6``
-#: tunes it.
+#: and backward, fused) was tuned the same way (``--tune --estimators m6``, τ of 2-32 s):
+#: half A chose 16 s, half B 8 s; out of sample 2.82° (half A) and 2.38° (half B) total.
 TUNED: Final[dict[str, dict[str, dict[str, float]]]] = {
     "A": {
         "m1": {"kg": 100000.0, "km": 3000.0},
         "m2": {"r_quat": 1e-05, "q_omega": 3.0},
         "m3-pure": {"tau": 8.0},
-        "m6": {"tau": 8.0},
+        "m6": {"tau": 16.0},
     },
     "B": {
         "m1": {"kg": 100000.0, "km": 300.0},

@@ -30,11 +30,11 @@ needs_broad = pytest.mark.skipif(
 
 # Measured on trial 02[:20000] with the out-of-sample defaults (broad.our_params: robust
 # presets, TUNED on half A since trial 02 is in half B), total / heading / inclination RMSE,
-# deg: m1 2.63 / 1.63 / 2.06, m2 3.66 / 2.99 / 2.12, m3-pure 1.22 / 1.10 / 0.55, m6 3.30 /
-# 3.23 / 0.65 (its backward pass starts in motion at the cut: worse than m3 here). A wrong earth
+# deg: m1 2.63 / 1.63 / 2.06, m2 3.66 / 2.99 / 2.12, m3-pure 1.22 / 1.10 / 0.55, m6 3.54 /
+# 3.45 / 0.81 (its backward pass starts in motion at the cut: worse than m3 here). A wrong earth
 # frame or dip sign gives tens of degrees; the bounds (total, inclination) leave a margin of
 # ≈ 1.8.
-BOUNDS = {"m1": (4.7, 3.7), "m2": (6.6, 3.8), "m3-pure": (2.2, 1.0), "m6": (5.9, 1.2)}
+BOUNDS = {"m1": (4.7, 3.7), "m2": (6.6, 3.8), "m3-pure": (2.2, 1.0), "m6": (6.4, 1.5)}
 
 
 @pytest.fixture(scope="module")
