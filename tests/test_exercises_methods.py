@@ -82,7 +82,7 @@ def test_registered():
     from imututorial.exercises import chain
 
     checks = [n for n in chain.__all__ if n.startswith("check_")]
-    assert len(checks) == 8 and set(checks) <= set(exercises.available())
+    assert len(checks) == 9 and set(checks) <= set(exercises.available())
 
 
 # ------------------------------------------------------------------------------- method 1
@@ -369,3 +369,26 @@ def test_all_seed_spread(seed_E):
     std = {m: (np.mean(v), np.std(v)) for m, v in values.items()}
     rejects(exercises.check_all_seed_spread(std), "standard deviation")
     rejects(exercises.check_all_seed_spread({m: right[m] for m in methods[:-1]}), "missing")
+
+
+# ------------------------------------------------------------------------------- method 6
+def test_m6_streaming():
+    from imututorial.methods import m6_smoother as m6
+
+    arm = exercises.method_arm("L_SF")
+    params = m6.Params.sliding(0.25)
+    out = np.full((arm.n_samples, 3), np.nan)
+    raw = np.full((arm.n_samples, 3), np.nan)
+    state = None
+    for a in range(0, arm.n_samples, 100):
+        t = m6.track(arm.select(slice(a, a + 100)), params, state)
+        b = a + t.n_samples
+        out[a:b] = raw[a:b] = t.wrist_mm
+        rev = t.diagnostics["revised_wrist_mm"]
+        out[a - len(rev) : a] = rev
+        state = t.final_state
+    fb = exercises.check_m6_streaming(out)
+    assert fb.ok, fb.message
+    rejects(exercises.check_m6_streaming(raw), "provisional")
+    rejects(exercises.check_m6_streaming(out[:-1]), "shape")
+    rejects(exercises.check_m6_streaming(out + 1.0), "final_state")

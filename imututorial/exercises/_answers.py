@@ -292,6 +292,27 @@ def m4_gate() -> tuple[dict, dict, int]:
     return rejected, used, used[CAMERA_GATES[0]] + rejected[CAMERA_GATES[0]]
 
 
+M6_RUN, M6_LAG_S, M6_PIECE = "L_SF", 0.25, 100
+
+
+@functools.lru_cache(maxsize=1)
+def m6_streaming() -> tuple[np.ndarray, np.ndarray]:
+    """Method 6 sliding on ``method_arm(M6_RUN)``: the wrist (mm) of one run, and the pieces'
+    own outputs joined without their revisions (the provisional values kept)."""
+    from imututorial.exercises.chapters import method_arm
+    from imututorial.methods import m6_smoother as m6
+
+    arm = method_arm(M6_RUN)
+    params = m6.Params.sliding(M6_LAG_S)
+    whole = m6.track(arm, params).wrist_mm
+    parts, state = [], None
+    for a in range(0, arm.n_samples, M6_PIECE):
+        t = m6.track(arm.select(slice(a, a + M6_PIECE)), params, state)
+        parts.append(t.wrist_mm)
+        state = t.final_state
+    return whole, np.concatenate(parts)
+
+
 M5_RUN = "L_SF"
 M5_MODELS = ("paper_7dof", "paper_5dof")
 

@@ -1,4 +1,4 @@
-"""Checks for the exercises of methods 4 and 5 and of the comparison chapter.
+"""Checks for the exercises of methods 4, 5 and 6 and of the comparison chapter.
 
 The inputs are public: :func:`~imututorial.exercises.chapters.method_twin` (the small twin of
 the method exercises, also with other seeds) and
@@ -30,6 +30,7 @@ __all__ = [
     "check_m5_alpha",
     "check_m5_clavicle",
     "check_m5_peculiarities",
+    "check_m6_streaming",
 ]
 
 _MM = {"unit": " mm", "rel": 0.02, "floor": 0.05, "radians": False}
@@ -99,6 +100,41 @@ def check_m4_camera_gate(rejected) -> Feedback:
                 False, "these are the frames used; the exercise asks for the frames rejected"
             )
     return fb
+
+
+# ------------------------------------------------------------------------------- method 6
+@register
+def check_m6_streaming(wrist_mm) -> Feedback:
+    """Method 6, exercise 4: the wrist (n, 3) mm of ``Params.sliding(0.25)`` on
+    ``method_arm("L_SF")`` run in pieces of 100 samples, each continued with the last one's
+    ``final_state``, rebuilt from the final outputs and each next piece's
+    ``diagnostics["revised_wrist_mm"]``.
+    """
+    whole, provisional = _answers.m6_streaming()
+    try:
+        got = np.asarray(wrist_mm, dtype=float)
+    except (TypeError, ValueError):
+        return Feedback(False, f"expected an array of shape {whole.shape}, got {wrist_mm!r}")
+    if got.shape != whole.shape:
+        return Feedback(False, f"expected shape {whole.shape} (every sample), got {got.shape}")
+    if np.allclose(got, whole, atol=1e-6):
+        diff = np.abs(provisional - whole).max()
+        return Feedback(
+            True,
+            f"Right: the pieces equal one run. Kept as they first came, the provisional "
+            f"outputs would differ from the final ones by up to {diff:.1f} mm.",
+        )
+    if np.allclose(got, provisional, atol=1e-6):
+        return Feedback(
+            False,
+            "these are the pieces' first outputs: the last samples of each piece are "
+            "provisional; replace them with the next piece's diagnostics['revised_wrist_mm']",
+        )
+    return Feedback(
+        False,
+        f"differs from one run by up to {np.abs(got - whole).max():.3g} mm: pass each "
+        "piece the previous piece's final_state, with the same Params",
+    )
 
 
 def _pinhole_error(Z: float, X: float, dZ: float, fx: float) -> float:
