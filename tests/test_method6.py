@@ -141,13 +141,16 @@ def test_forward_pass_is_method_4(realistic_result):
     t4 = m4.track(arm, m4.Params.paper())
     fw = m6.forward_pass(arm, m4.Params.paper())
     assert np.isfinite(t4.diagnostics["camera_innovation_px"]).any()  # the camera is used
-    np.testing.assert_array_equal(fw.x[:, 0::3], t4.joint_angles)
-    np.testing.assert_array_equal(np.diagonal(fw.P, axis1=1, axis2=2), t4.diagnostics["P_diag"])
+    # bit-equal to filterpy's loop; a tolerance at round-off for a compiled method-4 engine
+    close = {"rtol": 0.0, "atol": 1e-9}
+    np.testing.assert_allclose(fw.x[:, 0::3], t4.joint_angles, **close)
+    P_diag = np.diagonal(fw.P, axis1=1, axis2=2)
+    np.testing.assert_allclose(P_diag, t4.diagnostics["P_diag"], rtol=1e-9, atol=0.0)
     lag0 = m6.track(arm, m6.Params.sliding(lag_s=0.0))
-    np.testing.assert_array_equal(lag0.wrist_mm, t4.wrist_mm)
-    np.testing.assert_array_equal(lag0.q_forearm, t4.q_forearm)
+    np.testing.assert_allclose(lag0.wrist_mm, t4.wrist_mm, **close)
+    np.testing.assert_allclose(lag0.q_forearm, t4.q_forearm, **close)
     off = realistic_result.trajectories[("m6", "L_EF")]
-    np.testing.assert_array_equal(off.diagnostics["filtered_wrist_mm"], t4.wrist_mm)
+    np.testing.assert_allclose(off.diagnostics["filtered_wrist_mm"], t4.wrist_mm, **close)
 
 
 def test_noise_free_twin_with_the_true_geometry():
