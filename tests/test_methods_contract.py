@@ -176,4 +176,5 @@ def test_engines_give_the_same_trajectory(arm, name, preset, engine):
 def test_unknown_engine_is_refused(arm, name):
     spec = METHODS[name]
     with pytest.raises(ConfigurationError, match="engine"):
-        spec.track(arm.select(slice(0, 10)), spec.presets["paper"](), engine="no-such-engine")
+        preset = next(iter(spec.presets.values()))
+        spec.track(arm.select(slice(0, 10)), preset(), engine="no-such-engine")

@@ -61,7 +61,10 @@ from imututorial import quaternion as quat
 from imututorial.conventions import GRAVITY, MM_PER_M
 from imututorial.errors import ConfigurationError
 from imututorial.methods import m4_chain_ekf as m4
-from imututorial.methods.base import ArmInput, MethodSpec, Trajectory, register
+from imututorial.methods.base import ArmInput, MethodSpec, Trajectory, check_engine, register
+
+#: engines of :func:`track` (:data:`~imututorial.methods.base.ENGINES`), the default first
+ENGINES = ("filterpy",)
 
 __all__ = [
     "Forward",
@@ -552,7 +555,13 @@ def _outputs(X: np.ndarray, model: m4.ArmModel, R_WT: np.ndarray, p: m4.Params):
     }
 
 
-def track(arm: ArmInput, params: Params | None = None, state: State | None = None) -> Trajectory:
+def track(
+    arm: ArmInput,
+    params: Params | None = None,
+    state: State | None = None,
+    *,
+    engine: str = ENGINES[0],
+) -> Trajectory:
     """Method 6 on one arm: method 4's forward EKF, then the RTS (offline) or fixed-lag
     (sliding) smoother (see the module docstring). Inputs as
     :func:`imututorial.methods.m4_chain_ekf.track`.
@@ -572,6 +581,7 @@ def track(arm: ArmInput, params: Params | None = None, state: State | None = Non
       ``numerical_failure`` and ``diverged``;
     * ``shoulder_mm``, ``wrist_root_mm`` as method 4 (the Vicon comparison).
     """
+    check_engine("m6", engine, ENGINES)
     p = Params() if params is None else params
     if not isinstance(p, Params):
         raise ConfigurationError(f"params must be m6_smoother.Params, got {type(p).__name__}")
@@ -656,6 +666,7 @@ register(
         ),
         track=track,
         params=Params,
+        engines=ENGINES,
         presets=MappingProxyType({"offline": Params.offline, "sliding": Params.sliding}),
     )
 )
