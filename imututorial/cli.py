@@ -405,6 +405,46 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_budget(args: argparse.Namespace) -> int:
+    import time
+
+    import pandas as pd
+
+    from imututorial.budget import SHORT_RECORDING, budget, top_sources, write_budget
+    from imututorial.reproduce import PAPER_RUNS
+
+    methods = args.methods.split(",") if args.methods else None
+    runs = args.runs.split(",") if args.runs else list(PAPER_RUNS)
+    sources = args.sources.split(",") if args.sources else None
+    motion = {**SHORT_RECORDING, "runs": tuple(runs)} if args.short else None
+    t0 = time.perf_counter()
+    result = budget(
+        args.subjects,
+        sources,
+        methods,
+        runs,
+        seed=args.seed,
+        jobs=args.workers,
+        preset=args.preset,
+        motion=motion,
+        progress=not args.no_progress,
+    )
+    elapsed = time.perf_counter() - t0
+    written = write_budget(result, args.out)
+    print(
+        f"{args.subjects} subject(s) × {result.settings['configs']} twin configurations, "
+        f"{elapsed:.1f} s; the three sources that add the most to E per method "
+        "(removed alone from 'realistic', run-averaged ΔE in mm against the Vicon wrist):"
+    )
+    with pd.option_context("display.width", 120):
+        top = top_sources(result, 3)
+        print(top.to_string(index=False, float_format=lambda v: f"{v:.2f}"))
+    if len(result.failures):
+        print(f"\n{len(result.failures)} method(s) failed on a subject (see the failures file)")
+    print("\nWritten: " + ", ".join(str(p) for p in written))
+    return 0
+
+
 def cmd_view(args: argparse.Namespace) -> int:
     path = Path(args.file)
     if not path.is_file():
@@ -685,6 +725,36 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--out", default="_build/population", help="output folder")
     ev.add_argument("--no-progress", action="store_true", help="no progress bar")
     ev.set_defaults(func=cmd_evaluate)
+
+    bu = sub.add_parser(
+        "budget",
+        help="the error budget: how much of E each error source of the twin explains",
+        description="Switch every error source of the twin's 'realistic' profile off alone "
+        "(and on alone from 'ideal'), evaluate the methods over N subjects (the same subjects "
+        "in every configuration) and report per method and run the change of E and C each "
+        "source causes (mean, sd, 95 %% CI over the subjects): CSV tables with a "
+        "datapackage.json, a Markdown summary and a tornado chart. The cost is "
+        "(configurations × subjects) subject evaluations: restrict it with --methods, --runs, "
+        "--sources, --short.",
+    )
+    bu.add_argument("--subjects", type=int, default=10, help="number of subjects (default 10)")
+    bu.add_argument("--workers", type=int, default=1, help="worker processes (-1: every core)")
+    bu.add_argument("--methods", help="comma-separated registry names (default: all)")
+    bu.add_argument("--runs", help="comma-separated runs (default: L_EF,L_SF,L_SA)")
+    bu.add_argument(
+        "--sources", help="comma-separated error sources (default: all; see imututorial.budget)"
+    )
+    bu.add_argument("--seed", type=int, default=0, help="study seed (default 0)")
+    bu.add_argument("--preset", default="authors_code", help="parameter preset of every method")
+    bu.add_argument(
+        "--short",
+        action="store_true",
+        help="a short recording: the subjects perform only --runs, with one slow and one fast "
+        "repetition each (a quick look; the default is the full protocol)",
+    )
+    bu.add_argument("--out", default="_build/budget", help="output folder")
+    bu.add_argument("--no-progress", action="store_true", help="no progress bar")
+    bu.set_defaults(func=cmd_budget)
 
     v = sub.add_parser(
         "view",

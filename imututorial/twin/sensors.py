@@ -262,8 +262,8 @@ def imu_measurements(
     return {
         "acc": f_s * errors.acc_scale + (rng.normal(0, 1, (n, 3)) * acc_noise),
         "acc2": f_s * errors.acc2_scale + (rng.normal(0, 1, (n, 3)) * 0.6 * acc_noise),
-        "gyro": w_s + errors.gyro_bias + (rng.normal(0, sg, (n, 3)) if sg else 0.0),
-        "mag": m_s @ errors.soft_iron.T
-        + errors.hard_iron
-        + (rng.normal(0, e.mag_noise, (n, 3)) if e.mag_noise else 0.0),
+        # drawn also at a standard deviation of 0, so that switching the noise off leaves
+        # the later draws of the session unchanged (the error budget pairs them)
+        "gyro": w_s + errors.gyro_bias + rng.normal(0, sg, (n, 3)),
+        "mag": m_s @ errors.soft_iron.T + errors.hard_iron + rng.normal(0, e.mag_noise, (n, 3)),
     }

@@ -249,14 +249,13 @@ def _session(
         if lag:
             pos_mm = np.concatenate([np.repeat(pos_mm[:1], lag, 0), pos_mm[:-lag]])
             q_wc = np.concatenate([np.repeat(q_wc[:1], lag, 0), q_wc[:-lag]])
-        noisy_pos = pos_mm + (
-            rng.normal(0, v.position_noise_mm, (n, 3)) if v.position_noise_mm else 0.0
-        )
+        # the noise is drawn also when it is off, so that switching it leaves the later draws
+        # of the session unchanged (the error budget pairs them)
+        noisy_pos = pos_mm + rng.normal(0, v.position_noise_mm, (n, 3))
         q_noisy = q_wc
+        dtheta = rng.normal(0, v.orientation_noise_rad, (n, 3))
         if v.orientation_noise_rad:
-            dq = np.concatenate(
-                [np.ones((n, 1)), 0.5 * rng.normal(0, v.orientation_noise_rad, (n, 3))], 1
-            )
+            dq = np.concatenate([np.ones((n, 1)), 0.5 * dtheta], 1)
             dq /= np.linalg.norm(dq, axis=1, keepdims=True)
             q_noisy = _canonical(multiply(q_wc, dq))
         valid = ~(rng.random(n) < v.invalid_probability)
@@ -377,9 +376,8 @@ def simulate_all(config: TwinConfig) -> dict[str, TwinSession]:
     mount_R = {}
     for limb in LIMB_SENSOR_IDS:
         axis = rng.normal(size=3)
-        mount_R[limb] = rotation_about(
-            axis, np.array(abs(rng.normal(0, jitter)) if jitter else 0.0)
-        )
+        # drawn also when the jitter is off: the schedules' draws that follow do not change
+        mount_R[limb] = rotation_about(axis, np.array(abs(rng.normal(0, jitter))))
     unit_seeds = {limb: i + 1 for i, limb in enumerate(LIMB_SENSOR_IDS)}
     out = {}
     schedules = {

@@ -7,6 +7,12 @@ stream of its own (``[seed, 7001]``), so the other streams of the twin (noise, s
 the same whether or not a subject is drawn, and the profile ``ideal`` gives the same data as
 before the population existed. With every spread at 0 the subject is the fixed
 :class:`~imututorial.twin.body.Anthropometry` of the config with the nominal mounting.
+
+Every draw is made whether or not its source is switched on (a switched-off source ignores its
+draw), so switching one source leaves the drawn values of every other source unchanged: the
+error budget (:mod:`imututorial.budget`) compares each subject with and without one source.
+The profiles ``realistic`` (every spread on) and ``ideal`` (none) get the same values as when
+the draws were made only for the sources switched on.
 """
 
 from __future__ import annotations
@@ -73,19 +79,24 @@ class Subject:
 
 
 def _anthropometry(config: TwinConfig, rng: np.random.Generator):
+    # every draw is made whatever the switches (see the module doc), in the order of the
+    # profile realistic: the carrying angle, the sex, the stature, five length spreads
     m = config.subject
     base = config.anthropometry
-    carrying = base.carrying_angle_deg
-    if any(m.carrying_angle_deg):
-        carrying = float(rng.uniform(*m.carrying_angle_deg))
+    lo, hi = m.carrying_angle_deg
+    carrying_drawn = float(rng.uniform(lo, hi))
+    female = bool(rng.random() < m.female_fraction)
+    z_stature = float(rng.standard_normal())
+    z_lengths = iter(rng.standard_normal(5))
+    carrying = carrying_drawn if any(m.carrying_angle_deg) else base.carrying_angle_deg
     if not m.from_stature:
         return dataclasses.replace(base, carrying_angle_deg=carrying), None, None
-    female = bool(rng.random() < m.female_fraction)
     mean, sd = m.stature_female_m if female else m.stature_male_m
-    H = float(mean + sd * rng.standard_normal())
+    H = float(mean + sd * z_stature)
 
     def spread(x: float) -> float:
-        return float(x * (1.0 + m.length_cv * rng.standard_normal())) if m.length_cv else x
+        z = next(z_lengths)
+        return float(x * (1.0 + m.length_cv * z)) if m.length_cv else x
 
     scale = H / REFERENCE_STATURE_M
     a = dataclasses.replace(
@@ -111,23 +122,24 @@ def draw_subject(config: TwinConfig) -> Subject:
     for limb in ARM_UNITS:
         kind = limb.split("_", 1)[1]
         along0, radius0 = NOMINAL_PLACEMENT[kind]
-        along = along0 + (m.along_sd * rng.standard_normal() if m.along_sd else 0.0)
-        around = np.deg2rad(m.around_deg) * rng.standard_normal() if m.around_deg else 0.0
-        radius = radius0 + (1e-3 * m.skin_sd_mm * rng.standard_normal() if m.skin_sd_mm else 0.0)
+        z_along, z_around, z_skin = rng.standard_normal(3)
+        along = along0 + m.along_sd * z_along
+        around = np.deg2rad(m.around_deg) * z_around if m.around_deg else 0.0
+        radius = radius0 + 1e-3 * m.skin_sd_mm * z_skin
         placement[limb] = Placement(
             float(np.clip(along, 0.3, 0.97)), float(around), float(max(radius, 0.015))
         )
         lo, hi = sta.upper_arm_axial if kind == "upper_arm" else sta.forearm_axial
-        lag[limb] = float(rng.uniform(lo, hi)) if hi else 0.0
+        lag[limb] = float(rng.uniform(lo, hi))
     from imututorial.twin.sensors import CLUSTERS
 
     offsets = {}
     for name in CLUSTERS:
-        off = np.asarray(v.cluster_offset_mm, float) * 1e-3
-        if v.cluster_offset_sd_mm:
-            off = off + 1e-3 * v.cluster_offset_sd_mm * rng.standard_normal(3)
-        offsets[name] = off
+        z = rng.standard_normal(3)
+        offsets[name] = np.asarray(v.cluster_offset_mm, float) * 1e-3 + (
+            1e-3 * v.cluster_offset_sd_mm * z
+        )
     vicon_lag = v.lag_samples
-    if v.lag_samples_max > v.lag_samples:
+    if v.lag_samples_max > v.lag_samples:  # the last draw: nothing after it depends on it
         vicon_lag = int(rng.integers(v.lag_samples, v.lag_samples_max + 1))
     return Subject(a, H, female, placement, lag, offsets, vicon_lag)
