@@ -28,6 +28,7 @@ parts:
   - caption: Comparison
     chapters:
       - file: book/all-methods
+      - file: book/limits
   - caption: Your own data
     chapters:
       - file: book/own-recordings

@@ -400,7 +400,7 @@ def _deltas(per_subject: pd.DataFrame, pairs: pd.DataFrame) -> pd.DataFrame:
         on, off = by_config.get(p.on), by_config.get(p.off)
         if on is None or off is None:
             continue
-        both = on.join(off, lsuffix="_on", rsuffix="_off", how="inner")
+        both = on.merge(off, left_index=True, right_index=True, suffixes=("_on", "_off"))
         both = both.rename(columns={"E_mm_on": "E_on_mm", "E_mm_off": "E_off_mm"})
         both["dE_mm"] = both.E_on_mm - both.E_off_mm
         both["dC"] = both.C_on - both.C_off
