@@ -223,3 +223,9 @@ def test_exercise_check_soft_tissue_doubling():
     assert check_soft_tissue_doubling({"normal": normal, "double": double})
     assert not check_soft_tissue_doubling({"normal": normal + 1.0, "double": double})
     assert not check_soft_tissue_doubling([normal, double])
+
+
+def test_budget_does_not_depend_on_the_workers(small):
+    two = bd.budget(1, ["vicon_lag"], ["m1"], RUNS, motion=SHORT, jobs=2, progress=False)
+    pd.testing.assert_frame_equal(two.per_subject, small.per_subject)
+    pd.testing.assert_frame_equal(two.summary, small.summary)
