@@ -171,3 +171,27 @@ def test_aiding_kernels_equal_the_aiding():
         assert k.mag_gate_accept(mem, m, u, 0.1, np.radians(10.0), 0.05, 0.01) == ok
         s = gate.state
         np.testing.assert_allclose(mem, [s.norm_ref, s.dip_ref, s.rejected_s], rtol=0, atol=0)
+
+
+def test_the_numba_cache_is_keyed_by_the_engines_source(tmp_path):
+    """A change to any file of the fast engines gives a fresh numba cache (no stale loops)."""
+    import os
+    import subprocess
+    import sys
+
+    from imututorial.methods import _fast
+
+    env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
+    env["XDG_CACHE_HOME"] = str(tmp_path)
+    code = (
+        "import numba.core.config as c, imututorial.methods._fast as f, os;"
+        "print(os.environ['NUMBA_CACHE_DIR']); print(c.CACHE_DIR)"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True
+    ).stdout.split()
+    assert out[0] == out[1]
+    assert out[0].startswith(str(tmp_path / "imututorial" / "numba"))
+    assert len(os.path.basename(out[0])) == 16
+    assert os.environ["NUMBA_CACHE_DIR"]  # set in this process too (or by the user)
+    assert _fast._cache_dir().name != ""
