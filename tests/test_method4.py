@@ -606,6 +606,31 @@ def test_fast_engine_reports_failures_like_filterpy(real):
     _same_run(m4.track(wrong, engine="filterpy"), m4.track(wrong, engine="fast"))
 
 
+def test_both_engines_keep_every_posterior_covariance_on_request(real):
+    """The loops' ``keep_P`` option (method 6's forward pass): every sample's posterior P, the
+    same in both engines (the camera, the lock band, a re-initialisation), its diagonal the
+    ``P_diag`` diagnostic and its last the final P; off by default, and the rest of the loop's
+    output does not depend on it."""
+    arm = real.arm("L_SA", camera=True, user=True)
+    gyro = arm.segments["forearm"].gyro.copy()
+    gyro[100, :] = 1e200
+    s = m4._setup(_with_forearm_gyro(arm, gyro), m4.Params.paper(), None)
+    kept = {}
+    for engine in m4.ENGINES:
+        plain = m4._loop(s, engine)
+        out = kept[engine] = m4._loop(s, engine, keep_P=True)
+        assert plain.P_post is None
+        assert out.P_post.shape == (s.n, 15, 15)
+        np.testing.assert_array_equal(np.diagonal(out.P_post, axis1=1, axis2=2), out.P_diag)
+        np.testing.assert_array_equal(out.P_post[-1], out.P)
+        for name in m4._Loop._fields[:-1]:
+            np.testing.assert_array_equal(getattr(out, name), getattr(plain, name), name)
+    ref = kept["filterpy"]
+    assert ref.failure[100] and ref.lock_w.max() > 0.5 and np.isfinite(ref.cam_innov).sum() > 20
+    np.testing.assert_array_equal(ref.P_post[100], s.P0)  # re-initialised
+    np.testing.assert_allclose(kept["fast"].P_post, ref.P_post, rtol=1e-7, atol=1e-12)
+
+
 @pytest.mark.parametrize("engine", m4.ENGINES)
 def test_both_engines_check_the_input(ideal, engine):
     arm = ideal.arm("L_EF", camera=True).select(slice(0, 50))

@@ -1063,13 +1063,7 @@ def track(
     """
     check_engine(_ENGINE_OWNER, engine, ENGINES)
     s = _setup(arm, params, state, engine)
-    if engine == "fast":
-        from imututorial.methods._fast.m4 import loop as fast_loop
-
-        out = fast_loop(s)
-    else:
-        out = _loop_filterpy(s)
-    return _assemble(s, out)
+    return _assemble(s, _loop(s, engine))
 
 
 class _Setup(NamedTuple):
@@ -1133,6 +1127,21 @@ class _Loop(NamedTuple):
     P: np.ndarray
     exceed: np.ndarray
     diverged: bool
+    #: (n, 15, 15) the posterior covariance of every sample (only with ``keep_P``, else None;
+    #: method 6's smoother needs it)
+    P_post: np.ndarray | None = None
+
+
+def _loop(s: _Setup, engine: str, *, keep_P: bool = False) -> _Loop:
+    """The per-sample loop of ``engine`` (``"fast"``: the numba loop of
+    ``imututorial.methods._fast.m4``, ``"filterpy"``: :func:`_loop_filterpy`) from the shared
+    setup; ``keep_P`` also returns every sample's full posterior covariance (``_Loop.P_post``,
+    for method 6; off for method 4 itself)."""
+    if engine == "fast":
+        from imututorial.methods._fast.m4 import loop as fast_loop
+
+        return fast_loop(s, keep_P=keep_P)
+    return _loop_filterpy(s, keep_P=keep_P)
 
 
 def _setup(
@@ -1232,9 +1241,9 @@ def _setup(
     )
 
 
-def _loop_filterpy(s: _Setup) -> _Loop:
+def _loop_filterpy(s: _Setup, keep_P: bool = False) -> _Loop:
     """The per-sample loop with filterpy's :class:`~filterpy.kalman.ExtendedKalmanFilter` (the
-    reference engine)."""
+    reference engine); ``keep_P``: also every sample's posterior covariance (n, 15, 15)."""
     p, model, c, n, n_imu = s.p, s.model, s.c, s.n, s.n_imu
     R_imu, sig_imu, P0, bound, cam_at = s.R_imu, s.sig_imu, s.P0, s.bound, s.cam_at
     w_T, g_T, m_ua_T, m_fa_T, mag_ua, mag_fa = s.w_T, s.g_T, s.m_ua_T, s.m_fa_T, s.mag_ua, s.mag_fa
@@ -1259,6 +1268,7 @@ def _loop_filterpy(s: _Setup) -> _Loop:
     failure = np.zeros(n, dtype=bool)
     div_out = np.zeros(n, dtype=bool)
     lock_w = np.zeros(n)
+    P_post = np.empty((n, _NX, _NX)) if keep_P else None
 
     # h and H are computed once per sample (below) and handed to filterpy's update
     def hjac(x, h_H):
@@ -1336,17 +1346,23 @@ def _loop_filterpy(s: _Setup) -> _Loop:
             div_out[j] = diverged
             X[j] = ekf.x
             P_diag[j] = np.diag(ekf.P)
+            if keep_P:
+                P_post[j] = ekf.P
 
     return _Loop(
         X, P_diag, innov, cam_innov, nis_out, nis_ratio, nis_frac, cam_d2, cam_rejected, chol,
-        failure, div_out, lock_w, ekf.x.copy(), ekf.P.copy(), exceed, diverged,
+        failure, div_out, lock_w, ekf.x.copy(), ekf.P.copy(), exceed, diverged, P_post,
     )  # fmt: skip
 
 
-def _assemble(s: _Setup, out: _Loop) -> Trajectory:
-    """The Trajectory from the loop's output: orientations, positions, diagnostics, state."""
-    p, model, R_WT = s.p, s.model, s.R_WT
-    X = out.X
+def _outputs(
+    X: np.ndarray, model: ArmModel, R_WT: np.ndarray, p: Params, method: str = "method 4"
+) -> dict[str, np.ndarray]:
+    """Orientations, elbow, wrist and the Vicon-comparison points from the states ``X``
+    (n, 15) and the trunk orientation ``R_WT`` (n, 3, 3): ``joint_angles`` (n, 5) rad,
+    ``q_upper_arm``, ``q_forearm`` (n, 4), ``elbow_mm``, ``wrist_mm``, ``shoulder_mm``,
+    ``wrist_root_mm`` (n, 3) in W (shared with method 6, which builds them from its smoothed
+    states)."""
     angles = X[:, 0::3]
     R_TC, R_TU, R_TF = chain_rotations(angles, model)
     q_ua = quat.from_matrix(R_WT @ R_TU @ model.R_ua)
@@ -1365,8 +1381,22 @@ def _assemble(s: _Setup, out: _Loop) -> Trajectory:
         shoulder_T = R_TC @ model.clavicle
     shoulder = (R_WT @ shoulder_T[..., None])[..., 0]
     if not (np.isfinite(elbow).all() and np.isfinite(wrist).all()):  # pragma: no cover
-        raise ConfigurationError("method 4 produced non-finite positions")
-    final = State(
+        raise ConfigurationError(f"{method} produced non-finite positions")
+    return {
+        "joint_angles": angles,
+        "q_upper_arm": quat.normalize(q_ua),
+        "q_forearm": quat.normalize(q_fa),
+        "elbow_mm": elbow * MM_PER_M,
+        "wrist_mm": wrist * MM_PER_M,
+        "shoulder_mm": shoulder * MM_PER_M,
+        # Vicon comparison (reproduce.vicon_wrist): wrist relative to the chain root
+        "wrist_root_mm": (shoulder + wrist) * MM_PER_M,
+    }
+
+
+def _final_state(s: _Setup, out: _Loop) -> State:
+    """The filter state after the loop's last sample (to continue the run)."""
+    return State(
         x=out.x,
         P=out.P,
         trunk=s.st_t,
@@ -1375,7 +1405,11 @@ def _assemble(s: _Setup, out: _Loop) -> Trajectory:
         exceed=out.exceed,
         diverged=out.diverged,
     )
-    diag = {
+
+
+def _loop_diagnostics(out: _Loop) -> dict[str, np.ndarray]:
+    """The loop's per-sample diagnostics (see :func:`track`)."""
+    return {
         "P_diag": out.P_diag,
         "innovation_norm": out.innov,
         "camera_innovation_px": out.cam_innov,
@@ -1388,21 +1422,26 @@ def _assemble(s: _Setup, out: _Loop) -> Trajectory:
         "camera_gate_d2": out.cam_d2,
         "camera_rejected": out.cam_rejected,
         "diverged": out.diverged_at,
-        "joint_rates": X[:, 1::3],
-        "R_W_trunk": np.asarray(R_WT),
-        # Vicon comparison (reproduce.vicon_wrist): wrist relative to the chain root
-        "shoulder_mm": shoulder * MM_PER_M,
-        "wrist_root_mm": (shoulder + wrist) * MM_PER_M,
     }
+
+
+def _assemble(s: _Setup, out: _Loop) -> Trajectory:
+    """The Trajectory from the loop's output: orientations, positions, diagnostics, state."""
+    o = _outputs(out.X, s.model, s.R_WT, s.p)
+    diag = _loop_diagnostics(out)
+    diag["joint_rates"] = out.X[:, 1::3]
+    diag["R_W_trunk"] = np.asarray(s.R_WT)
+    diag["shoulder_mm"] = o["shoulder_mm"]
+    diag["wrist_root_mm"] = o["wrist_root_mm"]
     return Trajectory(
         method="m4",
-        q_upper_arm=quat.normalize(q_ua),
-        q_forearm=quat.normalize(q_fa),
-        elbow_mm=elbow * MM_PER_M,
-        wrist_mm=wrist * MM_PER_M,
-        joint_angles=angles,
+        q_upper_arm=o["q_upper_arm"],
+        q_forearm=o["q_forearm"],
+        elbow_mm=o["elbow_mm"],
+        wrist_mm=o["wrist_mm"],
+        joint_angles=o["joint_angles"],
         diagnostics=MappingProxyType(diag),
-        final_state=final,
+        final_state=_final_state(s, out),
     )
 
 

@@ -514,10 +514,11 @@ def _run(
     M, axis, sign, pts, skews, R_ua, R_fa, nc_shoulder, heading, r_imu, sig_imu, cam, lock_std,
     window, nis_fraction, bound_imu, bound_cam, offset, exceed, diverged,
     X, P_diag, innov, cam_innov, nis_out, nis_ratio, nis_frac, cam_d2, chol, lock_w,
-    cam_rejected, failure, div_out,
+    cam_rejected, failure, div_out, keep_P, P_post,
 ):  # fmt: skip
     """The per-sample loop of ``m4_chain_ekf._loop_filterpy`` (see the module docstring);
-    ``x``, ``P``, ``exceed`` are updated in place, the final ``diverged`` is returned."""
+    ``x``, ``P``, ``exceed`` are updated in place, the final ``diverged`` is returned; with
+    ``keep_P`` every sample's posterior P goes into ``P_post`` (n, 15, 15)."""
     n = z_imu.shape[0]
     n_imu = r_imu.shape[0]
     m_max = n_imu + 2
@@ -655,12 +656,16 @@ def _run(
         for i in range(_NX):
             X[j, i] = x[i]
             P_diag[j, i] = P[i, i]
+        if keep_P:
+            for i in range(_NX):
+                for k in range(_NX):
+                    P_post[j, i, k] = P[i, k]
     return diverged
 
 
-def loop(s):
+def loop(s, keep_P=False):
     """The fast engine's loop: ``m4_chain_ekf._loop_filterpy``'s output from the same
-    ``m4_chain_ekf._Setup``."""
+    ``m4_chain_ekf._Setup`` (``keep_P``: with every sample's posterior covariance)."""
     p, model, n, n_imu = s.p, s.model, s.n, s.n_imu
     f64 = np.ascontiguousarray
     ax = _axes(model.side)
@@ -709,6 +714,7 @@ def loop(s):
     cam_rejected = np.zeros(n, dtype=bool)
     failure = np.zeros(n, dtype=bool)
     div_out = np.zeros(n, dtype=bool)
+    P_post = np.empty((n if keep_P else 0, _NX, _NX))
     diverged = _run(
         x, P, f64(s.P0), f64(s.F), f64(s.Q), f64(s.z_imu, dtype=float), inputs, has_cam,
         cam_uv, R_T_cam, d_T, intr, f64(model.M, dtype=float), axis, sign, pts, skews,
@@ -718,9 +724,9 @@ def loop(s):
         int(p.nis_window), float(p.nis_fraction), float(s.bound[n_imu]),
         float(s.bound[n_imu + 2]), int(s.offset), exceed, bool(s.diverged),
         X, P_diag, innov, cam_innov, nis, nis_ratio, nis_frac, cam_d2, chol, lock_w,
-        cam_rejected, failure, div_out,
+        cam_rejected, failure, div_out, bool(keep_P), P_post,
     )  # fmt: skip
     return _Loop(
         X, P_diag, innov, cam_innov, nis, nis_ratio, nis_frac, cam_d2, cam_rejected, chol,
-        failure, div_out, lock_w, x, P, exceed, bool(diverged),
+        failure, div_out, lock_w, x, P, exceed, bool(diverged), P_post if keep_P else None,
     )  # fmt: skip
