@@ -1,10 +1,13 @@
 """Method 6 (the RTS smoother on method 4's chain EKF); the registry contract test runs its
 shape, determinism and split-run checks on the plain input.
 
-* the RTS pass equals the batch Gaussian posterior of a linear model (exact), the fixed-lag
-  pass equals it with a lag beyond the run and the filter with lag 0;
-* the forward pass equals method 4's filter exactly (with the camera and the trunk and head
-  filters): the smoother starts from method 4, nothing else;
+* the RTS pass equals the batch Gaussian posterior of a linear model (exact) and, with
+  method 4's block-diagonal process model, the RTS recursion written with numpy; the
+  fixed-lag pass equals it with a lag beyond the run and the filter with lag 0; bad input to
+  the passes;
+* the forward pass equals method 4's filter exactly, each engine (with the camera and the
+  trunk and head filters): the smoother starts from method 4, nothing else; both engines
+  give the same diagnostics and state;
 * noise-free twin, truth-fed geometry: the smoothed wrist follows the true wrist;
 * a realistic twin subject (profile seed 0): the smoother is not worse than the forward filter
   it smooths (E against the true wrist, each run; a finding on this twin subject, asserted as
@@ -32,14 +35,19 @@ RUNS = ("L_EF", "L_SF", "L_SA")
 
 
 # ---------------------------------------------------------------------------- linear exactness
-def _linear_problem(n=40, seed=3):
-    """A random linear-Gaussian chain (d = 3), its forward Kalman posteriors and the batch
-    posterior mean and covariance (the normal equations over all states at once)."""
+def _linear_problem(n=40, seed=3, model="random"):
+    """A linear-Gaussian chain, its forward Kalman posteriors and the batch posterior mean and
+    covariance (the normal equations over all states at once). ``model``: ``"random"`` (d = 3,
+    dense F) or ``"m4"`` (method 4's process model, Eq. 17: d = 15, block-diagonal F)."""
     rng = np.random.default_rng(seed)
-    d = 3
-    F = np.eye(d) + 0.1 * rng.normal(size=(d, d))
-    A = rng.normal(size=(d, d))
-    Q = 0.05 * (A @ A.T + np.eye(d))
+    if model == "m4":
+        F, Q = m4.process_model(0.01, m4.Params())
+        d = F.shape[0]
+    else:
+        d = 3
+        F = np.eye(d) + 0.1 * rng.normal(size=(d, d))
+        A = rng.normal(size=(d, d))
+        Q = 0.05 * (A @ A.T + np.eye(d))
     H = rng.normal(size=(2, d))
     R = 0.3 * np.eye(2)
     P0 = np.eye(d)
@@ -84,8 +92,35 @@ def test_rts_equals_the_batch_posterior_of_a_linear_model():
     xs, Ps = m6.rts(xf, Pf, F, Q)
     np.testing.assert_allclose(xs, mean, atol=1e-9)
     np.testing.assert_allclose(Ps, covs, atol=1e-9)
+    # exactly symmetric (the last one is the forward posterior)
+    np.testing.assert_array_equal(Ps[:-1], np.swapaxes(Ps[:-1], 1, 2))
+    np.testing.assert_array_equal(m6.rts(xf, Pf, F, Q, covariance=False)[0], xs)
     # the smoother's covariance is never larger than the filter's
     assert all(np.linalg.eigvalsh(Pf[k] - Ps[k]).min() > -1e-12 for k in range(len(xs)))
+
+
+def test_rts_with_method_4s_process_model_is_the_textbook_recursion():
+    """Method 4's block-diagonal F (the compiled pass skips its zeros; d = 15, Q of the white
+    jerk, cond(Q) ~ 1e11, too ill-conditioned for the batch normal equations above): the RTS
+    equations of the module docstring written out with dense numpy products."""
+    xf, Pf, F, Q, _, _ = _linear_problem(model="m4")
+    n = len(xf)
+    xs, Ps = xf.copy(), Pf.copy()
+    for k in range(n - 2, -1, -1):
+        Pm = F @ Pf[k] @ F.T + Q
+        G = Pf[k] @ F.T @ np.linalg.inv(Pm)
+        xs[k] = xf[k] + G @ (xs[k + 1] - F @ xf[k])
+        Ps[k] = Pf[k] + G @ (Ps[k + 1] - Pm) @ G.T
+    got_x, got_P = m6.rts(xf, Pf, F, Q)
+    np.testing.assert_allclose(got_x, xs, rtol=1e-9, atol=1e-9 * np.abs(xs).max())
+    np.testing.assert_allclose(got_P, Ps, rtol=1e-7, atol=1e-9 * np.abs(Ps).max())
+    lag = 6
+    fl = m6.fixed_lag(xf, Pf, F, Q, lag)
+    for k in (0, 17, n - 3):
+        end = min(k + lag, n - 1)
+        np.testing.assert_allclose(
+            fl[k], m6.rts(xf[: end + 1], Pf[: end + 1], F, Q, covariance=False)[0][k], atol=1e-12
+        )
 
 
 def test_fixed_lag_between_the_filter_and_the_smoother():
@@ -104,6 +139,27 @@ def test_fixed_lag_between_the_filter_and_the_smoother():
     broken[20] = True
     xs, _ = m6.rts(xf, Pf, F, Q, broken)
     np.testing.assert_allclose(xs[:20], m6.rts(xf[:20], Pf[:20], F, Q)[0], atol=1e-12)
+    np.testing.assert_allclose(xs[20:], m6.rts(xf[20:], Pf[20:], F, Q)[0], atol=1e-12)
+    fl = m6.fixed_lag(xf, Pf, F, Q, lag, broken)
+    for k in (10, 15, 19, 20, 30):
+        end = min(k + lag, n - 1)
+        xs, _ = m6.rts(xf[: end + 1], Pf[: end + 1], F, Q, broken[: end + 1], covariance=False)
+        np.testing.assert_allclose(fl[k], xs[k], atol=1e-12)
+
+
+def test_backward_passes_check_their_input():
+    xf, Pf, F, Q, _, _ = _linear_problem(n=10)
+    with pytest.raises(ConfigurationError, match=r"rts: P must be \(10, 3, 3\)"):
+        m6.rts(xf, Pf[:-1], F, Q)
+    with pytest.raises(ConfigurationError, match="fixed_lag: broken"):
+        m6.fixed_lag(xf, Pf, F, Q, 3, np.zeros(9, bool))
+    with pytest.raises(ConfigurationError, match="lag"):
+        m6.fixed_lag(xf, Pf, F, Q, 2.5)
+    # a process noise that makes P⁻ indefinite: a clear error, no NaN
+    with pytest.raises(ConfigurationError, match=r"sample \d+ .*not positive definite"):
+        m6.rts(xf, Pf, F, -10.0 * np.eye(3))
+    with pytest.raises(ConfigurationError, match="not positive definite"):
+        m6.fixed_lag(xf, Pf, F, -10.0 * np.eye(3), 4)
 
 
 # ---------------------------------------------------------------------------- on the twin
@@ -136,21 +192,50 @@ def _arm_with_camera(result, run="L_EF"):
     return with_camera(arm, cams.for_run(ds, run, "L"))
 
 
-def test_forward_pass_is_method_4(realistic_result):
+@pytest.mark.parametrize("engine", m6.ENGINES)
+def test_forward_pass_is_method_4(realistic_result, engine):
+    """Method 4's own setup and loop (each engine): the same states, covariances,
+    diagnostics and final state as ``m4.track`` with that engine, bit for bit."""
     arm = _arm_with_camera(realistic_result)
-    t4 = m4.track(arm, m4.Params.paper())
-    fw = m6.forward_pass(arm, m4.Params.paper())
+    t4 = m4.track(arm, m4.Params.paper(), engine=engine)
+    fw = m6.forward_pass(arm, m4.Params.paper(), engine=engine)
     assert np.isfinite(t4.diagnostics["camera_innovation_px"]).any()  # the camera is used
-    # bit-equal to filterpy's loop; a tolerance at round-off for a compiled method-4 engine
-    close = {"rtol": 0.0, "atol": 1e-9}
-    np.testing.assert_allclose(fw.x[:, 0::3], t4.joint_angles, **close)
-    P_diag = np.diagonal(fw.P, axis1=1, axis2=2)
-    np.testing.assert_allclose(P_diag, t4.diagnostics["P_diag"], rtol=1e-9, atol=0.0)
-    lag0 = m6.track(arm, m6.Params.sliding(lag_s=0.0))
-    np.testing.assert_allclose(lag0.wrist_mm, t4.wrist_mm, **close)
-    np.testing.assert_allclose(lag0.q_forearm, t4.q_forearm, **close)
-    off = realistic_result.trajectories[("m6", "L_EF")]
-    np.testing.assert_allclose(off.diagnostics["filtered_wrist_mm"], t4.wrist_mm, **close)
+    np.testing.assert_array_equal(fw.x[:, 0::3], t4.joint_angles)
+    np.testing.assert_array_equal(np.diagonal(fw.P, axis1=1, axis2=2), t4.diagnostics["P_diag"])
+    for key, value in fw.diagnostics.items():
+        np.testing.assert_array_equal(value, t4.diagnostics[key], key)
+    np.testing.assert_array_equal(fw.state.x, t4.final_state.x)
+    np.testing.assert_array_equal(fw.state.P, t4.final_state.P)
+    np.testing.assert_array_equal(fw.R_WT, t4.diagnostics["R_W_trunk"])
+    lag0 = m6.track(arm, m6.Params.sliding(lag_s=0.0), engine=engine)
+    np.testing.assert_array_equal(lag0.wrist_mm, t4.wrist_mm)
+    np.testing.assert_array_equal(lag0.q_forearm, t4.q_forearm)
+    if engine == m6.ENGINES[0]:  # the pipeline runs the default engine
+        off = realistic_result.trajectories[("m6", "L_EF")]
+        np.testing.assert_array_equal(off.diagnostics["filtered_wrist_mm"], t4.wrist_mm)
+
+
+def test_engines_give_the_same_diagnostics_and_state(realistic_result):
+    """Both engines (method 4's, for the forward pass) on the sliding smoother with the
+    camera: every diagnostic and the state agree to rounding, and check the input alike."""
+    arm = _arm_with_camera(realistic_result, "L_SF").select(slice(0, 400))
+    params = m6.Params.sliding(lag_s=0.3)
+    a, b = (m6.track(arm, params, engine=e) for e in m6.ENGINES)
+    assert set(a.diagnostics) == set(b.diagnostics)
+    for key, value in a.diagnostics.items():
+        np.testing.assert_allclose(b.diagnostics[key], value, rtol=1e-7, atol=1e-9, err_msg=key)
+    sa, sb = a.final_state, b.final_state
+    for name in ("x_post", "P_post", "broken", "R_WT"):
+        np.testing.assert_allclose(getattr(sb, name), getattr(sa, name), rtol=1e-7, atol=1e-12)
+    np.testing.assert_allclose(sb.filter.P, sa.filter.P, rtol=1e-7, atol=1e-12)
+    segs = {k: v for k, v in arm.segments.items() if k != "forearm"}
+    for engine in m6.ENGINES:
+        with pytest.raises(ConfigurationError, match="forearm"):
+            m6.track(dataclasses.replace(arm, segments=segs), params, engine=engine)
+    with pytest.raises(ConfigurationError, match="engine"):
+        m6.track(arm, params, engine="numba")
+    with pytest.raises(ConfigurationError, match="engine"):
+        m6.forward_pass(arm, m4.Params(), engine="numba")
 
 
 def test_noise_free_twin_with_the_true_geometry():

@@ -116,20 +116,26 @@ def test_split_run_equals_one_run(arm, name, preset):
             spec.track(arm.select(slice(cut, N)), params, donor)
         return
     second = spec.track(arm.select(slice(cut, N)), params, first.final_state)
-    # a preset with a fixed lag (method 6 sliding) marks the outputs of a call's end whose
-    # lag is incomplete as provisional; the continued call returns their final values
-    provisional = np.asarray(first.diagnostics.get("provisional", np.zeros(cut, bool)))
-    m = int(provisional.sum())
-    assert not provisional[: cut - m].any()
     for field in ("q_upper_arm", "q_forearm", "wrist_mm"):
-        joined = np.concatenate(
-            [
-                getattr(first, field)[: cut - m],
-                second.diagnostics[f"revised_{field}"] if m else getattr(first, field)[:0],
-                getattr(second, field),
-            ]
-        )
+        joined = _joined(first, second, field)
         np.testing.assert_allclose(joined, getattr(whole, field), atol=1e-9, err_msg=field)
+
+
+def _joined(first, second, field: str) -> np.ndarray:
+    """A split run's ``field``, joined: a preset with a fixed lag (method 6 sliding) marks the
+    outputs of a call's end whose lag is incomplete as provisional; the continued call returns
+    their final values (``revised_<field>``), which replace them."""
+    n = len(getattr(first, field))
+    provisional = np.asarray(first.diagnostics.get("provisional", np.zeros(n, bool)))
+    m = int(provisional.sum())
+    assert not provisional[: n - m].any()
+    return np.concatenate(
+        [
+            getattr(first, field)[: n - m],
+            second.diagnostics[f"revised_{field}"] if m else getattr(first, field)[:0],
+            getattr(second, field),
+        ]
+    )
 
 
 ENGINE_CASES = [
@@ -168,8 +174,7 @@ def test_engines_give_the_same_trajectory(arm, name, preset, engine):
         arm.select(slice(cut, N)), params, first.final_state, engine=spec.engines[0]
     )
     for field in fields:
-        joined = np.concatenate([getattr(first, field), getattr(second, field)])
-        close(joined, getattr(ref, field), field)
+        close(_joined(first, second, field), getattr(ref, field), field)
 
 
 @pytest.mark.parametrize("name", list(METHODS))

@@ -30,10 +30,12 @@ from ``x̂ˢ_{N−1} = x̂⁺_{N−1}``. Two modes (``Params.mode``):
   provisional ones.
 
 With ``lag_s = 0`` the sliding mode is method 4's filter itself (``x̂(k | k)``): the forward
-pass here is a copy of :func:`imututorial.methods.m4_chain_ekf.track`'s loop that also keeps
-the full covariance of every sample; a test checks that it equals method 4. The measurement
-model, its Jacobian, the calibration, the trunk/head filters, the camera gate and the
-gimbal-lock pseudo-measurement are method 4's own functions.
+pass is :func:`imututorial.methods.m4_chain_ekf.track`'s own setup and per-sample loop (either
+of its engines, ``engine=``), asked to also return the full covariance of every sample; a
+test checks that it equals method 4. The outputs are built by method 4's own assembly. The
+backward passes (:func:`rts`, :func:`fixed_lag`) are compiled with numba
+(``imututorial.methods._fast.m6``, their only implementation; tests check them against the
+batch posterior of a linear model and against the recursion above written with numpy).
 
 A forward sample that method 4 would re-initialise (a numerical failure) breaks the chain: the
 smoother does not smooth across it (``G = 0`` there). The outputs (orientations, elbow, wrist)
@@ -55,16 +57,16 @@ from types import MappingProxyType
 from typing import Any, Literal
 
 import numpy as np
-import scipy.linalg
 
 from imututorial import quaternion as quat
-from imututorial.conventions import GRAVITY, MM_PER_M
 from imututorial.errors import ConfigurationError
 from imututorial.methods import m4_chain_ekf as m4
 from imututorial.methods.base import ArmInput, MethodSpec, Trajectory, check_engine, register
 
-#: engines of :func:`track` (:data:`~imututorial.methods.base.ENGINES`), the default first
-ENGINES = ("filterpy",)
+#: engines of :func:`track` (:data:`~imututorial.methods.base.ENGINES`), the default first:
+#: method 4's engine that runs the forward pass (the backward passes, :func:`rts` and
+#: :func:`fixed_lag`, have one compiled implementation, the same for both)
+ENGINES = ("fast", "filterpy")
 
 __all__ = [
     "Forward",
@@ -76,8 +78,6 @@ __all__ = [
     "rts",
     "track",
 ]
-
-_NX = 15
 
 
 # ---------------------------------------------------------------------------- parameters
@@ -201,179 +201,56 @@ class Forward:
     state: m4.State
 
 
-def forward_pass(arm: ArmInput, p: m4.Params, state: m4.State | None = None) -> Forward:
-    """Method 4's EKF over ``arm`` (:func:`imututorial.methods.m4_chain_ekf.track`'s loop,
-    written without filterpy's object and keeping the full ``P⁺`` of every sample).
-
-    Same update as filterpy's ``ExtendedKalmanFilter`` (Joseph form), the camera gate, the
-    gimbal-lock pseudo-measurement and the re-initialisation on a numerical failure; the NIS
-    divergence bookkeeping as method 4.
+def forward_pass(
+    arm: ArmInput, p: m4.Params, state: m4.State | None = None, *, engine: str = ENGINES[0]
+) -> Forward:
+    """Method 4's EKF over ``arm``, keeping the full ``P⁺`` of every sample: method 4's own
+    setup and per-sample loop (:func:`imututorial.methods.m4_chain_ekf.track`'s, engine
+    ``engine`` of :data:`ENGINES`), with the loop's option to return every posterior
+    covariance; the same update, camera gate, gimbal-lock pseudo-measurement,
+    re-initialisation on a numerical failure and NIS bookkeeping.
     """
-    for seg in ("upper_arm", "forearm"):
-        if seg not in arm.segments:
-            raise ConfigurationError(f"method 6 needs the {seg!r} signals")
-    cal = arm.calibration
-    model = m4.ArmModel.build(cal, p)
-    c = m4.calibrate(arm, p)
-    n = arm.n_samples
-    dt = float(arm.dt)
-    R_WT, w_T, R_Wh, st_t, st_h = m4._orientations(arm, p, c, state)
-    ua, fa = arm.segments["upper_arm"], arm.segments["forearm"]
-    gyro_ua, gyro_fa = np.asarray(ua.gyro, float), np.asarray(fa.gyro, float)
-    if p.use_gyro_bias:
-        gyro_ua = gyro_ua - np.asarray(cal.gyro_bias["upper_arm"])
-        gyro_fa = gyro_fa - np.asarray(cal.gyro_bias["forearm"])
-    z_imu = np.hstack([gyro_ua, np.asarray(ua.acc, float), gyro_fa, np.asarray(fa.acc, float)])
-    R_TW = np.swapaxes(R_WT, 1, 2)
-    g_T = R_TW @ np.array([0.0, 0.0, GRAVITY])
-    m_ua_T = R_TW @ c.m_W_ua
-    m_fa_T = R_TW @ c.m_W_fa
-    offset = 0 if state is None else state.n_samples
-    cam_at: dict[int, np.ndarray] = {}
-    cam = arm.camera
-    R_T_cam = K = None
-    if cam is not None and p.use_camera and c.camera_shoulder_m is not None:
-        idx = np.asarray(cam["index"], dtype=int) - offset
-        uv = np.asarray(cam["uv"], dtype=float)
-        valid = np.asarray(cam.get("valid", np.ones(idx.size, bool)), dtype=bool)
-        keep = valid & (idx >= 0) & (idx < n) & np.isfinite(uv).all(axis=1)
-        cam_at = {int(i): uv[j] for j, i in zip(np.flatnonzero(keep), idx[keep], strict=True)}
-        R_T_cam = R_TW @ R_Wh @ np.asarray(cam["R_unit_camera"], dtype=float)
-        K = np.asarray(cam["intrinsics"], dtype=float)
-    heading = p.use_heading
-    n_imu = 12 + (2 if heading else 0)
-    r_imu = np.array(
-        [p.gyro_noise**2] * 3
-        + [p.acc_noise**2] * 3
-        + [p.gyro_noise**2] * 3
-        + [p.acc_noise**2] * 3
-        + ([p.heading_noise**2] * 2 if heading else [])
+    check_engine("m6", engine, ENGINES)
+    s = m4._setup(arm, p, state, engine)
+    out = m4._loop(s, engine, keep_P=True)
+    return Forward(
+        x=out.X,
+        P=out.P_post,
+        F=s.F,
+        Q=s.Q,
+        broken=out.failure,
+        model=s.model,
+        R_WT=np.asarray(s.R_WT),
+        diagnostics=MappingProxyType(m4._loop_diagnostics(out)),
+        state=m4._final_state(s, out),
     )
-    R_imu = np.diag(r_imu)
-    R_cam = np.diag(np.r_[r_imu, [p.pixel_noise**2] * 2])
-    sig_imu = np.sqrt(r_imu)
-    F, Q = m4.process_model(dt, p)
-    P0 = np.diag(np.tile(np.array(p.initial_std, dtype=float) ** 2, 5))
-    if state is None:
-        x, P = np.zeros(_NX), P0.copy()
-        exceed = np.zeros(p.nis_window, dtype=bool)
-        diverged = False
-    else:
-        x, P = np.array(state.x, dtype=float), np.array(state.P, dtype=float)
-        exceed = np.array(state.exceed, dtype=bool)
-        diverged = bool(state.diverged)
-        if exceed.shape != (p.nis_window,):
-            raise ConfigurationError("state.exceed does not match Params.nis_window")
-    eye = np.eye(_NX)
-    Ft = F.T
-    X = np.empty((n, _NX))
-    PP = np.empty((n, _NX, _NX))
-    broken = np.zeros(n, dtype=bool)
-    nis_out = np.empty(n)
-    innov = np.empty(n)
-    cam_rejected = np.zeros(n, dtype=bool)
-    div_out = np.zeros(n, dtype=bool)
-    pos = (offset + np.arange(n)) % p.nis_window
-    z_all = np.hstack([z_imu, np.zeros((n, 2))]) if heading else z_imu
-    bound = {m: p.nis_factor * m4._chi2(m, p.nis_probability) for m in (n_imu, n_imu + 2)}
-    n_exceed = int(exceed.sum())
-    mag_ua, mag_fa = np.asarray(ua.mag, float), np.asarray(fa.mag, float)
-    with np.errstate(over="ignore", invalid="ignore"):
-        for j in range(n):
-            x_good = x.copy()
-            x = F @ x
-            P = F @ P @ Ft + Q
-            uvj = cam_at.get(j)
-            if uvj is not None:
-                inp = m4.Inputs(
-                    w_T[j], g_T[j], m_ua_T[j], m_fa_T[j], mag_ua[j], mag_fa[j],
-                    R_T_cam[j], c.camera_shoulder_m, K,
-                )  # fmt: skip
-            else:
-                inp = m4.Inputs(w_T[j], g_T[j], m_ua_T[j], m_fa_T[j], mag_ua[j], mag_fa[j])
-            z, Rj = z_all[j], R_imu
-            y = SI = None
-            try:
-                h, H = m4.measurement(x, model, inp, heading=heading)
-                if uvj is not None:
-                    Hc = H[-2:]
-                    yc = uvj - h[-2:]
-                    R_cam[-2:, -2:] = m4.camera_noise(x, model, inp, p)
-                    Sc = Hc @ P @ Hc.T + R_cam[-2:, -2:]
-                    a, b, d = Sc[0, 0], Sc[0, 1], Sc[1, 1]
-                    d2 = float(d * yc[0] ** 2 - 2 * b * yc[0] * yc[1] + a * yc[1] ** 2)
-                    d2 /= float(a * d - b * b)
-                    if d2 <= p.camera_gate:
-                        z, Rj = np.concatenate([z, uvj]), R_cam
-                    else:
-                        cam_rejected[j] = True
-                        h, H = h[:-2], H[:-2]
-                # filterpy's ExtendedKalmanFilter.update (Joseph form)
-                PHT = P @ H.T
-                S = H @ PHT + Rj
-                SI = scipy.linalg.inv(S)  # as filterpy (bit-equal to method 4)
-                Kg = PHT @ SI
-                y = z - h
-                x = x + Kg @ y
-                I_KH = eye - Kg @ H
-                P = I_KH @ P @ I_KH.T + Kg @ Rj @ Kg.T
-                x, P, _ = m4.lock_update(x, P, p.lock_rate_std)
-                ok = True
-            except (ValueError, np.linalg.LinAlgError):
-                ok = False
-            P = 0.5 * (P + P.T)
-            ok = ok and math.isfinite(float(x.sum() + P.sum()))
-            chol = m4._cholesky_min(P) if ok else -1.0
-            nis = float(y @ SI @ y) if ok else math.inf
-            if ok and chol > 0.0 and math.isfinite(nis):
-                e = y[:n_imu] / sig_imu
-                innov[j] = math.sqrt(e @ e)
-            else:
-                broken[j] = True
-                diverged = True
-                x = np.where(np.isfinite(x_good), x_good, 0.0)
-                P = P0.copy()
-                nis = innov[j] = float("inf")
-            ratio = nis / bound[z.size]
-            over = not ratio <= 1.0
-            n_exceed += int(over) - int(exceed[pos[j]])
-            exceed[pos[j]] = over
-            if n_exceed / p.nis_window >= p.nis_fraction:
-                diverged = True
-            nis_out[j] = nis
-            div_out[j] = diverged
-            X[j] = x
-            PP[j] = P
-    final = m4.State(
-        x=x.copy(),
-        P=P.copy(),
-        trunk=st_t,
-        head=st_h,
-        n_samples=offset + n,
-        exceed=exceed,
-        diverged=diverged,
-    )
-    diag = {
-        "nis": nis_out,
-        "innovation_norm": innov,
-        "camera_rejected": cam_rejected,
-        "numerical_failure": broken.copy(),
-        "diverged": div_out,
-    }
-    return Forward(X, PP, F, Q, broken, model, np.asarray(R_WT), MappingProxyType(diag), final)
 
 
 # ---------------------------------------------------------------------------- smoothing
-def _gains(x: np.ndarray, P: np.ndarray, F: np.ndarray, Q: np.ndarray, broken: np.ndarray):
-    """Per sample k < n − 1: the smoother gain ``G_k`` (n−1, 15, 15), the prediction
-    ``F x̂⁺_k`` (n−1, 15) and ``P⁻_{k+1}`` (n−1, 15, 15); ``G_k = 0`` where sample k + 1 was
-    re-initialised."""
-    Pm = F @ P[:-1] @ F.T + Q  # P⁻_{k+1}
-    Pm = 0.5 * (Pm + np.swapaxes(Pm, 1, 2))
-    # G = P⁺ Fᵀ (P⁻)⁻¹  ⇔  P⁻ Gᵀ = F P⁺ (P⁻ symmetric)
-    G = np.swapaxes(np.linalg.solve(Pm, F @ P[:-1]), 1, 2)
-    G[broken[1:]] = 0.0
-    return G, x[:-1] @ F.T, Pm
+def _backward_input(x, P, F, Q, broken, name: str):
+    """The backward passes' arrays, checked (float64, C-contiguous)."""
+    x = np.ascontiguousarray(x, dtype=float)
+    P = np.ascontiguousarray(P, dtype=float)
+    F = np.ascontiguousarray(F, dtype=float)
+    Q = np.ascontiguousarray(Q, dtype=float)
+    if x.ndim != 2:
+        raise ConfigurationError(f"{name}: x must be (n, d), got shape {x.shape}")
+    n, d = x.shape
+    for label, a, shape in (("P", P, (n, d, d)), ("F", F, (d, d)), ("Q", Q, (d, d))):
+        if a.shape != shape:
+            raise ConfigurationError(f"{name}: {label} must be {shape}, got shape {a.shape}")
+    broken = np.zeros(n, dtype=bool) if broken is None else np.asarray(broken, dtype=bool)
+    if broken.shape != (n,):
+        raise ConfigurationError(f"{name}: broken must be ({n},), got shape {broken.shape}")
+    return x, P, F, Q, np.ascontiguousarray(broken)
+
+
+def _not_spd(name: str, k: int):
+    if k >= 0:
+        raise ConfigurationError(
+            f"{name}: the predicted covariance P⁻ at sample {k + 1} (F P⁺ Fᵀ + Q) is not "
+            "positive definite"
+        )
 
 
 def rts(
@@ -385,7 +262,8 @@ def rts(
     *,
     covariance: bool = True,
 ) -> tuple[np.ndarray, np.ndarray | None]:
-    """The Rauch–Tung–Striebel backward pass (see the module docstring).
+    """The Rauch–Tung–Striebel backward pass (see the module docstring; compiled:
+    ``imututorial.methods._fast.m6``, the products with ``F`` skip its zero entries).
 
     Parameters
     ----------
@@ -405,20 +283,14 @@ def rts(
     Ps : (n, d, d) or None
         ``Pˢ_k``.
     """
-    x = np.asarray(x, dtype=float)
-    P = np.asarray(P, dtype=float)
-    n = x.shape[0]
-    broken = np.zeros(n, dtype=bool) if broken is None else np.asarray(broken, dtype=bool)
+    from imututorial.methods._fast import m6 as fast
+
+    x, P, F, Q, broken = _backward_input(x, P, F, Q, broken, "rts")
     xs = x.copy()
-    Ps = P.copy() if covariance else None
-    if n < 2:
-        return xs, Ps
-    G, xp, Pm = _gains(x, P, F, Q, broken)
-    for k in range(n - 2, -1, -1):
-        xs[k] = x[k] + G[k] @ (xs[k + 1] - xp[k])
-        if covariance:
-            Ps[k] = P[k] + G[k] @ (Ps[k + 1] - Pm[k]) @ G[k].T
-    return xs, Ps
+    Ps = P.copy() if covariance else np.empty((0, *P.shape[1:]))
+    if x.shape[0] >= 2:
+        _not_spd("rts", fast.rts(x, P, F, Q, broken, covariance, xs, Ps))
+    return xs, (Ps if covariance else None)
 
 
 def fixed_lag(
@@ -431,26 +303,20 @@ def fixed_lag(
 ) -> np.ndarray:
     """The fixed-lag smoother: ``x̂(k | min(k + lag, n − 1))`` for every k (n, d).
 
-    The RTS backward pass over the window ``k … k + lag`` ending at each sample, vectorised
-    over the windows (``lag`` backward steps of all windows at once).
+    The RTS backward pass (mean only) over the window ``k … k + lag`` ending at each sample,
+    every window from its own end (compiled: ``imututorial.methods._fast.m6``; each gain
+    ``G_t`` computed once, shared by the windows that contain t).
     """
-    x = np.asarray(x, dtype=float)
-    n = x.shape[0]
-    if lag < 0:
-        raise ConfigurationError(f"fixed_lag: lag must be ≥ 0, got {lag}")
-    if n < 2 or lag == 0:
+    from imututorial.methods._fast import m6 as fast
+
+    if not isinstance(lag, int | np.integer) or lag < 0:
+        raise ConfigurationError(f"fixed_lag: lag must be an integer ≥ 0, got {lag!r}")
+    x, P, F, Q, broken = _backward_input(x, P, F, Q, broken, "fixed_lag")
+    if x.shape[0] < 2 or lag == 0:
         return x.copy()
-    broken = np.zeros(n, dtype=bool) if broken is None else np.asarray(broken, dtype=bool)
-    G, xp, _ = _gains(x, np.asarray(P, dtype=float), F, Q, broken)
-    k = np.arange(n)
-    end = np.minimum(k + lag, n - 1)
-    s = x[end].copy()  # x̂(e | e) at each window's end
-    for i in range(lag - 1, -1, -1):
-        t = k + i  # the sample each window is at in this backward step
-        act = t < end  # windows that have reached their own samples
-        tt = t[act]
-        s[act] = x[tt] + np.einsum("kij,kj->ki", G[tt], s[act] - xp[tt])
-    return s
+    out = np.empty_like(x)
+    _not_spd("fixed_lag", fast.fixed_lag(x, P, F, Q, broken, int(lag), out))
+    return out
 
 
 # ---------------------------------------------------------------------------- one unit
@@ -526,35 +392,7 @@ def orientation(
     return quat.normalize(w_f[:, None] * fwd + w_b[:, None] * bwd)
 
 
-# ---------------------------------------------------------------------------- outputs
-def _outputs(X: np.ndarray, model: m4.ArmModel, R_WT: np.ndarray, p: m4.Params):
-    """Orientations, elbow, wrist and the Vicon-comparison points from the states (n, 15),
-    as :func:`imututorial.methods.m4_chain_ekf.track` builds them."""
-    angles = X[:, 0::3]
-    R_TC, R_TU, R_TF = m4.chain_rotations(angles, model)
-    q_ua = quat.normalize(quat.from_matrix(R_WT @ R_TU @ model.R_ua))
-    q_fa = quat.normalize(quat.from_matrix(R_WT @ R_TF @ model.R_fa))
-    elbow_T, wrist_T = m4.positions_from_angles(angles, model, authors=p.positions == "authors")
-    elbow = (R_WT @ elbow_T[..., None])[..., 0]
-    wrist = (R_WT @ wrist_T[..., None])[..., 0]
-    if p.positions == "authors":
-        shoulder_T = np.zeros_like(wrist_T)
-    else:
-        shoulder_T = R_TC @ model.clavicle
-    shoulder = (R_WT @ shoulder_T[..., None])[..., 0]
-    if not (np.isfinite(elbow).all() and np.isfinite(wrist).all()):  # pragma: no cover
-        raise ConfigurationError("method 6 produced non-finite positions")
-    return {
-        "joint_angles": angles,
-        "q_upper_arm": q_ua,
-        "q_forearm": q_fa,
-        "elbow_mm": elbow * MM_PER_M,
-        "wrist_mm": wrist * MM_PER_M,
-        "shoulder_mm": shoulder * MM_PER_M,
-        "wrist_root_mm": (shoulder + wrist) * MM_PER_M,
-    }
-
-
+# ---------------------------------------------------------------------------- method 6
 def track(
     arm: ArmInput,
     params: Params | None = None,
@@ -594,11 +432,12 @@ def track(
     if state is not None and not isinstance(state, State):
         raise ConfigurationError(f"state must be a m6_smoother.State, got {type(state)}")
     fp = p.filter
-    fw = forward_pass(arm, fp, None if state is None else state.filter)
+    fw = forward_pass(arm, fp, None if state is None else state.filter, engine=engine)
     n = fw.x.shape[0]
     lag = round(p.lag_s / float(arm.dt))
-    diag: dict[str, Any] = dict(fw.diagnostics)
-    filtered = _outputs(fw.x, fw.model, fw.R_WT, fp)
+    forward_keys = ("nis", "innovation_norm", "camera_rejected", "numerical_failure", "diverged")
+    diag: dict[str, Any] = {key: fw.diagnostics[key] for key in forward_keys}
+    filtered = m4._outputs(fw.x, fw.model, fw.R_WT, fp, "method 6")
     diag["filtered_joint_angles"] = filtered["joint_angles"]
     diag["filtered_wrist_mm"] = filtered["wrist_mm"]
     final = None
@@ -606,7 +445,7 @@ def track(
         xs, Ps = rts(fw.x, fw.P, fw.F, fw.Q, fw.broken)
         diag["P_diag"] = np.diagonal(Ps, axis1=1, axis2=2).copy()
         diag["lag_samples"] = (n - 1 - np.arange(n)).astype(float)
-        out = _outputs(xs, fw.model, fw.R_WT, fp)
+        out = m4._outputs(xs, fw.model, fw.R_WT, fp, "method 6")
     else:
         m = 0 if state is None else state.x_post.shape[0]
         # the previous call's provisional samples lead the window of this one
@@ -624,7 +463,7 @@ def track(
         # trunk orientations come with the state)
         keys = ("joint_angles", "q_upper_arm", "q_forearm", "elbow_mm", "wrist_mm")
         if m:
-            rev = _outputs(xs_all[:m], fw.model, state.R_WT, fp)
+            rev = m4._outputs(xs_all[:m], fw.model, state.R_WT, fp, "method 6")
         else:
             widths = {"joint_angles": 5, "q_upper_arm": 4, "q_forearm": 4}
             rev = {k: np.zeros((0, widths.get(k, 3))) for k in keys}
@@ -639,7 +478,7 @@ def track(
             broken=b_all[len(b_all) - keep :].copy(),
             R_WT=np.array(R_all[len(R_all) - keep :]),
         )
-        out = _outputs(xs, fw.model, fw.R_WT, fp)
+        out = m4._outputs(xs, fw.model, fw.R_WT, fp, "method 6")
     diag["shoulder_mm"] = out["shoulder_mm"]
     diag["wrist_root_mm"] = out["wrist_root_mm"]
     diag["R_W_trunk"] = fw.R_WT
