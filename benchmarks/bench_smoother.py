@@ -11,9 +11,10 @@ preset on ``--subjects`` subjects of the ``realistic`` profile
 (:func:`imututorial.population.evaluate`), and prints, against the true wrist and against
 the Vicon cluster, *E* and *C* per subject and run, how many (subject, run) cells method 6
 has a lower *E* than method 4 and how many it has the lowest *E* of all methods. Then the
-time per sample of method 6's forward pass (method 4's filter, keeping every covariance), its
-RTS pass and its fixed-lag pass, on one run. Writes ``cells.csv`` and ``summary.json`` to
-``--out`` (default ``_build/bench-smoother``).
+CPU time per sample (best of three) of method 4, of method 6 (offline and sliding, each
+engine), of its forward pass (method 4's loop, keeping every covariance), its RTS pass and
+its fixed-lag pass, on one run. Writes ``cells.csv`` and ``summary.json`` to ``--out``
+(default ``_build/bench-smoother``).
 """
 
 from __future__ import annotations
@@ -24,7 +25,9 @@ for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(var, "1")
 
 import argparse  # noqa: E402
+import functools  # noqa: E402
 import json  # noqa: E402
+import math  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
@@ -47,20 +50,26 @@ def speed(run: str = "L_SF") -> dict[str, float]:
     if cams is not None:
         arm = with_camera(arm, cams.for_run(dataset, run, cal.side))
     n = arm.n_samples
-    out = {}
-    t0 = time.perf_counter()
-    m4.track(arm, m4.Params.paper())
-    out["m4_track_us"] = (time.perf_counter() - t0) / n * 1e6
-    t0 = time.perf_counter()
+
+    def us(f) -> float:  # CPU time per sample, best of three (after a first, compiling call)
+        f()
+        best = math.inf
+        for _ in range(3):
+            t0 = time.process_time()
+            f()
+            best = min(best, time.process_time() - t0)
+        return best / n * 1e6
+
+    out = {"m4_track_us": us(lambda: m4.track(arm, m4.Params.paper()))}
+    for engine in m6.ENGINES:
+        for mode in ("offline", "sliding"):
+            run_m6 = functools.partial(m6.track, arm, m6.Params(mode=mode), engine=engine)
+            out[f"m6_{mode}_{engine}_us"] = us(run_m6)
     fw = m6.forward_pass(arm, m4.Params.paper())
-    out["m6_forward_us"] = (time.perf_counter() - t0) / n * 1e6
-    t0 = time.perf_counter()
-    m6.rts(fw.x, fw.P, fw.F, fw.Q, fw.broken)
-    out["m6_rts_us"] = (time.perf_counter() - t0) / n * 1e6
+    out["m6_forward_us"] = us(lambda: m6.forward_pass(arm, m4.Params.paper()))
+    out["m6_rts_us"] = us(lambda: m6.rts(fw.x, fw.P, fw.F, fw.Q, fw.broken))
     lag = round(m6.Params.sliding().lag_s / arm.dt)
-    t0 = time.perf_counter()
-    m6.fixed_lag(fw.x, fw.P, fw.F, fw.Q, lag, fw.broken)
-    out["m6_fixed_lag_us"] = (time.perf_counter() - t0) / n * 1e6
+    out["m6_fixed_lag_us"] = us(lambda: m6.fixed_lag(fw.x, fw.P, fw.F, fw.Q, lag, fw.broken))
     out["samples"] = n
     return out
 
