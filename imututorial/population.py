@@ -974,7 +974,8 @@ def compare_methods(
         Registry name(s) of the method(s) the caller is about: their rows come first. Not
         part of the evaluation: every caller gets the same numbers.
     profile, subjects, seed, methods, runs, config, mode, jobs, scheduler, progress
-        As in :func:`evaluate` (``methods``: default all; ``runs``: the paper's three).
+        As in :func:`evaluate` (``methods``: default every registered method that has each of
+        ``presets``; ``runs``: the paper's three).
     presets
         The presets of the main table (``"paper"``, ``"authors_code"``).
     oracle
@@ -1004,7 +1005,16 @@ def compare_methods(
 
     if subjects < 2:
         raise ConfigurationError(f"subjects={subjects}: a population needs at least 2 subjects")
-    names = list(methods) if methods else list(METHODS)
+    preset_list = list(presets)
+    # default: every registered method that has each preset (the paper's methods; method 6,
+    # beyond the paper, has its own presets and is compared in its chapter and all-methods)
+    names = (
+        list(methods)
+        if methods
+        else [n for n, spec in METHODS.items() if all(p in spec.presets for p in preset_list)]
+    )
+    if not names or not preset_list:
+        raise ConfigurationError(f"presets {preset_list}: no registered method has each of them")
     focus_names = [focus] if isinstance(focus, str) else list(focus or [])
     unknown = [m for m in names + focus_names if m not in METHODS]
     if unknown:
@@ -1012,7 +1022,6 @@ def compare_methods(
     missing = [m for m in focus_names if m not in names]
     if missing:
         raise ConfigurationError(f"focus {missing} is not among the methods compared {names}")
-    preset_list = list(presets)
     bad = [p for p in preset_list if any(p not in METHODS[n].presets for n in names)]
     if not preset_list or bad:
         raise ConfigurationError(

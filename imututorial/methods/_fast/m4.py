@@ -395,35 +395,6 @@ def _predict(x, P, F, Q, FP):
 @_inner
 def _update_scalar(P, Hi, r, nu, dx, PH):
     """One scalar measurement row (noise variance r, innovation ν against the running state):
-    ``P ← P − P hᵀ h P / s``, ``dx += P hᵀ ν / s``; returns ``ν²/s`` (NaN if s ≤ 0). P must
-    be exactly symmetric (it stays so): ``P hᵀ`` is summed over P's rows where h ≠ 0."""
-    for a in range(_NX):
-        PH[a] = 0.0
-    for c in range(_NX):
-        hc = Hi[c]
-        if hc != 0.0:
-            for a in range(_NX):
-                PH[a] += hc * P[c, a]
-    s = r
-    for a in range(_NX):
-        s += Hi[a] * PH[a]
-    if not s > 0.0:
-        return math.nan
-    inv = 1.0 / s
-    for a in range(_NX):
-        dx[a] += PH[a] * inv * nu
-    for a in range(_NX):  # on and above the diagonal, mirrored
-        pa = PH[a] * inv
-        for b in range(a, _NX):
-            v = P[a, b] - pa * PH[b]
-            P[a, b] = v
-            P[b, a] = v
-    return nu * nu * inv
-
-
-@_inner
-def _update_scalar(P, Hi, r, nu, dx, PH):
-    """One scalar measurement row (noise variance r, innovation ν against the running state):
     ``P ← P − P hᵀ h P / s``, ``dx += P hᵀ ν / s``; returns ``ν²/s`` (NaN if s ≤ 0)."""
     for a in range(_NX):
         t = 0.0
