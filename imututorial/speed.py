@@ -345,12 +345,12 @@ def time_peer(
 
 
 def is_per_segment(name: str) -> bool:
-    """Whether the registered method ``name`` runs one filter per unit (its module has a
-    per-unit ``orientation`` function: methods 1-3) rather than one filter for the arm."""
+    """Whether the registered method ``name`` runs one filter per unit (methods 1-3:
+    :attr:`~imututorial.methods.base.MethodSpec.per_segment`) rather than one filter for the
+    arm (methods 4-6)."""
     from imututorial.methods import METHODS
 
-    module = sys.modules[METHODS[name].track.__module__]
-    return callable(getattr(module, "orientation", None))
+    return METHODS[name].per_segment
 
 
 def time_method(

@@ -70,6 +70,7 @@ def test_tile_arm_repeats_the_signals(arm):
 def test_is_per_segment():
     assert speed.is_per_segment("m1") and speed.is_per_segment("m3-pure")
     assert not speed.is_per_segment("m4") and not speed.is_per_segment("m5")
+    assert not speed.is_per_segment("m6")  # it has a per-unit orientation() too, for BROAD
 
 
 def test_speed_table_rows_columns_and_derived_columns(arm):
@@ -91,7 +92,7 @@ def test_speed_table_rows_columns_and_derived_columns(arm):
         len(METHODS[n].engines) * len(METHODS[n].presets) for n in methods
     )
     assert [tuple(r) for r in table[["estimator", "per"]].drop_duplicates().to_numpy()] == [
-        (e[0], e[2]) for e in dict.fromkeys(expected)
+        *dict.fromkeys((e[0], e[2]) for e in expected)
     ]
     assert (table.data == "still").all() and (table.repeat == 1).all()
     assert (table.clock == "cpu").all()
@@ -108,7 +109,7 @@ def test_speed_table_rows_columns_and_derived_columns(arm):
 def test_speed_table_without_vqf_has_no_ratio(arm):
     table = speed.speed_table(arm, methods=["m3-pure"], peers=["filterpy KF 6x6"], repeat=1)
     assert table.ratio_to_vqf.isna().all()
-    assert list(table.preset) == ["", "paper"]
+    assert list(table.preset) == ["", *(["paper"] * len(METHODS["m3-pure"].engines))]
 
 
 def test_a_slow_estimator_is_timed_on_a_prefix(arm):

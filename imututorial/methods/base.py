@@ -57,6 +57,9 @@ class MethodSpec:
     presets: Mapping[str, Callable[[], Any]]
     #: the engines ``track`` accepts (:data:`ENGINES`), the default first
     engines: tuple[str, ...] = ("filterpy",)
+    #: True for a method that runs one orientation filter per unit and joins the segments by
+    #: Eq. 7 (methods 1-3); False for one filter of the whole arm (methods 4-6)
+    per_segment: bool = False
 
     def __post_init__(self):
         unknown = [e for e in self.engines if e not in ENGINES]

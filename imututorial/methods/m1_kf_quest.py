@@ -562,6 +562,7 @@ SPEC = register(
         track=track,
         params=Params,
         engines=ENGINES,
+        per_segment=True,
         presets=MappingProxyType({"paper": Params.paper, "authors_code": Params.authors_code}),
     )
 )

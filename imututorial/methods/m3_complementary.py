@@ -1313,6 +1313,7 @@ for _variant, _track in (("pure", track_pure), ("perfect", track_perfect)):
             track=_track,
             params=Params,
             engines=ENGINES,
+            per_segment=True,
             presets=MappingProxyType(
                 {
                     "paper": (lambda v=_variant: Params.paper(v)),
