@@ -65,7 +65,7 @@ __all__ = [
     "write_budget",
 ]
 
-#: The two backgrounds: ``realistic`` (a source switched off alone) and ``ideal`` (a source
+#: The two backgrounds — ``realistic`` (a source switched off alone) and ``ideal`` (a source
 #: switched on alone).
 BACKGROUNDS: tuple[str, ...] = ("realistic", "ideal")
 #: The pseudo-source that switches every source of :data:`SOURCES` at once.

@@ -55,7 +55,7 @@ class MethodSpec:
     track: Callable[..., Trajectory]
     params: type
     presets: Mapping[str, Callable[[], Any]]
-    #: the engines ``track`` accepts (:data:`ENGINES`), the default first
+    #: the engines ``track`` accepts (:data:`~imututorial.methods.base.ENGINES`), the default first
     engines: tuple[str, ...] = ("filterpy",)
     #: True for a method that runs one orientation filter per unit and joins the segments by
     #: Eq. 7 (methods 1-3); False for one filter of the whole arm (methods 4-6)
@@ -71,7 +71,8 @@ class MethodSpec:
 
 
 def check_engine(method: str, engine: str, engines: tuple[str, ...]) -> str:
-    """Return ``engine`` if ``method`` offers it, else raise :class:`ConfigurationError`."""
+    """Return ``engine`` if ``method`` offers it, else raise
+    :class:`~imututorial.errors.ConfigurationError`."""
     if engine not in engines:
         raise ConfigurationError(
             f"method {method!r}: engine={engine!r} is not available; choose one of {engines}"

@@ -21,11 +21,11 @@ The filter is filterpy's :class:`~filterpy.kalman.KalmanFilter` with a time-vary
 differences between the paper and the authors' code are in :class:`Params`; the theory is in
 the book chapter on method 1.
 
-Engines (``engine=``): ``"filterpy"`` runs that filter (:func:`_filter_loop`, what the chapter
+Engines (``engine=``): ``"filterpy"`` runs that filter (``_filter_loop``, what the chapter
 reads); ``"fast"`` (the default) runs the same arithmetic compiled
-(:mod:`imututorial.methods._fast.m1`: ``P``, ``Q``, ``R`` and ``A_j`` are block-diagonal, so the
+(``imututorial.methods._fast.m1``: ``P``, ``Q``, ``R`` and ``A_j`` are block-diagonal, so the
 6-state filter is two 3-state ones) and QUEST compiled
-(:func:`imututorial.methods._fast.quest.quest_sequence`); the setup and the assembly are
+(``imututorial.methods._fast.quest.quest_sequence``); the setup and the assembly are
 shared, and both give the same result to rounding.
 """
 

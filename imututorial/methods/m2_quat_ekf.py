@@ -25,9 +25,9 @@ Built on filterpy's :class:`~filterpy.kalman.ExtendedKalmanFilter` (``predict_x`
 with the nonlinear process, ``F`` set to the chosen transition/Jacobian before each predict).
 Parameters and the differences between the paper and the authors' code are in :class:`Params`.
 
-Engines (``engine=``): ``"filterpy"`` runs that filter (:func:`_filter_loop`, what the chapter
+Engines (``engine=``): ``"filterpy"`` runs that filter (``_filter_loop``, what the chapter
 reads); ``"fast"`` (the default) runs the same arithmetic compiled
-(:mod:`imututorial.methods._fast.m2`; with the block-diagonal ``Φ`` of Eq. 13 the 7-state filter
+(``imututorial.methods._fast.m2``; with the block-diagonal ``Φ`` of Eq. 13 the 7-state filter
 is a 3-state and a 4-state one) and the QUEST sequence compiled; the setup and the assembly are
 shared, and both give the same result to rounding.
 """

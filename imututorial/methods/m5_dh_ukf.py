@@ -28,7 +28,7 @@ Engines (:func:`track`'s ``engine``): ``"filterpy"`` runs :class:`BatchedUKF` (t
 the chapter reads); ``"fast"`` (the default) runs the same arithmetic as one compiled loop
 (``imututorial.methods._fast.m5``: the sigma points from the upper Cholesky factor of
 ``(λ+n)P`` with the same jitter, Eq. 22 on every point, filterpy's weights and update, the
-gain through a Cholesky factor of ``S``). Both share the setup (:func:`_setup`: model,
+gain through a Cholesky factor of ``S``). Both share the setup (``_setup``: model,
 mountings, R, the input checks) and the assembly of the Trajectory; they agree to rounding
 (``tests/test_methods_contract.py``). With the authors' preset ``S`` is ill-conditioned in
 the first samples (x₀ = 0 and the authors' tiny R; condition numbers of order 1e7 measured on
@@ -1259,7 +1259,7 @@ def _unscented_positions(model, xs, Ps, points, sqrt_fn, shoulder_frame_sub):
 
 @dataclass(frozen=True, eq=False)
 class _Setup:
-    """What both engines of :func:`track` run on (built once by :func:`_setup`)."""
+    """What both engines of :func:`track` run on (built once by ``_setup``)."""
 
     p: Params
     dt: float

@@ -4,7 +4,7 @@ EKF.
 The paper (Sec. 4.3.4, Sec. 5) points at estimation that uses the whole recording as the
 promising direction. Method 4's process model (Eq. 17: constant angular acceleration per joint,
 white jerk) is *linear*, ``x_{k+1} = F x_k + w_k`` with ``w_k ~ N(0, Q)``
-(:func:`imututorial.methods.m4_chain_ekf.process_model`); all the nonlinearity is in the
+(``imututorial.methods.m4_chain_ekf.process_model``); all the nonlinearity is in the
 measurement (Eq. 18-19). A forward pass of method 4's EKF that keeps the posterior ``x̂⁺_k``,
 ``P⁺_k`` of every sample and a backward pass give the smoothed estimate
 ``x̂ˢ_k = E[x_k | z_0 … z_{N−1}]`` (the RTS equations, linearised about the forward estimate):
@@ -206,7 +206,7 @@ def forward_pass(
 ) -> Forward:
     """Method 4's EKF over ``arm``, keeping the full ``P⁺`` of every sample: method 4's own
     setup and per-sample loop (:func:`imututorial.methods.m4_chain_ekf.track`'s, engine
-    ``engine`` of :data:`ENGINES`), with the loop's option to return every posterior
+    ``engine`` of ``ENGINES``), with the loop's option to return every posterior
     covariance; the same update, camera gate, gimbal-lock pseudo-measurement,
     re-initialisation on a numerical failure and NIS bookkeeping.
     """
