@@ -534,6 +534,12 @@ def budget(
     per_subject = pd.DataFrame(rows)
     if per_subject.empty:
         raise ConfigurationError("no results: every method failed on every subject")
+    # one column order whatever the order the workers finished in (a subject of the ideal
+    # background has no stature: pandas would put the column where it first appears)
+    from imututorial.population import SUBJECT_COLUMNS
+
+    lead = ["config", "subject", "seed", *(c for c in SUBJECT_COLUMNS if c in per_subject)]
+    per_subject = per_subject[lead + [c for c in per_subject.columns if c not in lead]]
     order = {c: k for k, c in enumerate(configs)}
     per_subject = per_subject.sort_values(
         ["config", "subject"], key=lambda c: c.map(order) if c.name == "config" else c
