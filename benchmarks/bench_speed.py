@@ -55,7 +55,6 @@ for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 import argparse  # noqa: E402
 import copyreg  # noqa: E402
 import dataclasses  # noqa: E402
-import io  # noqa: E402
 import json  # noqa: E402
 import pickle  # noqa: E402
 import platform  # noqa: E402
@@ -70,7 +69,7 @@ from types import MappingProxyType  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
-from imututorial.io_utils import atomic_write_bytes, atomic_write_text  # noqa: E402
+from imututorial.io_utils import atomic_write_bytes, atomic_write_text, figure_png  # noqa: E402
 
 DEFAULT_OUT = Path(__file__).resolve().parents[1] / "_build" / "benchmarks"
 BROAD_TRIAL = 2
@@ -138,10 +137,7 @@ def _plot_table(table: pd.DataFrame) -> bytes:
         ax.set_xlabel("cost per sample / VQF offline (log)")
         ax.set_title(block, fontsize=10)
     fig.tight_layout()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110)
-    plt.close(fig)
-    return buf.getvalue()
+    return figure_png(fig)
 
 
 def run_table(args) -> None:
@@ -398,10 +394,7 @@ def _plot_scaling(lengths: pd.DataFrame, subjects: pd.DataFrame) -> bytes:
         axes[2].legend(fontsize=7)
     axes[2].set(xlabel="subjects", ylabel="wall-clock (s)", title="population study (L_EF)")
     fig.tight_layout()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110)
-    plt.close(fig)
-    return buf.getvalue()
+    return figure_png(fig)
 
 
 def run_scaling(args) -> None:

@@ -698,15 +698,13 @@ def write_budget(result: BudgetResult, out_dir: str | Path) -> list[Path]:
     Frictionless ``datapackage.json`` describing their columns), ``budget_summary.md``,
     ``budget_tornado.png`` and the failures (if any). Every file is built in memory first and
     written atomically."""
-    import io
     import json
 
     import matplotlib
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
 
-    from imututorial.io_utils import atomic_write_bytes
+    from imututorial.io_utils import atomic_write_bytes, figure_png
 
     tables = {
         "budget_per_subject.csv": result.per_subject,
@@ -735,10 +733,7 @@ def write_budget(result: BudgetResult, out_dir: str | Path) -> list[Path]:
     files["datapackage.json"] = json.dumps(package, indent=2).encode()
     files["budget_summary.md"] = _markdown(result).encode()
     fig = plot_tornado(result)
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110)
-    plt.close(fig)
-    files["budget_tornado.png"] = buf.getvalue()
+    files["budget_tornado.png"] = figure_png(fig)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     return [atomic_write_bytes(out / n, data) for n, data in files.items()]

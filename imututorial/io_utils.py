@@ -17,6 +17,7 @@ __all__ = [
     "atomic_write_bytes",
     "atomic_write_text",
     "current_umask",
+    "figure_png",
     "markdown_table",
     "shown_path",
     "temp_file_beside",
@@ -90,6 +91,19 @@ def atomic_write_bytes(path: str | Path, data: bytes) -> Path:
         Path(tmp).unlink(missing_ok=True)
         raise
     return path
+
+
+def figure_png(fig, dpi: int = 110) -> bytes:
+    """The PNG bytes of a matplotlib figure, which is then closed (write them with
+    :func:`atomic_write_bytes`, so that no half-written image is left behind)."""
+    import io
+
+    import matplotlib.pyplot as plt
+
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=dpi)
+    plt.close(fig)
+    return buf.getvalue()
 
 
 def atomic_write_text(path: str | Path, text: str) -> Path:

@@ -473,14 +473,12 @@ def plot_population(result: PopulationResult, reference: str = "vicon"):
 def write_population(result: PopulationResult, out_dir: str | Path) -> list[Path]:
     """``population_per_subject.csv``, ``population_summary.csv``/``.md``, the failures (if
     any) and ``population_E.png``; every file written atomically."""
-    import io
 
     import matplotlib
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
 
-    from imututorial.io_utils import atomic_write_bytes, atomic_write_text
+    from imututorial.io_utils import atomic_write_bytes, atomic_write_text, figure_png
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -496,10 +494,7 @@ def write_population(result: PopulationResult, out_dir: str | Path) -> list[Path
             atomic_write_text(out / "population_failures.csv", result.failures.to_csv(index=False))
         )
     fig = plot_population(result)
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=120)
-    plt.close(fig)
-    written.append(atomic_write_bytes(out / "population_E.png", buf.getvalue()))
+    written.append(atomic_write_bytes(out / "population_E.png", figure_png(fig, dpi=120)))
     return written
 
 

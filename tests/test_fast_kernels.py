@@ -25,7 +25,6 @@ def test_quaternion_kernels_equal_the_library(quats):
         np.testing.assert_array_equal(k.qconj(p), quat.conjugate(p))
         np.testing.assert_allclose(k.qnormalize(2.5 * p), quat.normalize(2.5 * p), atol=1e-15)
         np.testing.assert_allclose(k.qmatrix(p), quat.matrix_from_quat(p), atol=1e-15)
-        np.testing.assert_allclose(k.qrotate(p, w), quat.rotate(p, w), atol=1e-14)
         np.testing.assert_array_equal(k.skew(w), so3.skew(w))
 
 

@@ -101,17 +101,6 @@ def kf_update(x, P, z, H, R, hx):
 
 
 @njit
-def qrotate(q, v):
-    """Rotate ``v`` by unit ``q`` — copy of :func:`imututorial.quaternion.rotate`."""
-    u = q[1:]
-    t = 2.0 * np.cross(u, v)
-    return v + q[0] * t + np.cross(u, t)
-
-
-# --- small dense algebra with explicit loops (no BLAS call per 6×6 product) -------------
-
-
-@njit
 def cov_predict(P, F, Q):
     """``F P Fᵀ + Q`` with explicit loops — the covariance of filterpy's ``predict`` (as
     :func:`kf_predict`, which calls BLAS once per product)."""
@@ -422,9 +411,10 @@ def quest_sequence_loop(b, r, a, bad, continuity, threshold, start_index, prev, 
 
 
 @njit
-def rotate_inverse(q, v):
-    """``R(q)ᵀ v`` — copy of :func:`imututorial.methods.aiding.rotate_inverse`."""
-    w, x, y, z = q[0], -q[1], -q[2], -q[3]
+def _rotate_wxyz(w, x, y, z, v):
+    """``q ⊗ v ⊗ q*`` for ``q = (w, x, y, z)``, in the operation order of
+    :func:`imututorial.methods.aiding.rotate` (the one body of :func:`rotate_vec` and
+    :func:`rotate_inverse`)."""
     vx, vy, vz = v[0], v[1], v[2]
     tx = 2.0 * (y * vz - z * vy)
     ty = 2.0 * (z * vx - x * vz)
@@ -434,6 +424,12 @@ def rotate_inverse(q, v):
     out[1] = vy + w * ty + (z * tx - x * tz)
     out[2] = vz + w * tz + (x * ty - y * tx)
     return out
+
+
+@njit
+def rotate_inverse(q, v):
+    """``R(q)ᵀ v`` — copy of :func:`imututorial.methods.aiding.rotate_inverse`."""
+    return _rotate_wxyz(q[0], -q[1], -q[2], -q[3], v)
 
 
 @njit
@@ -462,16 +458,7 @@ def mag_gate_accept(gate, mag, up_sensor, norm_tol, dip_tol, timeout, dt):
 @njit
 def rotate_vec(q, v):
     """``R(q) v`` — copy of :func:`imututorial.methods.aiding.rotate`."""
-    w, x, y, z = q[0], q[1], q[2], q[3]
-    vx, vy, vz = v[0], v[1], v[2]
-    tx = 2.0 * (y * vz - z * vy)
-    ty = 2.0 * (z * vx - x * vz)
-    tz = 2.0 * (x * vy - y * vx)
-    out = np.empty(3)
-    out[0] = vx + w * tx + (y * tz - z * ty)
-    out[1] = vy + w * ty + (z * tx - x * tz)
-    out[2] = vz + w * tz + (x * ty - y * tx)
-    return out
+    return _rotate_wxyz(q[0], q[1], q[2], q[3], v)
 
 
 @njit
