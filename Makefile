@@ -45,7 +45,7 @@ test: $(STAMP)
 	rm -rf _build/html _build/.doctrees _build/jupyter_execute _build/population-cache
 	IMUTUTORIAL_REFERENCE_DATA= $(BIN)/jupyter-book build . --all -W -n --keep-going
 	@echo "Book built strictly: $(CURDIR)/_build/html/index.html"
-	IMUTUTORIAL_REFERENCE_DATA= $(BIN)/python -m pytest -n 2 --dist loadfile
+	IMUTUTORIAL_REFERENCE_DATA= $(BIN)/python -m pytest -n 2 --dist loadfile --durations=30
 
 test-slow: $(STAMP)
 	$(BIN)/python -m pytest -m slow
