@@ -326,11 +326,11 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 
     from imututorial.errors import FallbackWarning
     from imututorial.experiment import formatted
-    from imututorial.reproduce import load_dataset, reproduce, write_outputs
+    from imututorial.reproduce import PAPER_RUNS, load_dataset, reproduce, write_outputs
 
     dataset = load_dataset(args.data)
     methods = args.methods.split(",") if args.methods else None
-    runs = args.runs.split(",") if args.runs else ("L_EF", "L_SF", "L_SA")
+    runs = args.runs.split(",") if args.runs else PAPER_RUNS
     with warnings.catch_warnings():
         # printed once each below, as one line (Reproduction.notes)
         warnings.simplefilter("ignore", FallbackWarning)
@@ -545,6 +545,28 @@ def cmd_track(args: argparse.Namespace) -> int:
     return 0
 
 
+def _add_selection_args(parser: argparse.ArgumentParser) -> None:
+    """``--methods`` and ``--runs`` — which methods to evaluate, on which runs."""
+    parser.add_argument("--methods", help="comma-separated registry names (default: all)")
+    parser.add_argument("--runs", help="comma-separated runs (default: L_EF,L_SF,L_SA)")
+
+
+def _add_study_seed(parser: argparse.ArgumentParser) -> None:
+    """``--seed`` of a study over twin subjects (each subject's seed derives from it)."""
+    parser.add_argument("--seed", type=int, default=0, help="study seed (default 0)")
+
+
+def _add_no_progress(parser: argparse.ArgumentParser) -> None:
+    """``--no-progress`` — switch the tqdm progress bar off."""
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def _add_output_args(parser: argparse.ArgumentParser, out: str) -> None:
+    """``--out`` (default ``out``) and ``--no-progress``, the last options of a study command."""
+    parser.add_argument("--out", default=out, help="output folder")
+    _add_no_progress(parser)
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="imututorial",
@@ -598,7 +620,7 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--zenodo-api", metavar="URL", help="Zenodo API base (default: zenodo.org)")
     f.add_argument("--record", metavar="ID", help="the Zenodo record to use, if several match")
     f.add_argument("--retries", type=int, default=3, help="retries per file (default 3)")
-    f.add_argument("--no-progress", action="store_true", help="no progress bar")
+    _add_no_progress(f)
     f.add_argument(
         "--check",
         action="store_true",
@@ -615,8 +637,7 @@ def build_parser() -> argparse.ArgumentParser:
         required=True,
         help="folder with UpS1/UpS4/UpS10.mat (real) or TwinS1/TwinS4/TwinS10.mat",
     )
-    rp.add_argument("--methods", help="comma-separated registry names (default: all)")
-    rp.add_argument("--runs", help="comma-separated runs (default: L_EF,L_SF,L_SA)")
+    _add_selection_args(rp)
     rp.add_argument(
         "--preset",
         choices=("authors_code", "paper", "oracle"),
@@ -646,8 +667,7 @@ def build_parser() -> argparse.ArgumentParser:
         "sessions, as pepmodel.m assumes; 'palms_to_thighs' for the twin; 'auto': the one "
         "under which the upper arm's and forearm's N-pose fields agree)",
     )
-    rp.add_argument("--out", default="_build/reproduce", help="output folder")
-    rp.add_argument("--no-progress", action="store_true", help="no progress bar")
+    _add_output_args(rp, "_build/reproduce")
     rp.set_defaults(func=cmd_reproduce)
 
     tw = sub.add_parser(
@@ -702,9 +722,8 @@ def build_parser() -> argparse.ArgumentParser:
         help="twin profile (default: realistic)",
     )
     ev.add_argument("--subjects", type=int, default=20, help="number of subjects (default 20)")
-    ev.add_argument("--methods", help="comma-separated registry names (default: all)")
-    ev.add_argument("--runs", help="comma-separated runs (default: L_EF,L_SF,L_SA)")
-    ev.add_argument("--seed", type=int, default=0, help="study seed (default 0)")
+    _add_selection_args(ev)
+    _add_study_seed(ev)
     ev.add_argument("--jobs", type=int, default=1, help="worker processes (-1: every core)")
     ev.add_argument(
         "--scheduler", metavar="tcp://HOST:PORT", help="a Dask distributed scheduler to use"
@@ -722,8 +741,7 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="GROUP.FIELD=VALUE",
         help="change the profile, e.g. --set soft_tissue.upper_arm_axial=[0,0] (repeatable)",
     )
-    ev.add_argument("--out", default="_build/population", help="output folder")
-    ev.add_argument("--no-progress", action="store_true", help="no progress bar")
+    _add_output_args(ev, "_build/population")
     ev.set_defaults(func=cmd_evaluate)
 
     bu = sub.add_parser(
@@ -739,12 +757,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     bu.add_argument("--subjects", type=int, default=10, help="number of subjects (default 10)")
     bu.add_argument("--workers", type=int, default=1, help="worker processes (-1: every core)")
-    bu.add_argument("--methods", help="comma-separated registry names (default: all)")
-    bu.add_argument("--runs", help="comma-separated runs (default: L_EF,L_SF,L_SA)")
+    _add_selection_args(bu)
     bu.add_argument(
         "--sources", help="comma-separated error sources (default: all; see imututorial.budget)"
     )
-    bu.add_argument("--seed", type=int, default=0, help="study seed (default 0)")
+    _add_study_seed(bu)
     bu.add_argument("--preset", default="authors_code", help="parameter preset of every method")
     bu.add_argument(
         "--short",
@@ -752,8 +769,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="a short recording: the subjects perform only --runs, with one slow and one fast "
         "repetition each (a quick look; the default is the full protocol)",
     )
-    bu.add_argument("--out", default="_build/budget", help="output folder")
-    bu.add_argument("--no-progress", action="store_true", help="no progress bar")
+    _add_output_args(bu, "_build/budget")
     bu.set_defaults(func=cmd_budget)
 
     v = sub.add_parser(

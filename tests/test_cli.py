@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import subprocess
 import sys
 from pathlib import Path
@@ -9,7 +10,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from imututorial.cli import main
+from imututorial.cli import build_parser, main
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -169,3 +170,66 @@ def test_twin_out_existing_file(tmp_path: Path, capsys, inside: bool) -> None:
     assert "folder" in line and captured.out == ""
     assert existing.read_text() == "keep me\n"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["notes.txt"]
+
+
+# Options several subcommands share; imututorial.cli defines each once (_add_selection_args,
+# _add_study_seed, _add_no_progress, _add_output_args). --out is shared by name only: its
+# default is each command's own output folder.
+SHARED_OPTIONS = {
+    "methods": ("reproduce", "evaluate", "budget"),
+    "runs": ("reproduce", "evaluate", "budget"),
+    "seed": ("evaluate", "budget"),
+    "no_progress": ("fetch", "reproduce", "evaluate", "budget"),
+}
+REQUIRED_ARGS = {"reproduce": ["--data", "sessions"]}
+
+
+def _parse(command: str, *extra: str) -> dict:
+    return vars(build_parser().parse_args([command, *REQUIRED_ARGS.get(command, []), *extra]))
+
+
+def test_shared_options_parse_to_the_same_defaults() -> None:
+    commands = sorted({c for cs in SHARED_OPTIONS.values() for c in cs})
+    parsed = {c: _parse(c) for c in commands}
+    for dest, cs in SHARED_OPTIONS.items():
+        values = {c: parsed[c][dest] for c in cs}
+        assert len(set(values.values())) == 1, (dest, values)
+    assert parsed["budget"]["methods"] is None and parsed["budget"]["runs"] is None
+    assert parsed["evaluate"]["seed"] == 0 and parsed["fetch"]["no_progress"] is False
+    given = ("--methods", "m1,m4", "--runs", "L_SF", "--no-progress")
+    values = {
+        c: {d: _parse(c, *given)[d] for d in ("methods", "runs", "no_progress")}
+        for c in SHARED_OPTIONS["methods"]
+    }
+    assert all(
+        v == {"methods": "m1,m4", "runs": "L_SF", "no_progress": True} for v in values.values()
+    ), values
+    assert _parse("evaluate", "--seed", "7")["seed"] == _parse("budget", "--seed", "7")["seed"] == 7
+    outs = {c: parsed[c]["out"] for c in ("reproduce", "evaluate", "budget")}
+    assert outs == {
+        "reproduce": "_build/reproduce",
+        "evaluate": "_build/population",
+        "budget": "_build/budget",
+    }
+
+
+def test_shared_options_have_one_definition() -> None:
+    """Same option strings, help, type, default and action class in every subcommand."""
+    parser = build_parser()
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    for dest, commands in SHARED_OPTIONS.items():
+        shapes = set()
+        for command in commands:
+            action = next(a for a in sub.choices[command]._actions if a.dest == dest)
+            shapes.add(
+                (
+                    type(action),
+                    tuple(action.option_strings),
+                    action.help,
+                    action.type,
+                    action.default,
+                    action.metavar,
+                    action.choices,
+                )
+            )
+        assert len(shapes) == 1, (dest, shapes)
