@@ -1,6 +1,8 @@
 # imututorial: the two commands of the README are `make book` and `make test`.
 # Both create .venv from environment.lock first (Python 3.11; nothing else needs to be installed).
 PYTHON ?= python3
+# Chapters executed at a time by `make book` and `make test` (empty: the cores, at most 4).
+BOOK_JOBS ?=
 VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
@@ -26,11 +28,14 @@ book: $(STAMP)
 	@$(BIN)/imututorial fetch --all --retries 1 --no-progress || echo "*** Could not fetch every data set (offline?): building the book on what is available."
 	@$(BIN)/imututorial fetch --check || echo "*** The sections listed above will be skipped in this build."
 	rm -rf _build/population-cache
-	$(BIN)/jupyter-book build . --all
+	$(BIN)/python -m imututorial.viz.book_execute $(if $(BOOK_JOBS),--jobs $(BOOK_JOBS))
+	IMUTUTORIAL_BOOK_EXECUTED=_build/.jupyter_cache $(BIN)/jupyter-book build . --all
 	@echo ""
 	@echo "The book is in $(CURDIR)/_build/html: open file://$(CURDIR)/_build/html/index.html"
 
-# The strict build executes every chapter once and leaves the executed notebooks in
+# The chapters are executed once, BOOK_JOBS at a time (default: the cores, at most 4), by
+# imututorial.viz.book_execute into _build/.jupyter_cache, and the build takes their outputs
+# from there (IMUTUTORIAL_BOOK_EXECUTED). The strict build leaves the executed notebooks in
 # _build/jupyter_execute; tests/test_notebooks.py reads them instead of executing the chapters
 # again (and executes a chapter itself when there is no fresh build of it). Built before pytest:
 # tests may read _build/html, and pytest does not delete it. The data come from the cache only
@@ -43,7 +48,8 @@ test: $(STAMP)
 	$(BIN)/ruff format --check imututorial tests benchmarks
 	$(MAKE) --no-print-directory data-from-shared
 	rm -rf _build/html _build/.doctrees _build/jupyter_execute _build/population-cache
-	IMUTUTORIAL_REFERENCE_DATA= $(BIN)/jupyter-book build . --all -W -n --keep-going
+	IMUTUTORIAL_REFERENCE_DATA= $(BIN)/python -m imututorial.viz.book_execute $(if $(BOOK_JOBS),--jobs $(BOOK_JOBS))
+	IMUTUTORIAL_REFERENCE_DATA= IMUTUTORIAL_BOOK_EXECUTED=_build/.jupyter_cache $(BIN)/jupyter-book build . --all -W -n --keep-going
 	@echo "Book built strictly: $(CURDIR)/_build/html/index.html"
 	IMUTUTORIAL_REFERENCE_DATA= $(BIN)/python -m pytest -n 2 --dist loadfile --durations=30
 

@@ -67,6 +67,9 @@ sphinx:
     - imututorial.viz.book_viewer
     # Pages load without console errors (duplicate thebe script, empty theme mode).
     - imututorial.viz.book_pages
+    # With IMUTUTORIAL_BOOK_EXECUTED set (make book, make test): the chapters executed in
+    # parallel just before by `python -m imututorial.viz.book_execute`; without it, force.
+    - imututorial.viz.book_execute
   config:
     # autosummary writes one page per module into book/_api (git-ignored) at every build.
     autosummary_generate: true

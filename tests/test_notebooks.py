@@ -22,12 +22,12 @@ import jupytext
 import nbformat
 import pandas as pd
 import pytest
-import yaml
 from nbclient import NotebookClient
 
 from imututorial import datasets
 from imututorial.experiment import PaperTables, reproduce_stored
 from imututorial.results import read_stored_results
+from imututorial.viz.book_execute import chapters
 
 pytestmark = pytest.mark.notebooks
 
@@ -38,19 +38,7 @@ BOOK = ROOT / "book"
 BUILD_EXECUTED = ROOT / "_build" / "jupyter_execute"
 
 
-def _toc_files() -> list[Path]:
-    toc = yaml.safe_load((ROOT / "_toc.yml").read_text())
-    files = [toc["root"]]
-    for part in toc.get("parts", []):
-        files += [c["file"] for c in part["chapters"]]
-    return [ROOT / f"{f}.md" for f in files]
-
-
-def _is_notebook(path: Path) -> bool:
-    return "kernelspec:" in path.read_text().split("\n---", 2)[0]
-
-
-CHAPTERS = [p for p in _toc_files() if _is_notebook(p)]
+CHAPTERS = chapters(ROOT)
 
 
 def execute(path: Path, env: dict[str, str] | None = None) -> nbformat.NotebookNode:
@@ -162,7 +150,7 @@ def test_a_fresh_build_is_reused_and_a_stale_one_is_not(tmp_path: Path, monkeypa
 
 
 def test_every_toc_entry_exists_and_chapters_found():
-    assert all(p.is_file() for p in _toc_files())
+    # chapters() refuses a table of contents with a missing file (tests/test_book_execute.py)
     assert {p.name for p in CHAPTERS} >= {"conventions.md", "paper-numbers.md"}
 
 

@@ -1,0 +1,125 @@
+"""The chapters executed in parallel before the build (imututorial.viz.book_execute): on a
+small book of two chapters, one of which fails, in two worker processes."""
+
+from __future__ import annotations
+
+import io
+import json
+from pathlib import Path
+from types import SimpleNamespace
+
+import pytest
+
+from imututorial.errors import ConfigurationError
+from imututorial.viz import book_execute
+
+FRONT = """---
+jupytext:
+  text_representation:
+    format_name: myst
+kernelspec:
+  display_name: Python 3
+  language: python
+  name: python3
+---
+"""
+
+
+def _book(root: Path, cells: dict[str, str]) -> Path:
+    """A book at ``root``: a root page (not a notebook) and one notebook chapter per entry."""
+    (root / "book").mkdir(parents=True)
+    (root / "book" / "intro.md").write_text("# Intro\n\nNo code here.\n")
+    for name, code in cells.items():
+        text = f"{FRONT}# {name}\n\n```{{code-cell}} ipython3\n{code}\n```\n"
+        (root / "book" / f"{name}.md").write_text(text)
+    chapters = "\n".join(f"      - file: book/{n}" for n in cells)
+    (root / "_toc.yml").write_text(
+        f"format: jb-book\nroot: book/intro\nparts:\n  - caption: C\n    chapters:\n{chapters}\n"
+    )
+    (root / "_config.yml").write_text("execute:\n  timeout: 60\n  run_in_temp: false\n")
+    return root
+
+
+@pytest.fixture(scope="module")
+def small_book(tmp_path_factory):
+    root = _book(
+        tmp_path_factory.mktemp("book"),
+        {
+            "good": "from pathlib import Path\nPath('here.txt').write_text('x')\nprint(6 * 7)",
+            "bad": "raise ValueError('this chapter is broken')",
+        },
+    )
+    out = io.StringIO()
+    seconds = book_execute.execute_chapters(root, jobs=2, out=out)
+    return root, seconds, out.getvalue()
+
+
+def test_chapters_are_the_notebooks_of_the_toc_in_order(small_book):
+    root, _, _ = small_book
+    assert [p.name for p in book_execute.chapters(root)] == ["good.md", "bad.md"]
+
+
+def test_a_missing_chapter_is_refused(tmp_path):
+    root = _book(tmp_path, {"good": "1"})
+    (root / "book" / "good.md").unlink()
+    with pytest.raises(ConfigurationError, match=r"_toc.yml.*do not exist.*good\.md"):
+        book_execute.chapters(root)
+
+
+def test_run_in_temp_is_refused(tmp_path):
+    root = _book(tmp_path, {"good": "1"})
+    (root / "_config.yml").write_text("execute:\n  run_in_temp: true\n")
+    with pytest.raises(ConfigurationError, match="run_in_temp"):
+        book_execute.execute_chapters(root, jobs=1, out=io.StringIO())
+
+
+def test_the_good_chapter_is_executed_in_its_folder_and_cached(small_book):
+    from jupyter_cache import get_cache
+    from myst_nb.core.read import myst_nb_reader_plugin
+
+    root, seconds, out = small_book
+    assert seconds["book/good.md"] > 0
+    assert (root / "book" / "here.txt").read_text() == "x"  # cwd: the chapter's folder
+    cache = get_cache(root / book_execute.DEFAULT_CACHE)
+    # the build's lookup: the chapter read as myst-nb reads it matches the stored execution
+    record = cache.match_cache_notebook(myst_nb_reader_plugin(str(root / "book" / "good.md")))
+    nb = cache.get_cache_bundle(record.pk).nb
+    code = [c for c in nb.cells if c.cell_type == "code"]
+    assert code[0].outputs[0]["text"].strip() == "42"
+    assert "book/good.md" in out
+
+
+def test_a_failing_chapter_is_reported_not_cached(small_book):
+    from jupyter_cache import get_cache
+    from myst_nb.core.read import myst_nb_reader_plugin
+
+    root, seconds, out = small_book
+    assert seconds["book/bad.md"] is None
+    assert "FAILED  book/bad.md" in out and "this chapter is broken" in out
+    cache = get_cache(root / book_execute.DEFAULT_CACHE)
+    with pytest.raises(KeyError):
+        cache.match_cache_notebook(myst_nb_reader_plugin(str(root / "book" / "bad.md")))
+    history = json.loads((root / "_build" / "book-execution-seconds.json").read_text())
+    assert set(history) == {"book/good.md"}
+
+
+def test_main_exits_1_when_a_chapter_fails(tmp_path, capsys):
+    root = _book(tmp_path, {"bad": "1 / 0"})
+    assert book_execute.main(["--root", str(root), "--jobs", "1"]) == 1
+    assert "1 chapter(s) failed: book/bad.md" in capsys.readouterr().err
+    assert book_execute.main(["--root", str(root), "--jobs", "0"]) == 2
+
+
+def test_the_build_uses_the_cache_only_when_told(small_book, monkeypatch):
+    root, _, _ = small_book
+    config = SimpleNamespace(nb_execution_mode="force", nb_execution_cache_path="")
+    monkeypatch.delenv(book_execute.ENV_VAR, raising=False)
+    book_execute._on_config_inited(None, config)
+    assert config.nb_execution_mode == "force"
+    monkeypatch.setenv(book_execute.ENV_VAR, str(root / "book"))
+    with pytest.raises(ConfigurationError, match="not a jupyter-cache folder"):
+        book_execute._on_config_inited(None, config)
+    monkeypatch.setenv(book_execute.ENV_VAR, str(root / book_execute.DEFAULT_CACHE))
+    book_execute._on_config_inited(None, config)
+    assert config.nb_execution_mode == "cache"
+    assert Path(config.nb_execution_cache_path) == (root / book_execute.DEFAULT_CACHE).resolve()
