@@ -36,7 +36,7 @@ book: $(STAMP)
 # tests may read _build/html, and pytest does not delete it. The data come from the cache only
 # (filled from ../shared where it exists, as `imututorial fetch --from-dir` would for a reader):
 # IMUTUTORIAL_REFERENCE_DATA= switches the fallback to ../shared off, so the book tested is the
-# book a reader builds. The method chapters share one population evaluation
+# book a reader builds. The method chapters and all-methods share one population evaluation
 # (imututorial.population.compare_methods), cached in _build/population-cache for one build.
 test: $(STAMP)
 	$(BIN)/ruff check imututorial tests benchmarks

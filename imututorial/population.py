@@ -448,14 +448,44 @@ def _markdown(result: PopulationResult) -> str:
     return "\n".join(lines)
 
 
-def plot_population(result: PopulationResult, reference: str = "vicon"):
-    """E per method for every run: each subject a dot, the mean ± sd a bar (one axis per run)."""
+def plot_population(result, reference: str = "vicon", preset: str | None = None):
+    """E per method for every run: each subject a dot, the mean ± sd a bar (one axis per run).
+
+    Parameters
+    ----------
+    result
+        Anything with a ``per_subject`` and a ``summary`` table: a :class:`PopulationResult`
+        or a :class:`MethodComparison`.
+    reference
+        ``"vicon"`` (the paper's E) or ``"truth"`` (the true wrist).
+    preset
+        Only the rows of this preset (it is named in each axis title). Needed when a method
+        has rows of more than one preset (a :class:`MethodComparison`).
+
+    Raises
+    ------
+    ConfigurationError
+        An unknown reference, a preset without rows, or several presets of one method and no
+        ``preset``.
+    """
     import matplotlib.pyplot as plt
 
+    if reference not in REFERENCES:
+        raise ConfigurationError(f"reference {reference!r}: expected one of {REFERENCES}")
     df = result.per_subject[result.per_subject.reference == reference]
+    summ = result.summary[result.summary.reference == reference]
+    if preset is not None:
+        if "preset" not in df or preset not in set(df.preset):
+            got = sorted(set(df.preset)) if "preset" in df else []
+            raise ConfigurationError(f"preset {preset!r}: no rows of it here (presets: {got})")
+        df, summ = df[df.preset == preset], summ[summ.preset == preset]
+    elif "preset" in df and (df.groupby("method").preset.nunique() > 1).any():
+        raise ConfigurationError(
+            f"these results hold several presets per method ({sorted(set(df.preset))}): "
+            "choose one with preset=..."
+        )
     runs = list(dict.fromkeys(df.run))
     fig, axes = plt.subplots(1, len(runs), figsize=(4.0 * len(runs), 3.6), squeeze=False)
-    summ = result.summary[result.summary.reference == reference]
     for ax, run in zip(axes[0], runs, strict=True):
         tab = summ[summ.run == run]
         x = np.arange(len(tab))
@@ -463,9 +493,10 @@ def plot_population(result: PopulationResult, reference: str = "vicon"):
         for k, method in enumerate(tab.method):
             e = df[(df.run == run) & (df.method == method)].E_mm.to_numpy()
             ax.plot(np.full(e.size, x[k]) + np.linspace(-0.15, 0.15, e.size), e, ".", ms=4)
-        ax.set_xticks(x, tab.method, rotation=30)
-        ax.set_title(run)
-        ax.set_ylabel(f"E (mm) vs {reference} wrist")
+        ax.set_xticks(x, tab.method, rotation=30, ha="right", rotation_mode="anchor")
+        ax.set_xlabel("method")
+        ax.set_title(run if preset is None else f"{run} ({preset} preset)")
+        ax.set_ylabel(f"E (mm) vs the {'Vicon' if reference == 'vicon' else 'true'} wrist")
     fig.tight_layout()
     return fig
 

@@ -369,6 +369,34 @@ def test_the_standing_agrees_with_the_summary(comparison):
         c.standing("5")
 
 
+def test_the_population_figure_shows_one_preset(comparison, study):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from imututorial.population import plot_population
+
+    c = comparison
+    with pytest.raises(ConfigurationError, match="several presets per method"):
+        plot_population(c, reference="truth")  # paper, authors_code and oracle rows of m4
+    with pytest.raises(ConfigurationError, match="no rows"):
+        plot_population(c, reference="truth", preset="best")
+    with pytest.raises(ConfigurationError, match="reference"):
+        plot_population(c, reference="camera")
+    fig = plot_population(c, reference="truth", preset="paper")
+    (ax,) = fig.axes  # one run
+    cells = c.summary.query("reference == 'truth' and preset == 'paper' and run == 'L_EF'")
+    assert [t.get_text() for t in ax.get_xticklabels()] == list(cells.method)
+    heights = [bar.get_height() for bar in ax.patches]
+    np.testing.assert_allclose(heights, cells.E_mm_mean)
+    assert ax.get_title() == "L_EF (paper preset)" and "true wrist" in ax.get_ylabel()
+    plt.close(fig)
+    fig = plot_population(study)  # one preset per method: no choice needed
+    assert [t.get_text() for t in fig.axes[0].get_xticklabels()] == ["1"]
+    plt.close(fig)
+
+
 def test_the_comparison_is_the_same_with_two_workers(comparison):
     other = compare_methods("m4", jobs=2, **CMP)  # no cache: computed again
     assert not other.cached and other.cache_file is None
@@ -489,6 +517,10 @@ def test_every_method_chapter_shows_the_population_section():
         assert text.count("\n## Beside the other methods, over a population\n") == 1, path.name
         assert text.count("compare_methods(") == 1, path.name
         assert "cache_dir=CHAPTER_CACHE_DIR" in text, path.name
+    # the comparison chapter reads the same population (no focus method), not one of its own
+    text = (book / "all-methods.md").read_text()
+    assert text.count("compare_methods(None, cache_dir=CHAPTER_CACHE_DIR)") == 1
+    assert "evaluate(" not in text
     assert (book / CHAPTER_CACHE_DIR).resolve() == book.parent / "_build" / "population-cache"
 
 
