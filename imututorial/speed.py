@@ -63,6 +63,7 @@ __all__ = [
     "time_method",
     "time_peer",
     "timing_arm",
+    "warm_engines",
 ]
 
 #: Columns of :func:`speed_table`.
@@ -486,14 +487,11 @@ _JIT_SCRIPT = r"""
 import json, sys, time
 t0 = time.perf_counter()
 from imututorial.methods import METHODS
-from imututorial.speed import timing_arm
+from imututorial.speed import _short_twin_arm
 from imututorial.reproduce import twin_dataset
 from imututorial.twin import TwinConfig
-import dataclasses
 import_s = time.perf_counter() - t0
-cfg = TwinConfig(seed=0)
-cfg = cfg.replace(motion=dataclasses.replace(cfg.motion, runs=("L_SF",)))
-arm = timing_arm(twin_dataset(cfg), "L_SF", seconds=2.0)
+arm = _short_twin_arm(2.0)
 out = {"import_s": import_s, "methods": {}}
 for name in json.loads(sys.argv[1]):
     spec = METHODS[name]
@@ -507,6 +505,48 @@ for name in json.loads(sys.argv[1]):
                             "first_cpu_s": first_cpu, "second_cpu_s": time.process_time() - c0}
 print("JIT-RESULT " + json.dumps(out))
 """
+
+
+def _short_twin_arm(seconds: float) -> ArmInput:
+    """``seconds`` of the L_SF run of twin subject 0 (only that run simulated), calibrated."""
+    import dataclasses
+
+    from imututorial.reproduce import twin_dataset
+    from imututorial.twin import TwinConfig
+
+    cfg = TwinConfig(seed=0)
+    cfg = cfg.replace(motion=dataclasses.replace(cfg.motion, runs=("L_SF",)))
+    return timing_arm(twin_dataset(cfg), "L_SF", seconds=seconds)
+
+
+def warm_engines(methods: Iterable[str] | None = None, *, seconds: float = 2.0) -> dict:
+    """Compile every ``"fast"`` engine once, so that later processes load it from numba's cache.
+
+    Each method (registry names; default every registered method with a ``"fast"`` engine)
+    tracks a ``seconds``-long arm of a twin subject (the L_SF run, as :func:`jit_times` uses)
+    once with each of its presets. numba compiles a kernel at its first call and writes it to
+    its cache (``NUMBA_CACHE_DIR``, see :mod:`imututorial.methods`), so processes started
+    afterwards, such as the book's chapters, load the kernels instead of compiling them again;
+    with a warm cache this takes only the load. Returns the wall-clock seconds per method
+    (kernels shared by several methods count at the first that calls them).
+    """
+    from imututorial.methods import METHODS
+
+    names = list(METHODS if methods is None else methods)
+    unknown = [n for n in names if n not in METHODS]
+    if unknown:
+        raise ConfigurationError(f"unknown method(s) {unknown}; choose from {list(METHODS)}")
+    arm = _short_twin_arm(seconds)
+    took = {}
+    for name in names:
+        spec = METHODS[name]
+        if "fast" not in spec.engines:
+            continue
+        started = time.perf_counter()
+        for preset in spec.presets.values():
+            spec.track(arm, preset(), engine="fast")
+        took[name] = time.perf_counter() - started
+    return took
 
 
 def jit_times(

@@ -50,7 +50,7 @@ def small_book(tmp_path_factory):
         },
     )
     out = io.StringIO()
-    seconds = book_execute.execute_chapters(root, jobs=2, out=out)
+    seconds = book_execute.execute_chapters(root, jobs=2, out=out, warm_up=False)
     return root, seconds, out.getvalue()
 
 
@@ -70,7 +70,7 @@ def test_run_in_temp_is_refused(tmp_path):
     root = _book(tmp_path, {"good": "1"})
     (root / "_config.yml").write_text("execute:\n  run_in_temp: true\n")
     with pytest.raises(ConfigurationError, match="run_in_temp"):
-        book_execute.execute_chapters(root, jobs=1, out=io.StringIO())
+        book_execute.execute_chapters(root, jobs=1, out=io.StringIO(), warm_up=False)
 
 
 def test_the_good_chapter_is_executed_in_its_folder_and_cached(small_book):
@@ -105,7 +105,7 @@ def test_a_failing_chapter_is_reported_not_cached(small_book):
 
 def test_main_exits_1_when_a_chapter_fails(tmp_path, capsys):
     root = _book(tmp_path, {"bad": "1 / 0"})
-    assert book_execute.main(["--root", str(root), "--jobs", "1"]) == 1
+    assert book_execute.main(["--root", str(root), "--jobs", "1", "--no-warm-up"]) == 1
     assert "1 chapter(s) failed: book/bad.md" in capsys.readouterr().err
     assert book_execute.main(["--root", str(root), "--jobs", "0"]) == 2
 
@@ -123,3 +123,24 @@ def test_the_build_uses_the_cache_only_when_told(small_book, monkeypatch):
     book_execute._on_config_inited(None, config)
     assert config.nb_execution_mode == "cache"
     assert Path(config.nb_execution_cache_path) == (root / book_execute.DEFAULT_CACHE).resolve()
+
+
+def test_restore_executed_writes_the_stored_execution(small_book, tmp_path):
+    """What the build leaves in jupyter_execute/ in cache mode (the chapter as read, no
+    outputs) is replaced by the execution stored in the cache; other notebooks stay."""
+    import nbformat
+    from myst_nb.core.read import myst_nb_reader_plugin
+
+    root, _, _ = small_book
+    folder = tmp_path / "jupyter_execute" / "book"
+    folder.mkdir(parents=True)
+    for name in ("good", "bad"):
+        nb = myst_nb_reader_plugin(str(root / "book" / f"{name}.md"))
+        nbformat.write(nb, folder / f"{name}.ipynb")
+    replaced = book_execute.restore_executed(tmp_path, root / book_execute.DEFAULT_CACHE)
+    assert [p.name for p in replaced] == ["good.ipynb"]
+    good = nbformat.read(folder / "good.ipynb", as_version=4)
+    cell = next(c for c in good.cells if c.cell_type == "code")
+    assert cell.execution_count == 1 and cell.outputs[0]["text"].strip() == "42"
+    bad = nbformat.read(folder / "bad.ipynb", as_version=4)
+    assert all(not c.get("outputs") for c in bad.cells if c.cell_type == "code")

@@ -3,9 +3,9 @@
 Runs against ``_build/html`` (``make test`` builds the book strictly before pytest), served by
 a 127.0.0.1 HTTP server in a thread. Every request to any other host is recorded and aborted.
 
-* every page: loads with no console error, requests nothing but the local server, has its
-  math typeset by the offline MathJax (``mjx-container``), loads every image, shows no
-  unrendered glue;
+* every page (``PAGE_BATCH`` at a time, each in a tab of its own): loads with no console
+  error, requests nothing but the local server, has its math typeset by the offline MathJax
+  (``mjx-container``), loads every image, shows no unrendered glue;
 * every embedded rerun viewer: the click loads the viewer, which fetches its recording
   (HTTP 200). Software rendering on 2 cores draws only after 10-45 s, so the full check (a
   screenshot of the viewer is not blank: enough pixels in the recordings' colours in the 3-D
@@ -60,6 +60,9 @@ CHROMIUM_ARGS = [
 #: a method chapter and the paper-numbers chapter (which has a recording only with the
 #: authors' data; another chapter's viewer stands in without it, see _canvas_pages).
 CANVAS_PAGES = ("book/method1-kf-quest.html", "book/paper-numbers.html")
+#: Pages loaded at once by the page check, each in a tab of its own: a page spends much of its
+#: load waiting (scripts, MathJax's fonts, images), so a few overlap well on two cores.
+PAGE_BATCH = 4
 #: Seconds allowed for a viewer to fetch its recording, and then to draw it.
 FETCH_TIMEOUT_S = 150.0
 DRAW_TIMEOUT_S = 90.0
@@ -187,48 +190,81 @@ class Visit:
         assert not self.errors, f"{what}: " + "\n".join(self.errors)
 
 
+def _inspect(visit: Visit, path: str, built: Path) -> dict:
+    """What test_page asserts of ``path``, read from a visit whose navigation has started."""
+    page = visit.page
+    page.wait_for_load_state("load")
+    source = (built / path).read_text()
+    has_math = bool(re.search(r'class="math[ "]', source))
+    if has_math:
+        page.wait_for_selector("mjx-container", state="attached", timeout=30_000)
+    broken = page.evaluate(
+        """async () => {
+            const imgs = Array.from(document.images);
+            imgs.forEach(i => { i.loading = "eager"; });
+            const settle = i => new Promise(r => {
+                i.addEventListener("load", r);
+                i.addEventListener("error", r);
+            });
+            await Promise.all(imgs.map(i => i.complete ? null : settle(i)));
+            return imgs.filter(i => !(i.naturalWidth > 0)).map(i => i.currentSrc || i.src);
+        }"""
+    )
+    return {
+        "has_math": has_math,
+        "math": page.locator("mjx-container").count(),
+        "images": page.evaluate("() => document.images.length"),
+        "broken": broken,
+        "leftover": GLUE_LEFTOVER.findall(page.inner_text("body")),
+    }
+
+
+@pytest.fixture(scope="module")
+def page_checks(built, server, browser) -> dict[str, dict]:
+    """Every page visited, PAGE_BATCH at a time (one tab each, in a context of its own): for
+    each, what test_page asserts, or the error that stopped its inspection."""
+    checks: dict[str, dict] = {}
+    pages = _pages()
+    for k in range(0, len(pages), PAGE_BATCH):
+        started = time.perf_counter()
+        visits = {path: Visit(browser, server) for path in pages[k : k + PAGE_BATCH]}
+        try:
+            for path, visit in visits.items():
+                visit.page.goto(f"{server}/{path}", wait_until="commit")
+            for path, visit in visits.items():
+                try:
+                    checks[path] = _inspect(visit, path, built)
+                except Exception as exc:  # a timeout: reported by this page's test
+                    checks[path] = {"failed": f"{type(exc).__name__}: {exc}"}
+                checks[path]["seconds"] = round(time.perf_counter() - started, 1)
+            # late console errors (scripts that run after load)
+            next(iter(visits.values())).page.wait_for_timeout(300)
+            for path, visit in visits.items():
+                checks[path]["foreign"] = sorted(set(visit.foreign))
+                checks[path]["http_errors"] = {u: c for u, c in visit.responses.items() if c >= 400}
+                checks[path]["errors"] = list(visit.errors)
+                checks[path]["requests"] = len(visit.requests)
+        finally:
+            for visit in visits.values():
+                visit.close()
+    return checks
+
+
 @pytest.mark.parametrize("path", _ids(_pages()))
-def test_page(path, built, server, browser):
+def test_page(path, page_checks):
     """Loads cleanly, math typeset, images loaded, no glue left over."""
-    started = time.perf_counter()
-    visit = Visit(browser, server)
-    try:
-        visit.goto(path)
-        page = visit.page
-        source = (built / path).read_text()
-        has_math = bool(re.search(r'class="math[ "]', source))
-        if has_math:
-            page.wait_for_selector("mjx-container", state="attached", timeout=30_000)
-        n_math = page.locator("mjx-container").count()
-        broken = page.evaluate(
-            """async () => {
-                const imgs = Array.from(document.images);
-                imgs.forEach(i => { i.loading = "eager"; });
-                const settle = i => new Promise(r => {
-                    i.addEventListener("load", r);
-                    i.addEventListener("error", r);
-                });
-                await Promise.all(imgs.map(i => i.complete ? null : settle(i)));
-                return imgs.filter(i => !(i.naturalWidth > 0)).map(i => i.currentSrc || i.src);
-            }"""
-        )
-        n_images = page.evaluate("() => document.images.length")
-        text = page.inner_text("body")
-        page.wait_for_timeout(300)  # late console errors (scripts run after load)
-        visit.assert_clean(path)
-        assert not broken, f"{path}: images that did not load: {broken}"
-        leftover = GLUE_LEFTOVER.findall(text)
-        assert not leftover, f"{path}: unrendered glue in the page text: {leftover[:5]}"
-        if has_math:
-            assert n_math > 0, f"{path}: math in the source but nothing typeset"
-        REPORT["pages"][path] = {
-            "seconds": round(time.perf_counter() - started, 1),
-            "math": n_math,
-            "images": n_images,
-            "requests": len(visit.requests),
-        }
-    finally:
-        visit.close()
+    check = page_checks[path]
+    assert "failed" not in check, f"{path}: {check.get('failed')}"
+    assert not check["foreign"], f"{path}: requests to other hosts: {check['foreign']}"
+    assert not check["http_errors"], f"{path}: HTTP errors {check['http_errors']}"
+    assert not check["errors"], f"{path}: " + "\n".join(check["errors"])
+    assert not check["broken"], f"{path}: images that did not load: {check['broken']}"
+    assert not check["leftover"], (
+        f"{path}: unrendered glue in the page text: {check['leftover'][:5]}"
+    )
+    if check["has_math"]:
+        assert check["math"] > 0, f"{path}: math in the source but nothing typeset"
+    REPORT["pages"][path] = {k: check[k] for k in ("seconds", "math", "images", "requests")}
 
 
 def _coloured_pixels(png: bytes) -> tuple[int, float]:

@@ -153,6 +153,26 @@ def test_jit_times_checks_its_cache_folder(tmp_path):
     assert empty.empty and "compile_s" in empty.columns
 
 
+def test_warm_engines_runs_each_fast_engine(monkeypatch):
+    calls = []
+    spec = METHODS["m3-pure"]
+    real = spec.track
+
+    def track(arm, params, engine):
+        calls.append((type(params).__name__, engine, arm.n_samples))
+        return real(arm, params, engine=engine)
+
+    import imututorial.methods
+
+    patched = {**METHODS, "m3-pure": dataclasses.replace(spec, track=track)}
+    monkeypatch.setattr(imututorial.methods, "METHODS", patched)
+    took = speed.warm_engines(["m3-pure"], seconds=0.5)
+    assert list(took) == ["m3-pure"] and took["m3-pure"] > 0
+    assert len(calls) == len(spec.presets) and {c[1] for c in calls} == {"fast"}
+    with pytest.raises(ConfigurationError, match="unknown method"):
+        speed.warm_engines(["m9"])
+
+
 def test_time_methods_uses_the_same_timing_arm():
     from imututorial.errors import FallbackWarning
     from imututorial.reproduce import time_methods, twin_dataset

@@ -7,16 +7,22 @@ build of this book keeps one core busy for minutes. This module splits that in t
 1. ``python -m imututorial.viz.book_execute [--jobs N]`` executes every notebook chapter of
    ``_toc.yml``, ``N`` at a time (default: the machine's cores, at most 4), each in its own folder
    with the timeout of ``_config.yml``, exactly as myst-nb would, and stores each executed
-   notebook in a jupyter-cache folder (``_build/.jupyter_cache``, emptied first). It prints a line
-   per chapter, and when a chapter fails it prints the cell's traceback, goes on with the others
-   and exits with status 1: nothing of a failed chapter is stored.
+   notebook in a jupyter-cache folder (``_build/.jupyter_cache``, emptied first). Its first task
+   compiles the methods' fast engines into numba's cache (:func:`imututorial.speed.warm_engines`)
+   while the other workers start on the chapters (the first in the table of contents use no
+   filter), so that the chapters load the compiled kernels instead of each compiling them. It
+   prints a line per chapter, and when a chapter fails it prints the cell's traceback, goes on
+   with the others and exits with status 1: nothing of a failed chapter is stored.
 2. The build runs with the environment variable ``IMUTUTORIAL_BOOK_EXECUTED`` naming that folder.
    This module is also a Sphinx extension (``_config.yml``, ``sphinx: extra_extensions``): with
    the variable set, it switches myst-nb to its ``cache`` mode on that folder, so the build takes
    each chapter's outputs from step 1 (it matches them by the chapter's code cells); a chapter
    whose code changed since is executed by the build itself. Without the variable the extension
    does nothing and ``execute_notebooks: force`` of ``_config.yml`` applies: every chapter runs
-   during the build, as before.
+   during the build, as before. myst-nb 1.4 in cache mode writes each chapter to
+   ``_build/jupyter_execute/`` as it read it, without outputs; at the end of the build the
+   extension writes the executed notebooks there instead (:func:`restore_executed`), so that
+   folder holds the executed chapters in both modes (tests/test_notebooks.py reads it).
 
 Either way every number of the book is computed by the build command that publishes it; the
 cache lives for one build (``make`` empties it first).
@@ -32,7 +38,7 @@ from pathlib import Path
 
 from imututorial.errors import ConfigurationError
 
-__all__ = ["ENV_VAR", "chapters", "execute_chapters", "main", "setup"]
+__all__ = ["ENV_VAR", "chapters", "execute_chapters", "main", "restore_executed", "setup"]
 
 #: Environment variable naming the jupyter-cache folder filled by :func:`execute_chapters`.
 ENV_VAR = "IMUTUTORIAL_BOOK_EXECUTED"
@@ -84,14 +90,29 @@ def _execute_one(path: str, timeout: int, allow_errors: bool) -> tuple[str, floa
     return nbformat.writes(result.nb), result.time, result.exc_string
 
 
+def _warm_up() -> tuple[str, float, str | None]:
+    """Compile the fast engines into numba's cache; ("", seconds, the error or None). Runs in
+    a worker process."""
+    started = time.perf_counter()
+    try:
+        from imututorial.speed import warm_engines
+
+        warm_engines()
+    except Exception as exc:  # the chapters then compile for themselves (and report errors)
+        return "", time.perf_counter() - started, f"{type(exc).__name__}: {exc}"
+    return "", time.perf_counter() - started, None
+
+
 def execute_chapters(
     root: str | Path = ".",
     cache_dir: str | Path | None = None,
     jobs: int | None = None,
     out=sys.stdout,
+    warm_up: bool = True,
 ) -> dict[str, float | None]:
     """Execute every notebook chapter of the book at ``root``, ``jobs`` at a time, into the
-    jupyter-cache ``cache_dir`` (default ``root/_build/.jupyter_cache``; emptied first).
+    jupyter-cache ``cache_dir`` (default ``root/_build/.jupyter_cache``; emptied first), after
+    compiling the fast engines (``warm_up``, the first task; its failure is only reported).
 
     Returns each chapter's execution time in seconds (``None`` for a chapter that failed; its
     traceback is written to ``out``). Chapters are started in the order of the table of
@@ -127,16 +148,19 @@ def execute_chapters(
     started = time.perf_counter()
     print(f"Executing {len(paths)} chapters, {jobs} at a time, into {cache_dir}", file=out)
     with ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn")) as pool:
-        futures = {
-            pool.submit(_execute_one, str(p), timeout, allow_errors): p.relative_to(root)
-            for p in paths
-        }
+        futures = {pool.submit(_warm_up): None} if warm_up else {}
+        for p in paths:
+            futures[pool.submit(_execute_one, str(p), timeout, allow_errors)] = p.relative_to(root)
         for future in as_completed(futures):
-            name = futures[future].as_posix()
             try:
                 text, took, error = future.result()
             except Exception as exc:  # the worker itself failed (kernel died, bad file)
                 text, took, error = None, None, f"{type(exc).__name__}: {exc}"
+            if futures[future] is None:
+                what = f"failed ({error}); the chapters compile them" if error else "compiled"
+                print(f"  {took or 0:6.1f} s  (the fast engines: {what})", file=out, flush=True)
+                continue
+            name = futures[future].as_posix()
             if error is not None:
                 seconds[name] = None
                 print(f"  FAILED  {name}\n{error}", file=out, flush=True)
@@ -171,9 +195,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--jobs", type=int, default=None, help="chapters at a time (default: cores, at most 4)"
     )
+    parser.add_argument(
+        "--no-warm-up",
+        action="store_true",
+        help="do not compile the fast engines first (each chapter compiles what it uses)",
+    )
     args = parser.parse_args(argv)
     try:
-        seconds = execute_chapters(args.root, args.cache, args.jobs)
+        seconds = execute_chapters(args.root, args.cache, args.jobs, warm_up=not args.no_warm_up)
     except ConfigurationError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -182,6 +211,35 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {len(failed)} chapter(s) failed: {', '.join(failed)}", file=sys.stderr)
         return 1
     return 0
+
+
+def restore_executed(output_folder: str | Path, cache_dir: str | Path) -> list[Path]:
+    """Replace each notebook below ``output_folder`` that matches an execution stored in the
+    jupyter-cache ``cache_dir`` by that execution (its code cells with their outputs), written
+    atomically; returns the notebooks replaced."""
+    import nbformat
+    from jupyter_cache import get_cache
+
+    from imututorial.io_utils import atomic_write_text
+
+    cache = get_cache(cache_dir)
+    replaced = []
+    for path in sorted(Path(output_folder).rglob("*.ipynb")):
+        nb = nbformat.read(path, as_version=4)
+        try:
+            _, merged = cache.merge_match_into_notebook(nb)
+        except KeyError:  # not a stored execution (the chapter changed since, or no chapter)
+            continue
+        atomic_write_text(path, nbformat.writes(merged))
+        replaced.append(path)
+    return replaced
+
+
+def _on_build_finished(app, exception) -> None:
+    if exception is not None or not os.environ.get(ENV_VAR):
+        return
+    config = app.env.mystnb_config
+    restore_executed(config.output_folder, config.execution_cache_path)
 
 
 def _on_config_inited(app, config) -> None:
@@ -201,6 +259,7 @@ def _on_config_inited(app, config) -> None:
 def setup(app):
     """Register the extension (Sphinx entry point)."""
     app.connect("config-inited", _on_config_inited)
+    app.connect("build-finished", _on_build_finished)
     return {"version": "1", "parallel_read_safe": True, "parallel_write_safe": True}
 
 
