@@ -661,6 +661,24 @@ def _t_interval(x: np.ndarray) -> tuple[float, float, float, float]:
     return mean, sd, mean - half, mean + half
 
 
+def _describe_difference(g: pd.DataFrame, difference: str, what: str, both: str) -> str:
+    """The paired table ``g`` (:meth:`MethodComparison.paired`) as a sentence fragment:
+    in how many runs ``what`` (the second of the pair) lowers the mean error, and the
+    run-averaged ``difference`` with its 95 % interval and what it says."""
+    per_run = g.drop("mean of runs")
+    avg = g.loc["mean of runs"]
+    text = (
+        f"lowers the mean error in {int((per_run.diff_mean > 0).sum())} of {len(per_run)} "
+        f"runs; averaged over the runs, the paired difference ({difference}) is "
+        f"{avg.diff_mean:.1f} mm, 95 % interval {avg.diff_lo:.1f} to {avg.diff_hi:.1f} mm"
+    )
+    if avg.diff_lo > 0:
+        return text + f", so on these subjects {what} lowers the error"
+    if avg.diff_hi < 0:
+        return text + f", so on these subjects {what} raises the error"
+    return text + f", which contains 0: these subjects do not separate {both}"
+
+
 def _pm(mean: float, sd: float, digits: int) -> str:
     return f"{mean:.{digits}f} ± {sd:.{digits}f}"
 
@@ -679,8 +697,9 @@ class MethodComparison:
     failures
         Methods that could not be evaluated on a subject, with the preset and the error.
     settings
-        Profile, subjects, seed, methods, runs, presets, oracle methods, repetitions,
-        alignment mode and engine.
+        Profile, subjects, seed, methods, runs, presets, oracle methods, ``beyond`` (each
+        method beyond the paper that ran, with its preset), repetitions, alignment mode and
+        engine.
     focus
         Labels of the method(s) the chapter is about (shown first).
     seconds
@@ -709,7 +728,8 @@ class MethodComparison:
         """``labels`` in the order of the methods compared (the registry's)."""
         from imututorial.methods import METHODS
 
-        place = {METHODS[n].label: i for i, n in enumerate(self.settings["methods"])}
+        names = list(self.settings["methods"]) + list(self.settings.get("beyond", {}))
+        place = {METHODS[n].label: i for i, n in enumerate(names)}
         return sorted(set(labels), key=lambda m: place.get(m, len(place)))
 
     def _order(self, labels) -> list[str]:
@@ -717,34 +737,114 @@ class MethodComparison:
         labels = self._registry_order(labels)
         return [m for m in self.focus if m in labels] + [m for m in labels if m not in self.focus]
 
-    def table(self, reference: str = "vicon") -> pd.DataFrame:
+    def table(self, reference: str = "vicon", beyond: bool = False) -> pd.DataFrame:
         """E (mm) and C as mean ± sd across subjects, per method and preset (rows, the
         chapter's method first) and run (columns), against ``reference`` (``"vicon"``: the
-        paper's E and C, or ``"truth"``: the true wrist). The oracle is in
-        :meth:`oracle_table`; ``subjects`` is the smallest cell count of the row."""
+        paper's E and C, or ``"truth"``: the true wrist): the paper's methods under the main
+        presets, and with ``beyond`` the methods beyond the paper after them, each under its
+        own preset (e.g. ``6``, ``offline``). The oracle is in :meth:`oracle_table`;
+        ``subjects`` is the smallest cell count of the row."""
         if reference not in REFERENCES:
             raise ConfigurationError(f"reference {reference!r}: expected one of {REFERENCES}")
         s = self.summary[(self.summary.reference == reference) & (self.summary.preset != "oracle")]
         runs = list(self.settings["runs"])
         from imututorial.methods import METHODS
 
+        pairs = [
+            (method, preset)
+            for method in self._order(METHODS[n].label for n in self.settings["methods"])
+            for preset in self.settings["presets"]
+        ]
+        if beyond:
+            extra = self.settings.get("beyond", {})
+            pairs += [(METHODS[n].label, p) for n, p in extra.items()]
         rows = []  # every method compared, also one that failed on every subject
-        for method in self._order(METHODS[n].label for n in self.settings["methods"]):
-            for preset in self.settings["presets"]:
-                cells = s[(s.method == method) & (s.preset == preset)].set_index("run")
-                row = {("", "method"): method, ("", "preset"): preset}
-                for run in runs:
-                    if run in cells.index:
-                        c = cells.loc[run]
-                        row[(run, "E (mm)")] = _pm(c.E_mm_mean, c.E_mm_sd, 1)
-                        row[(run, "C")] = _pm(c.C_mean, c.C_sd, 2)
-                    else:
-                        row[(run, "E (mm)")] = row[(run, "C")] = "failed"
-                row[("", "subjects")] = int(cells.n.min()) if len(cells) == len(runs) else 0
-                rows.append(row)
+        for method, preset in pairs:
+            cells = s[(s.method == method) & (s.preset == preset)].set_index("run")
+            row = {("", "method"): method, ("", "preset"): preset}
+            for run in runs:
+                if run in cells.index:
+                    c = cells.loc[run]
+                    row[(run, "E (mm)")] = _pm(c.E_mm_mean, c.E_mm_sd, 1)
+                    row[(run, "C")] = _pm(c.C_mean, c.C_sd, 2)
+                else:
+                    row[(run, "E (mm)")] = row[(run, "C")] = "failed"
+            row[("", "subjects")] = int(cells.n.min()) if len(cells) == len(runs) else 0
+            rows.append(row)
         out = pd.DataFrame(rows)
         out.columns = pd.MultiIndex.from_tuples(out.columns)
         return out.set_index([("", "method"), ("", "preset")]).rename_axis(["method", "preset"])
+
+    def _paired(
+        self, a: tuple[str, str], b: tuple[str, str], reference: str, names: tuple[str, str]
+    ) -> pd.DataFrame:
+        """Per subject, E of ``a`` minus E of ``b`` (each a (label, preset)), per run and
+        averaged over the runs, as the table of :meth:`paired` (the means of a and b in the
+        columns ``names``)."""
+        if reference not in REFERENCES:
+            raise ConfigurationError(f"reference {reference!r}: expected one of {REFERENCES}")
+        ps = self.per_subject[self.per_subject.reference == reference]
+        wide = {}
+        for label, preset in (a, b):
+            rows = ps[(ps.method == label) & (ps.preset == preset)]
+            if rows.empty:
+                got = sorted(set(zip(ps.method, ps.preset, strict=True)))
+                raise ConfigurationError(
+                    f"method {label} with preset {preset!r}: no results against {reference!r} "
+                    f"in this comparison (method, preset: {got})"
+                )
+            wide[(label, preset)] = rows.pivot_table(index="subject", columns="run", values="E_mm")
+        wa, wb = wide[a], wide[b]
+        runs = [r for r in self.settings["runs"] if r in wa and r in wb]
+        wa, wb = wa[runs], wb[runs]
+        pairs = {r: (wa[r], wb[r]) for r in runs}
+        pairs["mean of runs"] = (wa.mean(axis=1, skipna=False), wb.mean(axis=1, skipna=False))
+        out = {}
+        for name, (x, y) in pairs.items():
+            x, y = x.align(y)
+            ok = x.notna() & y.notna()
+            d = (x - y)[ok].to_numpy()
+            mean, sd, lo, hi = _t_interval(d) if d.size else (np.nan,) * 4
+            out[name] = {
+                "n": int(ok.sum()),
+                names[0]: float(x[ok].mean()),
+                names[1]: float(y[ok].mean()),
+                "diff_mean": mean,
+                "diff_sd": sd,
+                "diff_lo": lo,
+                "diff_hi": hi,
+            }
+        return pd.DataFrame(out).T.rename_axis("run").astype({"n": int})
+
+    def paired(
+        self,
+        label_a: str,
+        preset_a: str,
+        label_b: str,
+        preset_b: str,
+        reference: str = "truth",
+    ) -> pd.DataFrame:
+        """Paired over the subjects: E of method ``label_a`` with ``preset_a`` minus E of
+        method ``label_b`` with ``preset_b`` (e.g. ``paired("4", "paper", "6", "offline")``:
+        method 4 minus method 6, whose offline preset smooths method 4's paper filter), per
+        run and averaged over the runs (row ``mean of runs``, the subjects with every run of
+        both): ``n``, the means ``a`` and ``b``, ``diff_mean``, ``diff_sd``, ``diff_lo``,
+        ``diff_hi`` (95 % t interval). Positive: b has the lower error."""
+        return self._paired((label_a, preset_a), (label_b, preset_b), reference, ("a", "b"))
+
+    def describe_paired(
+        self,
+        label_a: str,
+        preset_a: str,
+        label_b: str,
+        preset_b: str,
+        reference: str = "truth",
+    ) -> str:
+        """What method ``label_b`` with ``preset_b`` changes against method ``label_a`` with
+        ``preset_a``, as a sentence fragment computed from :meth:`paired` (for ``glue``)."""
+        g = self.paired(label_a, preset_a, label_b, preset_b, reference)
+        b = f"method {label_b} ({preset_b})"
+        return _describe_difference(g, f"method {label_a} ({preset_a}) − {b}", b, "the two methods")
 
     def oracle_gain(self, method: str, reference: str = "truth") -> pd.DataFrame:
         """Paired, per subject: E of the ``paper`` preset minus E of the ``oracle`` preset of
@@ -752,50 +852,15 @@ class MethodComparison:
         ``n``, ``paper``/``oracle`` means, ``diff_mean``, ``diff_sd``, ``diff_lo``,
         ``diff_hi`` (95 % t interval). Positive: the true geometry lowers the error."""
         ps = self.per_subject
-        ps = ps[(ps.reference == reference) & (ps.method == method)]
-        wide = ps.pivot_table(index="subject", columns=["preset", "run"], values="E_mm")
-        if "oracle" not in wide.columns.get_level_values(0):
+        if not ((ps.method == method) & (ps.preset == "oracle")).any():
             raise ConfigurationError(f"method {method}: no oracle results in this comparison")
-        runs = [r for r in self.settings["runs"] if ("paper", r) in wide and ("oracle", r) in wide]
-        paper = wide["paper"][runs]
-        oracle = wide["oracle"][runs]
-        rows = {}
-        pairs = {r: (paper[r], oracle[r]) for r in runs}
-        pairs["mean of runs"] = (
-            paper.mean(axis=1, skipna=False),
-            oracle.mean(axis=1, skipna=False),
-        )
-        for name, (p, o) in pairs.items():
-            ok = p.notna() & o.notna()
-            d = (p - o)[ok].to_numpy()
-            mean, sd, lo, hi = _t_interval(d) if d.size else (np.nan,) * 4
-            rows[name] = {
-                "n": int(ok.sum()),
-                "paper": float(p[ok].mean()),
-                "oracle": float(o[ok].mean()),
-                "diff_mean": mean,
-                "diff_sd": sd,
-                "diff_lo": lo,
-                "diff_hi": hi,
-            }
-        return pd.DataFrame(rows).T.rename_axis("run").astype({"n": int})
+        return self._paired((method, "paper"), (method, "oracle"), reference, ("paper", "oracle"))
 
     def describe_oracle(self, method: str, reference: str = "truth") -> str:
         """What the oracle preset of ``method`` (a label) changes, as a sentence fragment
         computed from :meth:`oracle_gain` (for ``glue``)."""
         g = self.oracle_gain(method, reference)
-        per_run = g.drop("mean of runs")
-        avg = g.loc["mean of runs"]
-        text = (
-            f"lowers the mean error in {int((per_run.diff_mean > 0).sum())} of {len(per_run)} "
-            f"runs; averaged over the runs, the paired difference (paper − oracle) is "
-            f"{avg.diff_mean:.1f} mm, 95 % interval {avg.diff_lo:.1f} to {avg.diff_hi:.1f} mm"
-        )
-        if avg.diff_lo > 0:
-            return text + ", so on these subjects the true geometry lowers the error"
-        if avg.diff_hi < 0:
-            return text + ", so on these subjects the true geometry raises the error"
-        return text + ", which contains 0: these subjects do not separate the two presets"
+        return _describe_difference(g, "paper − oracle", "the true geometry", "the two presets")
 
     def oracle_table(self, reference: str = "truth") -> pd.DataFrame:
         """The oracle apart: for each method with an oracle variant, E (mm) mean ± sd of the
@@ -973,6 +1038,7 @@ def compare_methods(
     runs: Sequence[str] | None = None,
     presets: Sequence[str] = CHAPTER_PRESETS,
     oracle: bool = True,
+    beyond: bool = True,
     repetitions: tuple[int, int] | None = CHAPTER_REPETITIONS,
     config=None,
     mode: str = "proper",
@@ -988,7 +1054,12 @@ def compare_methods(
     every method runs on it with each of ``presets`` (once when two presets are the same
     parameters, as method 4's: its rows are repeated under each name), then, with
     ``oracle``, the methods that have an oracle variant (``Params.oracle``: methods 4 and 5)
-    with the preset ``oracle``, kept apart (:meth:`MethodComparison.oracle_table`). To stay
+    with the preset ``oracle``, kept apart (:meth:`MethodComparison.oracle_table`), and, with
+    ``beyond``, the registered methods beyond the paper (``MethodSpec.in_paper`` False:
+    method 6) with their own default preset (the first of their presets: ``offline``), also
+    kept apart: their rows carry that preset, :meth:`MethodComparison.table` shows them only
+    when asked (``beyond=True``) and :meth:`MethodComparison.paired` compares them with a
+    paper method subject by subject. To stay
     cheap the subjects perform only the evaluated ``runs``, each with ``repetitions`` =
     (slow, fast) repetitions (``None``: the profile's, 7 and 2 as in the paper), so the
     numbers are those of a shorter protocol than the full study's (``imututorial
@@ -1005,7 +1076,11 @@ def compare_methods(
     presets
         The presets of the main table (``"paper"``, ``"authors_code"``).
     oracle
-        Also run the oracle preset of the methods that have one.
+        Also run the oracle preset of the methods that have one (the paper's methods; a method
+        beyond the paper runs only its default preset).
+    beyond
+        Also run every registered method beyond the paper with its default preset (not
+        limited by ``methods``; ``settings["beyond"]`` maps each to its preset).
     repetitions
         Slow and fast repetitions per run (``None``: the profile's).
     engine
@@ -1016,10 +1091,11 @@ def compare_methods(
         Folder of the cache (e.g. ``"../_build/population-cache"`` from ``book/``), or None
         for no cache. The evaluation is stored there as JSON (written atomically) under its
         key: profile, the full twin configuration, subjects, seed, methods, runs, presets,
-        oracle methods, alignment mode, engine and :func:`code_fingerprint`. A later call
-        with the same key reads it back instead of computing (``cached`` is True); a file
-        with another key is never reused (computed again and overwritten). ``jobs`` and
-        ``scheduler`` are not in the key: the results do not depend on them.
+        oracle methods, methods beyond the paper and their presets, alignment mode, engine
+        and :func:`code_fingerprint`. A later call with the same key reads it back instead
+        of computing (``cached`` is True); a file with another key is never reused (computed
+        again and overwritten). ``jobs`` and ``scheduler`` are not in the key: the results do
+        not depend on them.
     """
     import hashlib
     import inspect
@@ -1045,9 +1121,17 @@ def compare_methods(
     unknown = [m for m in names + focus_names if m not in METHODS]
     if unknown:
         raise ConfigurationError(f"unknown method(s) {unknown}; known: {list(METHODS)}")
-    missing = [m for m in focus_names if m not in names]
+    # beyond the paper: each with its own default preset (the first it registers)
+    beyond_presets = {
+        n: next(iter(spec.presets))
+        for n, spec in METHODS.items()
+        if beyond and not spec.in_paper and n not in names
+    }
+    missing = [m for m in focus_names if m not in names and m not in beyond_presets]
     if missing:
-        raise ConfigurationError(f"focus {missing} is not among the methods compared {names}")
+        raise ConfigurationError(
+            f"focus {missing} is not among the methods compared {names + list(beyond_presets)}"
+        )
     bad = [p for p in preset_list if any(p not in METHODS[n].presets for n in names)]
     if not preset_list or bad:
         raise ConfigurationError(
@@ -1086,6 +1170,8 @@ def compare_methods(
         plan.append((p, names, copies))
     if oracle_names:
         plan.append((ORACLE, oracle_names, {}))
+    for n, p in beyond_presets.items():
+        plan.append((p, [n], {}))
     settings = {
         "profile": profile if config is None else "custom",
         "subjects": int(subjects),
@@ -1094,6 +1180,7 @@ def compare_methods(
         "runs": run_list,
         "presets": preset_list,
         "oracle": oracle_names,
+        "beyond": beyond_presets,
         "repetitions": [base.motion.slow, base.motion.fast],
         "mode": mode,
         "engine": engine,

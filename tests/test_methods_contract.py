@@ -37,9 +37,9 @@ def arm():
 CASES = [(name, preset) for name, spec in METHODS.items() for preset in spec.presets]
 
 
-#: Registered methods the paper does not have (their labels are not in paper.METHOD_LABELS):
-#: method 6, the smoother on method 4 (issue 13). They have no "paper" or "authors_code"
-#: preset to honour; they name their own.
+#: Registered methods the paper does not have (``MethodSpec.in_paper`` False, their labels
+#: not in paper.METHOD_LABELS): method 6, the smoother on method 4 (issue 13). They have no
+#: "paper" or "authors_code" preset to honour; they name their own.
 BEYOND_THE_PAPER = {"6"}
 
 
@@ -47,8 +47,10 @@ def test_registry_covers_the_papers_methods_1_to_3():
     labels = {spec.label for spec in METHODS.values()}
     assert {"1", "2", "3-pure", "3-perfect"} <= labels
     assert labels <= set(METHOD_LABELS) | BEYOND_THE_PAPER
+    assert {spec.label for spec in METHODS.values() if not spec.in_paper} == BEYOND_THE_PAPER
     for spec in METHODS.values():
-        if spec.label in METHOD_LABELS:
+        assert spec.in_paper == (spec.label in METHOD_LABELS), spec.name
+        if spec.in_paper:
             assert {"paper", "authors_code"} <= set(spec.presets), spec.name
         else:
             assert spec.presets, spec.name

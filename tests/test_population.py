@@ -254,7 +254,8 @@ def cache_dir(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def comparison(cache_dir):
-    """Two subjects, methods 1 and 4 on a short L_EF, computed serially into a cache."""
+    """Two subjects, methods 1 and 4 on a short L_EF (and method 6, beyond the paper, by
+    default), computed serially into a cache."""
     return compare_methods("m4", jobs=1, cache_dir=cache_dir, **CMP)
 
 
@@ -263,9 +264,14 @@ def test_compare_methods_evaluates_every_preset_and_the_oracle_apart(comparison)
     assert not c.cached and c.cache_file is not None and c.cache_file.is_file()
     assert c.n == 2 and c.focus == ("4",) and c.failures.empty
     assert c.settings["repetitions"] == [2, 1] and c.settings["oracle"] == ["m4"]
+    assert c.settings["beyond"] == {"m6": "offline"}  # its own default preset, no oracle
     ps = c.per_subject
     got = ps.groupby("method").preset.unique().map(sorted).to_dict()
-    assert got == {"1": ["authors_code", "paper"], "4": ["authors_code", "oracle", "paper"]}
+    assert got == {
+        "1": ["authors_code", "paper"],
+        "4": ["authors_code", "oracle", "paper"],
+        "6": ["offline"],
+    }
     assert sorted(ps.subject.unique()) == [0, 1] and set(ps.run) == {"L_EF"}
     # the subjects perform only the evaluated run, with the chapters' repetitions
     assert ps.seed.nunique() == 2
@@ -493,6 +499,8 @@ def test_compare_methods_refuses_bad_arguments():
         compare_methods("m9")
     with pytest.raises(ConfigurationError, match="not among the methods"):
         compare_methods("m5", methods=["m1"])
+    with pytest.raises(ConfigurationError, match="not among the methods"):
+        compare_methods("m6", beyond=False)
     with pytest.raises(ConfigurationError, match="presets"):
         compare_methods(presets=("best",))
     with pytest.raises(ConfigurationError, match="unknown run"):
@@ -521,6 +529,10 @@ def test_every_method_chapter_shows_the_population_section():
     text = (book / "all-methods.md").read_text()
     assert text.count("compare_methods(None, cache_dir=CHAPTER_CACHE_DIR)") == 1
     assert "evaluate(" not in text
+    # method 6 (beyond the paper) reads the same population, beside method 4
+    text = (book / "method6-smoother.md").read_text()
+    assert text.count("\n## Beside method 4, over a population\n") == 1
+    assert text.count('compare_methods("m6", cache_dir=CHAPTER_CACHE_DIR)') == 1
     assert (book / CHAPTER_CACHE_DIR).resolve() == book.parent / "_build" / "population-cache"
 
 
@@ -533,7 +545,7 @@ def test_a_method_that_fails_everywhere_stays_in_the_comparison(monkeypatch):
         raise ConfigurationError("diverged (test)")
 
     monkeypatch.setitem(base._REGISTRY, "m1", dataclasses.replace(spec, track=boom))
-    c = compare_methods(**{**CMP, "methods": ["m1", "m3-pure"]}, jobs=1)
+    c = compare_methods(**{**CMP, "methods": ["m1", "m3-pure"]}, beyond=False, jobs=1)
     assert len(c.failures) == 4  # two subjects, two presets
     assert set(c.failures.preset) == {"paper", "authors_code"}
     assert set(c.failures.error) == {"diverged (test)"}
@@ -542,3 +554,64 @@ def test_a_method_that_fails_everywhere_stays_in_the_comparison(monkeypatch):
     assert (tab.loc[spec.label][("", "subjects")] == 0).all()
     assert (tab.loc["3-pure"][("", "subjects")] == 2).all()
     assert c.standing("3-pure").of == 1
+
+
+# ------------------------------------------------------------- beyond the paper (method 6)
+def test_method_6_is_in_the_comparison_apart_from_the_main_presets(comparison, cache_dir):
+    c = comparison
+    vic = c.table("vicon")
+    assert "6" not in vic.index.get_level_values("method")  # the paper's methods only
+    full = c.table("truth", beyond=True)
+    assert list(full.index)[-1] == ("6", "offline")  # after the paper's methods
+    pd.testing.assert_frame_equal(full.iloc[:-1], c.table("truth"))
+    cell = c.summary.set_index(["reference", "method", "preset", "run"]).loc[
+        ("truth", "6", "offline", "L_EF")
+    ]
+    assert full.loc[("6", "offline"), ("L_EF", "E (mm)")] == (
+        f"{cell.E_mm_mean:.1f} ± {cell.E_mm_sd:.1f}"
+    )
+    assert full.loc[("6", "offline"), ("", "subjects")] == 2
+    assert "6" not in c.oracle_table().index
+    # method 6 as the focus: the same cached population
+    again = compare_methods("m6", jobs=1, cache_dir=cache_dir, **CMP)
+    assert again.cached and again.focus == ("6",) and again.cache_file == c.cache_file
+    # without it: no method-6 rows, and another key (another file)
+    paper_only = compare_methods("m4", jobs=1, cache_dir=cache_dir, beyond=False, **CMP)
+    assert not paper_only.cached and paper_only.cache_file != c.cache_file
+    assert paper_only.settings["beyond"] == {}
+    assert "6" not in set(paper_only.per_subject.method)
+    assert list(paper_only.table("truth", beyond=True).index) == list(c.table("truth").index)
+    mine = c.per_subject[c.per_subject.method != "6"].reset_index(drop=True)
+    pd.testing.assert_frame_equal(paper_only.per_subject, mine, check_exact=True)
+
+
+def test_method_6_paired_with_method_4_per_subject(comparison):
+    """Method 6's offline preset smooths method 4's paper filter: the pair to compare."""
+    assert METHODS["m6"].presets["offline"]().filter == METHODS["m4"].presets["paper"]()
+    c = comparison
+    g = c.paired("4", "paper", "6", "offline", reference="truth")
+    ps = c.per_subject.query("reference == 'truth'")
+    a = ps[(ps.method == "4") & (ps.preset == "paper")].set_index("subject").E_mm
+    b = ps[(ps.method == "6") & (ps.preset == "offline")].set_index("subject").E_mm
+    d = a - b
+    for run in ("L_EF", "mean of runs"):  # one run: the run average is the run
+        row = g.loc[run]
+        assert row.n == 2
+        assert row.a == pytest.approx(a.mean()) and row.b == pytest.approx(b.mean())
+        assert row.diff_mean == pytest.approx(d.mean())
+        assert row.diff_sd == pytest.approx(d.std(ddof=1))
+        lo, hi = stats.t.interval(0.95, 1, loc=d.mean(), scale=stats.sem(d))
+        assert (row.diff_lo, row.diff_hi) == pytest.approx((lo, hi))
+    text = c.describe_paired("4", "paper", "6", "offline")
+    assert f"{d.mean():.1f} mm, 95 % interval {lo:.1f} to {hi:.1f} mm" in text
+    assert "(method 4 (paper) − method 6 (offline))" in text
+    assert text.startswith(f"lowers the mean error in {int(d.mean() > 0)} of 1 runs")
+    # the oracle gain is the same paired difference, of one method's two presets
+    pd.testing.assert_frame_equal(
+        c.oracle_gain("4").rename(columns={"paper": "a", "oracle": "b"}),
+        c.paired("4", "paper", "4", "oracle"),
+    )
+    with pytest.raises(ConfigurationError, match="no results"):
+        c.paired("6", "paper", "4", "paper")
+    with pytest.raises(ConfigurationError, match="reference"):
+        c.paired("4", "paper", "6", "offline", reference="camera")

@@ -60,6 +60,10 @@ class MethodSpec:
     #: True for a method that runs one orientation filter per unit and joins the segments by
     #: Eq. 7 (methods 1-3); False for one filter of the whole arm (methods 4-6)
     per_segment: bool = False
+    #: True for the paper's methods (1-5), which have its presets ``paper`` and
+    #: ``authors_code``; False for a method beyond the paper (method 6), whose presets are its
+    #: own (the first is its default, e.g. in :func:`imututorial.population.compare_methods`)
+    in_paper: bool = True
 
     def __post_init__(self):
         unknown = [e for e in self.engines if e not in ENGINES]

@@ -507,5 +507,6 @@ register(
         params=Params,
         engines=ENGINES,
         presets=MappingProxyType({"offline": Params.offline, "sliding": Params.sliding}),
+        in_paper=False,
     )
 )
