@@ -73,6 +73,7 @@ def oracle_table(args, runs: list[str], methods: list[str]) -> dict:
         runs=runs,
         presets=("paper",),
         repetitions=None,
+        beyond=False,  # the oracle table only: method 6 (beyond the paper) is not used here
         jobs=args.jobs,
         progress=True,
     )
