@@ -739,8 +739,9 @@ class MethodComparison:
 
     def table(self, reference: str = "vicon", beyond: bool = False) -> pd.DataFrame:
         """E (mm) and C as mean ± sd across subjects, per method and preset (rows, the
-        chapter's method first) and run (columns), against ``reference`` (``"vicon"``: the
-        paper's E and C, or ``"truth"``: the true wrist): the paper's methods under the main
+        chapter's method first among the paper's methods) and run (columns), against
+        ``reference`` (``"vicon"``: the paper's E and C, or ``"truth"``: the true wrist): the
+        paper's methods under the main
         presets, and with ``beyond`` the methods beyond the paper after them, each under its
         own preset (e.g. ``6``, ``offline``). The oracle is in :meth:`oracle_table`;
         ``subjects`` is the smallest cell count of the row."""

@@ -99,8 +99,9 @@ def test_a_failing_chapter_is_reported_not_cached(small_book):
     cache = get_cache(root / book_execute.DEFAULT_CACHE)
     with pytest.raises(KeyError):
         cache.match_cache_notebook(myst_nb_reader_plugin(str(root / "book" / "bad.md")))
-    history = json.loads((root / "_build" / "book-execution-seconds.json").read_text())
-    assert set(history) == {"book/good.md"}
+    stamp = json.loads((root / book_execute.DEFAULT_CACHE / book_execute.STAMP_FILE).read_text())
+    assert stamp["chapters"] == ["book/good.md"]
+    assert {k: stamp[k] for k in ("code", "config", "data")} == book_execute.inputs_stamp(root)
 
 
 def test_main_exits_1_when_a_chapter_fails(tmp_path, capsys):
@@ -110,17 +111,34 @@ def test_main_exits_1_when_a_chapter_fails(tmp_path, capsys):
     assert book_execute.main(["--root", str(root), "--jobs", "0"]) == 2
 
 
+def test_a_folder_that_is_not_a_cache_is_not_emptied(tmp_path):
+    root = _book(tmp_path, {"good": "1"})
+    with pytest.raises(ConfigurationError, match="not a jupyter-cache folder"):
+        book_execute.execute_chapters(root, cache_dir=root / "book", jobs=1, warm_up=False)
+    assert (root / "book" / "good.md").is_file()
+
+
 def test_the_build_uses_the_cache_only_when_told(small_book, monkeypatch):
     root, _, _ = small_book
+    app = SimpleNamespace(srcdir=str(root))
     config = SimpleNamespace(nb_execution_mode="force", nb_execution_cache_path="")
     monkeypatch.delenv(book_execute.ENV_VAR, raising=False)
-    book_execute._on_config_inited(None, config)
+    book_execute._on_config_inited(app, config)
     assert config.nb_execution_mode == "force"
     monkeypatch.setenv(book_execute.ENV_VAR, str(root / "book"))
     with pytest.raises(ConfigurationError, match="not a jupyter-cache folder"):
-        book_execute._on_config_inited(None, config)
+        book_execute._on_config_inited(app, config)
     monkeypatch.setenv(book_execute.ENV_VAR, str(root / book_execute.DEFAULT_CACHE))
-    book_execute._on_config_inited(None, config)
+    (root / "data").mkdir()
+    (root / "data" / "new.csv").write_text("a\n1\n")  # the inputs changed since
+    try:
+        with pytest.raises(ConfigurationError, match=r"other inputs \(data changed"):
+            book_execute._on_config_inited(app, config)
+    finally:
+        (root / "data" / "new.csv").unlink()
+        (root / "data").rmdir()
+    assert config.nb_execution_mode == "force"
+    book_execute._on_config_inited(app, config)
     assert config.nb_execution_mode == "cache"
     assert Path(config.nb_execution_cache_path) == (root / book_execute.DEFAULT_CACHE).resolve()
 
@@ -144,3 +162,38 @@ def test_restore_executed_writes_the_stored_execution(small_book, tmp_path):
     assert cell.execution_count == 1 and cell.outputs[0]["text"].strip() == "42"
     bad = nbformat.read(folder / "bad.ipynb", as_version=4)
     assert all(not c.get("outputs") for c in bad.cells if c.cell_type == "code")
+
+
+def test_the_end_of_the_build_restores_and_warns_about_chapters_it_executed(
+    small_book, tmp_path, monkeypatch, caplog
+):
+    import nbformat
+    from jupyter_cache import get_cache
+    from jupyter_cache.base import CacheBundleIn
+    from myst_nb.core.read import myst_nb_reader_plugin
+
+    root, _, _ = small_book
+    cache_dir = tmp_path / "cache"
+    seconds = book_execute.execute_chapters(
+        root, cache_dir, jobs=1, out=io.StringIO(), warm_up=False
+    )
+    assert seconds["book/good.md"] > 0
+    folder = tmp_path / "jupyter_execute"
+    folder.mkdir()
+    nbformat.write(myst_nb_reader_plugin(str(root / "book" / "good.md")), folder / "good.ipynb")
+    config = SimpleNamespace(execution_cache_path=str(cache_dir), output_folder=str(folder))
+    app = SimpleNamespace(env=SimpleNamespace(mystnb_config=config))
+    monkeypatch.setenv(book_execute.ENV_VAR, str(cache_dir))
+    book_execute._on_build_finished(app, RuntimeError("the build failed"))  # restores anyway
+    good = nbformat.read(folder / "good.ipynb", as_version=4)
+    assert next(c for c in good.cells if c.cell_type == "code").execution_count == 1
+    book_execute._on_build_finished(app, None)
+    assert "executed by the build itself" not in caplog.text
+    # a chapter the build had to execute itself (as myst-nb's cache mode stores it)
+    other = myst_nb_reader_plugin(str(root / "book" / "bad.md"))
+    other.cells[-1].source = "print('changed after the pre-execution')"
+    get_cache(cache_dir).cache_notebook_bundle(
+        CacheBundleIn(other, str(root / "book" / "bad.md")), check_validity=False
+    )
+    book_execute._on_build_finished(app, None)
+    assert "1 chapter(s) were executed by the build itself" in caplog.text

@@ -63,6 +63,8 @@ CANVAS_PAGES = ("book/method1-kf-quest.html", "book/paper-numbers.html")
 #: Pages loaded at once by the page check, each in a tab of its own: a page spends much of its
 #: load waiting (scripts, MathJax's fonts, images), so a few overlap well on two cores.
 PAGE_BATCH = 4
+#: Milliseconds a page of a batch may take to load, and then to typeset its math.
+PAGE_TIMEOUT_MS = 60_000
 #: Seconds allowed for a viewer to fetch its recording, and then to draw it.
 FETCH_TIMEOUT_S = 150.0
 DRAW_TIMEOUT_S = 90.0
@@ -193,11 +195,11 @@ class Visit:
 def _inspect(visit: Visit, path: str, built: Path) -> dict:
     """What test_page asserts of ``path``, read from a visit whose navigation has started."""
     page = visit.page
-    page.wait_for_load_state("load")
+    page.wait_for_load_state("load", timeout=PAGE_TIMEOUT_MS)
     source = (built / path).read_text()
     has_math = bool(re.search(r'class="math[ "]', source))
     if has_math:
-        page.wait_for_selector("mjx-container", state="attached", timeout=30_000)
+        page.wait_for_selector("mjx-container", state="attached", timeout=PAGE_TIMEOUT_MS)
     broken = page.evaluate(
         """async () => {
             const imgs = Array.from(document.images);
@@ -229,14 +231,22 @@ def page_checks(built, server, browser) -> dict[str, dict]:
         started = time.perf_counter()
         visits = {path: Visit(browser, server) for path in pages[k : k + PAGE_BATCH]}
         try:
+            failed = {}
             for path, visit in visits.items():
-                visit.page.goto(f"{server}/{path}", wait_until="commit")
+                try:
+                    visit.page.goto(f"{server}/{path}", wait_until="commit")
+                except Exception as exc:  # reported by this page's test, the others go on
+                    failed[path] = f"{type(exc).__name__}: {exc}"
             for path, visit in visits.items():
+                if path in failed:
+                    checks[path] = {"failed": failed[path]}
+                    continue
                 try:
                     checks[path] = _inspect(visit, path, built)
                 except Exception as exc:  # a timeout: reported by this page's test
                     checks[path] = {"failed": f"{type(exc).__name__}: {exc}"}
-                checks[path]["seconds"] = round(time.perf_counter() - started, 1)
+                # the batch's pages load together: the time is since the batch started
+                checks[path]["seconds_in_batch"] = round(time.perf_counter() - started, 1)
             # late console errors (scripts that run after load)
             next(iter(visits.values())).page.wait_for_timeout(300)
             for path, visit in visits.items():
@@ -264,7 +274,8 @@ def test_page(path, page_checks):
     )
     if check["has_math"]:
         assert check["math"] > 0, f"{path}: math in the source but nothing typeset"
-    REPORT["pages"][path] = {k: check[k] for k in ("seconds", "math", "images", "requests")}
+    keys = ("seconds_in_batch", "math", "images", "requests")
+    REPORT["pages"][path] = {k: check[k] for k in keys}
 
 
 def _coloured_pixels(png: bytes) -> tuple[int, float]:

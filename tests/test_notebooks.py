@@ -84,6 +84,9 @@ def built_execution(path: Path) -> tuple[nbformat.NotebookNode, dict[str, str]] 
     if not ipynb.is_file() or ipynb.stat().st_mtime <= _inputs_mtime(path):
         return None
     nb = nbformat.read(ipynb, as_version=4)
+    code = [c for c in nb.cells if c.cell_type == "code" and c.source.strip()]
+    if any(c.get("execution_count") is None for c in code):
+        return None  # written but not executed (myst-nb's cache mode, before its restore)
     glue_file = ipynb.with_name(ipynb.stem + ".glue.json")
     values = {}
     if glue_file.is_file():
@@ -137,7 +140,8 @@ def test_a_fresh_build_is_reused_and_a_stale_one_is_not(tmp_path: Path, monkeypa
     chapter = BOOK / "conventions.md"
     ipynb = tmp_path / "book" / "conventions.ipynb"
     ipynb.parent.mkdir()
-    nbformat.write(nbformat.v4.new_notebook(cells=[nbformat.v4.new_code_cell("1")]), ipynb)
+    cell = nbformat.v4.new_code_cell("1", execution_count=1)
+    nbformat.write(nbformat.v4.new_notebook(cells=[cell]), ipynb)
     glue = {"x": {"output_type": "display_data", "data": {"text/plain": "'1.5'"}, "metadata": {}}}
     ipynb.with_name("conventions.glue.json").write_text(json.dumps(glue))
     newest = _inputs_mtime(chapter)
@@ -147,6 +151,10 @@ def test_a_fresh_build_is_reused_and_a_stale_one_is_not(tmp_path: Path, monkeypa
     nb, values = built_execution(chapter)
     assert values == {"x": "1.5"} and nb.cells[0].source == "1"
     assert built_execution(BOOK / "glossary.md") is None  # not built
+    cell.execution_count = None  # written, never executed: not a build's execution
+    nbformat.write(nbformat.v4.new_notebook(cells=[cell]), ipynb)
+    os.utime(ipynb, (newest + 1, newest + 1))
+    assert built_execution(chapter) is None
 
 
 def test_every_toc_entry_exists_and_chapters_found():
