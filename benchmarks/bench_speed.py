@@ -54,7 +54,6 @@ for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 
 import argparse  # noqa: E402
 import copyreg  # noqa: E402
-import dataclasses  # noqa: E402
 import json  # noqa: E402
 import pickle  # noqa: E402
 import platform  # noqa: E402
@@ -62,7 +61,6 @@ import subprocess  # noqa: E402
 import sys  # noqa: E402
 import tempfile  # noqa: E402
 import time  # noqa: E402
-import warnings  # noqa: E402
 from pathlib import Path  # noqa: E402
 from types import MappingProxyType  # noqa: E402
 
@@ -70,23 +68,10 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
 from imututorial.io_utils import atomic_write_bytes, atomic_write_text, figure_png  # noqa: E402
+from imututorial.speed import twin_timing_arm  # noqa: E402
 
 DEFAULT_OUT = Path(__file__).resolve().parents[1] / "_build" / "benchmarks"
 BROAD_TRIAL = 2
-
-
-def twin_arm(seconds: float):
-    """The realistic twin's left arm (seed 0, run L_SF) tiled to ``seconds`` (100 Hz)."""
-    from imututorial.errors import FallbackWarning
-    from imututorial.reproduce import twin_dataset
-    from imututorial.speed import timing_arm
-    from imututorial.twin import TwinConfig
-
-    cfg = TwinConfig(seed=0)
-    cfg = cfg.replace(motion=dataclasses.replace(cfg.motion, runs=("L_SF",)))
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", FallbackWarning)  # the twin's planar magnetometer fit
-        return timing_arm(twin_dataset(cfg), "L_SF", seconds=seconds)
 
 
 def broad_input(samples: int | None):
@@ -173,7 +158,7 @@ def run_table(args) -> None:
             )
         )
     seconds = 5.0 if args.quick else 30.0
-    arm = twin_arm(seconds)
+    arm = twin_timing_arm(seconds)
     label = f"twin arm {seconds:g} s ({1 / arm.dt:.0f} Hz)"
     print(f"timing on {label}, {arm.n_samples} samples ...", flush=True)
     tables.append(
@@ -303,7 +288,7 @@ def scaling_lengths(
     from imututorial.methods import METHODS
     from imututorial.speed import is_per_segment
 
-    arm = twin_arm(30.0)
+    arm = twin_timing_arm(30.0)
     path = tmp / "arm.pkl"
     # the calibration holds read-only mappings: pickle them as the dicts they wrap
     copyreg.pickle(MappingProxyType, lambda m: (dict, (dict(m),)))

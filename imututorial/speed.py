@@ -63,6 +63,7 @@ __all__ = [
     "time_method",
     "time_peer",
     "timing_arm",
+    "twin_timing_arm",
     "warm_engines",
 ]
 
@@ -487,11 +488,9 @@ _JIT_SCRIPT = r"""
 import json, sys, time
 t0 = time.perf_counter()
 from imututorial.methods import METHODS
-from imututorial.speed import _short_twin_arm
-from imututorial.reproduce import twin_dataset
-from imututorial.twin import TwinConfig
+from imututorial.speed import twin_timing_arm
 import_s = time.perf_counter() - t0
-arm = _short_twin_arm(2.0)
+arm = twin_timing_arm(2.0)
 out = {"import_s": import_s, "methods": {}}
 for name in json.loads(sys.argv[1]):
     spec = METHODS[name]
@@ -507,16 +506,23 @@ print("JIT-RESULT " + json.dumps(out))
 """
 
 
-def _short_twin_arm(seconds: float) -> ArmInput:
-    """``seconds`` of the L_SF run of twin subject 0 (only that run simulated), calibrated."""
+def twin_timing_arm(seconds: float) -> ArmInput:
+    """The arm :func:`jit_times`, :func:`warm_engines` and ``benchmarks/bench_speed.py`` time:
+    the L_SF run of twin subject 0 (only that run simulated; the left arm, 100 Hz), calibrated
+    and tiled to ``seconds`` (:func:`timing_arm`). The twin's planar magnetometer-fit
+    fallback warning is not shown."""
     import dataclasses
+    import warnings
 
+    from imututorial.errors import FallbackWarning
     from imututorial.reproduce import twin_dataset
     from imututorial.twin import TwinConfig
 
     cfg = TwinConfig(seed=0)
     cfg = cfg.replace(motion=dataclasses.replace(cfg.motion, runs=("L_SF",)))
-    return timing_arm(twin_dataset(cfg), "L_SF", seconds=seconds)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", FallbackWarning)
+        return timing_arm(twin_dataset(cfg), "L_SF", seconds=seconds)
 
 
 def warm_engines(methods: Iterable[str] | None = None, *, seconds: float = 2.0) -> dict:
@@ -536,7 +542,7 @@ def warm_engines(methods: Iterable[str] | None = None, *, seconds: float = 2.0) 
     unknown = [n for n in names if n not in METHODS]
     if unknown:
         raise ConfigurationError(f"unknown method(s) {unknown}; choose from {list(METHODS)}")
-    arm = _short_twin_arm(seconds)
+    arm = twin_timing_arm(seconds)
     took = {}
     for name in names:
         spec = METHODS[name]

@@ -13,6 +13,7 @@ import pytest
 from imututorial.errors import ConfigurationError
 from imututorial.viz import book_execute
 
+ROOT = Path(__file__).resolve().parents[1]
 FRONT = """---
 jupytext:
   text_representation:
@@ -197,3 +198,27 @@ def test_the_end_of_the_build_restores_and_warns_about_chapters_it_executed(
     )
     book_execute._on_build_finished(app, None)
     assert "1 chapter(s) were executed by the build itself" in caplog.text
+
+
+def test_the_build_reads_each_chapter_as_the_pre_execution_does(tmp_path):
+    """myst-nb finds a stored execution by the hash of the chapter's code cells: read with the
+    book's MyST settings (as the build reads it) and with myst-nb's plugin (as the
+    pre-execution reads it), every chapter of the book must give the same hash, or the build
+    would execute it again."""
+    import yaml
+    from jupyter_cache import get_cache
+    from myst_nb.core.read import myst_nb_reader_plugin, read_myst_markdown_notebook
+    from myst_parser.config.main import MdParserConfig
+
+    parse = yaml.safe_load((ROOT / "_config.yml").read_text())["parse"]
+    config = MdParserConfig(enable_extensions=set(parse["myst_enable_extensions"]))
+    cache = get_cache(tmp_path)
+    chapters = book_execute.chapters(ROOT)
+    assert len(chapters) > 10
+    for path in chapters:
+        as_built = read_myst_markdown_notebook(
+            path.read_text(), config=config, add_source_map=True, path=path
+        )
+        _, built_hash = cache.create_hashed_notebook(as_built)
+        _, executed_hash = cache.create_hashed_notebook(myst_nb_reader_plugin(str(path)))
+        assert built_hash == executed_hash, path.name
