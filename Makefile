@@ -28,13 +28,13 @@ book: $(STAMP)
 	@$(BIN)/imututorial fetch --all --retries 1 --no-progress || echo "*** Could not fetch every data set (offline?): building the book on what is available."
 	@$(BIN)/imututorial fetch --check || echo "*** The sections listed above will be skipped in this build."
 	rm -rf _build/population-cache
-	$(BIN)/python -m imututorial.viz.book_execute $(if $(BOOK_JOBS),--jobs $(BOOK_JOBS))
+	$(BIN)/python -m imututorial.booktools.execute $(if $(BOOK_JOBS),--jobs $(BOOK_JOBS))
 	IMUTUTORIAL_BOOK_EXECUTED=_build/.jupyter_cache $(BIN)/jupyter-book build . --all
 	@echo ""
 	@echo "The book is in $(CURDIR)/_build/html: open file://$(CURDIR)/_build/html/index.html"
 
 # The chapters are executed once, BOOK_JOBS at a time (default: the cores, at most 4), by
-# imututorial.viz.book_execute into _build/.jupyter_cache, and the build takes their outputs
+# imututorial.booktools.execute into _build/.jupyter_cache, and the build takes their outputs
 # from there (IMUTUTORIAL_BOOK_EXECUTED). The strict build leaves the executed notebooks in
 # _build/jupyter_execute; tests/test_notebooks.py reads them instead of executing the chapters
 # again (and executes a chapter itself when there is no fresh build of it). Built before pytest:
@@ -42,13 +42,14 @@ book: $(STAMP)
 # (filled from ../shared where it exists, as `imututorial fetch --from-dir` would for a reader):
 # IMUTUTORIAL_REFERENCE_DATA= switches the fallback to ../shared off, so the book tested is the
 # book a reader builds. The method chapters and all-methods share one population evaluation
-# (imututorial.population.compare_methods), cached in _build/population-cache for one build.
+# (imututorial.pipelines.population.compare_methods), cached in _build/population-cache for one
+# build.
 test: $(STAMP)
 	$(BIN)/ruff check imututorial tests benchmarks
 	$(BIN)/ruff format --check imututorial tests benchmarks
 	$(MAKE) --no-print-directory data-from-shared
 	rm -rf _build/html _build/.doctrees _build/jupyter_execute _build/population-cache
-	IMUTUTORIAL_REFERENCE_DATA= $(BIN)/python -m imututorial.viz.book_execute $(if $(BOOK_JOBS),--jobs $(BOOK_JOBS))
+	IMUTUTORIAL_REFERENCE_DATA= $(BIN)/python -m imututorial.booktools.execute $(if $(BOOK_JOBS),--jobs $(BOOK_JOBS))
 	IMUTUTORIAL_REFERENCE_DATA= IMUTUTORIAL_BOOK_EXECUTED=_build/.jupyter_cache $(BIN)/jupyter-book build . --all -W -n --keep-going
 	@echo "Book built strictly: $(CURDIR)/_build/html/index.html"
 	IMUTUTORIAL_REFERENCE_DATA= $(BIN)/python -m pytest -n 2 --dist loadfile --durations=30

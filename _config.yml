@@ -64,12 +64,12 @@ sphinx:
     - sphinx.ext.autosummary
     - sphinx.ext.napoleon
     # rerun's web viewer, taken from the rerun-sdk at build time, published as _rerun/.
-    - imututorial.viz.book_viewer
+    - imututorial.booktools.viewer
     # Pages load without console errors (duplicate thebe script, empty theme mode).
-    - imututorial.viz.book_pages
+    - imututorial.booktools.pages
     # With IMUTUTORIAL_BOOK_EXECUTED set (make book, make test): the chapters executed in
-    # parallel just before by `python -m imututorial.viz.book_execute`; without it, force.
-    - imututorial.viz.book_execute
+    # parallel just before by `python -m imututorial.booktools.execute`; without it, force.
+    - imututorial.booktools.execute
   config:
     # autosummary writes one page per module into book/_api (git-ignored) at every build.
     autosummary_generate: true

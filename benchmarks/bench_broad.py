@@ -5,7 +5,7 @@ Usage::
     .venv/bin/python benchmarks/bench_broad.py [--root DIR] [--trials 2 7 16]
         [--estimators vqf fusion] [--param "madgwick:beta=0.1"] [--module MOD] [--out DIR]
 
-Runs every estimator of :data:`imututorial.broad.ESTIMATORS` (the peers ``vqf``, ``fusion
+Runs every estimator of :data:`imututorial.pipelines.broad.ESTIMATORS` (the peers ``vqf``, ``fusion
 (revised Madgwick)``, ``madgwick (ahrs)``, plus whatever our method modules register there; import
 them with ``--module``) on the available BROAD trials with one common parameter set, and prints
 per-trial and per-group RMSEs (total / heading / inclination, degrees) next to the dataset
@@ -24,12 +24,14 @@ Tuning our methods (``--tune``)::
         [--trials ...] [--grid "m3-pure:k=100,286,1000"] [--jobs 2] [--out DIR]
 
 sweeps one or two parameters of each of our methods over :data:`TUNE_GRIDS` (every other
-parameter at ``Params.robust()`` and :data:`imututorial.broad.OUR_DEFAULTS`) and runs every
+parameter at ``Params.robust()`` and :data:`imututorial.pipelines.broad.OUR_DEFAULTS`) and runs
+every
 setting on every selected trial (BROAD's rule: one common parameter set for all trials); the
 trials run in ``--jobs`` processes. It is **split-aware**: the trials are divided into the
-halves of :data:`imututorial.broad.TUNING_HALVES`, the best setting (lowest mean 9D total
+halves of :data:`imututorial.pipelines.broad.TUNING_HALVES`, the best setting (lowest mean 9D total
 RMSE) is chosen on each half, and each trial is scored with the setting chosen on the *other*
-half (out of sample; the values to put in :data:`imututorial.broad.TUNED` are printed). The
+half (out of sample; the values to put in :data:`imututorial.pipelines.broad.TUNED` are printed).
+The
 log of every (method, setting, trial) goes to ``_build/benchmarks/broad_tuning.csv`` (or
 ``--out``), with ``broad_tuning.json`` (choices, out-of-sample means); rows of methods not
 tuned in a run stay in the log, so methods can be tuned one run at a time. Methods 1 and 2 take
@@ -54,8 +56,9 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from imututorial import broad, datasets
 from imututorial.errors import ImututorialError
+from imututorial.io import datasets
+from imututorial.pipelines import broad
 
 COLUMNS = ("total_deg", "heading_deg", "inclination_deg")
 
@@ -68,7 +71,8 @@ def _axis(field: str, values: Sequence[float]) -> Axis:
 
 
 #: ``--tune`` grids: method → axis name → values; the settings are the product of the axes,
-#: merged over ``Params.robust()`` and :data:`imututorial.broad.OUR_DEFAULTS` (the decoupled
+#: merged over ``Params.robust()`` and :data:`imututorial.pipelines.broad.OUR_DEFAULTS` (the
+# decoupled
 #: aiding with magnetic rejection; no QUEST continuity rule). Physical units, so the same
 #: values serve every rate:
 #:

@@ -6,7 +6,8 @@ Usage::
         [--methods m1,...] [--runs L_EF,L_SF,L_SA] [--sources sensor,...] [--out DIR]
         [--json OUT]
 
-Every error source of :data:`imututorial.budget.SOURCES` switched off alone from the profile
+Every error source of :data:`imututorial.pipelines.budget.SOURCES` switched off alone from the
+profile
 ``realistic`` and on alone from ``ideal`` (and all at once), every method, the paper's three
 runs, ``--subjects`` subjects on the full protocol (seven slow and two fast repetitions per
 run), ``--workers`` processes. Prints the wall-clock time, the cost (configurations ×
@@ -29,9 +30,9 @@ import time  # noqa: E402
 
 
 def main() -> None:
-    from imututorial.budget import SOURCES, budget, top_sources, write_budget
     from imututorial.methods import METHODS
-    from imututorial.reproduce import PAPER_RUNS
+    from imututorial.pipelines.budget import SOURCES, budget, top_sources, write_budget
+    from imututorial.pipelines.reproduce import PAPER_RUNS
 
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--subjects", type=int, default=10)

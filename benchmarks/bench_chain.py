@@ -25,7 +25,7 @@ import warnings  # noqa: E402
 from imututorial.calibration import arm_input, calibrate_arm  # noqa: E402
 from imututorial.methods import m4_chain_ekf as m4  # noqa: E402
 from imututorial.methods import m5_dh_ukf as m5  # noqa: E402
-from imututorial.reproduce import twin_dataset  # noqa: E402
+from imututorial.pipelines.reproduce import twin_dataset  # noqa: E402
 from imututorial.twin import TwinConfig  # noqa: E402
 
 SEGMENTS = ("upper_arm", "forearm", "shoulder", "trunk")

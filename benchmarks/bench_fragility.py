@@ -5,8 +5,9 @@ Usage::
     .venv/bin/python benchmarks/bench_fragility.py [--results FILE] [--out DIR]
 
 Recomputes E and C (whole trial and cycles 1-9) of methods 4 and 5 from the authors' stored
-results (``model_res_290715_1314.mat``, found with ``imututorial.datasets.find``) under every
-level of every factor of :func:`imututorial.fragility.default_factors` one at a time, and under
+results (``model_res_290715_1314.mat``, found with ``imututorial.io.datasets.find``) under every
+level of every factor of :func:`imututorial.pipelines.fragility.default_factors` one at a time, and
+under
 every combination of them (the full joint grid), and writes to ``DIR`` (default
 ``_build/benchmarks/``):
 
@@ -30,10 +31,10 @@ from pathlib import Path
 
 import pandas as pd
 
-from imututorial import datasets
-from imututorial import fragility as fr
-from imututorial.io_utils import atomic_write_text
-from imututorial.results import read_stored_results
+from imututorial.io import datasets
+from imututorial.io.files import atomic_write_text
+from imututorial.io.results import read_stored_results
+from imututorial.pipelines import fragility as fr
 
 RESULTS_FILE = "model_res_290715_1314.mat"
 

@@ -19,12 +19,12 @@ import tempfile
 import pandas as pd
 from tqdm import tqdm
 
-from imututorial import camera as cam
 from imututorial.calibration import arm_input, calibrate_arm
-from imututorial.experiment import evaluate_wrist
+from imututorial.calibration import camera as cam
+from imututorial.evaluation.experiment import evaluate_wrist
 from imututorial.methods import m4_chain_ekf as m4
 from imututorial.methods import m5_dh_ukf as m5
-from imututorial.reproduce import SEGMENTS, protocol_for, twin_dataset
+from imututorial.pipelines.reproduce import SEGMENTS, protocol_for, twin_dataset
 from imututorial.twin import TwinConfig
 from imututorial.twin.config import CameraModel
 

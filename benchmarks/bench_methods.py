@@ -24,8 +24,8 @@ import json  # noqa: E402
 
 import pandas as pd  # noqa: E402
 
-from imututorial.experiment import formatted  # noqa: E402
-from imututorial.reproduce import (  # noqa: E402
+from imututorial.evaluation.experiment import formatted  # noqa: E402
+from imututorial.pipelines.reproduce import (  # noqa: E402
     reproduce,
     time_methods,
     truth_errors,

@@ -15,7 +15,7 @@ under 15 minutes for 20 subjects on 2 cores.
 
 Then (unless ``--no-oracle``) the oracle table: the methods with an oracle variant (4 and 5)
 on the same number of subjects with the ``paper`` preset and with ``oracle`` (the subject's
-true geometry), through :func:`imututorial.population.compare_methods` with the paper's
+true geometry), through :func:`imututorial.pipelines.population.compare_methods` with the paper's
 repetitions. Each subject is simulated once for both presets, and performs only the
 evaluated runs, so its data are not bit-identical to the main study's subject of the same
 index (which performs all ten runs); the table's paper column is its own reference. Written
@@ -37,8 +37,8 @@ import time  # noqa: E402
 
 def per_method(runs: list[str], methods: list[str]) -> dict[str, float]:
     """Seconds for one subject: the simulation, then each method on ``runs``."""
-    from imututorial.population import memory_dataset, subject_config
-    from imututorial.reproduce import reproduce
+    from imututorial.pipelines.population import memory_dataset, subject_config
+    from imututorial.pipelines.reproduce import reproduce
     from imututorial.twin.config import profile
 
     t0 = time.perf_counter()
@@ -58,9 +58,9 @@ def oracle_table(args, runs: list[str], methods: list[str]) -> dict:
 
     import pandas as pd
 
-    from imututorial.io_utils import atomic_write_text, markdown_table
+    from imututorial.io.files import atomic_write_text, markdown_table
     from imututorial.methods import METHODS
-    from imututorial.population import compare_methods
+    from imututorial.pipelines.population import compare_methods
 
     names = [m for m in methods if hasattr(METHODS[m].params, "oracle")]
     if not names:
@@ -104,8 +104,8 @@ def oracle_table(args, runs: list[str], methods: list[str]) -> dict:
 
 def main() -> None:
     from imututorial.methods import METHODS
-    from imututorial.population import evaluate, write_population
-    from imututorial.reproduce import PAPER_RUNS
+    from imututorial.pipelines.population import evaluate, write_population
+    from imututorial.pipelines.reproduce import PAPER_RUNS
 
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--subjects", type=int, default=20)

@@ -8,7 +8,7 @@ Usage::
 
 Runs ``--methods`` (paper presets; method 6 offline, its default) and method 6's sliding
 preset on ``--subjects`` subjects of the ``realistic`` profile
-(:func:`imututorial.population.evaluate`), and prints, against the true wrist and against
+(:func:`imututorial.pipelines.population.evaluate`), and prints, against the true wrist and against
 the Vicon cluster, *E* and *C* per subject and run, how many (subject, run) cells method 6
 has a lower *E* than method 4 and how many it has the lowest *E* of all methods. Then the
 CPU time per sample (best of three) of method 4, of method 6 (offline and sliding, each
@@ -35,11 +35,11 @@ from pathlib import Path  # noqa: E402
 def speed(run: str = "L_SF") -> dict[str, float]:
     """µs per sample of method 6's passes on one run of subject 0 (camera included)."""
     from imututorial.calibration import arm_input
-    from imututorial.camera import with_camera
+    from imututorial.calibration.camera import with_camera
     from imututorial.methods import m4_chain_ekf as m4
     from imututorial.methods import m6_smoother as m6
-    from imututorial.population import memory_dataset, subject_config
-    from imututorial.reproduce import _Cameras, reproduce
+    from imututorial.pipelines.population import memory_dataset, subject_config
+    from imututorial.pipelines.reproduce import _Cameras, reproduce
     from imututorial.twin.config import profile
 
     dataset = memory_dataset(subject_config(profile("realistic"), 0, 0))
@@ -77,8 +77,8 @@ def speed(run: str = "L_SF") -> dict[str, float]:
 def main() -> None:
     import pandas as pd
 
-    from imututorial.population import evaluate
-    from imututorial.reproduce import PAPER_RUNS
+    from imututorial.pipelines.population import evaluate
+    from imututorial.pipelines.reproduce import PAPER_RUNS
 
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--subjects", type=int, default=5)

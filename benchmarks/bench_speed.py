@@ -8,16 +8,18 @@ Usage::
         [--subjects 2 4 16 64] [--max-call 300] [--jobs 2]
 
 **The table** (one process, one run): every published filter of
-:data:`imututorial.speed.PEERS` (VQF offline and online, Fusion, the pure-Python Madgwick and
+:data:`imututorial.pipelines.speed.PEERS` (VQF offline and online, Fusion, the pure-Python Madgwick
+and
 EKF of ``ahrs``, a bare filterpy 6×6 Kalman filter), and every registered method × every
 engine it offers (``METHODS[name].engines``) × every preset, through
-:func:`imututorial.speed.speed_table`, on two inputs:
+:func:`imututorial.pipelines.speed.speed_table`, on two inputs:
 
-* BROAD trial 02 (53,240 samples at 285.7 Hz; :func:`imututorial.datasets.find`): the peers
+* BROAD trial 02 (53,240 samples at 285.7 Hz; :func:`imututorial.io.datasets.find`): the peers
   and the per-segment methods (1-3, per segment-sample: the trial's unit as both arm
-  segments, :func:`imututorial.speed.broad_arm`); skipped with a message when BROAD is absent;
+  segments, :func:`imututorial.pipelines.speed.broad_arm`); skipped with a message when BROAD is
+  absent;
 * a 30-s arm of the ``realistic`` twin at 100 Hz (seed 0, run L_SF tiled; as
-  :func:`imututorial.reproduce.time_methods`): the peers (on the upper-arm unit) and every
+  :func:`imututorial.pipelines.reproduce.time_methods`): the peers (on the upper-arm unit) and every
   method (methods 4 and 5 per arm-sample).
 
 Every timing is the best of ``--repeat`` calls, in CPU time of the process (``--clock cpu``; on
@@ -25,7 +27,8 @@ a shared machine a long call's wall-clock time grows with the other processes' l
 estimator whose probe call predicts more than ``--budget`` seconds per call is timed on a prefix
 of the input (the ``samples`` column): this is how the pure-Python ``ahrs`` filters and the
 filterpy engines are timed on a shorter slice.
-JIT compile time is measured separately (:func:`imututorial.speed.jit_times`): a fresh process
+JIT compile time is measured separately (:func:`imututorial.pipelines.speed.jit_times`): a fresh
+process
 with an empty ``NUMBA_CACHE_DIR`` (compile), then a second fresh process (cache load).
 Writes ``speed.csv``, ``speed_jit.csv`` and ``speed.png`` into ``--out``.
 
@@ -35,7 +38,8 @@ process that reports the call's time and its peak memory (the peak resident set 
 call: Linux's ``VmHWM`` reset just before it, else ``getrusage`` maxrss; beside the bytes of
 the returned arrays); a length whose time predicted
 from the previous one exceeds ``--max-call`` seconds is skipped and listed as such. Then the
-population study (:func:`imututorial.population.evaluate`, joblib, ``--jobs`` workers, each
+population study (:func:`imututorial.pipelines.population.evaluate`, joblib, ``--jobs`` workers,
+each
 method's default engine) on 2 to 64 subjects (run L_EF). Writes ``scaling.csv``,
 ``scaling_subjects.csv`` and ``scaling.png``.
 
@@ -67,8 +71,8 @@ from types import MappingProxyType  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
-from imututorial.io_utils import atomic_write_bytes, atomic_write_text, figure_png  # noqa: E402
-from imututorial.speed import twin_timing_arm  # noqa: E402
+from imututorial.io.files import atomic_write_bytes, atomic_write_text, figure_png  # noqa: E402
+from imututorial.pipelines.speed import twin_timing_arm  # noqa: E402
 
 DEFAULT_OUT = Path(__file__).resolve().parents[1] / "_build" / "benchmarks"
 BROAD_TRIAL = 2
@@ -76,8 +80,9 @@ BROAD_TRIAL = 2
 
 def broad_input(samples: int | None):
     """BROAD trial 02 as a two-segment timing arm, or ``None`` (with the reason printed)."""
-    from imututorial import broad, datasets
-    from imututorial.speed import broad_arm
+    from imututorial.io import datasets
+    from imututorial.pipelines import broad
+    from imututorial.pipelines.speed import broad_arm
 
     root = datasets.find("broad", trials=[BROAD_TRIAL])
     if root is None:
@@ -127,7 +132,7 @@ def _plot_table(table: pd.DataFrame) -> bytes:
 
 def run_table(args) -> None:
     from imututorial.methods import METHODS
-    from imututorial.speed import is_per_segment, jit_times, speed_table
+    from imututorial.pipelines.speed import is_per_segment, jit_times, speed_table
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -222,7 +227,7 @@ def run_table(args) -> None:
 _SIZE_SCRIPT = r"""
 import json, pickle, resource, sys, time
 from imututorial.methods import METHODS
-from imututorial.speed import tile_arm
+from imututorial.pipelines.speed import tile_arm
 name, engine, n, path = sys.argv[1], sys.argv[2], int(sys.argv[3]), sys.argv[4]
 with open(path, "rb") as fh:
     base = pickle.load(fh)
@@ -286,7 +291,7 @@ def scaling_lengths(
     from tqdm.auto import tqdm
 
     from imututorial.methods import METHODS
-    from imututorial.speed import is_per_segment
+    from imututorial.pipelines.speed import is_per_segment
 
     arm = twin_timing_arm(30.0)
     path = tmp / "arm.pkl"
@@ -327,7 +332,7 @@ def scaling_lengths(
 
 
 def scaling_subjects(counts: list[int], jobs: int) -> pd.DataFrame:
-    from imututorial.population import evaluate
+    from imututorial.pipelines.population import evaluate
 
     rows = []
     for k in sorted(counts):

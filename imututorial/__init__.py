@@ -1,12 +1,21 @@
 """imututorial: IMU-based upper-limb motion tracking, after Filippeschi et al. (2017).
 
-Subpackages and modules: :mod:`~imututorial.conventions` (frames, quaternion order, units),
-:mod:`~imututorial.recording` (UpS sessions), :mod:`~imututorial.results` (the authors' stored
-results), :mod:`~imututorial.alignment` and :mod:`~imututorial.metrics` (paper Sec. 4),
-:mod:`~imututorial.experiment` (tables), :mod:`~imututorial.datasets` (downloads).
+The package's folders are its layers, low to high (``book/api.md`` has a section for each):
+:mod:`~imututorial.rotations` (quaternions, SO(3), attitude), :mod:`~imututorial.io` (readers,
+formats, published data), :mod:`~imututorial.calibration`, :mod:`~imututorial.twin` and
+:mod:`~imututorial.evaluation` (Sec. 4 alignment and indices), :mod:`~imututorial.methods`,
+:mod:`~imututorial.viz`, :mod:`~imututorial.pipelines` (studies and end-to-end runs),
+:mod:`~imututorial.booktools` and :mod:`~imututorial.exercises`, and :mod:`~imututorial.cli`.
+:mod:`~imututorial.conventions` (frames, quaternion order, units), :mod:`~imututorial.errors`
+and :mod:`~imututorial.arm` (the types between calibration and the methods) sit at the top.
+The module paths from before this layout (a top-level ``recording``, ...) still import, with a
+warning, for one release (:mod:`imututorial._moved`).
 """
 
+from imututorial import _moved
 from imututorial.errors import DataFormatError, ImututorialError
+
+_moved.install()
 
 __version__ = "0.1.0"
 __all__ = ["DataFormatError", "ImututorialError", "__version__"]

@@ -11,8 +11,8 @@ from pathlib import Path
 
 import pytest
 
-from imututorial.recording import Session, read_session
-from imututorial.results import StoredResults, read_stored_results
+from imututorial.io.recording import Session, read_session
+from imututorial.io.results import StoredResults, read_stored_results
 
 #: ``../shared`` beside the checkout (``<checkout>/tests/conftest.py`` -> ``<checkout>/..``).
 SHARED_DIR = Path(__file__).resolve().parents[2] / "shared"
@@ -62,19 +62,19 @@ def results_path() -> Path:
 
 @pytest.fixture(scope="session")
 def ups1(ups1_path: Path) -> Session:
-    """UpS1 parsed once by :func:`imututorial.recording.read_session`."""
+    """UpS1 parsed once by :func:`imututorial.io.recording.read_session`."""
     return read_session(ups1_path)
 
 
 @pytest.fixture(scope="session")
 def stored_results(results_path: Path) -> StoredResults:
-    """The stored results parsed once by :func:`imututorial.results.read_stored_results`."""
+    """The stored results parsed once by :func:`imututorial.io.results.read_stored_results`."""
     return read_stored_results(results_path)
 
 
 @pytest.fixture(scope="session")
 def reproduced(stored_results: StoredResults):
     """``experiment.reproduce_stored`` of the stored results (alignment mode 'best')."""
-    from imututorial.experiment import reproduce_stored
+    from imututorial.evaluation.experiment import reproduce_stored
 
     return reproduce_stored(stored_results)

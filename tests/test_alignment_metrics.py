@@ -1,4 +1,4 @@
-"""Tests of imututorial.alignment, imututorial.metrics and experiment.agreement."""
+"""Tests of imututorial.evaluation: alignment, metrics and experiment.agreement."""
 
 from __future__ import annotations
 
@@ -8,17 +8,17 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from imututorial.alignment import align, best_rotation
 from imututorial.errors import ConfigurationError
-from imututorial.experiment import agreement
-from imututorial.metrics import (
+from imututorial.evaluation.alignment import align, best_rotation
+from imututorial.evaluation.experiment import agreement
+from imututorial.evaluation.metrics import (
     correlation_per_axis,
     cycle_windows,
     evaluate,
     mean_correlation,
     position_errors,
 )
-from imututorial.paper import RUNS
+from imututorial.io.paper import RUNS
 
 
 @pytest.fixture

@@ -1,4 +1,4 @@
-"""Tests of imututorial.quaternion (extensions), imututorial.so3 and imututorial.attitude.
+"""Tests of imututorial.rotations: quaternion (extensions), so3 and attitude.
 
 Oracle: ``scipy.spatial.transform.Rotation`` / ``Slerp`` on seeded random batches, plus the
 noise-free digital twin for QUEST on gravity and magnetic field.
@@ -10,9 +10,11 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation, Slerp
 
-from imututorial import quaternion as quat
-from imututorial import so3
-from imututorial.attitude import (
+from imututorial.conventions import wxyz_from_shuster_xyzw
+from imututorial.errors import ConfigurationError
+from imututorial.rotations import quaternion as quat
+from imututorial.rotations import so3
+from imututorial.rotations.attitude import (
     QuestContinuity,
     davenport_matrix,
     quest,
@@ -21,8 +23,6 @@ from imututorial.attitude import (
     quest_weights,
     triad,
 )
-from imututorial.conventions import wxyz_from_shuster_xyzw
-from imututorial.errors import ConfigurationError
 
 N = 400
 

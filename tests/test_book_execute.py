@@ -1,4 +1,4 @@
-"""The chapters executed in parallel before the build (imututorial.viz.book_execute): on a
+"""The chapters executed in parallel before the build (imututorial.booktools.execute): on a
 small book of two chapters, one of which fails, in two worker processes."""
 
 from __future__ import annotations
@@ -10,8 +10,8 @@ from types import SimpleNamespace
 
 import pytest
 
+from imututorial.booktools import execute as book_execute
 from imututorial.errors import ConfigurationError
-from imututorial.viz import book_execute
 
 ROOT = Path(__file__).resolve().parents[1]
 FRONT = """---

@@ -13,8 +13,9 @@ import numpy as np
 import pytest
 from rerun.chunk import RrdReader
 
+from imututorial.booktools import pages as book_pages
+from imututorial.booktools import viewer as book_viewer
 from imututorial.errors import ConfigurationError, DataNotFoundError
-from imututorial.viz import book_pages, book_viewer
 from imututorial.viz.rerun import save_arm_recording, viewer
 
 

@@ -13,9 +13,10 @@ import numpy as np
 import pytest
 import scipy.io
 
-from imututorial import broad, datasets
-from imututorial import quaternion as quat
 from imututorial.errors import ConfigurationError, DataFormatError, DataNotFoundError
+from imututorial.io import datasets
+from imututorial.pipelines import broad
+from imututorial.rotations import quaternion as quat
 
 #: BROAD through the one look-up (the cache first, then the reference copy beside the checkout);
 #: these tests read trial 01 as MATLAB and trial 02 as HDF5, as the reference copy holds them.

@@ -11,8 +11,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from imututorial import broad, datasets
 from imututorial.errors import ConfigurationError
+from imututorial.io import datasets
+from imututorial.pipelines import broad
 
 #: BROAD through the one look-up (the cache first, then the reference copy beside the checkout).
 BROAD_ROOT = datasets.find("broad", trials=[2]) or Path("BROAD-not-available")

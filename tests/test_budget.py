@@ -1,5 +1,6 @@
-"""The error budget (imututorial.budget): its switches, its pairing of the subjects, its signs
-and its output. Tiny sizes: one subject, one or two sources, method 1, a short recording."""
+"""The error budget (imututorial.pipelines.budget): its switches, its pairing of the subjects,
+its signs and its output. Tiny sizes: one subject, one or two sources, method 1, a short
+recording."""
 
 from __future__ import annotations
 
@@ -10,10 +11,10 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from imututorial import budget as bd
 from imututorial.cli import main
 from imututorial.errors import ConfigurationError
-from imututorial.population import evaluate_subject, subject_config
+from imututorial.pipelines import budget as bd
+from imututorial.pipelines.population import evaluate_subject, subject_config
 from imututorial.twin import simulate_all
 from imututorial.twin.config import profile
 from imututorial.twin.subject import draw_subject
@@ -28,8 +29,8 @@ def _short(cfg):
 
 def _baseline_noise(index: int):
     """Subject ``index``'s noise settings as the budget estimates them (its realistic N-pose)."""
-    from imututorial.population import memory_dataset
-    from imututorial.reproduce import noise_settings
+    from imututorial.pipelines.population import memory_dataset
+    from imututorial.pipelines.reproduce import noise_settings
 
     cfg = subject_config(_short(profile("realistic")), 0, index)
     return noise_settings(memory_dataset(cfg), RUNS)
@@ -303,8 +304,8 @@ def test_noise_off_leaves_every_filters_settings_unchanged(monkeypatch):
 
 def test_given_noise_settings_reach_the_methods_and_are_reported():
     from imututorial.calibration import NoiseSettings
-    from imututorial.population import memory_dataset
-    from imututorial.reproduce import reproduce
+    from imututorial.pipelines.population import memory_dataset
+    from imututorial.pipelines.reproduce import reproduce
 
     base = _baseline_noise(0)["L_EF"]
     assert "TwinS4.mat q.seg.N" in base.source

@@ -1,7 +1,7 @@
 """Calibration step and arm kinematics, checked against the digital twin's ground truth.
 
 Three small twins (runs L_EF, L_SA, L_SF), written to .mat files and read back through
-:func:`imututorial.recording.read_session` so the real reader path is exercised:
+:func:`imututorial.io.recording.read_session` so the real reader path is exercised:
 
 * ``ideal``: every error source off (``TwinConfig.noise_free()``);
 * ``jitter``: ideal, but the units are mounted with 4° random jitter and carry hard and soft
@@ -22,11 +22,11 @@ import numpy as np
 import pytest
 
 from imututorial import calibration as C
-from imututorial import kinematics as K
 from imututorial.conventions import GRAVITY
 from imututorial.errors import ConfigurationError, DataFormatError, FallbackWarning
-from imututorial.quaternion import matrix_from_quat
-from imututorial.recording import Session, read_session
+from imututorial.io.recording import Session, read_session
+from imututorial.methods import kinematics as K
+from imututorial.rotations.quaternion import matrix_from_quat
 from imututorial.twin import ImuErrors, TwinConfig, read_truth, simulate_all, write_sessions
 from imututorial.twin.body import rotation_about
 from imututorial.twin.sensors import earth_field, mounts

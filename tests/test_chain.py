@@ -7,8 +7,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from imututorial.chain import chain_from_dict, read_chain
 from imututorial.errors import DataFormatError, DataNotFoundError
+from imututorial.io.chain import chain_from_dict, read_chain
 
 ARM = """\
 version: 1

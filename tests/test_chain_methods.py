@@ -12,10 +12,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from imututorial import quaternion as quat
-from imututorial.chain import chain_from_dict
 from imututorial.errors import ConfigurationError
+from imututorial.io.chain import chain_from_dict
 from imututorial.methods import m5_dh_ukf as m5
+from imututorial.rotations import quaternion as quat
 from imututorial.twin.body import Body, Segment
 from imututorial.twin.three_segment import BODY, CHAIN, DT, M_WORLD, X
 from imututorial.twin.three_segment import placement as _placement
@@ -119,8 +119,8 @@ def test_the_arm_through_the_chain_path_equals_the_dh_path():
     import dataclasses
 
     from imututorial.calibration import arm_input, calibrate_arm
-    from imututorial.experiment import evaluate_wrist
-    from imututorial.reproduce import protocol_for, twin_dataset
+    from imututorial.evaluation.experiment import evaluate_wrist
+    from imututorial.pipelines.reproduce import protocol_for, twin_dataset
     from imututorial.twin import TwinConfig
 
     cfg = TwinConfig(seed=0)
@@ -195,9 +195,9 @@ def test_the_arm_with_a_moving_trunk_as_a_free_root():
     import warnings
 
     from imututorial.calibration import arm_input, calibrate_arm
-    from imututorial.experiment import evaluate_wrist
+    from imututorial.evaluation.experiment import evaluate_wrist
     from imututorial.methods import m4_chain_ekf as m4
-    from imututorial.reproduce import protocol_for, twin_dataset
+    from imututorial.pipelines.reproduce import protocol_for, twin_dataset
     from imututorial.twin import TwinConfig
 
     cfg = TwinConfig(seed=0)
@@ -234,8 +234,8 @@ def test_hinge_placement_from_the_gyros(tmp_path):
     moving root, placement not given) from Seel et al.'s axis and the rest's vertical."""
     import copy
 
-    from imututorial.imu_table import read_imu_table, write_imu_table
-    from imututorial.tracking import calibrate_chain
+    from imututorial.io.imu_table import read_imu_table, write_imu_table
+    from imututorial.pipelines.tracking import calibrate_chain
 
     # the hinge about the base's x (horizontal at the rest; a vertical one would leave the
     # rotation about the vertical open: an error)

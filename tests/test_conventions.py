@@ -1,4 +1,4 @@
-"""Tests of imututorial.quaternion and imututorial.conventions against scipy's Rotation."""
+"""Tests of imututorial.rotations.quaternion and imututorial.conventions against scipy."""
 
 from __future__ import annotations
 
@@ -14,7 +14,13 @@ from imututorial.conventions import (
     wxyz_from_xyzw,
     xyzw_from_wxyz,
 )
-from imututorial.quaternion import conjugate, matrix_from_quat, multiply, normalize, rotate
+from imututorial.rotations.quaternion import (
+    conjugate,
+    matrix_from_quat,
+    multiply,
+    normalize,
+    rotate,
+)
 
 N = 500
 

@@ -15,8 +15,8 @@ from pathlib import Path
 import frictionless
 import pytest
 
-from imututorial import paper, survey
 from imututorial.errors import DataFormatError
+from imututorial.io import paper, survey
 
 DATA = paper.data_dir()
 PACKAGE = DATA / paper.DATAPACKAGE_FILE

@@ -1,4 +1,4 @@
-"""Tests of imututorial.datasets: hashing, cache location, download, import and look-up.
+"""Tests of imututorial.io.datasets: hashing, cache location, download, import and look-up.
 
 Downloads are tested against a real HTTP server on 127.0.0.1 serving files made here; only the
 test marked ``network`` touches the internet (and only with ``IMUTUTORIAL_NETWORK_TESTS=1``).
@@ -18,8 +18,15 @@ from pathlib import Path
 
 import pytest
 
-from imututorial import datasets
-from imututorial.datasets import (
+from imututorial.errors import (
+    ConfigurationError,
+    DataNotFoundError,
+    DownloadError,
+    ImututorialError,
+    VerificationError,
+)
+from imututorial.io import datasets
+from imututorial.io.datasets import (
     FILES,
     FetchReport,
     RemoteFile,
@@ -28,13 +35,6 @@ from imututorial.datasets import (
     git_blob_sha1,
     import_from_dir,
     locate,
-)
-from imututorial.errors import (
-    ConfigurationError,
-    DataNotFoundError,
-    DownloadError,
-    ImututorialError,
-    VerificationError,
 )
 
 SHARED_DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"

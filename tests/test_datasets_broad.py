@@ -1,4 +1,4 @@
-"""Tests of BROAD in imututorial.datasets: registry, loopback mirror, --from-dir, the look-up.
+"""Tests of BROAD in imututorial.io.datasets: registry, loopback mirror, --from-dir, the look-up.
 
 The mirror is a real HTTP server on 127.0.0.1 serving the dataset's real files (from the
 reference copy ``../shared/datasets/broad``, laid out like the repository) and damaged
@@ -15,15 +15,16 @@ from pathlib import Path
 import pytest
 from test_datasets import Server, _publish, server  # noqa: F401  (the loopback server fixture)
 
-from imututorial import broad, datasets
 from imututorial.cli import main
-from imututorial.datasets import BROAD_FILES, broad_names, fetch, find, import_from_dir
 from imututorial.errors import (
     ConfigurationError,
     DataNotFoundError,
     DownloadError,
     VerificationError,
 )
+from imututorial.io import datasets
+from imututorial.io.datasets import BROAD_FILES, broad_names, fetch, find, import_from_dir
+from imututorial.pipelines import broad
 
 ROOT = Path(__file__).resolve().parents[1]
 SHARED_BROAD = ROOT.parent / "shared" / "datasets" / "broad"

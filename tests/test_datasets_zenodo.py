@@ -21,10 +21,10 @@ from urllib.parse import parse_qs, urlparse
 
 import pytest
 
-from imututorial import datasets
 from imututorial.cli import main
-from imututorial.datasets import RemoteFile, fetch_zenodo, git_blob_sha1, zenodo_record
 from imututorial.errors import ConfigurationError, DataNotFoundError, VerificationError
+from imututorial.io import datasets
+from imututorial.io.datasets import RemoteFile, fetch_zenodo, git_blob_sha1, zenodo_record
 
 SHARED_DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
 DOI = "10.3390/s17061257"

@@ -10,8 +10,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from imututorial import conventions, datasets, exercises, quaternion, twin
+from imututorial import conventions, exercises, twin
 from imututorial.exercises import chapters
+from imututorial.io import datasets
+from imututorial.rotations import quaternion
 
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
 
@@ -29,7 +31,7 @@ def _need(name: str) -> Path:
 
 @pytest.fixture(scope="module")
 def results():
-    from imututorial.results import read_stored_results
+    from imututorial.io.results import read_stored_results
 
     _need(chapters.RESULTS_FILE)
     if chapters._results() is None:
@@ -45,7 +47,7 @@ def test_registered():
 
 # ------------------------------------------------------------------------------ conventions
 def test_vicon_xyzw_angles():
-    from imututorial.recording import read_session
+    from imututorial.io.recording import read_session
 
     _need(chapters.UPS1_FILE)
     if chapters._ups1() is None:
@@ -68,7 +70,7 @@ def test_vicon_xyzw_angles():
 
 # ---------------------------------------------------------------------------- paper numbers
 def test_alignment_modes(results):
-    from imututorial.experiment import reproduce_stored
+    from imututorial.evaluation.experiment import reproduce_stored
 
     ep = reproduce_stored(results, mode="proper")["4"].evaluation.E
     ei = reproduce_stored(results, mode="improper")["4"].evaluation.E
@@ -81,8 +83,8 @@ def test_alignment_modes(results):
 
 
 def test_fast_cycles(results):
-    from imututorial.experiment import reproduce_stored
-    from imututorial.metrics import cycle_windows, evaluate
+    from imututorial.evaluation.experiment import reproduce_stored
+    from imututorial.evaluation.metrics import cycle_windows, evaluate
 
     ev = reproduce_stored(results)["5"]
     run = results.run
@@ -108,7 +110,7 @@ def test_cluster_distance(results):
 
 
 def test_npose_sweep(results):
-    from imututorial.experiment import evaluate_wrist
+    from imututorial.evaluation.experiment import evaluate_wrist
 
     m5 = results.methods["5"]
 
@@ -140,7 +142,7 @@ def test_missing_data_message(monkeypatch):
 
 # --------------------------------------------------------------------- recordings and twin
 def test_gyro_bias_drift():
-    from imututorial.recording import IMU_COLUMNS
+    from imututorial.io.recording import IMU_COLUMNS
 
     nf = twin.TwinConfig.noise_free()
     cfg = nf.replace(
@@ -177,7 +179,7 @@ def test_disturbed_units():
 
 
 def test_vicon_lag_error():
-    from imututorial.recording import VICON_COLUMNS
+    from imututorial.io.recording import VICON_COLUMNS
 
     nf = twin.TwinConfig.noise_free()
     cfg = nf.replace(motion=dataclasses.replace(nf.motion, runs=("L_EF",)))

@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from imututorial import exercises, quaternion
+from imututorial import exercises
 from imututorial.exercises.concepts import exercise_trajectory
+from imututorial.rotations import quaternion
 
 CONCEPT_CHECKS = (
     "check_alignment_absorbs",
@@ -97,7 +98,7 @@ def test_calibration_wrist_error():
 def test_hard_iron_offset():
     from imututorial import twin
     from imututorial.calibration import fit_ellipsoid
-    from imututorial.recording import IMU_COLUMNS
+    from imututorial.io.recording import IMU_COLUMNS
 
     analysis = twin.simulate(twin.TwinConfig(seed=3), "analysis")
     fit = fit_ellipsoid(analysis.imu["L_lower_arm"][:, IMU_COLUMNS["mag"]])

@@ -15,15 +15,15 @@ import pytest
 
 from imututorial import exercises
 from imututorial.calibration import arm_input
-from imututorial.camera import with_camera
+from imututorial.calibration.camera import with_camera
 from imututorial.conventions import GRAVITY
-from imututorial.experiment import evaluate_wrist
+from imututorial.evaluation.experiment import evaluate_wrist
 from imututorial.methods import m1_kf_quest as m1
 from imututorial.methods import m2_quat_ekf as m2
 from imututorial.methods import m3_complementary as m3
 from imututorial.methods import m4_chain_ekf as m4
 from imututorial.methods import m5_dh_ukf as m5
-from imututorial.reproduce import protocol_for, reproduce
+from imututorial.pipelines.reproduce import protocol_for, reproduce
 
 RUNS = ("L_EF", "L_SF", "L_SA")
 UNITS = {"upper_arm": "L_upper_arm", "forearm": "L_lower_arm"}
@@ -48,7 +48,7 @@ def err(method, params, run, segment="forearm", tw=None):
         q = m2.orientation(arm.segments[segment], up, tw.field, params, cov_gyro=cov["gyro"],
                            dt=arm.dt)[0]  # fmt: skip
     else:
-        from imututorial import quaternion
+        from imututorial.rotations import quaternion
 
         q = quaternion.multiply(tw.q_table, getattr(m3.track(arm, params), f"q_{segment}"))
     q_true = tw.data.truth[f"units/{UNITS[segment]}/q_ws"][tw.data.analysis.segments[run]]

@@ -24,10 +24,10 @@ def test_own_hinge_axis_accepts_the_estimate_and_explains_wrong_ones():
 
 
 def test_own_hinge_angle_accepts_the_tracked_errors_and_explains_wrong_ones():
-    from imututorial import quaternion as quat
-    from imututorial.chain import chain_from_dict
-    from imututorial.imu_table import table_from_arrays
-    from imututorial.tracking import calibrate_chain, track_chain
+    from imututorial.io.chain import chain_from_dict
+    from imututorial.io.imu_table import table_from_arrays
+    from imututorial.pipelines.tracking import calibrate_chain, track_chain
+    from imututorial.rotations import quaternion as quat
 
     units, truth = three_segment.readings(seconds=20.0, seed=1)
     unit_of = {"base": "b", "mid": "m", "tip": "t"}

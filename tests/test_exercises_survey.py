@@ -5,7 +5,8 @@ from __future__ import annotations
 import pandas as pd
 import pytest
 
-from imututorial import exercises, survey
+from imututorial import exercises
+from imututorial.io import survey
 
 # Counted by hand in the paper's Table A1 (see tests/test_survey.py for the transcription).
 UPPER_LIMB_KALMAN = 16  # KF: 32 95 50 54 87; EKF: 45 66 108 51; UKF: 49 53 77 47 78 110 90
@@ -91,7 +92,7 @@ def test_glossary_validation_abbreviations() -> None:
 
 def test_scope_lower_limb_medical():
     from imututorial.exercises import check_scope_lower_limb_medical
-    from imututorial.survey import load_table_a1
+    from imututorial.io.survey import load_table_a1
 
     a1 = load_table_a1()
     lower = a1.body.map(lambda b: "lower limbs" in b)

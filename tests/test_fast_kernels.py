@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 from filterpy.kalman import KalmanFilter
 
-from imututorial import quaternion as quat
-from imututorial import so3
 from imututorial.methods._fast import kernels as k
+from imututorial.rotations import quaternion as quat
+from imututorial.rotations import so3
 
 RNG = np.random.default_rng(7)
 
@@ -96,7 +96,7 @@ def _observations(n):
 
 
 def test_quest_kernels_equal_attitude():
-    from imututorial import attitude
+    from imututorial.rotations import attitude
 
     b = _observations(30)
     r = np.array([[0.0, 0.0, 1.0], [0.0, 22.0, -41.0]])
@@ -110,9 +110,9 @@ def test_quest_kernels_equal_attitude():
 
 @pytest.mark.parametrize("continuity", [True, False])
 def test_fast_quest_sequence_equals_the_original(continuity):
-    from imututorial import attitude
     from imututorial.errors import ConfigurationError
     from imututorial.methods._fast import quest
+    from imututorial.rotations import attitude
 
     b = _observations(400)
     b[50:60, 1] = b[50:60, 0] * 3.0  # parallel: held with continuity

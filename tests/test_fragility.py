@@ -1,4 +1,4 @@
-"""imututorial.fragility: E and C of the stored results under other analysis choices.
+"""imututorial.pipelines.fragility: E and C of the stored results under other analysis choices.
 
 Needs the authors' ``model_res_290715_1314.mat`` (skips with a reason when absent, see
 conftest). Expected paper values: digest §5.2 (M4 E 75.7188 mm / C 0.9079, M5 89.2565 / 0.7745).
@@ -12,11 +12,11 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from imututorial import fragility as fr
-from imututorial.alignment import align
 from imututorial.errors import ConfigurationError
-from imututorial.metrics import evaluate
-from imututorial.paper import RUNS
+from imututorial.evaluation.alignment import align
+from imututorial.evaluation.metrics import evaluate
+from imututorial.io.paper import RUNS
+from imututorial.pipelines import fragility as fr
 
 
 @pytest.fixture(scope="module")

@@ -9,10 +9,10 @@ import h5py
 import numpy as np
 import pytest
 
-from imututorial import quaternion as quat
 from imututorial.errors import ConfigurationError, DataFormatError, DataNotFoundError
-from imututorial.imu_table import read_imu_table, write_imu_table
-from imututorial.validation import DataRepairWarning
+from imututorial.io.imu_table import read_imu_table, write_imu_table
+from imututorial.io.validation import DataRepairWarning
+from imututorial.rotations import quaternion as quat
 
 RATE = 100.0
 N = 300
@@ -366,7 +366,7 @@ def test_bad_options(tmp_path: Path) -> None:
 
 
 def test_arrays_in_memory_get_the_same_checks() -> None:
-    from imututorial.imu_table import table_from_arrays
+    from imututorial.io.imu_table import table_from_arrays
 
     s = _signals()
     units = {"ua": {"acc": s["acc"], "gyro": np.degrees(s["gyro"]), "mag": s["mag"]}}

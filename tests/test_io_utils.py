@@ -1,4 +1,4 @@
-"""imututorial.io_utils: atomic writes with the user's umask, paths as chapters print them."""
+"""imututorial.io.files: atomic writes with the user's umask, paths as chapters print them."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from imututorial.io_utils import (
+from imututorial.io.files import (
     atomic_write_bytes,
     atomic_write_text,
     current_umask,
@@ -94,7 +94,7 @@ def test_figure_png_gives_the_image_and_closes_the_figure():
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from imututorial.io_utils import figure_png
+    from imututorial.io.files import figure_png
 
     fig, ax = plt.subplots()
     ax.plot([0, 1], [1, 0])

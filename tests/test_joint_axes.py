@@ -14,8 +14,8 @@ import pytest
 
 from imututorial import calibration as C
 from imututorial.errors import ConfigurationError
-from imututorial.quaternion import matrix_from_quat
-from imututorial.reproduce import twin_dataset
+from imututorial.pipelines.reproduce import twin_dataset
+from imututorial.rotations.quaternion import matrix_from_quat
 from imututorial.twin import TwinConfig
 from imututorial.twin.body import rotation_about
 

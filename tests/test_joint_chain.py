@@ -7,12 +7,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from imututorial.chain import chain_from_dict
 from imututorial.errors import ConfigurationError
+from imututorial.io.chain import chain_from_dict
 from imututorial.methods import joint_chain as jc
 from imututorial.methods import m5_dh_ukf as m5
-from imututorial.quaternion import matrix_from_quat as quat_matrix
-from imututorial.so3 import vee
+from imututorial.rotations.quaternion import matrix_from_quat as quat_matrix
+from imututorial.rotations.so3 import vee
 
 LA, LF = 0.28, 0.265
 R_BS = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])  # segment → DH base

@@ -13,9 +13,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from imututorial import datasets
 from imututorial.cli import main
 from imututorial.errors import ConfigurationError, DataFormatError, FallbackWarning
+from imututorial.io import datasets
 from imututorial.io.lengths import (
     AUTHORS_MM,
     LENGTHS_FILE,
@@ -26,7 +26,7 @@ from imututorial.io.lengths import (
     read_lengths,
     write_lengths,
 )
-from imututorial.reproduce import (
+from imututorial.pipelines.reproduce import (
     ORACLE,
     load_dataset,
     reproduce,
@@ -219,7 +219,7 @@ def test_twin_lengths_are_the_truth_with_a_tape_error():
 
 
 def test_twin_files_and_memory_carry_the_same_measured_lengths(twin_dir: Path):
-    from imututorial.population import memory_dataset
+    from imututorial.pipelines.population import memory_dataset
 
     ds = load_dataset(twin_dir)
     true = (

@@ -2,7 +2,8 @@
 
 * the analytic Jacobians of the measurement model against central differences;
 * accuracy on the noise-free and the realistic twin, with and without the camera: wrist E
-  against the twin's true wrist (aligned as :func:`imututorial.reproduce.truth_errors` does)
+  against the twin's true wrist (aligned as :func:`imututorial.pipelines.reproduce.truth_errors`
+  does)
   and the RMSE of every joint angle against the truth;
 * a long recording (P symmetric positive definite throughout, no NaN, accurate to the end):
   90 s here, 10 minutes in ``make test-slow`` (marker ``slow``); its speed is measured in
@@ -29,14 +30,14 @@ import numpy as np
 import pytest
 from filterpy.kalman import ExtendedKalmanFilter
 
-from imututorial import camera as cam
 from imututorial.calibration import arm_input, calibrate_arm
+from imututorial.calibration import camera as cam
 from imututorial.errors import ConfigurationError
-from imututorial.experiment import evaluate_wrist
+from imututorial.evaluation.experiment import evaluate_wrist
 from imututorial.methods import METHODS
 from imututorial.methods import m4_chain_ekf as m4
 from imututorial.methods.base import ArmInput, SegmentSignals
-from imututorial.reproduce import protocol_for, twin_dataset
+from imututorial.pipelines.reproduce import protocol_for, twin_dataset
 from imututorial.twin import TwinConfig
 from imututorial.twin.body import rotation_about
 from imututorial.twin.config import CameraModel
@@ -493,7 +494,7 @@ def test_the_sessions_carry_a_camera_calibration_with_realistic_errors(real, tmp
     """The twin writes what a user's checkerboard and camera-IMU calibration gives (q.cam),
     not the truth; reproduce gives it to the honest presets and the truth only to the oracle."""
     from imututorial.methods import base
-    from imututorial.reproduce import reproduce
+    from imututorial.pipelines.reproduce import reproduce
 
     model = CameraModel(**WIDE)
     user = cam.camera_calibration(real.cam_a)

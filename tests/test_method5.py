@@ -20,12 +20,12 @@ import pytest
 
 from imututorial.calibration import arm_input, calibrate_arm
 from imututorial.errors import ConfigurationError
-from imututorial.experiment import evaluate_wrist
+from imututorial.evaluation.experiment import evaluate_wrist
 from imututorial.methods import METHODS
 from imututorial.methods import m5_dh_ukf as m5
 from imututorial.methods.base import ArmInput, SegmentSignals
-from imututorial.reproduce import protocol_for, twin_dataset
-from imututorial.so3 import vee
+from imututorial.pipelines.reproduce import protocol_for, twin_dataset
+from imututorial.rotations.so3 import vee
 from imututorial.twin import TwinConfig
 from imututorial.twin.body import Body, forward
 
@@ -108,7 +108,7 @@ def test_stored_authors_angles_give_their_stored_wrist():
     """
     if not RESULTS.is_file():
         pytest.skip(f"the authors' results file is not available: {RESULTS}")
-    from imututorial.results import read_stored_results
+    from imututorial.io.results import read_stored_results
 
     stored = read_stored_results(RESULTS).methods["5"]
     model = m5.arm_model("authors_5dof", LA, LF)

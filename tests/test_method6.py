@@ -28,7 +28,7 @@ import pytest
 from imututorial.errors import ConfigurationError
 from imututorial.methods import m4_chain_ekf as m4
 from imututorial.methods import m6_smoother as m6
-from imututorial.reproduce import reproduce, truth_errors, twin_dataset
+from imututorial.pipelines.reproduce import reproduce, truth_errors, twin_dataset
 from imututorial.twin import profile
 
 RUNS = ("L_EF", "L_SF", "L_SA")
@@ -181,8 +181,8 @@ def realistic_result(realistic):
 def _arm_with_camera(result, run="L_EF"):
     """The pipeline's own input of one run (calibration, units, camera) for method 4."""
     from imututorial.calibration import arm_input
-    from imututorial.camera import with_camera
-    from imututorial.reproduce import _Cameras
+    from imututorial.calibration.camera import with_camera
+    from imututorial.pipelines.reproduce import _Cameras
 
     ds = result.dataset
     cal = result.calibrations[run]
@@ -319,9 +319,9 @@ def test_single_unit_smoother_cancels_the_lag_of_a_gyro_bias():
     """A unit turning about the vertical at 30°/s with a gyro bias of 0.5°/s: the forward
     complementary filter settles a heading error of about b·τ behind; the backward pass, on
     the reversed recording, one of the opposite sign; their fusion cancels it."""
-    from imututorial import quaternion as quat
     from imututorial.arm import SegmentSignals
     from imututorial.methods import m3_complementary as m3
+    from imututorial.rotations import quaternion as quat
 
     dt, n = 0.01, 6000
     rate, bias = np.radians(30.0), np.radians(0.5)

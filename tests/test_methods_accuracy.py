@@ -9,7 +9,7 @@ import dataclasses
 
 import pytest
 
-from imututorial.reproduce import reproduce, truth_errors, twin_dataset
+from imututorial.pipelines.reproduce import reproduce, truth_errors, twin_dataset
 from imututorial.twin import TwinConfig
 
 RUNS = ("L_EF", "L_SF", "L_SA")

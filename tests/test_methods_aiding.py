@@ -13,15 +13,15 @@ import math
 import numpy as np
 import pytest
 
-from imututorial import quaternion as quat
-from imututorial import signals
-from imututorial.broad import orientation_errors
 from imututorial.errors import ConfigurationError
+from imututorial.io import signals
 from imututorial.methods import aiding
 from imututorial.methods import m1_kf_quest as m1
 from imututorial.methods import m2_quat_ekf as m2
 from imututorial.methods import m3_complementary as m3
 from imututorial.methods.base import SegmentSignals
+from imututorial.pipelines.broad import orientation_errors
+from imututorial.rotations import quaternion as quat
 
 UP = np.array([0.0, 0.0, 9.81])
 FIELD = np.array([0.0, 20.0, -40.0])  # µT, north = +y, dip 63.4°

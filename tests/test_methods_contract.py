@@ -17,9 +17,9 @@ import pytest
 
 from imututorial.calibration import arm_input, calibrate_arm
 from imututorial.errors import ConfigurationError
+from imututorial.io.paper import METHOD_LABELS
 from imututorial.methods import METHODS
-from imututorial.paper import METHOD_LABELS
-from imututorial.reproduce import twin_dataset
+from imututorial.pipelines.reproduce import twin_dataset
 from imututorial.twin import TwinConfig
 
 N = 700  # samples of the run used here (7 s: N-pose rest and the first repetitions)

@@ -7,7 +7,8 @@ Frames: with ``g_ref`` = world up and ``m_ref`` = the twin's earth field the per
 estimators' world is the twin's Vicon frame, so they compare directly with the truth
 ``units/<limb>/q_ws``. ``track`` works in the reference unit's table frame (the authors'
 ``statref``): the truth wrist is rotated into it with the known table orientation of that unit
-(noise-free twin), or aligned as in the paper (Sec. 4.1.1, :func:`imututorial.alignment.align`).
+(noise-free twin), or aligned as in the paper (Sec. 4.1.1,
+:func:`imututorial.evaluation.alignment.align`).
 """
 
 from __future__ import annotations
@@ -17,13 +18,14 @@ import dataclasses
 import numpy as np
 import pytest
 
-from imututorial import calibration, quaternion
-from imututorial.alignment import align
+from imututorial import calibration
 from imututorial.errors import ConfigurationError
+from imututorial.evaluation.alignment import align
+from imututorial.io.recording import read_session
 from imututorial.methods import METHODS
 from imututorial.methods import m1_kf_quest as m1
 from imututorial.methods import m2_quat_ekf as m2
-from imututorial.recording import read_session
+from imututorial.rotations import quaternion
 from imututorial.twin import TwinConfig, read_truth, simulate_all, write_sessions
 from imututorial.twin.sensors import earth_field
 
@@ -557,7 +559,7 @@ def test_engines_agree_at_40_hz_on_the_fast_repetitions(realistic, name, params)
     """The twin's forearm over the whole elbow run (its fast repetitions turn at the twin's
     highest rates), resampled to 40 Hz: the engines give the same orientation."""
     from imututorial.arm import SegmentSignals
-    from imututorial.signals import resample_signal
+    from imututorial.io.signals import resample_signal
 
     sig = realistic.arm("L_EF").segments["forearm"]
     sig = SegmentSignals(*(resample_signal(getattr(sig, f), 100.0, 40.0) for f in SIG_FIELDS))
@@ -604,10 +606,10 @@ def test_one_sample_then_an_empty_run_continue(realistic, name, engine):
 # ------------------------------------------------------------------------ the noise floor
 def _m1_E(monkeypatch, profile_name: str, preset: str, floor: bool) -> tuple[float, object]:
     """E (mm, vs the Vicon wrist) of method 1 on subject 0 of a twin profile (a short L_EF),
-    with or without its noise floors, through :func:`imututorial.reproduce.reproduce`."""
-    import imututorial.reproduce as rp
-    from imututorial.budget import SHORT_RECORDING
-    from imututorial.population import memory_dataset, subject_config
+    with or without its noise floors, through :func:`imututorial.pipelines.reproduce.reproduce`."""
+    import imututorial.pipelines.reproduce as rp
+    from imututorial.pipelines.budget import SHORT_RECORDING
+    from imututorial.pipelines.population import memory_dataset, subject_config
     from imututorial.twin import profile
 
     cfg = profile(profile_name)

@@ -15,14 +15,14 @@ from types import MappingProxyType
 import numpy as np
 import pytest
 
-from imututorial import quaternion as quat
-from imututorial.alignment import align
 from imututorial.calibration import MagCalibration, arm_input, calibrate_arm
 from imututorial.errors import ConfigurationError
+from imututorial.evaluation.alignment import align
+from imututorial.io.recording import read_session
 from imututorial.methods import METHODS
 from imututorial.methods import m3_complementary as m3
 from imututorial.methods.base import ArmInput, SegmentSignals
-from imututorial.recording import read_session
+from imututorial.rotations import quaternion as quat
 from imututorial.twin import TwinConfig, read_truth, simulate_all, write_sessions
 from imututorial.twin.sensors import earth_field
 

@@ -24,10 +24,10 @@ import pandas as pd
 import pytest
 from nbclient import NotebookClient
 
-from imututorial import datasets
-from imututorial.experiment import PaperTables, reproduce_stored
-from imututorial.results import read_stored_results
-from imututorial.viz.book_execute import chapters
+from imututorial.booktools.execute import chapters
+from imututorial.evaluation.experiment import PaperTables, reproduce_stored
+from imututorial.io import datasets
+from imututorial.io.results import read_stored_results
 
 pytestmark = pytest.mark.notebooks
 

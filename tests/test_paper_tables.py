@@ -11,8 +11,8 @@ import pandas as pd
 import pytest
 
 from imututorial.errors import ConfigurationError
-from imututorial.experiment import PaperTables, formatted, reproduce_stored, side_by_side
-from imututorial.paper import published_table1, published_table2
+from imututorial.evaluation.experiment import PaperTables, formatted, reproduce_stored, side_by_side
+from imututorial.io.paper import published_table1, published_table2
 
 #: Digest §5.2, per-cycle values recomputed (cycles 1-9), to the stated digits.
 DIGEST_TABLE2 = {

@@ -1,4 +1,4 @@
-"""Population evaluation (:mod:`imututorial.population`, ``imututorial evaluate``).
+"""Population evaluation (:mod:`imututorial.pipelines.population`, ``imututorial evaluate``).
 
 Small studies only: two subjects with short runs (two slow and one fast repetition), one fast
 method (and method 4 for the oracle of the chapters' comparison), one run. The
@@ -18,7 +18,7 @@ from scipy import stats
 from imututorial.cli import main
 from imututorial.errors import ConfigurationError
 from imututorial.methods import METHODS
-from imututorial.population import (
+from imututorial.pipelines.population import (
     MethodComparison,
     compare_methods,
     evaluate,
@@ -387,7 +387,7 @@ def test_the_population_figure_shows_one_preset(comparison, study):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from imututorial.population import plot_population
+    from imututorial.pipelines.population import plot_population
 
     c = comparison
     with pytest.raises(ConfigurationError, match="several presets per method"):
@@ -417,7 +417,7 @@ def test_the_comparison_is_the_same_with_two_workers(comparison):
 
 
 def test_a_cached_comparison_is_reused(comparison, cache_dir, monkeypatch):
-    from imututorial import population
+    from imututorial.pipelines import population
 
     def boom(args):
         raise AssertionError("computed again")
@@ -440,7 +440,7 @@ def test_a_stale_cache_is_not_reused(comparison, tmp_path, monkeypatch):
     import json
     import shutil
 
-    from imututorial import population
+    from imututorial.pipelines import population
 
     path = tmp_path / comparison.cache_file.name
     shutil.copy(comparison.cache_file, path)
@@ -478,7 +478,7 @@ def test_a_stale_cache_is_not_reused(comparison, tmp_path, monkeypatch):
 
 def test_the_code_fingerprint_follows_the_package_files(tmp_path, monkeypatch):
     import imututorial
-    from imututorial.population import code_fingerprint
+    from imututorial.pipelines.population import code_fingerprint
 
     pkg = tmp_path / "pkg"
     (pkg / "__pycache__").mkdir(parents=True)
@@ -497,7 +497,7 @@ def test_the_code_fingerprint_follows_the_package_files(tmp_path, monkeypatch):
 def test_compare_methods_refuses_bad_arguments():
     import inspect
 
-    from imututorial.reproduce import reproduce
+    from imututorial.pipelines.reproduce import reproduce
 
     with pytest.raises(ConfigurationError, match="at least 2 subjects"):
         compare_methods(subjects=1)
@@ -521,7 +521,7 @@ def test_every_method_chapter_shows_the_population_section():
     (the chapters execute in ``book/``, the cache is the checkout's ``_build``)."""
     from pathlib import Path
 
-    from imututorial.population import CHAPTER_CACHE_DIR
+    from imututorial.pipelines.population import CHAPTER_CACHE_DIR
 
     book = Path(__file__).resolve().parents[1] / "book"
     chapters = sorted(book.glob("method[1-5]-*.md"))
@@ -715,7 +715,7 @@ def test_pairwise_verdicts_carry_holm_over_every_pair():
 
 
 def test_twin_vs_paper_has_the_18_cells_of_table_1(comparison):
-    from imututorial.paper import published_table1
+    from imututorial.io.paper import published_table1
 
     tv = twin_vs_paper(comparison)
     t = tv.table

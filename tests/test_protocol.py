@@ -1,6 +1,6 @@
-"""imututorial.protocol: every window of a run checked against the data it lands on, derived
-where it fails, and results that do not change when a session is renamed, re-timed or cut
-differently."""
+"""imututorial.pipelines.protocol: every window of a run checked against the data it lands
+on, derived where it fails, and results that do not change when a session is renamed, re-timed or
+cut differently."""
 
 from __future__ import annotations
 
@@ -12,11 +12,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from imututorial import protocol
 from imututorial.errors import ConfigurationError, FallbackWarning
-from imututorial.paper import RUNS
-from imututorial.protocol import check_windows, derive_windows, run_protocol, windows_table
-from imututorial.reproduce import load_dataset, reproduce, twin_dataset
+from imututorial.io.paper import RUNS
+from imututorial.pipelines import protocol
+from imututorial.pipelines.protocol import (
+    check_windows,
+    derive_windows,
+    run_protocol,
+    windows_table,
+)
+from imututorial.pipelines.reproduce import load_dataset, reproduce, twin_dataset
 from imututorial.twin.config import profile
 
 METHODS = ["m1", "m2", "m3-pure", "m3-perfect", "m4", "m5", "m6"]
@@ -109,7 +114,7 @@ def test_the_authors_indices_are_for_the_authors_files_only(realistic, monkeypat
     # recognised as the authors' files: their indices, each checked; the ones that land in
     # motion on this session are derived, each with one warning naming what was found
     monkeypatch.setattr(
-        "imututorial.datasets.known_file",
+        "imututorial.io.datasets.known_file",
         lambda path: {"TwinS4": "UpS4.mat", "TwinS10": "UpS10.mat"}.get(Path(path).stem),
     )
     with warnings.catch_warnings(record=True) as caught:
@@ -258,7 +263,7 @@ def test_slow_noise_free_sessions_under_the_authors_names_are_tracked_closely(
     # wrist within 5 mm on L_EF (misplaced windows gave hundreds of mm here). Against the
     # Vicon cluster, which sits on the forearm unit 37 mm short of the wrist, every estimate
     # is some 17 mm off whatever the method; the renamed files score as the native ones.
-    from imututorial.reproduce import truth_errors
+    from imututorial.pipelines.reproduce import truth_errors
 
     cfg = _config("noise-free", runs=("L_EF",), slow=4, fast=1, slow_move_s=4.8, fast_move_s=2.4)
     native = twin_dataset(cfg, tmp_path / "twin")

@@ -1,4 +1,4 @@
-"""Tests of imututorial.recording and imututorial.matfile on the real UpS1 recording.
+"""Tests of imututorial.io.recording and imututorial.io.matfile on the real UpS1 recording.
 
 UpS1 is the 1-s static recording of the sensors and clusters lying on a table (digest §1.4).
 Bad input is built from the real file: read with scipy, change one thing, write with savemat.
@@ -18,9 +18,8 @@ import pytest
 import scipy.io
 
 from imututorial.errors import DataFormatError, DataNotFoundError
-from imututorial.matfile import load_mat
-from imututorial.quaternion import conjugate, rotate
-from imututorial.recording import (
+from imututorial.io.matfile import load_mat
+from imututorial.io.recording import (
     IMU_COLUMNS,
     LIMB_MATRIX_COLUMNS,
     ImuStream,
@@ -28,6 +27,7 @@ from imututorial.recording import (
     read_session,
     vicon_cluster_from_matrix,
 )
+from imututorial.rotations.quaternion import conjugate, rotate
 
 LIMB_IDS = {
     "R_Shoulder": "GWAXWGN",

@@ -1,4 +1,4 @@
-"""The UpS reader's time-order and plausible-range checks (imututorial.validation), on UpS1.
+"""The UpS reader's time-order and plausible-range checks (imututorial.io.validation), on UpS1.
 
 Bad input is built from the real static recording UpS1: read with scipy, change one value,
 write with savemat (as in tests/test_recording.py).
@@ -14,8 +14,8 @@ import pytest
 import scipy.io
 
 from imututorial.errors import DataFormatError
-from imututorial.recording import IMU_COLUMNS, read_session
-from imututorial.validation import (
+from imututorial.io.recording import IMU_COLUMNS, read_session
+from imututorial.io.validation import (
     ACC_LIMIT_M_S2,
     GYRO_LIMIT_RAD_S,
     DataRepairWarning,

@@ -13,8 +13,8 @@ import pytest
 from imututorial.calibration import npose_statistics
 from imututorial.cli import main
 from imututorial.errors import ConfigurationError, DataNotFoundError, FallbackWarning
-from imututorial.paper import RUNS
-from imututorial.reproduce import (
+from imututorial.io.paper import RUNS
+from imututorial.pipelines.reproduce import (
     GIRDLE_MOVED_DEG,
     DataSet,
     authors_code_ablation,
@@ -139,7 +139,7 @@ def _recognised(monkeypatch, *stems: str) -> None:
     (as their content hash would)."""
     names = {"TwinS4": "UpS4.mat", "TwinS10": "UpS10.mat"}
     monkeypatch.setattr(
-        "imututorial.datasets.known_file",
+        "imututorial.io.datasets.known_file",
         lambda path: names[Path(path).stem] if Path(path).stem in stems else None,
     )
 
@@ -209,7 +209,7 @@ def test_cli_exits_2_with_one_line_for_a_short_run(
 ):
     # a real-format data set whose L_EF run is cut at 1200 samples (the paper's end: 1601)
     short = _as_real(load_dataset(twin_dir), L_EF=1200)
-    monkeypatch.setattr("imututorial.reproduce.load_dataset", lambda *a, **k: short)
+    monkeypatch.setattr("imututorial.pipelines.reproduce.load_dataset", lambda *a, **k: short)
     args = ["reproduce", "--data", str(twin_dir), "--runs", "L_EF", "--methods", "m3-pure"]
     rc = main([*args, "--out", str(tmp_path / "out"), "--no-progress", "--indices", "paper"])
     assert rc == 2
@@ -348,7 +348,7 @@ def test_girdle_motion_reaches_the_vicon_only_when_the_shoulder_unit_moved(twin_
 
 
 def _evaluate(res, ds, run, wrist_mm) -> float:
-    from imututorial.experiment import evaluate_wrist
+    from imututorial.evaluation.experiment import evaluate_wrist
 
     ref = ds.analysis.segment(run).cluster(f"{run[0]}_lower_arm").position_mm
     return evaluate_wrist("x", wrist_mm, ref, res.protocols[run], mode="proper").evaluation.E
@@ -541,7 +541,7 @@ def test_arm_frames_sit_on_the_true_arm(twin_dir: Path):
     the reference arm of aligned_arms (the cluster rides on its unit)."""
     import numpy as np
 
-    from imututorial.reproduce import aligned_arms, arm_frames
+    from imututorial.pipelines.reproduce import aligned_arms, arm_frames
 
     result = reproduce(load_dataset(twin_dir), ["m3-pure"], ["L_EF"], progress=False)
     _, (elbow, wrist) = aligned_arms(result, "L_EF")
@@ -571,7 +571,7 @@ def test_oracle_preset_feeds_methods_4_and_5_the_truth_and_says_so(twin_dir: Pat
     from imututorial.methods import METHODS
     from imututorial.methods.m4_chain_ekf import Params as P4
     from imututorial.methods.m5_dh_ukf import Params as P5
-    from imututorial.reproduce import ORACLE, preset_params
+    from imututorial.pipelines.reproduce import ORACLE, preset_params
 
     ds = load_dataset(twin_dir)
     p4, got4 = preset_params(METHODS["m4"], ORACLE, ds, "L")

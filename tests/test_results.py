@@ -1,4 +1,4 @@
-"""Tests of imututorial.results on the authors' stored results (model_res_290715_1314.mat).
+"""Tests of imututorial.io.results on the authors' stored results (model_res_290715_1314.mat).
 
 Cross-checked against the exports in ../shared/data (digest §5.5) and against the raw HDF5
 datasets the reader does not use (``alig.pos_nob``, ``alig.ref``, ``alig.RotMatExp``).
@@ -15,8 +15,8 @@ import pandas as pd
 import pytest
 
 from imututorial.errors import ConfigurationError, DataFormatError, DataNotFoundError
-from imututorial.paper import RUNS
-from imututorial.results import STORED_METHODS, StoredResults, read_stored_results
+from imututorial.io.paper import RUNS
+from imututorial.io.results import STORED_METHODS, StoredResults, read_stored_results
 
 N = 1601
 NPIDXS = [1, 272, 394, 529, 661, 779, 906, 1034, 1147, 1271, 1601]

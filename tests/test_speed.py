@@ -1,4 +1,4 @@
-"""imututorial.speed: the timing table of the book and of benchmarks/bench_speed.py.
+"""imututorial.pipelines.speed: the timing table of the book and of benchmarks/bench_speed.py.
 
 Tiny inputs; the tests check the table's shape, its columns and that the derived columns come
 from the same run. Nothing here asserts a speed.
@@ -17,9 +17,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from imututorial import speed
 from imututorial.errors import ConfigurationError
 from imututorial.methods import METHODS
+from imututorial.pipelines import speed
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -175,7 +175,7 @@ def test_warm_engines_runs_each_fast_engine(monkeypatch):
 
 def test_time_methods_uses_the_same_timing_arm():
     from imututorial.errors import FallbackWarning
-    from imututorial.reproduce import time_methods, twin_dataset
+    from imututorial.pipelines.reproduce import time_methods, twin_dataset
     from imututorial.twin import TwinConfig
 
     cfg = TwinConfig(seed=0)

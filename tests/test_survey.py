@@ -1,4 +1,4 @@
-"""The paper's Tables A1 and A2 (data/survey_table_a*.csv) and their loader, imututorial.survey.
+"""The paper's Tables A1 and A2 (data/survey_table_a*.csv) and their loader, imututorial.io.survey.
 
 Spot checks are against the paper text (../shared/paper/filippeschi2017-sensors.txt, Table A1
 from line 44, Table A2 from line 8815); the transcription check re-reads that file when it is
@@ -14,9 +14,9 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from imututorial import paper, survey
 from imututorial.errors import ConfigurationError, DataFormatError
-from imututorial.survey import Quantity, parse_quantities
+from imututorial.io import paper, survey
+from imututorial.io.survey import Quantity, parse_quantities
 
 #: The 70 reference numbers of Table A1, in the paper's (chronological) order.
 PAPER_REFS = [

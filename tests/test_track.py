@@ -1,4 +1,4 @@
-"""``imututorial track`` and imututorial.tracking: own files end to end, bad input, BROAD."""
+"""``imututorial track`` and pipelines.tracking: own files end to end, bad input, BROAD."""
 
 from __future__ import annotations
 
@@ -12,12 +12,17 @@ import pytest
 from rerun.chunk import RrdReader
 
 from imututorial import cli
-from imututorial import quaternion as quat
 from imututorial.arm import SegmentSignals
-from imututorial.chain import chain_from_dict
 from imututorial.errors import ConfigurationError, DataFormatError
-from imututorial.imu_table import read_imu_table, write_imu_table
-from imututorial.tracking import calibrate_chain, method_params, track_chain, write_outputs
+from imututorial.io.chain import chain_from_dict
+from imututorial.io.imu_table import read_imu_table, write_imu_table
+from imututorial.pipelines.tracking import (
+    calibrate_chain,
+    method_params,
+    track_chain,
+    write_outputs,
+)
+from imututorial.rotations import quaternion as quat
 
 CHAIN = """\
 # one unit on one segment, 30 cm long
@@ -361,7 +366,7 @@ def test_every_per_segment_method_on_a_two_segment_chain(tmp_path: Path, method:
 
 def test_outputs_are_atomic(own_files, tmp_path: Path, monkeypatch) -> None:
     data, chain_path = own_files
-    from imututorial.chain import read_chain
+    from imututorial.io.chain import read_chain
     from imututorial.viz import rerun as viz
 
     table = read_imu_table(data)
@@ -383,7 +388,8 @@ def test_outputs_are_atomic(own_files, tmp_path: Path, monkeypatch) -> None:
 # --------------------------------------------------------------------------------------------
 @pytest.fixture(scope="module")
 def broad_trial():
-    from imututorial import broad, datasets
+    from imututorial.io import datasets
+    from imututorial.pipelines import broad
 
     root = datasets.find("broad")
     if root is None:
@@ -396,7 +402,7 @@ def broad_trial():
 
 
 def test_broad_trial_as_own_file_gives_the_broad_errors(broad_trial, tmp_path: Path) -> None:
-    from imututorial import broad
+    from imututorial.pipelines import broad
 
     trial = broad_trial
     q_broad = broad.ESTIMATORS["m3-pure"](trial, {})

@@ -25,7 +25,7 @@ from scipy.signal import find_peaks
 from scipy.spatial.transform import Rotation
 
 from imututorial.errors import ConfigurationError, DataFormatError, DataNotFoundError
-from imututorial.recording import UPS_LABELS, read_session
+from imututorial.io.recording import UPS_LABELS, read_session
 from imututorial.twin import (
     ALL_RUNS,
     Body,

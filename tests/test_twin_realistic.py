@@ -13,7 +13,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from imututorial.errors import ConfigurationError
-from imututorial.recording import UPS_LABELS
+from imututorial.io.recording import UPS_LABELS
 from imututorial.twin import TwinConfig, simulate_all
 from imututorial.twin.config import (
     PROFILES,
@@ -522,8 +522,8 @@ def test_soft_tissue_changes_e_on_the_scored_runs():
     axial lag and the wobble alone 3.6 and 4.3 mm)."""
     import warnings
 
-    from imututorial.budget import switch
-    from imututorial.population import evaluate_subject
+    from imututorial.pipelines.budget import switch
+    from imututorial.pipelines.population import evaluate_subject
 
     base = profile("realistic")
     e = {}

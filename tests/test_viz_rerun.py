@@ -13,7 +13,7 @@ from rerun.chunk import RrdReader
 from imututorial import cli
 from imututorial.conventions import MM_PER_M, xyzw_from_wxyz
 from imututorial.errors import ConfigurationError, DataFormatError
-from imututorial.recording import Session, read_session
+from imututorial.io.recording import Session, read_session
 from imututorial.twin import TwinConfig, read_truth, simulate_all, write_sessions
 from imututorial.viz.rerun import save_session_recording
 

@@ -33,12 +33,12 @@ def segment_error(method: str, params, run: str, segment: str = "forearm", tw=No
     ``quest_reference="world"``) or ``"m3"`` (``m3.track``, rotated by the table pose).
     ``tw``: a ``method_twin`` (default: ``method_twin()``).
     """
-    from imututorial import quaternion
     from imututorial.calibration import arm_input
     from imututorial.conventions import GRAVITY
     from imututorial.methods import m1_kf_quest as m1
     from imututorial.methods import m2_quat_ekf as m2
     from imututorial.methods import m3_complementary as m3
+    from imututorial.rotations import quaternion
 
     tw = tw or _twin()
     arm = arm_input(tw.data.analysis, run, tw.cal)
@@ -234,8 +234,8 @@ def m3_causal() -> dict:
 # ----------------------------------------------------------------------- methods 4 and 5
 def truth_E(tw, run: str, wrist_mm: np.ndarray) -> float:
     """*E* (mm) of a wrist trajectory against the twin's true wrist, as ``truth_errors``."""
-    from imututorial.experiment import evaluate_wrist
-    from imututorial.reproduce import protocol_for
+    from imututorial.evaluation.experiment import evaluate_wrist
+    from imututorial.pipelines.reproduce import protocol_for
 
     truth = tw.data.truth
     idx = tw.data.analysis.segments[run]
@@ -245,8 +245,8 @@ def truth_E(tw, run: str, wrist_mm: np.ndarray) -> float:
 
 def vicon_E(tw, run: str, wrist_mm: np.ndarray) -> float:
     """*E* (mm) against the (simulated) Vicon forearm cluster, the paper's Table-1 *E*."""
-    from imututorial.experiment import evaluate_wrist
-    from imututorial.reproduce import protocol_for
+    from imututorial.evaluation.experiment import evaluate_wrist
+    from imututorial.pipelines.reproduce import protocol_for
 
     ref = tw.data.analysis.segment(run).cluster("L_lower_arm").position_mm
     return evaluate_wrist("", wrist_mm, ref, protocol_for(tw.data, run)).evaluation.E
@@ -257,7 +257,7 @@ M4_RUN = "L_SF"
 
 @functools.lru_cache(maxsize=4)
 def m4_aids(disturbance: bool = True, against: str = "truth") -> dict:
-    from imututorial.camera import with_camera
+    from imututorial.calibration.camera import with_camera
     from imututorial.exercises.chapters import method_arm
     from imututorial.methods import m4_chain_ekf as m4
 
@@ -370,7 +370,7 @@ def sigma_point_weights(alpha: float, n: int, beta: float, kappa: float) -> tupl
 @functools.lru_cache(maxsize=2)
 def table1_E(disturbance: bool) -> dict:
     """Mean Table-1 *E* (mm) over the three trials per method label (paper presets)."""
-    from imututorial.reproduce import reproduce
+    from imututorial.pipelines.reproduce import reproduce
 
     t1 = reproduce(_twin(disturbance=disturbance).data, preset="paper", progress=False)
     t1 = t1.tables.table1
@@ -389,7 +389,7 @@ SEEDS = (0, 1, 2)
 def seed_E(seed: int) -> dict:
     """Table-1 *E* (mm) of every method on L_EF of the small twin of ``seed``."""
     from imututorial.exercises.chapters import method_twin
-    from imututorial.reproduce import reproduce
+    from imututorial.pipelines.reproduce import reproduce
 
     r = reproduce(method_twin(seed=seed).data, runs=("L_EF",), preset="paper", progress=False)
     return {str(row.method): float(row.E_mm) for row in r.tables.table1.itertuples()}

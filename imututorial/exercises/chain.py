@@ -7,7 +7,7 @@ runs, camera included). The expected values are computed with the
 package in a private module; the pinhole and sigma-point checks compute theirs here, in a
 few lines. *E against the truth* is the paper's *E* (Eq. 28) of the wrist against the twin's
 true wrist relative to the true shoulder, aligned with ``mode="proper"``, as
-:func:`imututorial.reproduce.truth_errors` computes it.
+:func:`imututorial.pipelines.reproduce.truth_errors` computes it.
 """
 
 from __future__ import annotations

@@ -125,8 +125,8 @@ def _compare_dict(
 # ------------------------------------------------------------------------------ conventions
 @functools.lru_cache(maxsize=1)
 def _ups1():
-    from imututorial import datasets
-    from imututorial.recording import read_session
+    from imututorial.io import datasets
+    from imututorial.io.recording import read_session
 
     path = datasets.find(UPS1_FILE)
     return None if path is None else read_session(path)
@@ -139,7 +139,8 @@ def check_vicon_xyzw_angles(angles_deg) -> Feedback:
     ``angles_deg``: dict object name → angle of its mean ``q_wb`` (normalised) when the four
     numbers are taken as ``(x, y, z, w)``.
     """
-    from imututorial import conventions, quaternion
+    from imututorial import conventions
+    from imututorial.rotations import quaternion
 
     session = _ups1()
     if session is None:
@@ -174,8 +175,8 @@ def check_vicon_xyzw_angles(angles_deg) -> Feedback:
 # ---------------------------------------------------------------------------- paper numbers
 @functools.lru_cache(maxsize=1)
 def _results():
-    from imututorial import datasets
-    from imututorial.results import read_stored_results
+    from imututorial.io import datasets
+    from imututorial.io.results import read_stored_results
 
     path = datasets.find(RESULTS_FILE)
     return None if path is None else read_stored_results(path)
@@ -183,7 +184,7 @@ def _results():
 
 @functools.lru_cache(maxsize=4)
 def _stored(mode: str):
-    from imututorial.experiment import reproduce_stored
+    from imututorial.evaluation.experiment import reproduce_stored
 
     return reproduce_stored(_results(), mode=mode)
 
@@ -221,7 +222,7 @@ def check_alignment_modes(E_proper, E_improper) -> Feedback:
 
 @functools.lru_cache(maxsize=1)
 def _fast_cycles() -> tuple[float, float, np.ndarray]:
-    from imututorial.metrics import cycle_windows, evaluate
+    from imututorial.evaluation.metrics import cycle_windows, evaluate
 
     results = _results()
     ev = _stored("best")["5"]
@@ -242,7 +243,7 @@ def check_fast_cycles(E_fast, C_fast) -> Feedback:
     """
     if _results() is None:
         return _missing(RESULTS_FILE)
-    from imututorial.metrics import cycle_windows, evaluate
+    from imututorial.evaluation.metrics import cycle_windows, evaluate
 
     E, C, _ = _fast_cycles()
     a = _number(E_fast, "E_fast")
@@ -304,7 +305,7 @@ def check_cluster_distance(distance_mm) -> Feedback:
 
 @functools.lru_cache(maxsize=2)
 def _npose_sweep(zero_based: bool = False) -> tuple[np.ndarray, np.ndarray]:
-    from imututorial.experiment import evaluate_wrist
+    from imututorial.evaluation.experiment import evaluate_wrist
 
     res = _results()
     m5 = res.methods["5"]
@@ -349,8 +350,9 @@ def _small_motion(motion, runs=("L_EF",), **changes):
 
 @functools.lru_cache(maxsize=2)
 def _gyro_bias_truth(seed: int) -> tuple[float, float]:
-    from imututorial import quaternion, twin
-    from imututorial.recording import IMU_COLUMNS
+    from imututorial import twin
+    from imututorial.io.recording import IMU_COLUMNS
+    from imututorial.rotations import quaternion
 
     nf = twin.TwinConfig.noise_free(seed=seed)
     cfg = nf.replace(
@@ -441,7 +443,7 @@ def check_disturbed_units(units, seed: int = 7) -> Feedback:
 @functools.lru_cache(maxsize=4)
 def _lag_distance(lag: int) -> tuple[float, float]:
     from imututorial import twin
-    from imututorial.recording import VICON_COLUMNS
+    from imututorial.io.recording import VICON_COLUMNS
 
     nf = twin.TwinConfig.noise_free()
     cfg = nf.replace(motion=_small_motion(nf.motion))
@@ -503,7 +505,7 @@ def method_twin(
     """
     from imututorial import twin
     from imututorial.calibration import calibrate_arm
-    from imututorial.reproduce import load_dataset
+    from imututorial.pipelines.reproduce import load_dataset
     from imututorial.twin.sensors import earth_field
 
     cfg = twin.TwinConfig(seed=int(seed))
@@ -528,7 +530,8 @@ def method_twin(
 def method_arm(run: str, tw: MethodTwin | None = None):
     """The input of methods 4 and 5 for one run of a :func:`method_twin`.
 
-    What :func:`imututorial.reproduce.reproduce` gives every method: every left-arm unit the
+    What :func:`imututorial.pipelines.reproduce.reproduce` gives every method: every left-arm unit
+    the
     session has (arm, trunk, head, shoulder girdle), calibrated together, and the head
     camera's observations of the run. Cached per run and twin.
     """
@@ -538,8 +541,8 @@ def method_arm(run: str, tw: MethodTwin | None = None):
 @functools.lru_cache(maxsize=16)
 def _method_arm(run: str, tw: MethodTwin):
     from imututorial.calibration import arm_input, calibrate_arm, segment_units
-    from imututorial.camera import camera_calibration, camera_for_run, with_camera
-    from imututorial.reproduce import SEGMENTS
+    from imututorial.calibration.camera import camera_calibration, camera_for_run, with_camera
+    from imututorial.pipelines.reproduce import SEGMENTS
 
     d = tw.data
     units = segment_units("L")

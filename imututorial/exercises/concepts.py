@@ -56,7 +56,7 @@ def check_gimbal_lock_pair(triple_a, triple_b, pitch_deg: float = -90.0) -> Feed
     """Kinematics, exercise 1: two different ZYX triples (deg) at the given pitch, same rotation."""
     from scipy.spatial.transform import Rotation
 
-    from imututorial import quaternion
+    from imututorial.rotations import quaternion
 
     a = _vector(triple_a, 3, "triple_a")
     if isinstance(a, Feedback):
@@ -89,7 +89,7 @@ def check_gimbal_lock_pair(triple_a, triple_b, pitch_deg: float = -90.0) -> Feed
 @register
 def check_slerp_midpoint(q_mid) -> Feedback:
     """Kinematics, exercise 2: the slerp midpoint between the identity and −q(120° about x)."""
-    from imututorial import quaternion
+    from imututorial.rotations import quaternion
 
     q = _vector(q_mid, 4, "q_mid")
     if isinstance(q, Feedback):
@@ -155,8 +155,8 @@ def check_dh_wrist(
 @register
 def check_gyro_drift(angle_deg, bias_rad_s: float = 0.006, duration_s: float = 60.0) -> Feedback:
     """Sensor fusion, exercise 1: the orientation error of integrating a constant bias."""
-    from imututorial import quaternion
     from imututorial.conventions import DT
+    from imututorial.rotations import quaternion
 
     a = _number(angle_deg, "angle_deg")
     if isinstance(a, Feedback):
@@ -233,8 +233,8 @@ def check_calibration_wrist_error(
 ) -> Feedback:
     """Common issues, exercise 1: the wrist displacement of a forearm link rotated by δ."""
     import imututorial.methods  # noqa: F401  (imported before kinematics: import cycle)
-    from imututorial import quaternion
-    from imututorial.kinematics import forward_kinematics
+    from imututorial.methods.kinematics import forward_kinematics
+    from imututorial.rotations import quaternion
 
     e = _number(error_mm, "error_mm")
     if isinstance(e, Feedback):
@@ -266,7 +266,7 @@ def check_hard_iron_offset(offset, seed: int = 3, unit: str = "L_lower_arm") -> 
     """
     from imututorial import twin
     from imututorial.calibration import fit_ellipsoid
-    from imututorial.recording import IMU_COLUMNS
+    from imututorial.io.recording import IMU_COLUMNS
 
     o = _vector(offset, 3, "offset")
     if isinstance(o, Feedback):
@@ -330,7 +330,7 @@ def check_lag_error(
 @register
 def check_scaled_indices(E, C, scale: float = 0.7, offset_mm=(0.0, 20.0, 0.0)) -> Feedback:
     """Assessment, exercise 1: E and C of a scaled and shifted copy of the trajectory."""
-    from imututorial.metrics import evaluate
+    from imututorial.evaluation.metrics import evaluate
 
     e = _number(E, "E")
     if isinstance(e, Feedback):
@@ -355,9 +355,9 @@ def check_scaled_indices(E, C, scale: float = 0.7, offset_mm=(0.0, 20.0, 0.0)) -
 @register
 def check_alignment_absorbs(E_before, E_after, angle_deg: float = 15.0) -> Feedback:
     """Assessment, exercise 2: E of a rotated trajectory before and after the alignment."""
-    from imututorial import quaternion
-    from imututorial.alignment import align
-    from imututorial.metrics import evaluate
+    from imututorial.evaluation.alignment import align
+    from imututorial.evaluation.metrics import evaluate
+    from imututorial.rotations import quaternion
 
     b = _number(E_before, "E_before")
     if isinstance(b, Feedback):

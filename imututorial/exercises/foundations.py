@@ -23,7 +23,7 @@ def check_quaternion_rotation_z90(q, rotated=None) -> Feedback:
     """
     from scipy.spatial.transform import Rotation
 
-    from imututorial import quaternion
+    from imututorial.rotations import quaternion
 
     expected = Rotation.from_euler("z", 90, degrees=True).as_quat(scalar_first=True)
     q = np.asarray(q, dtype=float)

@@ -1,5 +1,5 @@
 """Checks for the exercises of the chapter *What limits inertial arm tracking* (the error
-budget, :mod:`imututorial.budget`)."""
+budget, :mod:`imututorial.pipelines.budget`)."""
 
 from __future__ import annotations
 
@@ -18,13 +18,16 @@ def _as_dict(answer, what: str) -> dict | Feedback:
 
 @register
 def check_budget_all_row(result, dE_all) -> Feedback:
-    """Limits, exercise 1: for every method of a :class:`~imututorial.budget.BudgetResult`,
+    """Limits, exercise 1: for every method of a
+    :class:`~imututorial.pipelines.budget.BudgetResult`,
     the mean over subjects and runs of E(realistic) − E(all off) against the Vicon wrist (mm),
     computed from ``result.per_subject`` (``{method label: ΔE}``)."""
-    from imututorial.budget import BudgetResult
+    from imututorial.pipelines.budget import BudgetResult
 
     if not isinstance(result, BudgetResult):
-        return Feedback(False, "result: expected the BudgetResult that imututorial.budget made")
+        return Feedback(
+            False, "result: expected the BudgetResult that imututorial.pipelines.budget made"
+        )
     answer = _as_dict(dE_all, "dE_all")
     if isinstance(answer, Feedback):
         return answer
@@ -70,8 +73,8 @@ DOUBLING = {"method": "m4", "run": "L_EF", "reference": "truth", "upper_arm_axia
 def _doubling() -> tuple[float, float]:
     import dataclasses
 
-    from imututorial import budget as bd
-    from imututorial.population import evaluate_subject
+    from imututorial.pipelines import budget as bd
+    from imututorial.pipelines.population import evaluate_subject
     from imututorial.twin.config import profile
 
     run = DOUBLING["run"]

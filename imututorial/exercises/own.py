@@ -3,7 +3,8 @@
 The input is public: :func:`imututorial.twin.three_segment.readings` (the three-segment chain
 with a moving root, written by the twin's exact kinematics). The expected axis comes from the
 chain's true unit placement (:func:`imututorial.twin.three_segment.placement`), the expected
-hinge-angle errors from :func:`imututorial.tracking.track_chain` on the same readings, in a
+hinge-angle errors from :func:`imututorial.pipelines.tracking.track_chain` on the same readings, in
+a
 few lines here: the truth only scores the answer.
 """
 
@@ -13,9 +14,9 @@ from functools import lru_cache
 
 import numpy as np
 
-from imututorial import quaternion as quat
 from imututorial.exercises.base import Feedback, register
 from imututorial.exercises.chapters import _compare_dict
+from imututorial.rotations import quaternion as quat
 from imututorial.twin import three_segment
 
 __all__ = ["check_own_hinge_angle", "check_own_hinge_axis"]
@@ -68,9 +69,9 @@ def check_own_hinge_axis(axis) -> Feedback:
 @lru_cache(maxsize=1)
 def _hinge_angle_rmse() -> dict[str, float]:
     """RMSE (deg) of the hinge angle from 3-pure's and method 5's segment orientations."""
-    from imututorial.chain import chain_from_dict
-    from imututorial.imu_table import table_from_arrays
-    from imututorial.tracking import calibrate_chain, track_chain
+    from imututorial.io.chain import chain_from_dict
+    from imututorial.io.imu_table import table_from_arrays
+    from imututorial.pipelines.tracking import calibrate_chain, track_chain
 
     units, truth = three_segment.readings(seconds=20.0, seed=1)
     unit_of = {s["name"]: s["unit"] for s in three_segment.CHAIN["segments"]}
@@ -99,7 +100,8 @@ def check_own_hinge_angle(rmse) -> Feedback:
 
     ``rmse``: dict ``"m3-pure"``, ``"m5"`` → the RMSE (deg) of the hinge angle
     ``θ = 2 atan2(z, w)`` of ``q_rel = q_base⁻¹ ⊗ q_mid`` (the segments' orientations
-    ``track.q_world_segment`` of :func:`imututorial.tracking.track_chain` with the method's
+    ``track.q_world_segment`` of :func:`imututorial.pipelines.tracking.track_chain` with the
+    method's
     paper preset) against ``truth["values"][:, DOFS.index("hinge")]``, over all samples of
     ``three_segment.readings(seconds=20.0, seed=1)`` written with its ``CHAIN``.
     """

@@ -1,7 +1,7 @@
 """Checks for the exercises of the survey chapters ("The survey in numbers", "Glossary").
 
 Every expected answer is computed here from the paper's Tables A1 and A2 as loaded by
-:mod:`imututorial.survey`, never typed in.
+:mod:`imututorial.io.survey`, never typed in.
 """
 
 from __future__ import annotations
@@ -12,8 +12,8 @@ from collections.abc import Iterable
 
 import pandas as pd
 
-from imututorial import survey
 from imututorial.exercises.base import Feedback, close, register
+from imututorial.io import survey
 
 __all__ = [
     "check_glossary_validation_abbreviations",
@@ -144,7 +144,7 @@ def check_survey_rmse_by_reference(omc_median, other_median) -> Feedback:
 @register
 def check_survey_two_unit_upper_limb(refs) -> Feedback:
     """The survey in numbers, exercise 3: the reference numbers of the upper-limb methods of
-    Table A1 that use exactly two inertial units (:func:`imututorial.survey.sensor_count`).
+    Table A1 that use exactly two inertial units (:func:`imututorial.io.survey.sensor_count`).
 
     Parameters
     ----------
@@ -221,7 +221,7 @@ def check_glossary_validation_abbreviations(abbreviations) -> Feedback:
 def check_scope_lower_limb_medical(n) -> Feedback:
     """What the survey covers, exercise 1: methods of Table A1 that track the lower limbs
     and name a medical application."""
-    from imututorial.survey import load_table_a1
+    from imututorial.io.survey import load_table_a1
 
     a1 = load_table_a1()
     lower = a1.body.map(lambda b: "lower limbs" in b)

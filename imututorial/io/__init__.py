@@ -1,6 +1,9 @@
-"""Data in: readers of the files beside the sessions.
+"""Data in: readers, file formats and published data.
 
-The package layout's ``io`` layer (readers, formats, published data). Today it holds the
-segment-lengths file (:mod:`imututorial.io.lengths`); the other readers
-(:mod:`imututorial.recording`, :mod:`imututorial.datasets`, ...) still sit at the top level.
+The sessions (:mod:`~imututorial.io.recording`, :mod:`~imututorial.io.matfile`,
+:mod:`~imututorial.io.validation`), other recordings (:mod:`~imututorial.io.imu_table`,
+:mod:`~imututorial.io.chain`, :mod:`~imututorial.io.signals`), the authors' stored results
+(:mod:`~imututorial.io.results`), the paper's published data (:mod:`~imututorial.io.paper`,
+:mod:`~imututorial.io.survey`), segment lengths (:mod:`~imututorial.io.lengths`), downloads
+(:mod:`~imututorial.io.datasets`) and file helpers (:mod:`~imututorial.io.files`).
 """

@@ -25,7 +25,8 @@ one :class:`~imututorial.errors.DataFormatError` naming the file, the row and wh
 expected), :func:`write_lengths` writes it (the digital twin writes its subject's lengths
 with a drawn tape error), :func:`parse_lengths` reads the command line's ``--lengths UA,FA``.
 
-Which lengths a run gets (:func:`imututorial.reproduce.session_lengths`): the lengths passed
+Which lengths a run gets (:func:`imututorial.pipelines.reproduce.session_lengths`): the lengths
+passed
 in (``reproduce(..., lengths_mm=...)``, ``--lengths``), else the session folder's file, else,
 for the authors' own recordings recognised by content (:func:`is_authors_recording`), the
 authors' :data:`AUTHORS_MM`, else :func:`anthropometric_lengths` of
@@ -195,7 +196,7 @@ def read_lengths(path: str | os.PathLike[str]) -> SegmentLengths:
 
 def write_lengths(path: str | os.PathLike[str], lengths: SegmentLengths) -> Path:
     """Write ``lengths`` as a ``lengths.csv`` file (lengths to 0.1 mm; replaced atomically)."""
-    from imututorial.io_utils import temp_file_beside
+    from imututorial.io.files import temp_file_beside
 
     path = Path(path)
     fd, tmp = temp_file_beside(path)
@@ -220,8 +221,8 @@ def anthropometric_lengths(stature_m: float = FALLBACK_STATURE_M) -> tuple[float
 
 def is_authors_recording(path: str | os.PathLike[str]) -> bool:
     """Whether ``path`` is the authors' analysis recording ``UpS10.mat``, by content: its git
-    blob SHA-1 equals the registry's (:data:`imututorial.datasets.FILES`), whatever the file's
+    blob SHA-1 equals the registry's (:data:`imututorial.io.datasets.FILES`), whatever the file's
     name. A path that is not a file is not."""
-    from imututorial.datasets import known_file
+    from imututorial.io.datasets import known_file
 
     return known_file(path) == "UpS10.mat"

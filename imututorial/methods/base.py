@@ -62,7 +62,8 @@ class MethodSpec:
     per_segment: bool = False
     #: True for the paper's methods (1-5), which have its presets ``paper`` and
     #: ``authors_code``; False for a method beyond the paper (method 6), whose presets are its
-    #: own (the first is its default, e.g. in :func:`imututorial.population.compare_methods`)
+    #: own (the first is its default, e.g. in
+    # :func:`imututorial.pipelines.population.compare_methods`)
     in_paper: bool = True
 
     def __post_init__(self):
@@ -99,7 +100,7 @@ def segment_chain_trajectory(
     Link vectors from the N-pose accelerometer directions (:func:`kinematics.link_vectors`),
     elbow and wrist by :func:`kinematics.forward_kinematics`, shoulder at the origin.
     """
-    from imututorial import kinematics
+    from imututorial.methods import kinematics
 
     p_ua, p_fa = kinematics.link_vectors(calibration, authors_sign=authors_sign)
     elbow, wrist = kinematics.forward_kinematics(q_upper_arm, q_forearm, p_ua, p_fa)

@@ -13,7 +13,7 @@ With every q = 0 all frames are the world's orientation. The outward Newton–Eu
 origin's acceleration (world coordinates), vectorised over any leading dimensions (all sigma
 points of a UKF at once).
 
-:func:`chain_model` builds it from a chain description (:mod:`imututorial.chain`): a root
+:func:`chain_model` builds it from a chain description (:mod:`imututorial.io.chain`): a root
 segment is ``fixed`` (its frame = the world at rest), or free: its orientation as three
 revolute DoFs about the world's z, y, x (z-y-x Euler angles: heading, pitch, roll; singular at
 pitch ±90°) and, with ``root_position=True``, first its position as three prismatic DoFs
@@ -39,8 +39,8 @@ from types import MappingProxyType
 
 import numpy as np
 
-from imututorial.chain import Chain
 from imututorial.errors import ConfigurationError
+from imututorial.io.chain import Chain
 
 __all__ = [
     "ChainModel",
@@ -430,9 +430,9 @@ def chain_problem(
 ) -> ChainProblem:
     """Check the units against the chain and stack what a filter needs (:class:`ChainProblem`;
     parameters as :func:`imututorial.methods.m5_dh_ukf.track_chain`)."""
-    from imututorial import quaternion as quat
-    from imututorial.attitude import triad
     from imututorial.conventions import GRAVITY
+    from imututorial.rotations import quaternion as quat
+    from imututorial.rotations.attitude import triad
 
     model = chain_model(chain, root_position=root_position)
     unknown = [s for s in units if s not in chain.segments]
@@ -539,7 +539,7 @@ def unit_measurements(problem: ChainProblem, x: np.ndarray) -> np.ndarray:
 def chain_outputs(problem: ChainProblem, values: np.ndarray):
     """``(q_world_segment, q_world_sensor, joints_m)`` of :class:`ChainTrajectory` for the DoF
     values (n, n_dofs)."""
-    from imututorial import quaternion as quat
+    from imututorial.rotations import quaternion as quat
 
     m = problem.model
     Rw, _, _ = m.chain.forward(values)

@@ -14,7 +14,7 @@ The measurement is the accelerometer and magnetometer reading itself, ``Y_j = [�
 v_j`` (Eqs. 3, 6: slow motion, so the accelerometer reads gravity only), ``H = I₆``. The
 filtered vectors then feed QUEST against the global reference vectors (``g_ref``, ``m_ref``),
 which gives the orientation ``q_ws`` of the unit in the frame where those references are given;
-Eq. 7 chains the segments (:func:`imututorial.kinematics.forward_kinematics`).
+Eq. 7 chains the segments (:func:`imututorial.methods.kinematics.forward_kinematics`).
 
 The filter is filterpy's :class:`~filterpy.kalman.KalmanFilter` with a time-varying transition
 ``F = A_j`` (precomputed for all samples at once), ``H = I₆``, ``Q``, ``R``. Parameters and the
@@ -39,7 +39,6 @@ from typing import Literal
 import numpy as np
 from filterpy.kalman import KalmanFilter
 
-from imututorial.attitude import PARALLEL_THRESHOLD, quest_sequence, quest_weights
 from imututorial.errors import ConfigurationError
 from imututorial.methods import nominal
 from imututorial.methods.aiding import (
@@ -59,7 +58,8 @@ from imututorial.methods.base import (
     register,
     segment_chain_trajectory,
 )
-from imututorial.so3 import exp_so3, skew
+from imututorial.rotations.attitude import PARALLEL_THRESHOLD, quest_sequence, quest_weights
+from imututorial.rotations.so3 import exp_so3, skew
 
 __all__ = ["ArmState", "Params", "State", "orientation", "track"]
 
@@ -98,7 +98,8 @@ class Params:
         Magnetometer measurement covariance scale, ``R_m = km · cov(mag_N)``. Authors: 1.
     sigma_vg, sigma_wg, sigma_vm, sigma_wm
         QUEST standard deviations of the measured (v) and reference (w) gravity (g) and field
-        (m) directions; the weights are :func:`~imututorial.attitude.quest_weights` of them
+        (m) directions; the weights are :func:`~imututorial.rotations.attitude.quest_weights` of
+        them
         (only ratios matter, so they are unitless here). The paper does not state QUEST
         weights for method 1; :meth:`paper` uses the authors' ``questalg`` default σ = 0.1
         (equal weights 0.5/0.5). The authors' method 1 passed 100, 100, 1, 1, i.e.
@@ -246,7 +247,8 @@ class Params:
 
     @property
     def quest_weights(self) -> tuple[float, float]:
-        """``(a_g, a_m)`` from the four σ's (:func:`~imututorial.attitude.quest_weights`)."""
+        """``(a_g, a_m)`` from the four σ's
+        (:func:`~imututorial.rotations.attitude.quest_weights`)."""
         return quest_weights(self.sigma_vg, self.sigma_wg, self.sigma_vm, self.sigma_wm)
 
     def _check(self) -> None:
@@ -574,8 +576,8 @@ def track(
     Each segment runs :func:`orientation` against the calibration's global reference
     (``g_ref``, ``m_ref``: the reference unit on the table), with its N-pose covariances; the
     elbow and wrist (mm, relative to the shoulder, in that reference unit's frame) come from
-    :func:`imututorial.kinematics.forward_kinematics` with
-    :func:`imututorial.kinematics.link_vectors`.
+    :func:`imututorial.methods.kinematics.forward_kinematics` with
+    :func:`imututorial.methods.kinematics.link_vectors`.
     """
     check_engine(_ENGINE_OWNER, engine, ENGINES)
     p = Params() if params is None else params

@@ -6,7 +6,8 @@ frame) and the orientation quaternion. The process (Eqs. 8, 10, 12, 13), between
 ``j − 1`` and ``j`` with sample period ``T``:
 
     ω_j = a ω_{j−1},                      a = exp(−T/τ) (Eq. 10) or 1 (random walk)
-    q_j = (I₄ + ½ T Ω(ω_{j−1})) q_{j−1}   (Eq. 8, first order; Ω of :mod:`imututorial.quaternion`)
+    q_j = (I₄ + ½ T Ω(ω_{j−1})) q_{j−1}   (Eq. 8, first order; Ω of
+    :mod:`imututorial.rotations.quaternion`)
 
 with white process noise. Both the paper's ``Φ_j`` (Eq. 13, block diagonal) and the authors'
 code propagate the covariance with this transition matrix **without** the ``∂q/∂ω`` cross
@@ -42,8 +43,6 @@ from typing import Literal
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
 
-from imututorial import quaternion
-from imututorial.attitude import PARALLEL_THRESHOLD, quest, quest_sequence, quest_weights
 from imututorial.errors import ConfigurationError
 from imututorial.methods import nominal
 from imututorial.methods.aiding import (
@@ -64,6 +63,8 @@ from imututorial.methods.base import (
     register,
     segment_chain_trajectory,
 )
+from imututorial.rotations import quaternion
+from imututorial.rotations.attitude import PARALLEL_THRESHOLD, quest, quest_sequence, quest_weights
 
 __all__ = ["ArmState", "Params", "State", "orientation", "track", "transition"]
 
@@ -137,7 +138,7 @@ class Params:
         With ``aiding="decoupled"`` (or 6D) ``q_ref`` follows the aiding's rule instead (TRIAD,
         gravity exact), and the two give the same estimate (6D: the same inclination).
     sigma_vg, sigma_wg, sigma_vm, sigma_wm
-        QUEST standard deviations (see :func:`~imututorial.attitude.quest_weights`). Paper
+        QUEST standard deviations (see :func:`~imututorial.rotations.attitude.quest_weights`). Paper
         ("equally weighted") and authors (σ's computed but not passed): σ = 0.1 everywhere,
         weights 0.5/0.5. Also used for ``q_ref``.
     continuity

@@ -7,7 +7,7 @@ reference §3.4):
   with ``ω`` the body-frame rate (our kinematics ``q̇ = ½ q ⊗ (0, ω)`` for ``q = q_wb``);
 * **low frequency**: QUEST ``q^Q_j`` on the measured ``(g*, m)`` against the reference vectors
   (the optimum, or the authors' temporal continuity of
-  :func:`imututorial.attitude.quest_sequence`: ``Params.quest_selection``);
+  :func:`imututorial.rotations.attitude.quest_sequence`: ``Params.quest_selection``);
 * **fusion** (Eq. 14): ``q_j = normalise(q⁻_j + (q^Q_j − q⁻_j) / k)``, ``q^Q`` first sign-matched
   to ``q⁻`` (a no-op whenever both are continuous, which the authors relied on);
 * **gravity estimate** (Eq. 15): ``g* = ã`` (*pure*) or ``g* = ã − a_lin`` (*perfect*), with the
@@ -49,11 +49,8 @@ from typing import Literal
 
 import numpy as np
 
-from imututorial import quaternion as quat
-from imututorial.attitude import PARALLEL_THRESHOLD, quest, quest_sequence
 from imututorial.conventions import MM_PER_M
 from imututorial.errors import ConfigurationError
-from imututorial.kinematics import elbow_flexion_angle, forward_kinematics, link_vectors
 from imututorial.methods import aiding
 from imututorial.methods.aiding import (
     GateState,
@@ -71,6 +68,9 @@ from imututorial.methods.base import (
     check_engine,
     register,
 )
+from imututorial.methods.kinematics import elbow_flexion_angle, forward_kinematics, link_vectors
+from imututorial.rotations import quaternion as quat
+from imututorial.rotations.attitude import PARALLEL_THRESHOLD, quest, quest_sequence
 
 __all__ = [
     "Params",
@@ -705,7 +705,8 @@ def orientation(
 
 
 def _quest_then_fuse(g_star, mag, refs, dq, p: Params, state, gain: float, fast=None):
-    """QUEST of every sample (:func:`~imututorial.attitude.quest_sequence`: the optimum, or
+    """QUEST of every sample (:func:`~imututorial.rotations.attitude.quest_sequence`: the optimum,
+    or
     the authors' continuity), then the fusion loop: ``(q, q_quest, held)``. ``fast``: the
     fast engine's module (its compiled QUEST sequence and loop), or None (this module's)."""
     body = np.stack([g_star, mag], axis=1)

@@ -90,8 +90,6 @@ from typing import Any, Literal, NamedTuple
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
 
-from imututorial import quaternion as quat
-from imututorial import so3
 from imututorial.conventions import GRAVITY, MM_PER_M
 from imututorial.errors import ConfigurationError
 from imututorial.methods import m3_complementary as m3
@@ -104,6 +102,8 @@ from imututorial.methods.base import (
     check_engine,
     register,
 )
+from imututorial.rotations import quaternion as quat
+from imututorial.rotations import so3
 
 __all__ = [
     "JOINTS",
@@ -886,7 +886,7 @@ def _check_camera(cam: Mapping[str, Any]) -> None:
     for key in ("index", "uv", "intrinsics", "R_unit_camera"):
         if key not in cam:
             raise ConfigurationError(
-                f"camera input needs {key!r} (see imututorial.camera.camera_for_run)"
+                f"camera input needs {key!r} (see imututorial.calibration.camera.camera_for_run)"
             )
     idx, uv = np.asarray(cam["index"]), np.asarray(cam["uv"])
     if uv.shape != (idx.size, 2):
@@ -1031,7 +1031,8 @@ def track(
     ``arm.segments`` needs ``upper_arm`` and ``forearm`` (and optionally ``trunk``, and
     ``head`` for the camera); ``arm.calibration.R_segment_sensor`` the two arm units'
     rotations (N- and T-pose); ``arm.camera`` optional observations
-    (:func:`imututorial.camera.camera_for_run`): ``index`` (m,) samples from the run's start,
+    (:func:`imututorial.calibration.camera.camera_for_run`): ``index`` (m,) samples from the run's
+    start,
     ``uv`` (m, 2) px, ``valid`` (m,), ``intrinsics``, ``R_unit_camera`` (camera → head unit),
     ``npose_uv`` (k, 2) the N-pose observations of the calibration session.
 
@@ -1457,7 +1458,7 @@ def track_chain(
     rest_samples: int = 50,
     state: State | None = None,
 ):
-    """Method 4's EKF on any chain description (:mod:`imututorial.chain`): the joint angles
+    """Method 4's EKF on any chain description (:mod:`imututorial.io.chain`): the joint angles
     (and a free root's orientation, with ``root_position`` its position) with Eq. 17 per DoF
     (white jerk, ``chain_jerk_psd``), the units' gyro and accelerometer along the chain and the
     magnetometer reduced to heading (Eq. 18), with the analytic Jacobian of

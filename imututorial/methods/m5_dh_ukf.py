@@ -91,7 +91,7 @@ The right arm is the mirror image: positions ``M p``, frames ``M R M``, joint ax
 Outputs (:class:`~imututorial.methods.base.Trajectory`): elbow and wrist in mm **relative to
 the shoulder joint centre** (the origin of the 5-DoF chains; the 7-DoF chain's shoulder centre
 moves with the clavicle and is subtracted), in the base frame; this is the reference that
-:func:`imututorial.reproduce.truth_errors` uses (true wrist − true shoulder centre).
+:func:`imututorial.pipelines.reproduce.truth_errors` uses (true wrist − true shoulder centre).
 ``q_upper_arm``, ``q_forearm``: the units' orientations ``R_0s`` (unit → base) at the posterior
 mean; ``joint_angles`` (n, 5 or 7) in the model's joint order (``ArmModel.joints``).
 ``diagnostics``: ``P_diag`` (n, dim_x) posterior variances, ``nis`` (n,) normalised innovation
@@ -116,7 +116,6 @@ from typing import Literal
 import numpy as np
 from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
 
-from imututorial import quaternion as quat
 from imututorial.conventions import GRAVITY, MM_PER_M
 from imututorial.errors import ConfigurationError
 from imututorial.methods import nominal
@@ -128,6 +127,7 @@ from imututorial.methods.joint_chain import (
     chain_problem,
     unit_measurements,
 )
+from imututorial.rotations import quaternion as quat
 
 __all__ = [
     "AUTHORS_T0",
@@ -443,7 +443,7 @@ def arm_chain(
     trunk: Literal["fixed", "free"] = "fixed",
 ):
     """The DH arm models of :func:`arm_model` as chain descriptions
-    (:class:`imututorial.chain.Chain`, the type any user's chain has), in the book's segment
+    (:class:`imututorial.io.chain.Chain`, the type any user's chain has), in the book's segment
     frames (x forward, y left, z up in the N-pose; the DH base is ``_R_base_segment`` of it).
 
     Joint axes (s = +1 left, −1 right), each in the parent's frame at zero angles, in the
@@ -460,7 +460,7 @@ def arm_chain(
     orientation estimated about the sternoclavicular joint (a moving chest instead of the DH
     models' fixed base; its translation is neglected, as method 4 does).
     """
-    from imututorial.chain import chain_from_dict
+    from imututorial.io.chain import chain_from_dict
 
     if side not in ("L", "R"):
         raise ConfigurationError(f"side must be 'L' or 'R', got {side!r}")
@@ -639,8 +639,9 @@ class Params:
         the T-pose without pronation, the book's N-pose convention). With that convention the
         authors' −π/2 is a protocol mismatch: the forearm unit's Earth-field vector comes out
         rotated by 90° (and, with the double count, the N-pose gravity too);
-        :func:`imututorial.reproduce.reproduce` therefore sets it from the subject's N/T-pose
-        convention (:func:`imututorial.reproduce.authors_npose_pronation`).
+        :func:`imututorial.pipelines.reproduce.reproduce` therefore sets it from the subject's
+        N/T-pose
+        convention (:func:`imututorial.pipelines.reproduce.authors_npose_pronation`).
     nis_probability, nis_factor
         Divergence test on the normalised innovation squared: ``diverged`` when the NIS summed
         over the last ``divergence_window`` samples exceeds ``nis_factor`` times the χ²
@@ -809,7 +810,7 @@ def authors_code_departures() -> dict[str, tuple[object, object]]:
     (authors' value, paper value), in the field order of :class:`Params`.
 
     Computed from the two presets, so a change of either preset shows here (and in the
-    ablation of :func:`imututorial.reproduce.authors_code_ablation`)."""
+    ablation of :func:`imututorial.pipelines.reproduce.authors_code_ablation`)."""
     a, p = Params.authors_code(), Params.paper()
     return {
         f.name: (getattr(a, f.name), getattr(p, f.name))
@@ -1657,7 +1658,7 @@ def track_chain(
     rest_samples: int = 50,
     state: State | None = None,
 ) -> ChainTrajectory:
-    """Method 5 on any chain description (:mod:`imututorial.chain`): the same UKF (Eq. 17
+    """Method 5 on any chain description (:mod:`imututorial.io.chain`): the same UKF (Eq. 17
     per DoF, Eq. 22 per unit) on the kinematics of
     :func:`imututorial.methods.joint_chain.chain_model`, a free root's orientation (and,
     with ``root_position``, position) estimated with the joints.
@@ -1665,7 +1666,7 @@ def track_chain(
     Parameters
     ----------
     chain
-        The :class:`~imututorial.chain.Chain`; a root is ``free`` (estimated) or ``fixed``.
+        The :class:`~imututorial.io.chain.Chain`; a root is ``free`` (estimated) or ``fixed``.
     units
         Segment → :class:`ChainUnit` (a free root needs one).
     dt
@@ -1677,7 +1678,8 @@ def track_chain(
         arms, outputs) are not.
     m_world
         The Earth field in the world frame (the units' calibrated magnitude, e.g.
-        ``|m_rest| · m_ref`` of :func:`imututorial.tracking.calibrate_chain`), or segment →
+        ``|m_rest| · m_ref`` of :func:`imututorial.pipelines.tracking.calibrate_chain`), or segment
+        →
         that unit's field (as method 5's per-unit fit: e.g. ``R_segment_sensor · m_npose``
         when the rest is the zero configuration of a fixed root); ``None``: no magnetometer
         (6D; the heading of a free root then follows the gyros only).

@@ -58,10 +58,10 @@ from typing import Any, Literal
 
 import numpy as np
 
-from imututorial import quaternion as quat
 from imututorial.errors import ConfigurationError
 from imututorial.methods import m4_chain_ekf as m4
 from imututorial.methods.base import ArmInput, MethodSpec, Trajectory, check_engine, register
+from imututorial.rotations import quaternion as quat
 
 #: engines of :func:`track` (:data:`~imututorial.methods.base.ENGINES`), the default first:
 #: method 4's engine that runs the forward pass (the backward passes, :func:`rts` and

@@ -2,7 +2,8 @@
 
 The only way truth reaches a method: ``m4_chain_ekf.Params.oracle(truth)`` and
 ``m5_dh_ukf.Params.oracle(truth)`` take the flat mapping of a twin truth file (what
-:func:`imututorial.twin.read_truth` returns and :attr:`imututorial.reproduce.DataSet.truth`
+:func:`imututorial.twin.read_truth` returns and
+:attr:`imututorial.pipelines.reproduce.DataSet.truth`
 holds: ``"group/name" -> array``) and replace the nominal geometry of
 :mod:`imututorial.methods.nominal` by the subject's. This module reads data; it does not
 import the twin. The oracle shows what a perfect model buys; the honest results are the
@@ -10,9 +11,9 @@ defaults.
 
 The segment lengths are not parameters but part of the calibration
 (:class:`~imututorial.arm.ArmCalibration`, the user's tape-measured lengths):
-:func:`imututorial.reproduce.reproduce` gives the methods that run the ``oracle`` preset a
+:func:`imututorial.pipelines.reproduce.reproduce` gives the methods that run the ``oracle`` preset a
 calibration with the true lengths (``TruthGeometry.la``, ``TruthGeometry.lf``,
-:func:`imututorial.reproduce.oracle_lengths`), so that the true fractions of
+:func:`imututorial.pipelines.reproduce.oracle_lengths`), so that the true fractions of
 ``TruthGeometry.fraction`` multiply the true lengths.
 """
 
@@ -23,8 +24,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from imututorial import quaternion as quat
 from imututorial.errors import ConfigurationError
+from imututorial.rotations import quaternion as quat
 
 __all__ = ["TruthGeometry", "truth_geometry"]
 
@@ -68,7 +69,7 @@ def _get(truth: Mapping, key: str) -> np.ndarray:
     if key not in truth:
         raise ConfigurationError(
             f"oracle preset: the truth mapping has no {key!r} (a twin truth file of the "
-            "analysis session is needed: imututorial.reproduce.DataSet.truth)"
+            "analysis session is needed: imututorial.pipelines.reproduce.DataSet.truth)"
         )
     return np.asarray(truth[key], dtype=float)
 

@@ -158,8 +158,8 @@ def real_elbow_profile(results_path, start: float) -> tuple[Profile, float, list
     """
     from scipy.spatial.transform import Rotation
 
-    from imututorial.paper import RUNS
-    from imututorial.results import read_stored_results
+    from imututorial.io.paper import RUNS
+    from imututorial.io.results import read_stored_results
     from imututorial.twin.profiles import SplineProfile
 
     res = read_stored_results(results_path)

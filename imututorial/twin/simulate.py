@@ -9,10 +9,10 @@ from pathlib import Path
 
 import numpy as np
 
-from imututorial import so3
 from imututorial.conventions import DT, MM_PER_M, SAMPLE_RATE_HZ
-from imututorial.quaternion import conjugate, multiply
-from imututorial.recording import IMU_COLUMNS, LIMB_MATRIX_COLUMNS
+from imututorial.io.recording import IMU_COLUMNS, LIMB_MATRIX_COLUMNS
+from imututorial.rotations import so3
+from imututorial.rotations.quaternion import conjugate, multiply
 from imututorial.twin.body import Body, SegmentState, forward, rotation_about
 from imututorial.twin.config import TwinConfig
 from imututorial.twin.protocol import Schedule, analysis_schedule, calibration_schedule

@@ -6,7 +6,7 @@ point, magnetometer = the Earth field in the unit's frame, plus white noise. The
 free *base* (turning about its proximal point, z-y-x), a *mid* segment on a hinge about z and a
 *tip* on a universal joint; each segment carries one unit at a placement that is not aligned
 with the segment. :data:`CHAIN` is the matching chain description (the document that
-:func:`imututorial.chain.chain_from_dict` reads, i.e. what a ``CHAIN.yaml`` holds).
+:func:`imututorial.io.chain.chain_from_dict` reads, i.e. what a ``CHAIN.yaml`` holds).
 
 Used by the tests of methods 4 and 5 on any chain and by the chapter *Tracking your own
 recordings*; the truth only scores an estimate, it never reaches a method.
@@ -18,7 +18,7 @@ from typing import Any, Final
 
 import numpy as np
 
-from imututorial import quaternion as quat
+from imututorial.rotations import quaternion as quat
 from imututorial.twin.body import Body, Segment, forward
 
 __all__ = ["BODY", "CHAIN", "DOFS", "DT", "M_WORLD", "PLACEMENT", "placement", "readings"]

@@ -3,7 +3,7 @@
 The ``.mat`` files hold the same structs, columns and units as the authors' recordings
 (``q.imu`` with ``sensors``, ``limbs``, ``labels`` and one (n, 63) matrix per limb; ``q.vic``
 with one (n, 8) matrix per object; ``q.seg`` with 1-based index vectors), so
-:func:`imututorial.recording.read_session` reads twin and real data alike. The twin adds
+:func:`imututorial.io.recording.read_session` reads twin and real data alike. The twin adds
 ``q.cam`` (the head camera's wrist observations), which the real files do not have.
 :func:`write_sessions` also writes the folder's ``lengths.csv`` (:mod:`imututorial.io.lengths`):
 what a user has of the subject's body, the true segment lengths plus a tape error
@@ -20,9 +20,9 @@ from pathlib import Path
 import numpy as np
 
 from imututorial.errors import ConfigurationError, DataFormatError, DataNotFoundError
+from imututorial.io.files import temp_file_beside
 from imututorial.io.lengths import LENGTHS_FILE, SegmentLengths, write_lengths
-from imututorial.io_utils import temp_file_beside
-from imututorial.recording import UPS_LABELS
+from imututorial.io.recording import UPS_LABELS
 from imututorial.twin.sensors import LIMB_SENSOR_IDS
 from imututorial.twin.simulate import TwinSession
 

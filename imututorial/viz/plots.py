@@ -8,7 +8,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from imututorial.conventions import DT
-from imututorial.experiment import WristEvaluation
+from imututorial.evaluation.experiment import WristEvaluation
 
 __all__ = [
     "METHOD_COLORS",

@@ -7,7 +7,7 @@ opens one for a person. Positions are logged in metres in a right-handed, z-up w
 Every recording carries a blueprint (the layout the viewer opens on): the 3-D view framed on
 the logged positions beside the time series of the errors (or, for sessions, the IMU signals).
 :func:`viewer` embeds a recording in a page of the built book (rerun's web viewer, served
-offline with the book by :mod:`imututorial.viz.book_viewer`).
+offline with the book by :mod:`imututorial.booktools.viewer`).
 
 Whole arrays go through ``send_columns`` (one call per entity and component set instead of
 one ``log`` call per row), which keeps writing a session of tens of thousands of rows under a
@@ -26,8 +26,8 @@ import numpy as np
 
 from imututorial.conventions import DT, MM_PER_M, xyzw_from_wxyz
 from imututorial.errors import ConfigurationError, DataNotFoundError
-from imututorial.experiment import WristEvaluation
-from imututorial.recording import Session
+from imututorial.evaluation.experiment import WristEvaluation
+from imututorial.io.recording import Session
 
 __all__ = [
     "RecordingViewer",
@@ -251,7 +251,7 @@ def _skeleton_point(get, key: str) -> np.ndarray | None:
         origin, q = get("segments/head/origin_m"), get("segments/head/q_wb")
         if origin is None or q is None:
             return None
-        from imututorial.quaternion import rotate
+        from imututorial.rotations.quaternion import rotate
 
         return origin + rotate(q, _HEAD_TOP)
     return get(key)
@@ -304,7 +304,7 @@ def save_session_recording(
     path
         The ``.rrd`` file to write (its folder is created).
     session
-        A session from :func:`imututorial.recording.read_session`.
+        A session from :func:`imututorial.io.recording.read_session`.
     truth
         The twin's ground truth (:func:`imututorial.twin.read_truth`) for this session, or
         ``None`` for real data. Its arrays must have one row per session row.
@@ -495,7 +495,7 @@ def save_arm_recording(
     frames
         Name → ``(position_mm (n, 3), q_wxyz (n, 4), valid (n,))`` in the same frame, drawn as
         moving axes at ``world/<name>`` (e.g. ``units/L_upper_arm`` and ``vicon/L_upper_arm``
-        from :func:`imututorial.reproduce.arm_frames`): the units' frames and the Vicon
+        from :func:`imututorial.pipelines.reproduce.arm_frames`): the units' frames and the Vicon
         clusters beside the arms. Names starting with ``vicon/`` get the clusters' longer axes.
 
     Entities: ``world/<label>/arm`` (line strip shoulder-elbow-wrist, at ``max_rate_hz``),
@@ -719,7 +719,7 @@ class RecordingViewer:
 
     Displayed in a notebook output it is HTML: a button that, when clicked, replaces itself
     with an ``<iframe>`` of rerun's web viewer (``_rerun/index.html`` at the root of the built
-    book, see :mod:`imututorial.viz.book_viewer`) opened on the recording with
+    book, see :mod:`imututorial.booktools.viewer`) opened on the recording with
     ``?url=<absolute URL of the .rrd>`` (computed in the browser from the page's address: a
     relative ``url`` leaves the viewer on its welcome page). Nothing is loaded until the click.
 

@@ -18,7 +18,7 @@ njit = numba.njit(**JIT)
 
 @njit
 def qmul(p, q):
-    """Hamilton product ``p ⊗ q`` — copy of :func:`imututorial.quaternion.multiply`."""
+    """Hamilton product ``p ⊗ q`` — copy of :func:`imututorial.rotations.quaternion.multiply`."""
     pw, px, py, pz = p[0], p[1], p[2], p[3]
     qw, qx, qy, qz = q[0], q[1], q[2], q[3]
     out = np.empty(4)
@@ -31,7 +31,7 @@ def qmul(p, q):
 
 @njit
 def qconj(q):
-    """Conjugate — copy of :func:`imututorial.quaternion.conjugate`."""
+    """Conjugate — copy of :func:`imututorial.rotations.quaternion.conjugate`."""
     out = np.empty(4)
     out[0] = q[0]
     out[1] = -q[1]
@@ -42,13 +42,13 @@ def qconj(q):
 
 @njit
 def qnormalize(q):
-    """Unit quaternion ``q / |q|`` — copy of :func:`imututorial.quaternion.normalize`."""
+    """Unit quaternion ``q / |q|`` — copy of :func:`imututorial.rotations.quaternion.normalize`."""
     return q / np.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
 
 
 @njit
 def qmatrix(q):
-    """Rotation matrix — copy of :func:`imututorial.quaternion.matrix_from_quat`."""
+    """Rotation matrix — copy of :func:`imututorial.rotations.quaternion.matrix_from_quat`."""
     w, x, y, z = q[0], q[1], q[2], q[3]
     R = np.empty((3, 3))
     R[0, 0] = 1.0 - 2.0 * (y * y + z * z)
@@ -65,7 +65,7 @@ def qmatrix(q):
 
 @njit
 def skew(v):
-    """Cross-product matrix ``[v]×`` — copy of :func:`imututorial.so3.skew`."""
+    """Cross-product matrix ``[v]×`` — copy of :func:`imututorial.rotations.so3.skew`."""
     S = np.zeros((3, 3))
     S[0, 1] = -v[2]
     S[0, 2] = v[1]
@@ -288,12 +288,14 @@ def eigh4(K):
     return w[order], V[:, order]
 
 
-# --- attitude from vectors and the aiding (imututorial.attitude, methods.aiding) -----------
+# --- attitude from vectors and the aiding (imututorial.rotations.attitude, methods.aiding)
+# -----------
 
 
 @njit
 def davenport4(b, r, a):
-    """Davenport's ``K`` (4, 4) of one sample — :func:`imututorial.attitude.davenport_matrix`
+    """Davenport's ``K`` (4, 4) of one sample —
+    :func:`imututorial.rotations.attitude.davenport_matrix`
     for body and reference vectors ``b``, ``r`` (m, 3) (normalised here) and weights ``a`` (m,)."""
     K = np.empty((4, 4))
     davenport4_into(b, r, a, K, np.empty((3, 3)), np.empty(3))
@@ -332,7 +334,8 @@ def davenport4_into(b, r, a, K, B, z):
 
 @njit
 def quest1(b, r, a):
-    """:func:`imututorial.attitude.quest` of one sample (``w ≥ 0``) with :func:`jacobi4`."""
+    """:func:`imututorial.rotations.attitude.quest` of one sample (``w ≥ 0``) with
+    :func:`jacobi4`."""
     A = davenport4(b, r, a)
     V = np.empty((4, 4))
     jacobi4(A, V)
@@ -344,7 +347,8 @@ def quest1(b, r, a):
 @njit
 def _top_eigenvector(A, V, out):
     """The eigenvector of the largest eigenvalue after :func:`jacobi4` (the last of numpy's
-    ascending order on ties), sign chosen ``w ≥ 0`` (:func:`imututorial.quaternion.canonical`)."""
+    ascending order on ties), sign chosen ``w ≥ 0``
+    (:func:`imututorial.rotations.quaternion.canonical`)."""
     top = 0
     for c in range(1, 4):
         if A[c, c] >= A[top, top]:
@@ -356,7 +360,8 @@ def _top_eigenvector(A, V, out):
 
 @njit
 def quest_sequence_loop(b, r, a, bad, continuity, threshold, start_index, prev, out, held):
-    """The loop of :func:`imututorial.attitude.quest_sequence` (after its input checks) for
+    """The loop of :func:`imututorial.rotations.attitude.quest_sequence` (after its input checks)
+    for
     constant references ``r`` (m, 3) and weights ``a`` (m,): fills ``out`` (n, 4) and ``held``
     (n,); ``prev`` (4,) is the output before row 0 (NaN: none). Returns −1, or the first bad row
     that has no previous output (the caller raises)."""

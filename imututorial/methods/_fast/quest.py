@@ -1,19 +1,19 @@
-"""QUEST on a time series, compiled: :func:`imututorial.attitude.quest_sequence` for the fast
-engines of methods 1 and 2.
+"""QUEST on a time series, compiled:
+:func:`imututorial.rotations.attitude.quest_sequence` for the fast engines of methods 1 and 2.
 
 numpy's batched ``eigh`` costs about 3 µs per 4×4 Davenport matrix and the continuity rule is
 a Python loop over samples; here both run in one compiled loop (:func:`~imututorial.methods.
 _fast.kernels.quest_sequence_loop`, Jacobi eigenvectors). The input checks are the
-original's own (:func:`imututorial.attitude._sequence_inputs`).
+original's own (:func:`imututorial.rotations.attitude._sequence_inputs`).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from imututorial.attitude import PARALLEL_THRESHOLD, _observations, _sequence_inputs
 from imututorial.errors import ConfigurationError
 from imututorial.methods._fast import kernels
+from imututorial.rotations.attitude import PARALLEL_THRESHOLD, _observations, _sequence_inputs
 
 
 def quest_sequence(
@@ -27,7 +27,7 @@ def quest_sequence(
     q_previous: np.ndarray | None = None,
     invalid: str = "raise",
 ) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`imututorial.attitude.quest_sequence` (same arguments, checks and results to
+    """:func:`imututorial.rotations.attitude.quest_sequence` (same arguments, checks and results to
     rounding) for constant references (m, 3) and weights (m,) or ``None``."""
     b, r, w, prev, bad = _sequence_inputs(
         body_vectors,
