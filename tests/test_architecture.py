@@ -1,0 +1,515 @@
+"""The package's layout rules, read from the code by ``ast`` (no import of the package's modules).
+
+The rules (``book/api.md`` groups the modules the same way):
+
+1. **Layers, low to high**: core (``errors``, ``conventions``, ``arm``) → ``rotations`` → ``io`` →
+   {``calibration`` | ``twin`` | ``evaluation``} → ``methods`` → ``viz`` → ``pipelines`` →
+   {``booktools`` | ``exercises``} → ``cli``. A module imports its own package and lower layers
+   only; the rooms inside ``{ }`` never import each other.
+2. **Forbidden pairs**: ``methods``, ``calibration`` and ``evaluation`` never import ``twin`` (a
+   method knows only what a real user knows); ``methods`` never imports ``evaluation`` (a method
+   never sees the reference); rerun and matplotlib only in ``viz``, ``pipelines`` and
+   ``booktools``; numba only under ``methods``.
+3. **No import cycle**, even inside one package.
+4. **No private name across a package boundary**: a private *name* (``from x import _y``,
+   ``x._y``) only between the modules of one package; a private *module or package*
+   (``methods._kernels``) only from inside the package that holds it.
+5. **Imports inside functions** only for a method's dispatch to its ``_fast`` engine, the
+   commands of ``cli``, ``booktools``' Sphinx hooks, and heavy third-party libraries.
+
+Each violation prints as ``file:line → target``. ``ALLOWED`` holds the violations that are
+known and not yet mended: it may only shrink (an entry that is no longer a violation fails the
+test, so that it is taken out), and it ends empty.
+"""
+
+from __future__ import annotations
+
+import ast
+from collections import defaultdict
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGE = ROOT / "imututorial"
+
+#: Rooms, low to high; rooms with the same number are siblings and never import each other.
+LAYERS = {
+    "imututorial": 0,  # the package's face: version, exception root, the moved-name aliases
+    "imututorial._moved": 0,
+    "imututorial.errors": 0,
+    "imututorial.conventions": 0,
+    "imututorial.arm": 0,
+    "imututorial.rotations": 1,
+    "imututorial.io": 2,
+    "imututorial.calibration": 3,
+    "imututorial.twin": 3,
+    "imututorial.evaluation": 3,
+    "imututorial.methods": 4,
+    "imututorial.viz": 5,
+    "imututorial.pipelines": 6,
+    "imututorial.booktools": 7,
+    "imututorial.exercises": 7,
+    "imututorial.cli": 8,
+}
+FORBIDDEN = {
+    "imututorial.methods": ("imututorial.twin", "imututorial.evaluation"),
+    "imututorial.calibration": ("imututorial.twin",),
+    "imututorial.evaluation": ("imututorial.twin",),
+}
+#: Third-party libraries allowed only in some rooms.
+ONLY_IN = {
+    "rerun": ("imututorial.viz", "imututorial.pipelines", "imututorial.booktools"),
+    "matplotlib": ("imututorial.viz", "imututorial.pipelines", "imututorial.booktools"),
+    "numba": ("imututorial.methods",),
+}
+#: Third-party libraries that may be imported inside a function anywhere (they are heavy).
+HEAVY = {
+    "numba", "rerun", "matplotlib", "vqf", "imufusion", "ahrs", "requests", "pooch",
+    "joblib", "dask", "distributed", "scipy", "pandas", "tqdm", "nbformat", "nbclient",
+    "jupyter_cache", "sphinx", "docutils", "IPython", "myst_nb", "filterpy", "psutil",
+}  # fmt: skip
+
+#: Known violations, ``importer → target`` (see the module docstring): may only shrink.
+ALLOWED: set[str] = {
+    "cycle :: exercises._answers → exercises.chapters",
+    "cycle :: exercises.chapters → exercises._answers",
+    "cycle :: methods._fast.m1 → methods.m1_kf_quest",
+    "cycle :: methods._fast.m3 → methods.m3_complementary",
+    "cycle :: methods._fast.m4 → methods.m4_chain_ekf",
+    "cycle :: methods._fast.m5 → methods.m5_dh_ukf",
+    "cycle :: methods.m1_kf_quest → methods._fast.m1",
+    "cycle :: methods.m3_complementary → methods._fast.m3",
+    "cycle :: methods.m4_chain_ekf → methods._fast.m4",
+    "cycle :: methods.m5_dh_ukf → methods._fast.m5",
+    "cycle :: pipelines.protocol → pipelines.reproduce",
+    "cycle :: pipelines.reproduce → pipelines.protocol",
+    "cycle :: pipelines.reproduce → pipelines.speed",
+    "cycle :: pipelines.speed → pipelines.reproduce",
+    "forbidden :: io.files → matplotlib",
+    "lazy :: booktools.execute → concurrent",
+    "lazy :: booktools.execute → hashlib",
+    "lazy :: booktools.execute → json",
+    "lazy :: booktools.execute → multiprocessing",
+    "lazy :: booktools.execute → shutil",
+    "lazy :: calibration → rotations.attitude",
+    "lazy :: calibration → rotations.quaternion",
+    "lazy :: cli → dataclasses",
+    "lazy :: cli → json",
+    "lazy :: cli → tempfile",
+    "lazy :: cli → time",
+    "lazy :: cli → warnings",
+    "lazy :: evaluation.experiment → io.files",
+    "lazy :: exercises._answers → calibration",
+    "lazy :: exercises._answers → calibration.camera",
+    "lazy :: exercises._answers → conventions",
+    "lazy :: exercises._answers → evaluation.experiment",
+    "lazy :: exercises._answers → exercises.chapters",
+    "lazy :: exercises._answers → methods.m1_kf_quest",
+    "lazy :: exercises._answers → methods.m2_quat_ekf",
+    "lazy :: exercises._answers → methods.m3_complementary",
+    "lazy :: exercises._answers → methods.m4_chain_ekf",
+    "lazy :: exercises._answers → methods.m5_dh_ukf",
+    "lazy :: exercises._answers → methods.m6_smoother",
+    "lazy :: exercises._answers → pipelines.reproduce",
+    "lazy :: exercises._answers → rotations.quaternion",
+    "lazy :: exercises._answers → twin.sensors",
+    "lazy :: exercises.base → numpy",
+    "lazy :: exercises.chain → methods.m5_dh_ukf",
+    "lazy :: exercises.chapters → calibration",
+    "lazy :: exercises.chapters → calibration.camera",
+    "lazy :: exercises.chapters → conventions",
+    "lazy :: exercises.chapters → evaluation.experiment",
+    "lazy :: exercises.chapters → evaluation.metrics",
+    "lazy :: exercises.chapters → io.datasets",
+    "lazy :: exercises.chapters → io.recording",
+    "lazy :: exercises.chapters → io.results",
+    "lazy :: exercises.chapters → pipelines.reproduce",
+    "lazy :: exercises.chapters → rotations.quaternion",
+    "lazy :: exercises.chapters → twin",
+    "lazy :: exercises.chapters → twin.sensors",
+    "lazy :: exercises.concepts → calibration",
+    "lazy :: exercises.concepts → conventions",
+    "lazy :: exercises.concepts → evaluation.alignment",
+    "lazy :: exercises.concepts → evaluation.metrics",
+    "lazy :: exercises.concepts → io.recording",
+    "lazy :: exercises.concepts → methods",
+    "lazy :: exercises.concepts → methods.kinematics",
+    "lazy :: exercises.concepts → rotations.quaternion",
+    "lazy :: exercises.concepts → twin",
+    "lazy :: exercises.concepts → twin.sensors",
+    "lazy :: exercises.foundations → rotations.quaternion",
+    "lazy :: exercises.limits → dataclasses",
+    "lazy :: exercises.limits → pipelines.budget",
+    "lazy :: exercises.limits → pipelines.population",
+    "lazy :: exercises.limits → twin.config",
+    "lazy :: exercises.own → io.chain",
+    "lazy :: exercises.own → io.imu_table",
+    "lazy :: exercises.own → pipelines.tracking",
+    "lazy :: exercises.survey → exercises.chapters",
+    "lazy :: exercises.survey → io.survey",
+    "lazy :: io.datasets → csv",
+    "lazy :: io.datasets → importlib",
+    "lazy :: io.files → io",
+    "lazy :: io.imu_table → io.files",
+    "lazy :: io.lengths → io.datasets",
+    "lazy :: io.lengths → io.files",
+    "lazy :: methods._fast.m1 → methods.m1_kf_quest",
+    "lazy :: methods._fast.m3 → methods.aiding",
+    "lazy :: methods._fast.m3 → methods.m3_complementary",
+    "lazy :: methods._fast.m5 → conventions",
+    "lazy :: methods._fast.m5 → methods.m5_dh_ukf",
+    "lazy :: methods.aiding → rotations.quaternion",
+    "lazy :: methods.base → methods.kinematics",
+    "lazy :: methods.joint_chain → conventions",
+    "lazy :: methods.joint_chain → rotations.attitude",
+    "lazy :: methods.joint_chain → rotations.quaternion",
+    "lazy :: methods.m4_chain_ekf → calibration",
+    "lazy :: methods.m4_chain_ekf → methods.joint_chain",
+    "lazy :: methods.m4_chain_ekf → methods.oracle",
+    "lazy :: methods.m5_dh_ukf → calibration",
+    "lazy :: methods.m5_dh_ukf → io.chain",
+    "lazy :: methods.m5_dh_ukf → methods.oracle",
+    "lazy :: methods.m6_smoother → arm",
+    "lazy :: methods.m6_smoother → methods.m3_complementary",
+    "lazy :: pipelines.broad → dataclasses",
+    "lazy :: pipelines.broad → arm",
+    "lazy :: pipelines.broad → io.signals",
+    "lazy :: pipelines.broad → methods.m1_kf_quest",
+    "lazy :: pipelines.broad → methods.m2_quat_ekf",
+    "lazy :: pipelines.broad → methods.m3_complementary",
+    "lazy :: pipelines.broad → methods.m6_smoother",
+    "lazy :: pipelines.budget → errors",
+    "lazy :: pipelines.budget → io.files",
+    "lazy :: pipelines.budget → methods",
+    "lazy :: pipelines.budget → pipelines.population",
+    "lazy :: pipelines.budget → pipelines.reproduce",
+    "lazy :: pipelines.budget → twin.config",
+    "lazy :: pipelines.budget → json",
+    "lazy :: pipelines.budget → warnings",
+    "lazy :: pipelines.population → dataclasses",
+    "lazy :: pipelines.population → fcntl",
+    "lazy :: pipelines.population → hashlib",
+    "lazy :: pipelines.population → importlib",
+    "lazy :: pipelines.population → imututorial",
+    "lazy :: pipelines.population → calibration.camera",
+    "lazy :: pipelines.population → io.files",
+    "lazy :: pipelines.population → io.paper",
+    "lazy :: pipelines.population → io.recording",
+    "lazy :: pipelines.population → methods",
+    "lazy :: pipelines.population → pipelines.reproduce",
+    "lazy :: pipelines.population → twin",
+    "lazy :: pipelines.population → twin.config",
+    "lazy :: pipelines.population → twin.writer",
+    "lazy :: pipelines.population → inspect",
+    "lazy :: pipelines.population → json",
+    "lazy :: pipelines.population → os",
+    "lazy :: pipelines.population → time",
+    "lazy :: pipelines.protocol → calibration",
+    "lazy :: pipelines.protocol → io.datasets",
+    "lazy :: pipelines.reproduce → calibration",
+    "lazy :: pipelines.reproduce → calibration.camera",
+    "lazy :: pipelines.reproduce → errors",
+    "lazy :: pipelines.reproduce → io.files",
+    "lazy :: pipelines.reproduce → io.lengths",
+    "lazy :: pipelines.reproduce → methods",
+    "lazy :: pipelines.reproduce → methods.m5_dh_ukf",
+    "lazy :: pipelines.reproduce → methods.oracle",
+    "lazy :: pipelines.reproduce → pipelines.protocol",
+    "lazy :: pipelines.reproduce → pipelines.speed",
+    "lazy :: pipelines.reproduce → twin",
+    "lazy :: pipelines.reproduce → viz.plots",
+    "lazy :: pipelines.reproduce → io",
+    "lazy :: pipelines.reproduce → tempfile",
+    "lazy :: pipelines.reproduce → warnings",
+    "lazy :: pipelines.speed → dataclasses",
+    "lazy :: pipelines.speed → calibration",
+    "lazy :: pipelines.speed → errors",
+    "lazy :: pipelines.speed → methods",
+    "lazy :: pipelines.speed → pipelines.broad",
+    "lazy :: pipelines.speed → pipelines.reproduce",
+    "lazy :: pipelines.speed → twin",
+    "lazy :: pipelines.speed → warnings",
+    "lazy :: pipelines.tracking → calibration",
+    "lazy :: pipelines.tracking → methods",
+    "lazy :: pipelines.tracking → methods.joint_chain",
+    "lazy :: pipelines.tracking → methods.m4_chain_ekf",
+    "lazy :: pipelines.tracking → methods.m5_dh_ukf",
+    "lazy :: pipelines.tracking → pipelines.broad",
+    "lazy :: pipelines.tracking → viz.rerun",
+    "lazy :: twin.protocol → io.paper",
+    "lazy :: twin.protocol → io.results",
+    "lazy :: twin.protocol → twin.profiles",
+    "lazy :: twin.subject → twin.config",
+    "lazy :: twin.subject → twin.sensors",
+    "lazy :: twin.writer → json",
+    "lazy :: viz.rerun → rotations.quaternion",
+    "private :: exercises.chain → exercises.chapters._compare_dict",
+    "private :: exercises.chain → exercises.chapters._hints",
+    "private :: exercises.own → exercises.chapters._compare_dict",
+    "private :: exercises.survey → exercises.chapters._compare_dict",
+    "private :: methods._fast.m1 → methods.m1_kf_quest._filter_loop",
+    "private :: methods._fast.m3 → methods._fast.kernels._top_eigenvector",
+    "private :: methods._fast.m3 → methods.m3_complementary._aided_result",
+    "private :: methods._fast.m3 → methods.m3_complementary._aided_setup",
+    "private :: methods._fast.m3 → methods.m3_complementary._zero_vector_error",
+    "private :: methods._fast.m4 → methods.m4_chain_ekf._Loop",
+    "private :: methods._fast.m4 → methods.m4_chain_ekf._axes",
+    "private :: methods._fast.m5 → methods.m5_dh_ukf._Loop",
+    "private :: methods._fast.m5 → methods.m5_dh_ukf._UNSCENTED_CHUNK",
+    "private :: methods._fast.m5 → methods.m5_dh_ukf._UnscentedOutput",
+    "private :: methods._fast.quest → rotations.attitude._observations",
+    "private :: methods._fast.quest → rotations.attitude._sequence_inputs",
+    "private :: methods.m6_smoother → methods.m4_chain_ekf._final_state",
+    "private :: methods.m6_smoother → methods.m4_chain_ekf._loop",
+    "private :: methods.m6_smoother → methods.m4_chain_ekf._loop_diagnostics",
+    "private :: methods.m6_smoother → methods.m4_chain_ekf._outputs",
+    "private :: methods.m6_smoother → methods.m4_chain_ekf._setup",
+    "private :: pipelines.speed → pipelines.reproduce._unit",
+}
+
+
+def module_name(path: Path) -> str:
+    parts = list(path.relative_to(ROOT).with_suffix("").parts)
+    if parts[-1] == "__init__":
+        parts.pop()
+    return ".".join(parts)
+
+
+MODULES = {module_name(p): p for p in sorted(PACKAGE.rglob("*.py"))}
+
+
+def package_of(module: str) -> str:
+    """The package a module's relative imports start from (a package's ``__init__``: itself)."""
+    if MODULES[module].name == "__init__.py":
+        return module
+    return module.rpartition(".")[0]
+
+
+def room(module: str) -> str:
+    """The longest key of ``LAYERS`` that names the module or a package holding it."""
+    name = "imututorial.cli" if module == "imututorial.__main__" else module
+    while name not in LAYERS:
+        if "." not in name:
+            raise AssertionError(f"{module} is in no room of LAYERS")
+        name = name.rpartition(".")[0]
+    return name
+
+
+class Import:
+    def __init__(self, importer, line, target, name, in_function, type_only):
+        self.importer, self.line, self.target, self.name = importer, line, target, name
+        self.in_function, self.type_only = in_function, type_only
+
+    @property
+    def where(self) -> str:
+        return f"{MODULES[self.importer].relative_to(ROOT)}:{self.line}"
+
+
+def _resolve(importer: str, node: ast.ImportFrom) -> str:
+    if not node.level:
+        return node.module or ""
+    base = package_of(importer).split(".")
+    base = base[: len(base) - (node.level - 1)]
+    return ".".join([*base, node.module] if node.module else base)
+
+
+def _imports(module: str) -> list[Import]:
+    tree = ast.parse(MODULES[module].read_text(encoding="utf-8"))
+    found: list[Import] = []
+
+    def visit(node, in_function, type_only):
+        for child in ast.iter_child_nodes(node):
+            func = in_function or isinstance(
+                child, ast.FunctionDef | ast.AsyncFunctionDef | ast.Lambda
+            )
+            typing = type_only or (
+                isinstance(child, ast.If) and "TYPE_CHECKING" in ast.unparse(child.test)
+            )
+            if isinstance(child, ast.Import):
+                for alias in child.names:
+                    found.append(Import(module, child.lineno, alias.name, None, func, typing))
+            elif isinstance(child, ast.ImportFrom):
+                target = _resolve(module, child)
+                for alias in child.names:
+                    sub = f"{target}.{alias.name}"
+                    if sub in MODULES:  # ``from package import module``
+                        found.append(Import(module, child.lineno, sub, None, func, typing))
+                    else:
+                        found.append(Import(module, child.lineno, target, alias.name, func, typing))
+            visit(child, func, typing)
+
+    visit(tree, False, False)
+    # ``alias._private`` on a module bound by an import
+    bound = {}
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            for a in node.names:
+                if a.asname:
+                    bound[a.asname] = a.name
+        elif isinstance(node, ast.ImportFrom):
+            target = _resolve(module, node)
+            for a in node.names:
+                if f"{target}.{a.name}" in MODULES:
+                    bound[a.asname or a.name] = f"{target}.{a.name}"
+    for node in ast.walk(tree):
+        if (
+            isinstance(node, ast.Attribute)
+            and isinstance(node.value, ast.Name)
+            and node.value.id in bound
+            and _private(node.attr)
+        ):
+            found.append(Import(module, node.lineno, bound[node.value.id], node.attr, False, False))
+    return found
+
+
+def _private(name: str | None) -> bool:
+    return bool(name) and name.startswith("_") and not name.startswith("__")
+
+
+IMPORTS = [imp for module in MODULES for imp in _imports(module)]
+OURS = [imp for imp in IMPORTS if imp.target.split(".")[0] == "imututorial"]
+
+
+def _known(target: str) -> str:
+    """The module an import reaches (a name imported from a module: that module)."""
+    name = target
+    while name and name not in MODULES:
+        name = name.rpartition(".")[0]
+    return name
+
+
+def _check(rule: str, pairs: list[tuple[str, Import]]) -> None:
+    """Fails on a violation not in ``ALLOWED`` and on an entry of ``ALLOWED`` that is mended."""
+    violations = {f"{rule} :: {what}".replace("imututorial.", ""): imp for what, imp in pairs}
+    new = sorted(f"{imp.where} → {what}" for what, imp in violations.items() if what not in ALLOWED)
+    gone = sorted(e for e in ALLOWED if e.startswith(f"{rule} :: ") and e not in violations)
+    assert not new, "new violations:\n  " + "\n  ".join(new)
+    assert not gone, "mended, take out of ALLOWED:\n  " + "\n  ".join(gone)
+
+
+def test_every_module_is_in_a_room():
+    for module in MODULES:
+        room(module)
+
+
+def test_layers_point_down():
+    bad = []
+    for imp in OURS:
+        target = _known(imp.target)
+        a, b = room(imp.importer), room(target)
+        if a == b or LAYERS[a] > LAYERS[b] or LAYERS[a] == LAYERS[b] == 0:
+            continue  # own room, a lower layer, or core to core
+        bad.append((f"{imp.importer} → {target}", imp))
+    _check("layers", bad)
+
+
+def test_forbidden_pairs():
+    bad = []
+    for imp in IMPORTS:
+        a = room(imp.importer)
+        top = imp.target.split(".")[0]
+        if imp.target.startswith("imututorial"):
+            b = room(_known(imp.target))
+            if b in FORBIDDEN.get(a, ()):
+                bad.append((f"{imp.importer} → {b}", imp))
+        elif top in ONLY_IN and not any(a.startswith(r) for r in ONLY_IN[top]):
+            bad.append((f"{imp.importer} → {top}", imp))
+    _check("forbidden", bad)
+
+
+def test_no_cycles():
+    graph = defaultdict(set)
+    lines = {}
+    for imp in OURS:
+        target = _known(imp.target)
+        if target != imp.importer and target != "imututorial":
+            graph[imp.importer].add(target)
+            lines.setdefault((imp.importer, target), imp)
+    # Tarjan's strongly connected components
+    index, low, stack, on, cycles = {}, {}, [], set(), []
+
+    def strong(v):
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on.add(v)
+        for w in graph[v]:
+            if w not in index:
+                strong(w)
+                low[v] = min(low[v], low[w])
+            elif w in on:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = set()
+            while True:
+                w = stack.pop()
+                on.discard(w)
+                comp.add(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                cycles.append(comp)
+
+    for v in list(MODULES):
+        if v not in index:
+            strong(v)
+    bad = []
+    for comp in cycles:
+        for a in sorted(comp):
+            for b in sorted(graph[a] & comp):
+                bad.append((f"{a} → {b}", lines[(a, b)]))
+    _check("cycle", bad)
+
+
+def test_no_private_name_crosses_a_package():
+    bad = []
+    for imp in OURS:
+        importer_pkg = package_of(imp.importer)
+        target = _known(imp.target)
+        # a private module or package: only from inside the package that holds it
+        parts = target.split(".")
+        for i, part in enumerate(parts):
+            holder = ".".join(parts[:i])
+            if _private(part) and not (
+                importer_pkg == holder or importer_pkg.startswith(holder + ".")
+            ):
+                bad.append((f"{imp.importer} → {target}", imp))
+                break
+        # a private name: only from a private part of one's own package (``_engine``, ...)
+        part = target.rpartition(".")[2]
+        if _private(imp.name) and not (_private(part) and package_of(target) == importer_pkg):
+            bad.append((f"{imp.importer} → {target}.{imp.name}", imp))
+    _check("private", bad)
+
+
+def test_imports_inside_functions_are_the_allowed_kinds():
+    bad = []
+    for imp in IMPORTS:
+        if not imp.in_function or imp.type_only:
+            continue
+        top = imp.target.split(".")[0]
+        if top != "imututorial":
+            if top in HEAVY or top not in _stdlib_and_numpy():
+                continue
+            bad.append((f"{imp.importer} → {top}", imp))
+            continue
+        target = _known(imp.target)
+        a = room(imp.importer)
+        if "._fast" in target and target.split("._fast")[0] in (
+            imp.importer,
+            package_of(imp.importer),
+        ):
+            continue  # a method's dispatch to its compiled engine
+        if a in ("imututorial.cli", "imututorial.booktools"):
+            continue
+        bad.append((f"{imp.importer} → {target}", imp))
+    _check("lazy", bad)
+
+
+def _stdlib_and_numpy():
+    import sys
+
+    return {*sys.stdlib_module_names, "numpy"}
+
+
+def test_allowed_entries_name_a_known_rule():
+    rules = {"layers", "forbidden", "cycle", "private", "lazy"}
+    assert all(entry.split(" :: ")[0] in rules for entry in ALLOWED)
