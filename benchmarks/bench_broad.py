@@ -25,16 +25,14 @@ Tuning our methods (``--tune``)::
 
 sweeps one or two parameters of each of our methods over :data:`TUNE_GRIDS` (every other
 parameter at ``Params.robust()`` and :data:`imututorial.pipelines.broad.OUR_DEFAULTS`) and runs
-every
-setting on every selected trial (BROAD's rule: one common parameter set for all trials); the
-trials run in ``--jobs`` processes. It is **split-aware**: the trials are divided into the
-halves of :data:`imututorial.pipelines.broad.TUNING_HALVES`, the best setting (lowest mean 9D total
-RMSE) is chosen on each half, and each trial is scored with the setting chosen on the *other*
-half (out of sample; the values to put in :data:`imututorial.pipelines.broad.TUNED` are printed).
-The
-log of every (method, setting, trial) goes to ``_build/benchmarks/broad_tuning.csv`` (or
-``--out``), with ``broad_tuning.json`` (choices, out-of-sample means); rows of methods not
-tuned in a run stay in the log, so methods can be tuned one run at a time. Methods 1 and 2 take
+every setting on every selected trial (BROAD's rule: one common parameter set for all trials); the
+trials run in ``--jobs`` processes. It is **split-aware**: the trials are divided into the halves of
+:data:`imututorial.pipelines.broad.TUNING_HALVES`, the best setting (lowest mean 9D total RMSE) is
+chosen on each half, and each trial is scored with the setting chosen on the *other* half (out of
+sample; the values to put in :data:`imututorial.pipelines.broad.TUNED` are printed). The log of
+every (method, setting, trial) goes to ``_build/benchmarks/broad_tuning.csv`` (or ``--out``), with
+``broad_tuning.json`` (choices, out-of-sample means); rows of methods not tuned in a run stay in the
+log, so methods can be tuned one run at a time. Methods 1 and 2 take
 ≈ 40-100 µs/sample, i.e. one to three minutes of CPU per setting on the 30 trials (1.6 M
 samples); run it with ``nice``.
 """

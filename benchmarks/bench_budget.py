@@ -7,13 +7,12 @@ Usage::
         [--json OUT]
 
 Every error source of :data:`imututorial.pipelines.budget.SOURCES` switched off alone from the
-profile
-``realistic`` and on alone from ``ideal`` (and all at once), every method, the paper's three
-runs, ``--subjects`` subjects on the full protocol (seven slow and two fast repetitions per
-run), ``--workers`` processes. Prints the wall-clock time, the cost (configurations ×
-subjects), the three sources that explain the most of E per method (run-averaged ΔE against
-the Vicon wrist and against the true wrist), and writes the tables, the Markdown summary and
-the tornado chart to ``--out`` (default ``_build/bench-budget``).
+profile ``realistic`` and on alone from ``ideal`` (and all at once), every method, the paper's three
+runs, ``--subjects`` subjects on the full protocol (seven slow and two fast repetitions per run),
+``--workers`` processes. Prints the wall-clock time, the cost (configurations × subjects), the three
+sources that explain the most of E per method (run-averaged ΔE against the Vicon wrist and against
+the true wrist), and writes the tables, the Markdown summary and the tornado chart to ``--out``
+(default ``_build/bench-budget``).
 """
 
 from __future__ import annotations

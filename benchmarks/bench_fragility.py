@@ -7,8 +7,7 @@ Usage::
 Recomputes E and C (whole trial and cycles 1-9) of methods 4 and 5 from the authors' stored
 results (``model_res_290715_1314.mat``, found with ``imututorial.io.datasets.find``) under every
 level of every factor of :func:`imututorial.pipelines.fragility.default_factors` one at a time, and
-under
-every combination of them (the full joint grid), and writes to ``DIR`` (default
+under every combination of them (the full joint grid), and writes to ``DIR`` (default
 ``_build/benchmarks/``):
 
 * ``fragility_sweep.csv`` / ``fragility_grid.csv``: one row per setting (its options, then

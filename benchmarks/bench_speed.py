@@ -9,9 +9,8 @@ Usage::
 
 **The table** (one process, one run): every published filter of
 :data:`imututorial.pipelines.speed.PEERS` (VQF offline and online, Fusion, the pure-Python Madgwick
-and
-EKF of ``ahrs``, a bare filterpy 6×6 Kalman filter), and every registered method × every
-engine it offers (``METHODS[name].engines``) × every preset, through
+and EKF of ``ahrs``, a bare filterpy 6×6 Kalman filter), and every registered method × every engine
+it offers (``METHODS[name].engines``) × every preset, through
 :func:`imututorial.pipelines.speed.speed_table`, on two inputs:
 
 * BROAD trial 02 (53,240 samples at 285.7 Hz; :func:`imututorial.io.datasets.find`): the peers
@@ -28,8 +27,7 @@ estimator whose probe call predicts more than ``--budget`` seconds per call is t
 of the input (the ``samples`` column): this is how the pure-Python ``ahrs`` filters and the
 filterpy engines are timed on a shorter slice.
 JIT compile time is measured separately (:func:`imututorial.pipelines.speed.jit_times`): a fresh
-process
-with an empty ``NUMBA_CACHE_DIR`` (compile), then a second fresh process (cache load).
+process with an empty ``NUMBA_CACHE_DIR`` (compile), then a second fresh process (cache load).
 Writes ``speed.csv``, ``speed_jit.csv`` and ``speed.png`` into ``--out``.
 
 **The scaling run** (``--scaling``): each method × engine (paper preset) on 1, 10 and 100
@@ -39,8 +37,7 @@ call: Linux's ``VmHWM`` reset just before it, else ``getrusage`` maxrss; beside 
 the returned arrays); a length whose time predicted
 from the previous one exceeds ``--max-call`` seconds is skipped and listed as such. Then the
 population study (:func:`imututorial.pipelines.population.evaluate`, joblib, ``--jobs`` workers,
-each
-method's default engine) on 2 to 64 subjects (run L_EF). Writes ``scaling.csv``,
+each method's default engine) on 2 to 64 subjects (run L_EF). Writes ``scaling.csv``,
 ``scaling_subjects.csv`` and ``scaling.png``.
 
 ``--quick`` is a smoke run (a short BROAD slice, a 5-s arm, one repeat, the JIT compile time of

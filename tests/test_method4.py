@@ -3,8 +3,7 @@
 * the analytic Jacobians of the measurement model against central differences;
 * accuracy on the noise-free and the realistic twin, with and without the camera: wrist E
   against the twin's true wrist (aligned as :func:`imututorial.pipelines.reproduce.truth_errors`
-  does)
-  and the RMSE of every joint angle against the truth;
+  does) and the RMSE of every joint angle against the truth;
 * a long recording (P symmetric positive definite throughout, no NaN, accurate to the end):
   90 s here, 10 minutes in ``make test-slow`` (marker ``slow``); its speed is measured in
   ``benchmarks/bench_methods.py``, never asserted here;

@@ -11,10 +11,9 @@ build of this book keeps one core busy for minutes. This module splits that in t
    first), with a stamp of what the executions depended on (the package's code, ``_config.yml``,
    the files under ``data/``). Its first task compiles the methods' fast engines into numba's
    cache (:func:`imututorial.pipelines.speed.warm_engines`) while the other workers start on the
-   chapters
-   in the order of the table of contents (the first ones use no filter), so that the chapters
-   load the compiled kernels instead of each compiling them. It prints a line per chapter; when
-   a chapter fails it prints the cell's traceback, finishes the other chapters and exits with
+   chapters in the order of the table of contents (the first ones use no filter), so that the
+   chapters load the compiled kernels instead of each compiling them. It prints a line per chapter;
+   when a chapter fails it prints the cell's traceback, finishes the other chapters and exits with
    status 1, storing nothing of the failed chapter (``make`` then stops: no book is built).
 2. The build runs with the environment variable ``IMUTUTORIAL_BOOK_EXECUTED`` naming that folder.
    This module is also a Sphinx extension (``_config.yml``, ``sphinx: extra_extensions``): with
@@ -114,8 +113,7 @@ def _execution_settings(root: Path) -> tuple[int, bool]:
 def inputs_stamp(root: str | Path) -> dict[str, str]:
     """What the chapters' execution depends on besides their own code: the package
     (:func:`imututorial.pipelines.population.code_fingerprint`: its files and the numerical
-    libraries'
-    versions), ``root/_config.yml`` and the files under ``root/data`` (path, size and
+    libraries' versions), ``root/_config.yml`` and the files under ``root/data`` (path, size and
     modification time; the recordings there are large)."""
     import hashlib
 

@@ -502,8 +502,7 @@ class NoiseSettings:
     ``ArmCalibration.cov_npose``. A real user never needs this object: :func:`calibrate_arm`
     estimates the covariances from the session. A study that changes the data of one subject
     and wants only the data to change (the error budget, :mod:`imututorial.pipelines.budget`)
-    estimates
-    them once (:meth:`of` a baseline calibration) and passes them to every configuration
+    estimates them once (:meth:`of` a baseline calibration) and passes them to every configuration
     (:meth:`apply`, ``imututorial.pipelines.reproduce.reproduce(..., noise=...)``).
 
     Attributes

@@ -58,8 +58,7 @@ class WristEvaluation:
         Which estimated wrist was compared (Table 1's ``wrist`` column), as the caller said:
         ``"shoulder-relative"`` or ``"root-relative"`` (with the shoulder-girdle motion a chain
         method estimates; :func:`imututorial.pipelines.reproduce.wrist_for_vicon`); ``None``: not
-        said
-        (the authors' stored results, which have one wrist).
+        said (the authors' stored results, which have one wrist).
     """
 
     method: str

@@ -531,9 +531,8 @@ def method_arm(run: str, tw: MethodTwin | None = None):
     """The input of methods 4 and 5 for one run of a :func:`method_twin`.
 
     What :func:`imututorial.pipelines.reproduce.reproduce` gives every method: every left-arm unit
-    the
-    session has (arm, trunk, head, shoulder girdle), calibrated together, and the head
-    camera's observations of the run. Cached per run and twin.
+    the session has (arm, trunk, head, shoulder girdle), calibrated together, and the head camera's
+    observations of the run. Cached per run and twin.
     """
     return _method_arm(run, tw or method_twin())
 

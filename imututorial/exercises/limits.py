@@ -19,8 +19,8 @@ def _as_dict(answer, what: str) -> dict | Feedback:
 @register
 def check_budget_all_row(result, dE_all) -> Feedback:
     """Limits, exercise 1: for every method of a
-    :class:`~imututorial.pipelines.budget.BudgetResult`,
-    the mean over subjects and runs of E(realistic) − E(all off) against the Vicon wrist (mm),
+    :class:`~imututorial.pipelines.budget.BudgetResult`, the mean over subjects and runs of
+    E(realistic) − E(all off) against the Vicon wrist (mm),
     computed from ``result.per_subject`` (``{method label: ΔE}``)."""
     from imututorial.pipelines.budget import BudgetResult
 

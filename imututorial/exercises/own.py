@@ -4,8 +4,7 @@ The input is public: :func:`imututorial.twin.three_segment.readings` (the three-
 with a moving root, written by the twin's exact kinematics). The expected axis comes from the
 chain's true unit placement (:func:`imututorial.twin.three_segment.placement`), the expected
 hinge-angle errors from :func:`imututorial.pipelines.tracking.track_chain` on the same readings, in
-a
-few lines here: the truth only scores the answer.
+a few lines here: the truth only scores the answer.
 """
 
 from __future__ import annotations
@@ -101,8 +100,7 @@ def check_own_hinge_angle(rmse) -> Feedback:
     ``rmse``: dict ``"m3-pure"``, ``"m5"`` → the RMSE (deg) of the hinge angle
     ``θ = 2 atan2(z, w)`` of ``q_rel = q_base⁻¹ ⊗ q_mid`` (the segments' orientations
     ``track.q_world_segment`` of :func:`imututorial.pipelines.tracking.track_chain` with the
-    method's
-    paper preset) against ``truth["values"][:, DOFS.index("hinge")]``, over all samples of
+    method's paper preset) against ``truth["values"][:, DOFS.index("hinge")]``, over all samples of
     ``three_segment.readings(seconds=20.0, seed=1)`` written with its ``CHAIN``.
     """
     exp = _hinge_angle_rmse()

@@ -26,10 +26,9 @@ expected), :func:`write_lengths` writes it (the digital twin writes its subject'
 with a drawn tape error), :func:`parse_lengths` reads the command line's ``--lengths UA,FA``.
 
 Which lengths a run gets (:func:`imututorial.pipelines.reproduce.session_lengths`): the lengths
-passed
-in (``reproduce(..., lengths_mm=...)``, ``--lengths``), else the session folder's file, else,
-for the authors' own recordings recognised by content (:func:`is_authors_recording`), the
-authors' :data:`AUTHORS_MM`, else :func:`anthropometric_lengths` of
+passed in (``reproduce(..., lengths_mm=...)``, ``--lengths``), else the session folder's file, else,
+for the authors' own recordings recognised by content (:func:`is_authors_recording`), the authors'
+:data:`AUTHORS_MM`, else :func:`anthropometric_lengths` of
 :data:`FALLBACK_STATURE_M` with a :class:`~imututorial.errors.FallbackWarning`.
 """
 

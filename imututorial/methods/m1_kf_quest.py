@@ -99,12 +99,11 @@ class Params:
     sigma_vg, sigma_wg, sigma_vm, sigma_wm
         QUEST standard deviations of the measured (v) and reference (w) gravity (g) and field
         (m) directions; the weights are :func:`~imututorial.rotations.attitude.quest_weights` of
-        them
-        (only ratios matter, so they are unitless here). The paper does not state QUEST
-        weights for method 1; :meth:`paper` uses the authors' ``questalg`` default σ = 0.1
-        (equal weights 0.5/0.5). The authors' method 1 passed 100, 100, 1, 1, i.e.
-        ``a_g ≈ 1.0e-4``, ``a_m ≈ 0.9999``: the field direction is matched almost exactly and
-        gravity only fixes the rotation about it.
+        them (only ratios matter, so they are unitless here). The paper does not state QUEST weights
+        for method 1; :meth:`paper` uses the authors' ``questalg`` default σ = 0.1 (equal weights
+        0.5/0.5). The authors' method 1 passed 100, 100, 1, 1, i.e. ``a_g ≈ 1.0e-4``, ``a_m ≈
+        0.9999``: the field direction is matched almost exactly and gravity only fixes the rotation
+        about it.
     continuity
         Apply the authors' ``questdebug`` temporal continuity to the QUEST output (eigenvector
         nearest to the previous output, sign-matched; hold when ĝ and m̂ are within 16.3°).

@@ -706,8 +706,7 @@ def orientation(
 
 def _quest_then_fuse(g_star, mag, refs, dq, p: Params, state, gain: float, fast=None):
     """QUEST of every sample (:func:`~imututorial.rotations.attitude.quest_sequence`: the optimum,
-    or
-    the authors' continuity), then the fusion loop: ``(q, q_quest, held)``. ``fast``: the
+    or the authors' continuity), then the fusion loop: ``(q, q_quest, held)``. ``fast``: the
     fast engine's module (its compiled QUEST sequence and loop), or None (this module's)."""
     body = np.stack([g_star, mag], axis=1)
     sequence = quest_sequence if fast is None else fast.quest_sequence

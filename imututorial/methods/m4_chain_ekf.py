@@ -1032,8 +1032,7 @@ def track(
     ``head`` for the camera); ``arm.calibration.R_segment_sensor`` the two arm units'
     rotations (N- and T-pose); ``arm.camera`` optional observations
     (:func:`imututorial.calibration.camera.camera_for_run`): ``index`` (m,) samples from the run's
-    start,
-    ``uv`` (m, 2) px, ``valid`` (m,), ``intrinsics``, ``R_unit_camera`` (camera → head unit),
+    start, ``uv`` (m, 2) px, ``valid`` (m,), ``intrinsics``, ``R_unit_camera`` (camera → head unit),
     ``npose_uv`` (k, 2) the N-pose observations of the calibration session.
 
     ``engine``: ``"fast"`` (default) runs the per-sample loop compiled with numba

@@ -640,8 +640,7 @@ class Params:
         authors' −π/2 is a protocol mismatch: the forearm unit's Earth-field vector comes out
         rotated by 90° (and, with the double count, the N-pose gravity too);
         :func:`imututorial.pipelines.reproduce.reproduce` therefore sets it from the subject's
-        N/T-pose
-        convention (:func:`imututorial.pipelines.reproduce.authors_npose_pronation`).
+        N/T-pose convention (:func:`imututorial.pipelines.reproduce.authors_npose_pronation`).
     nis_probability, nis_factor
         Divergence test on the normalised innovation squared: ``diverged`` when the NIS summed
         over the last ``divergence_window`` samples exceeds ``nis_factor`` times the χ²
@@ -1679,10 +1678,9 @@ def track_chain(
     m_world
         The Earth field in the world frame (the units' calibrated magnitude, e.g.
         ``|m_rest| · m_ref`` of :func:`imututorial.pipelines.tracking.calibrate_chain`), or segment
-        →
-        that unit's field (as method 5's per-unit fit: e.g. ``R_segment_sensor · m_npose``
-        when the rest is the zero configuration of a fixed root); ``None``: no magnetometer
-        (6D; the heading of a free root then follows the gyros only).
+        → that unit's field (as method 5's per-unit fit: e.g. ``R_segment_sensor · m_npose`` when
+        the rest is the zero configuration of a fixed root); ``None``: no magnetometer (6D; the
+        heading of a free root then follows the gyros only).
     rest_samples
         The first rows, taken as a rest in the zero configuration (every joint angle zero):
         a free root's initial orientation is the TRIAD of its unit's mean accelerometer (and

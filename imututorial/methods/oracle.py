@@ -3,8 +3,8 @@
 The only way truth reaches a method: ``m4_chain_ekf.Params.oracle(truth)`` and
 ``m5_dh_ukf.Params.oracle(truth)`` take the flat mapping of a twin truth file (what
 :func:`imututorial.twin.read_truth` returns and
-:attr:`imututorial.pipelines.reproduce.DataSet.truth`
-holds: ``"group/name" -> array``) and replace the nominal geometry of
+:attr:`imututorial.pipelines.reproduce.DataSet.truth` holds: ``"group/name" -> array``) and replace
+the nominal geometry of
 :mod:`imututorial.methods.nominal` by the subject's. This module reads data; it does not
 import the twin. The oracle shows what a perfect model buys; the honest results are the
 defaults.

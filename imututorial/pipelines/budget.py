@@ -22,12 +22,11 @@ sources interact: the sum need not match).
 
 Each configuration runs through the population pipeline
 (:func:`imututorial.pipelines.population.evaluate_subject`: the paper's Section 4 on every subject,
-E and C
-against the Vicon wrist and the true wrist), subject ``i`` with the same seed in every
-configuration. The twin draws every random value of a source whether or not the source is
-on, so the same subject with and without a source differs in that source only — except for
-two sources whose draws the profiles' streams do not allow to pair without changing the
-profiles themselves: the N-pose settling (``npose_settle``) re-draws the analysis session's
+E and C against the Vicon wrist and the true wrist), subject ``i`` with the same seed in every
+configuration. The twin draws every random value of a source whether or not the source is on, so the
+same subject with and without a source differs in that source only — except for two sources whose
+draws the profiles' streams do not allow to pair without changing the profiles themselves: the
+N-pose settling (``npose_settle``) re-draws the analysis session's
 1° trunk sway, and the marker dropouts (``vicon_dropouts``) re-draw the later clusters'
 marker noise and the camera's pixel noise. Both re-draws add zero-mean noise to their ΔE,
 not a bias. The budget costs (#configurations × #subjects) subject evaluations of the

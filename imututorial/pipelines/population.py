@@ -193,9 +193,8 @@ def evaluate_subject(
     one record per method that could not be evaluated on this subject (``subject``,
     ``method``, ``error``) — kept, not hidden: the summary counts the subjects of each cell.
     ``in_memory=False`` goes through the files
-    (:func:`imututorial.pipelines.reproduce.twin_dataset`).
-    ``noise``: the noise settings the methods get (``reproduce(..., noise=...)``; ``None``:
-    the subject's own).
+    (:func:`imututorial.pipelines.reproduce.twin_dataset`). ``noise``: the noise settings the
+    methods get (``reproduce(..., noise=...)``; ``None``: the subject's own).
     """
     from imututorial.pipelines.reproduce import twin_dataset
 
@@ -1472,8 +1471,8 @@ def compare_methods(
     engine
         ``None``: each method's default implementation. Another name is passed on as
         ``reproduce(..., engine=engine)`` and needs a
-        :func:`~imututorial.pipelines.reproduce.reproduce`
-        that takes it (a :class:`~imututorial.errors.ConfigurationError` otherwise).
+        :func:`~imututorial.pipelines.reproduce.reproduce` that takes it (a
+        :class:`~imututorial.errors.ConfigurationError` otherwise).
     cache_dir
         Folder of the cache (e.g. ``"../_build/population-cache"`` from ``book/``), or None
         for no cache. The evaluation is stored there as JSON (written atomically) under its

@@ -8,13 +8,12 @@ tables (CSV and Markdown, beside the paper's values) and Figures 7 and 8.
 
 Every run's windows (alignment origins, evaluated range, cycles, N-pose rows) come from
 :func:`imututorial.pipelines.protocol.run_protocol`, before anything is computed: the authors'
-indices
-(:data:`imututorial.io.paper.RUNS`) for the authors' own files, recognised by content and checked
-against the data, and every other session's windows from what it shows. The authors' own
-calibration file is read with their N/T-pose convention (``pepmodel.m``'s assumed
-configurations: palms forward in the N-pose), every other one with the convention its data
-show. This path is tested on twin sessions made to trigger each fallback; the authors' UpS4 and
-UpS10 are listed by them but not served, so it has not run on those two files.
+indices (:data:`imututorial.io.paper.RUNS`) for the authors' own files, recognised by content and
+checked against the data, and every other session's windows from what it shows. The authors' own
+calibration file is read with their N/T-pose convention (``pepmodel.m``'s assumed configurations:
+palms forward in the N-pose), every other one with the convention its data show. This path is tested
+on twin sessions made to trigger each fallback; the authors' UpS4 and UpS10 are listed by them but
+not served, so it has not run on those two files.
 """
 
 from __future__ import annotations
@@ -736,18 +735,16 @@ def reproduce(
         true geometry; the others their paper preset, noted: :func:`preset_params`).
     mode
         Alignment of every estimate with the Vicon wrist
-        (:func:`imututorial.evaluation.alignment.align`):
-        a proper rotation by default (our methods build right-handed arms); ``"best"`` is the
-        authors' choice between a rotation and a reflection, kept only for their stored
-        results (:func:`imututorial.evaluation.experiment.reproduce_stored`). Table 1 has the
-        column.
+        (:func:`imututorial.evaluation.alignment.align`): a proper rotation by default (our methods
+        build right-handed arms); ``"best"`` is the authors' choice between a rotation and a
+        reflection, kept only for their stored results
+        (:func:`imututorial.evaluation.experiment.reproduce_stored`). Table 1 has the column.
     indices
         How the windows of each run are chosen
-        (:func:`imututorial.pipelines.protocol.run_protocol`):
-        ``"auto"`` (the authors' indices for the authors' own files, recognised by content,
-        each checked against the data and derived where its check fails; every other
-        session's windows from its data), ``"paper"`` (the authors' indices for any session,
-        a reproduction of their code) or ``"derive"``.
+        (:func:`imututorial.pipelines.protocol.run_protocol`): ``"auto"`` (the authors' indices for
+        the authors' own files, recognised by content, each checked against the data and derived
+        where its check fails; every other session's windows from its data), ``"paper"`` (the
+        authors' indices for any session, a reproduction of their code) or ``"derive"``.
     npose_convention
         How the subject stood in the calibration session
         (:data:`imututorial.calibration.NPOSE_CONVENTIONS`); ``None``: ``"authors"`` for the
@@ -1022,8 +1019,7 @@ def time_methods(
 
     The run's samples are repeated to reach the length (speed does not depend on the motion;
     :func:`imututorial.pipelines.speed.timing_arm`); ``x_real_time`` is the recorded duration over
-    the
-    computing time. The per-sample table beside published filters, every engine, is
+    the computing time. The per-sample table beside published filters, every engine, is
     :func:`imututorial.pipelines.speed.speed_table`.
     """
     from imututorial.methods import METHODS

@@ -160,10 +160,9 @@ def broad_arm(trial, samples: int | None = None) -> ArmInput:
     (:class:`imututorial.pipelines.broad.BroadTrial`), for timing the per-segment methods on it.
 
     The calibration takes the trial's initial rest (:func:`imututorial.pipelines.broad.references`)
-    as
-    the N-pose and as the reference unit on the table: ``g_ref``/``m_ref`` and the N-pose
-    vectors are the rest means, the N-pose covariances the rest covariances. It is a timing
-    input: an estimate on it means nothing as an arm (both segments are the same unit).
+    as the N-pose and as the reference unit on the table: ``g_ref``/``m_ref`` and the N-pose vectors
+    are the rest means, the N-pose covariances the rest covariances. It is a timing input: an
+    estimate on it means nothing as an arm (both segments are the same unit).
     """
     from imututorial.pipelines.broad import references
 

@@ -22,8 +22,8 @@ The pipeline of ``imututorial track``: a recording in the plain table format
    frame aligned with its root's);
 3. positions from the chain (root's proximal joint at the origin, m), and, where the file has
    reference orientations, the BROAD-style errors
-   (:func:`imututorial.pipelines.broad.orientation_errors`:
-   total, heading, inclination; RMSE in degrees over the scored rows, no heading offset removed);
+   (:func:`imututorial.pipelines.broad.orientation_errors`: total, heading, inclination; RMSE in
+   degrees over the scored rows, no heading offset removed);
 4. :func:`write_outputs`: ``orientations.csv``, ``positions.csv``, ``errors.csv`` and
    ``track.rrd`` in one folder, written atomically (a temporary folder renamed into place).
 

@@ -2,8 +2,7 @@
 
 Matrices are ``(..., 3, 3)`` with ``v_a = R_ab @ v_b`` (the convention of
 :func:`imututorial.rotations.quaternion.matrix_from_quat`); rotation vectors are ``(..., 3)`` in
-rad.
-All functions broadcast over leading dimensions and never modify their inputs.
+rad. All functions broadcast over leading dimensions and never modify their inputs.
 """
 
 from __future__ import annotations

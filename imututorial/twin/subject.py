@@ -11,11 +11,10 @@ before the population existed. With every spread at 0 the subject is the fixed
 Every draw is made whether or not its source is switched on (a switched-off source ignores its
 draw), so switching one source leaves the drawn values of every other source unchanged: the
 error budget (:mod:`imututorial.pipelines.budget`) compares each subject with and without one
-source.
-Draws added later come from streams of their own (``[seed, 7002]`` the soft-tissue coupling,
-``[seed, 7003]`` the N/T convention), so the earlier draws kept their values.
-The profiles ``realistic`` (every spread on) and ``ideal`` (none) get the same values as when
-the draws were made only for the sources switched on.
+source. Draws added later come from streams of their own (``[seed, 7002]`` the soft-tissue coupling,
+``[seed, 7003]`` the N/T convention), so the earlier draws kept their values. The profiles
+``realistic`` (every spread on) and ``ideal`` (none) get the same values as when the draws were made
+only for the sources switched on.
 """
 
 from __future__ import annotations

@@ -361,8 +361,7 @@ def _top_eigenvector(A, V, out):
 @njit
 def quest_sequence_loop(b, r, a, bad, continuity, threshold, start_index, prev, out, held):
     """The loop of :func:`imututorial.rotations.attitude.quest_sequence` (after its input checks)
-    for
-    constant references ``r`` (m, 3) and weights ``a`` (m,): fills ``out`` (n, 4) and ``held``
+    for constant references ``r`` (m, 3) and weights ``a`` (m,): fills ``out`` (n, 4) and ``held``
     (n,); ``prev`` (4,) is the output before row 0 (NaN: none). Returns −1, or the first bad row
     that has no previous output (the caller raises)."""
     n, m = b.shape[0], b.shape[1]
