@@ -144,20 +144,34 @@ class Params:
         gravity block only, the field state coasts on the gyro. Tolerances 0.1 (relative norm)
         and 10° (rad), new reference after 60 s of rejection.
     acc_noise_floor
-        Noise floor of ``cov_acc`` before it is scaled by ``kg``: a white-noise density,
-        m/s²/√Hz, whose per-sample variance ``σ²/T`` every eigenvalue of ``cov_acc`` is raised
-        to (:func:`~imututorial.methods.nominal.floor_covariance`); ``None``: no floor. Not in
-        the paper or the authors' code; without it a noise-free recording gives ``R ≈ 1e-28``
-        and the filter follows the accelerometer through every linear acceleration. Default
-        the Xsens MTx's 0.002 m/s²/√Hz (:data:`~imututorial.methods.nominal.ACC_NOISE_DENSITY`);
-        on the real units' rest (UpS1) the smallest eigenvalue is 5-6× the floor, so it never
-        binds on real data and every preset has it.
+        The noise floor's test for ``cov_acc`` before it is scaled by ``kg``: a white-noise
+        density, m/s²/√Hz, at the per-sample variance ``σ²/T``; an eigenvalue of ``cov_acc``
+        below it is not sensor noise (a simulation, a processed signal) and is replaced by
+        ``acc_noise_typical`` (:func:`~imututorial.methods.nominal.floor_covariance`); ``None``:
+        no floor. Not in the paper or the authors' code; without it a noise-free recording
+        gives ``R ≈ 1e-28`` and the filter follows the accelerometer through every linear
+        acceleration. Default the Xsens MTx's 0.002 m/s²/√Hz
+        (:data:`~imututorial.methods.nominal.ACC_NOISE_DENSITY`); on the real units' rest
+        (UpS1) the smallest eigenvalue is 2.3-7.7× the test and on BROAD's rests 1.4-1.7×, so
+        it never binds on real data and every preset has it.
+    acc_noise_typical
+        The density (m/s²/√Hz, variance ``σ²/T``) that replaces an eigenvalue below the test:
+        the authors' units' typical rest noise, 0.007 (UpS1: the RMS per-axis σ, 0.070 m/s²;
+        :data:`~imututorial.methods.nominal.ACC_TYPICAL_DENSITY`); ``None``: the test's
+        value itself (a plain floor). With a plain floor a noise-free recording still scores
+        worse than the same recording with the units' noise (its R stays 12× below the units').
     mag_noise_floor
-        Noise floor of ``cov_mag``: σ per sample as a fraction of the unit's field norm (the
-        recordings' magnetometer is in arbitrary units); ``None``: no floor. Default the Xsens
-        MTx's 0.5 mGauss against 0.46 Gauss
-        (:data:`~imututorial.methods.nominal.MAG_NOISE_RELATIVE`; 4-7× below the real units'
-        rest, never binding on real data).
+        The noise floor's test for ``cov_mag``: σ per sample as a fraction of the unit's field
+        norm (the recordings' magnetometer is in arbitrary units); ``None``: no floor. Default
+        the Xsens MTx's 0.5 mGauss against 0.46 Gauss
+        (:data:`~imututorial.methods.nominal.MAG_NOISE_RELATIVE`; the live magnetometers of
+        UpS1 are 4-7× above it in variance, BROAD's ≥ 150×; it binds on UpS1's Trunk unit,
+        whose magnetometer repeats 4 readings in 100 samples).
+    mag_noise_typical
+        σ per sample, fraction of the field norm, that replaces an eigenvalue below the
+        magnetometer's test: the authors' live units' typical rest noise, 0.3 % (UpS1, RMS
+        0.29 %; :data:`~imututorial.methods.nominal.MAG_TYPICAL_RELATIVE`); ``None``: the
+        test's value itself.
     """
 
     kproc: float = 1e-4 / DT_AUTHORS
@@ -181,7 +195,9 @@ class Params:
     mag_dip_tol: float = math.radians(10.0)
     mag_reject_timeout: float = 60.0
     acc_noise_floor: float | None = nominal.ACC_NOISE_DENSITY
+    acc_noise_typical: float | None = nominal.ACC_TYPICAL_DENSITY
     mag_noise_floor: float | None = nominal.MAG_NOISE_RELATIVE
+    mag_noise_typical: float | None = nominal.MAG_TYPICAL_RELATIVE
 
     @classmethod
     def paper(cls) -> Params:
@@ -225,23 +241,30 @@ class Params:
         field_norm: float | None = None,
     ) -> np.ndarray:
         """``R`` (6, 6) per sample: ``blkdiag(kg · ⌊cov_acc⌋, km · ⌊cov_mag⌋)`` with ``⌊·⌋``
-        the noise floors (``acc_noise_floor`` at period ``dt``, ``mag_noise_floor`` times
-        ``field_norm``, the unit's field norm); ``cov_mag=None`` (6D): the field block is
-        ``I₃``, never used."""
+        the noise floors (an eigenvalue below ``acc_noise_floor`` at period ``dt`` becomes
+        ``acc_noise_typical`` at ``dt``; one below ``mag_noise_floor`` times ``field_norm``,
+        the unit's field norm, becomes ``mag_noise_typical`` times it); ``cov_mag=None``
+        (6D): the field block is ``I₃``, never used."""
         R = np.zeros((6, 6))
-        acc_floor = (
-            None
-            if self.acc_noise_floor is None
-            else nominal.white_noise_variance(self.acc_noise_floor, dt)
+        acc_floor = acc_typical = None
+        if self.acc_noise_floor is not None:
+            acc_floor = nominal.white_noise_variance(self.acc_noise_floor, dt)
+            if self.acc_noise_typical is not None:
+                acc_typical = nominal.white_noise_variance(self.acc_noise_typical, dt)
+        R[:3, :3] = self.kg * nominal.floor_covariance(
+            _cov3(cov_acc, "cov_acc"), acc_floor, acc_typical
         )
-        R[:3, :3] = self.kg * nominal.floor_covariance(_cov3(cov_acc, "cov_acc"), acc_floor)
         if cov_mag is None:
             R[3:, 3:] = np.eye(3)
             return R
-        mag_floor = None
+        mag_floor = mag_typical = None
         if self.mag_noise_floor is not None and field_norm is not None:
             mag_floor = (self.mag_noise_floor * field_norm) ** 2
-        R[3:, 3:] = self.km * nominal.floor_covariance(_cov3(cov_mag, "cov_mag"), mag_floor)
+            if self.mag_noise_typical is not None:
+                mag_typical = (self.mag_noise_typical * field_norm) ** 2
+        R[3:, 3:] = self.km * nominal.floor_covariance(
+            _cov3(cov_mag, "cov_mag"), mag_floor, mag_typical
+        )
         return R
 
     @property
@@ -254,10 +277,24 @@ class Params:
             v = getattr(self, name)
             if not np.isfinite(v) or v < 0:
                 raise ConfigurationError(f"m1 Params.{name} must be finite and ≥ 0, got {v}")
-        for name in ("acc_noise_floor", "mag_noise_floor"):
+        for name in (
+            "acc_noise_floor",
+            "mag_noise_floor",
+            "acc_noise_typical",
+            "mag_noise_typical",
+        ):
             v = getattr(self, name)
             if v is not None and not (np.isfinite(v) and v >= 0):
                 raise ConfigurationError(f"m1 Params.{name} must be ≥ 0 or None, got {v!r}")
+        for test, typical in (
+            ("acc_noise_floor", "acc_noise_typical"),
+            ("mag_noise_floor", "mag_noise_typical"),
+        ):
+            t, v = getattr(self, test), getattr(self, typical)
+            if t is not None and v is not None and v < t:
+                raise ConfigurationError(
+                    f"m1 Params.{typical} ({v!r}) must not be below {test} ({t!r})"
+                )
         if self.kproc == 0 and self.p0 is None:
             raise ConfigurationError("m1 Params: kproc = 0 needs an explicit p0 > 0")
         if self.p0 is not None and not (np.isfinite(self.p0) and self.p0 > 0):

@@ -50,15 +50,33 @@ Noise floors
 A noise rule that scales the covariance of the recording's own rest (the authors'
 ``CovMat = k · cov(N-pose)``) gives no noise at all on a noise-free recording (a covariance of
 1e-28: the filter then trusts a measurement it models wrongly, e.g. the accelerometer as
-gravity during motion). The floor is the white noise of a typical MEMS unit of the paper's
-generation, the Xsens MTx at its default ranges (Xsens Technologies, *MTi and MTx User Manual
-and Technical Documentation*, document MT0100P, rev. N, 2009, Sec. 4.4, Table 1): gyroscope
-0.05 °/s/√Hz, accelerometer 0.002 m/s²/√Hz, magnetometer 0.5 mGauss (1σ) against the Earth's
-field of about 0.46 Gauss at the paper's laboratory (Pisa; the recordings' magnetometer is in
-arbitrary units, so the floor is relative to the field). A white noise of density ``σ`` has
-the per-sample variance ``σ²/T`` at period ``T`` (:func:`white_noise_variance`);
-:func:`floor_covariance` raises every eigenvalue of a covariance to at least the floor and
-leaves a covariance above it unchanged.
+gravity during motion). The floor has two levels.
+
+* The *test* is the white noise of a typical MEMS unit of the paper's generation, the Xsens
+  MTx at its default ranges (Xsens Technologies, *MTi and MTx User Manual and Technical
+  Documentation*, document MT0100P, rev. N, 2009, Sec. 4.4, Table 1): gyroscope
+  0.05 °/s/√Hz, accelerometer 0.002 m/s²/√Hz, magnetometer 0.5 mGauss (1σ) against the
+  Earth's field of about 0.46 Gauss at the paper's laboratory (Pisa; the recordings'
+  magnetometer is in arbitrary units, so the floor is relative to the field). A rest
+  covariance with an eigenvalue below it is not the noise of a unit of this class: a
+  simulation, or a processed or held signal (on the authors' table recording ``UpS1.mat`` the
+  Trunk unit's magnetometer repeats 4 readings in 100 samples).
+* The *substitute* for an eigenvalue that fails the test is the typical rest noise of the
+  paper's own units, measured on ``UpS1.mat`` (the nine units lying still on a table for 1 s
+  at 100 Hz, matlab reference §1), as the isotropic variance with the units' mean noise power
+  (the mean of ``trace(cov)/3``, i.e. the RMS over the axes of the per-axis σ): accelerometer
+  0.070 m/s² (per unit 0.064-0.076; the eigenvalues span (0.030-0.10 m/s²)²), a density of
+  0.007 m/s²/√Hz at T = 0.01 s; magnetometer, over the seven units whose magnetometer is live
+  (Trunk and R_upper_arm repeat 4 and 7 readings), 0.29 % of the field norm (per unit
+  0.27-0.34 %), i.e. 0.3 %.
+
+An eigenvalue at or above the test is kept, and a covariance with every eigenvalue above it is
+returned unchanged (bit for bit): on the real units' rest (UpS1, every unit's accelerometer
+and every live magnetometer) and on every BROAD trial's initial rest the floor does not bind.
+A white noise of density ``σ`` has the per-sample variance ``σ²/T`` at period ``T``
+(:func:`white_noise_variance`: the noise's bandwidth taken as the sampling rate, so a density
+measured at ``T`` gives back the measured variance at ``T``); the magnetometer values are σ per
+sample (the MTx states a σ, not a density). :func:`floor_covariance` applies the rule.
 """
 
 from __future__ import annotations
@@ -70,6 +88,7 @@ import numpy as np
 __all__ = [
     "ACC_BUDGET",
     "ACC_NOISE_DENSITY",
+    "ACC_TYPICAL_DENSITY",
     "CAMERA_ORIENTATION_STD",
     "CAMERA_POSITION_STD_MM",
     "CAMERA_PRIOR_MM",
@@ -80,6 +99,7 @@ __all__ = [
     "LEVER_ARM_ERROR_M",
     "MAG_NOISE_RELATIVE",
     "MAG_RELATIVE_STD",
+    "MAG_TYPICAL_RELATIVE",
     "SHOULDER_RHYTHM",
     "SKIN_OFFSET_MM",
     "UNIT_FRACTION",
@@ -156,12 +176,20 @@ def rss(terms: dict[str, float]) -> float:
 #: Gyroscope white-noise density of the noise floor, rad/s/√Hz (Xsens MTx, 0.05 °/s/√Hz).
 GYRO_NOISE_DENSITY = math.radians(0.05)
 
-#: Accelerometer white-noise density of the noise floor, m/s²/√Hz (Xsens MTx, 0.002).
+#: Accelerometer white-noise density of the noise floor's test, m/s²/√Hz (Xsens MTx, 0.002).
 ACC_NOISE_DENSITY = 0.002
 
-#: Magnetometer noise of the noise floor, σ per sample as a fraction of the Earth's field
-#: (Xsens MTx: 0.5 mGauss against ≈ 0.46 Gauss).
+#: Magnetometer noise of the noise floor's test, σ per sample as a fraction of the Earth's
+#: field (Xsens MTx: 0.5 mGauss against ≈ 0.46 Gauss).
 MAG_NOISE_RELATIVE = 0.5e-3 / 0.46
+
+#: Accelerometer density that replaces an eigenvalue below the test, m/s²/√Hz — the authors'
+#: units at rest on the table (``UpS1.mat``, 100 Hz): RMS per-axis σ 0.070 m/s² → 0.007.
+ACC_TYPICAL_DENSITY = 0.007
+
+#: Magnetometer σ per sample, fraction of the field norm, that replaces an eigenvalue below
+#: the test — the authors' live units at rest on the table (``UpS1.mat``): RMS 0.29 %.
+MAG_TYPICAL_RELATIVE = 0.003
 
 
 def white_noise_variance(density: float, dt: float) -> float:
@@ -170,10 +198,12 @@ def white_noise_variance(density: float, dt: float) -> float:
     return density * density / dt
 
 
-def floor_covariance(cov, variance: float | None) -> np.ndarray:
-    """``cov`` (3, 3) with every eigenvalue at least ``variance`` (``None`` or 0: ``cov``
-    itself). A covariance whose eigenvalues are all above the floor is returned unchanged
-    (bit for bit), so a floor that does not bind changes nothing."""
+def floor_covariance(cov, variance: float | None, substitute: float | None = None) -> np.ndarray:
+    """``cov`` (3, 3) with every eigenvalue below ``variance`` (the test) replaced by
+    ``substitute`` (the typical noise; ``None``: ``variance`` itself, a plain floor).
+    ``variance`` ``None`` or 0: ``cov`` itself. Eigenvalues at or above the test are kept, and a
+    covariance whose eigenvalues all are is returned unchanged (bit for bit), so a floor that
+    does not bind changes nothing."""
     c = np.asarray(cov, dtype=float)
     if not variance:
         return c
@@ -181,4 +211,5 @@ def floor_covariance(cov, variance: float | None) -> np.ndarray:
     w, V = np.linalg.eigh(c)
     if w.min() >= variance:
         return np.asarray(cov, dtype=float)
-    return (V * np.maximum(w, variance)) @ V.T
+    new = max(variance, substitute) if substitute is not None else variance
+    return (V * np.where(w < variance, new, w)) @ V.T
