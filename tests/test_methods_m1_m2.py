@@ -13,6 +13,7 @@ estimators' world is the twin's Vicon frame, so they compare directly with the t
 from __future__ import annotations
 
 import dataclasses
+import warnings
 
 import numpy as np
 import pytest
@@ -181,12 +182,12 @@ def test_m1_noise_free_recovers_unit_orientation(ideal, params, seg):
     e = _angle_deg(q, ideal.true_q(seg))
     assert e[SETTLE:].max() < 0.5
     assert not d["held"].any()
-    # with them (the MTx's white noise) the gyro carries the fast repetitions: its
-    # zero-order hold lags the forearm (measured: mean 0.28°, max 1.4°), the upper arm of
-    # an elbow run does not move
+    # with them (below the MTx's density, the authors' units' typical noise) the gyro carries
+    # the fast repetitions: its zero-order hold lags the forearm (measured: mean 0.52-0.61°,
+    # max 2.4-2.9°), the upper arm of an elbow run does not move
     q, _, d = _m1(ideal, seg, params)
     e = _angle_deg(q, ideal.true_q(seg))[SETTLE:]
-    assert e.mean() < 0.4 and e.max() < 2.0
+    assert e.mean() < 0.8 and e.max() < 3.5
     assert not d["held"].any()
 
 
@@ -632,11 +633,8 @@ def _m1_E(monkeypatch, profile_name: str, preset: str, floor: bool) -> tuple[flo
 @pytest.mark.parametrize("preset", ["paper", "authors_code"])
 def test_m1_noise_floor_removes_the_noise_free_blow_up(monkeypatch, preset):
     """The authors' rule R = kg · cov(N-pose) gives R ≈ 1e-28 on noise-free data; the floor
-    (the MTx's densities) keeps the filter from following the accelerometer through the
-    arm's linear acceleration: it removes 13 mm of the blow-up (E vs Vicon, short L_EF). It
-    does not make a noise-free recording as good as a noisy one: the authors' rule sets R from
-    the recording's own noise, so on the units' noise (profile ``ideal``, same body) method 1
-    scores 28-30 mm on L_EF and noise-free 46 mm (paper preset, full protocol)."""
+    keeps the filter from following the accelerometer through the arm's linear acceleration
+    (E vs Vicon, short L_EF), and it never binds on noisy rest data."""
     free, free_noise = _m1_E(monkeypatch, "noise-free", preset, True)
     free_raw, _ = _m1_E(monkeypatch, "noise-free", preset, False)
     real, _ = _m1_E(monkeypatch, "realistic", preset, True)
@@ -644,6 +642,78 @@ def test_m1_noise_floor_removes_the_noise_free_blow_up(monkeypatch, preset):
     assert np.abs(free_noise.covariances["upper_arm"]["acc"]).max() < 1e-20  # the rule's input
     assert free < free_raw - 5.0
     assert real == real_raw  # never binds on noisy rest data
+
+
+@pytest.fixture(scope="module")
+def short_ideal_pair():
+    """The ``noise-free`` and ``ideal`` twins (the same body; ``ideal`` adds the units' own
+    noise), one slow and one fast repetition of L_EF and L_SF, built in memory."""
+    from imututorial.budget import SHORT_RECORDING
+    from imututorial.population import memory_dataset
+    from imututorial.twin import profile
+
+    out = {}
+    for name in ("noise-free", "ideal"):
+        cfg = profile(name)
+        cfg = cfg.replace(motion=dataclasses.replace(cfg.motion, **SHORT_RECORDING))
+        out[name] = memory_dataset(cfg)
+    return out
+
+
+#: E vs the Vicon wrist (mm) of method 1 on the short twins of ``short_ideal_pair``, (L_EF,
+#: L_SF). Measured with the two-level floor: noise-free 18.9/69.3 (paper), 20.2/66.7 (authors'
+#: code) against 37.2/116.8 and 26.2/75.8 on the units' noise. (Full protocol, same body:
+#: noise-free 25.3/92.5 and 26.9/89.7; ideal over seeds 0-4 31.1-36.5/105.5-140.8 and
+#: 25.3-33.3/74.2-110.5. A plain floor at the datasheet density left 45.8/178.7, 44.7/144.3.)
+NOISE_FREE_VS_IDEAL = {
+    "paper": {"noise-free": (18.9, 69.3), "ideal": (37.2, 116.8)},
+    "authors_code": {"noise-free": (20.2, 66.7), "ideal": (26.2, 75.8)},
+}
+
+
+@pytest.mark.parametrize("preset", ["paper", "authors_code"])
+def test_m1_noise_free_not_worse_than_with_the_units_noise(short_ideal_pair, preset):
+    """Method 1 sets R from the recording's own rest; below the datasheet density the floor
+    substitutes the authors' units' typical noise, so a noise-free recording is not worse
+    than the same body with the units' noise (L_EF and L_SF, E vs Vicon)."""
+    from imututorial.reproduce import reproduce
+
+    E = {}
+    for name, data in short_ideal_pair.items():
+        with warnings.catch_warnings():  # a short session's magnetometer fit may fall back
+            warnings.simplefilter("ignore")
+            res = reproduce(data, ["m1"], ["L_EF", "L_SF"], preset=preset, progress=False)
+        t1 = res.tables.table1.set_index("trial")["E_mm"]
+        E[name] = (t1["EFE"], t1["SFE"])
+        if name == "noise-free":
+            assert np.abs(res.noise["L_EF"].covariances["forearm"]["acc"]).max() < 1e-20
+    np.testing.assert_allclose(E["noise-free"], NOISE_FREE_VS_IDEAL[preset]["noise-free"], atol=0.1)
+    np.testing.assert_allclose(E["ideal"], NOISE_FREE_VS_IDEAL[preset]["ideal"], atol=0.1)
+    assert all(f <= i for f, i in zip(E["noise-free"], E["ideal"], strict=True))
+
+
+def test_m1_noise_floor_leaves_the_real_units_unchanged(ups1):
+    """On the authors' units at rest (UpS1, 100 Hz) the floor's test never fails for any
+    accelerometer nor for any live magnetometer, so R is the authors' rule bit for bit; it
+    binds on the Trunk unit's magnetometer only, which repeats 4 readings in 100 samples (a
+    held signal, one eigenvalue ≈ 4e-10; R_upper_arm's repeats 7 and passes at 1.06×)."""
+    from imututorial.methods import nominal
+
+    p = m1.Params.paper()
+    dt = 1.0 / ups1.sample_rate
+    assert dt == pytest.approx(0.01)
+    acc_test = nominal.white_noise_variance(p.acc_noise_floor, dt)
+    bound = []
+    for limb, unit in ups1.imu.items():
+        cov_acc = np.cov(np.asarray(unit.acc).T)
+        cov_mag = np.cov(np.asarray(unit.mag).T)
+        norm = float(np.median(np.linalg.norm(unit.mag, axis=1)))
+        assert np.linalg.eigvalsh(cov_acc).min() > 2.0 * acc_test
+        R = p.measurement_noise(cov_acc, cov_mag, dt, field_norm=norm)
+        np.testing.assert_array_equal(R[:3, :3], 25.0 * cov_acc)
+        if not np.array_equal(R[3:, 3:], cov_mag):
+            bound.append(limb)
+    assert bound == ["Trunk"]
 
 
 def test_noise_floors_bind_only_below_the_floor():
@@ -656,9 +726,20 @@ def test_noise_floors_bind_only_below_the_floor():
     np.testing.assert_array_equal(nominal.floor_covariance(above, acc), above)
     tiny = nominal.floor_covariance(np.full((3, 3), 1e-28), acc)
     np.testing.assert_allclose(np.linalg.eigvalsh(tiny), [acc, acc, acc + 3e-28], rtol=1e-9)
+    # two levels: only the eigenvalue below the test is replaced, by the substitute
+    typ = nominal.white_noise_variance(nominal.ACC_TYPICAL_DENSITY, dt)
+    assert typ == pytest.approx(4.9e-3)  # (0.007 m/s²/√Hz)² / 0.01 s: σ 0.07 m/s²
+    one = np.diag([1e-30, 2e-3, 3e-3])
+    np.testing.assert_allclose(nominal.floor_covariance(one, acc, typ), np.diag([typ, 2e-3, 3e-3]))
     R = m1.Params().measurement_noise(np.zeros((3, 3)), np.zeros((3, 3)), dt, field_norm=80.0)
+    np.testing.assert_allclose(np.diag(R)[:3], 25.0 * typ)
+    np.testing.assert_allclose(np.diag(R)[3:], (nominal.MAG_TYPICAL_RELATIVE * 80.0) ** 2)
+    plain = m1.Params(acc_noise_typical=None, mag_noise_typical=None)
+    R = plain.measurement_noise(np.zeros((3, 3)), np.zeros((3, 3)), dt, field_norm=80.0)
     np.testing.assert_allclose(np.diag(R)[:3], 25.0 * acc)
     np.testing.assert_allclose(np.diag(R)[3:], (nominal.MAG_NOISE_RELATIVE * 80.0) ** 2)
+    with pytest.raises(ConfigurationError, match="acc_noise_typical"):
+        m1.Params(acc_noise_typical=0.001)._check()
     raw = m1.Params(acc_noise_floor=None, mag_noise_floor=None)
     np.testing.assert_array_equal(raw.measurement_noise(above, above, dt, 80.0)[:3, :3], 25 * above)
     g = m2.Params(gyro_noise_floor=nominal.GYRO_NOISE_DENSITY).measurement_noise(
