@@ -650,8 +650,8 @@ def test_m1_noise_floor_removes_the_noise_free_blow_up(monkeypatch, preset):
 def short_ideal_pair():
     """The ``noise-free`` and ``ideal`` twins (the same body; ``ideal`` adds the units' own
     noise), one slow and one fast repetition of L_EF and L_SF, built in memory."""
-    from imututorial.budget import SHORT_RECORDING
-    from imututorial.population import memory_dataset
+    from imututorial.pipelines.budget import SHORT_RECORDING
+    from imututorial.pipelines.population import memory_dataset
     from imututorial.twin import profile
 
     out = {}
@@ -678,7 +678,7 @@ def test_m1_noise_free_not_worse_than_with_the_units_noise(short_ideal_pair, pre
     """Method 1 sets R from the recording's own rest; below the datasheet density the floor
     substitutes the authors' units' typical noise, so a noise-free recording is not worse
     than the same body with the units' noise (L_EF and L_SF, E vs Vicon)."""
-    from imututorial.reproduce import reproduce
+    from imututorial.pipelines.reproduce import reproduce
 
     E = {}
     for name, data in short_ideal_pair.items():
