@@ -247,7 +247,6 @@ ALLOWED: set[str] = {
     "private :: exercises.own → exercises.chapters._compare_dict",
     "private :: exercises.survey → exercises.chapters._compare_dict",
     "private :: methods._fast.m1 → methods.m1_kf_quest._filter_loop",
-    "private :: methods._fast.m3 → methods._fast.kernels._top_eigenvector",
     "private :: methods._fast.m3 → methods.m3_complementary._aided_result",
     "private :: methods._fast.m3 → methods.m3_complementary._aided_setup",
     "private :: methods._fast.m3 → methods.m3_complementary._zero_vector_error",
@@ -256,8 +255,6 @@ ALLOWED: set[str] = {
     "private :: methods._fast.m5 → methods.m5_dh_ukf._Loop",
     "private :: methods._fast.m5 → methods.m5_dh_ukf._UNSCENTED_CHUNK",
     "private :: methods._fast.m5 → methods.m5_dh_ukf._UnscentedOutput",
-    "private :: methods._fast.quest → rotations.attitude._observations",
-    "private :: methods._fast.quest → rotations.attitude._sequence_inputs",
     "private :: methods.m6_smoother → methods.m4_chain_ekf._final_state",
     "private :: methods.m6_smoother → methods.m4_chain_ekf._loop",
     "private :: methods.m6_smoother → methods.m4_chain_ekf._loop_diagnostics",
@@ -493,11 +490,8 @@ def test_imports_inside_functions_are_the_allowed_kinds():
             continue
         target = _known(imp.target)
         a = room(imp.importer)
-        if "._fast" in target and target.split("._fast")[0] in (
-            imp.importer,
-            package_of(imp.importer),
-        ):
-            continue  # a method's dispatch to its compiled engine
+        if a == "imututorial.methods" and ("._fast" in target or "._kernels" in target):
+            continue  # a method's dispatch to its compiled engine (and the compiled QUEST)
         if a in ("imututorial.cli", "imututorial.booktools"):
             continue
         bad.append((f"{imp.importer} → {target}", imp))

@@ -2,11 +2,17 @@
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
 from filterpy.kalman import KalmanFilter
 
-from imututorial.methods._fast import kernels as k
+from imututorial.methods import _kernels
+from imututorial.methods._kernels import linalg as k
 from imututorial.rotations import quaternion as quat
 from imututorial.rotations import so3
 
@@ -89,7 +95,7 @@ def test_eigh4_equals_numpy_eigh():
     np.testing.assert_array_equal(k.eigh4(np.diag([3.0, 1.0, 2.0, 0.0]))[0], [0, 1, 2, 3])
 
 
-def _observations(n):
+def unit_observations(n):
     g = np.array([0.0, 0.0, 9.81]) + 0.3 * RNG.normal(size=(n, 3))
     m = np.array([0.0, 20.0, -40.0]) + 2.0 * RNG.normal(size=(n, 3))
     return np.stack([g, m], axis=1)
@@ -98,7 +104,7 @@ def _observations(n):
 def test_quest_kernels_equal_attitude():
     from imututorial.rotations import attitude
 
-    b = _observations(30)
+    b = unit_observations(30)
     r = np.array([[0.0, 0.0, 1.0], [0.0, 22.0, -41.0]])
     a = np.array([0.3, 0.7])
     for i in range(b.shape[0]):
@@ -111,10 +117,10 @@ def test_quest_kernels_equal_attitude():
 @pytest.mark.parametrize("continuity", [True, False])
 def test_fast_quest_sequence_equals_the_original(continuity):
     from imututorial.errors import ConfigurationError
-    from imututorial.methods._fast import quest
+    from imututorial.methods._kernels import quest
     from imututorial.rotations import attitude
 
-    b = _observations(400)
+    b = unit_observations(400)
     b[50:60, 1] = b[50:60, 0] * 3.0  # parallel: held with continuity
     b[70, 0] = np.nan  # invalid: held
     b[80, 1] = 0.0
@@ -174,16 +180,10 @@ def test_aiding_kernels_equal_the_aiding():
 
 def test_the_numba_cache_is_keyed_by_the_engines_source(tmp_path):
     """A change to any file of the fast engines gives a fresh numba cache (no stale loops)."""
-    import os
-    import subprocess
-    import sys
-
-    from imututorial.methods import _fast
-
     env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
     env["XDG_CACHE_HOME"] = str(tmp_path)
     code = (
-        "import numba.core.config as c, imututorial.methods._fast as f, os;"
+        "import numba.core.config as c, imututorial.methods._kernels as f, os;"
         "print(os.environ['NUMBA_CACHE_DIR']); print(c.CACHE_DIR)"
     )
     out = subprocess.run(
@@ -193,4 +193,27 @@ def test_the_numba_cache_is_keyed_by_the_engines_source(tmp_path):
     assert out[0].startswith(str(tmp_path / "imututorial" / "numba"))
     assert len(os.path.basename(out[0])) == 16
     assert os.environ["NUMBA_CACHE_DIR"]  # set in this process too (or by the user)
-    assert _fast._cache_dir().name != ""
+
+
+def test_the_cache_key_covers_every_file_with_compiled_code(tmp_path, monkeypatch):
+    """The key hashes every file under ``methods/`` that compiles (the shared kernels and each
+    method's engine, in ``_fast/`` or in the method's package), and nothing else."""
+    import shutil
+
+    methods = Path(_kernels.__file__).resolve().parents[1]
+    copy = tmp_path / "methods"
+    shutil.copytree(methods, copy, ignore=shutil.ignore_patterns("__pycache__"))
+    monkeypatch.setattr(_kernels, "__file__", str(copy / "_kernels" / "__init__.py"))
+    base = _kernels._cache_dir()
+    compiled = [p for p in copy.rglob("*.py") if b"njit" in p.read_bytes()]
+    assert {p.relative_to(copy).parts[0] for p in compiled} >= {"_kernels", "_fast"}
+    (copy / "m9_new").mkdir()
+    engine = copy / "m9_new" / "_fast.py"
+    engine.write_text("from imututorial.methods._kernels.linalg import njit\n")
+    assert _kernels._cache_dir() != base  # a new engine in a method's package
+    keyed = _kernels._cache_dir()
+    engine.write_text(engine.read_text() + "# edited\n")
+    assert _kernels._cache_dir() != keyed  # an edit to it
+    keyed = _kernels._cache_dir()
+    (copy / "m9_new" / "__init__.py").write_text('"""No compiled code here."""\n')
+    assert _kernels._cache_dir() == keyed  # a file without compiled code changes nothing

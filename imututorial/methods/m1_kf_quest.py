@@ -25,7 +25,7 @@ Engines (``engine=``): ``"filterpy"`` runs that filter (``_filter_loop``, what t
 reads); ``"fast"`` (the default) runs the same arithmetic compiled
 (``imututorial.methods._fast.m1``: ``P``, ``Q``, ``R`` and ``A_j`` are block-diagonal, so the
 6-state filter is two 3-state ones) and QUEST compiled
-(``imututorial.methods._fast.quest.quest_sequence``); the setup and the assembly are
+(``imututorial.methods._kernels.quest.quest_sequence``); the setup and the assembly are
 shared, and both give the same result to rounding.
 """
 
@@ -508,7 +508,7 @@ def orientation(
     n_before = 0 if state is None else state.n_steps
     if p.aiding == "quest" and use_mag:
         if engine == "fast":
-            from imututorial.methods._fast.quest import quest_sequence as sequence
+            from imututorial.methods._kernels.quest import quest_sequence as sequence
         else:
             sequence = quest_sequence
         q, held = sequence(

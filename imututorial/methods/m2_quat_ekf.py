@@ -712,7 +712,7 @@ def orientation(
                 q_meas[0] = aided_attitude((1.0, 0.0, 0.0, 0.0), tuple(acc[0]), first, up, north)
     else:
         if engine == "fast":
-            from imututorial.methods._fast.quest import quest_sequence as sequence
+            from imututorial.methods._kernels.quest import quest_sequence as sequence
         else:
             sequence = quest_sequence
         q_meas, held = sequence(

@@ -27,12 +27,14 @@ from imututorial.rotations import quaternion
 
 __all__ = [
     "QuestContinuity",
+    "check_sequence_inputs",
     "davenport_matrix",
     "quest",
     "quest_continuous",
     "quest_sequence",
     "quest_weights",
     "triad",
+    "unit_observations",
 ]
 
 #: The authors' ``questdebug`` threshold on ``|b̂₁·b̂₂|`` (vectors closer than 16.3° are held).
@@ -54,7 +56,7 @@ def _unit(v: np.ndarray, name: str) -> np.ndarray:
     return v / n
 
 
-def _observations(
+def unit_observations(
     body_vectors: np.ndarray, ref_vectors: np.ndarray, weights: np.ndarray | None
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Unit body and reference vectors (..., m, 3) and weights (..., m), broadcast together."""
@@ -151,7 +153,7 @@ def davenport_matrix(
     :func:`~imututorial.rotations.quaternion.matrix_from_quat`. Shapes and checks as in
     :func:`quest`.
     """
-    b, r, a = _observations(body_vectors, ref_vectors, weights)
+    b, r, a = unit_observations(body_vectors, ref_vectors, weights)
     B = np.einsum("...i,...ij,...ik->...jk", a, r, b)
     sigma = np.trace(B, axis1=-2, axis2=-1)
     z = np.einsum("...i,...ij->...j", a, np.cross(b, r))
@@ -288,7 +290,7 @@ def quest_continuous(
     q_prev = np.asarray(q_previous, dtype=float)
     if q_prev.shape != (4,) or not np.all(np.isfinite(q_prev)):
         raise ConfigurationError(f"q_previous must be a finite quaternion (4,), got {q_prev}")
-    b, _, _ = _observations(body_vectors, ref_vectors, weights)
+    b, _, _ = unit_observations(body_vectors, ref_vectors, weights)
     if b.ndim != 2:
         raise ConfigurationError(f"quest_continuous takes one sample (m, 3), got {b.shape}")
     if _nearly_parallel(b, parallel_threshold):
@@ -351,7 +353,7 @@ def quest_sequence(
     choice of the eigenvector (which depends on the previous output) is a loop over samples.
     Row ``k ≥ start_index`` is ``quest_continuous(q[k-1], ...)``.
     """
-    b_raw, r_raw, _, prev, bad = _sequence_inputs(
+    b_raw, r_raw, _, prev, bad = check_sequence_inputs(
         body_vectors,
         ref_vectors,
         weights,
@@ -392,7 +394,7 @@ def quest_sequence(
     return out, held
 
 
-def _sequence_inputs(
+def check_sequence_inputs(
     body_vectors, ref_vectors, weights, *, parallel_threshold, start_index, q_previous, invalid
 ):
     """The input checks of :func:`quest_sequence` (shared with the methods' fast engines).

@@ -11,15 +11,15 @@ from __future__ import annotations
 
 import numpy as np
 
-from imututorial.methods._fast import kernels
-from imututorial.methods._fast.kernels import njit
+from imututorial.methods._kernels import linalg as kernels
+from imututorial.methods._kernels.linalg import njit
 from imututorial.methods.aiding import GateState
 
 
 @njit
 def _predict3(x, P, F, Q, FP):
     """``x ← F x``, ``P ← F P Fᵀ + Q`` in place for a 3-state filter — filterpy's ``predict``
-    (:func:`~imututorial.methods._fast.kernels.kf_predict`) written out; ``FP`` work (3, 3)."""
+    (:func:`~imututorial.methods._kernels.linalg.kf_predict`) written out; ``FP`` work (3, 3)."""
     x0 = F[0, 0] * x[0] + F[0, 1] * x[1] + F[0, 2] * x[2]
     x1 = F[1, 0] * x[0] + F[1, 1] * x[1] + F[1, 2] * x[2]
     x2 = F[2, 0] * x[0] + F[2, 1] * x[1] + F[2, 2] * x[2]
@@ -35,7 +35,7 @@ def _predict3(x, P, F, Q, FP):
 @njit
 def _update3(x, P, z, R, W):
     """Joseph-form update with ``H = I₃`` in place — filterpy's ``update``
-    (:func:`~imututorial.methods._fast.kernels.kf_update`) written out for 3×3; ``W`` work
+    (:func:`~imututorial.methods._kernels.linalg.kf_update`) written out for 3×3; ``W`` work
     (5, 3, 3)."""
     S, SI, K, A, KR = W[0], W[1], W[2], W[3], W[4]
     for i in range(3):

@@ -15,8 +15,8 @@ import math
 
 import numpy as np
 
-from imututorial.methods._fast import kernels
-from imututorial.methods._fast.kernels import njit
+from imututorial.methods._kernels import linalg as kernels
+from imututorial.methods._kernels.linalg import njit
 from imututorial.methods.aiding import GateState
 
 

@@ -10,7 +10,7 @@ One compiled loop per loop of the reference, each doing its arithmetic in the sa
 * :func:`loop_aided`: 6D, decoupled 9D, the magnetic gate, the acceleration low-pass and the
   rest bias (``_loop_aided``).
 
-QUEST's eigenvectors come from the Jacobi kernels (:func:`~imututorial.methods._fast.kernels.
+QUEST's eigenvectors come from the Jacobi kernels (:func:`~imututorial.methods._kernels.linalg.
 jacobi4`) rather than LAPACK: equal up to sign, to rounding over the eigenvalue gap, and every
 use of them fixes the sign as the reference does. The setup (rates, increments, linear
 acceleration, references, the gate's and the rest detector's initial memory) and the assembly
@@ -23,8 +23,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from imututorial.methods._fast.kernels import (
-    _top_eigenvector,
+from imututorial.methods._kernels.linalg import (
     aided_attitude,
     davenport4_into,
     jacobi4,
@@ -32,8 +31,9 @@ from imututorial.methods._fast.kernels import (
     njit,
     rotate_inverse,
     rotate_vec,
+    top_eigenvector,
 )
-from imututorial.methods._fast.quest import quest_sequence
+from imututorial.methods._kernels.quest import quest_sequence
 
 __all__ = ["aided", "fuse", "quest_sequence", "rotated"]
 
@@ -164,7 +164,7 @@ def loop_rotated(g_meas, mag, a_ref, refs, dq, thr, authors, q0, qq0, identity, 
             if continuous:
                 _closest(prev, V, qq[j])
             else:  # the optimum, w ≥ 0
-                _top_eigenvector(K, V, qq[j])
+                top_eigenvector(K, V, qq[j])
         _copy(prev, qq[j])
         has_prev = True
         if fresh and j == 0:
@@ -296,7 +296,7 @@ def loop_aided(
                 if _pair(bv, gx, gy, gz, mj[0], mj[1], mj[2]) <= thr:
                     _quest(bv, refs, wts, K, B, zb, V)
                     qm = qq[j]
-                    _top_eigenvector(K, V, qm)  # the optimum, on q⁻'s side
+                    top_eigenvector(K, V, qm)  # the optimum, on q⁻'s side
                     if qm[0] * pq[0] + qm[1] * pq[1] + qm[2] * pq[2] + qm[3] * pq[3] < 0.0:
                         for i in range(4):
                             qm[i] = -qm[i]

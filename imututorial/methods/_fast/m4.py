@@ -35,7 +35,7 @@ import numba
 import numpy as np
 
 from imututorial.conventions import MM_PER_M
-from imututorial.methods._fast.kernels import JIT, njit, skew
+from imututorial.methods._kernels.linalg import JIT, njit, skew
 from imututorial.methods.m4_chain_ekf import _axes, _Loop
 
 #: the helpers below are only called from compiled code: no Python wrappers (a quarter less

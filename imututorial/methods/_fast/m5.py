@@ -23,7 +23,7 @@ import math
 import numba
 import numpy as np
 
-from imututorial.methods._fast.kernels import JIT, njit
+from imututorial.methods._kernels.linalg import JIT, njit
 
 #: small helpers inlined into their callers (no call or reference-count overhead per point)
 inline = numba.njit(inline="always", **JIT)

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from imututorial.methods._fast.kernels import njit
+from imututorial.methods._kernels.linalg import njit
 
 
 @njit

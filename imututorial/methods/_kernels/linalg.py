@@ -340,12 +340,12 @@ def quest1(b, r, a):
     V = np.empty((4, 4))
     jacobi4(A, V)
     q = np.empty(4)
-    _top_eigenvector(A, V, q)
+    top_eigenvector(A, V, q)
     return q
 
 
 @njit
-def _top_eigenvector(A, V, out):
+def top_eigenvector(A, V, out):
     """The eigenvector of the largest eigenvalue after :func:`jacobi4` (the last of numpy's
     ascending order on ties), sign chosen ``w ≥ 0``
     (:func:`imututorial.rotations.quaternion.canonical`)."""
@@ -383,7 +383,7 @@ def quest_sequence_loop(b, r, a, bad, continuity, threshold, start_index, prev, 
         jacobi4(A, V)
         finite = np.isfinite(V).all()
         if not continuity or k < start_index or not has_prev:
-            _top_eigenvector(A, V, out[k])
+            top_eigenvector(A, V, out[k])
         else:
             par = np.inf
             for i in range(m):  # every pair |b̂ᵢ·b̂ⱼ| above the threshold: hold

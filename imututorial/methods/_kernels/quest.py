@@ -4,7 +4,7 @@
 numpy's batched ``eigh`` costs about 3 µs per 4×4 Davenport matrix and the continuity rule is
 a Python loop over samples; here both run in one compiled loop (:func:`~imututorial.methods.
 _fast.kernels.quest_sequence_loop`, Jacobi eigenvectors). The input checks are the
-original's own (:func:`imututorial.rotations.attitude._sequence_inputs`).
+original's own (:func:`imututorial.rotations.attitude.check_sequence_inputs`).
 """
 
 from __future__ import annotations
@@ -12,8 +12,12 @@ from __future__ import annotations
 import numpy as np
 
 from imututorial.errors import ConfigurationError
-from imututorial.methods._fast import kernels
-from imututorial.rotations.attitude import PARALLEL_THRESHOLD, _observations, _sequence_inputs
+from imututorial.methods._kernels import linalg as kernels
+from imututorial.rotations.attitude import (
+    PARALLEL_THRESHOLD,
+    check_sequence_inputs,
+    unit_observations,
+)
 
 
 def quest_sequence(
@@ -29,7 +33,7 @@ def quest_sequence(
 ) -> tuple[np.ndarray, np.ndarray]:
     """:func:`imututorial.rotations.attitude.quest_sequence` (same arguments, checks and results to
     rounding) for constant references (m, 3) and weights (m,) or ``None``."""
-    b, r, w, prev, bad = _sequence_inputs(
+    b, r, w, prev, bad = check_sequence_inputs(
         body_vectors,
         ref_vectors,
         weights,
@@ -43,7 +47,7 @@ def quest_sequence(
         raise ConfigurationError("fast quest_sequence: constant references and weights only")
     if n == 0:
         return np.empty((0, 4)), np.zeros(0, dtype=bool)
-    _observations(b[:1], r, w)  # the original's checks of the references and weights
+    unit_observations(b[:1], r, w)  # the original's checks of the references and weights
     a = np.ones(m) if w is None else w
     out = np.empty((n, 4))
     held = np.zeros(n, dtype=bool)
