@@ -7,11 +7,13 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: book test test-slow lint fetch data-from-shared lab lock clean help
+.PHONY: book test test-slow lint unit fetch data-from-shared lab lock clean help
 help:
 	@echo "make book   execute and build the book into _build/html (fetches the data if it can)"
 	@echo "make test   lint, a strict book build (executes every chapter once), then the tests"
 	@echo "make test-slow  the long stability runs (marker slow; minutes each), not in make test"
+	@echo "make lint   ruff check and ruff format --check (what make test runs first)"
+	@echo "make unit   the tests without the book (no chapter executed, no build; minutes)"
 	@echo "make fetch  download and verify the authors' recordings into data/recordings"
 	@echo "make data-from-shared  fill the cache from ../shared (recordings and BROAD), verified"
 	@echo "make lab    open the chapters as notebooks in JupyterLab (jupytext)"
@@ -44,15 +46,23 @@ book: $(STAMP)
 # book a reader builds. The method chapters and all-methods share one population evaluation
 # (imututorial.pipelines.population.compare_methods), cached in _build/population-cache for one
 # build.
-test: $(STAMP)
-	$(BIN)/ruff check imututorial tests benchmarks
-	$(BIN)/ruff format --check imututorial tests benchmarks
+test: lint
 	$(MAKE) --no-print-directory data-from-shared
 	rm -rf _build/html _build/.doctrees _build/jupyter_execute _build/population-cache
 	IMUTUTORIAL_REFERENCE_DATA= $(BIN)/python -m imututorial.booktools.execute $(if $(BOOK_JOBS),--jobs $(BOOK_JOBS))
 	IMUTUTORIAL_REFERENCE_DATA= IMUTUTORIAL_BOOK_EXECUTED=_build/.jupyter_cache $(BIN)/jupyter-book build . --all -W -n --keep-going
 	@echo "Book built strictly: $(CURDIR)/_build/html/index.html"
 	IMUTUTORIAL_REFERENCE_DATA= $(BIN)/python -m pytest -n 2 --dist loadfile --durations=30
+
+lint: $(STAMP)
+	$(BIN)/ruff check imututorial tests benchmarks
+	$(BIN)/ruff format --check imututorial tests benchmarks
+
+# The tests that need neither the executed chapters nor the built book (marker notebooks and
+# browser left out), on the cache filled from ../shared as `make test` does.
+unit: $(STAMP)
+	$(MAKE) --no-print-directory data-from-shared
+	IMUTUTORIAL_REFERENCE_DATA= $(BIN)/python -m pytest -n 2 --dist loadfile -m "not slow and not notebooks and not browser"
 
 test-slow: $(STAMP)
 	$(BIN)/python -m pytest -m slow
