@@ -507,3 +507,80 @@ def _stdlib_and_numpy():
 def test_allowed_entries_name_a_known_rule():
     rules = {"layers", "forbidden", "cycle", "private", "lazy"}
     assert all(entry.split(" :: ")[0] in rules for entry in ALLOWED)
+
+
+#: A function's and a module's length limits, in lines (docstrings and comments count: they are
+#: what a reader scrolls). The compiled loops (``@njit``) have their own, higher limit: a
+#: filter's per-sample loop reads best as one body.
+FUNCTION_LINES = 100
+COMPILED_FUNCTION_LINES = 300
+MODULE_LINES = 900
+
+#: Known functions and modules over the limits (``path:name`` / ``path``): may only shrink.
+LONG: set[str] = {
+    "imututorial/calibration/__init__.py",
+    "imututorial/calibration/__init__.py:calibrate_arm",
+    "imututorial/calibration/__init__.py:fit_ellipsoid",
+    "imututorial/calibration/__init__.py:hinge_axes",
+    "imututorial/cli/__init__.py:build_parser",
+    "imututorial/io/chain.py:chain_from_dict",
+    "imututorial/io/datasets.py",
+    "imututorial/io/datasets.py:fetch",
+    "imututorial/io/datasets.py:fetch_zenodo",
+    "imututorial/methods/m1_kf_quest.py:orientation",
+    "imututorial/methods/m2_quat_ekf.py:orientation",
+    "imututorial/methods/m3_complementary.py",
+    "imututorial/methods/m3_complementary.py:_loop_aided",
+    "imututorial/methods/m3_complementary.py:orientation",
+    "imututorial/methods/m3_complementary.py:track",
+    "imututorial/methods/m4_chain_ekf.py",
+    "imututorial/methods/m4_chain_ekf.py:_loop_filterpy",
+    "imututorial/methods/m4_chain_ekf.py:track_chain",
+    "imututorial/methods/m5_dh_ukf.py",
+    "imututorial/methods/m5_dh_ukf.py:arm_model",
+    "imututorial/methods/m5_dh_ukf.py:track_chain",
+    "imututorial/pipelines/broad.py",
+    "imututorial/pipelines/budget.py:_sources",
+    "imututorial/pipelines/budget.py:budget",
+    "imututorial/pipelines/fragility.py:compute",
+    "imututorial/pipelines/population.py",
+    "imututorial/pipelines/population.py:compare_methods",
+    "imututorial/pipelines/reproduce.py",
+    "imututorial/pipelines/reproduce.py:reproduce",
+    "imututorial/pipelines/tracking.py:calibrate_chain",
+    "imututorial/twin/simulate.py:_session",
+    "imututorial/viz/rerun.py:save_arm_recording",
+    "imututorial/viz/rerun.py:save_session_recording",
+}
+
+
+def _compiled(node: ast.AST) -> bool:
+    return any("njit" in ast.unparse(d) or "jit" in ast.unparse(d) for d in node.decorator_list)
+
+
+def _long_functions() -> dict[str, str]:
+    found = {}
+    for module, path in MODULES.items():
+        tree = ast.parse(path.read_text(encoding="utf-8"))
+        rel = path.relative_to(ROOT).as_posix()
+        for node in ast.walk(tree):
+            if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
+                lines = node.end_lineno - node.lineno + 1
+                limit = COMPILED_FUNCTION_LINES if _compiled(node) else FUNCTION_LINES
+                if lines > limit:
+                    found[f"{rel}:{node.name}"] = (
+                        f"{rel}:{node.lineno} {node.name} ({lines} > {limit})"
+                    )
+        lines = len(path.read_text(encoding="utf-8").splitlines())
+        compiled = "njit" in path.read_text(encoding="utf-8")
+        if lines > MODULE_LINES and not compiled:
+            found[rel] = f"{rel} ({lines} lines > {MODULE_LINES})"  # a module
+    return found
+
+
+def test_functions_and_modules_a_screen_or_two_long():
+    found = _long_functions()
+    new = sorted(where for key, where in found.items() if key not in LONG)
+    gone = sorted(key for key in LONG if key not in found)
+    assert not new, "too long (split into named steps):\n  " + "\n  ".join(new)
+    assert not gone, "mended, take out of LONG:\n  " + "\n  ".join(gone)
