@@ -560,8 +560,9 @@ def _compiled(node: ast.AST) -> bool:
 
 def _long_functions() -> dict[str, str]:
     found = {}
-    for module, path in MODULES.items():
-        tree = ast.parse(path.read_text(encoding="utf-8"))
+    for path in MODULES.values():
+        text = path.read_text(encoding="utf-8")
+        tree = ast.parse(text)
         rel = path.relative_to(ROOT).as_posix()
         for node in ast.walk(tree):
             if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
@@ -571,9 +572,8 @@ def _long_functions() -> dict[str, str]:
                     found[f"{rel}:{node.name}"] = (
                         f"{rel}:{node.lineno} {node.name} ({lines} > {limit})"
                     )
-        lines = len(path.read_text(encoding="utf-8").splitlines())
-        compiled = "njit" in path.read_text(encoding="utf-8")
-        if lines > MODULE_LINES and not compiled:
+        lines = len(text.splitlines())
+        if lines > MODULE_LINES and "njit" not in text:
             found[rel] = f"{rel} ({lines} lines > {MODULE_LINES})"  # a module
     return found
 
