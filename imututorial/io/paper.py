@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+import imututorial
 from imututorial.errors import ConfigurationError, DataFormatError
 
 __all__ = [
@@ -159,8 +160,9 @@ RUNS: dict[str, RunProtocol] = {
 
 
 def data_dir() -> Path:
-    """The project's ``data/`` folder (published tables and other small committed data)."""
-    return Path(__file__).resolve().parent.parent / "data"
+    """The project's ``data/`` folder (published tables and other small committed data), beside
+    the package's folder."""
+    return Path(imututorial.__file__).resolve().parent.parent / "data"
 
 
 #: The sidecar describing every file of ``data/`` (Frictionless Data Package, Table Schemas).
