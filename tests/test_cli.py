@@ -172,8 +172,8 @@ def test_twin_out_existing_file(tmp_path: Path, capsys, inside: bool) -> None:
     assert sorted(p.name for p in tmp_path.iterdir()) == ["notes.txt"]
 
 
-# Options several subcommands share; imututorial.cli defines each once (_add_selection_args,
-# _add_study_seed, _add_no_progress, _add_output_args). --out is shared by name only: its
+# Options several subcommands share; imututorial.cli._args defines each once (add_selection_args,
+# add_study_seed, add_no_progress, add_output_args). --out is shared by name only: its
 # default is each command's own output folder.
 SHARED_OPTIONS = {
     "methods": ("reproduce", "evaluate", "budget"),

@@ -194,7 +194,8 @@ def test_fetch_from_mirror_missing_file(server: Server, tmp_path: Path) -> None:
 
 
 def test_cli_fetch_plan() -> None:
-    from imututorial.cli import _fetch_plan, build_parser
+    from imututorial.cli import build_parser
+    from imututorial.cli.fetch import _fetch_plan
 
     def plan(*argv: str):
         return _fetch_plan(build_parser().parse_args(["fetch", *argv]))

@@ -11,6 +11,7 @@ import pytest
 from rerun.chunk import RrdReader
 
 from imututorial import cli
+from imututorial.cli import view as view_command
 from imututorial.conventions import MM_PER_M, xyzw_from_wxyz
 from imututorial.errors import ConfigurationError, DataFormatError
 from imututorial.io.recording import Session, read_session
@@ -39,7 +40,7 @@ def _no_viewer(monkeypatch):
     def refuse(*args, **kwargs):
         raise AssertionError(f"a viewer would have been started: {args}")
 
-    monkeypatch.setattr(cli.subprocess, "call", refuse)
+    monkeypatch.setattr(view_command.subprocess, "call", refuse)
 
 
 @pytest.fixture(scope="module")
@@ -211,7 +212,7 @@ def test_view_without_save_opens_a_temporary_recording(twin_mat, monkeypatch) ->
         assert Path(cmd[-1]).is_file()  # the recording exists while the viewer runs
         return 0
 
-    monkeypatch.setattr(cli.subprocess, "call", fake_call)
+    monkeypatch.setattr(view_command.subprocess, "call", fake_call)
     assert cli.main(["view", str(twin_mat), "--segment", "L_EF", "--web"]) == 0
     (cmd,) = seen
     assert cmd[1:4] == ["--serve-web", "--bind", "127.0.0.1"]
