@@ -520,7 +520,6 @@ LONG: set[str] = {
     "imututorial/calibration/__init__.py:calibrate_arm",
     "imututorial/calibration/__init__.py:fit_ellipsoid",
     "imututorial/calibration/__init__.py:hinge_axes",
-    "imututorial/cli/__init__.py:build_parser",
     "imututorial/io/chain.py:chain_from_dict",
     "imututorial/io/datasets.py",
     "imututorial/io/datasets.py:fetch",
