@@ -252,8 +252,8 @@ def _record_noise(monkeypatch) -> dict[str, list[np.ndarray]]:
     """Record the measurement covariance ``R`` every filter of methods 1, 2 and 5 is run with
     (the matrices handed to their loops, not the calibration they started from)."""
     from imututorial.methods import m5_dh_ukf
-    from imututorial.methods._fast import m1 as fast1
-    from imututorial.methods._fast import m2 as fast2
+    from imututorial.methods.m1_kf_quest import _fast as fast1
+    from imututorial.methods.m2_quat_ekf import _fast as fast2
 
     used: dict[str, list[np.ndarray]] = {"m1": [], "m2": [], "m5": []}
     loop1, loop2, noise5 = fast1.filter_loop, fast2.filter_loop, m5_dh_ukf._noise

@@ -499,7 +499,7 @@ def test_unknown_engine_is_refused_by_orientation(twin):
 
 def test_fast_helpers_equal_the_reference():
     """The compiled copy of the module's own helper (Eq. 14's blend)."""
-    from imututorial.methods._fast import m3 as fast
+    from imututorial.methods.m3_complementary import _fast as fast
 
     rng = np.random.default_rng(3)
     for p, q in zip(quat.random(20, rng), quat.random(20, rng), strict=True):

@@ -678,7 +678,7 @@ def orientation(
     missing = use_mag and not (np.isfinite(mag).all() and np.linalg.norm(mag, axis=1).min() > 0)
     fast = None
     if engine == "fast":
-        from imututorial.methods._fast import m3 as fast
+        from . import _fast as fast
     if not use_mag or missing or p.aiding == "decoupled" or p.mag_rejection:
         q, qq, held, gate_state, acc_lp, rest = (fast.aided if fast else _loop_aided)(
             g_star, mag if use_mag else None, a_rot, refs, dq, p, state, gain, dt, omega

@@ -497,7 +497,7 @@ def orientation(
         x = np.array(state.x, dtype=float)
         P = np.array(state.P, dtype=float)
     if engine == "fast":
-        from imututorial.methods._fast import m1 as fast
+        from . import _fast as fast
 
         x, P, gate_state = fast.filter_loop(
             x, P, A, z, usable, Q, R, R_g, gate, start, xs, ptr, used
@@ -587,7 +587,7 @@ def _decoupled(xs: np.ndarray, up, north, q_previous: np.ndarray | None, engine:
     q = triad_gravity_first(xs[:, :3], xs[:, 3:], up, north)
     held = ~np.isfinite(q).all(axis=1)
     if engine == "fast":
-        from imututorial.methods._fast import m1 as fast
+        from . import _fast as fast
 
         return fast.sign_continuous(q, held, q_previous), held
     prev = None if q_previous is None else np.asarray(q_previous, dtype=float)

@@ -761,7 +761,7 @@ def orientation(
         north if per_sample else (1.0, 0.0, 0.0), acc_alpha, acc_lp, gate,
     )  # fmt: skip
     if engine == "fast":
-        from imututorial.methods._fast import m2 as fast
+        from . import _fast as fast
 
         x, P, acc_lp, gate_state = fast.filter_loop(loop)
     else:
