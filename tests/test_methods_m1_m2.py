@@ -525,6 +525,33 @@ def test_fast_engine_equals_filterpy_with_diagnostics_and_state(realistic, name,
     np.testing.assert_allclose(np.concatenate([first[0], second[0]]), q_r, atol=1e-9)
 
 
+def test_m1_a_state_the_compiled_loop_cannot_take_runs_the_reference_loop(realistic):
+    """A state whose covariance couples the gravity and field blocks (made by hand): the fast
+    engine says it cannot take it, and the dispatcher runs the reference filter loop for it, so
+    both engines filter alike (the compiled QUEST after it agrees to rounding)."""
+    from imututorial.methods.m1_kf_quest import _fast
+
+    sig = realistic.arm("L_EF").segments["forearm"].select(slice(0, 400))
+    p = m1.Params.paper()
+    _, st, _ = _orientation(realistic, "m1", p, sig.select(slice(0, 200)), engine="filterpy")
+    assert _fast.supports(st.P) is None
+    P = st.P.copy()
+    P[0, 3] = P[3, 0] = 0.1 * np.sqrt(P[0, 0] * P[3, 3])
+    assert "couples" in _fast.supports(P)
+    coupled = dataclasses.replace(st, P=P)
+    rest = sig.select(slice(200, None))
+    out = {
+        e: _orientation(realistic, "m1", p, rest, state=coupled, engine=e)
+        for e in ("fast", "filterpy")
+    }
+    (q_f, st_f, d_f), (q_r, st_r, d_r) = out["fast"], out["filterpy"]
+    for key in ("g", "m", "P_trace", "mag_used"):
+        np.testing.assert_array_equal(d_f[key], d_r[key], err_msg=key)
+    np.testing.assert_array_equal(st_f.P, st_r.P)
+    assert np.any(st_f.P[:3, 3:] != 0.0)
+    np.testing.assert_allclose(q_f, q_r, rtol=0, atol=1e-9)
+
+
 @pytest.mark.parametrize("engine", ["fast", "filterpy"])
 def test_both_engines_refuse_bad_input(ideal, engine):
     arm = ideal.arm("L_EF").select(slice(0, 50))

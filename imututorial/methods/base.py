@@ -115,6 +115,55 @@ def segment_chain_trajectory(
     )
 
 
+def track_segments(
+    method: str,
+    arm: ArmInput,
+    state: Any,
+    orientation: Callable[[str, SegmentSignals, Any], tuple[np.ndarray, Any, Mapping]],
+    *,
+    segments: tuple[str, str],
+    needs: Callable[[ArmCalibration, str], bool],
+    needs_what: str,
+    arm_state: Callable[[Any, Any], Any],
+    authors_sign: bool = False,
+) -> Trajectory:
+    """The ``track`` of a per-segment method whose segments run alone (methods 1 and 2).
+
+    Each segment of ``segments`` (root first), in turn: the input must have its signals and
+    ``needs(calibration, segment)`` must hold (else
+    :class:`~imututorial.errors.ConfigurationError`, naming ``needs_what``); then
+    ``orientation(segment, signals, segment_state)`` gives ``(q, state, diagnostics)``, with
+    ``segment_state`` the segment's attribute of ``state`` (``None`` for a fresh run). The
+    diagnostics are gathered as ``"segment/key"``, the final state is ``arm_state(root_state,
+    distal_state)``, and :func:`segment_chain_trajectory` joins the orientations (Eq. 7).
+    """
+    cal = arm.calibration
+    qs: dict[str, np.ndarray] = {}
+    states: dict[str, Any] = {}
+    diag: dict[str, np.ndarray] = {}
+    for seg in segments:
+        if seg not in arm.segments:
+            raise ConfigurationError(f"{method}.track: the input has no {seg!r} segment")
+        if not needs(cal, seg):
+            raise ConfigurationError(
+                f"{method}.track: the calibration has no {needs_what} of {seg}"
+            )
+        seg_state = None if state is None else getattr(state, seg)
+        q, st, d = orientation(seg, arm.segments[seg], seg_state)
+        qs[seg], states[seg] = q, st
+        diag.update({f"{seg}/{k}": v for k, v in d.items()})
+    root, distal = segments
+    return segment_chain_trajectory(
+        method,
+        cal,
+        qs[root],
+        qs[distal],
+        diagnostics=diag,
+        final_state=arm_state(states[root], states[distal]),
+        authors_sign=authors_sign,
+    )
+
+
 _REGISTRY: dict[str, MethodSpec] = {}
 #: name → :class:`MethodSpec` of every registered method (read-only view).
 METHODS: Mapping[str, MethodSpec] = MappingProxyType(_REGISTRY)

@@ -23,8 +23,9 @@ the book chapter on method 1.
 
 Engines (``engine=``): ``"filterpy"`` runs that filter (``_filter_loop``, what the chapter
 reads); ``"fast"`` (the default) runs the same arithmetic compiled
-(``imututorial.methods._fast.m1``: ``P``, ``Q``, ``R`` and ``A_j`` are block-diagonal, so the
-6-state filter is two 3-state ones) and QUEST compiled
+(``imututorial.methods.m1_kf_quest._fast``: ``P``, ``Q``, ``R`` and ``A_j`` are block-diagonal,
+so the 6-state filter is two 3-state ones; a state whose ``P`` couples the blocks, made by
+hand, runs the filterpy loop) and QUEST compiled
 (``imututorial.methods._kernels.quest.quest_sequence``); the setup and the assembly are
 shared, and both give the same result to rounding.
 """
@@ -56,7 +57,7 @@ from imututorial.methods.base import (
     Trajectory,
     check_engine,
     register,
-    segment_chain_trajectory,
+    track_segments,
 )
 from imututorial.rotations.attitude import PARALLEL_THRESHOLD, quest_sequence, quest_weights
 from imututorial.rotations.so3 import exp_so3, skew
@@ -496,18 +497,16 @@ def orientation(
     else:
         x = np.array(state.x, dtype=float)
         P = np.array(state.P, dtype=float)
+    fast = None
     if engine == "fast":
         from . import _fast as fast
-
-        x, P, gate_state = fast.filter_loop(
-            x, P, A, z, usable, Q, R, R_g, gate, start, xs, ptr, used
-        )
-    else:
-        x, P, gate_state = _filter_loop(x, P, A, z, usable, Q, R, R_g, gate, start, xs, ptr, used)
+    # the compiled loop takes every state a run makes; one made by hand may not fit it
+    loop = _filter_loop if fast is None or fast.supports(P) is not None else fast.filter_loop
+    x, P, gate_state = loop(x, P, A, z, usable, Q, R, R_g, gate, start, xs, ptr, used)
 
     n_before = 0 if state is None else state.n_steps
     if p.aiding == "quest" and use_mag:
-        if engine == "fast":
+        if fast is not None:
             from imututorial.methods._kernels.quest import quest_sequence as sequence
         else:
             sequence = quest_sequence
@@ -521,7 +520,7 @@ def orientation(
             q_previous=None if state is None else state.q,
         )
     else:
-        q, held = _decoupled(xs, up, north, None if state is None else state.q, engine)
+        q, held = _decoupled(xs, up, north, None if state is None else state.q, fast)
     if n:
         new_state = State(
             x.copy(), P.copy(), q[-1].copy(), gyro[-1].copy(), n_before + n, gate_state
@@ -581,14 +580,13 @@ def _unit3(v: np.ndarray) -> tuple[float, float, float]:
     return (float(v[0]) / n, float(v[1]) / n, float(v[2]) / n)
 
 
-def _decoupled(xs: np.ndarray, up, north, q_previous: np.ndarray | None, engine: str):
+def _decoupled(xs: np.ndarray, up, north, q_previous: np.ndarray | None, fast=None):
     """TRIAD with gravity exact of the filtered ``[g; m]``, sign-continuous; a row whose
-    filtered field is parallel to gravity holds the previous output (``held``)."""
+    filtered field is parallel to gravity holds the previous output (``held``). ``fast``: the
+    fast engine's module (its compiled sign loop), or None (the loop below)."""
     q = triad_gravity_first(xs[:, :3], xs[:, 3:], up, north)
     held = ~np.isfinite(q).all(axis=1)
-    if engine == "fast":
-        from . import _fast as fast
-
+    if fast is not None:
         return fast.sign_continuous(q, held, q_previous), held
     prev = None if q_previous is None else np.asarray(q_previous, dtype=float)
     for j in range(q.shape[0]):
@@ -618,16 +616,10 @@ def track(
     check_engine(_ENGINE_OWNER, engine, ENGINES)
     p = Params() if params is None else params
     cal = arm.calibration
-    qs: dict[str, np.ndarray] = {}
-    states: dict[str, State] = {}
-    diag: dict[str, np.ndarray] = {}
-    for seg in SEGMENTS:
-        if seg not in arm.segments:
-            raise ConfigurationError(f"m1.track: the input has no {seg!r} segment")
-        if seg not in cal.cov_npose:
-            raise ConfigurationError(f"m1.track: the calibration has no N-pose covariance of {seg}")
-        q, st, d = orientation(
-            arm.segments[seg],
+
+    def one(seg: str, signals: SegmentSignals, seg_state: State | None):
+        return orientation(
+            signals,
             cal.g_ref,
             cal.m_ref,
             p,
@@ -635,19 +627,20 @@ def track(
             cov_mag=cal.cov_npose[seg]["mag"],
             dt=arm.dt,
             gyro_bias=cal.gyro_bias.get(seg),
-            state=None if state is None else getattr(state, seg),
+            state=seg_state,
             engine=engine,
             field_norm=_field_norm(cal, seg),
         )
-        qs[seg], states[seg] = q, st
-        diag.update({f"{seg}/{k}": v for k, v in d.items()})
-    return segment_chain_trajectory(
+
+    return track_segments(
         SPEC_NAME,
-        cal,
-        qs["upper_arm"],
-        qs["forearm"],
-        diagnostics=diag,
-        final_state=ArmState(states["upper_arm"], states["forearm"]),
+        arm,
+        state,
+        one,
+        segments=SEGMENTS,
+        needs=lambda c, seg: seg in c.cov_npose,
+        needs_what="N-pose covariance",
+        arm_state=ArmState,
         authors_sign=p.authors_link_sign,
     )
 

@@ -4,7 +4,9 @@
 The setup (transition matrices, measurements, the start) and the assembly (QUEST or the
 decoupled attitude, state, diagnostics) are the method's own; this replaces its filterpy
 loop (``KalmanFilter.predict`` / ``update`` per sample, and the magnetic gate) and the
-per-sample Python of its assembly.
+per-sample Python of its assembly. The loop relies on a block-diagonal covariance:
+:func:`supports` says when a state lacks it, and the method's dispatcher then runs its
+reference loop.
 """
 
 from __future__ import annotations
@@ -111,19 +113,25 @@ def _loop(x, P, A, z, usable, Q, R, gate_on, gate, tol, start, xs, ptr, used):
     return x, P
 
 
-def filter_loop(x, P, A, z, usable, Q, R, R_g, gate, start, xs, ptr, used):
-    """:func:`imututorial.methods.m1_kf_quest._filter_loop` (same arguments and results):
-    rows ``start:`` of ``xs``, ``ptr``, ``used`` filled; returns ``(x, P, gate_state)``.
+def supports(P) -> str | None:
+    """``None`` if :func:`filter_loop` can continue from the covariance ``P`` (6, 6), else the
+    reason it cannot.
 
     The compiled loop relies on the block-diagonal ``P`` every run of the method has (its
     ``P₀``, ``Q``, ``R`` and transitions are; the filter keeps it so exactly); a state with
-    coupled blocks (made by hand) runs the reference loop instead.
+    coupled gravity and field blocks (made by hand) is for the reference loop.
     """
     P = np.asarray(P, dtype=float)
     if np.any(P[:3, 3:] != 0.0) or np.any(P[3:, :3] != 0.0):
-        from imututorial.methods.m1_kf_quest import _filter_loop
+        return "the covariance couples the gravity and field blocks"
+    return None
 
-        return _filter_loop(x, P, A, z, usable, Q, R, R_g, gate, start, xs, ptr, used)
+
+def filter_loop(x, P, A, z, usable, Q, R, R_g, gate, start, xs, ptr, used):
+    """``imututorial.methods.m1_kf_quest._filter_loop`` (same arguments and results) for a
+    ``P`` that :func:`supports` accepts: rows ``start:`` of ``xs``, ``ptr``, ``used`` filled;
+    returns ``(x, P, gate_state)``."""
+    P = np.asarray(P, dtype=float)
     g = np.full(3, np.nan)
     tol = np.zeros(4)
     if gate is not None:
@@ -168,7 +176,7 @@ def _sign_continuous(q, held, prev, has_prev):
 
 
 def sign_continuous(q, held, q_previous):
-    """The loop of :func:`imututorial.methods.m1_kf_quest._decoupled` (in place)."""
+    """The loop of ``imututorial.methods.m1_kf_quest._decoupled`` (in place)."""
     prev = np.zeros(4) if q_previous is None else np.asarray(q_previous, dtype=float).copy()
     _sign_continuous(q, held, prev, q_previous is not None)
     return q

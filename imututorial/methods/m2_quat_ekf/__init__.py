@@ -28,9 +28,9 @@ Parameters and the differences between the paper and the authors' code are in :c
 
 Engines (``engine=``): ``"filterpy"`` runs that filter (``_filter_loop``, what the chapter
 reads); ``"fast"`` (the default) runs the same arithmetic compiled
-(``imututorial.methods._fast.m2``; with the block-diagonal ``Φ`` of Eq. 13 the 7-state filter
-is a 3-state and a 4-state one) and the QUEST sequence compiled; the setup and the assembly are
-shared, and both give the same result to rounding.
+(``imututorial.methods.m2_quat_ekf._fast``; with the block-diagonal ``Φ`` of Eq. 13 the
+7-state filter is a 3-state and a 4-state one) and the QUEST sequence compiled; the setup and
+the assembly are shared, and both give the same result to rounding.
 """
 
 from __future__ import annotations
@@ -61,7 +61,7 @@ from imututorial.methods.base import (
     Trajectory,
     check_engine,
     register,
-    segment_chain_trajectory,
+    track_segments,
 )
 from imututorial.rotations import quaternion
 from imututorial.rotations.attitude import PARALLEL_THRESHOLD, quest, quest_sequence, quest_weights
@@ -806,16 +806,10 @@ def track(
     check_engine(_ENGINE_OWNER, engine, ENGINES)
     p = Params() if params is None else params
     cal = arm.calibration
-    qs: dict[str, np.ndarray] = {}
-    states: dict[str, State] = {}
-    diag: dict[str, np.ndarray] = {}
-    for seg in SEGMENTS:
-        if seg not in arm.segments:
-            raise ConfigurationError(f"m2.track: the input has no {seg!r} segment")
-        if seg not in cal.cov_npose or seg not in cal.g_npose or seg not in cal.m_npose:
-            raise ConfigurationError(f"m2.track: the calibration has no N-pose data of {seg}")
-        q, st, d = orientation(
-            arm.segments[seg],
+
+    def one(seg: str, signals: SegmentSignals, seg_state: State | None):
+        return orientation(
+            signals,
             cal.g_ref,
             cal.m_ref,
             p,
@@ -824,18 +818,19 @@ def track(
             g_npose=cal.g_npose[seg],
             m_npose=cal.m_npose[seg],
             gyro_bias=cal.gyro_bias.get(seg),
-            state=None if state is None else getattr(state, seg),
+            state=seg_state,
             engine=engine,
         )
-        qs[seg], states[seg] = q, st
-        diag.update({f"{seg}/{k}": v for k, v in d.items()})
-    return segment_chain_trajectory(
+
+    return track_segments(
         SPEC_NAME,
-        cal,
-        qs["upper_arm"],
-        qs["forearm"],
-        diagnostics=diag,
-        final_state=ArmState(states["upper_arm"], states["forearm"]),
+        arm,
+        state,
+        one,
+        segments=SEGMENTS,
+        needs=lambda c, seg: seg in c.cov_npose and seg in c.g_npose and seg in c.m_npose,
+        needs_what="N-pose data",
+        arm_state=ArmState,
         authors_sign=p.authors_link_sign,
     )
 
