@@ -500,10 +500,11 @@ def test_unknown_engine_is_refused_by_orientation(twin):
 def test_fast_helpers_equal_the_reference():
     """The compiled copy of the module's own helper (Eq. 14's blend)."""
     from imututorial.methods.m3_complementary import _fast as fast
+    from imututorial.methods.m3_complementary import _reference
 
     rng = np.random.default_rng(3)
     for p, q in zip(quat.random(20, rng), quat.random(20, rng), strict=True):
-        ref = m3._blend(tuple(p), tuple(q), 0.02)
+        ref = _reference._blend(tuple(p), tuple(q), 0.02)
         np.testing.assert_array_equal(fast.blend(*p, *q, 0.02), ref)
 
 
@@ -511,11 +512,14 @@ def test_prefilter_design_is_cached_and_copied():
     """The Butterworth designs are computed once, and each caller gets its own copy."""
     from scipy.signal import butter
 
+    from imututorial.methods.m3_complementary import _filters
+
     wn = 2.0 * 2.7 * 0.01  # cut-off / Nyquist, as _butter computes it
-    sos = m3._butter(7, 2.7, 0.01, "sos")
+    sos = _filters._butter(7, 2.7, 0.01, "sos")
     np.testing.assert_array_equal(sos, butter(7, wn, output="sos"))
     sos[:] = 0.0  # a caller writing to its copy does not change the next one
-    np.testing.assert_array_equal(m3._butter(7, 2.7, 0.01, "sos"), butter(7, wn, output="sos"))
-    for got, ref in zip(m3._butter(7, 2.7, 0.01, "ba"), butter(7, wn), strict=True):
+    again = _filters._butter(7, 2.7, 0.01, "sos")
+    np.testing.assert_array_equal(again, butter(7, wn, output="sos"))
+    for got, ref in zip(_filters._butter(7, 2.7, 0.01, "ba"), butter(7, wn), strict=True):
         np.testing.assert_array_equal(got, ref)
-    assert m3._butter_design.cache_info().hits >= 1
+    assert _filters._butter_design.cache_info().hits >= 1

@@ -1,5 +1,5 @@
 """Method 3's fast engine: the per-sample loops of :mod:`imututorial.methods.m3_complementary`
-compiled with numba.
+(its ``_reference`` part) compiled with numba.
 
 One compiled loop per loop of the reference, each doing its arithmetic in the same order:
 
@@ -14,9 +14,9 @@ QUEST's eigenvectors come from the Jacobi kernels (:func:`~imututorial.methods._
 jacobi4`) rather than LAPACK: equal up to sign, to rounding over the eigenvalue gap, and every
 use of them fixes the sign as the reference does. The setup (rates, increments, linear
 acceleration, references, the gate's and the rest detector's initial memory) and the assembly
-of the results are the reference's own (``m3_complementary._aided_setup``, ``_aided_result``):
-only the loops are here. Inputs are C-contiguous float64 arrays; memories travel as small
-arrays.
+of the results are shared with the reference (the package's ``_engine``: ``_aided_setup``,
+``_aided_result``): only the loops are here. Inputs are C-contiguous float64 arrays; memories
+travel as small arrays.
 """
 
 from __future__ import annotations
@@ -34,13 +34,16 @@ from imututorial.methods._kernels.linalg import (
     top_eigenvector,
 )
 from imututorial.methods._kernels.quest import quest_sequence
+from imututorial.methods.aiding import GateState
+
+from ._engine import _aided_result, _aided_setup, _zero_vector_error
 
 __all__ = ["aided", "fuse", "quest_sequence", "rotated"]
 
 
 @njit
 def blend(pw, px, py, pz, qw, qx, qy, qz, g):
-    """Eq. 14 for one sample — copy of ``m3_complementary._blend``."""
+    """Eq. 14 for one sample — copy of the reference's ``_blend``."""
     if qw * pw + qx * px + qy * py + qz * pz < 0.0:
         qw, qx, qy, qz = -qw, -qx, -qy, -qz
     w = pw + (qw - pw) * g
@@ -338,7 +341,8 @@ def loop_aided(
 
 
 # ---------------------------------------------------------------------------- the callers
-# Same arguments and results as the reference loops of m3_complementary (which calls them).
+# Same arguments and results as the reference loops (``_reference``; the package's orientation
+# chooses between them).
 
 
 def _start(p, state):
@@ -367,8 +371,6 @@ def fuse(qq, dq, p, state, skip, g):
 
 def rotated(g_meas, mag, a_ref, refs, dq, p, state, g):
     """``_loop_rotated`` of the reference: ``(q, q_quest, held)``."""
-    from imututorial.methods.m3_complementary import _zero_vector_error
-
     n = g_meas.shape[0]
     out, qq, held = np.empty((n, 4)), np.empty((n, 4)), np.zeros(n, dtype=bool)
     q0, qq0, identity = _start(p, state)
@@ -395,9 +397,6 @@ def rotated(g_meas, mag, a_ref, refs, dq, p, state, g):
 
 def aided(g_meas, mag, a_ref, refs, dq, p, state, g, dt, omega=None):
     """``_loop_aided`` of the reference: ``(q, q_quest, held, gate, acc_lp, rest)``."""
-    from imututorial.methods.aiding import GateState
-    from imututorial.methods.m3_complementary import _aided_result, _aided_setup
-
     su = _aided_setup(g_meas, mag, refs, p, state, dt, omega)
     n = g_meas.shape[0]
     out, qq, held = np.empty((n, 4)), np.empty((n, 4)), np.zeros(n, dtype=bool)
