@@ -53,12 +53,13 @@ def _imports(path: Path) -> list[str]:
 
 
 def test_no_method_module_imports_the_twin():
-    files = sorted(METHODS_DIR.glob("*.py"))
+    files = sorted(METHODS_DIR.rglob("*.py"))
     assert len(files) >= 7
     for path in files:
+        name = path.relative_to(METHODS_DIR).as_posix()  # the packages' parts: m3_complementary/...
         bad = [n for n in _imports(path) if n.startswith("imututorial.twin") or ".twin." in n]
-        assert not bad, (path.name, bad)
-        assert "importlib" not in path.read_text(encoding="utf-8"), path.name
+        assert not bad, (name, bad)
+        assert "importlib" not in path.read_text(encoding="utf-8"), name
 
 
 # ---------------------------------------------------------------------------- defaults ≠ twin
