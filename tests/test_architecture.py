@@ -146,8 +146,6 @@ ALLOWED: set[str] = {
     "lazy :: exercises.own → pipelines.tracking",
     "lazy :: exercises.survey → exercises.chapters",
     "lazy :: exercises.survey → io.survey",
-    "lazy :: io.datasets → csv",
-    "lazy :: io.datasets → importlib",
     "lazy :: io.files → io",
     "lazy :: io.imu_table → io.files",
     "lazy :: io.lengths → io.datasets",

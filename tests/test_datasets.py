@@ -30,6 +30,8 @@ from imututorial.io.datasets import (
     FILES,
     FetchReport,
     RemoteFile,
+    _cache,  # the parts whose names the tests replace: a name is patched where it is looked up
+    _verify,
     cache_dir,
     fetch,
     git_blob_sha1,
@@ -186,7 +188,7 @@ def test_git_blob_sha1_known_values(tmp_path: Path) -> None:
     # `git hash-object` of the empty file and of "hello\n"
     assert git_blob_sha1(b"") == "e69de29bb2d1d6434b8b29ae775ad8c2e48c5391"
     assert git_blob_sha1(b"hello\n") == "ce013625030ba8dba906f756967f9e9ca394464a"
-    data = os.urandom(3 * datasets._CHUNK_SIZE + 17)  # several chunks
+    data = os.urandom(3 * _verify._CHUNK_SIZE + 17)  # several chunks
     file = tmp_path / "f.bin"
     file.write_bytes(data)
     expected = hashlib.sha1(b"blob %d\0" % len(data) + data).hexdigest()
@@ -220,18 +222,18 @@ def test_cache_dir_precedence(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -
     assert cache_dir() != tmp_path / "from-env"
     monkeypatch.delenv("IMUTUTORIAL_DATA")
     checkout = tmp_path / "checkout"
-    monkeypatch.setattr(datasets, "_source_checkout_root", lambda: checkout)
+    monkeypatch.setattr(_cache, "_source_checkout_root", lambda: checkout)
     assert cache_dir() == checkout / "data" / "recordings"
-    monkeypatch.setattr(datasets, "_source_checkout_root", lambda: None)
-    assert cache_dir() == Path(datasets.pooch.os_cache("imututorial")).absolute()
+    monkeypatch.setattr(_cache, "_source_checkout_root", lambda: None)
+    assert cache_dir() == Path(_cache.pooch.os_cache("imututorial")).absolute()
 
 
 def test_source_checkout_detection(tmp_path: Path) -> None:
     package = tmp_path / "proj" / "imututorial"
     package.mkdir(parents=True)
-    assert datasets._source_checkout_root(package) is None
+    assert _cache._source_checkout_root(package) is None
     (tmp_path / "proj" / "pyproject.toml").write_text("[project]\n")
-    assert datasets._source_checkout_root(package) == tmp_path / "proj"
+    assert _cache._source_checkout_root(package) == tmp_path / "proj"
 
 
 def test_env_var_selects_fetch_cache(
@@ -493,7 +495,7 @@ def test_locate_remembers_verification(tmp_path: Path, content, registry, monkey
         calls.append(Path(path))
         return real(path)
 
-    monkeypatch.setattr(datasets, "git_blob_sha1", counting)
+    monkeypatch.setattr(_verify, "git_blob_sha1", counting)
     cache = tmp_path / "empty-cache"
     assert locate("X.mat", search=[folder], cache=cache, files=registry) == file
     assert locate("X.mat", search=[folder], cache=cache, files=registry) == file

@@ -166,9 +166,8 @@ def test_without_lengths_the_fallback_warns_and_the_authors_files_get_theirs(
     other = tmp_path / "renamed.mat"
     shutil.copy(fake, other)
     sha = datasets.git_blob_sha1(other)
-    files = dict(datasets.FILES)
-    files["UpS10.mat"] = dataclasses.replace(files["UpS10.mat"], git_sha1=sha)
-    monkeypatch.setattr(datasets, "FILES", files)
+    entry = dataclasses.replace(datasets.FILES["UpS10.mat"], git_sha1=sha)
+    monkeypatch.setitem(datasets.FILES, "UpS10.mat", entry)  # the one registry every part reads
     assert is_authors_recording(other) and is_authors_recording(fake)
     authors = dataclasses.replace(ds, analysis=dataclasses.replace(ds.analysis, path=other))
     with warnings.catch_warnings():
