@@ -57,6 +57,7 @@ import pandas as pd
 from imututorial.errors import ImututorialError
 from imututorial.io import datasets
 from imututorial.pipelines import broad
+from imututorial.pipelines.broad._benchmark import _select_trials
 
 COLUMNS = ("total_deg", "heading_deg", "inclination_deg")
 
@@ -252,7 +253,7 @@ def run_tuning(
 ) -> pd.DataFrame:
     """Every setting of every grid on every selected trial, ``jobs`` trials at a time: one row
     per (method, setting, trial); ``setting`` is the tuple of the axis value labels."""
-    files = broad._select_trials(broad.list_trials(root), trials)
+    files = _select_trials(broad.list_trials(root), trials)
     settings = {m: grid_settings(axes) for m, axes in grids.items()}
     # the slow methods first, so that the two processes finish together
     order = sorted(settings, key=lambda m: m == "m3-pure")
