@@ -78,3 +78,22 @@ def reproduced(stored_results: StoredResults):
     from imututorial.evaluation.experiment import reproduce_stored
 
     return reproduce_stored(stored_results)
+
+
+@pytest.fixture(scope="session")
+def short_ideal_pair():
+    """The ``noise-free`` and ``ideal`` twins (the same body; ``ideal`` adds the units' own
+    noise), one slow and one fast repetition of L_EF and L_SF, built in memory (the noise
+    floors' tests of methods 1 and 5)."""
+    import dataclasses
+
+    from imututorial.pipelines.budget import SHORT_RECORDING
+    from imututorial.pipelines.population import memory_dataset
+    from imututorial.twin import profile
+
+    out = {}
+    for name in ("noise-free", "ideal"):
+        cfg = profile(name)
+        cfg = cfg.replace(motion=dataclasses.replace(cfg.motion, **SHORT_RECORDING))
+        out[name] = memory_dataset(cfg)
+    return out

@@ -557,3 +557,99 @@ def test_fast_unscented_positions_equal_the_reference(model_name, side):
     np.testing.assert_allclose(out[0], el, rtol=0, atol=1e-14)
     np.testing.assert_allclose(out[1], wr, rtol=0, atol=1e-14)
     np.testing.assert_allclose(out[2], cov, rtol=1e-12, atol=1e-18)
+
+
+# ---------------------------------------------------------------------------- noise floor
+#: E vs the Vicon wrist (mm) of method 5 on the short twins of ``short_ideal_pair`` (seed 0),
+#: (L_EF, L_SF), with the accelerometer's two-level floor. Without it the authors' preset gave
+#: 286.0/414.0 noise-free (R = its numerical floor); the paper preset's model errors dwarf
+#: the floor (unchanged, 9.7/12.3). With the magnetometer's floor too the authors' noise-free
+#: L_SF was 237.3 (why no preset sets it: ``Params.mag_noise_floor``).
+M5_NOISE_FREE_VS_IDEAL = {
+    "paper": {"noise-free": (9.7, 12.3), "ideal": (12.0, 18.6)},
+    "authors_code": {"noise-free": (9.3, 100.8), "ideal": (21.3, 207.4)},
+}
+
+
+@pytest.mark.parametrize("preset", ["paper", "authors_code"])
+def test_m5_noise_free_not_worse_than_with_the_units_noise(short_ideal_pair, preset):
+    """Method 5 sets R from the recording's own N-pose rest; below the datasheet density the
+    accelerometer's floor substitutes the authors' units' typical noise, so a noise-free
+    recording is not worse than the same body with the units' noise (L_EF and L_SF)."""
+    import warnings
+
+    from imututorial.pipelines.reproduce import reproduce
+
+    E = {}
+    for name, data in short_ideal_pair.items():
+        with warnings.catch_warnings():  # a short session's fits may warn
+            warnings.simplefilter("ignore")
+            res = reproduce(data, ["m5"], ["L_EF", "L_SF"], preset=preset, progress=False)
+        t1 = res.tables.table1.set_index("trial")["E_mm"]
+        E[name] = (t1["EFE"], t1["SFE"])
+        if name == "noise-free":
+            assert np.abs(res.noise["L_EF"].covariances["upper_arm"]["acc"]).max() < 1e-20
+    want = M5_NOISE_FREE_VS_IDEAL[preset]
+    np.testing.assert_allclose(E["noise-free"], want["noise-free"], atol=0.1)
+    np.testing.assert_allclose(E["ideal"], want["ideal"], atol=0.1)
+    assert all(f <= i for f, i in zip(E["noise-free"], E["ideal"], strict=True))
+
+
+#: UpS1's units of the arms, the ones method 5 uses (shoulder, upper arm, forearm per side).
+_M5_UPS1_UNITS = (
+    "L_Shoulder",
+    "L_upper_arm",
+    "L_lower_arm",
+    "R_Shoulder",
+    "R_upper_arm",
+    "R_lower_arm",
+)
+
+
+def test_m5_noise_floor_leaves_the_real_units_unchanged(ups1):
+    """On the authors' units at rest (UpS1, 100 Hz) the accelerometer's test never fails for
+    an arm unit, so every preset's R is the authors' rule bit for bit; the magnetometer's
+    test (method 1's, off in every preset) would pass them too (it binds on Trunk only); the
+    MTx gyroscope density fails on every one of them but R_upper_arm, whose gyroscope is 4×
+    noisier (why no preset has a gyro floor)."""
+    from imututorial.methods import nominal
+
+    dt = 1.0 / ups1.sample_rate
+    assert dt == pytest.approx(0.01)
+    mag_on = m5.Params(
+        mag_noise_floor=nominal.MAG_NOISE_RELATIVE, mag_noise_typical=nominal.MAG_TYPICAL_RELATIVE
+    )
+    gyro_test = nominal.white_noise_variance(nominal.GYRO_NOISE_DENSITY, dt)
+    gyro_fails = []
+    for limb in _M5_UPS1_UNITS:
+        unit = ups1.imu[limb]
+        cov = {k: np.cov(np.asarray(getattr(unit, k)).T) for k in ("gyro", "acc", "mag")}
+        norm = float(np.median(np.linalg.norm(unit.mag, axis=1)))
+        for p in (m5.Params.paper(), m5.Params.authors_code(), mag_on):
+            out = m5._floored_covariances(cov, dt, norm, p)
+            for got, k in zip(out, ("gyro", "acc", "mag"), strict=True):
+                np.testing.assert_array_equal(got, cov[k])
+        if np.linalg.eigvalsh(cov["gyro"]).min() < gyro_test:
+            gyro_fails.append(limb)
+    assert gyro_fails == [u for u in _M5_UPS1_UNITS if u != "R_upper_arm"]
+
+
+def test_m5_noise_floor_binds_only_below_the_test():
+    from imututorial.methods import nominal
+
+    dt = 0.01
+    typ = nominal.white_noise_variance(nominal.ACC_TYPICAL_DENSITY, dt)
+    zero = {k: np.zeros((3, 3)) for k in ("gyro", "acc", "mag")}
+    gyro, acc, mag = m5._floored_covariances(zero, dt, 80.0, m5.Params.authors_code())
+    np.testing.assert_allclose(acc, typ * np.eye(3), atol=1e-18)
+    assert not gyro.any() and not mag.any()  # no gyro or magnetometer floor in the presets
+    one = dict(zero, acc=np.diag([1e-30, 2e-3, 3e-3]))
+    _, acc, _ = m5._floored_covariances(one, dt, 80.0, m5.Params.paper())
+    np.testing.assert_allclose(acc, np.diag([typ, 2e-3, 3e-3]), atol=1e-18)
+    on = m5.Params(mag_noise_floor=1e-3, mag_noise_typical=3e-3)
+    _, _, mag = m5._floored_covariances(zero, dt, 80.0, on)
+    np.testing.assert_allclose(np.diag(mag), (3e-3 * 80.0) ** 2)
+    with pytest.raises(ConfigurationError, match="acc_noise_typical"):
+        m5.Params(acc_noise_typical=0.001)
+    with pytest.raises(ConfigurationError, match="gyro_noise_floor"):
+        m5.Params(gyro_noise_floor=-1.0)

@@ -646,22 +646,6 @@ def test_m1_noise_floor_removes_the_noise_free_blow_up(monkeypatch, preset):
     assert real == real_raw  # never binds on noisy rest data
 
 
-@pytest.fixture(scope="module")
-def short_ideal_pair():
-    """The ``noise-free`` and ``ideal`` twins (the same body; ``ideal`` adds the units' own
-    noise), one slow and one fast repetition of L_EF and L_SF, built in memory."""
-    from imututorial.pipelines.budget import SHORT_RECORDING
-    from imututorial.pipelines.population import memory_dataset
-    from imututorial.twin import profile
-
-    out = {}
-    for name in ("noise-free", "ideal"):
-        cfg = profile(name)
-        cfg = cfg.replace(motion=dataclasses.replace(cfg.motion, **SHORT_RECORDING))
-        out[name] = memory_dataset(cfg)
-    return out
-
-
 #: E vs the Vicon wrist (mm) of method 1 on the short twins of ``short_ideal_pair``, (L_EF,
 #: L_SF). Measured with the two-level floor: noise-free 18.9/69.3 (paper), 20.2/66.7 (authors'
 #: code) against 37.2/116.8 and 26.2/75.8 on the units' noise. (Full protocol, same body:

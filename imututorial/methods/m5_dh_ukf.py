@@ -612,13 +612,44 @@ class Params:
         upper-arm unit's covariances.
     r_floor
         Variance added to the diagonal of each block (gyro (rad/s)², acc g², mag unit²): a
-        numerical floor that keeps ``S`` invertible when the N-pose covariances vanish (ideal
-        data); the model errors are ``model_error``. The noise floor of this method's N-pose
-        rule is ``model_error`` (:meth:`paper`: 0.024 rad/s, 0.38 m/s², 5 % of the field, far
-        above the sensors' white noise, e.g. the Xsens MTx densities of
-        :mod:`imututorial.methods.nominal`, so a noise-free recording cannot make ``R``
-        vanish); :meth:`authors_code` keeps the authors' rule and has only this numerical
-        floor (1e-9).
+        numerical floor that keeps ``S`` invertible; the model errors are ``model_error``,
+        the noise floor of the N-pose rule the ``*_noise_floor`` fields.
+    acc_noise_floor
+        The noise floor's test for the accelerometer's N-pose covariance (m/s²)², before
+        ``r_scale`` and ``acc_cov_in_g``: a white-noise density, m/s²/√Hz, at the per-sample
+        variance ``σ²/T``; an eigenvalue below it is not sensor noise (a simulation, a
+        processed signal) and is replaced by ``acc_noise_typical``
+        (:func:`~imututorial.methods.nominal.floor_covariance`, as method 1's); ``None``: no
+        floor. Not in the paper or the authors' code; without it a noise-free recording gives
+        the authors' preset (whose R is their rule only) ``R ≈ r_floor``, and on the short twin
+        (seed 0) L_EF/L_SF land at 286/414 mm against 21/207 mm with the units' noise (with
+        the floor 9/101). Default the Xsens MTx's 0.002 m/s²/√Hz
+        (:data:`~imututorial.methods.nominal.ACC_NOISE_DENSITY`); on the real units' rest
+        (UpS1) the smallest eigenvalue is 2.3-7.7× the test, so it does not bind on real data
+        and every preset has it (the paper preset's ``model_error`` dwarfs it anyway).
+    acc_noise_typical
+        The density (m/s²/√Hz, variance ``σ²/T``) that replaces an eigenvalue below the test:
+        the authors' units' typical rest noise, 0.007 (UpS1;
+        :data:`~imututorial.methods.nominal.ACC_TYPICAL_DENSITY`); ``None``: the test's value.
+    mag_noise_floor, mag_noise_typical
+        The same for the magnetometer, σ per sample as a fraction of the unit's N-pose field
+        norm (:data:`~imututorial.methods.nominal.MAG_NOISE_RELATIVE`, the MTx's, and
+        :data:`~imututorial.methods.nominal.MAG_TYPICAL_RELATIVE`, 0.3 %, method 1's values);
+        ``None`` (every preset): no floor. On UpS1 it would bind only on the Trunk unit, which
+        method 5 does not use; on the short twin it makes the authors' preset's noise-free L_SF
+        worse than with the units' noise (237 against 207 mm with the accelerometer's floor:
+        the substitute, 0.3 % of the field, trusts the field 3.4× more in σ than the N-pose
+        rest of the twin with noise, which also holds the body's sway), so no preset sets
+        it.
+    gyro_noise_floor, gyro_noise_typical
+        The same for the gyroscope (rad/s/√Hz); ``None`` (every preset): no floor, a noise-free
+        gyroscope then gives ``R_ω ≈ r_floor``, right for a gyroscope without noise (method 2's
+        argument). The Xsens MTx's 0.05 °/s/√Hz
+        (:data:`~imututorial.methods.nominal.GYRO_NOISE_DENSITY`) fails the real units as a
+        test: their rest variance (UpS1) is 0.10-0.15 of its ``σ²/T`` on every arm unit but
+        R_upper_arm (static σ 0.017 rad/s), and
+        their typical static σ, 0.003-0.004 rad/s (matlab reference §1), is below it, so it
+        would change every preset's results on real data.
     use_gyro_bias
         Subtract the calibration's at-rest gyro bias (neither the paper nor the authors).
     position_output
@@ -693,6 +724,12 @@ class Params:
     acc_cov_in_g: bool = True
     r_from_upper_arm: bool = False
     r_floor: tuple[float, float, float] = (1e-9, 1e-9, 1e-9)
+    acc_noise_floor: float | None = nominal.ACC_NOISE_DENSITY
+    acc_noise_typical: float | None = nominal.ACC_TYPICAL_DENSITY
+    mag_noise_floor: float | None = None
+    mag_noise_typical: float | None = None
+    gyro_noise_floor: float | None = None
+    gyro_noise_typical: float | None = None
     use_gyro_bias: bool = False
     position_output: Literal["unscented", "mean"] = "mean"
     angles_output: Literal["lagged", "posterior"] = "posterior"
@@ -724,6 +761,16 @@ class Params:
             v = getattr(self, name)
             if len(v) != 3 or not all(math.isfinite(x) and x >= 0 for x in v):
                 raise ConfigurationError(f"m5 Params.{name} needs 3 finite values ≥ 0, got {v}")
+        for sensor in ("acc", "mag", "gyro"):
+            test, typical = (getattr(self, f"{sensor}_noise_{k}") for k in ("floor", "typical"))
+            for name, v in ((f"{sensor}_noise_floor", test), (f"{sensor}_noise_typical", typical)):
+                if v is not None and not (math.isfinite(v) and v >= 0):
+                    raise ConfigurationError(f"m5 Params.{name} must be ≥ 0 or None, got {v!r}")
+            if test is not None and typical is not None and typical < test:
+                raise ConfigurationError(
+                    f"m5 Params.{sensor}_noise_typical ({typical!r}) must not be below "
+                    f"{sensor}_noise_floor ({test!r})"
+                )
         if len(self.lever_arm_offset_m) != 3 or len(self.clavicle_offset_m) != 3:
             raise ConfigurationError("m5 Params: offsets need 3 values")
         if not (math.isfinite(self.p0) and self.p0 > 0):
@@ -1039,6 +1086,36 @@ def _sensor_models(model: ArmModel, segments: tuple[str, ...], arm: ArmInput, p:
     return tuple(out)
 
 
+def _floored_covariances(
+    cov: Mapping[str, np.ndarray], dt: float, field_norm: float | None, p: Params
+) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """A unit's rest covariances (gyro (rad/s)², acc (m/s²)², mag or ``None``) through the
+    noise floor of :class:`Params` (``*_noise_floor`` the test at period ``dt``, the field's
+    relative to ``field_norm``, an eigenvalue below it replaced by ``*_noise_typical``:
+    :func:`~imututorial.methods.nominal.floor_covariance`), before ``r_scale``."""
+
+    def density(test, typical):
+        if test is None:
+            return None, None
+        sub = None if typical is None else nominal.white_noise_variance(typical, dt)
+        return nominal.white_noise_variance(test, dt), sub
+
+    gyro = nominal.floor_covariance(
+        np.asarray(cov["gyro"], float), *density(p.gyro_noise_floor, p.gyro_noise_typical)
+    )
+    acc = nominal.floor_covariance(
+        np.asarray(cov["acc"], float), *density(p.acc_noise_floor, p.acc_noise_typical)
+    )
+    if "mag" not in cov:
+        return gyro, acc, None
+    mag_test = mag_sub = None
+    if p.mag_noise_floor is not None and field_norm:
+        mag_test = (p.mag_noise_floor * field_norm) ** 2
+        if p.mag_noise_typical is not None:
+            mag_sub = (p.mag_noise_typical * field_norm) ** 2
+    return gyro, acc, nominal.floor_covariance(np.asarray(cov["mag"], float), mag_test, mag_sub)
+
+
 def _noise(segments: tuple[str, ...], arm: ArmInput, p: Params) -> np.ndarray:
     cal = arm.calibration
     blocks = []
@@ -1046,8 +1123,9 @@ def _noise(segments: tuple[str, ...], arm: ArmInput, p: Params) -> np.ndarray:
         src = "upper_arm" if p.r_from_upper_arm else seg
         if src not in cal.cov_npose:
             raise ConfigurationError(f"method 5 needs the N-pose covariances of {src!r}")
-        c = cal.cov_npose[src]
-        acc = np.asarray(c["acc"], dtype=float) / (GRAVITY**2 if p.acc_cov_in_g else 1.0)
+        src_norm = float(np.linalg.norm(cal.m_npose[src])) if src in cal.m_npose else None
+        gyro, acc, mag = _floored_covariances(cal.cov_npose[src], arm.dt, src_norm, p)
+        acc = acc / (GRAVITY**2 if p.acc_cov_in_g else 1.0)
         extra = np.zeros(3)
         if p.model_error is not None:
             m_norm = float(np.linalg.norm(cal.m_npose[seg])) if seg in cal.m_npose else 0.0
@@ -1055,7 +1133,7 @@ def _noise(segments: tuple[str, ...], arm: ArmInput, p: Params) -> np.ndarray:
             extra = np.array([sg**2, (sa / GRAVITY) ** 2, (sm * m_norm) ** 2])
         for k, m, e in zip(
             p.r_scale,
-            (np.asarray(c["gyro"], float), acc, np.asarray(c["mag"], float)),
+            (gyro, acc, mag),
             extra,
             strict=True,
         ):
@@ -1707,12 +1785,11 @@ def track_chain(
     # R: each unit's rest covariances (acc in g²) plus the model errors and the floor
     blocks = []
     for iu, c in enumerate(pb.cov):
-        covs = [
-            np.asarray(c["gyro"], float),
-            np.asarray(c["acc"], float) / (GRAVITY**2 if p.acc_cov_in_g else 1.0),
-        ]
+        norm = float(np.linalg.norm(pb.m0[iu])) if pb.m0 is not None else None
+        gyro, acc, mag = _floored_covariances(c, dt, norm, p)
+        covs = [gyro, acc / (GRAVITY**2 if p.acc_cov_in_g else 1.0)]
         if pb.m0 is not None:
-            covs.append(np.asarray(c["mag"], float))
+            covs.append(mag)
         extra = np.zeros(3)
         if p.model_error is not None:
             sg, sa, sm = p.model_error
