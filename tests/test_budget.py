@@ -251,12 +251,12 @@ def test_budget_does_not_depend_on_the_workers(small):
 def _record_noise(monkeypatch) -> dict[str, list[np.ndarray]]:
     """Record the measurement covariance ``R`` every filter of methods 1, 2 and 5 is run with
     (the matrices handed to their loops, not the calibration they started from)."""
-    from imututorial.methods import m5_dh_ukf
     from imututorial.methods._fast import m1 as fast1
     from imututorial.methods._fast import m2 as fast2
+    from imututorial.methods.m5_dh_ukf import _engine as m5_engine  # where _setup calls _noise
 
     used: dict[str, list[np.ndarray]] = {"m1": [], "m2": [], "m5": []}
-    loop1, loop2, noise5 = fast1.filter_loop, fast2.filter_loop, m5_dh_ukf._noise
+    loop1, loop2, noise5 = fast1.filter_loop, fast2.filter_loop, m5_engine._noise
 
     def rec1(x, P, A, z, usable, Q, R, *rest):
         used["m1"].append(np.array(R))
@@ -273,7 +273,7 @@ def _record_noise(monkeypatch) -> dict[str, list[np.ndarray]]:
 
     monkeypatch.setattr(fast1, "filter_loop", rec1)
     monkeypatch.setattr(fast2, "filter_loop", rec2)
-    monkeypatch.setattr(m5_dh_ukf, "_noise", rec5)
+    monkeypatch.setattr(m5_engine, "_noise", rec5)
     return used
 
 

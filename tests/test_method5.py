@@ -24,6 +24,9 @@ from imututorial.evaluation.experiment import evaluate_wrist
 from imututorial.methods import METHODS
 from imututorial.methods import m5_dh_ukf as m5
 from imututorial.methods.base import ArmInput, SegmentSignals
+from imututorial.methods.m5_dh_ukf import _engine as m5_engine
+from imututorial.methods.m5_dh_ukf import _model as m5_model
+from imututorial.methods.m5_dh_ukf import _ukf as m5_ukf
 from imututorial.pipelines.reproduce import protocol_for, twin_dataset
 from imututorial.rotations.so3 import vee
 from imututorial.twin import TwinConfig
@@ -370,7 +373,7 @@ def test_linear_and_sigma_point_predictions_agree(realistic):
 def test_fast_measurement_equals_measurement(model_name, side, authors_options):
     """The fast engine's Eq. 22 on sigma points equals :func:`m5.measurement`; sharing the
     frames of the unchanged joints with the wrapped mean changes no bit."""
-    from imututorial.methods._fast import m5 as fast
+    from imututorial.methods.m5_dh_ukf import _fast as fast
 
     rng = np.random.default_rng(5)
     model = m5.arm_model(model_name, LA, LF, side)
@@ -394,9 +397,9 @@ def test_fast_measurement_equals_measurement(model_name, side, authors_options):
     A = rng.normal(size=(n, n))
     U = np.linalg.cholesky(0.01 * A @ A.T + 1e-3 * np.eye(n)).T
     sig = np.concatenate([x[None], x[None] + U, x[None] - U])
-    sig[1:, angles] = m5._wrap(sig[1:, angles])
+    sig[1:, angles] = m5_model._wrap(sig[1:, angles])
     base = x.copy()
-    base[angles] = m5._wrap(base[angles])
+    base[angles] = m5_model._wrap(base[angles])
     gsign = -1.0 if authors_options else 1.0
     ref = m5.measurement(model, sensors, sig, gsign)
     ch = model.chain
@@ -487,9 +490,9 @@ def test_engines_undo_the_same_updates(realistic):
 
 
 def _divergence_loop(nis, P_diag, rejected, angle_idx, p, dim_z, diverged, window):
-    """The per-sample bookkeeping :func:`m5._divergence` replaces (as the loops had it)."""
+    """The per-sample bookkeeping :func:`m5_engine._divergence` replaces (as the loops had it)."""
     buf = list(window)
-    bound = None if p.nis_probability is None else p.nis_factor * m5._chi2(
+    bound = None if p.nis_probability is None else p.nis_factor * m5_engine._chi2(
         p.divergence_window * dim_z, p.nis_probability
     )  # fmt: skip
     div = np.zeros(len(nis), dtype=bool)
@@ -526,7 +529,7 @@ def test_divergence_bookkeeping_equals_the_per_sample_loop(window_size, prob, st
     rejected[170] = True
     window = rng.chisquare(dim_z, window_size)
     angle_idx = np.array([0, 3])
-    got = m5._divergence(nis, P_diag, rejected, angle_idx, p, dim_z, start, window)
+    got = m5_engine._divergence(nis, P_diag, rejected, angle_idx, p, dim_z, start, window)
     want = _divergence_loop(nis, P_diag, rejected, angle_idx, p, dim_z, start, window)
     np.testing.assert_array_equal(got[0], want[0])
     assert got[1] == want[1]
@@ -536,7 +539,7 @@ def test_divergence_bookkeeping_equals_the_per_sample_loop(window_size, prob, st
 @pytest.mark.parametrize("model_name", ["authors_5dof", "paper_7dof"])
 @pytest.mark.parametrize("side", ["L", "R"])
 def test_fast_unscented_positions_equal_the_reference(model_name, side):
-    from imututorial.methods._fast import m5 as fast
+    from imututorial.methods.m5_dh_ukf import _fast as fast
 
     rng = np.random.default_rng(9)
     model = m5.arm_model(model_name, LA, LF, side)
@@ -544,8 +547,8 @@ def test_fast_unscented_positions_equal_the_reference(model_name, side):
     xs = rng.normal(size=(k, n))
     A = rng.normal(size=(k, n, n))
     Ps = 1e-3 * A @ np.swapaxes(A, -1, -2) + 1e-4 * np.eye(n)
-    points = m5._SigmaPoints(n, alpha=1.0, beta=2.0, kappa=1.0)
-    el, wr, cov = m5._unscented_positions(model, xs, Ps, points, m5._RobustSqrt(), None)
+    points = m5_ukf._SigmaPoints(n, alpha=1.0, beta=2.0, kappa=1.0)
+    el, wr, cov = m5_engine._unscented_positions(model, xs, Ps, points, m5_ukf._RobustSqrt(), None)
     ch = model.chain
     out = np.empty((k, 3)), np.empty((k, 3)), np.empty((k, 3, 3))
     frames = np.array([model.shoulder_frame, model.elbow_frame, model.wrist_frame])
@@ -626,7 +629,7 @@ def test_m5_noise_floor_leaves_the_real_units_unchanged(ups1):
         cov = {k: np.cov(np.asarray(getattr(unit, k)).T) for k in ("gyro", "acc", "mag")}
         norm = float(np.median(np.linalg.norm(unit.mag, axis=1)))
         for p in (m5.Params.paper(), m5.Params.authors_code(), mag_on):
-            out = m5._floored_covariances(cov, dt, norm, p)
+            out = m5_engine._floored_covariances(cov, dt, norm, p)
             for got, k in zip(out, ("gyro", "acc", "mag"), strict=True):
                 np.testing.assert_array_equal(got, cov[k])
         if np.linalg.eigvalsh(cov["gyro"]).min() < gyro_test:
@@ -640,14 +643,14 @@ def test_m5_noise_floor_binds_only_below_the_test():
     dt = 0.01
     typ = nominal.white_noise_variance(nominal.ACC_TYPICAL_DENSITY, dt)
     zero = {k: np.zeros((3, 3)) for k in ("gyro", "acc", "mag")}
-    gyro, acc, mag = m5._floored_covariances(zero, dt, 80.0, m5.Params.authors_code())
+    gyro, acc, mag = m5_engine._floored_covariances(zero, dt, 80.0, m5.Params.authors_code())
     np.testing.assert_allclose(acc, typ * np.eye(3), atol=1e-18)
     assert not gyro.any() and not mag.any()  # no gyro or magnetometer floor in the presets
     one = dict(zero, acc=np.diag([1e-30, 2e-3, 3e-3]))
-    _, acc, _ = m5._floored_covariances(one, dt, 80.0, m5.Params.paper())
+    _, acc, _ = m5_engine._floored_covariances(one, dt, 80.0, m5.Params.paper())
     np.testing.assert_allclose(acc, np.diag([typ, 2e-3, 3e-3]), atol=1e-18)
     on = m5.Params(mag_noise_floor=1e-3, mag_noise_typical=3e-3)
-    _, _, mag = m5._floored_covariances(zero, dt, 80.0, on)
+    _, _, mag = m5_engine._floored_covariances(zero, dt, 80.0, on)
     np.testing.assert_allclose(np.diag(mag), (3e-3 * 80.0) ** 2)
     with pytest.raises(ConfigurationError, match="acc_noise_typical"):
         m5.Params(acc_noise_typical=0.001)

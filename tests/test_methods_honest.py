@@ -27,6 +27,7 @@ from imututorial.evaluation.experiment import evaluate_wrist
 from imututorial.methods import METHODS, nominal
 from imututorial.methods import m4_chain_ekf as m4
 from imututorial.methods import m5_dh_ukf as m5
+from imututorial.methods.m5_dh_ukf import _engine as m5_engine
 from imututorial.pipelines.reproduce import protocol_for, twin_dataset
 from imututorial.twin import TwinConfig
 from imututorial.twin import sensors as twin_sensors
@@ -53,7 +54,7 @@ def _imports(path: Path) -> list[str]:
 
 
 def test_no_method_module_imports_the_twin():
-    files = sorted(METHODS_DIR.glob("*.py"))
+    files = sorted(METHODS_DIR.rglob("*.py"))
     assert len(files) >= 7
     for path in files:
         bad = [n for n in _imports(path) if n.startswith("imututorial.twin") or ".twin." in n]
@@ -137,7 +138,7 @@ def test_m5_paper_divergence_test_can_fire():
     """The paper preset's NIS bound is a χ² bound over a window, not 1e4 · dim."""
     p = m5.Params.paper()
     dim_z = 27
-    bound = p.nis_factor * m5._chi2(p.divergence_window * dim_z, p.nis_probability)
+    bound = p.nis_factor * m5_engine._chi2(p.divergence_window * dim_z, p.nis_probability)
     assert bound / (p.divergence_window * dim_z) < 50.0
     assert m5.Params.authors_code().nis_probability is None
 

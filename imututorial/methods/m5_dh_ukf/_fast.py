@@ -23,7 +23,9 @@ import math
 import numba
 import numpy as np
 
+from imututorial.conventions import GRAVITY
 from imututorial.methods._kernels.linalg import JIT, njit
+from imututorial.methods.m5_dh_ukf._engine import _UNSCENTED_CHUNK, _Loop, _UnscentedOutput
 
 #: small helpers inlined into their callers (no call or reference-count overhead per point)
 inline = numba.njit(inline="always", **JIT)
@@ -791,13 +793,11 @@ _JITTER = np.array([10.0**k for k in range(-12, -3)])
 
 
 def loop(run):
-    """The fast loop over a :func:`~imututorial.methods.m5_dh_ukf._setup` result.
+    """The fast loop over a ``_engine._setup`` result.
 
     Returns the same ``_Loop`` as the reference loop (the unscented position output by
     :func:`positions_unscented`, in batches of ``_UNSCENTED_CHUNK`` posteriors).
     """
-    from imututorial.conventions import GRAVITY
-    from imututorial.methods.m5_dh_ukf import _UNSCENTED_CHUNK, _Loop, _UnscentedOutput
 
     p, chain, sensors = run.p, run.model.chain, run.sensors
     Z = np.ascontiguousarray(run.Z, dtype=float)
