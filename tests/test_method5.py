@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 
 from imututorial.calibration import arm_input, calibrate_arm
+from imututorial.conventions import GRAVITY
 from imututorial.errors import ConfigurationError
 from imututorial.evaluation.experiment import evaluate_wrist
 from imututorial.methods import METHODS
@@ -410,7 +411,7 @@ def test_fast_measurement_equals_measurement(model_name, side, authors_options):
         np.array([s.double_count for s in sensors]),
         np.array([0 if s.lever_mode == "sensor_x" else 1 for s in sensors]),
         np.stack([s.lever for s in sensors]), np.stack([s.m0 for s in sensors]), gsign,
-        m5.GRAVITY, fast.measure_workspace(model.n_joints, ref.shape[1], ch.mirror),
+        GRAVITY, fast.measure_workspace(model.n_joints, ref.shape[1], ch.mirror),
     )  # fmt: skip
     shared, alone = np.empty_like(ref), np.empty_like(ref)
     fast._measure(sig, base, *args, shared)
