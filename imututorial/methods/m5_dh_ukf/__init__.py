@@ -26,7 +26,7 @@ filterpy's.
 
 Engines (:func:`track`'s ``engine``): ``"filterpy"`` runs :class:`BatchedUKF` (the filter
 the chapter reads); ``"fast"`` (the default) runs the same arithmetic as one compiled loop
-(``imututorial.methods._fast.m5``: the sigma points from the upper Cholesky factor of
+(``imututorial.methods.m5_dh_ukf._fast``: the sigma points from the upper Cholesky factor of
 ``(λ+n)P`` with the same jitter, Eq. 22 on every point, filterpy's weights and update, the
 gain through a Cholesky factor of ``S``). Both share the setup (``_setup``: model,
 mountings, R, the input checks) and the assembly of the Trajectory; they agree to rounding
