@@ -19,11 +19,15 @@ import numpy as np
 import pytest
 
 from imututorial.calibration import arm_input, calibrate_arm
+from imututorial.conventions import GRAVITY
 from imututorial.errors import ConfigurationError
 from imututorial.evaluation.experiment import evaluate_wrist
 from imututorial.methods import METHODS
 from imututorial.methods import m5_dh_ukf as m5
 from imututorial.methods.base import ArmInput, SegmentSignals
+from imututorial.methods.m5_dh_ukf import _engine as m5_engine
+from imututorial.methods.m5_dh_ukf import _model as m5_model
+from imututorial.methods.m5_dh_ukf import _ukf as m5_ukf
 from imututorial.pipelines.reproduce import protocol_for, twin_dataset
 from imututorial.rotations.so3 import vee
 from imututorial.twin import TwinConfig
@@ -370,7 +374,7 @@ def test_linear_and_sigma_point_predictions_agree(realistic):
 def test_fast_measurement_equals_measurement(model_name, side, authors_options):
     """The fast engine's Eq. 22 on sigma points equals :func:`m5.measurement`; sharing the
     frames of the unchanged joints with the wrapped mean changes no bit."""
-    from imututorial.methods._fast import m5 as fast
+    from imututorial.methods.m5_dh_ukf import _fast as fast
 
     rng = np.random.default_rng(5)
     model = m5.arm_model(model_name, LA, LF, side)
@@ -394,9 +398,9 @@ def test_fast_measurement_equals_measurement(model_name, side, authors_options):
     A = rng.normal(size=(n, n))
     U = np.linalg.cholesky(0.01 * A @ A.T + 1e-3 * np.eye(n)).T
     sig = np.concatenate([x[None], x[None] + U, x[None] - U])
-    sig[1:, angles] = m5._wrap(sig[1:, angles])
+    sig[1:, angles] = m5_model._wrap(sig[1:, angles])
     base = x.copy()
-    base[angles] = m5._wrap(base[angles])
+    base[angles] = m5_model._wrap(base[angles])
     gsign = -1.0 if authors_options else 1.0
     ref = m5.measurement(model, sensors, sig, gsign)
     ch = model.chain
@@ -407,7 +411,7 @@ def test_fast_measurement_equals_measurement(model_name, side, authors_options):
         np.array([s.double_count for s in sensors]),
         np.array([0 if s.lever_mode == "sensor_x" else 1 for s in sensors]),
         np.stack([s.lever for s in sensors]), np.stack([s.m0 for s in sensors]), gsign,
-        m5.GRAVITY, fast.measure_workspace(model.n_joints, ref.shape[1], ch.mirror),
+        GRAVITY, fast.measure_workspace(model.n_joints, ref.shape[1], ch.mirror),
     )  # fmt: skip
     shared, alone = np.empty_like(ref), np.empty_like(ref)
     fast._measure(sig, base, *args, shared)
@@ -487,9 +491,9 @@ def test_engines_undo_the_same_updates(realistic):
 
 
 def _divergence_loop(nis, P_diag, rejected, angle_idx, p, dim_z, diverged, window):
-    """The per-sample bookkeeping :func:`m5._divergence` replaces (as the loops had it)."""
+    """The per-sample bookkeeping :func:`m5_engine._divergence` replaces (as the loops had it)."""
     buf = list(window)
-    bound = None if p.nis_probability is None else p.nis_factor * m5._chi2(
+    bound = None if p.nis_probability is None else p.nis_factor * m5_engine._chi2(
         p.divergence_window * dim_z, p.nis_probability
     )  # fmt: skip
     div = np.zeros(len(nis), dtype=bool)
@@ -526,7 +530,7 @@ def test_divergence_bookkeeping_equals_the_per_sample_loop(window_size, prob, st
     rejected[170] = True
     window = rng.chisquare(dim_z, window_size)
     angle_idx = np.array([0, 3])
-    got = m5._divergence(nis, P_diag, rejected, angle_idx, p, dim_z, start, window)
+    got = m5_engine._divergence(nis, P_diag, rejected, angle_idx, p, dim_z, start, window)
     want = _divergence_loop(nis, P_diag, rejected, angle_idx, p, dim_z, start, window)
     np.testing.assert_array_equal(got[0], want[0])
     assert got[1] == want[1]
@@ -536,7 +540,7 @@ def test_divergence_bookkeeping_equals_the_per_sample_loop(window_size, prob, st
 @pytest.mark.parametrize("model_name", ["authors_5dof", "paper_7dof"])
 @pytest.mark.parametrize("side", ["L", "R"])
 def test_fast_unscented_positions_equal_the_reference(model_name, side):
-    from imututorial.methods._fast import m5 as fast
+    from imututorial.methods.m5_dh_ukf import _fast as fast
 
     rng = np.random.default_rng(9)
     model = m5.arm_model(model_name, LA, LF, side)
@@ -544,8 +548,8 @@ def test_fast_unscented_positions_equal_the_reference(model_name, side):
     xs = rng.normal(size=(k, n))
     A = rng.normal(size=(k, n, n))
     Ps = 1e-3 * A @ np.swapaxes(A, -1, -2) + 1e-4 * np.eye(n)
-    points = m5._SigmaPoints(n, alpha=1.0, beta=2.0, kappa=1.0)
-    el, wr, cov = m5._unscented_positions(model, xs, Ps, points, m5._RobustSqrt(), None)
+    points = m5_ukf._SigmaPoints(n, alpha=1.0, beta=2.0, kappa=1.0)
+    el, wr, cov = m5_engine._unscented_positions(model, xs, Ps, points, m5_ukf._RobustSqrt(), None)
     ch = model.chain
     out = np.empty((k, 3)), np.empty((k, 3)), np.empty((k, 3, 3))
     frames = np.array([model.shoulder_frame, model.elbow_frame, model.wrist_frame])
@@ -557,3 +561,99 @@ def test_fast_unscented_positions_equal_the_reference(model_name, side):
     np.testing.assert_allclose(out[0], el, rtol=0, atol=1e-14)
     np.testing.assert_allclose(out[1], wr, rtol=0, atol=1e-14)
     np.testing.assert_allclose(out[2], cov, rtol=1e-12, atol=1e-18)
+
+
+# ---------------------------------------------------------------------------- noise floor
+#: E vs the Vicon wrist (mm) of method 5 on the short twins of ``short_ideal_pair`` (seed 0),
+#: (L_EF, L_SF), with the accelerometer's two-level floor. Without it the authors' preset gave
+#: 286.0/414.0 noise-free (R = its numerical floor); the paper preset's model errors dwarf
+#: the floor (unchanged, 9.7/12.3). With the magnetometer's floor too the authors' noise-free
+#: L_SF was 237.3 (why no preset sets it: ``Params.mag_noise_floor``).
+M5_NOISE_FREE_VS_IDEAL = {
+    "paper": {"noise-free": (9.7, 12.3), "ideal": (12.0, 18.6)},
+    "authors_code": {"noise-free": (9.3, 100.8), "ideal": (21.3, 207.4)},
+}
+
+
+@pytest.mark.parametrize("preset", ["paper", "authors_code"])
+def test_m5_noise_free_not_worse_than_with_the_units_noise(short_ideal_pair, preset):
+    """Method 5 sets R from the recording's own N-pose rest; below the datasheet density the
+    accelerometer's floor substitutes the authors' units' typical noise, so a noise-free
+    recording is not worse than the same body with the units' noise (L_EF and L_SF)."""
+    import warnings
+
+    from imututorial.pipelines.reproduce import reproduce
+
+    E = {}
+    for name, data in short_ideal_pair.items():
+        with warnings.catch_warnings():  # a short session's fits may warn
+            warnings.simplefilter("ignore")
+            res = reproduce(data, ["m5"], ["L_EF", "L_SF"], preset=preset, progress=False)
+        t1 = res.tables.table1.set_index("trial")["E_mm"]
+        E[name] = (t1["EFE"], t1["SFE"])
+        if name == "noise-free":
+            assert np.abs(res.noise["L_EF"].covariances["upper_arm"]["acc"]).max() < 1e-20
+    want = M5_NOISE_FREE_VS_IDEAL[preset]
+    np.testing.assert_allclose(E["noise-free"], want["noise-free"], atol=0.1)
+    np.testing.assert_allclose(E["ideal"], want["ideal"], atol=0.1)
+    assert all(f <= i for f, i in zip(E["noise-free"], E["ideal"], strict=True))
+
+
+#: UpS1's units of the arms, the ones method 5 uses (shoulder, upper arm, forearm per side).
+_M5_UPS1_UNITS = (
+    "L_Shoulder",
+    "L_upper_arm",
+    "L_lower_arm",
+    "R_Shoulder",
+    "R_upper_arm",
+    "R_lower_arm",
+)
+
+
+def test_m5_noise_floor_leaves_the_real_units_unchanged(ups1):
+    """On the authors' units at rest (UpS1, 100 Hz) the accelerometer's test never fails for
+    an arm unit, so every preset's R is the authors' rule bit for bit; the magnetometer's
+    test (method 1's, off in every preset) would pass them too (it binds on Trunk only); the
+    MTx gyroscope density fails on every one of them but R_upper_arm, whose gyroscope is 4×
+    noisier (why no preset has a gyro floor)."""
+    from imututorial.methods import nominal
+
+    dt = 1.0 / ups1.sample_rate
+    assert dt == pytest.approx(0.01)
+    mag_on = m5.Params(
+        mag_noise_floor=nominal.MAG_NOISE_RELATIVE, mag_noise_typical=nominal.MAG_TYPICAL_RELATIVE
+    )
+    gyro_test = nominal.white_noise_variance(nominal.GYRO_NOISE_DENSITY, dt)
+    gyro_fails = []
+    for limb in _M5_UPS1_UNITS:
+        unit = ups1.imu[limb]
+        cov = {k: np.cov(np.asarray(getattr(unit, k)).T) for k in ("gyro", "acc", "mag")}
+        norm = float(np.median(np.linalg.norm(unit.mag, axis=1)))
+        for p in (m5.Params.paper(), m5.Params.authors_code(), mag_on):
+            out = m5_engine._floored_covariances(cov, dt, norm, p)
+            for got, k in zip(out, ("gyro", "acc", "mag"), strict=True):
+                np.testing.assert_array_equal(got, cov[k])
+        if np.linalg.eigvalsh(cov["gyro"]).min() < gyro_test:
+            gyro_fails.append(limb)
+    assert gyro_fails == [u for u in _M5_UPS1_UNITS if u != "R_upper_arm"]
+
+
+def test_m5_noise_floor_binds_only_below_the_test():
+    from imututorial.methods import nominal
+
+    dt = 0.01
+    typ = nominal.white_noise_variance(nominal.ACC_TYPICAL_DENSITY, dt)
+    zero = {k: np.zeros((3, 3)) for k in ("gyro", "acc", "mag")}
+    gyro, acc, mag = m5_engine._floored_covariances(zero, dt, 80.0, m5.Params.authors_code())
+    np.testing.assert_allclose(acc, typ * np.eye(3), atol=1e-18)
+    assert not gyro.any() and not mag.any()  # no gyro or magnetometer floor in the presets
+    one = dict(zero, acc=np.diag([1e-30, 2e-3, 3e-3]))
+    _, acc, _ = m5_engine._floored_covariances(one, dt, 80.0, m5.Params.paper())
+    np.testing.assert_allclose(acc, np.diag([typ, 2e-3, 3e-3]), atol=1e-18)
+    on = m5.Params(mag_noise_floor=1e-3, mag_noise_typical=3e-3)
+    _, _, mag = m5_engine._floored_covariances(zero, dt, 80.0, on)
+    np.testing.assert_allclose(np.diag(mag), (3e-3 * 80.0) ** 2)
+    with pytest.raises(ConfigurationError, match="acc_noise_typical"):
+        m5.Params(acc_noise_typical=0.001)
+    with pytest.raises(ConfigurationError, match="gyro_noise_floor"):
+        m5.Params(gyro_noise_floor=-1.0)
