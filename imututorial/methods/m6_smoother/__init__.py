@@ -283,7 +283,7 @@ def rts(
     Ps : (n, d, d) or None
         ``Pˢ_k``.
     """
-    from imututorial.methods._fast import m6 as fast
+    from . import _fast as fast
 
     x, P, F, Q, broken = _backward_input(x, P, F, Q, broken, "rts")
     xs = x.copy()
@@ -307,7 +307,7 @@ def fixed_lag(
     every window from its own end (compiled: ``imututorial.methods._fast.m6``; each gain
     ``G_t`` computed once, shared by the windows that contain t).
     """
-    from imututorial.methods._fast import m6 as fast
+    from . import _fast as fast
 
     if not isinstance(lag, int | np.integer) or lag < 0:
         raise ConfigurationError(f"fixed_lag: lag must be an integer ≥ 0, got {lag!r}")

@@ -1138,9 +1138,9 @@ def _loop(s: _Setup, engine: str, *, keep_P: bool = False) -> _Loop:
     setup; ``keep_P`` also returns every sample's full posterior covariance (``_Loop.P_post``,
     for method 6; off for method 4 itself)."""
     if engine == "fast":
-        from imututorial.methods._fast.m4 import loop as fast_loop
+        from . import _fast
 
-        return fast_loop(s, keep_P=keep_P)
+        return _fast.loop(s, keep_P=keep_P)
     return _loop_filterpy(s, keep_P=keep_P)
 
 
