@@ -614,16 +614,16 @@ def test_both_engines_keep_every_posterior_covariance_on_request(real):
     arm = real.arm("L_SA", camera=True, user=True)
     gyro = arm.segments["forearm"].gyro.copy()
     gyro[100, :] = 1e200
-    s = m4._setup(_with_forearm_gyro(arm, gyro), m4.Params.paper(), None)
+    s = m4.engine_setup(_with_forearm_gyro(arm, gyro), m4.Params.paper(), None)
     kept = {}
     for engine in m4.ENGINES:
-        plain = m4._loop(s, engine)
-        out = kept[engine] = m4._loop(s, engine, keep_P=True)
+        plain = m4.engine_loop(s, engine)
+        out = kept[engine] = m4.engine_loop(s, engine, keep_P=True)
         assert plain.P_post is None
         assert out.P_post.shape == (s.n, 15, 15)
         np.testing.assert_array_equal(np.diagonal(out.P_post, axis1=1, axis2=2), out.P_diag)
         np.testing.assert_array_equal(out.P_post[-1], out.P)
-        for name in m4._Loop._fields[:-1]:
+        for name in m4.Loop._fields[:-1]:
             np.testing.assert_array_equal(getattr(out, name), getattr(plain, name), name)
     ref = kept["filterpy"]
     assert ref.failure[100] and ref.lock_w.max() > 0.5 and np.isfinite(ref.cam_innov).sum() > 20

@@ -53,7 +53,7 @@ def _imports(path: Path) -> list[str]:
 
 
 def test_no_method_module_imports_the_twin():
-    files = sorted(METHODS_DIR.glob("*.py"))
+    files = sorted(METHODS_DIR.rglob("*.py"))  # the methods' packages and their parts too
     assert len(files) >= 7
     for path in files:
         bad = [n for n in _imports(path) if n.startswith("imututorial.twin") or ".twin." in n]

@@ -1,7 +1,7 @@
 """Fast engine of method 4's :func:`~imututorial.methods.m4_chain_ekf.track`: the per-arm EKF
 loop compiled with numba.
 
-The same filter as the filterpy loop (``m4_chain_ekf._loop_filterpy``), sample by sample:
+The same filter as the filterpy loop (the package's ``_reference.loop``), sample by sample:
 Eq. 17's prediction, the measurement model of :func:`~imututorial.methods.m4_chain_ekf.measurement`
 with its forward-mode Jacobian (gyro, accelerometer, heading, camera), the camera's χ² gate with
 :func:`~imututorial.methods.m4_chain_ekf.camera_noise`, the update,
@@ -36,7 +36,8 @@ import numpy as np
 
 from imututorial.conventions import MM_PER_M
 from imututorial.methods._kernels.linalg import JIT, njit, skew
-from imututorial.methods.m4_chain_ekf import _axes, _Loop
+from imututorial.methods.m4_chain_ekf._engine import Loop
+from imututorial.methods.m4_chain_ekf._model import _axes
 
 #: the helpers below are only called from compiled code: no Python wrappers (a quarter less
 #: compile time)
@@ -126,7 +127,7 @@ def _to_sensor(Rs, A, out, ncol):
 
 @_inner
 def _heading(g, mp, mm, H, row, ncol):
-    """``m4_chain_ekf._heading``: ψ (returned) and ∂ψ/∂x into ``H[row]`` (columns of g and mp
+    """``_model._heading``: ψ (returned) and ∂ψ/∂x into ``H[row]`` (columns of g and mp
     from ``ncol`` on are zero)."""
     gv0, gv1, gv2 = g[0, 0], g[1, 0], g[2, 0]
     mv0, mv1, mv2 = mp[0, 0], mp[1, 0], mp[2, 0]
@@ -160,7 +161,7 @@ def _heading(g, mp, mm, H, row, ncol):
 
 @_inner
 def _marker(th, axis, sign, M, clavicle, elbow, r_fa, v):
-    """``m4_chain_ekf._marker``: packed (3, 16) forearm unit relative to the shoulder's rest
+    """``_model._marker``: packed (3, 16) forearm unit relative to the shoulder's rest
     position (trunk frame), into ``v``."""
     for i in range(3):
         for col in range(_W):
@@ -272,7 +273,7 @@ def measurement(
 
 @_inner
 def _camera(th, M, axis, sign, pts, R_T_cam, d_T, intr, h, H, row, v, pc):
-    """``m4_chain_ekf._camera``: the pixel [u, v] into ``h[row:row + 2]`` and its Jacobian into
+    """``_model._camera``: the pixel [u, v] into ``h[row:row + 2]`` and its Jacobian into
     ``H[row:row + 2]``; ``v`` (3, 16) gets the packed marker (trunk frame)."""
     _marker(th, axis, sign, M, pts[0], pts[1], pts[3], v)
     _to_sensor(R_T_cam, v, pc, v.shape[1])
@@ -349,7 +350,7 @@ def _lock(x, P, std, PH):
 
 @_inner
 def _cholesky_min(P, L):
-    """``m4_chain_ekf._cholesky_min``: smallest diagonal of P's Cholesky factor, −1 if P is not
+    """``_model._cholesky_min``: smallest diagonal of P's Cholesky factor, −1 if P is not
     positive definite."""
     n = P.shape[0]
     low = math.inf
@@ -487,7 +488,7 @@ def _run(
     X, P_diag, innov, cam_innov, nis_out, nis_ratio, nis_frac, cam_d2, chol, lock_w,
     cam_rejected, failure, div_out, keep_P, P_post,
 ):  # fmt: skip
-    """The per-sample loop of ``m4_chain_ekf._loop_filterpy`` (see the module docstring);
+    """The per-sample loop of ``_reference.loop`` (see the module docstring);
     ``x``, ``P``, ``exceed`` are updated in place, the final ``diverged`` is returned; with
     ``keep_P`` every sample's posterior P goes into ``P_post`` (n, 15, 15)."""
     n = z_imu.shape[0]
@@ -635,8 +636,8 @@ def _run(
 
 
 def loop(s, keep_P=False):
-    """The fast engine's loop: ``m4_chain_ekf._loop_filterpy``'s output from the same
-    ``m4_chain_ekf._Setup`` (``keep_P``: with every sample's posterior covariance)."""
+    """The fast engine's loop: ``_reference.loop``'s output (a ``_engine.Loop``) from the same
+    ``_engine.Setup`` (``keep_P``: with every sample's posterior covariance)."""
     p, model, n, n_imu = s.p, s.model, s.n, s.n_imu
     f64 = np.ascontiguousarray
     ax = _axes(model.side)
@@ -697,7 +698,7 @@ def loop(s, keep_P=False):
         X, P_diag, innov, cam_innov, nis, nis_ratio, nis_frac, cam_d2, chol, lock_w,
         cam_rejected, failure, div_out, bool(keep_P), P_post,
     )  # fmt: skip
-    return _Loop(
+    return Loop(
         X, P_diag, innov, cam_innov, nis, nis_ratio, nis_frac, cam_d2, cam_rejected, chol,
         failure, div_out, lock_w, x, P, exceed, bool(diverged), P_post if keep_P else None,
     )  # fmt: skip

@@ -32,9 +32,13 @@ from ``x̂ˢ_{N−1} = x̂⁺_{N−1}``. Two modes (``Params.mode``):
 With ``lag_s = 0`` the sliding mode is method 4's filter itself (``x̂(k | k)``): the forward
 pass is :func:`imututorial.methods.m4_chain_ekf.track`'s own setup and per-sample loop (either
 of its engines, ``engine=``), asked to also return the full covariance of every sample; a
-test checks that it equals method 4. The outputs are built by method 4's own assembly. The
-backward passes (:func:`rts`, :func:`fixed_lag`) are compiled with numba
-(``imututorial.methods._fast.m6``, their only implementation; tests check them against the
+test checks that it equals method 4. The outputs are built by method 4's own assembly (the
+forward pass and the outputs use method 4's public engine seam:
+:func:`~imututorial.methods.m4_chain_ekf.engine_setup`,
+:func:`~imututorial.methods.m4_chain_ekf.engine_loop`,
+:func:`~imututorial.methods.m4_chain_ekf.outputs`). The backward passes (:func:`rts`,
+:func:`fixed_lag`) are compiled with numba (the package's private ``_fast``, their only
+implementation; tests check them against the
 batch posterior of a linear model and against the recursion above written with numpy).
 
 A forward sample that method 4 would re-initialise (a numerical failure) breaks the chain: the
@@ -58,7 +62,9 @@ from typing import Any, Literal
 
 import numpy as np
 
+from imututorial.arm import SegmentSignals
 from imututorial.errors import ConfigurationError
+from imututorial.methods import m3_complementary as m3
 from imututorial.methods import m4_chain_ekf as m4
 from imututorial.methods.base import ArmInput, MethodSpec, Trajectory, check_engine, register
 from imututorial.rotations import quaternion as quat
@@ -205,14 +211,15 @@ def forward_pass(
     arm: ArmInput, p: m4.Params, state: m4.State | None = None, *, engine: str = ENGINES[0]
 ) -> Forward:
     """Method 4's EKF over ``arm``, keeping the full ``P⁺`` of every sample: method 4's own
-    setup and per-sample loop (:func:`imututorial.methods.m4_chain_ekf.track`'s, engine
-    ``engine`` of ``ENGINES``), with the loop's option to return every posterior
-    covariance; the same update, camera gate, gimbal-lock pseudo-measurement,
-    re-initialisation on a numerical failure and NIS bookkeeping.
+    setup and per-sample loop (:func:`imututorial.methods.m4_chain_ekf.engine_setup` and
+    :func:`~imututorial.methods.m4_chain_ekf.engine_loop`, engine ``engine`` of ``ENGINES``),
+    with the loop's option to return every posterior covariance; the same update, camera
+    gate, gimbal-lock pseudo-measurement, re-initialisation on a numerical failure and NIS
+    bookkeeping.
     """
     check_engine("m6", engine, ENGINES)
-    s = m4._setup(arm, p, state, engine)
-    out = m4._loop(s, engine, keep_P=True)
+    s = m4.engine_setup(arm, p, state, engine)
+    out = m4.engine_loop(s, engine, keep_P=True)
     return Forward(
         x=out.X,
         P=out.P_post,
@@ -221,8 +228,8 @@ def forward_pass(
         broken=out.failure,
         model=s.model,
         R_WT=np.asarray(s.R_WT),
-        diagnostics=MappingProxyType(m4._loop_diagnostics(out)),
-        state=m4._final_state(s, out),
+        diagnostics=MappingProxyType(m4.loop_diagnostics(out)),
+        state=m4.final_state(s, out),
     )
 
 
@@ -263,7 +270,7 @@ def rts(
     covariance: bool = True,
 ) -> tuple[np.ndarray, np.ndarray | None]:
     """The Rauch–Tung–Striebel backward pass (see the module docstring; compiled:
-    ``imututorial.methods._fast.m6``, the products with ``F`` skip its zero entries).
+    the package's private ``_fast``, the products with ``F`` skip its zero entries).
 
     Parameters
     ----------
@@ -304,7 +311,7 @@ def fixed_lag(
     """The fixed-lag smoother: ``x̂(k | min(k + lag, n − 1))`` for every k (n, d).
 
     The RTS backward pass (mean only) over the window ``k … k + lag`` ending at each sample,
-    every window from its own end (compiled: ``imututorial.methods._fast.m6``; each gain
+    every window from its own end (compiled: the package's private ``_fast``; each gain
     ``G_t`` computed once, shared by the windows that contain t).
     """
     from . import _fast as fast
@@ -354,9 +361,6 @@ def orientation(
     dt
         Sample period, s.
     """
-    from imututorial.arm import SegmentSignals
-    from imututorial.methods import m3_complementary as m3
-
     p = m3.Params() if params is None else params
     if p.prefilter == "authors":
         raise ConfigurationError(
@@ -437,7 +441,7 @@ def track(
     lag = round(p.lag_s / float(arm.dt))
     forward_keys = ("nis", "innovation_norm", "camera_rejected", "numerical_failure", "diverged")
     diag: dict[str, Any] = {key: fw.diagnostics[key] for key in forward_keys}
-    filtered = m4._outputs(fw.x, fw.model, fw.R_WT, fp, "method 6")
+    filtered = m4.outputs(fw.x, fw.model, fw.R_WT, fp, "method 6")
     diag["filtered_joint_angles"] = filtered["joint_angles"]
     diag["filtered_wrist_mm"] = filtered["wrist_mm"]
     final = None
@@ -445,7 +449,7 @@ def track(
         xs, Ps = rts(fw.x, fw.P, fw.F, fw.Q, fw.broken)
         diag["P_diag"] = np.diagonal(Ps, axis1=1, axis2=2).copy()
         diag["lag_samples"] = (n - 1 - np.arange(n)).astype(float)
-        out = m4._outputs(xs, fw.model, fw.R_WT, fp, "method 6")
+        out = m4.outputs(xs, fw.model, fw.R_WT, fp, "method 6")
     else:
         m = 0 if state is None else state.x_post.shape[0]
         # the previous call's provisional samples lead the window of this one
@@ -463,7 +467,7 @@ def track(
         # trunk orientations come with the state)
         keys = ("joint_angles", "q_upper_arm", "q_forearm", "elbow_mm", "wrist_mm")
         if m:
-            rev = m4._outputs(xs_all[:m], fw.model, state.R_WT, fp, "method 6")
+            rev = m4.outputs(xs_all[:m], fw.model, state.R_WT, fp, "method 6")
         else:
             widths = {"joint_angles": 5, "q_upper_arm": 4, "q_forearm": 4}
             rev = {k: np.zeros((0, widths.get(k, 3))) for k in keys}
@@ -478,7 +482,7 @@ def track(
             broken=b_all[len(b_all) - keep :].copy(),
             R_WT=np.array(R_all[len(R_all) - keep :]),
         )
-        out = m4._outputs(xs, fw.model, fw.R_WT, fp, "method 6")
+        out = m4.outputs(xs, fw.model, fw.R_WT, fp, "method 6")
     diag["shoulder_mm"] = out["shoulder_mm"]
     diag["wrist_root_mm"] = out["wrist_root_mm"]
     diag["R_W_trunk"] = fw.R_WT
