@@ -78,8 +78,8 @@ Theory and the comparison with the authors' material are in the book's method-4 
 authors' repository holds only the external joint angles and ``BleserAng2Pos`` (matlab
 reference §3.5), whose position reconstruction :class:`Params` can reproduce.
 
-The package's parts: ``_params`` (:class:`Params`, :data:`JOINTS`), ``_model`` (the chain,
-:func:`measurement`, :func:`camera_noise`, :func:`process_model`, :func:`lock_update`),
+The package's parts: ``_params`` (:class:`Params`), ``_model`` (the chain, :func:`measurement`,
+:func:`camera_noise`, the process model, :func:`lock_update`),
 ``_engine`` (the method's calibration, the trunk and head filters, the contract both engines
 share and the assembly), ``_reference`` (the filterpy loop), ``_fast`` (the same loop compiled
 with numba) and ``_chain`` (:func:`track_chain`).
@@ -128,7 +128,7 @@ from imututorial.methods.m4_chain_ekf._model import (
     positions_from_angles,
     process_model,  # noqa: F401  (not listed; method 6 and the chapter use it)
 )
-from imututorial.methods.m4_chain_ekf._params import JOINTS, Params
+from imututorial.methods.m4_chain_ekf._params import Params
 from imututorial.rotations import quaternion as quat  # noqa: F401  (the module's namespace)
 from imututorial.rotations import so3  # noqa: F401  (the module's namespace)
 
@@ -155,6 +155,15 @@ __all__ = [
     "track",
     "track_chain",
 ]
+
+#: The five joint angles of the state, in order (the body model's ``<side>_<name>`` DoFs).
+JOINTS: tuple[str, ...] = (
+    "shoulder_flexion",
+    "shoulder_abduction",
+    "shoulder_rotation",
+    "elbow_flexion",
+    "pronation",
+)
 
 # The public types keep the public module as their home: their signatures in the API reference,
 # pickles and messages name ``imututorial.methods.m4_chain_ekf``, as before the package (the

@@ -1,5 +1,5 @@
 """Method 4's tunables (:class:`imututorial.methods.m4_chain_ekf.Params`, with the presets) and
-the joint angles of its state (:data:`imututorial.methods.m4_chain_ekf.JOINTS`)."""
+the dimensions of its state."""
 
 from __future__ import annotations
 
@@ -12,14 +12,6 @@ from imututorial.errors import ConfigurationError
 from imututorial.methods import nominal
 from imututorial.methods.oracle import truth_geometry
 
-#: The five joint angles of the state, in order (the body model's ``<side>_<name>`` DoFs).
-JOINTS: tuple[str, ...] = (
-    "shoulder_flexion",
-    "shoulder_abduction",
-    "shoulder_rotation",
-    "elbow_flexion",
-    "pronation",
-)
 _NX = 15  # state dimension: 5 joints × [q, q̇, q̈]
 _NT = 7  # chain angles: girdle elevation, girdle retraction, q1..q5
 _NG = 3 * _NT  # generalized coordinates of the derivatives: θ, θ̇, θ̈
