@@ -270,7 +270,8 @@ def rts(
     covariance: bool = True,
 ) -> tuple[np.ndarray, np.ndarray | None]:
     """The Rauch–Tung–Striebel backward pass (see the module docstring; compiled:
-    the package's private ``_fast``, the products with ``F`` skip its zero entries).
+    the package's private ``_fast``; the products ``F P⁺`` and ``F x̂⁺`` skip F's zero
+    entries).
 
     Parameters
     ----------

@@ -2,10 +2,11 @@
 :func:`imututorial.methods.m6_smoother.rts` and :func:`~imututorial.methods.m6_smoother.fixed_lag`
 (which check the input and call these).
 
-Per sample k < n − 1 (:func:`_gain`): ``A = F P⁺_k``, ``P⁻_{k+1} = A Fᵀ + Q`` (symmetrised),
+Per sample k < n − 1 (:func:`_gain`): ``A = F P⁺_k``, ``P⁻_{k+1} = A Fᵀ + Q`` (symmetrised; the
+products by the shared kernel :func:`~imututorial.methods._kernels.linalg.cov_predict_into`),
 its Cholesky factor and the smoother gain from ``P⁻_{k+1} Gᵀ = A`` (``G = P⁺_k Fᵀ (P⁻)⁻¹``, P⁺
-and P⁻ symmetric). The products with ``F`` skip its zero entries (method 4's F is block
-diagonal, 3 × 3 per joint); the gain is kept transposed, so that every inner loop runs along
+and P⁻ symmetric). The products ``F P⁺`` and ``F x̂⁺`` skip F's zero entries (method 4's F is
+block diagonal, 3 × 3 per joint); the gain is kept transposed, so that every inner loop runs along
 a contiguous row. ``G_k = 0`` where sample k + 1 was re-initialised (no process-model link).
 """
 
@@ -13,40 +14,26 @@ from __future__ import annotations
 
 import numpy as np
 
-from imututorial.methods._kernels.linalg import njit
+from imututorial.methods._kernels.linalg import cov_predict_into, njit
 
 
 @njit
-def _gain(Pk, F, Q, A, B, Pm, L, GT):
+def _gain(Pk, F, Q, Z, A, Pm, L, GT):
     """``GT = G_kᵀ`` and ``Pm = P⁻_{k+1}`` (see the module docstring) from ``Pk = P⁺_k``;
-    ``A``, ``B``, ``L`` are work arrays (d, d). Returns False if P⁻ is not positive
-    definite."""
+    ``Z`` is a zero (d, d), ``A``, ``L`` are work arrays (d, d). Returns False if P⁻ is not
+    positive definite."""
     d = Pk.shape[0]
-    # A = F P (rows of P where F ≠ 0), B = Aᵀ
+    # F P⁺ Fᵀ by the shared kernel with a zero Q: A = F P⁺ (rows of P⁺ where F ≠ 0), Pm its
+    # product with Fᵀ, = (F Aᵀ)ᵀ entry for entry
     for i in range(d):
         for c in range(d):
-            A[i, c] = 0.0
-        for b in range(d):
-            f = F[i, b]
-            if f != 0.0:
-                for c in range(d):
-                    A[i, c] += f * Pk[b, c]
-    for i in range(d):
-        for c in range(d):
-            B[c, i] = A[i, c]
-    # P⁻ = A Fᵀ + Q = F Aᵀ + Q (row j: the rows of B where F[j] ≠ 0), symmetrised
-    for j in range(d):
-        for c in range(d):
-            Pm[j, c] = 0.0
-        for b in range(d):
-            f = F[j, b]
-            if f != 0.0:
-                for c in range(d):
-                    Pm[j, c] += f * B[b, c]
+            Pm[i, c] = Pk[i, c]
+    cov_predict_into(Pm, F, Z, A)
+    # P⁻ = F P⁺ Fᵀ + Q, symmetrised
     for i in range(d):
         Pm[i, i] += Q[i, i]
         for j in range(i + 1, d):
-            v = 0.5 * ((Pm[i, j] + Q[i, j]) + (Pm[j, i] + Q[j, i]))
+            v = 0.5 * ((Pm[j, i] + Q[i, j]) + (Pm[i, j] + Q[j, i]))
             Pm[i, j] = v
             Pm[j, i] = v
     # Cholesky P⁻ = L Lᵀ
@@ -119,7 +106,7 @@ def rts(x, P, F, Q, broken, covariance, xs, Ps):
     is not positive definite (the pass stops there)."""
     n, d = x.shape
     A = np.empty((d, d))
-    B = np.empty((d, d))
+    Z = np.zeros((d, d))
     Pm = np.empty((d, d))
     L = np.zeros((d, d))
     GT = np.empty((d, d))
@@ -130,7 +117,7 @@ def rts(x, P, F, Q, broken, covariance, xs, Ps):
     for k in range(n - 2, -1, -1):
         if broken[k + 1]:
             continue  # G_k = 0: xs[k], Ps[k] stay the forward ones
-        if not _gain(P[k], F, Q, A, B, Pm, L, GT):
+        if not _gain(P[k], F, Q, Z, A, Pm, L, GT):
             return k
         _predict_mean(x[k], F, xp)
         _step(x[k], xs[k + 1], xp, GT, xs[k], diff)
@@ -170,7 +157,7 @@ def fixed_lag(x, P, F, Q, broken, lag, out):
     P⁻ is not positive definite."""
     n, d = x.shape
     A = np.empty((d, d))
-    B = np.empty((d, d))
+    Z = np.zeros((d, d))
     Pm = np.empty((d, d))
     L = np.zeros((d, d))
     size = min(lag, n - 1)  # the most gains one window uses
@@ -187,7 +174,7 @@ def fixed_lag(x, P, F, Q, broken, lag, out):
             t = ready
             zero[t % size] = broken[t + 1]
             if not broken[t + 1]:
-                if not _gain(P[t], F, Q, A, B, Pm, L, ring[t % size]):
+                if not _gain(P[t], F, Q, Z, A, Pm, L, ring[t % size]):
                     return t
                 _predict_mean(x[t], F, ring_xp[t % size])
             ready += 1
