@@ -481,16 +481,18 @@ def _sum_is_finite(x, P):
 
 
 @njit
-def _run(
-    x, P, P0, F, Q, z_imu, inputs, has_cam, cam_uv, R_T_cam, d_T, intr,
-    M, axis, sign, pts, skews, R_ua, R_fa, nc_shoulder, heading, r_imu, sig_imu, cam, lock_std,
-    window, nis_fraction, bound_imu, bound_cam, offset, exceed, diverged,
-    X, P_diag, innov, cam_innov, nis_out, nis_ratio, nis_frac, cam_d2, chol, lock_w,
-    cam_rejected, failure, div_out, keep_P, P_post,
-):  # fmt: skip
-    """The per-sample loop of ``_reference.loop`` (see the module docstring);
-    ``x``, ``P``, ``exceed`` are updated in place, the final ``diverged`` is returned; with
+def _run(state, samples, arm, settings, out, flags):
+    """The per-sample loop of ``_reference.loop`` (see the module docstring), its arrays in six
+    tuples (:func:`loop` builds them): the filter ``state`` (``x``, ``P``, ``exceed`` updated in
+    place), the per-sample inputs, the ``arm`` model, the noise and NIS ``settings``, the
+    per-sample outputs and the per-sample ``flags``; the final ``diverged`` is returned; with
     ``keep_P`` every sample's posterior P goes into ``P_post`` (n, 15, 15)."""
+    x, P, P0, F, Q, exceed, diverged = state
+    z_imu, inputs, has_cam, cam_uv, R_T_cam, d_T, intr = samples
+    M, axis, sign, pts, skews, R_ua, R_fa, nc_shoulder, heading = arm
+    r_imu, sig_imu, cam, lock_std, window, nis_fraction, bound_imu, bound_cam, offset = settings
+    X, P_diag, innov, cam_innov, nis_out, nis_ratio, nis_frac, cam_d2, chol, lock_w = out
+    cam_rejected, failure, div_out, keep_P, P_post = flags
     n = z_imu.shape[0]
     n_imu = r_imu.shape[0]
     m_max = n_imu + 2
@@ -687,17 +689,33 @@ def loop(s, keep_P=False):
     failure = np.zeros(n, dtype=bool)
     div_out = np.zeros(n, dtype=bool)
     P_post = np.empty((n if keep_P else 0, _NX, _NX))
-    diverged = _run(
-        x, P, f64(s.P0), f64(s.F), f64(s.Q), f64(s.z_imu, dtype=float), inputs, has_cam,
-        cam_uv, R_T_cam, d_T, intr, f64(model.M, dtype=float), axis, sign, pts, skews,
-        f64(model.R_ua, dtype=float), f64(model.R_fa, dtype=float), nc_shoulder,
+    state = (x, P, f64(s.P0), f64(s.F), f64(s.Q), exceed, bool(s.diverged))
+    samples = (f64(s.z_imu, dtype=float), inputs, has_cam, cam_uv, R_T_cam, d_T, intr)
+    arm = (
+        f64(model.M, dtype=float),
+        axis,
+        sign,
+        pts,
+        skews,
+        f64(model.R_ua, dtype=float),
+        f64(model.R_fa, dtype=float),
+        nc_shoulder,
         bool(p.use_heading),
-        f64(np.diag(s.R_imu)), f64(s.sig_imu), cam, float(p.lock_rate_std),
-        int(p.nis_window), float(p.nis_fraction), float(s.bound[n_imu]),
-        float(s.bound[n_imu + 2]), int(s.offset), exceed, bool(s.diverged),
-        X, P_diag, innov, cam_innov, nis, nis_ratio, nis_frac, cam_d2, chol, lock_w,
-        cam_rejected, failure, div_out, bool(keep_P), P_post,
-    )  # fmt: skip
+    )
+    settings = (
+        f64(np.diag(s.R_imu)),
+        f64(s.sig_imu),
+        cam,
+        float(p.lock_rate_std),
+        int(p.nis_window),
+        float(p.nis_fraction),
+        float(s.bound[n_imu]),
+        float(s.bound[n_imu + 2]),
+        int(s.offset),
+    )
+    out = (X, P_diag, innov, cam_innov, nis, nis_ratio, nis_frac, cam_d2, chol, lock_w)
+    flags = (cam_rejected, failure, div_out, bool(keep_P), P_post)
+    diverged = _run(state, samples, arm, settings, out, flags)
     return Loop(
         X, P_diag, innov, cam_innov, nis, nis_ratio, nis_frac, cam_d2, cam_rejected, chol,
         failure, div_out, lock_w, x, P, exceed, bool(diverged), P_post if keep_P else None,
