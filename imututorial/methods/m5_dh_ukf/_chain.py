@@ -9,6 +9,7 @@ from typing import Literal
 
 import numpy as np
 
+from imututorial.calibration import unit_in_npose_frame
 from imututorial.conventions import GRAVITY, MM_PER_M
 from imututorial.errors import ConfigurationError
 from imututorial.methods.base import ArmInput
@@ -249,8 +250,6 @@ def arm_chain_units(
     )
     units, m_world = {}, {}
     if trunk == "free":
-        from imututorial.calibration import unit_in_npose_frame
-
         M = unit_in_npose_frame(cal, "trunk") if "trunk" in arm.segments else None
         if M is None or "trunk" not in cal.cov_npose:
             raise ConfigurationError(

@@ -10,6 +10,7 @@ import numpy as np
 
 from imututorial.conventions import GRAVITY
 from imututorial.errors import ConfigurationError
+from imututorial.io.chain import chain_from_dict
 from imututorial.methods import nominal
 
 #: The authors' root rotation (base frame x = subject's right, y = forward, z = up).
@@ -315,7 +316,6 @@ def arm_chain(
     orientation estimated about the sternoclavicular joint (a moving chest instead of the DH
     models' fixed base; its translation is neglected, as method 4 does).
     """
-    from imututorial.io.chain import chain_from_dict
 
     if side not in ("L", "R"):
         raise ConfigurationError(f"side must be 'L' or 'R', got {side!r}")

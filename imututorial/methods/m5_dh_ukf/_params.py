@@ -11,6 +11,7 @@ from typing import Literal
 from imututorial.errors import ConfigurationError
 from imututorial.methods import nominal
 from imututorial.methods.m5_dh_ukf._model import NOMINAL_CLAVICLE_M, Model
+from imututorial.methods.oracle import truth_geometry
 
 
 # ---------------------------------------------------------------------------- parameters
@@ -286,7 +287,6 @@ class Params:
         a twin truth mapping (:func:`imututorial.methods.oracle.truth_geometry`, e.g.
         ``DataSet.truth``), everything else as :meth:`paper` (or ``changes``). Only for
         showing what a perfect model buys: a real user has no such file."""
-        from imututorial.methods.oracle import truth_geometry
 
         g = truth_geometry(truth, side)
         order = ("shoulder", "upper_arm", "forearm")

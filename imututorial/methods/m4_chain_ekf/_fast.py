@@ -1,7 +1,7 @@
 """Fast engine of method 4's :func:`~imututorial.methods.m4_chain_ekf.track`: the per-arm EKF
 loop compiled with numba.
 
-The same filter as the filterpy loop (``m4_chain_ekf._loop_filterpy``), sample by sample:
+The same filter as the filterpy loop (the package's ``_reference.loop``), sample by sample:
 Eq. 17's prediction, the measurement model of :func:`~imututorial.methods.m4_chain_ekf.measurement`
 with its forward-mode Jacobian (gyro, accelerometer, heading, camera), the camera's χ² gate with
 :func:`~imututorial.methods.m4_chain_ekf.camera_noise`, the update,
@@ -36,7 +36,8 @@ import numpy as np
 
 from imututorial.conventions import MM_PER_M
 from imututorial.methods._kernels.linalg import JIT, njit, skew
-from imututorial.methods.m4_chain_ekf import _axes, _Loop
+from imututorial.methods.m4_chain_ekf._engine import Loop
+from imututorial.methods.m4_chain_ekf._model import _axes
 
 #: the helpers below are only called from compiled code: no Python wrappers (a quarter less
 #: compile time)
@@ -126,7 +127,7 @@ def _to_sensor(Rs, A, out, ncol):
 
 @_inner
 def _heading(g, mp, mm, H, row, ncol):
-    """``m4_chain_ekf._heading``: ψ (returned) and ∂ψ/∂x into ``H[row]`` (columns of g and mp
+    """``_model._heading``: ψ (returned) and ∂ψ/∂x into ``H[row]`` (columns of g and mp
     from ``ncol`` on are zero)."""
     gv0, gv1, gv2 = g[0, 0], g[1, 0], g[2, 0]
     mv0, mv1, mv2 = mp[0, 0], mp[1, 0], mp[2, 0]
@@ -160,7 +161,7 @@ def _heading(g, mp, mm, H, row, ncol):
 
 @_inner
 def _marker(th, axis, sign, M, clavicle, elbow, r_fa, v):
-    """``m4_chain_ekf._marker``: packed (3, 16) forearm unit relative to the shoulder's rest
+    """``_model._marker``: packed (3, 16) forearm unit relative to the shoulder's rest
     position (trunk frame), into ``v``."""
     for i in range(3):
         for col in range(_W):
@@ -272,7 +273,7 @@ def measurement(
 
 @_inner
 def _camera(th, M, axis, sign, pts, R_T_cam, d_T, intr, h, H, row, v, pc):
-    """``m4_chain_ekf._camera``: the pixel [u, v] into ``h[row:row + 2]`` and its Jacobian into
+    """``_model._camera``: the pixel [u, v] into ``h[row:row + 2]`` and its Jacobian into
     ``H[row:row + 2]``; ``v`` (3, 16) gets the packed marker (trunk frame)."""
     _marker(th, axis, sign, M, pts[0], pts[1], pts[3], v)
     _to_sensor(R_T_cam, v, pc, v.shape[1])
@@ -349,7 +350,7 @@ def _lock(x, P, std, PH):
 
 @_inner
 def _cholesky_min(P, L):
-    """``m4_chain_ekf._cholesky_min``: smallest diagonal of P's Cholesky factor, −1 if P is not
+    """``_model._cholesky_min``: smallest diagonal of P's Cholesky factor, −1 if P is not
     positive definite."""
     n = P.shape[0]
     low = math.inf
@@ -480,16 +481,18 @@ def _sum_is_finite(x, P):
 
 
 @njit
-def _run(
-    x, P, P0, F, Q, z_imu, inputs, has_cam, cam_uv, R_T_cam, d_T, intr,
-    M, axis, sign, pts, skews, R_ua, R_fa, nc_shoulder, heading, r_imu, sig_imu, cam, lock_std,
-    window, nis_fraction, bound_imu, bound_cam, offset, exceed, diverged,
-    X, P_diag, innov, cam_innov, nis_out, nis_ratio, nis_frac, cam_d2, chol, lock_w,
-    cam_rejected, failure, div_out, keep_P, P_post,
-):  # fmt: skip
-    """The per-sample loop of ``m4_chain_ekf._loop_filterpy`` (see the module docstring);
-    ``x``, ``P``, ``exceed`` are updated in place, the final ``diverged`` is returned; with
+def _run(state, samples, arm, settings, out, flags):
+    """The per-sample loop of ``_reference.loop`` (see the module docstring), its arrays in six
+    tuples (:func:`loop` builds them): the filter ``state`` (``x``, ``P``, ``exceed`` updated in
+    place), the per-sample inputs, the ``arm`` model, the noise and NIS ``settings``, the
+    per-sample outputs and the per-sample ``flags``; the final ``diverged`` is returned; with
     ``keep_P`` every sample's posterior P goes into ``P_post`` (n, 15, 15)."""
+    x, P, P0, F, Q, exceed, diverged = state
+    z_imu, inputs, has_cam, cam_uv, R_T_cam, d_T, intr = samples
+    M, axis, sign, pts, skews, R_ua, R_fa, nc_shoulder, heading = arm
+    r_imu, sig_imu, cam, lock_std, window, nis_fraction, bound_imu, bound_cam, offset = settings
+    X, P_diag, innov, cam_innov, nis_out, nis_ratio, nis_frac, cam_d2, chol, lock_w = out
+    cam_rejected, failure, div_out, keep_P, P_post = flags
     n = z_imu.shape[0]
     n_imu = r_imu.shape[0]
     m_max = n_imu + 2
@@ -635,8 +638,8 @@ def _run(
 
 
 def loop(s, keep_P=False):
-    """The fast engine's loop: ``m4_chain_ekf._loop_filterpy``'s output from the same
-    ``m4_chain_ekf._Setup`` (``keep_P``: with every sample's posterior covariance)."""
+    """The fast engine's loop: ``_reference.loop``'s output (a ``_engine.Loop``) from the same
+    ``_engine.Setup`` (``keep_P``: with every sample's posterior covariance)."""
     p, model, n, n_imu = s.p, s.model, s.n, s.n_imu
     f64 = np.ascontiguousarray
     ax = _axes(model.side)
@@ -686,18 +689,34 @@ def loop(s, keep_P=False):
     failure = np.zeros(n, dtype=bool)
     div_out = np.zeros(n, dtype=bool)
     P_post = np.empty((n if keep_P else 0, _NX, _NX))
-    diverged = _run(
-        x, P, f64(s.P0), f64(s.F), f64(s.Q), f64(s.z_imu, dtype=float), inputs, has_cam,
-        cam_uv, R_T_cam, d_T, intr, f64(model.M, dtype=float), axis, sign, pts, skews,
-        f64(model.R_ua, dtype=float), f64(model.R_fa, dtype=float), nc_shoulder,
+    state = (x, P, f64(s.P0), f64(s.F), f64(s.Q), exceed, bool(s.diverged))
+    samples = (f64(s.z_imu, dtype=float), inputs, has_cam, cam_uv, R_T_cam, d_T, intr)
+    arm = (
+        f64(model.M, dtype=float),
+        axis,
+        sign,
+        pts,
+        skews,
+        f64(model.R_ua, dtype=float),
+        f64(model.R_fa, dtype=float),
+        nc_shoulder,
         bool(p.use_heading),
-        f64(np.diag(s.R_imu)), f64(s.sig_imu), cam, float(p.lock_rate_std),
-        int(p.nis_window), float(p.nis_fraction), float(s.bound[n_imu]),
-        float(s.bound[n_imu + 2]), int(s.offset), exceed, bool(s.diverged),
-        X, P_diag, innov, cam_innov, nis, nis_ratio, nis_frac, cam_d2, chol, lock_w,
-        cam_rejected, failure, div_out, bool(keep_P), P_post,
-    )  # fmt: skip
-    return _Loop(
+    )
+    settings = (
+        f64(np.diag(s.R_imu)),
+        f64(s.sig_imu),
+        cam,
+        float(p.lock_rate_std),
+        int(p.nis_window),
+        float(p.nis_fraction),
+        float(s.bound[n_imu]),
+        float(s.bound[n_imu + 2]),
+        int(s.offset),
+    )
+    out = (X, P_diag, innov, cam_innov, nis, nis_ratio, nis_frac, cam_d2, chol, lock_w)
+    flags = (cam_rejected, failure, div_out, bool(keep_P), P_post)
+    diverged = _run(state, samples, arm, settings, out, flags)
+    return Loop(
         X, P_diag, innov, cam_innov, nis, nis_ratio, nis_frac, cam_d2, cam_rejected, chol,
         failure, div_out, lock_w, x, P, exceed, bool(diverged), P_post if keep_P else None,
     )  # fmt: skip
