@@ -223,7 +223,6 @@ ALLOWED: set[str] = {
     "lazy :: twin.subject → twin.config",
     "lazy :: twin.subject → twin.sensors",
     "lazy :: twin.writer → json",
-    "lazy :: viz.rerun → rotations.quaternion",
     "private :: exercises.chain → exercises.chapters._compare_dict",
     "private :: exercises.chain → exercises.chapters._hints",
     "private :: exercises.own → exercises.chapters._compare_dict",
@@ -521,8 +520,6 @@ LONG: set[str] = {
     "imututorial/pipelines/reproduce.py:reproduce",
     "imututorial/pipelines/tracking.py:calibrate_chain",
     "imututorial/twin/simulate.py:_session",
-    "imututorial/viz/rerun.py:save_arm_recording",
-    "imututorial/viz/rerun.py:save_session_recording",
 }
 
 

@@ -19,6 +19,7 @@ from __future__ import annotations
 import html
 import math
 from collections.abc import Mapping
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -28,6 +29,11 @@ from imututorial.conventions import DT, MM_PER_M, xyzw_from_wxyz
 from imututorial.errors import ConfigurationError, DataNotFoundError
 from imututorial.evaluation.experiment import WristEvaluation
 from imututorial.io.recording import Session
+from imututorial.rotations.quaternion import rotate
+
+# rerun is imported inside the functions that write a recording (or its blueprint), not here:
+# it takes about 1.5 s to import, which a page that only embeds a recording (``viewer``,
+# ``RecordingViewer``) or a module that imports this one at its top should not pay.
 
 __all__ = [
     "RecordingViewer",
@@ -58,7 +64,7 @@ def _eye(points_m: np.ndarray):
     The target is the centre of the points' bounding box; the eye looks at it from the front
     right and above, at 1.6 times the box's diagonal (at least 0.5 m).
     """
-    import rerun.blueprint as rrb
+    import rerun.blueprint as rrb  # lazy: see the imports at the top
 
     pts = np.asarray(points_m, dtype=float).reshape(-1, 3)
     pts = pts[np.isfinite(pts).all(axis=1)]
@@ -80,7 +86,7 @@ def _eye(points_m: np.ndarray):
 
 def _blueprint(view3d, series, *, series_share: float = 2.0):
     """The 3-D view beside the time series; side panels collapsed (room for an iframe)."""
-    import rerun.blueprint as rrb
+    import rerun.blueprint as rrb  # lazy: see the imports at the top
 
     return rrb.Blueprint(
         rrb.Horizontal(view3d, series, column_shares=[3.0, series_share]),
@@ -96,7 +102,7 @@ def arm_blueprint(points_m: np.ndarray, *, errors: bool = True, name: str = "3-D
     The 3-D view of ``world`` framed on ``points_m`` and, when ``errors``, the time series of
     ``errors`` (the wrist error of every method, mm) beside it.
     """
-    import rerun.blueprint as rrb
+    import rerun.blueprint as rrb  # lazy: see the imports at the top
 
     view3d = rrb.Spatial3DView(origin="world", name=name, eye_controls=_eye(points_m))
     if not errors:
@@ -110,7 +116,7 @@ def arm_blueprint(points_m: np.ndarray, *, errors: bool = True, name: str = "3-D
 def session_blueprint(points_m: np.ndarray, limbs: list[str]):
     """Blueprint of :func:`save_session_recording` files: the skeleton, the units' frames and
     the Vicon clusters in 3-D, beside tabs of the IMU signals of ``limbs`` (one per channel)."""
-    import rerun.blueprint as rrb
+    import rerun.blueprint as rrb  # lazy: see the imports at the top
 
     view3d = rrb.Spatial3DView(
         origin="world", name="skeleton, units and Vicon clusters", eye_controls=_eye(points_m)
@@ -124,6 +130,31 @@ def session_blueprint(points_m: np.ndarray, limbs: list[str]):
         for channel, unit in _IMU_CHANNELS.items()
     ]
     return _blueprint(view3d, rrb.Tabs(*tabs))
+
+
+# ----------------------------------------------------------------------------- files
+@contextmanager
+def _written(path: Path, application_id: str, recording_id: str):
+    """A recording stream saved to a temporary file beside ``path``, renamed to ``path`` when
+    the ``with`` block completes (so a reader never sees half a file).
+
+    The stream is flushed and disconnected at the end of the block; if the block raises, it is
+    disconnected, the temporary file removed and the exception raised again.
+    """
+    import rerun as rr  # lazy: see the imports at the top
+
+    tmp = path.with_name(f".{path.name}.tmp")
+    rec = rr.RecordingStream(application_id, recording_id=recording_id)
+    try:
+        rec.save(tmp)
+        yield rec
+        rec.flush()
+    except BaseException:
+        rec.disconnect()
+        tmp.unlink(missing_ok=True)
+        raise
+    rec.disconnect()
+    tmp.replace(path)
 
 
 def save_wrist_recording(
@@ -140,54 +171,53 @@ def save_wrist_recording(
     static full paths under ``world/*/path``. The timeline ``time`` is seconds from the run's
     start. The file is written to a temporary name and renamed when complete.
     """
-    import rerun as rr
+    import rerun as rr  # lazy: see the imports at the top
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     first = next(iter(evaluations.values()))
     n = first.reference_mm.shape[0]
     t = np.arange(n) * DT
-    tmp = path.with_name(f".{path.name}.tmp")
-    rec = rr.RecordingStream(application_id, recording_id=f"{application_id}-{first.run}")
-    rec.save(tmp)
-    tracks = {"vicon": ("Vicon", first.reference_mm / MM_PER_M)}
-    for label, ev in evaluations.items():
-        tracks[f"method_{label}"] = (label, ev.aligned_mm / MM_PER_M)
-    points = np.concatenate([xyz for _, xyz in tracks.values()])
-    rec.send_blueprint(arm_blueprint(points, name="wrist trajectories"), make_active=True)
-    rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
-    trail = max(1, round(trail_s / DT))
-    for name, (color_key, xyz) in tracks.items():
-        color = _COLORS.get(color_key, (128, 128, 128))
-        rec.log(
-            f"world/{name}/path", rr.LineStrips3D([xyz], colors=[color], radii=0.001), static=True
-        )
-        rec.send_columns(
-            f"world/{name}/wrist",
-            indexes=[rr.TimeColumn("time", duration=t)],
-            columns=rr.Points3D.columns(positions=xyz).partition([1] * n),
-        )
-        strips = [xyz[max(0, k - trail) : k + 1] for k in range(n)]
-        for k in range(0, n, 5):  # the trail at 20 Hz keeps the file small
-            rec.set_time("time", duration=t[k])
+    with _written(path, application_id, f"{application_id}-{first.run}") as rec:
+        tracks = {"vicon": ("Vicon", first.reference_mm / MM_PER_M)}
+        for label, ev in evaluations.items():
+            tracks[f"method_{label}"] = (label, ev.aligned_mm / MM_PER_M)
+        points = np.concatenate([xyz for _, xyz in tracks.values()])
+        rec.send_blueprint(arm_blueprint(points, name="wrist trajectories"), make_active=True)
+        rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+        trail = max(1, round(trail_s / DT))
+        for name, (color_key, xyz) in tracks.items():
+            color = _COLORS.get(color_key, (128, 128, 128))
             rec.log(
-                f"world/{name}/trail", rr.LineStrips3D([strips[k]], colors=[color], radii=0.002)
+                f"world/{name}/path",
+                rr.LineStrips3D([xyz], colors=[color], radii=0.001),
+                static=True,
             )
-    for label, ev in evaluations.items():
-        samples = ev.samples
-        rec.log(
-            f"errors/method_{label}",
-            rr.SeriesLines(colors=[_COLORS.get(label, (128, 128, 128))], names=[f"method {label}"]),
-            static=True,
-        )
-        rec.send_columns(
-            f"errors/method_{label}",
-            indexes=[rr.TimeColumn("time", duration=t[samples])],
-            columns=rr.Scalars.columns(scalars=ev.evaluation.errors),
-        )
-    rec.flush()
-    rec.disconnect()
-    tmp.replace(path)
+            rec.send_columns(
+                f"world/{name}/wrist",
+                indexes=[rr.TimeColumn("time", duration=t)],
+                columns=rr.Points3D.columns(positions=xyz).partition([1] * n),
+            )
+            strips = [xyz[max(0, k - trail) : k + 1] for k in range(n)]
+            for k in range(0, n, 5):  # the trail at 20 Hz keeps the file small
+                rec.set_time("time", duration=t[k])
+                rec.log(
+                    f"world/{name}/trail", rr.LineStrips3D([strips[k]], colors=[color], radii=0.002)
+                )
+        for label, ev in evaluations.items():
+            samples = ev.samples
+            rec.log(
+                f"errors/method_{label}",
+                rr.SeriesLines(
+                    colors=[_COLORS.get(label, (128, 128, 128))], names=[f"method {label}"]
+                ),
+                static=True,
+            )
+            rec.send_columns(
+                f"errors/method_{label}",
+                indexes=[rr.TimeColumn("time", duration=t[samples])],
+                columns=rr.Scalars.columns(scalars=ev.evaluation.errors),
+            )
     return path
 
 
@@ -251,8 +281,6 @@ def _skeleton_point(get, key: str) -> np.ndarray | None:
         origin, q = get("segments/head/origin_m"), get("segments/head/q_wb")
         if origin is None or q is None:
             return None
-        from imututorial.rotations.quaternion import rotate
-
         return origin + rotate(q, _HEAD_TOP)
     return get(key)
 
@@ -352,122 +380,144 @@ def save_session_recording(
         the sensor frame; m/s², rad/s, raw units),
         every row except those the driver dropped.
     """
-    import rerun as rr
+    import rerun as rr  # lazy: see the imports at the top
 
     if not (max_rate_hz > 0 and math.isfinite(max_rate_hz)):
         raise ConfigurationError(f"max_rate_hz must be a positive number, got {max_rate_hz!r}")
     path = Path(path)
+    session, get = _session_part(session, truth, segment)
+    t = np.arange(session.n_samples) / session.sample_rate
+    path.parent.mkdir(parents=True, exist_ok=True)
+    recording_id = f"{application_id}-{session.path.stem}" + (f"-{segment}" if segment else "")
+    with _written(path, application_id, recording_id) as rec:
+        rec.send_blueprint(_session_part_blueprint(session, get, segment), make_active=True)
+        rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+        _log_clusters(rec, rr, session, t)
+        _log_units(rec, rr, session, get, t)
+        if get is not None:
+            _log_skeleton(rec, rr, get, t, session.sample_rate, max_rate_hz)
+        _log_imu(rec, rr, session, t)
+    return path
+
+
+def _session_part(session: Session, truth: Mapping[str, Any] | None, segment: str | None):
+    """The part of ``session`` to record and a lookup of its truth (``None`` without truth).
+
+    Raises
+    ------
+    ConfigurationError
+        ``truth`` does not have one row per row of the whole session.
+    DataFormatError
+        ``segment`` is not a segment of the session.
+    """
     n_full = session.n_samples
     rows = None
     if segment is not None:
         rows = np.asarray(session.segments.get(segment, ()), dtype=np.int64)
         session = session.segment(segment)  # raises DataFormatError for an unknown name
-    get = None
-    if truth is not None:
-        t_truth = np.asarray(truth.get("time", ()))
-        if t_truth.ndim != 1 or t_truth.shape[0] != n_full:
-            raise ConfigurationError(
-                f"the truth has {t_truth.shape[0] if t_truth.ndim else 0} rows, the session "
-                f"{session.path.name} {n_full}: not this session's truth"
-            )
-        get = _truth_rows(truth, n_full, rows)
-    n = session.n_samples
-    fs = session.sample_rate
-    t = np.arange(n) / fs
-
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    recording_id = f"{application_id}-{session.path.stem}" + (f"-{segment}" if segment else "")
-    rec = rr.RecordingStream(application_id, recording_id=recording_id)
-    rec.save(tmp)
-    try:
-        framed = [
-            c.position_mm[np.asarray(c.valid, bool)] / MM_PER_M for c in session.vicon.values()
-        ]
-        if get is not None:
-            framed += [
-                p
-                for p in (get(f"units/{limb}/position_m") for limb in session.imu)
-                if p is not None
-            ]
-        side = segment.split("_")[0] + "_" if segment and segment[:2] in ("L_", "R_") else ""
-        limbs = [limb for limb in session.imu if limb.startswith(side)] or list(session.imu)
-        rec.send_blueprint(
-            session_blueprint(np.concatenate(framed) if framed else np.zeros((0, 3)), limbs),
-            make_active=True,
+    if truth is None:
+        return session, None
+    t_truth = np.asarray(truth.get("time", ()))
+    if t_truth.ndim != 1 or t_truth.shape[0] != n_full:
+        raise ConfigurationError(
+            f"the truth has {t_truth.shape[0] if t_truth.ndim else 0} rows, the session "
+            f"{session.path.name} {n_full}: not this session's truth"
         )
-        rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
-        for name, cluster in session.vicon.items():
-            entity = f"world/vicon/{name}"
-            style = rr.Points3D.from_fields(colors=[_cluster_color(name)], radii=0.012)
-            rec.log(entity, style, static=True)
-            _send_pose(
-                rec,
-                rr,
+    return session, _truth_rows(truth, n_full, rows)
+
+
+def _session_part_blueprint(session: Session, get, segment: str | None):
+    """:func:`session_blueprint` framed on the clusters' valid positions and the units' true
+    positions, with the IMU plots of the side of ``segment`` (``L_…``, ``R_…``; else all)."""
+    framed = [c.position_mm[np.asarray(c.valid, bool)] / MM_PER_M for c in session.vicon.values()]
+    if get is not None:
+        framed += [
+            p for p in (get(f"units/{limb}/position_m") for limb in session.imu) if p is not None
+        ]
+    side = segment.split("_")[0] + "_" if segment and segment[:2] in ("L_", "R_") else ""
+    limbs = [limb for limb in session.imu if limb.startswith(side)] or list(session.imu)
+    return session_blueprint(np.concatenate(framed) if framed else np.zeros((0, 3)), limbs)
+
+
+def _log_clusters(rec, rr, session: Session, t: np.ndarray) -> None:
+    """``world/vicon/<object>``: every Vicon cluster as a moving frame (see ``_send_pose``)."""
+    for name, cluster in session.vicon.items():
+        entity = f"world/vicon/{name}"
+        style = rr.Points3D.from_fields(colors=[_cluster_color(name)], radii=0.012)
+        rec.log(entity, style, static=True)
+        _send_pose(
+            rec,
+            rr,
+            entity,
+            t,
+            np.asarray(cluster.valid, dtype=bool),
+            cluster.position_mm / MM_PER_M,
+            cluster.q_wb,
+            _VICON_AXIS_M,
+        )
+
+
+def _log_units(rec, rr, session: Session, get, t: np.ndarray) -> None:
+    """``world/units/<limb>``: every unit's true pose, else its cluster's (a unit with neither
+    is left out)."""
+    for limb in session.imu:
+        entity = f"world/units/{limb}"
+        pos = None if get is None else get(f"units/{limb}/position_m")
+        q = None if get is None else get(f"units/{limb}/q_ws")
+        if pos is not None and q is not None:
+            valid = np.ones(t.size, dtype=bool)
+        elif limb in session.vicon:
+            c = session.vicon[limb]
+            valid, pos, q = np.asarray(c.valid, bool), c.position_mm / MM_PER_M, c.q_wb
+        else:
+            continue
+        style = rr.Points3D.from_fields(colors=[(250, 200, 0)], radii=0.006)
+        rec.log(entity, style, static=True)
+        _send_pose(rec, rr, entity, t, valid, pos, q, _UNIT_AXIS_M)
+
+
+def _log_skeleton(rec, rr, get, t: np.ndarray, fs: float, max_rate_hz: float) -> None:
+    """``world/skeleton/<name>``: the polylines of ``_SKELETON`` whose points the truth
+    has, at most ``max_rate_hz``."""
+    step = max(1, math.ceil(fs / max_rate_hz - 1e-9))
+    k = np.arange(0, t.size, step)
+    for name, keys in _SKELETON.items():
+        points = [_skeleton_point(get, key) for key in keys]
+        if any(p is None for p in points):
+            continue
+        strips = np.stack([p[k] for p in points], axis=1)  # (m, points, 3)
+        entity = f"world/skeleton/{name}"
+        rec.log(
+            entity,
+            rr.LineStrips3D.from_fields(colors=[_SKELETON_COLORS[name]], radii=0.008),
+            static=True,
+        )
+        rec.send_columns(
+            entity,
+            indexes=[rr.TimeColumn("time", duration=t[k])],
+            columns=rr.LineStrips3D.columns(strips=strips).partition([1] * k.size),
+        )
+
+
+def _log_imu(rec, rr, session: Session, t: np.ndarray) -> None:
+    """``imu/<limb>/<channel>``: the x, y, z series of every channel of every unit, without
+    the rows the driver dropped."""
+    for limb, stream in session.imu.items():
+        keep = ~stream.dropped
+        for channel, unit in _IMU_CHANNELS.items():
+            entity = f"imu/{limb}/{channel}"
+            rec.log(
                 entity,
-                t,
-                np.asarray(cluster.valid, dtype=bool),
-                cluster.position_mm / MM_PER_M,
-                cluster.q_wb,
-                _VICON_AXIS_M,
+                rr.SeriesLines(
+                    names=[f"{limb} {channel}_{a} ({unit})" for a in "xyz"], colors=_XYZ_COLORS
+                ),
+                static=True,
             )
-        for limb in session.imu:
-            entity = f"world/units/{limb}"
-            pos = None if get is None else get(f"units/{limb}/position_m")
-            q = None if get is None else get(f"units/{limb}/q_ws")
-            if pos is not None and q is not None:
-                valid = np.ones(n, dtype=bool)
-            elif limb in session.vicon:
-                c = session.vicon[limb]
-                valid, pos, q = np.asarray(c.valid, bool), c.position_mm / MM_PER_M, c.q_wb
-            else:
-                continue
-            style = rr.Points3D.from_fields(colors=[(250, 200, 0)], radii=0.006)
-            rec.log(entity, style, static=True)
-            _send_pose(rec, rr, entity, t, valid, pos, q, _UNIT_AXIS_M)
-        if get is not None:
-            step = max(1, math.ceil(fs / max_rate_hz - 1e-9))
-            k = np.arange(0, n, step)
-            for name, keys in _SKELETON.items():
-                points = [_skeleton_point(get, key) for key in keys]
-                if any(p is None for p in points):
-                    continue
-                strips = np.stack([p[k] for p in points], axis=1)  # (m, points, 3)
-                entity = f"world/skeleton/{name}"
-                rec.log(
-                    entity,
-                    rr.LineStrips3D.from_fields(colors=[_SKELETON_COLORS[name]], radii=0.008),
-                    static=True,
-                )
-                rec.send_columns(
-                    entity,
-                    indexes=[rr.TimeColumn("time", duration=t[k])],
-                    columns=rr.LineStrips3D.columns(strips=strips).partition([1] * k.size),
-                )
-        for limb, stream in session.imu.items():
-            keep = ~stream.dropped
-            for channel, unit in _IMU_CHANNELS.items():
-                entity = f"imu/{limb}/{channel}"
-                rec.log(
-                    entity,
-                    rr.SeriesLines(
-                        names=[f"{limb} {channel}_{a} ({unit})" for a in "xyz"], colors=_XYZ_COLORS
-                    ),
-                    static=True,
-                )
-                rec.send_columns(
-                    entity,
-                    indexes=[rr.TimeColumn("time", duration=t[keep])],
-                    columns=rr.Scalars.columns(scalars=getattr(stream, channel)[keep]),
-                )
-        rec.flush()
-    except BaseException:
-        rec.disconnect()
-        tmp.unlink(missing_ok=True)
-        raise
-    rec.disconnect()
-    tmp.replace(path)
-    return path
+            rec.send_columns(
+                entity,
+                indexes=[rr.TimeColumn("time", duration=t[keep])],
+                columns=rr.Scalars.columns(scalars=getattr(stream, channel)[keep]),
+            )
 
 
 def save_arm_recording(
@@ -502,7 +552,7 @@ def save_arm_recording(
     ``world/<label>/wrist`` (point, every sample), ``world/reference/...`` likewise, and
     ``errors/<label>`` the wrist distance to the reference (mm) when there is one.
     """
-    import rerun as rr
+    import rerun as rr  # lazy: see the imports at the top
 
     if max_rate_hz <= 0:
         raise ConfigurationError("max_rate_hz must be positive")
@@ -514,10 +564,7 @@ def save_arm_recording(
     n = next(iter(tracks.values()))[1].shape[0]
     t = np.arange(n) * DT
     step = max(1, round(1.0 / (max_rate_hz * DT)))
-    tmp = path.with_name(f".{path.name}.tmp")
-    rec = rr.RecordingStream(application_id, recording_id=f"{application_id}-{recording_name}")
-    try:
-        rec.save(tmp)
+    with _written(path, application_id, f"{application_id}-{recording_name}") as rec:
         framed = [np.zeros((1, 3))] + [np.concatenate(arm) / MM_PER_M for arm in tracks.values()]
         framed += [p[np.asarray(v, bool)] / MM_PER_M for p, _, v in (frames or {}).values()]
         rec.send_blueprint(
@@ -527,46 +574,13 @@ def save_arm_recording(
         for label, (elbow, wrist) in tracks.items():
             if elbow.shape != (n, 3) or wrist.shape != (n, 3):
                 raise ConfigurationError(f"arm {label!r}: expected two ({n}, 3) arrays")
-            color = _COLORS.get("Vicon" if label == "reference" else label, (128, 128, 128))
-            e_m, w_m = elbow / MM_PER_M, wrist / MM_PER_M
-            rows = np.arange(0, n, step)
-            strips = [np.stack([np.zeros(3), e_m[k], w_m[k]]) for k in rows]
-            rec.send_columns(
-                f"world/{label}/arm",
-                indexes=[rr.TimeColumn("time", duration=t[rows])],
-                columns=rr.LineStrips3D.columns(strips=strips).partition([1] * rows.size),
-            )
-            rec.log(f"world/{label}/arm", rr.LineStrips3D.from_fields(colors=[color]), static=True)
-            rec.send_columns(
-                f"world/{label}/wrist",
-                indexes=[rr.TimeColumn("time", duration=t)],
-                columns=rr.Points3D.columns(positions=w_m).partition([1] * n),
-            )
-            rec.log(
-                f"world/{label}/wrist",
-                rr.Points3D.from_fields(colors=[color], radii=0.01),
-                static=True,
-            )
+            _log_arm(rec, rr, label, elbow, wrist, t, step)
             if reference is not None and label != "reference":
-                err = np.linalg.norm(wrist - reference[1], axis=1)
-                rec.log(
-                    f"errors/{label}", rr.SeriesLines(colors=[color], names=[label]), static=True
-                )
-                rec.send_columns(
-                    f"errors/{label}",
-                    indexes=[rr.TimeColumn("time", duration=t)],
-                    columns=rr.Scalars.columns(scalars=err),
-                )
+                _log_wrist_error(rec, rr, label, np.linalg.norm(wrist - reference[1], axis=1), t)
         for name, (pos_mm, q, valid) in (frames or {}).items():
             if pos_mm.shape != (n, 3) or q.shape != (n, 4) or valid.shape != (n,):
                 raise ConfigurationError(f"frame {name!r}: expected ({n}, 3), ({n}, 4), ({n},)")
-            vicon = name.startswith("vicon/")
-            entity = f"world/{name}"
-            color = _cluster_color(name.split("/")[-1]) if vicon else (250, 200, 0)
-            style = rr.Points3D.from_fields(colors=[color], radii=0.012 if vicon else 0.006)
-            rec.log(entity, style, static=True)
-            axis = _VICON_AXIS_M if vicon else _UNIT_AXIS_M
-            _send_pose(rec, rr, entity, t, np.asarray(valid, bool), pos_mm / MM_PER_M, q, axis)
+            _log_frame(rec, rr, name, pos_mm, q, valid, t)
         if reference_wrist is not None:
             rec.send_columns(
                 "world/vicon/wrist",
@@ -575,14 +589,61 @@ def save_arm_recording(
                     [1] * n
                 ),
             )
-        rec.flush()
-    except BaseException:
-        rec.disconnect()
-        tmp.unlink(missing_ok=True)
-        raise
-    rec.disconnect()
-    tmp.replace(path)
     return path
+
+
+def _arm_color(label: str) -> tuple[int, int, int]:
+    """The colour of a method's arm (the reference's: Vicon's)."""
+    return _COLORS.get("Vicon" if label == "reference" else label, (128, 128, 128))
+
+
+def _log_arm(rec, rr, label: str, elbow, wrist, t: np.ndarray, step: int) -> None:
+    """``world/<label>/arm`` (shoulder-elbow-wrist, every ``step`` rows) and
+    ``world/<label>/wrist`` (every row); positions in mm, shoulder at the origin."""
+    color = _arm_color(label)
+    n = t.size
+    e_m, w_m = elbow / MM_PER_M, wrist / MM_PER_M
+    rows = np.arange(0, n, step)
+    strips = [np.stack([np.zeros(3), e_m[k], w_m[k]]) for k in rows]
+    rec.send_columns(
+        f"world/{label}/arm",
+        indexes=[rr.TimeColumn("time", duration=t[rows])],
+        columns=rr.LineStrips3D.columns(strips=strips).partition([1] * rows.size),
+    )
+    rec.log(f"world/{label}/arm", rr.LineStrips3D.from_fields(colors=[color]), static=True)
+    rec.send_columns(
+        f"world/{label}/wrist",
+        indexes=[rr.TimeColumn("time", duration=t)],
+        columns=rr.Points3D.columns(positions=w_m).partition([1] * n),
+    )
+    rec.log(
+        f"world/{label}/wrist",
+        rr.Points3D.from_fields(colors=[color], radii=0.01),
+        static=True,
+    )
+
+
+def _log_wrist_error(rec, rr, label: str, err: np.ndarray, t: np.ndarray) -> None:
+    """``errors/<label>``: the wrist's distance to the reference (mm), every row."""
+    rec.log(
+        f"errors/{label}", rr.SeriesLines(colors=[_arm_color(label)], names=[label]), static=True
+    )
+    rec.send_columns(
+        f"errors/{label}",
+        indexes=[rr.TimeColumn("time", duration=t)],
+        columns=rr.Scalars.columns(scalars=err),
+    )
+
+
+def _log_frame(rec, rr, name: str, pos_mm, q, valid, t: np.ndarray) -> None:
+    """``world/<name>``: a unit's frame or (``vicon/…``) a cluster's, as a moving frame."""
+    vicon = name.startswith("vicon/")
+    entity = f"world/{name}"
+    color = _cluster_color(name.split("/")[-1]) if vicon else (250, 200, 0)
+    style = rr.Points3D.from_fields(colors=[color], radii=0.012 if vicon else 0.006)
+    rec.log(entity, style, static=True)
+    axis = _VICON_AXIS_M if vicon else _UNIT_AXIS_M
+    _send_pose(rec, rr, entity, t, np.asarray(valid, bool), pos_mm / MM_PER_M, q, axis)
 
 
 def save_chain_recording(
@@ -616,7 +677,7 @@ def save_chain_recording(
     ``max_rate_hz``), ``world/<segment>/link`` (line proximal → distal), ``world/<segment>/
     reference`` and ``errors/<segment>``.
     """
-    import rerun as rr
+    import rerun as rr  # lazy: see the imports at the top
 
     if max_rate_hz <= 0:
         raise ConfigurationError("max_rate_hz must be positive")
@@ -629,10 +690,7 @@ def save_chain_recording(
     rows = np.arange(0, n, step)
     tr = t[rows] - t[0]
     joints = dict(joints or {})
-    tmp = path.with_name(f".{path.name}.tmp")
-    rec = rr.RecordingStream(application_id, recording_id=f"{application_id}-{recording_name}")
-    try:
-        rec.save(tmp)
+    with _written(path, application_id, f"{application_id}-{recording_name}") as rec:
         rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
         for k, (seg, q) in enumerate(orientations.items()):
             q = np.asarray(q, dtype=float)
@@ -665,13 +723,6 @@ def save_chain_recording(
                     indexes=[rr.TimeColumn("time", duration=t[ok] - t[0])],
                     columns=rr.Scalars.columns(scalars=e[ok]),
                 )
-        rec.flush()
-    except BaseException:
-        rec.disconnect()
-        tmp.unlink(missing_ok=True)
-        raise
-    rec.disconnect()
-    tmp.replace(path)
     return path
 
 
