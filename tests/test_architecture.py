@@ -217,12 +217,6 @@ ALLOWED: set[str] = {
     "lazy :: pipelines.tracking → methods.m5_dh_ukf",
     "lazy :: pipelines.tracking → pipelines.broad",
     "lazy :: pipelines.tracking → viz.rerun",
-    "lazy :: twin.protocol → io.paper",
-    "lazy :: twin.protocol → io.results",
-    "lazy :: twin.protocol → twin.profiles",
-    "lazy :: twin.subject → twin.config",
-    "lazy :: twin.subject → twin.sensors",
-    "lazy :: twin.writer → json",
     "private :: exercises.chain → exercises.chapters._compare_dict",
     "private :: exercises.chain → exercises.chapters._hints",
     "private :: exercises.own → exercises.chapters._compare_dict",
@@ -519,7 +513,6 @@ LONG: set[str] = {
     "imututorial/pipelines/reproduce.py",
     "imututorial/pipelines/reproduce.py:reproduce",
     "imututorial/pipelines/tracking.py:calibrate_chain",
-    "imututorial/twin/simulate.py:_session",
 }
 
 

@@ -15,9 +15,19 @@ from dataclasses import dataclass
 import numpy as np
 
 from imututorial.errors import ConfigurationError
+from imututorial.io.paper import RUNS
+from imututorial.io.results import read_stored_results
 from imututorial.twin.body import Body
 from imututorial.twin.config import MotionOptions
-from imututorial.twin.profiles import Constant, MinimumJerk, Profile, Sines, Sum, repetitions
+from imututorial.twin.profiles import (
+    Constant,
+    MinimumJerk,
+    Profile,
+    Sines,
+    SplineProfile,
+    Sum,
+    repetitions,
+)
 
 __all__ = [
     "Schedule",
@@ -157,10 +167,6 @@ def real_elbow_profile(results_path, start: float) -> tuple[Profile, float, list
     out over 0.5 s so that the run starts and ends exactly at rest.
     """
     from scipy.spatial.transform import Rotation
-
-    from imututorial.io.paper import RUNS
-    from imututorial.io.results import read_stored_results
-    from imututorial.twin.profiles import SplineProfile
 
     res = read_stored_results(results_path)
     ua = Rotation.from_quat(res.vicon["L_upper_arm"].q_wb, scalar_first=True)

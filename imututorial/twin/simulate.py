@@ -138,6 +138,27 @@ def _limb_matrix(
     return m
 
 
+@dataclass(frozen=True, eq=False)
+class _Take:
+    """What every step of one session reads: the subject, the body and its motion.
+
+    ``angles`` (joint → (θ, θ̇, θ̈)) and ``states`` (segment →
+    :class:`~imututorial.twin.body.SegmentState`) are ``None`` in the static session, where the
+    units lie on the table (``table``).
+    """
+
+    config: TwinConfig
+    body: Body
+    subject: Subject
+    mounts: dict
+    mount_R: dict[str, np.ndarray]
+    table: dict[str, tuple[np.ndarray, float]]
+    n: int
+    t: np.ndarray
+    angles: dict | None
+    states: dict | None
+
+
 def _session(
     name: str,
     kind: str,
@@ -152,70 +173,55 @@ def _session(
     host0: float,
     subject: Subject,
 ) -> TwinSession:
-    a = subject.anthropometry
-    mts = mounts(a, subject.placement)
-    sta = config.soft_tissue
-    angles = None
+    """One session: the motion, the units' records, the Vicon clusters, then what only a
+    moving session has (the truth of the motion, the segments of ``q.seg``, the camera).
+
+    The steps draw from ``rng`` in this order; the truth's keys are in the order they are set.
+    """
+    mts = mounts(subject.anthropometry, subject.placement)
+    n, t, angles, states = _motion(body, schedule)
+    take = _Take(config, body, subject, mts, mount_R, table, n, t, angles, states)
+    truth = {"time": t}
+    truth.update(subject.truth())
+    imu, R_units = _units(take, unit_seeds, rng, t0, host0, truth)
+    vicon = _clusters(take, R_units, rng, truth)
+    segments: dict[str, np.ndarray] = {}
+    camera: dict[str, np.ndarray] = {}
+    if states is not None:
+        _motion_truth(take, truth)
+        segments = _schedule_segments(schedule, truth)
+        camera = _camera(config, states, truth, rng, n)
+    attrs = {"kind": kind, "seed": str(config.seed), "config": _config_json(config)}
+    return TwinSession(name, kind, imu, vicon, segments, camera, truth, attrs)
+
+
+def _motion(body: Body, schedule: Schedule | None):
+    """The session's ``(n, t, angles, states)``: 1 s without motion when there is no
+    ``schedule`` (``angles`` and ``states`` ``None``), else the schedule's motion of ``body``."""
     if schedule is None:
         n = round(1.0 * SAMPLE_RATE_HZ)
-        t = DT * np.arange(n)
-        states = None
-    else:
-        n = round(schedule.duration * SAMPLE_RATE_HZ) + 1
-        t = DT * np.arange(n)
-        angles = schedule.angles(body, t)
-        states = forward(body, angles)
+        return n, DT * np.arange(n), None, None
+    n = round(schedule.duration * SAMPLE_RATE_HZ) + 1
+    t = DT * np.arange(n)
+    angles = schedule.angles(body, t)
+    return n, t, angles, forward(body, angles)
+
+
+def _units(take: _Take, unit_seeds, rng, t0: float, host0: float, truth: dict):
+    """Every unit's limb matrix (the file's ``imu``) and its true orientation ``R_ws``.
+
+    Each unit's errors come from a stream of its own (``[seed, unit seed]``); its noise and
+    dropped samples from ``rng``. Adds the ``units/<limb>/...`` truth.
+    """
+    config, n, t = take.config, take.n, take.t
+    e = config.imu
     m_earth = earth_field(config.north_heading, config.inclination, config.field_norm)
     # NWU frame of the units' onboard filter: x = magnetic north, y = west, z = up
     R_w_nwu = rotation_about(np.array([0, 0, 1.0]), np.array(config.north_heading))
-    imu, vicon, truth = {}, {}, {"time": t}
-    truth.update(subject.truth())
-    R_units: dict[str, np.ndarray] = {}
-    e = config.imu
+    imu, R_units = {}, {}
     for limb in LIMB_SENSOR_IDS:
-        mt = mts[limb]
-        if states is None:
-            p, yaw = table[limb]
-            st = _state_table(n, p, yaw)
-            R_ws = st.R
-            pos, _, acc_w = st.p, st.v, st.a
-            omega = st.omega
-        elif limb in ARM_UNITS and sta.active:
-            st = states[mt.segment]
-            seg = body.segment(mt.segment)
-            # the bone's axial DoF (humeral rotation, pronation) is the segment's last one
-            dof, axis = seg.dofs[-1], np.asarray(seg.axes[-1], float)
-            k = subject.axial_lag.get(limb, 0.0)
-            th, thd, thdd = angles[dof]
-            phi = [-k * th, -k * thd, -k * thdd]
-            tilts, slide = _sta_coupling(seg, angles, subject.sta_coupling.get(limb))
-            if slide is not None:  # the coupling's axial turn adds to the axial lag
-                for i in range(3):
-                    phi[i] = phi[i] + slide[3][i]
-            skin = skin_motion(
-                st,
-                np.asarray(mt.position),
-                mt.R_segment_sensor @ mount_R[limb],
-                axis,
-                tuple(phi),
-                1e-3 * sta.compliance_mm_per_ms2,
-                DT,
-                sta.damping,
-                tilts=tilts,
-                slide=None if slide is None else slide[:3],
-            )
-            R_ws, omega, pos, acc_w = (skin[x] for x in ("R_ws", "omega_w", "position", "acc_w"))
-            truth[f"units/{limb}/sta_displacement_m"] = skin["displacement"]
-            truth[f"units/{limb}/sta_rotation_rad"] = phi[0]
-            if tilts:
-                truth[f"units/{limb}/sta_tilt_rad"] = np.column_stack([t[1][0] for t in tilts])
-                truth[f"units/{limb}/sta_slide_m"] = skin["slide"]
-        else:
-            st = states[mt.segment]
-            R_seg_s = mt.R_segment_sensor @ mount_R[limb]
-            R_ws = st.R @ R_seg_s
-            pos, _, acc_w = st.point(mt.position)
-            omega = st.omega
+        mt = take.mounts[limb]
+        R_ws, omega, pos, acc_w = _unit_motion(take, limb, truth)
         R_units[limb] = R_ws
         urng = np.random.default_rng([config.seed, unit_seeds[limb]])
         errs = draw_unit_errors(limb, n, DT, e, urng)
@@ -239,86 +245,167 @@ def _session(
         truth[f"units/{limb}/dropped"] = drops
         if e.disturbance is not None:
             truth[f"units/{limb}/field"] = fld
-        if states is not None:
-            truth[f"units/{limb}/R_segment_sensor"] = mt.R_segment_sensor @ mount_R[limb]
+        if take.states is not None:
+            truth[f"units/{limb}/R_segment_sensor"] = mt.R_segment_sensor @ take.mount_R[limb]
             truth[f"units/{limb}/position_in_segment_m"] = np.asarray(mt.position)
             truth[f"units/{limb}/segment"] = np.bytes_(mt.segment)
-    # Vicon: clusters on the units (frames defined on the table), and two extra clusters
-    v = config.vicon
-    lag = subject.vicon_lag_samples
+    return imu, R_units
+
+
+def _unit_motion(take: _Take, limb: str, truth: dict):
+    """A unit's ``(R_ws, omega, position, acc_w)`` in the world: still on the table (static
+    session), on the skin (an arm unit with the soft-tissue artefact on), or rigidly on its
+    segment."""
+    mt = take.mounts[limb]
+    if take.states is None:
+        p, yaw = take.table[limb]
+        st = _state_table(take.n, p, yaw)
+        return st.R, st.omega, st.p, st.a
+    if limb in ARM_UNITS and take.config.soft_tissue.active:
+        return _unit_on_skin(take, limb, truth)
+    st = take.states[mt.segment]
+    R_ws = st.R @ (mt.R_segment_sensor @ take.mount_R[limb])
+    pos, _, acc_w = st.point(mt.position)
+    return R_ws, st.omega, pos, acc_w
+
+
+def _unit_on_skin(take: _Take, limb: str, truth: dict):
+    """An arm unit moved by the soft-tissue artefact
+    (:func:`~imututorial.twin.sensors.skin_motion`): its ``(R_ws, omega, position, acc_w)``;
+    adds its ``sta_*`` truth."""
+    mt, sta, angles = take.mounts[limb], take.config.soft_tissue, take.angles
+    st = take.states[mt.segment]
+    seg = take.body.segment(mt.segment)
+    # the bone's axial DoF (humeral rotation, pronation) is the segment's last one
+    dof, axis = seg.dofs[-1], np.asarray(seg.axes[-1], float)
+    k = take.subject.axial_lag.get(limb, 0.0)
+    th, thd, thdd = angles[dof]
+    phi = [-k * th, -k * thd, -k * thdd]
+    tilts, slide = _sta_coupling(seg, angles, take.subject.sta_coupling.get(limb))
+    if slide is not None:  # the coupling's axial turn adds to the axial lag
+        for i in range(3):
+            phi[i] = phi[i] + slide[3][i]
+    skin = skin_motion(
+        st,
+        np.asarray(mt.position),
+        mt.R_segment_sensor @ take.mount_R[limb],
+        axis,
+        tuple(phi),
+        1e-3 * sta.compliance_mm_per_ms2,
+        DT,
+        sta.damping,
+        tilts=tilts,
+        slide=None if slide is None else slide[:3],
+    )
+    truth[f"units/{limb}/sta_displacement_m"] = skin["displacement"]
+    truth[f"units/{limb}/sta_rotation_rad"] = phi[0]
+    if tilts:
+        truth[f"units/{limb}/sta_tilt_rad"] = np.column_stack([tilt[1][0] for tilt in tilts])
+        truth[f"units/{limb}/sta_slide_m"] = skin["slide"]
+    return tuple(skin[x] for x in ("R_ws", "omega_w", "position", "acc_w"))
+
+
+def _clusters(take: _Take, R_units: dict[str, np.ndarray], rng, truth: dict):
+    """The Vicon record (the file's ``vicon``): clusters on the units (frames defined on the
+    table) and two extra clusters, each as the recorder gives it (``_recorded``). Adds
+    the ``clusters/<name>/...`` truth."""
+    vicon = {}
     for name_c in CLUSTERS:
-        off = subject.cluster_offset_m.get(name_c)
-        if name_c in LIMB_SENSOR_IDS:
-            R_s_c = rotation_about(np.array([0, 0, 1.0]), np.array(-table[name_c][1]))
-            q_wc = multiply(truth[f"units/{name_c}/q_ws"], _quat_from_matrix(R_s_c))
-            pos = truth[f"units/{name_c}/position_m"]
-            if off is not None and off.any():  # the cluster's origin is not the unit's
-                pos = pos + np.einsum("nij,j->ni", R_units[name_c], off)
-        elif states is not None:
-            mt = mts[name_c]
-            st = states[mt.segment]
-            q_wc = _quat_from_matrix(st.R)
-            spot = np.asarray(mt.position) + (0.0 if off is None else off)
-            pos = st.point(spot)[0]
-        else:  # extra clusters lie on a shelf below the table in the static session
-            pos = np.broadcast_to([0.82 + 0.15 * (name_c == "Pelvis_vic"), 0.0, 0.537], (n, 3))
-            q_wc = np.broadcast_to([1.0, 0, 0, 0], (n, 4))
+        q_wc, pos = _cluster_pose(take, name_c, R_units, truth)
         q_wc = _canonical(np.asarray(q_wc, float))
         pos_mm = np.asarray(pos, float) * MM_PER_M
         # the truth is the clusters' actual pose; the lag is an error of the recorder
         truth[f"clusters/{name_c}/position_mm"] = pos_mm
         truth[f"clusters/{name_c}/q_wb"] = q_wc
-        if lag:
-            pos_mm = np.concatenate([np.repeat(pos_mm[:1], lag, 0), pos_mm[:-lag]])
-            q_wc = np.concatenate([np.repeat(q_wc[:1], lag, 0), q_wc[:-lag]])
-        # the noise is drawn also when it is off, so that switching it leaves the later draws
-        # of the session unchanged (the error budget pairs them)
-        noisy_pos = pos_mm + rng.normal(0, v.position_noise_mm, (n, 3))
-        q_noisy = q_wc
-        dtheta = rng.normal(0, v.orientation_noise_rad, (n, 3))
-        if v.orientation_noise_rad:
-            dq = np.concatenate([np.ones((n, 1)), 0.5 * dtheta], 1)
-            dq /= np.linalg.norm(dq, axis=1, keepdims=True)
-            q_noisy = _canonical(multiply(q_wc, dq))
-        valid = ~(rng.random(n) < v.invalid_probability)
-        if v.dropout_rate_hz:  # occlusions: bursts of invalid frames
-            for _ in range(rng.poisson(v.dropout_rate_hz * n * DT)):
-                i0 = int(rng.integers(0, n))
-                length = round(rng.uniform(*v.dropout_s) * SAMPLE_RATE_HZ)
-                valid[i0 : i0 + max(length, 1)] = False
-        truth[f"clusters/{name_c}/valid"] = valid
-        mat = np.column_stack([valid.astype(float), noisy_pos, q_noisy])
-        # an invalid frame repeats the last valid one, as the real recorder does
-        idx = np.where(valid, np.arange(n), 0)
-        idx = np.maximum.accumulate(idx)
-        mat[:, 1:] = mat[idx, 1:]
-        vicon[name_c] = mat
-    segments: dict[str, np.ndarray] = {}
-    camera: dict[str, np.ndarray] = {}
-    if states is not None:
-        for dof, (th, thd, _) in angles.items():
-            truth[f"joints/{dof}"] = th
-            truth[f"joint_rates/{dof}"] = thd
-        for seg_name, st in states.items():
-            truth[f"segments/{seg_name}/q_wb"] = _canonical(_quat_from_matrix(st.R))
-            truth[f"segments/{seg_name}/origin_m"] = st.p
-            truth[f"segments/{seg_name}/omega_w"] = st.omega
-        for side in ("L", "R"):
-            fa = states[f"{side}_forearm"]
-            truth[f"points/{side}_shoulder_m"] = states[f"{side}_upper_arm"].p
-            truth[f"points/{side}_elbow_m"] = fa.p
-            truth[f"points/{side}_wrist_m"] = fa.point((0.0, 0.0, -a.forearm))[0]
-        for wname, (ta, tb) in schedule.windows.items():
-            ia, ib = round(ta * SAMPLE_RATE_HZ), round(tb * SAMPLE_RATE_HZ)
-            segments[wname] = np.arange(ia, ib + 1) + 1  # MATLAB 1-based rows
-        for run, marks in schedule.rest_moments.items():
-            ia = round(schedule.windows[run][0] * SAMPLE_RATE_HZ)
-            truth[f"rest_moments/{run}"] = np.array(
-                [round(m * SAMPLE_RATE_HZ) - ia + 1 for m in marks]
-            )
-        camera = _camera(config, states, truth, rng, n)
-    attrs = {"kind": kind, "seed": str(config.seed), "config": _config_json(config)}
-    return TwinSession(name, kind, imu, vicon, segments, camera, truth, attrs)
+        vicon[name_c] = _recorded(take, name_c, pos_mm, q_wc, rng, truth)
+    return vicon
+
+
+def _cluster_pose(take: _Take, name_c: str, R_units: dict[str, np.ndarray], truth: dict):
+    """A cluster's true ``(q_wc, position_m)``: on its unit, on its segment, or (static
+    session) on the shelf."""
+    n, states = take.n, take.states
+    off = take.subject.cluster_offset_m.get(name_c)
+    if name_c in LIMB_SENSOR_IDS:
+        R_s_c = rotation_about(np.array([0, 0, 1.0]), np.array(-take.table[name_c][1]))
+        q_wc = multiply(truth[f"units/{name_c}/q_ws"], _quat_from_matrix(R_s_c))
+        pos = truth[f"units/{name_c}/position_m"]
+        if off is not None and off.any():  # the cluster's origin is not the unit's
+            pos = pos + np.einsum("nij,j->ni", R_units[name_c], off)
+    elif states is not None:
+        mt = take.mounts[name_c]
+        st = states[mt.segment]
+        q_wc = _quat_from_matrix(st.R)
+        spot = np.asarray(mt.position) + (0.0 if off is None else off)
+        pos = st.point(spot)[0]
+    else:  # extra clusters lie on a shelf below the table in the static session
+        pos = np.broadcast_to([0.82 + 0.15 * (name_c == "Pelvis_vic"), 0.0, 0.537], (n, 3))
+        q_wc = np.broadcast_to([1.0, 0, 0, 0], (n, 4))
+    return q_wc, pos
+
+
+def _recorded(take: _Take, name_c: str, pos_mm, q_wc, rng, truth: dict) -> np.ndarray:
+    """A cluster's (n, 8) Vicon matrix: the pose lagged, noisy, with invalid frames (single
+    and in bursts) that repeat the last valid one. Adds ``clusters/<name>/valid``."""
+    n, v, lag = take.n, take.config.vicon, take.subject.vicon_lag_samples
+    if lag:
+        pos_mm = np.concatenate([np.repeat(pos_mm[:1], lag, 0), pos_mm[:-lag]])
+        q_wc = np.concatenate([np.repeat(q_wc[:1], lag, 0), q_wc[:-lag]])
+    # the noise is drawn also when it is off, so that switching it leaves the later draws
+    # of the session unchanged (the error budget pairs them)
+    noisy_pos = pos_mm + rng.normal(0, v.position_noise_mm, (n, 3))
+    q_noisy = q_wc
+    dtheta = rng.normal(0, v.orientation_noise_rad, (n, 3))
+    if v.orientation_noise_rad:
+        dq = np.concatenate([np.ones((n, 1)), 0.5 * dtheta], 1)
+        dq /= np.linalg.norm(dq, axis=1, keepdims=True)
+        q_noisy = _canonical(multiply(q_wc, dq))
+    valid = ~(rng.random(n) < v.invalid_probability)
+    if v.dropout_rate_hz:  # occlusions: bursts of invalid frames
+        for _ in range(rng.poisson(v.dropout_rate_hz * n * DT)):
+            i0 = int(rng.integers(0, n))
+            length = round(rng.uniform(*v.dropout_s) * SAMPLE_RATE_HZ)
+            valid[i0 : i0 + max(length, 1)] = False
+    truth[f"clusters/{name_c}/valid"] = valid
+    mat = np.column_stack([valid.astype(float), noisy_pos, q_noisy])
+    # an invalid frame repeats the last valid one, as the real recorder does
+    idx = np.where(valid, np.arange(n), 0)
+    idx = np.maximum.accumulate(idx)
+    mat[:, 1:] = mat[idx, 1:]
+    return mat
+
+
+def _motion_truth(take: _Take, truth: dict) -> None:
+    """Adds the truth of a moving session: joint angles and rates, segment poses and rates,
+    and the shoulder, elbow and wrist points of both arms."""
+    states = take.states
+    for dof, (th, thd, _) in take.angles.items():
+        truth[f"joints/{dof}"] = th
+        truth[f"joint_rates/{dof}"] = thd
+    for seg_name, st in states.items():
+        truth[f"segments/{seg_name}/q_wb"] = _canonical(_quat_from_matrix(st.R))
+        truth[f"segments/{seg_name}/origin_m"] = st.p
+        truth[f"segments/{seg_name}/omega_w"] = st.omega
+    for side in ("L", "R"):
+        fa = states[f"{side}_forearm"]
+        truth[f"points/{side}_shoulder_m"] = states[f"{side}_upper_arm"].p
+        truth[f"points/{side}_elbow_m"] = fa.p
+        truth[f"points/{side}_wrist_m"] = fa.point((0.0, 0.0, -take.subject.anthropometry.forearm))[
+            0
+        ]
+
+
+def _schedule_segments(schedule: Schedule, truth: dict) -> dict[str, np.ndarray]:
+    """The schedule's windows as the 1-based rows of ``q.seg``; adds the rest moments of
+    every run (``rest_moments/<run>``, 1-based rows of the run's window)."""
+    segments = {}
+    for wname, (ta, tb) in schedule.windows.items():
+        ia, ib = round(ta * SAMPLE_RATE_HZ), round(tb * SAMPLE_RATE_HZ)
+        segments[wname] = np.arange(ia, ib + 1) + 1  # MATLAB 1-based rows
+    for run, marks in schedule.rest_moments.items():
+        ia = round(schedule.windows[run][0] * SAMPLE_RATE_HZ)
+        truth[f"rest_moments/{run}"] = np.array([round(m * SAMPLE_RATE_HZ) - ia + 1 for m in marks])
+    return segments
 
 
 def _sta_coupling(seg, angles, coupling):

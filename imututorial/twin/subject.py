@@ -25,7 +25,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from imututorial.twin.body import Anthropometry
-from imututorial.twin.config import TwinConfig
+from imututorial.twin.config import SoftTissue, TwinConfig
+from imututorial.twin.sensors import CLUSTERS
 
 __all__ = ["ARM_UNITS", "NOMINAL_PLACEMENT", "Placement", "Subject", "draw_subject"]
 
@@ -147,8 +148,6 @@ def draw_subject(config: TwinConfig) -> Subject:
         )
         lo, hi = sta.upper_arm_axial if kind == "upper_arm" else sta.forearm_axial
         lag[limb] = float(rng.uniform(lo, hi))
-    from imututorial.twin.sensors import CLUSTERS
-
     offsets = {}
     for name in CLUSTERS:
         z = rng.standard_normal(3)
@@ -184,8 +183,6 @@ def _sta_coupling(config: TwinConfig) -> dict[str, tuple[float, float, float]]:
     """Every arm unit's elevation / flexion coupling (``SoftTissue``), from a stream of its own
     (``[seed, 7002]``): the other draws of the subject do not depend on it. Drawn whether or
     not the coupling is on (0 when off)."""
-    from imututorial.twin.config import SoftTissue
-
     sta = config.soft_tissue
     rng = np.random.default_rng([config.seed, 7002])
     out = {}

@@ -14,6 +14,7 @@ replaced when ``overwrite=True``.
 
 from __future__ import annotations
 
+import json
 import os
 from pathlib import Path
 
@@ -107,8 +108,6 @@ def measured_lengths(session: TwinSession, source: str = LENGTHS_FILE) -> Segmen
     ±``SubjectModel.tape_error_mm`` per side and segment, from the subject's own random
     stream ``[seed, 7013]`` (the same for every session of the seed; no other draw of the
     twin changes), to 0.1 mm."""
-    import json
-
     truth = session.truth
     for key in ("subject/upper_arm_m", "subject/forearm_m"):
         if key not in truth:
