@@ -25,12 +25,8 @@ import json  # noqa: E402
 import pandas as pd  # noqa: E402
 
 from imututorial.evaluation.experiment import formatted  # noqa: E402
-from imututorial.pipelines.reproduce import (  # noqa: E402
-    reproduce,
-    time_methods,
-    truth_errors,
-    twin_dataset,
-)
+from imututorial.pipelines.reproduce import reproduce, truth_errors, twin_dataset  # noqa: E402
+from imututorial.pipelines.speed import time_methods  # noqa: E402
 from imututorial.twin import TwinConfig  # noqa: E402
 
 RUNS = ("L_EF", "L_SF", "L_SA")
@@ -64,7 +60,7 @@ def accuracy(seeds: list[int], preset: str) -> tuple[pd.DataFrame, pd.DataFrame]
 
 
 def speed(repeat: int = 3) -> pd.DataFrame:
-    """Every method and preset on a 60 s run (library: ``reproduce.time_methods``)."""
+    """Every method and preset on a 60 s run (library: ``speed.time_methods``)."""
     sp = time_methods(twin_dataset(scenario("realistic", 0)), seconds=60.0, repeat=repeat)
     target = sp.method.map({"4": 20.0, "5": 10.0}).fillna(50.0)
     return sp.assign(target_x=target, target_met=sp.x_real_time >= target)

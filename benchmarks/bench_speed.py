@@ -18,7 +18,7 @@ it offers (``METHODS[name].engines``) × every preset, through
   segments, :func:`imututorial.pipelines.speed.broad_arm`); skipped with a message when BROAD is
   absent;
 * a 30-s arm of the ``realistic`` twin at 100 Hz (seed 0, run L_SF tiled; as
-  :func:`imututorial.pipelines.reproduce.time_methods`): the peers (on the upper-arm unit) and every
+  :func:`imututorial.pipelines.speed.time_methods`): the peers (on the upper-arm unit) and every
   method (methods 4 and 5 per arm-sample).
 
 Every timing is the best of ``--repeat`` calls, in CPU time of the process (``--clock cpu``; on

@@ -82,8 +82,6 @@ ALLOWED: set[str] = {
     "cycle :: methods.m5_dh_ukf → methods._fast.m5",
     "cycle :: pipelines.protocol → pipelines.reproduce",
     "cycle :: pipelines.reproduce → pipelines.protocol",
-    "cycle :: pipelines.reproduce → pipelines.speed",
-    "cycle :: pipelines.speed → pipelines.reproduce",
     "forbidden :: io.files → matplotlib",
     "lazy :: booktools.execute → concurrent",
     "lazy :: booktools.execute → hashlib",
@@ -214,7 +212,6 @@ ALLOWED: set[str] = {
     "lazy :: pipelines.reproduce → methods.m5_dh_ukf",
     "lazy :: pipelines.reproduce → methods.oracle",
     "lazy :: pipelines.reproduce → pipelines.protocol",
-    "lazy :: pipelines.reproduce → pipelines.speed",
     "lazy :: pipelines.reproduce → twin",
     "lazy :: pipelines.reproduce → viz.plots",
     "lazy :: pipelines.reproduce → io",
@@ -260,7 +257,6 @@ ALLOWED: set[str] = {
     "private :: methods.m6_smoother → methods.m4_chain_ekf._loop_diagnostics",
     "private :: methods.m6_smoother → methods.m4_chain_ekf._outputs",
     "private :: methods.m6_smoother → methods.m4_chain_ekf._setup",
-    "private :: pipelines.speed → pipelines.reproduce._unit",
 }
 
 

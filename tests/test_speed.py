@@ -175,7 +175,7 @@ def test_warm_engines_runs_each_fast_engine(monkeypatch):
 
 def test_time_methods_uses_the_same_timing_arm():
     from imututorial.errors import FallbackWarning
-    from imututorial.pipelines.reproduce import time_methods, twin_dataset
+    from imututorial.pipelines.reproduce import twin_dataset
     from imututorial.twin import TwinConfig
 
     cfg = TwinConfig(seed=0)
@@ -184,7 +184,7 @@ def test_time_methods_uses_the_same_timing_arm():
         warnings.simplefilter("ignore", FallbackWarning)
         ds = twin_dataset(cfg)
         arm = speed.timing_arm(ds, seconds=1.0)
-        t = time_methods(ds, seconds=1.0, methods=["m3-pure"])
+        t = speed.time_methods(ds, seconds=1.0, methods=["m3-pure"])
     assert arm.n_samples == round(1.0 / arm.dt)
     assert {"upper_arm", "forearm"} <= set(arm.segments)
     assert list(t.columns) == ["method", "preset", "seconds", "x_real_time"]

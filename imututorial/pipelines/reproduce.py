@@ -54,7 +54,6 @@ __all__ = [
     "protocol_for",
     "reproduce",
     "session_lengths",
-    "time_methods",
     "truth_errors",
     "twin_dataset",
     "vicon_wrist",
@@ -1003,45 +1002,6 @@ def authors_code_ablation(
     out = pd.DataFrame(rows, index=pd.Index(list(variants), name="switched_off"))
     out.columns = pd.MultiIndex.from_tuples(out.columns)
     return out
-
-
-def time_methods(
-    dataset: DataSet,
-    run: str = "L_SF",
-    *,
-    seconds: float = 60.0,
-    methods=None,
-    repeat: int = 1,
-) -> pd.DataFrame:
-    """Time of every method on ``seconds`` of one arm's data (every preset, each method's
-    default engine; the best of ``repeat``, CPU time:
-    :func:`imututorial.pipelines.speed.best_time`).
-
-    The run's samples are repeated to reach the length (speed does not depend on the motion;
-    :func:`imututorial.pipelines.speed.timing_arm`); ``x_real_time`` is the recorded duration over
-    the computing time. The per-sample table beside published filters, every engine, is
-    :func:`imututorial.pipelines.speed.speed_table`.
-    """
-    from imututorial.methods import METHODS
-    from imututorial.pipelines.speed import best_time, timing_arm
-
-    arm = timing_arm(dataset, run, seconds=seconds)
-    seconds = arm.n_samples * arm.dt
-    rows = []
-    for name in methods or list(METHODS):
-        spec = METHODS[name]
-        for preset, make in spec.presets.items():
-            params = make()
-            best = best_time(lambda spec=spec, params=params: spec.track(arm, params), repeat)
-            rows.append(
-                {
-                    "method": spec.label,
-                    "preset": preset,
-                    "seconds": best,
-                    "x_real_time": seconds / best,
-                }
-            )
-    return pd.DataFrame(rows)
 
 
 def write_outputs(result: Reproduction, out_dir: str | Path) -> list[Path]:

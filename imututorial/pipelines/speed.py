@@ -22,7 +22,12 @@ short probe call predicts more than ``budget_s`` seconds (wall clock) per call o
 input (a second probe confirms it, in case the first one was a JIT compilation) is timed on a
 prefix of the input instead (the ``samples`` column says on how many); the probe calls absorb a
 JIT compilation, so the timed calls never include it (:func:`jit_times` measures compilation
-separately, in fresh processes).
+separately, in fresh processes). :func:`time_methods` is the short table (every method and
+preset on one arm, no peers).
+
+:func:`time_methods` lived in :mod:`imututorial.pipelines.reproduce` before; it moved here
+without a re-export there: a re-export would keep ``reproduce`` importing ``speed`` while
+``speed`` uses ``reproduce``, an import cycle. Import it from here.
 
 The timings depend on the machine and on its load: this module measures, it never asserts.
 
@@ -41,12 +46,16 @@ import time
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pandas as pd
 
 from imututorial.arm import ArmCalibration, ArmInput, SegmentSignals
 from imututorial.errors import ConfigurationError
+
+if TYPE_CHECKING:  # pragma: no cover
+    from imututorial.pipelines.reproduce import DataSet
 
 __all__ = [
     "CLOCKS",
@@ -61,6 +70,7 @@ __all__ = [
     "state_size",
     "tile_arm",
     "time_method",
+    "time_methods",
     "time_peer",
     "timing_arm",
     "twin_timing_arm",
@@ -142,11 +152,12 @@ def timing_arm(dataset, run: str = "L_SF", *, seconds: float = 60.0) -> ArmInput
     """One arm of a data set (:class:`imututorial.pipelines.reproduce.DataSet`), calibrated as
     :func:`imututorial.pipelines.reproduce.reproduce` calibrates it, tiled to ``seconds`` of
     data."""
-    from imututorial.calibration import arm_input, calibrate_arm
-    from imututorial.pipelines.reproduce import SEGMENTS, _unit
+    from imututorial.calibration import arm_input, calibrate_arm, segment_units
+    from imututorial.pipelines.reproduce import SEGMENTS
 
     side = run.split("_")[0]
-    segments = tuple(s for s in SEGMENTS if _unit(side, s) in dataset.analysis.imu)
+    units = segment_units(side)
+    segments = tuple(s for s in SEGMENTS if units[s] in dataset.analysis.imu)
     cal = calibrate_arm(
         dataset.static, dataset.calibration, dataset.analysis, side, segments=segments
     )
@@ -479,6 +490,42 @@ def speed_table(
     if len(ref):
         table["ratio_to_vqf"] = table.us_per_sample / float(ref.iloc[0])
     return table
+
+
+def time_methods(
+    dataset: DataSet,
+    run: str = "L_SF",
+    *,
+    seconds: float = 60.0,
+    methods=None,
+    repeat: int = 1,
+) -> pd.DataFrame:
+    """Time of every method on ``seconds`` of one arm's data (every preset, each method's
+    default engine; the best of ``repeat``, CPU time: :func:`best_time`).
+
+    The run's samples are repeated to reach the length (speed does not depend on the motion;
+    :func:`timing_arm`); ``x_real_time`` is the recorded duration over the computing time. The
+    per-sample table beside published filters, every engine, is :func:`speed_table`.
+    """
+    from imututorial.methods import METHODS
+
+    arm = timing_arm(dataset, run, seconds=seconds)
+    seconds = arm.n_samples * arm.dt
+    rows = []
+    for name in methods or list(METHODS):
+        spec = METHODS[name]
+        for preset, make in spec.presets.items():
+            params = make()
+            best = best_time(lambda spec=spec, params=params: spec.track(arm, params), repeat)
+            rows.append(
+                {
+                    "method": spec.label,
+                    "preset": preset,
+                    "seconds": best,
+                    "x_real_time": seconds / best,
+                }
+            )
+    return pd.DataFrame(rows)
 
 
 # --------------------------------------------------------------------------------------------
