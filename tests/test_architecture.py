@@ -80,8 +80,6 @@ ALLOWED: set[str] = {
     "cycle :: methods.m3_complementary → methods._fast.m3",
     "cycle :: methods.m4_chain_ekf → methods._fast.m4",
     "cycle :: methods.m5_dh_ukf → methods._fast.m5",
-    "cycle :: pipelines.protocol → pipelines.reproduce",
-    "cycle :: pipelines.reproduce → pipelines.protocol",
     "forbidden :: io.files → matplotlib",
     "lazy :: booktools.execute → concurrent",
     "lazy :: booktools.execute → hashlib",

@@ -37,6 +37,7 @@ import numpy as np
 
 from imututorial.conventions import SAMPLE_RATE_HZ, q_ws_from_onboard, wxyz_from_vicon
 from imututorial.errors import ConfigurationError, DataFormatError
+from imututorial.io.lengths import SegmentLengths
 from imututorial.io.matfile import load_mat
 from imututorial.io.validation import (
     ACC_LIMIT_M_S2,
@@ -54,6 +55,7 @@ __all__ = [
     "LIMB_MATRIX_COLUMNS",
     "UPS_LABELS",
     "VICON_COLUMNS",
+    "DataSet",
     "ImuStream",
     "Session",
     "ViconCluster",
@@ -311,6 +313,36 @@ class Session:
             self.repairs,
         )
 
+
+@dataclass(frozen=True, eq=False)
+class DataSet:
+    """The three sessions of one data set, plus the twin's ground truth when there is one.
+
+    :func:`imututorial.pipelines.reproduce.load_dataset` reads one from a folder and
+    :func:`imututorial.pipelines.reproduce.twin_dataset` simulates one. It lives here, below
+    the pipelines that pass it around; ``imututorial.pipelines.reproduce.DataSet``, where it
+    was defined before, is the same class.
+    """
+
+    #: ``"real"`` (the authors' sessions) or ``"twin"``
+    kind: str
+    #: the static session (``UpS1`` or ``TwinS1``)
+    static: Session
+    #: the calibration session (``UpS4`` or ``TwinS4``)
+    calibration: Session
+    #: the analysis session (``UpS10`` or ``TwinS10``)
+    analysis: Session
+    #: the twin's ground truth, the flat ``"group/name" -> array`` mapping of
+    #: :func:`imututorial.twin.read_truth` (``None`` without a truth file)
+    truth: Mapping[str, np.ndarray] | None = None
+    #: the head camera's observations (``q.cam``) of the calibration and analysis sessions
+    #: (twin only; :func:`imututorial.calibration.camera.read_camera`)
+    camera: Mapping[str, Mapping[str, np.ndarray] | None] = field(default_factory=dict)
+    #: the subject's tape-measured segment lengths, the ``lengths.csv`` beside the sessions
+    #: (:mod:`imututorial.io.lengths`; the twin writes its subject's with a tape error), or
+    #: ``None`` without the file
+    #: (:func:`imututorial.pipelines.reproduce.session_lengths` decides then)
+    lengths: SegmentLengths | None = None
 
 # ---------------------------------------------------------------------------- reading
 OutOfRange = Literal["interpolate", "error", "keep"]

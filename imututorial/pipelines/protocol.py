@@ -42,8 +42,7 @@ from imututorial.errors import ConfigurationError, FallbackWarning
 from imututorial.io.paper import RUNS, TRIALS, RunProtocol
 
 if TYPE_CHECKING:  # pragma: no cover
-    from imututorial.io.recording import ImuStream, Session
-    from imututorial.pipelines.reproduce import DataSet
+    from imututorial.io.recording import DataSet, ImuStream, Session
 
 __all__ = [
     "INDEX_POLICIES",

@@ -29,9 +29,9 @@ import pandas as pd
 from imututorial.errors import ConfigurationError, DataNotFoundError
 from imututorial.evaluation.alignment import Mode
 from imututorial.evaluation.experiment import PaperTables, WristEvaluation, evaluate_wrist
-from imututorial.io.lengths import LENGTHS_FILE, SegmentLengths, read_lengths
+from imututorial.io.lengths import LENGTHS_FILE, read_lengths
 from imututorial.io.paper import TRIALS, RunProtocol
-from imututorial.io.recording import Session, read_session
+from imututorial.io.recording import DataSet, read_session
 from imututorial.pipelines.protocol import run_protocol
 
 __all__ = [
@@ -65,30 +65,6 @@ __all__ = [
 LAYOUTS = {"real": ("UpS1", "UpS4", "UpS10"), "twin": ("TwinS1", "TwinS4", "TwinS10")}
 #: The runs of the paper's tables (left arm): Table 1 uses EFE, SFE, SAA; Table 2 EFE.
 PAPER_RUNS: tuple[str, ...] = ("L_EF", "L_SF", "L_SA")
-
-
-@dataclass(frozen=True, eq=False)
-class DataSet:
-    """The three sessions of one data set, plus the twin's ground truth when there is one."""
-
-    #: ``"real"`` (the authors' sessions) or ``"twin"``
-    kind: str
-    #: the static session (``UpS1`` or ``TwinS1``)
-    static: Session
-    #: the calibration session (``UpS4`` or ``TwinS4``)
-    calibration: Session
-    #: the analysis session (``UpS10`` or ``TwinS10``)
-    analysis: Session
-    #: the twin's ground truth, the flat ``"group/name" -> array`` mapping of
-    #: :func:`imututorial.twin.read_truth` (``None`` without a truth file)
-    truth: Mapping[str, np.ndarray] | None = None
-    #: the head camera's observations (``q.cam``) of the calibration and analysis sessions
-    #: (twin only; :func:`imututorial.calibration.camera.read_camera`)
-    camera: Mapping[str, Mapping[str, np.ndarray] | None] = field(default_factory=dict)
-    #: the subject's tape-measured segment lengths, the ``lengths.csv`` beside the sessions
-    #: (:mod:`imututorial.io.lengths`; the twin writes its subject's with a tape error), or
-    #: ``None`` without the file (:func:`session_lengths` decides then)
-    lengths: SegmentLengths | None = None
 
 
 def load_dataset(

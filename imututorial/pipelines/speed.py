@@ -55,7 +55,7 @@ from imututorial.arm import ArmCalibration, ArmInput, SegmentSignals
 from imututorial.errors import ConfigurationError
 
 if TYPE_CHECKING:  # pragma: no cover
-    from imututorial.pipelines.reproduce import DataSet
+    from imututorial.io.recording import DataSet
 
 __all__ = [
     "CLOCKS",
@@ -149,7 +149,7 @@ def tile_arm(arm: ArmInput, n: int) -> ArmInput:
 
 
 def timing_arm(dataset, run: str = "L_SF", *, seconds: float = 60.0) -> ArmInput:
-    """One arm of a data set (:class:`imututorial.pipelines.reproduce.DataSet`), calibrated as
+    """One arm of a data set (:class:`imututorial.io.recording.DataSet`), calibrated as
     :func:`imututorial.pipelines.reproduce.reproduce` calibrates it, tiled to ``seconds`` of
     data."""
     from imututorial.calibration import arm_input, calibrate_arm, segment_units
