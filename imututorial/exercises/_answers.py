@@ -2,7 +2,7 @@
 
 The checks in :mod:`imututorial.exercises.chapters` and :mod:`imututorial.exercises.chain`
 compare a student's numbers with the values computed here, with the package, on the small
-twin of :func:`~imututorial.exercises.chapters.method_twin`. The chapters describe what to
+twin of :func:`~imututorial.exercises.inputs.method_twin`. The chapters describe what to
 compute; they do not point here. Every function is cached: a check computes its expected
 values once per process.
 """
@@ -14,15 +14,12 @@ import functools
 
 import numpy as np
 
-#: samples skipped at the start of a run (filter start-up), as in the method chapters
-SETTLE = 100
+from imututorial.exercises.inputs import METHOD_RUNS, SETTLE, method_arm, method_twin
+
 LIMBS = {"upper_arm": "L_upper_arm", "forearm": "L_lower_arm"}
-METHOD_RUNS = ("L_EF", "L_SF", "L_SA")
 
 
 def _twin(disturbance: bool = False, linear_acceleration: bool = True):
-    from imututorial.exercises.chapters import method_twin
-
     return method_twin(disturbance, linear_acceleration)
 
 
@@ -258,7 +255,6 @@ M4_RUN = "L_SF"
 @functools.lru_cache(maxsize=4)
 def m4_aids(disturbance: bool = True, against: str = "truth") -> dict:
     from imututorial.calibration.camera import with_camera
-    from imututorial.exercises.chapters import method_arm
     from imututorial.methods import m4_chain_ekf as m4
 
     tw = _twin(disturbance=disturbance)
@@ -280,7 +276,6 @@ CAMERA_GATES = (float("inf"), 1.0, 0.1)
 @functools.lru_cache(maxsize=1)
 def m4_gate() -> tuple[dict, dict, int]:
     """Frames rejected and frames used per gate, and the frames of the run."""
-    from imututorial.exercises.chapters import method_arm
     from imututorial.methods import m4_chain_ekf as m4
 
     arm = method_arm(M4_RUN)
@@ -299,7 +294,6 @@ M6_RUN, M6_LAG_S, M6_PIECE = "L_SF", 0.25, 100
 def m6_streaming() -> tuple[np.ndarray, np.ndarray]:
     """Method 6 sliding on ``method_arm(M6_RUN)``: the wrist (mm) of one run, and the pieces'
     own outputs joined without their revisions (the provisional values kept)."""
-    from imututorial.exercises.chapters import method_arm
     from imututorial.methods import m6_smoother as m6
 
     arm = method_arm(M6_RUN)
@@ -319,7 +313,6 @@ M5_MODELS = ("paper_7dof", "paper_5dof")
 
 @functools.lru_cache(maxsize=4)
 def m5_models(models: tuple[str, ...] = M5_MODELS, against: str = "truth") -> dict:
-    from imututorial.exercises.chapters import method_arm
     from imututorial.methods import m5_dh_ukf as m5
 
     tw = _twin()
@@ -345,7 +338,6 @@ M5_PECULIARITIES = {
 
 @functools.lru_cache(maxsize=2)
 def m5_peculiarities(run: str = M5_RUN) -> dict:
-    from imututorial.exercises.chapters import method_arm
     from imututorial.methods import m5_dh_ukf as m5
 
     tw = _twin()
@@ -388,7 +380,6 @@ SEEDS = (0, 1, 2)
 @functools.lru_cache(maxsize=4)
 def seed_E(seed: int) -> dict:
     """Table-1 *E* (mm) of every method on L_EF of the small twin of ``seed``."""
-    from imututorial.exercises.chapters import method_twin
     from imututorial.pipelines.reproduce import reproduce
 
     r = reproduce(method_twin(seed=seed).data, runs=("L_EF",), preset="paper", progress=False)

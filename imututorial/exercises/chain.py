@@ -1,8 +1,8 @@
 """Checks for the exercises of methods 4, 5 and 6 and of the comparison chapter.
 
-The inputs are public: :func:`~imututorial.exercises.chapters.method_twin` (the small twin of
+The inputs are public: :func:`~imututorial.exercises.inputs.method_twin` (the small twin of
 the method exercises, also with other seeds) and
-:func:`~imututorial.exercises.chapters.method_arm` (the input of methods 4 and 5 for one of its
+:func:`~imututorial.exercises.inputs.method_arm` (the input of methods 4 and 5 for one of its
 runs, camera included). The expected values are computed with the
 package in a private module; the pinhole and sigma-point checks compute theirs here, in a
 few lines. *E against the truth* is the paper's *E* (Eq. 28) of the wrist against the twin's
@@ -19,7 +19,7 @@ import numpy as np
 from imututorial.exercises import _answers
 from imututorial.exercises.base import Feedback, register
 from imututorial.exercises.base import number as _number
-from imututorial.exercises.chapters import _compare_dict, _hints
+from imututorial.exercises.inputs import compare_dict, hints
 
 __all__ = [
     "check_all_disturbance_growth",
@@ -49,7 +49,7 @@ def check_m4_camera_heading(errors) -> Feedback:
     exp = _answers.m4_aids()
     # the camera changes E by a few tenths of a millimetre here, and the answer is the same
     # library call on the same twin: a tolerance of 0.2 % tells the entries apart
-    fb = _compare_dict(errors, exp, what="E against the truth", **_CAMERA_MM)
+    fb = compare_dict(errors, exp, what="E against the truth", **_CAMERA_MM)
     if fb.ok:
         clean = _answers.m4_aids(disturbance=False)
         return Feedback(
@@ -59,7 +59,7 @@ def check_m4_camera_heading(errors) -> Feedback:
             f"{exp['camera'] - clean['camera']:+.2f} mm; dropping the heading instead gives "
             f"{exp['no heading']:.2f} mm.",
         )
-    return _hints(
+    return hints(
         errors,
         fb,
         [
@@ -88,7 +88,7 @@ def check_m4_camera_gate(rejected) -> Feedback:
     rej, used, frames = _answers.m4_gate()
     if isinstance(rejected, Mapping):
         rejected = {float(k): v for k, v in rejected.items()}
-    fb = _compare_dict(
+    fb = compare_dict(
         rejected, rej, what="rejected frames", unit="", rel=0.0, floor=0.5, radians=False
     )
     if fb.ok:
@@ -98,7 +98,7 @@ def check_m4_camera_gate(rejected) -> Feedback:
             f"0.1 keeps {used[0.1]}; with no gate every frame is used.",
         )
     if isinstance(rejected, Mapping) and set(rejected) == set(used):
-        if _compare_dict(rejected, used, what="", rel=0.0, floor=0.5).ok:
+        if compare_dict(rejected, used, what="", rel=0.0, floor=0.5).ok:
             return Feedback(
                 False, "these are the frames used; the exercise asks for the frames rejected"
             )
@@ -169,7 +169,7 @@ def check_m4_pinhole_linearisation(
             signed[k] = abs(n)
         if set(signed) == set(exp) and signed != errors_px:
             errors_px = signed  # the size of the error: a negative sign is not a mistake
-    fb = _compare_dict(
+    fb = compare_dict(
         errors_px, exp, what="linearisation error", unit=" px", rel=0.01, floor=1e-4, radians=False
     )
     if fb.ok:
@@ -179,7 +179,7 @@ def check_m4_pinhole_linearisation(
             "like 1/Z³, so Eq. 19's linearisation fails as the unit approaches the camera plane.",
         )
     second_order = {Z: fx * X_m * dZ_m**2 / Z**3 for Z in depths}
-    return _hints(
+    return hints(
         errors_px,
         fb,
         [
@@ -203,14 +203,14 @@ def check_m5_clavicle(errors) -> Feedback:
     that ``model`` on ``method_arm("L_SF")``.
     """
     exp = _answers.m5_models()
-    fb = _compare_dict(errors, exp, what="E against the truth", **_MM)
+    fb = compare_dict(errors, exp, what="E against the truth", **_MM)
     if fb.ok:
         return Feedback(
             True,
             f"Right: the shoulder girdle takes E from {exp['paper_5dof']:.1f} mm down to "
             f"{exp['paper_7dof']:.1f} mm on the shoulder flexion.",
         )
-    return _hints(
+    return hints(
         errors,
         fb,
         [
@@ -249,13 +249,13 @@ def check_m5_peculiarities(errors) -> Feedback:
     ``"angles_output"`` (``"lagged"``) → *E* on ``method_arm("L_SF")``.
     """
     exp = _answers.m5_peculiarities()
-    fb = _compare_dict(errors, exp, what="E against the truth", **_MM)
+    fb = compare_dict(errors, exp, what="E against the truth", **_MM)
     if fb.ok:
         costs = {k: v - exp["paper"] for k, v in exp.items() if k != "paper"}
         worst = max(costs, key=costs.get)
         listing = ", ".join(f"{k} {v:+.2f} mm" for k, v in costs.items())
         return Feedback(True, f"Right: {worst} costs most ({listing}).")
-    return _hints(
+    return hints(
         errors,
         fb,
         [
@@ -327,13 +327,13 @@ def check_all_disturbance_growth(growth) -> Feedback:
     exp = _answers.disturbance_growth()
     if isinstance(growth, Mapping):
         growth = {str(k): v for k, v in growth.items()}
-    fb = _compare_dict(growth, exp, what="growth of E", unit=" mm", rel=0.05, floor=0.05,
+    fb = compare_dict(growth, exp, what="growth of E", unit=" mm", rel=0.05, floor=0.05,
                        radians=False)  # fmt: skip
     if fb.ok:
         most = max(exp, key=exp.get)
         return Feedback(True, f"Right: method {most} grows most ({exp[most]:+.2f} mm).")
     flipped = {k: -v for k, v in exp.items()}
-    return _hints(
+    return hints(
         growth,
         fb,
         [
@@ -371,18 +371,18 @@ def check_all_seed_spread(stats) -> Feedback:
         return Feedback(False, "each entry is a pair (mean, max − min)")
     means = {k: v[0] for k, v in pairs.items()}
     ranges = {k: v[1] for k, v in pairs.items()}
-    fb = _compare_dict(means, {k: v[0] for k, v in exp.items()}, what="mean E", **_MM)
+    fb = compare_dict(means, {k: v[0] for k, v in exp.items()}, what="mean E", **_MM)
     if not fb.ok:
         single = _answers.seed_E(0)
-        if _compare_dict(means, single, what="", rel=0.02, floor=0.05).ok:
+        if compare_dict(means, single, what="", rel=0.02, floor=0.05).ok:
             return Feedback(False, "these are the E of seed 0 alone: average over seeds 0, 1, 2")
         return fb
-    fb = _compare_dict(ranges, {k: v[1] for k, v in exp.items()}, what="range of E", **_MM)
+    fb = compare_dict(ranges, {k: v[1] for k, v in exp.items()}, what="range of E", **_MM)
     if not fb.ok:
         std = {
             k: float(np.std([_answers.seed_E(s)[k] for s in _answers.SEEDS])) for k in exp
         }  # fmt: skip
-        if _compare_dict(ranges, std, what="", rel=0.02, floor=0.05).ok:
+        if compare_dict(ranges, std, what="", rel=0.02, floor=0.05).ok:
             return Feedback(False, "that is the standard deviation; give max − min over seeds")
         return fb
     order = sorted(exp, key=lambda k: exp[k][0])

@@ -13,17 +13,21 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import tempfile
 from collections.abc import Mapping
-from pathlib import Path
-from typing import Any
 
 import numpy as np
 
 from imututorial.exercises import _answers
-from imututorial.exercises._answers import SETTLE
 from imututorial.exercises.base import Feedback, close, register
 from imututorial.exercises.base import number as _number
+from imututorial.exercises.inputs import (
+    SETTLE,
+    MethodTwin,
+    compare_dict,
+    hints,
+    method_arm,
+    method_twin,
+)
 
 __all__ = [
     "SETTLE",
@@ -54,7 +58,6 @@ __all__ = [
 
 RESULTS_FILE = "model_res_290715_1314.mat"
 UPS1_FILE = "UpS1.mat"
-_METHOD_RUNS = _answers.METHOD_RUNS
 
 
 def _missing(name: str) -> Feedback:
@@ -67,59 +70,6 @@ def _missing(name: str) -> Feedback:
 
 def _tol(expected: float, rel: float, floor: float) -> float:
     return max(floor, rel * abs(expected))
-
-
-def _compare_dict(
-    answer,
-    expected: Mapping[Any, float],
-    *,
-    what: str,
-    unit: str = "°",
-    rel: float = 0.05,
-    floor: float = 0.3,
-    radians: bool = True,
-) -> Feedback:
-    """Compare a mapping key → number with the expected one (names the first wrong entry)."""
-    if not isinstance(answer, Mapping):
-        return Feedback(
-            False,
-            f"{what}: expected a dict with keys {list(expected)}, got {type(answer).__name__}",
-        )
-    missing = [k for k in expected if k not in answer]
-    if missing:
-        return Feedback(False, f"{what}: missing entries for {missing} (keys: {list(expected)})")
-    keys = list(expected)
-    vals = {}
-    for k in keys:
-        v = _number(answer[k], f"{what}[{k!r}]")
-        if isinstance(v, Feedback):
-            return v
-        vals[k] = v
-    exp = np.array([expected[k] for k in keys], dtype=float)
-    got = np.array([vals[k] for k in keys])
-    tol = np.maximum(floor, rel * np.abs(exp))
-    bad = np.abs(got - exp) > tol
-    if not bad.any():
-        return Feedback(True, f"Right: {what} agrees for every entry.")
-    if radians and np.all(np.abs(np.degrees(got) - exp) <= tol):
-        return Feedback(False, f"{what}: these look like radians; give degrees")
-    if len(keys) > 1 and np.all(np.abs(got[::-1] - exp) <= tol):
-        return Feedback(False, f"{what}: the values are in reverse order of the keys (swapped?)")
-    order = np.argsort(exp)
-    if len(keys) > 1 and np.all(np.abs(np.sort(got) - exp[order]) <= tol[order]):
-        return Feedback(False, f"{what}: the right values, but under the wrong keys (swapped?)")
-    if len(keys) > 1 and np.ptp(exp) > 2 * tol.max() and np.ptp(got) <= tol.min():
-        return Feedback(
-            False,
-            f"{what}: every entry is {got[0]:.3g}{unit}, but they should differ: does the "
-            "parameter you vary reach the filter (dataclasses.replace on the Params)?",
-        )
-    i = int(np.argmax(bad))
-    return Feedback(
-        False,
-        f"{what}[{keys[i]!r}] is {got[i]:.3g}{unit}, expected about {exp[i]:.3g}{unit} "
-        f"(tolerance {tol[i]:.2g}{unit})",
-    )
 
 
 # ------------------------------------------------------------------------------ conventions
@@ -151,7 +101,7 @@ def check_vicon_xyzw_angles(angles_deg) -> Feedback:
         misread = conventions.wxyz_from_xyzw(q)
         expected[name] = float(np.degrees(quaternion.angle_between(misread, quaternion.identity())))
         right[name] = float(np.degrees(quaternion.angle_between(q, quaternion.identity())))
-    fb = _compare_dict(angles_deg, expected, what="angle", rel=0.0, floor=1.0)
+    fb = compare_dict(angles_deg, expected, what="angle", rel=0.0, floor=1.0)
     if fb.ok:
         return Feedback(
             True,
@@ -480,100 +430,6 @@ def check_vicon_lag_error(mean_mm, lag_samples: int = 3) -> Feedback:
 
 
 # ------------------------------------------------------------------------------- methods 1-3
-@dataclasses.dataclass(frozen=True, eq=False)
-class MethodTwin:
-    """The small twin of the method exercises: config, data set, calibration, references."""
-
-    config: Any
-    data: Any
-    cal: Any
-    field: np.ndarray
-    q_table: np.ndarray
-
-
-@functools.lru_cache(maxsize=8)
-def method_twin(
-    disturbance: bool = False, linear_acceleration: bool = True, seed: int = 3
-) -> MethodTwin:
-    """A small twin for the method exercises (runs L_EF, L_SF, L_SA, 2 + 2 repetitions).
-
-    ``disturbance`` adds ``twin.MagneticDisturbance()``; ``linear_acceleration=False`` writes
-    gravity only into the accelerometers; ``seed`` is the twin's seed (3 in every exercise
-    but the comparison chapter's seed study). ``cal`` is the calibration of the two arm segments
-    (methods 1-3), ``field`` the true earth field and ``q_table`` the table unit's true
-    orientation (the reference frame of method 3). Cached: the same object every call.
-    """
-    from imututorial import twin
-    from imututorial.calibration import calibrate_arm
-    from imututorial.pipelines.reproduce import load_dataset
-    from imututorial.twin.sensors import earth_field
-
-    cfg = twin.TwinConfig(seed=int(seed))
-    cfg = cfg.replace(
-        motion=dataclasses.replace(cfg.motion, runs=_METHOD_RUNS, slow=2, fast=2),
-        imu=dataclasses.replace(
-            cfg.imu,
-            disturbance=twin.MagneticDisturbance() if disturbance else None,
-            linear_acceleration=linear_acceleration,
-        ),
-    )
-    sessions = twin.simulate_all(cfg)
-    with tempfile.TemporaryDirectory() as tmp:
-        twin.write_sessions(sessions, tmp)
-        data = load_dataset(Path(tmp))
-    cal = calibrate_arm(data.static, data.calibration, data.analysis, "L")
-    field = earth_field(cfg.north_heading, cfg.inclination, cfg.field_norm)
-    q_table = sessions["static"].truth["units/cam_imu/q_ws"][0]
-    return MethodTwin(cfg, data, cal, field, q_table)
-
-
-def method_arm(run: str, tw: MethodTwin | None = None):
-    """The input of methods 4 and 5 for one run of a :func:`method_twin`.
-
-    What :func:`imututorial.pipelines.reproduce.reproduce` gives every method: every left-arm unit
-    the session has (arm, trunk, head, shoulder girdle), calibrated together, and the head camera's
-    observations of the run. Cached per run and twin.
-    """
-    return _method_arm(run, tw or method_twin())
-
-
-@functools.lru_cache(maxsize=16)
-def _method_arm(run: str, tw: MethodTwin):
-    from imututorial.calibration import arm_input, calibrate_arm, segment_units
-    from imututorial.calibration.camera import camera_calibration, camera_for_run, with_camera
-    from imututorial.pipelines.reproduce import SEGMENTS
-
-    d = tw.data
-    units = segment_units("L")
-    segments = tuple(s for s in SEGMENTS if units[s] in d.analysis.imu)
-    cal = calibrate_arm(d.static, d.calibration, d.analysis, "L", segments=segments)
-    arm = arm_input(d.analysis, run, cal, segments=segments)
-    camera = camera_for_run(
-        d.camera["analysis"],
-        d.analysis.segments[run],
-        "L",
-        camera_calibration(d.camera["analysis"]),
-        npose_camera=d.camera.get("calibration"),
-        npose_rows=d.calibration.segments.get("N"),
-    )
-    return with_camera(arm, camera)
-
-
-def _hints(answer, fb: Feedback, alternatives, **tol) -> Feedback:
-    """``fb``, or the message of the first plausible wrong answer ``answer`` matches.
-
-    ``alternatives``: ``(compute, message)`` pairs; ``compute()`` (called only for a wrong
-    answer) gives the values a typical mistake produces.
-    """
-    if fb.ok or not isinstance(answer, Mapping):
-        return fb
-    for compute, message in alternatives:
-        values = compute()
-        if set(values) == set(answer) and _compare_dict(answer, values, what="", **tol).ok:
-            return Feedback(False, message)
-    return fb
-
-
 def _upper_arm(message_of: str = "forearm"):
     return (
         f"these are the upper arm's errors: the exercise asks for the {message_of}"
@@ -591,14 +447,14 @@ def check_m1_gain_scaling(errors) -> Feedback:
     ``errors``: dict factor → error, factors 1e-3, 1, 1e3, 1e6 multiplying both ``kg`` and
     ``km`` of ``m1.Params.paper()``.
     """
-    fb = _compare_dict(errors, _answers.m1_gain(), what="forearm error")
+    fb = compare_dict(errors, _answers.m1_gain(), what="forearm error")
     if fb.ok:
         return Feedback(
             True,
             "Right: small gains follow the measurements (linear acceleration), large ones "
             "trust the gyroscope and drift.",
         )
-    return _hints(errors, fb, [(lambda: _answers.m1_gain(True), "you scaled kg only: multiply "
+    return hints(errors, fb, [(lambda: _answers.m1_gain(True), "you scaled kg only: multiply "
                                 "kg and km together")])  # fmt: skip
 
 
@@ -609,12 +465,12 @@ def check_m1_disturbance(errors) -> Feedback:
     ``errors``: dict ``"paper"``/``"authors_code"`` → mean error over the three runs and both
     segments of ``method_twin(disturbance=True)``.
     """
-    fb = _compare_dict(errors, _answers.m1_disturbance(), what="mean error")
+    fb = compare_dict(errors, _answers.m1_disturbance(), what="mean error")
     if fb.ok:
         return Feedback(
             True, "Right: now compare with method_twin() (no disturbance) for each preset."
         )
-    return _hints(
+    return hints(
         errors,
         fb,
         [
@@ -634,11 +490,11 @@ def check_m1_variants(errors) -> Feedback:
     ``"current"`` (``gyro_sample="current"``) → forearm error.
     """
     exp = _answers.m1_variants()
-    fb = _compare_dict(errors, exp, what="forearm error", **_FA)
+    fb = compare_dict(errors, exp, what="forearm error", **_FA)
     if fb.ok:
         spread = max(exp.values()) - min(exp.values())
         return Feedback(True, f"Right: the variants differ by {spread:.2f}° at most.")
-    return _hints(errors, fb, [(lambda: _answers.m1_variants("upper_arm"), _upper_arm())], **_FA)
+    return hints(errors, fb, [(lambda: _answers.m1_variants("upper_arm"), _upper_arm())], **_FA)
 
 
 @register
@@ -649,10 +505,10 @@ def check_m1_held(held) -> Feedback:
     ``continuity=True`` on :func:`method_twin` (true world directions as references).
     """
     on, off = _answers.m1_held()
-    fb = _compare_dict(held, on, what="held samples", unit="", rel=0.0, floor=0.5, radians=False)
+    fb = compare_dict(held, on, what="held samples", unit="", rel=0.0, floor=0.5, radians=False)
     if fb.ok:
         return Feedback(True, f"Right: {on} samples held.")
-    if isinstance(held, Mapping) and _compare_dict(held, off, what="h", rel=0, floor=0.5).ok:
+    if isinstance(held, Mapping) and compare_dict(held, off, what="h", rel=0, floor=0.5).ok:
         return Feedback(False, "these are the counts with continuity=False (nothing is held)")
     return fb
 
@@ -664,11 +520,11 @@ def check_m2_full_jacobian(errors) -> Feedback:
     ``errors``: dict ``"transition"``/``"full"`` → forearm error with ``m2.Params.paper()``.
     """
     exp = _answers.m2_jacobian()
-    fb = _compare_dict(errors, exp, what="forearm error", **_FA)
+    fb = compare_dict(errors, exp, what="forearm error", **_FA)
     if fb.ok:
         return Feedback(True, f"Right: the cross term changes the error by "
                         f"{abs(exp['full'] - exp['transition']):.2f}°.")  # fmt: skip
-    return _hints(errors, fb, [(lambda: _answers.m2_jacobian("upper_arm"), _upper_arm())], **_FA)
+    return hints(errors, fb, [(lambda: _answers.m2_jacobian("upper_arm"), _upper_arm())], **_FA)
 
 
 @register
@@ -679,8 +535,8 @@ def check_m2_tau(errors, raised) -> Feedback:
     ``tau=τ``; ``raised``: the same with ``q_omega`` multiplied by 1e4.
     """
     exp = _answers.m2_tau()
-    fb = _compare_dict(errors, exp, what="forearm error (errors)", **_FA)
-    fb = _hints(
+    fb = compare_dict(errors, exp, what="forearm error (errors)", **_FA)
+    fb = hints(
         errors,
         fb,
         [
@@ -700,8 +556,8 @@ def check_m2_tau(errors, raised) -> Feedback:
     if not fb.ok:
         return fb
     exp_r = _answers.m2_tau(_answers.Q_OMEGA_RAISED)
-    fb = _compare_dict(raised, exp_r, what="forearm error (raised)", **_FA)
-    fb = _hints(
+    fb = compare_dict(raised, exp_r, what="forearm error (raised)", **_FA)
+    fb = hints(
         raised,
         fb,
         [
@@ -731,15 +587,15 @@ def check_m2_tau(errors, raised) -> Feedback:
 @register
 def check_m2_r_quat(errors) -> Feedback:
     """Method 2, exercise 3: forearm error (°) on L_EF with ``r_quat`` × 1, 0.1, 0.01, 0.001."""
-    fb = _compare_dict(errors, _answers.m2_r_quat(), what="forearm error", **_FA)
-    return _hints(errors, fb, [(lambda: _answers.m2_r_quat("upper_arm"), _upper_arm())], **_FA)
+    fb = compare_dict(errors, _answers.m2_r_quat(), what="forearm error", **_FA)
+    return hints(errors, fb, [(lambda: _answers.m2_r_quat("upper_arm"), _upper_arm())], **_FA)
 
 
 @register
 def check_m2_continuity(errors) -> Feedback:
     """Method 2, exercise 4 (twin part): forearm error (°) on L_SA, ``continuity`` True/False."""
-    fb = _compare_dict(errors, _answers.m2_continuity(), what="forearm error", **_FA)
-    return _hints(
+    fb = compare_dict(errors, _answers.m2_continuity(), what="forearm error", **_FA)
+    return hints(
         errors,
         fb,
         [
@@ -758,7 +614,7 @@ def check_m3_k_sweep(errors) -> Feedback:
     ``"perfect"`` and k in 10, 25, 50, 100, 200, 400.
     """
     exp = _answers.m3_k()
-    fb = _compare_dict(errors, exp, what="forearm error", **_FA)
+    fb = compare_dict(errors, exp, what="forearm error", **_FA)
     if fb.ok:
         best = {v: min(_answers.KS, key=lambda k, v=v: exp[(v, k)]) for v in ("pure", "perfect")}
         return Feedback(
@@ -766,9 +622,9 @@ def check_m3_k_sweep(errors) -> Feedback:
         )
     if isinstance(errors, Mapping) and set(errors) == set(exp):
         swapped = {(("perfect" if v == "pure" else "pure"), k): e for (v, k), e in errors.items()}
-        if _compare_dict(swapped, exp, what="", **_FA).ok:
+        if compare_dict(swapped, exp, what="", **_FA).ok:
             return Feedback(False, "pure and perfect are swapped")
-    return _hints(errors, fb, [(lambda: _answers.m3_k("L_EF"), "that is the L_EF run: use L_SF")],
+    return hints(errors, fb, [(lambda: _answers.m3_k("L_EF"), "that is the L_EF run: use L_SF")],
                   **_FA)  # fmt: skip
 
 
@@ -805,11 +661,11 @@ def check_m3_no_linear_acceleration(errors) -> Feedback:
     ``method_twin(linear_acceleration=False)`` with ``m3.Params.paper(variant)``.
     """
     without = _answers.m3_linear_acceleration()
-    fb = _compare_dict(errors, without, what="forearm error", **_FA)
+    fb = compare_dict(errors, without, what="forearm error", **_FA)
     if fb.ok:
         gap = abs(without["pure"] - without["perfect"])
         return Feedback(True, f"Right: pure and perfect are {gap:.2f}° apart now.")
-    return _hints(
+    return hints(
         errors,
         fb,
         [
@@ -830,7 +686,7 @@ def check_m3_causal(errors) -> Feedback:
     (with ``prefilter="causal"``) → forearm error.
     """
     exp = _answers.m3_causal()
-    fb = _compare_dict(errors, exp, what="forearm error", **_FA)
+    fb = compare_dict(errors, exp, what="forearm error", **_FA)
     if fb.ok:
         d = exp["causal"] - exp["zero_phase"]
         return Feedback(True, f"Right: the causal filter costs {d:+.2f}°.")

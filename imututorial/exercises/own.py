@@ -14,7 +14,7 @@ from functools import lru_cache
 import numpy as np
 
 from imututorial.exercises.base import Feedback, register
-from imututorial.exercises.chapters import _compare_dict
+from imututorial.exercises.inputs import compare_dict
 from imututorial.rotations import quaternion as quat
 from imututorial.twin import three_segment
 
@@ -104,7 +104,7 @@ def check_own_hinge_angle(rmse) -> Feedback:
     ``three_segment.readings(seconds=20.0, seed=1)`` written with its ``CHAIN``.
     """
     exp = _hinge_angle_rmse()
-    fb = _compare_dict(rmse, exp, what="hinge-angle RMSE", unit="°", rel=0.05, floor=0.02)
+    fb = compare_dict(rmse, exp, what="hinge-angle RMSE", unit="°", rel=0.05, floor=0.02)
     if fb.ok:
         return Feedback(
             True,

@@ -13,6 +13,7 @@ from collections.abc import Iterable
 import pandas as pd
 
 from imututorial.exercises.base import Feedback, close, register
+from imututorial.exercises.inputs import compare_dict
 from imututorial.io import survey
 
 __all__ = [
@@ -274,8 +275,6 @@ def check_scope_upper_limb_share(shares) -> Feedback:
         that track the upper limbs; the periods start at the table's first year and are four
         years long (the last one may be shorter).
     """
-    from imututorial.exercises.chapters import _compare_dict
-
     share, count, of_all = _upper_share_by_period(survey.load_table_a1())
     if isinstance(shares, dict):
         try:
@@ -289,7 +288,7 @@ def check_scope_upper_limb_share(shares) -> Feedback:
                 f"Table A1), got {sorted(shares)}",
             )
     tol = {"unit": "", "rel": 0.0, "floor": 0.005, "radians": False}
-    fb = _compare_dict(shares, share, what="share", **tol)
+    fb = compare_dict(shares, share, what="share", **tol)
     if fb.ok:
         first, last = min(share), max(share)
         return Feedback(
@@ -301,6 +300,6 @@ def check_scope_upper_limb_share(shares) -> Feedback:
         (count, "these are counts: divide by the number of methods of each period"),
         (of_all, "these are shares of all upper-limb methods; divide by the period's methods"),
     ):
-        if _compare_dict(shares, values, what="", **tol).ok:
+        if compare_dict(shares, values, what="", **tol).ok:
             return Feedback(False, message)
     return fb
