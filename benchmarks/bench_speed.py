@@ -68,7 +68,7 @@ from types import MappingProxyType  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
-from imututorial.io.files import atomic_write_bytes, atomic_write_text, figure_png  # noqa: E402
+from imututorial.io.files import atomic_write_bytes, atomic_write_text  # noqa: E402
 from imututorial.pipelines.speed import twin_timing_arm  # noqa: E402
 
 DEFAULT_OUT = Path(__file__).resolve().parents[1] / "_build" / "benchmarks"
@@ -98,6 +98,8 @@ def _plot_table(table: pd.DataFrame) -> bytes:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
+    from imututorial.viz.plots import figure_png  # imports pyplot: after the backend is chosen
 
     blocks = list(dict.fromkeys(table.data))
     fig, axes = plt.subplots(
@@ -354,6 +356,8 @@ def _plot_scaling(lengths: pd.DataFrame, subjects: pd.DataFrame) -> bytes:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
+    from imututorial.viz.plots import figure_png  # imports pyplot: after the backend is chosen
 
     fig, axes = plt.subplots(1, 3, figsize=(16, 4.8))
     ok = lengths[lengths.status == "ok"]

@@ -86,18 +86,3 @@ def test_shown_path_relative_to_the_book(tmp_path: Path, monkeypatch) -> None:
     far = book / "a" / "b" / "c"
     far.mkdir(parents=True)
     assert shown_path(tmp_path / "repo", start=far, up=2) == (tmp_path / "repo").as_posix()
-
-
-def test_figure_png_gives_the_image_and_closes_the_figure():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from imututorial.io.files import figure_png
-
-    fig, ax = plt.subplots()
-    ax.plot([0, 1], [1, 0])
-    data = figure_png(fig, dpi=50)
-    assert data.startswith(b"\x89PNG\r\n\x1a\n") and len(data) > 100
-    assert not plt.fignum_exists(fig.number)

@@ -13,7 +13,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import pytest
 
-from imututorial.viz.plots import plot_cycle_boxplots, plot_error_over_time
+from imututorial.viz.plots import figure_png, plot_cycle_boxplots, plot_error_over_time
 
 
 @pytest.fixture(autouse=True)
@@ -49,3 +49,11 @@ def test_error_over_time_is_wide_with_the_legend_above(reproduced) -> None:
     n = reproduced["4"].evaluation.errors.size
     assert ax.get_lines()[0].get_xdata()[-1] == pytest.approx((n - 1) * 0.01)
     assert _legend_outside(ax)
+
+
+def test_figure_png_gives_the_image_and_closes_the_figure():
+    fig, ax = plt.subplots()
+    ax.plot([0, 1], [1, 0])
+    data = figure_png(fig, dpi=50)
+    assert data.startswith(b"\x89PNG\r\n\x1a\n") and len(data) > 100
+    assert not plt.fignum_exists(fig.number)

@@ -3,6 +3,9 @@
 Files written through :func:`atomic_write_bytes` (and the other writers of the package, which
 create their temporary files with :func:`temp_file_beside`) get the permissions of any new
 file of the user, ``0o666 & ~umask``; :func:`tempfile.mkstemp` alone would leave them 0600.
+
+``figure_png`` (a matplotlib figure's PNG bytes) moved to :func:`imututorial.viz.plots.figure_png`
+without a re-export here: ``io`` imports neither matplotlib nor ``viz``.
 """
 
 from __future__ import annotations
@@ -17,7 +20,6 @@ __all__ = [
     "atomic_write_bytes",
     "atomic_write_text",
     "current_umask",
-    "figure_png",
     "markdown_table",
     "shown_path",
     "temp_file_beside",
@@ -97,19 +99,6 @@ def atomic_write_bytes(path: str | Path, data: bytes) -> Path:
         Path(tmp).unlink(missing_ok=True)
         raise
     return path
-
-
-def figure_png(fig, dpi: int = 110) -> bytes:
-    """The PNG bytes of a matplotlib figure, which is then closed (write them with
-    :func:`atomic_write_bytes`, so that no half-written image is left behind)."""
-    import io
-
-    import matplotlib.pyplot as plt
-
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=dpi)
-    plt.close(fig)
-    return buf.getvalue()
 
 
 def atomic_write_text(path: str | Path, text: str) -> Path:

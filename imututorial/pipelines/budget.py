@@ -763,7 +763,8 @@ def write_budget(result: BudgetResult, out_dir: str | Path) -> list[Path]:
 
     matplotlib.use("Agg")
 
-    from imututorial.io.files import atomic_write_bytes, figure_png
+    from imututorial.io.files import atomic_write_bytes
+    from imututorial.viz.plots import figure_png
 
     tables = {
         "budget_per_subject.csv": result.per_subject,

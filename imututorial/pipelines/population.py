@@ -534,7 +534,8 @@ def write_population(result: PopulationResult, out_dir: str | Path) -> list[Path
 
     matplotlib.use("Agg")
 
-    from imututorial.io.files import atomic_write_bytes, atomic_write_text, figure_png
+    from imututorial.io.files import atomic_write_bytes, atomic_write_text
+    from imututorial.viz.plots import figure_png
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)

@@ -1,7 +1,9 @@
-"""Matplotlib figures of the paper's Section 4 (Figures 7 and 8)."""
+"""Matplotlib figures of the paper's Section 4 (Figures 7 and 8), and :func:`figure_png`, the
+PNG bytes of any figure (for the atomic writers of :mod:`imututorial.io.files`)."""
 
 from __future__ import annotations
 
+import io
 from collections.abc import Mapping
 
 import matplotlib.pyplot as plt
@@ -12,6 +14,7 @@ from imututorial.evaluation.experiment import WristEvaluation
 
 __all__ = [
     "METHOD_COLORS",
+    "figure_png",
     "plot_alignment",
     "plot_cycle_boxplots",
     "plot_error_over_time",
@@ -148,3 +151,13 @@ def plot_wrist_axes(evaluation: WristEvaluation, axes=None):
     axes[0].legend(loc="upper left", ncol=2)
     axes[-1].set_xlabel("time (s)")
     return axes
+
+
+def figure_png(fig, dpi: int = 110) -> bytes:
+    """The PNG bytes of a matplotlib figure, which is then closed (write them with
+    :func:`imututorial.io.files.atomic_write_bytes`, so that no half-written image is left
+    behind)."""
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=dpi)
+    plt.close(fig)
+    return buf.getvalue()
