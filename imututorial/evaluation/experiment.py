@@ -19,6 +19,7 @@ import pandas as pd
 from imututorial.errors import ConfigurationError
 from imututorial.evaluation.alignment import Alignment, Mode, align
 from imututorial.evaluation.metrics import Evaluation, evaluate
+from imututorial.io.files import atomic_write_text, markdown_table
 from imututorial.io.paper import TRIALS, RunProtocol, published_table1, published_table2
 from imututorial.io.results import StoredResults
 
@@ -339,8 +340,6 @@ class PaperTables:
 
     def write(self, out_dir: str | Path) -> list[Path]:
         """Write ``table1``/``table2`` as CSV and Markdown into ``out_dir`` (atomically)."""
-        from imututorial.io.files import atomic_write_text, markdown_table
-
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
         written = []

@@ -14,7 +14,12 @@ import functools
 
 import numpy as np
 
+from imututorial.calibration import arm_input
+from imututorial.conventions import GRAVITY
+from imututorial.evaluation.experiment import evaluate_wrist
 from imututorial.exercises.inputs import METHOD_RUNS, SETTLE, method_arm, method_twin
+from imututorial.rotations import quaternion
+from imututorial.twin.sensors import mounts
 
 LIMBS = {"upper_arm": "L_upper_arm", "forearm": "L_lower_arm"}
 
@@ -30,12 +35,10 @@ def segment_error(method: str, params, run: str, segment: str = "forearm", tw=No
     ``quest_reference="world"``) or ``"m3"`` (``m3.track``, rotated by the table pose).
     ``tw``: a ``method_twin`` (default: ``method_twin()``).
     """
-    from imututorial.calibration import arm_input
-    from imututorial.conventions import GRAVITY
+    # lazy: the methods import numba
     from imututorial.methods import m1_kf_quest as m1
     from imututorial.methods import m2_quat_ekf as m2
     from imututorial.methods import m3_complementary as m3
-    from imututorial.rotations import quaternion
 
     tw = tw or _twin()
     arm = arm_input(tw.data.analysis, run, tw.cal)
@@ -66,18 +69,21 @@ GAIN_FACTORS = (1e-3, 1.0, 1e3, 1e6)
 
 
 def _m1():
+    # lazy: the methods import numba
     from imututorial.methods import m1_kf_quest as m1
 
     return m1
 
 
 def _m2():
+    # lazy: the methods import numba
     from imututorial.methods import m2_quat_ekf as m2
 
     return m2
 
 
 def _m3():
+    # lazy: the methods import numba
     from imututorial.methods import m3_complementary as m3
 
     return m3
@@ -122,9 +128,6 @@ def m1_variants(segment: str = "forearm") -> dict:
 
 @functools.lru_cache(maxsize=1)
 def m1_held() -> tuple[dict, dict]:
-    from imututorial.calibration import arm_input
-    from imututorial.conventions import GRAVITY
-
     m1 = _m1()
     tw = _twin()
     arm = arm_input(tw.data.analysis, "L_SA", tw.cal)
@@ -201,8 +204,6 @@ def m3_k(run: str = "L_SF") -> dict:
 
 
 def true_fractions() -> tuple[float, float]:
-    from imututorial.twin.sensors import mounts
-
     a = _twin().config.anthropometry
     m = mounts(a)
     return (
@@ -231,7 +232,7 @@ def m3_causal() -> dict:
 # ----------------------------------------------------------------------- methods 4 and 5
 def truth_E(tw, run: str, wrist_mm: np.ndarray) -> float:
     """*E* (mm) of a wrist trajectory against the twin's true wrist, as ``truth_errors``."""
-    from imututorial.evaluation.experiment import evaluate_wrist
+    # lazy: keeps this module's import light
     from imututorial.pipelines.reproduce import protocol_for
 
     truth = tw.data.truth
@@ -242,7 +243,7 @@ def truth_E(tw, run: str, wrist_mm: np.ndarray) -> float:
 
 def vicon_E(tw, run: str, wrist_mm: np.ndarray) -> float:
     """*E* (mm) against the (simulated) Vicon forearm cluster, the paper's Table-1 *E*."""
-    from imututorial.evaluation.experiment import evaluate_wrist
+    # lazy: keeps this module's import light
     from imututorial.pipelines.reproduce import protocol_for
 
     ref = tw.data.analysis.segment(run).cluster("L_lower_arm").position_mm
@@ -254,6 +255,7 @@ M4_RUN = "L_SF"
 
 @functools.lru_cache(maxsize=4)
 def m4_aids(disturbance: bool = True, against: str = "truth") -> dict:
+    # lazy: a slow import (measured); the methods import numba
     from imututorial.calibration.camera import with_camera
     from imututorial.methods import m4_chain_ekf as m4
 
@@ -276,6 +278,7 @@ CAMERA_GATES = (float("inf"), 1.0, 0.1)
 @functools.lru_cache(maxsize=1)
 def m4_gate() -> tuple[dict, dict, int]:
     """Frames rejected and frames used per gate, and the frames of the run."""
+    # lazy: the methods import numba
     from imututorial.methods import m4_chain_ekf as m4
 
     arm = method_arm(M4_RUN)
@@ -294,6 +297,7 @@ M6_RUN, M6_LAG_S, M6_PIECE = "L_SF", 0.25, 100
 def m6_streaming() -> tuple[np.ndarray, np.ndarray]:
     """Method 6 sliding on ``method_arm(M6_RUN)``: the wrist (mm) of one run, and the pieces'
     own outputs joined without their revisions (the provisional values kept)."""
+    # lazy: the methods import numba
     from imututorial.methods import m6_smoother as m6
 
     arm = method_arm(M6_RUN)
@@ -313,6 +317,7 @@ M5_MODELS = ("paper_7dof", "paper_5dof")
 
 @functools.lru_cache(maxsize=4)
 def m5_models(models: tuple[str, ...] = M5_MODELS, against: str = "truth") -> dict:
+    # lazy: the methods import numba
     from imututorial.methods import m5_dh_ukf as m5
 
     tw = _twin()
@@ -338,6 +343,7 @@ M5_PECULIARITIES = {
 
 @functools.lru_cache(maxsize=2)
 def m5_peculiarities(run: str = M5_RUN) -> dict:
+    # lazy: the methods import numba
     from imututorial.methods import m5_dh_ukf as m5
 
     tw = _twin()
@@ -362,6 +368,7 @@ def sigma_point_weights(alpha: float, n: int, beta: float, kappa: float) -> tupl
 @functools.lru_cache(maxsize=2)
 def table1_E(disturbance: bool) -> dict:
     """Mean Table-1 *E* (mm) over the three trials per method label (paper presets)."""
+    # lazy: keeps this module's import light
     from imututorial.pipelines.reproduce import reproduce
 
     t1 = reproduce(_twin(disturbance=disturbance).data, preset="paper", progress=False)
@@ -380,6 +387,7 @@ SEEDS = (0, 1, 2)
 @functools.lru_cache(maxsize=4)
 def seed_E(seed: int) -> dict:
     """Table-1 *E* (mm) of every method on L_EF of the small twin of ``seed``."""
+    # lazy: keeps this module's import light
     from imututorial.pipelines.reproduce import reproduce
 
     r = reproduce(method_twin(seed=seed).data, runs=("L_EF",), preset="paper", progress=False)

@@ -5,6 +5,8 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 
+import numpy as np
+
 __all__ = ["Feedback", "available", "check", "register"]
 
 _CHECKS: dict[str, Callable[..., Feedback]] = {}
@@ -47,8 +49,6 @@ def check(name: str, *args, **kwargs) -> Feedback:
 
 def number(answer, what: str) -> float | Feedback:
     """The answer as a finite float, or the :class:`Feedback` that says why it is not one."""
-    import numpy as np
-
     try:
         a = float(answer)
     except (TypeError, ValueError):
@@ -60,8 +60,6 @@ def number(answer, what: str) -> float | Feedback:
 
 def close(answer, expected, *, atol: float, what: str, unit: str = "") -> Feedback:
     """Helper: compare a number (or array) with the expected one within ``atol``."""
-    import numpy as np
-
     try:
         a = np.asarray(answer, dtype=float)
     except (TypeError, ValueError):

@@ -278,6 +278,7 @@ def check_m5_alpha(Wc0, spread, alpha: float = 1e-3, n_joints: int = 7) -> Feedb
     distance of the first sigma point from the mean along an axis with unit variance,
     ``sqrt(n + λ)``.
     """
+    # lazy: the methods import numba
     from imututorial.methods import m5_dh_ukf as m5
 
     w = _number(Wc0, "Wc0")

@@ -17,6 +17,9 @@ from collections.abc import Mapping
 
 import numpy as np
 
+from imututorial import conventions, twin
+from imututorial.evaluation.experiment import evaluate_wrist, reproduce_stored
+from imututorial.evaluation.metrics import cycle_windows, evaluate
 from imututorial.exercises import _answers
 from imututorial.exercises.base import Feedback, close, register
 from imututorial.exercises.base import number as _number
@@ -28,6 +31,9 @@ from imututorial.exercises.inputs import (
     method_arm,
     method_twin,
 )
+from imututorial.io.recording import IMU_COLUMNS, VICON_COLUMNS, read_session
+from imututorial.io.results import read_stored_results
+from imututorial.rotations import quaternion
 
 __all__ = [
     "SETTLE",
@@ -75,8 +81,8 @@ def _tol(expected: float, rel: float, floor: float) -> float:
 # ------------------------------------------------------------------------------ conventions
 @functools.lru_cache(maxsize=1)
 def _ups1():
+    # lazy: requests and the registries
     from imututorial.io import datasets
-    from imututorial.io.recording import read_session
 
     path = datasets.find(UPS1_FILE)
     return None if path is None else read_session(path)
@@ -89,9 +95,6 @@ def check_vicon_xyzw_angles(angles_deg) -> Feedback:
     ``angles_deg``: dict object name → angle of its mean ``q_wb`` (normalised) when the four
     numbers are taken as ``(x, y, z, w)``.
     """
-    from imututorial import conventions
-    from imututorial.rotations import quaternion
-
     session = _ups1()
     if session is None:
         return _missing(UPS1_FILE)
@@ -125,8 +128,8 @@ def check_vicon_xyzw_angles(angles_deg) -> Feedback:
 # ---------------------------------------------------------------------------- paper numbers
 @functools.lru_cache(maxsize=1)
 def _results():
+    # lazy: requests and the registries
     from imututorial.io import datasets
-    from imututorial.io.results import read_stored_results
 
     path = datasets.find(RESULTS_FILE)
     return None if path is None else read_stored_results(path)
@@ -134,8 +137,6 @@ def _results():
 
 @functools.lru_cache(maxsize=4)
 def _stored(mode: str):
-    from imututorial.evaluation.experiment import reproduce_stored
-
     return reproduce_stored(_results(), mode=mode)
 
 
@@ -172,8 +173,6 @@ def check_alignment_modes(E_proper, E_improper) -> Feedback:
 
 @functools.lru_cache(maxsize=1)
 def _fast_cycles() -> tuple[float, float, np.ndarray]:
-    from imututorial.evaluation.metrics import cycle_windows, evaluate
-
     results = _results()
     ev = _stored("best")["5"]
     run = results.run
@@ -193,7 +192,6 @@ def check_fast_cycles(E_fast, C_fast) -> Feedback:
     """
     if _results() is None:
         return _missing(RESULTS_FILE)
-    from imututorial.evaluation.metrics import cycle_windows, evaluate
 
     E, C, _ = _fast_cycles()
     a = _number(E_fast, "E_fast")
@@ -255,8 +253,6 @@ def check_cluster_distance(distance_mm) -> Feedback:
 
 @functools.lru_cache(maxsize=2)
 def _npose_sweep(zero_based: bool = False) -> tuple[np.ndarray, np.ndarray]:
-    from imututorial.evaluation.experiment import evaluate_wrist
-
     res = _results()
     m5 = res.methods["5"]
     starts = np.arange(0, 400, 50)
@@ -300,10 +296,6 @@ def _small_motion(motion, runs=("L_EF",), **changes):
 
 @functools.lru_cache(maxsize=2)
 def _gyro_bias_truth(seed: int) -> tuple[float, float]:
-    from imututorial import twin
-    from imututorial.io.recording import IMU_COLUMNS
-    from imututorial.rotations import quaternion
-
     nf = twin.TwinConfig.noise_free(seed=seed)
     cfg = nf.replace(
         imu=dataclasses.replace(nf.imu, gyro_bias=twin.ImuErrors().gyro_bias),
@@ -349,8 +341,6 @@ def check_gyro_bias_drift(final_error_deg, seed: int = 0) -> Feedback:
 
 @functools.lru_cache(maxsize=2)
 def _disturbed(seed: int) -> tuple[frozenset, frozenset]:
-    from imututorial import twin
-
     cfg = twin.TwinConfig(seed=seed)
     dist = twin.MagneticDisturbance()
     s = twin.simulate(cfg)
@@ -392,9 +382,6 @@ def check_disturbed_units(units, seed: int = 7) -> Feedback:
 
 @functools.lru_cache(maxsize=4)
 def _lag_distance(lag: int) -> tuple[float, float]:
-    from imututorial import twin
-    from imututorial.io.recording import VICON_COLUMNS
-
     nf = twin.TwinConfig.noise_free()
     cfg = nf.replace(motion=_small_motion(nf.motion))
     lagged = cfg.replace(vicon=dataclasses.replace(cfg.vicon, lag_samples=lag))

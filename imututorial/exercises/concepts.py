@@ -9,8 +9,17 @@ from __future__ import annotations
 
 import numpy as np
 
+from imututorial import twin
+from imututorial.calibration import fit_ellipsoid
+from imututorial.conventions import DT
+from imututorial.evaluation.alignment import align
+from imututorial.evaluation.metrics import evaluate
 from imututorial.exercises.base import Feedback, close, register
 from imututorial.exercises.base import number as _number
+from imututorial.io.recording import IMU_COLUMNS
+from imututorial.rotations import quaternion
+from imututorial.twin import Anthropometry
+from imututorial.twin.sensors import mounts
 
 __all__ = [
     "check_alignment_absorbs",
@@ -56,8 +65,6 @@ def check_gimbal_lock_pair(triple_a, triple_b, pitch_deg: float = -90.0) -> Feed
     """Kinematics, exercise 1: two different ZYX triples (deg) at the given pitch, same rotation."""
     from scipy.spatial.transform import Rotation
 
-    from imututorial.rotations import quaternion
-
     a = _vector(triple_a, 3, "triple_a")
     if isinstance(a, Feedback):
         return a
@@ -89,8 +96,6 @@ def check_gimbal_lock_pair(triple_a, triple_b, pitch_deg: float = -90.0) -> Feed
 @register
 def check_slerp_midpoint(q_mid) -> Feedback:
     """Kinematics, exercise 2: the slerp midpoint between the identity and −q(120° about x)."""
-    from imututorial.rotations import quaternion
-
     q = _vector(q_mid, 4, "q_mid")
     if isinstance(q, Feedback):
         return q
@@ -118,8 +123,6 @@ def check_slerp_midpoint(q_mid) -> Feedback:
 
 
 def _dh_expected_mm(shoulder_flexion_deg: float, elbow_flexion_deg: float) -> np.ndarray:
-    from imututorial import twin
-
     body = twin.Body.standard()
     zero = np.zeros(1)
     angles = {d: (zero, zero, zero) for d in body.dofs}
@@ -155,9 +158,6 @@ def check_dh_wrist(
 @register
 def check_gyro_drift(angle_deg, bias_rad_s: float = 0.006, duration_s: float = 60.0) -> Feedback:
     """Sensor fusion, exercise 1: the orientation error of integrating a constant bias."""
-    from imututorial.conventions import DT
-    from imututorial.rotations import quaternion
-
     a = _number(angle_deg, "angle_deg")
     if isinstance(a, Feedback):
         return a
@@ -234,7 +234,6 @@ def check_calibration_wrist_error(
     """Common issues, exercise 1: the wrist displacement of a forearm link rotated by δ."""
     import imututorial.methods  # noqa: F401  (imported before kinematics: import cycle)
     from imututorial.methods.kinematics import forward_kinematics
-    from imututorial.rotations import quaternion
 
     e = _number(error_mm, "error_mm")
     if isinstance(e, Feedback):
@@ -264,10 +263,6 @@ def check_hard_iron_offset(offset, seed: int = 3, unit: str = "L_lower_arm") -> 
     The expected answer is ``fit_ellipsoid`` on the unit's raw readings over the analysis
     session of ``TwinConfig(seed=seed)``; the message also compares it with the true offset.
     """
-    from imututorial import twin
-    from imututorial.calibration import fit_ellipsoid
-    from imututorial.io.recording import IMU_COLUMNS
-
     o = _vector(offset, 3, "offset")
     if isinstance(o, Feedback):
         return o
@@ -300,8 +295,6 @@ def check_lag_error(
     error_mm, amplitude_mm: float = 200.0, frequency_hz: float = 1.0, lag_samples: int = 3
 ) -> Feedback:
     """Common issues, exercise 3: the largest error of a sinusoid recorded with a lag."""
-    from imututorial.conventions import DT
-
     e = _number(error_mm, "error_mm")
     if isinstance(e, Feedback):
         return e
@@ -330,8 +323,6 @@ def check_lag_error(
 @register
 def check_scaled_indices(E, C, scale: float = 0.7, offset_mm=(0.0, 20.0, 0.0)) -> Feedback:
     """Assessment, exercise 1: E and C of a scaled and shifted copy of the trajectory."""
-    from imututorial.evaluation.metrics import evaluate
-
     e = _number(E, "E")
     if isinstance(e, Feedback):
         return e
@@ -355,10 +346,6 @@ def check_scaled_indices(E, C, scale: float = 0.7, offset_mm=(0.0, 20.0, 0.0)) -
 @register
 def check_alignment_absorbs(E_before, E_after, angle_deg: float = 15.0) -> Feedback:
     """Assessment, exercise 2: E of a rotated trajectory before and after the alignment."""
-    from imututorial.evaluation.alignment import align
-    from imututorial.evaluation.metrics import evaluate
-    from imututorial.rotations import quaternion
-
     b = _number(E_before, "E_before")
     if isinstance(b, Feedback):
         return b
@@ -388,9 +375,6 @@ def check_alignment_absorbs(E_before, E_after, angle_deg: float = 15.0) -> Feedb
 @register
 def check_cluster_offset(distance_mm, side: str = "L") -> Feedback:
     """Assessment, exercise 3: distance of the forearm marker cluster from the wrist centre."""
-    from imututorial.twin import Anthropometry
-    from imututorial.twin.sensors import mounts
-
     d = _number(distance_mm, "distance_mm")
     if isinstance(d, Feedback):
         return d

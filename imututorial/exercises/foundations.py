@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from imututorial.exercises.base import Feedback, register
+from imututorial.rotations import quaternion
 
 __all__ = ["check_quaternion_rotation_z90"]
 
@@ -22,8 +23,6 @@ def check_quaternion_rotation_z90(q, rotated=None) -> Feedback:
         Optional: your result of rotating (1, 0, 0) with it.
     """
     from scipy.spatial.transform import Rotation
-
-    from imututorial.rotations import quaternion
 
     expected = Rotation.from_euler("z", 90, degrees=True).as_quat(scalar_first=True)
     q = np.asarray(q, dtype=float)

@@ -21,7 +21,10 @@ from typing import Any
 
 import numpy as np
 
+from imututorial import twin
+from imututorial.calibration import arm_input, calibrate_arm, segment_units
 from imututorial.exercises.base import Feedback, number
+from imututorial.twin.sensors import earth_field
 
 __all__ = [
     "METHOD_RUNS",
@@ -121,10 +124,8 @@ def method_twin(
     (methods 1-3), ``field`` the true earth field and ``q_table`` the table unit's true
     orientation (the reference frame of method 3). Cached: the same object every call.
     """
-    from imututorial import twin
-    from imututorial.calibration import calibrate_arm
+    # lazy: keeps this module's import light
     from imututorial.pipelines.reproduce import load_dataset
-    from imututorial.twin.sensors import earth_field
 
     cfg = twin.TwinConfig(seed=int(seed))
     cfg = cfg.replace(
@@ -157,7 +158,7 @@ def method_arm(run: str, tw: MethodTwin | None = None):
 
 @functools.lru_cache(maxsize=16)
 def _method_arm(run: str, tw: MethodTwin):
-    from imututorial.calibration import arm_input, calibrate_arm, segment_units
+    # lazy: a slow import (measured); keeps this module's import light
     from imututorial.calibration.camera import camera_calibration, camera_for_run, with_camera
     from imututorial.pipelines.reproduce import SEGMENTS
 

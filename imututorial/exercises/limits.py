@@ -3,9 +3,11 @@ budget, :mod:`imututorial.pipelines.budget`)."""
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 
 from imututorial.exercises.base import Feedback, number, register
+from imututorial.twin.config import profile
 
 __all__ = ["check_budget_all_row", "check_soft_tissue_doubling"]
 
@@ -22,6 +24,7 @@ def check_budget_all_row(result, dE_all) -> Feedback:
     :class:`~imututorial.pipelines.budget.BudgetResult`, the mean over subjects and runs of
     E(realistic) − E(all off) against the Vicon wrist (mm),
     computed from ``result.per_subject`` (``{method label: ΔE}``)."""
+    # lazy: keeps this module's import light
     from imututorial.pipelines.budget import BudgetResult
 
     if not isinstance(result, BudgetResult):
@@ -71,11 +74,9 @@ DOUBLING = {"method": "m4", "run": "L_EF", "reference": "truth", "upper_arm_axia
 
 @functools.lru_cache(maxsize=1)
 def _doubling() -> tuple[float, float]:
-    import dataclasses
-
+    # lazy: keeps this module's import light
     from imututorial.pipelines import budget as bd
     from imututorial.pipelines.population import evaluate_subject
-    from imututorial.twin.config import profile
 
     run = DOUBLING["run"]
     ideal = profile("ideal")

@@ -15,6 +15,8 @@ import numpy as np
 
 from imututorial.exercises.base import Feedback, register
 from imututorial.exercises.inputs import compare_dict
+from imututorial.io.chain import chain_from_dict
+from imututorial.io.imu_table import table_from_arrays
 from imututorial.rotations import quaternion as quat
 from imututorial.twin import three_segment
 
@@ -68,8 +70,7 @@ def check_own_hinge_axis(axis) -> Feedback:
 @lru_cache(maxsize=1)
 def _hinge_angle_rmse() -> dict[str, float]:
     """RMSE (deg) of the hinge angle from 3-pure's and method 5's segment orientations."""
-    from imututorial.io.chain import chain_from_dict
-    from imututorial.io.imu_table import table_from_arrays
+    # lazy: keeps this module's import light
     from imututorial.pipelines.tracking import calibrate_chain, track_chain
 
     units, truth = three_segment.readings(seconds=20.0, seed=1)

@@ -15,6 +15,7 @@ import pandas as pd
 from imututorial.exercises.base import Feedback, close, register
 from imututorial.exercises.inputs import compare_dict
 from imututorial.io import survey
+from imututorial.io.survey import load_table_a1
 
 __all__ = [
     "check_glossary_validation_abbreviations",
@@ -222,8 +223,6 @@ def check_glossary_validation_abbreviations(abbreviations) -> Feedback:
 def check_scope_lower_limb_medical(n) -> Feedback:
     """What the survey covers, exercise 1: methods of Table A1 that track the lower limbs
     and name a medical application."""
-    from imututorial.io.survey import load_table_a1
-
     a1 = load_table_a1()
     lower = a1.body.map(lambda b: "lower limbs" in b)
     medical = a1.application.map(lambda a: any(x.startswith("medical") for x in a))

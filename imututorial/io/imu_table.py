@@ -780,7 +780,7 @@ def write_imu_table(
     """
     import pandas as pd
 
-    from imututorial.io.files import atomic_write_bytes
+    from imututorial.io.files import atomic_write_bytes  # lazy: io.files imports pandas
 
     path = Path(path)
     if path.exists() and not overwrite:

@@ -195,7 +195,7 @@ def read_lengths(path: str | os.PathLike[str]) -> SegmentLengths:
 
 def write_lengths(path: str | os.PathLike[str], lengths: SegmentLengths) -> Path:
     """Write ``lengths`` as a ``lengths.csv`` file (lengths to 0.1 mm; replaced atomically)."""
-    from imututorial.io.files import temp_file_beside
+    from imututorial.io.files import temp_file_beside  # lazy: io.files imports pandas
 
     path = Path(path)
     fd, tmp = temp_file_beside(path)
@@ -222,6 +222,6 @@ def is_authors_recording(path: str | os.PathLike[str]) -> bool:
     """Whether ``path`` is the authors' analysis recording ``UpS10.mat``, by content: its git
     blob SHA-1 equals the registry's (:data:`imututorial.io.datasets.FILES`), whatever the file's
     name. A path that is not a file is not."""
-    from imututorial.io.datasets import known_file
+    from imututorial.io.datasets import known_file  # lazy: requests and the registries
 
     return known_file(path) == "UpS10.mat"

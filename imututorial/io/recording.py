@@ -31,13 +31,12 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import MappingProxyType
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
 from imututorial.conventions import SAMPLE_RATE_HZ, q_ws_from_onboard, wxyz_from_vicon
 from imututorial.errors import ConfigurationError, DataFormatError
-from imututorial.io.lengths import SegmentLengths
 from imututorial.io.matfile import load_mat
 from imututorial.io.validation import (
     ACC_LIMIT_M_S2,
@@ -49,6 +48,9 @@ from imututorial.io.validation import (
     interpolate_rows,
     out_of_range_rows,
 )
+
+if TYPE_CHECKING:  # pragma: no cover - an annotation only: the readers stay free of pandas
+    from imututorial.io.lengths import SegmentLengths
 
 __all__ = [
     "IMU_COLUMNS",
@@ -343,6 +345,7 @@ class DataSet:
     #: ``None`` without the file
     #: (:func:`imututorial.pipelines.reproduce.session_lengths` decides then)
     lengths: SegmentLengths | None = None
+
 
 # ---------------------------------------------------------------------------- reading
 OutOfRange = Literal["interpolate", "error", "keep"]

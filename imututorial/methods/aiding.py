@@ -31,6 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from imututorial.errors import ConfigurationError
+from imututorial.rotations import quaternion
 
 __all__ = [
     "GateState",
@@ -188,7 +189,6 @@ def triad_gravity_first(g_body: np.ndarray, m_body: np.ndarray, up: Vec, north: 
     u = np.asarray(up)
     r2 = np.cross(u, np.asarray(north))
     M_ref = np.stack([u, r2, np.cross(u, r2)], axis=-1)
-    from imututorial.rotations import quaternion
 
     R = M_ref[None] @ np.swapaxes(M_body, -1, -2)
     out = np.full((g.shape[0], 4), np.nan)

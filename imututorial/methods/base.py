@@ -28,6 +28,7 @@ import numpy as np
 
 from imututorial.arm import ArmCalibration, ArmInput, SegmentSignals, Trajectory
 from imututorial.errors import ConfigurationError
+from imututorial.methods import kinematics
 
 __all__ = [
     "ENGINES",
@@ -100,8 +101,6 @@ def segment_chain_trajectory(
     Link vectors from the N-pose accelerometer directions (:func:`kinematics.link_vectors`),
     elbow and wrist by :func:`kinematics.forward_kinematics`, shoulder at the origin.
     """
-    from imututorial.methods import kinematics
-
     p_ua, p_fa = kinematics.link_vectors(calibration, authors_sign=authors_sign)
     elbow, wrist = kinematics.forward_kinematics(q_upper_arm, q_forearm, p_ua, p_fa)
     return Trajectory(

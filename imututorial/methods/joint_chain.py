@@ -39,8 +39,11 @@ from types import MappingProxyType
 
 import numpy as np
 
+from imututorial.conventions import GRAVITY
 from imututorial.errors import ConfigurationError
 from imututorial.io.chain import Chain
+from imututorial.rotations import quaternion as quat
+from imututorial.rotations.attitude import triad
 
 __all__ = [
     "ChainModel",
@@ -430,10 +433,6 @@ def chain_problem(
 ) -> ChainProblem:
     """Check the units against the chain and stack what a filter needs (:class:`ChainProblem`;
     parameters as :func:`imututorial.methods.m5_dh_ukf.track_chain`)."""
-    from imututorial.conventions import GRAVITY
-    from imututorial.rotations import quaternion as quat
-    from imututorial.rotations.attitude import triad
-
     model = chain_model(chain, root_position=root_position)
     unknown = [s for s in units if s not in chain.segments]
     if unknown:
@@ -516,8 +515,6 @@ def unit_measurements(problem: ChainProblem, x: np.ndarray) -> np.ndarray:
     ``m_s = R_wsᵀ m₀`` with ``R_ws = R_k R_segment_sensor``, ``r = R_k · lever`` and ``a_k``
     the acceleration of the segment's proximal joint.
     """
-    from imututorial.conventions import GRAVITY
-
     pb = problem
     x = np.asarray(x, dtype=float)
     q, qd, qdd = x[..., 0::3], x[..., 1::3], x[..., 2::3]
@@ -539,8 +536,6 @@ def unit_measurements(problem: ChainProblem, x: np.ndarray) -> np.ndarray:
 def chain_outputs(problem: ChainProblem, values: np.ndarray):
     """``(q_world_segment, q_world_sensor, joints_m)`` of :class:`ChainTrajectory` for the DoF
     values (n, n_dofs)."""
-    from imututorial.rotations import quaternion as quat
-
     m = problem.model
     Rw, _, _ = m.chain.forward(values)
     q_seg = {s: quat.from_matrix(Rw[:, f]) for s, f in m.segment_frame.items()}
@@ -589,8 +584,6 @@ def unit_measurement_jacobian(problem: ChainProblem, x: np.ndarray, packs: list 
     field ``R_wsᵀ m₀`` in the sensor frame, each packed with its derivatives as (3, 1 + 3n)
     (value first; the field only with a magnetometer, else ``None``): what method 4's heading
     pseudo-measurement needs."""
-    from imututorial.conventions import GRAVITY
-
     pb = problem
     jc = pb.model.chain
     x = np.asarray(x, dtype=float)

@@ -48,6 +48,8 @@ noise off also makes method 1 trust its accelerometer almost exactly).
 from __future__ import annotations
 
 import dataclasses
+import json
+import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -56,7 +58,15 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from imututorial.errors import ConfigurationError
+from imututorial.errors import ConfigurationError, FallbackWarning
+from imututorial.io.files import atomic_write_bytes, markdown_table
+from imututorial.pipelines.population import (
+    SUBJECT_COLUMNS,
+    evaluate_subject,
+    memory_dataset,
+    subject_config,
+)
+from imututorial.twin.config import ALL_RUNS, ImuErrors, SoftTissue, profile
 
 __all__ = [
     "ALL",
@@ -111,8 +121,6 @@ class Source:
 
 
 def _imu_off() -> dict[str, Any]:
-    from imututorial.twin.config import ImuErrors
-
     none = ImuErrors.none()
     names = (
         "gyro_noise",
@@ -131,8 +139,6 @@ def _imu_off() -> dict[str, Any]:
 
 
 def _sta_coupling_fields() -> tuple[str, ...]:
-    from imututorial.twin.config import SoftTissue
-
     return tuple(f for fields in SoftTissue.COUPLING.values() for f in fields)
 
 
@@ -270,8 +276,6 @@ def switch(config, sources: str | Sequence[str], on: bool):
     ConfigurationError
         An unknown source name.
     """
-    from imututorial.twin.config import profile
-
     names = [sources] if isinstance(sources, str) else list(sources)
     names = list(SOURCES) if names == [ALL] else names
     _check_sources(names)
@@ -316,8 +320,6 @@ def budget_configs(
     changes :class:`~imututorial.twin.config.MotionOptions` of both backgrounds (e.g. a short
     recording: ``{"runs": ("L_EF",), "slow": 2, "fast": 1}``).
     """
-    from imututorial.twin.config import profile
-
     names = list(SOURCES) if sources is None else list(sources)
     _check_sources(names)
     if not names:
@@ -401,11 +403,6 @@ class BudgetResult:
 
 
 def _task(args):
-    import warnings
-
-    from imututorial.errors import FallbackWarning
-    from imututorial.pipelines.population import evaluate_subject
-
     label, config, seed, index, methods, runs, preset, noise = args
     # the calibration's fallbacks (e.g. a magnetometer fit the short recording does not
     # determine) are counted, not printed once per configuration and subject
@@ -421,7 +418,7 @@ def _task(args):
 
 def _noise_task(args):
     """Subject ``index``'s noise settings (run → settings) in the baseline ``config``."""
-    from imututorial.pipelines.population import memory_dataset, subject_config
+    # lazy: keeps this module's import light
     from imututorial.pipelines.reproduce import noise_settings
 
     config, seed, index, runs = args
@@ -531,9 +528,9 @@ def budget(
     """
     from tqdm import tqdm
 
+    # lazy: the methods import numba; keeps this module's import light
     from imututorial.methods import METHODS
     from imututorial.pipelines.reproduce import ORACLE, PAPER_RUNS
-    from imututorial.twin.config import ALL_RUNS
 
     if subjects < 1:
         raise ConfigurationError(f"--subjects {subjects}: the budget needs at least 1 subject")
@@ -589,7 +586,6 @@ def budget(
         raise ConfigurationError("no results: every method failed on every subject")
     # one column order whatever the order the workers finished in (a subject of the ideal
     # background has no stature: pandas would put the column where it first appears)
-    from imututorial.pipelines.population import SUBJECT_COLUMNS
 
     lead = ["config", "subject", "seed", *(c for c in SUBJECT_COLUMNS if c in per_subject)]
     per_subject = per_subject[lead + [c for c in per_subject.columns if c not in lead]]
@@ -722,8 +718,6 @@ _DESCRIPTIONS = {
 
 
 def _markdown(result: BudgetResult, reference: str = "vicon") -> str:
-    from imututorial.io.files import markdown_table
-
     s = result.settings
     lines = [
         f"# Error budget: {s['subjects']} subjects, seed {s['seed']}, preset `{s['preset']}`",
@@ -757,13 +751,11 @@ def write_budget(result: BudgetResult, out_dir: str | Path) -> list[Path]:
     Frictionless ``datapackage.json`` describing their columns), ``budget_summary.md``,
     ``budget_tornado.png`` and the failures (if any). Every file is built in memory first and
     written atomically."""
-    import json
-
     import matplotlib
 
     matplotlib.use("Agg")
 
-    from imututorial.io.files import atomic_write_bytes
+    # lazy: matplotlib
     from imututorial.viz.plots import figure_png
 
     tables = {

@@ -25,14 +25,25 @@ the paper's Table 1 beside the population's prediction interval for one subject
 
 from __future__ import annotations
 
+import dataclasses
+import hashlib
+import inspect
+import json
+import os
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from importlib import metadata
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
+import imututorial
 from imututorial.errors import ConfigurationError, ImututorialError
+from imututorial.io.files import atomic_write_bytes, atomic_write_text, markdown_table
+from imututorial.io.paper import TRIALS, published_table1
+from imututorial.io.recording import DataSet, session_from_struct
 
 __all__ = [
     "CHAPTER_CACHE_DIR",
@@ -96,9 +107,8 @@ def memory_dataset(config):
     results) without the cost of compressing and writing them; the lengths are the same
     tape-measured ones (:func:`imututorial.twin.writer.measured_lengths`).
     """
+    # lazy: a slow import (measured); the twin is slow to import
     from imututorial.calibration.camera import camera_from_struct
-    from imututorial.io.recording import session_from_struct
-    from imututorial.pipelines.reproduce import DataSet
     from imututorial.twin import simulate_all
     from imututorial.twin.writer import measured_lengths, session_struct, truth_dict
 
@@ -125,6 +135,7 @@ def memory_dataset(config):
 
 
 def _base_config(profile, config):
+    # lazy: the twin is slow to import
     from imututorial.twin import TwinConfig
     from imututorial.twin.config import profile as named_profile
 
@@ -136,6 +147,7 @@ def _base_config(profile, config):
 
 
 def _rows_of(result, index: int, seed: int) -> list[dict]:
+    # lazy: keeps this module's import light
     from imututorial.pipelines.reproduce import truth_errors
 
     truth = result.dataset.truth
@@ -196,6 +208,7 @@ def evaluate_subject(
     (:func:`imututorial.pipelines.reproduce.twin_dataset`). ``noise``: the noise settings the
     methods get (``reproduce(..., noise=...)``; ``None``: the subject's own).
     """
+    # lazy: keeps this module's import light
     from imututorial.pipelines.reproduce import twin_dataset
 
     config = subject_config(base, seed, index)
@@ -211,6 +224,7 @@ def _evaluate_dataset(dataset, index, seed, methods, runs, preset, mode, engine=
     :func:`~imututorial.pipelines.reproduce.reproduce` does for every session but the authors' own:
     the
     profile ``realistic`` draws it per subject, and only the truth file says which."""
+    # lazy: the methods import numba; keeps this module's import light
     from imututorial.methods import METHODS
     from imututorial.pipelines.reproduce import reproduce
 
@@ -389,6 +403,7 @@ def evaluate(
     The results are the same for a seed whatever ``jobs`` or the scheduler: every subject is
     computed from its own seed alone, and the rows are sorted by subject.
     """
+    # lazy: the methods import numba; keeps this module's import light
     from imututorial.methods import METHODS
     from imututorial.pipelines.reproduce import PAPER_RUNS
 
@@ -398,6 +413,7 @@ def evaluate(
     unknown = [m for m in names if m not in METHODS]
     if unknown:
         raise ConfigurationError(f"unknown method(s) {unknown}; known: {list(METHODS)}")
+    # lazy: keeps this module's import light
     from imututorial.pipelines.reproduce import ORACLE
 
     known = sorted({p for n in names for p in METHODS[n].presets} | {ORACLE})
@@ -405,6 +421,7 @@ def evaluate(
         raise ConfigurationError(f"unknown preset {preset!r} for these methods; known: {known}")
     run_list = list(runs) if runs else list(PAPER_RUNS)
     base = _base_config(profile, config)
+    # lazy: the twin is slow to import
     from imututorial.twin.config import ALL_RUNS
 
     bad = [r for r in run_list if r not in ALL_RUNS]
@@ -431,8 +448,6 @@ def evaluate(
 
 
 def _markdown(result: PopulationResult) -> str:
-    from imututorial.io.files import markdown_table
-
     s = result.settings
     lines = [
         f"# Population study: profile `{s['profile']}`, {s['subjects']} subjects, seed {s['seed']}",
@@ -534,7 +549,7 @@ def write_population(result: PopulationResult, out_dir: str | Path) -> list[Path
 
     matplotlib.use("Agg")
 
-    from imututorial.io.files import atomic_write_bytes, atomic_write_text
+    # lazy: matplotlib
     from imututorial.viz.plots import figure_png
 
     out = Path(out_dir)
@@ -580,11 +595,6 @@ def code_fingerprint() -> str:
     """SHA-256 of every file of the installed ``imututorial`` package (sources and package
     data, ``__pycache__`` left out) and of the versions of the numerical libraries the
     results depend on: a cached evaluation computed by other code is never reused."""
-    import hashlib
-    from importlib import metadata
-
-    import imututorial
-
     root = Path(imututorial.__file__).resolve().parent
     h = hashlib.sha256()
     for f in sorted(p for p in root.rglob("*") if p.is_file() and "__pycache__" not in p.parts):
@@ -858,6 +868,7 @@ class MethodComparison:
 
     def _registry_order(self, labels) -> list[str]:
         """``labels`` in the order of the methods compared (the registry's)."""
+        # lazy: the methods import numba
         from imututorial.methods import METHODS
 
         names = list(self.settings["methods"]) + list(self.settings.get("beyond", {}))
@@ -881,6 +892,7 @@ class MethodComparison:
             raise ConfigurationError(f"reference {reference!r}: expected one of {REFERENCES}")
         s = self.summary[(self.summary.reference == reference) & (self.summary.preset != "oracle")]
         runs = list(self.settings["runs"])
+        # lazy: the methods import numba
         from imututorial.methods import METHODS
 
         pairs = [
@@ -1299,8 +1311,6 @@ def twin_vs_paper(
     A method or run the population did not evaluate keeps its row with ``n`` 0 and NaN
     values (not inside).
     """
-    from imututorial.io.paper import TRIALS, published_table1
-
     if reference not in REFERENCES:
         raise ConfigurationError(f"reference {reference!r}: expected one of {REFERENCES}")
     ps = result.per_subject
@@ -1339,6 +1349,7 @@ def _comparison_task(args):
     it. A step is ``(preset, names, copies)``; ``copies`` maps a method whose parameters under
     this preset equal those of an earlier preset to that preset: its rows are that preset's
     (the same inputs give the same results), relabelled, instead of a second run."""
+    # lazy: the methods import numba
     from imututorial.methods import METHODS
 
     base, seed, index, plan, runs, mode, engine = args
@@ -1375,8 +1386,6 @@ def _frame_from_json(obj: dict) -> pd.DataFrame:
 
 def _read_cache(path: Path, key: dict):
     """The cached payload at ``path`` if it was computed for exactly ``key``, else None."""
-    import json
-
     try:
         payload = json.loads(path.read_text())
     except (OSError, ValueError):
@@ -1398,7 +1407,6 @@ class _FileLock:
             import fcntl
         except ImportError:  # pragma: no cover - not POSIX
             return self
-        import os
 
         self.fd = os.open(self.path, os.O_CREAT | os.O_RDWR, 0o644)
         fcntl.flock(self.fd, fcntl.LOCK_EX)
@@ -1406,8 +1414,7 @@ class _FileLock:
 
     def __exit__(self, *exc):
         if self.fd is not None:
-            import fcntl
-            import os
+            import fcntl  # POSIX only: imported where it is used (see __enter__)
 
             fcntl.flock(self.fd, fcntl.LOCK_UN)
             os.close(self.fd)
@@ -1484,11 +1491,7 @@ def compare_methods(
         again and overwritten). ``jobs`` and ``scheduler`` are not in the key: the results do
         not depend on them.
     """
-    import hashlib
-    import inspect
-    import json
-    import time
-
+    # lazy: the methods import numba; keeps this module's import light
     from imututorial.methods import METHODS
     from imututorial.pipelines.reproduce import ORACLE, PAPER_RUNS, reproduce
 
@@ -1526,6 +1529,7 @@ def compare_methods(
             f"(common: {sorted(set.intersection(*(set(METHODS[n].presets) for n in names)))})"
         )
     run_list = list(runs) if runs else list(PAPER_RUNS)
+    # lazy: the twin is slow to import
     from imututorial.twin.config import ALL_RUNS
 
     bad = [r for r in run_list if r not in ALL_RUNS]
@@ -1541,7 +1545,6 @@ def compare_methods(
     if repetitions is not None:
         slow, fast = (int(r) for r in repetitions)
         motion.update(slow=slow, fast=fast)
-    import dataclasses
 
     base = base.replace(motion=dataclasses.replace(base.motion, **motion))
     oracle_names = [n for n in names if oracle and hasattr(METHODS[n].params, ORACLE)]
@@ -1624,7 +1627,6 @@ def compare_methods(
         if payload is not None:
             return result(payload, cached=True)
         payload = compute()
-        from imututorial.io.files import atomic_write_text
 
         atomic_write_text(path, json.dumps(payload, allow_nan=True))
     return result(payload, cached=False)

@@ -38,6 +38,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import pandas as pd
 
+from imututorial.calibration import detect_rest, segment_units
 from imututorial.errors import ConfigurationError, FallbackWarning
 from imututorial.io.paper import RUNS, TRIALS, RunProtocol
 
@@ -157,8 +158,6 @@ def _rest_intervals(mask: np.ndarray) -> list[tuple[int, int]]:
 
 
 def _arm_streams(session: Session, rows: np.ndarray, side: str) -> list[ImuStream]:
-    from imututorial.calibration import segment_units
-
     units = segment_units(side)
     missing = [units[s] for s in ("upper_arm", "forearm") if units[s] not in session.imu]
     if missing:
@@ -196,8 +195,6 @@ class _Signals:
 def _signals(
     session: Session, rows: np.ndarray, side: str, npose_dirs, rules: ProtocolRules
 ) -> _Signals:
-    from imututorial.calibration import detect_rest
-
     rate = float(session.sample_rate)
     streams = _arm_streams(session, rows, side)
     rest = np.ones(rows.size, bool)
@@ -534,6 +531,7 @@ def derive_windows(
 def authors_sessions(dataset: DataSet) -> dict[str, bool]:
     """Which of ``dataset``'s sessions are the authors' own files, by content (the git blob
     SHA-1 of the recordings registry), not by name: ``{"calibration": …, "analysis": …}``."""
+    # lazy: requests and the registries
     from imututorial.io.datasets import known_file
 
     return {

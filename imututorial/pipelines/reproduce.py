@@ -19,6 +19,9 @@ not served, so it has not run on those two files.
 from __future__ import annotations
 
 import dataclasses
+import io
+import tempfile
+import warnings
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -26,13 +29,35 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from imututorial.errors import ConfigurationError, DataNotFoundError
+from imututorial.calibration import (
+    NPOSE_CONVENTIONS,
+    NoiseSettings,
+    arm_input,
+    calibrate_arm,
+    npose_heading_difference,
+    segment_units,
+)
+from imututorial.errors import ConfigurationError, DataNotFoundError, FallbackWarning
 from imututorial.evaluation.alignment import Mode
 from imututorial.evaluation.experiment import PaperTables, WristEvaluation, evaluate_wrist
-from imututorial.io.lengths import LENGTHS_FILE, read_lengths
+from imututorial.io.files import atomic_write_bytes, atomic_write_text
+from imututorial.io.lengths import (
+    AUTHORS_MM,
+    FALLBACK_STATURE_M,
+    LENGTHS_FILE,
+    anthropometric_lengths,
+    check_lengths,
+    is_authors_recording,
+    read_lengths,
+)
 from imututorial.io.paper import TRIALS, RunProtocol
 from imututorial.io.recording import DataSet, read_session
-from imututorial.pipelines.protocol import run_protocol
+from imututorial.pipelines.protocol import (
+    authors_sessions,
+    derive_windows,
+    run_protocol,
+    windows_table,
+)
 
 __all__ = [
     "GIRDLE_MOVED_DEG",
@@ -106,6 +131,7 @@ def load_dataset(
                 f"{d}: no complete data set (looked for {wanted}); run 'imututorial fetch' for "
                 "the real sessions or 'imututorial twin --out DIR' for the twin"
             )
+    # lazy: a slow import (measured)
     from imututorial.calibration.camera import read_camera
 
     sessions = [read_session(p) for p in paths]
@@ -113,6 +139,7 @@ def load_dataset(
     truth = None
     truth_path = paths[2].with_name(f"{paths[2].stem}_truth.h5")
     if truth_path.is_file():
+        # lazy: the twin is slow to import
         from imututorial.twin import read_truth
 
         truth = read_truth(truth_path)
@@ -127,8 +154,7 @@ def twin_dataset(config=None, directory: str | Path | None = None) -> DataSet:
     Going through the files exercises the very readers the real data use. Without
     ``directory`` the files live in a temporary folder that is removed once read.
     """
-    import tempfile
-
+    # lazy: the twin is slow to import
     from imututorial.twin import TwinConfig, simulate_all, write_sessions
 
     sessions = simulate_all(config or TwinConfig())
@@ -150,6 +176,7 @@ def truth_errors(result: Reproduction) -> pd.DataFrame:
     truth = result.dataset.truth
     if truth is None:
         raise ConfigurationError("truth_errors needs a twin data set (with its truth file)")
+    # lazy: the methods import numba
     from imututorial.methods import METHODS
 
     rows = []
@@ -187,6 +214,7 @@ def aligned_arms(
     (shoulder at the origin, mm), and the twin's true (elbow, wrist) relative to the true
     shoulder (``None`` for real data). Ready for :func:`imututorial.viz.rerun.save_arm_recording`.
     """
+    # lazy: the methods import numba
     from imututorial.methods import METHODS
 
     arms = {}
@@ -249,8 +277,6 @@ def arm_frames(
 def derive_protocol(dataset: DataSet, run: str) -> RunProtocol:
     """Every window of ``run`` from the data, whatever is given:
     :func:`imututorial.pipelines.protocol.derive_windows`."""
-    from imututorial.pipelines.protocol import derive_windows
-
     return derive_windows(dataset, run)
 
 
@@ -267,8 +293,6 @@ SEGMENTS = ("upper_arm", "forearm", "shoulder", "trunk", "head")
 
 
 def _unit(side: str, segment: str) -> str:
-    from imututorial.calibration import segment_units
-
     return segment_units(side)[segment]
 
 
@@ -288,6 +312,7 @@ class _Cameras:
     def of(cls, dataset: DataSet, *, oracle: bool = False) -> _Cameras | None:
         """``None`` without camera observations, or without a calibration of the camera
         (session files of an older twin: no ``q.cam.intrinsics``; the caller notes it)."""
+        # lazy: a slow import (measured)
         from imututorial.calibration.camera import camera_calibration, camera_calibration_from_truth
 
         cam = dataset.camera.get("analysis")
@@ -304,6 +329,7 @@ class _Cameras:
         return cls(cam, dataset.camera.get("calibration"), calibration)
 
     def for_run(self, dataset: DataSet, run: str, side: str):
+        # lazy: a slow import (measured)
         from imututorial.calibration.camera import camera_for_run
 
         return camera_for_run(
@@ -363,8 +389,6 @@ def _calibrate(dataset: DataSet, side: str, protocol: RunProtocol, convention: s
     run's methods): the shoulder-girdle unit too when the session has it (method 5's 7-DoF
     model uses it; the other methods ignore extra segments); units that fail to calibrate are
     dropped with a warning."""
-    from imututorial.calibration import calibrate_arm
-
     present = tuple(s for s in SEGMENTS if _unit(side, s) in dataset.analysis.imu)
     return calibrate_arm(
         dataset.static,
@@ -390,11 +414,6 @@ def noise_settings(
     method: the baseline a study passes as ``reproduce(..., noise=...)`` to other versions of
     the same subject. ``indices`` and ``npose_convention`` as for :func:`reproduce`. The
     calibration's fallback warnings are not repeated here."""
-    import warnings
-
-    from imututorial.calibration import NoiseSettings
-    from imututorial.errors import FallbackWarning
-
     runs = list(runs)
     out = {}
     with warnings.catch_warnings():
@@ -424,8 +443,6 @@ def _convention(
     """The N/T-pose convention :func:`reproduce` reads ``dataset`` with: ``given``, else the
     authors' for the authors' own calibration file (recognised by content), else the one the
     data show (:func:`_choose_convention`; warned only when asked for as ``"auto"``)."""
-    from imututorial.pipelines.protocol import authors_sessions
-
     if given is None and authors_sessions(dataset)["calibration"]:
         return "authors"
     if given not in (None, "auto"):
@@ -440,15 +457,6 @@ def _choose_convention(
     (:func:`imututorial.calibration.npose_heading_difference`), noted and warned when the
     caller asked for the detection (as the default it is no repair: the result's
     ``npose_convention`` says what was found)."""
-    import warnings
-
-    from imututorial.calibration import (
-        NPOSE_CONVENTIONS,
-        calibrate_arm,
-        npose_heading_difference,
-    )
-    from imututorial.errors import FallbackWarning
-
     psi = {}
     for conv in NPOSE_CONVENTIONS:
         with warnings.catch_warnings():
@@ -482,8 +490,6 @@ def authors_npose_pronation(convention: str) -> float:
     the N-pose abducted, no pronation between them). The model's pronation axis points
     distally in the N-pose, so +π/2 from the palms-forward posture is the palms-to-the-thighs
     one."""
-    from imututorial.calibration import NPOSE_CONVENTIONS
-
     if convention not in NPOSE_CONVENTIONS:
         raise ConfigurationError(
             f"npose_convention must be one of {NPOSE_CONVENTIONS}, not {convention!r}"
@@ -534,17 +540,6 @@ def session_lengths(
     (:func:`imututorial.io.lengths.anthropometric_lengths`) with a
     :class:`~imututorial.errors.FallbackWarning` naming what was assumed.
     """
-    import warnings
-
-    from imututorial.errors import FallbackWarning
-    from imututorial.io.lengths import (
-        AUTHORS_MM,
-        FALLBACK_STATURE_M,
-        anthropometric_lengths,
-        check_lengths,
-        is_authors_recording,
-    )
-
     if lengths_mm is not None:
         pair = lengths_mm.get(side) if isinstance(lengths_mm, Mapping) else lengths_mm
         if pair is not None:
@@ -575,6 +570,7 @@ def session_lengths(
 def oracle_lengths(dataset: DataSet, side: str) -> tuple[float, float]:
     """The subject's true ``(upper arm, forearm)`` lengths (mm) from the twin's truth
     (:func:`imututorial.methods.oracle.truth_geometry`): what the ``oracle`` preset gets."""
+    # lazy: the methods import numba
     from imututorial.methods.oracle import truth_geometry
 
     if dataset.truth is None:
@@ -753,12 +749,9 @@ def reproduce(
         one variant of :func:`authors_code_ablation`; ``Reproduction.presets`` says
         ``"custom"``).
     """
-    import warnings
-
     from tqdm import tqdm  # the text bar: tqdm.auto warns in kernels without ipywidgets
 
-    from imututorial.calibration import NPOSE_CONVENTIONS, NoiseSettings, arm_input
-    from imututorial.errors import FallbackWarning
+    # lazy: the methods import numba
     from imututorial.methods import METHODS
 
     names = list(methods) if methods else list(METHODS)
@@ -790,6 +783,7 @@ def reproduce(
             f"geometry from the twin's truth file, and this {dataset.kind} data set has none "
             "(use preset 'paper' or 'authors_code')"
         )
+    # lazy: a slow import (measured)
     from imututorial.calibration.camera import with_camera
 
     notes: list[str] = []
@@ -942,6 +936,7 @@ def authors_code_ablation(
     ``("dE_mm", run)``, the variant minus ``authors_code`` (negative where the departure
     switched off had cost accuracy).
     """
+    # lazy: the methods import numba
     from imututorial.methods.m5_dh_ukf import (
         Params,
         authors_code_ablation_params,
@@ -987,9 +982,8 @@ def write_outputs(result: Reproduction, out_dir: str | Path) -> list[Path]:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from imututorial.io.files import atomic_write_bytes, atomic_write_text
+    # lazy: the methods import numba; matplotlib
     from imututorial.methods import METHODS
-    from imututorial.pipelines.protocol import windows_table
     from imututorial.viz.plots import plot_alignment, plot_cycle_boxplots, plot_error_over_time
 
     out = Path(out_dir)
@@ -999,8 +993,6 @@ def write_outputs(result: Reproduction, out_dir: str | Path) -> list[Path]:
     written.append(atomic_write_text(out / "windows.csv", windows.to_csv(index=False)))
     efe = {e.method: e for e in result.evaluations if e.run == TRIALS["EFE"]}
     if efe:
-        import io
-
         # Figure 6: the alignment, for the last method (method 5 in the authors' main.m)
         label, ev = list(efe.items())[-1]
         name = next(

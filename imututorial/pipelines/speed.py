@@ -38,11 +38,13 @@ The timings depend on the machine and on its load: this module measures, it neve
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import subprocess
 import sys
 import time
+import warnings
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -52,7 +54,7 @@ import numpy as np
 import pandas as pd
 
 from imututorial.arm import ArmCalibration, ArmInput, SegmentSignals
-from imututorial.errors import ConfigurationError
+from imututorial.errors import ConfigurationError, FallbackWarning
 
 if TYPE_CHECKING:  # pragma: no cover
     from imututorial.io.recording import DataSet
@@ -152,6 +154,7 @@ def timing_arm(dataset, run: str = "L_SF", *, seconds: float = 60.0) -> ArmInput
     """One arm of a data set (:class:`imututorial.io.recording.DataSet`), calibrated as
     :func:`imututorial.pipelines.reproduce.reproduce` calibrates it, tiled to ``seconds`` of
     data."""
+    # lazy: keeps this module's import light
     from imututorial.calibration import arm_input, calibrate_arm, segment_units
     from imututorial.pipelines.reproduce import SEGMENTS
 
@@ -175,6 +178,7 @@ def broad_arm(trial, samples: int | None = None) -> ArmInput:
     are the rest means, the N-pose covariances the rest covariances. It is a timing input: an
     estimate on it means nothing as an arm (both segments are the same unit).
     """
+    # lazy: keeps this module's import light
     from imututorial.pipelines.broad import references
 
     acc, gyr, mag = (np.asarray(a, dtype=float) for a in (trial.acc, trial.gyr, trial.mag))
@@ -362,6 +366,7 @@ def is_per_segment(name: str) -> bool:
     """Whether the registered method ``name`` runs one filter per unit (methods 1-3:
     :attr:`~imututorial.methods.base.MethodSpec.per_segment`) rather than one filter for the
     arm (methods 4-6)."""
+    # lazy: the methods import numba
     from imututorial.methods import METHODS
 
     return METHODS[name].per_segment
@@ -382,6 +387,7 @@ def time_method(
     """One row of :func:`speed_table`: the method ``name`` with ``engine`` (its default if
     ``None``) and ``preset`` on ``arm``; per segment-sample or per arm-sample
     (:func:`is_per_segment`)."""
+    # lazy: the methods import numba
     from imututorial.methods import METHODS
 
     if name not in METHODS:
@@ -439,6 +445,7 @@ def speed_table(
     ``ratio_to_vqf`` is each row's ``us_per_sample`` over VQF's (offline) in this same call;
     NaN when VQF is not among ``peers``. Columns: :data:`COLUMNS`.
     """
+    # lazy: the methods import numba
     from imututorial.methods import METHODS
 
     peer_names = list(PEERS) if peers is None else list(peers)
@@ -507,6 +514,7 @@ def time_methods(
     :func:`timing_arm`); ``x_real_time`` is the recorded duration over the computing time. The
     per-sample table beside published filters, every engine, is :func:`speed_table`.
     """
+    # lazy: the methods import numba
     from imututorial.methods import METHODS
 
     arm = timing_arm(dataset, run, seconds=seconds)
@@ -559,10 +567,7 @@ def twin_timing_arm(seconds: float) -> ArmInput:
     the L_SF run of twin subject 0 (only that run simulated; the left arm, 100 Hz), calibrated
     and tiled to ``seconds`` (:func:`timing_arm`). The twin's planar magnetometer-fit
     fallback warning is not shown."""
-    import dataclasses
-    import warnings
-
-    from imututorial.errors import FallbackWarning
+    # lazy: keeps this module's import light; the twin is slow to import
     from imututorial.pipelines.reproduce import twin_dataset
     from imututorial.twin import TwinConfig
 
@@ -584,6 +589,7 @@ def warm_engines(methods: Iterable[str] | None = None, *, seconds: float = 2.0) 
     with a warm cache this takes only the load. Returns the wall-clock seconds per method
     (kernels shared by several methods count at the first that calls them).
     """
+    # lazy: the methods import numba
     from imututorial.methods import METHODS
 
     names = list(METHODS if methods is None else methods)
@@ -623,6 +629,7 @@ def jit_times(
     is the time to import :mod:`imututorial.methods` (numba included). An empty table when no
     method offers ``engine``.
     """
+    # lazy: the methods import numba
     from imututorial.methods import METHODS
 
     cache = Path(cache_dir)

@@ -46,7 +46,14 @@ from typing import Any, Literal
 import numpy as np
 
 from imututorial.arm import ArmCalibration, ArmInput, SegmentSignals
-from imututorial.calibration import MagCalibration, detect_rest, fit_ellipsoid, gyro_bias_at_rest
+from imututorial.calibration import (
+    MagCalibration,
+    detect_rest,
+    fit_ellipsoid,
+    gyro_bias_at_rest,
+    hinge_axes,
+    sensor_to_segment_from_axis,
+)
 from imututorial.conventions import MM_PER_M
 from imututorial.errors import ConfigurationError, DataFormatError
 from imututorial.io.chain import Chain
@@ -321,8 +328,6 @@ def calibrate_chain(
 def _hinge_placement(table, chain, name, units, R) -> np.ndarray | None:
     """``R_segment_sensor`` of the unit on hinge segment ``name`` from the gyros (see
     :func:`calibrate_chain`), or None when the segment is not such a case."""
-    from imututorial.calibration import hinge_axes, sensor_to_segment_from_axis
-
     seg = chain.segments[name]
     parent = chain.segments[seg.parent] if seg.parent is not None else None
     if seg.joint.type != "hinge" or seg.unit is None or parent is None:
@@ -357,6 +362,7 @@ def _hinge_placement(table, chain, name, units, R) -> np.ndarray | None:
 # --------------------------------------------------------------------------------------------
 def _spec(method: str):
     """The registry entry of a per-segment method (a clear error for any other name)."""
+    # lazy: the methods import numba
     from imututorial.methods import METHODS
 
     if method not in METHODS:
@@ -491,6 +497,7 @@ def track_chain(
 
 def _track_whole_chain(table, chain, calibration, method, p):
     """A chain method (m4, m5) on the whole chain: orientations and joint centres."""
+    # lazy: the methods import numba
     from imututorial.methods import m4_chain_ekf, m5_dh_ukf
     from imututorial.methods.joint_chain import ChainUnit
 
@@ -581,6 +588,7 @@ def _track_per_segment(table, chain, calibration, method, p, spec):
 
 def _with_errors(table, chain, method, p, q_ws, q_wseg, joints, scored) -> ChainTrack:
     """The :class:`ChainTrack`, with the errors against the file's references."""
+    # lazy: pandas (kept out of this module's import)
     from imututorial.pipelines.broad import orientation_errors
 
     n = table.n_samples
@@ -635,6 +643,7 @@ def write_outputs(
     ``out`` must not exist unless ``force`` (then it is replaced as a whole, only after the new
     folder is complete). Returns the files written.
     """
+    # lazy: pandas (kept out of this module's import)
     from imututorial.viz.rerun import save_chain_recording
 
     out = Path(out)
