@@ -18,7 +18,7 @@ it offers (``METHODS[name].engines``) × every preset, through
   segments, :func:`imututorial.pipelines.speed.broad_arm`); skipped with a message when BROAD is
   absent;
 * a 30-s arm of the ``realistic`` twin at 100 Hz (seed 0, run L_SF tiled; as
-  :func:`imututorial.pipelines.reproduce.time_methods`): the peers (on the upper-arm unit) and every
+  :func:`imututorial.pipelines.speed.time_methods`): the peers (on the upper-arm unit) and every
   method (methods 4 and 5 per arm-sample).
 
 Every timing is the best of ``--repeat`` calls, in CPU time of the process (``--clock cpu``; on
@@ -68,7 +68,7 @@ from types import MappingProxyType  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
-from imututorial.io.files import atomic_write_bytes, atomic_write_text, figure_png  # noqa: E402
+from imututorial.io.files import atomic_write_bytes, atomic_write_text  # noqa: E402
 from imututorial.pipelines.speed import twin_timing_arm  # noqa: E402
 
 DEFAULT_OUT = Path(__file__).resolve().parents[1] / "_build" / "benchmarks"
@@ -98,6 +98,8 @@ def _plot_table(table: pd.DataFrame) -> bytes:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
+    from imututorial.viz.plots import figure_png  # imports pyplot: after the backend is chosen
 
     blocks = list(dict.fromkeys(table.data))
     fig, axes = plt.subplots(
@@ -354,6 +356,8 @@ def _plot_scaling(lengths: pd.DataFrame, subjects: pd.DataFrame) -> bytes:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
+    from imututorial.viz.plots import figure_png  # imports pyplot: after the backend is chosen
 
     fig, axes = plt.subplots(1, 3, figsize=(16, 4.8))
     ok = lengths[lengths.status == "ok"]

@@ -35,9 +35,14 @@ computed from the code and data it is published with.
 from __future__ import annotations
 
 import argparse
+import hashlib
+import json
 import os
+import shutil
 import sys
 import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from multiprocessing import get_context
 from pathlib import Path
 
 from imututorial.errors import ConfigurationError
@@ -115,7 +120,6 @@ def inputs_stamp(root: str | Path) -> dict[str, str]:
     (:func:`imututorial.pipelines.population.code_fingerprint`: its files and the numerical
     libraries' versions), ``root/_config.yml`` and the files under ``root/data`` (path, size and
     modification time; the recordings there are large)."""
-    import hashlib
 
     from imututorial.pipelines.population import code_fingerprint
 
@@ -157,7 +161,6 @@ def _warm_up() -> tuple[str, float, str | None]:
 
 def _empty_cache_folder(cache_dir: Path) -> None:
     """Remove ``cache_dir`` if it is a jupyter-cache folder or empty; refuse anything else."""
-    import shutil
 
     if not cache_dir.exists():
         return
@@ -196,9 +199,6 @@ def execute_chapters(
     Returns each chapter's execution time in seconds (``None`` for a chapter that failed; its
     traceback is written to ``out``).
     """
-    import json
-    from concurrent.futures import ProcessPoolExecutor, as_completed
-    from multiprocessing import get_context
 
     import nbformat
     from jupyter_cache import get_cache
@@ -312,7 +312,6 @@ def restore_executed(output_folder: str | Path, cache_dir: str | Path) -> list[P
 
 
 def _read_stamp(folder: Path) -> dict:
-    import json
 
     try:
         return json.loads((folder / STAMP_FILE).read_text())

@@ -3,21 +3,27 @@
 Files written through :func:`atomic_write_bytes` (and the other writers of the package, which
 create their temporary files with :func:`temp_file_beside`) get the permissions of any new
 file of the user, ``0o666 & ~umask``; :func:`tempfile.mkstemp` alone would leave them 0600.
+
+``figure_png`` (a matplotlib figure's PNG bytes) moved to :func:`imututorial.viz.plots.figure_png`
+without a re-export here: ``io`` imports neither matplotlib nor ``viz``.
 """
 
 from __future__ import annotations
 
+import math
 import os
 import tempfile
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import pandas as pd
+if TYPE_CHECKING:
+    import pandas as pd
+
 
 __all__ = [
     "atomic_write_bytes",
     "atomic_write_text",
     "current_umask",
-    "figure_png",
     "markdown_table",
     "shown_path",
     "temp_file_beside",
@@ -99,26 +105,13 @@ def atomic_write_bytes(path: str | Path, data: bytes) -> Path:
     return path
 
 
-def figure_png(fig, dpi: int = 110) -> bytes:
-    """The PNG bytes of a matplotlib figure, which is then closed (write them with
-    :func:`atomic_write_bytes`, so that no half-written image is left behind)."""
-    import io
-
-    import matplotlib.pyplot as plt
-
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=dpi)
-    plt.close(fig)
-    return buf.getvalue()
-
-
 def atomic_write_text(path: str | Path, text: str) -> Path:
     return atomic_write_bytes(path, text.encode("utf-8"))
 
 
 def _fmt(v: object) -> str:
     if isinstance(v, float):
-        if pd.isna(v):
+        if math.isnan(v):
             return "–"
         return f"{v:.4g}" if abs(v) < 1 else f"{v:.2f}"
     return str(v)
@@ -133,7 +126,7 @@ def markdown_table(df: pd.DataFrame, floatfmt: dict[str, str] | None = None) -> 
         cells = []
         for c in cols:
             v = row[c]
-            if c in floatfmt and isinstance(v, float) and not pd.isna(v):
+            if c in floatfmt and isinstance(v, float) and not math.isnan(v):
                 cells.append(format(v, floatfmt[c]))
             else:
                 cells.append(_fmt(v))

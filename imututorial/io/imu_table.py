@@ -93,6 +93,7 @@ import numpy as np
 
 from imututorial.conventions import GRAVITY
 from imututorial.errors import ConfigurationError, DataFormatError, DataNotFoundError
+from imututorial.io.files import atomic_write_bytes
 from imututorial.io.validation import (
     ACC_LIMIT_M_S2,
     GYRO_LIMIT_RAD_S,
@@ -779,8 +780,6 @@ def write_imu_table(
     (CSV) or root attributes (HDF5), e.g. ``{"quat_world": "ENU"}``. Full float64 precision.
     """
     import pandas as pd
-
-    from imututorial.io.files import atomic_write_bytes
 
     path = Path(path)
     if path.exists() and not overwrite:

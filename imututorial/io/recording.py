@@ -31,7 +31,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import MappingProxyType
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
@@ -49,11 +49,15 @@ from imututorial.io.validation import (
     out_of_range_rows,
 )
 
+if TYPE_CHECKING:  # pragma: no cover - an annotation only: the readers stay free of pandas
+    from imututorial.io.lengths import SegmentLengths
+
 __all__ = [
     "IMU_COLUMNS",
     "LIMB_MATRIX_COLUMNS",
     "UPS_LABELS",
     "VICON_COLUMNS",
+    "DataSet",
     "ImuStream",
     "Session",
     "ViconCluster",
@@ -310,6 +314,37 @@ class Session:
             self.labels,
             self.repairs,
         )
+
+
+@dataclass(frozen=True, eq=False)
+class DataSet:
+    """The three sessions of one data set, plus the twin's ground truth when there is one.
+
+    :func:`imututorial.pipelines.reproduce.load_dataset` reads one from a folder and
+    :func:`imututorial.pipelines.reproduce.twin_dataset` simulates one. It lives here, below
+    the pipelines that pass it around; ``imututorial.pipelines.reproduce.DataSet``, where it
+    was defined before, is the same class.
+    """
+
+    #: ``"real"`` (the authors' sessions) or ``"twin"``
+    kind: str
+    #: the static session (``UpS1`` or ``TwinS1``)
+    static: Session
+    #: the calibration session (``UpS4`` or ``TwinS4``)
+    calibration: Session
+    #: the analysis session (``UpS10`` or ``TwinS10``)
+    analysis: Session
+    #: the twin's ground truth, the flat ``"group/name" -> array`` mapping of
+    #: :func:`imututorial.twin.read_truth` (``None`` without a truth file)
+    truth: Mapping[str, np.ndarray] | None = None
+    #: the head camera's observations (``q.cam``) of the calibration and analysis sessions
+    #: (twin only; :func:`imututorial.calibration.camera.read_camera`)
+    camera: Mapping[str, Mapping[str, np.ndarray] | None] = field(default_factory=dict)
+    #: the subject's tape-measured segment lengths, the ``lengths.csv`` beside the sessions
+    #: (:mod:`imututorial.io.lengths`; the twin writes its subject's with a tape error), or
+    #: ``None`` without the file
+    #: (:func:`imututorial.pipelines.reproduce.session_lengths` decides then)
+    lengths: SegmentLengths | None = None
 
 
 # ---------------------------------------------------------------------------- reading

@@ -22,7 +22,12 @@ short probe call predicts more than ``budget_s`` seconds (wall clock) per call o
 input (a second probe confirms it, in case the first one was a JIT compilation) is timed on a
 prefix of the input instead (the ``samples`` column says on how many); the probe calls absorb a
 JIT compilation, so the timed calls never include it (:func:`jit_times` measures compilation
-separately, in fresh processes).
+separately, in fresh processes). :func:`time_methods` is the short table (every method and
+preset on one arm, no peers).
+
+:func:`time_methods` lived in :mod:`imututorial.pipelines.reproduce` before; it moved here
+without a re-export there: a re-export would keep ``reproduce`` importing ``speed`` while
+``speed`` uses ``reproduce``, an import cycle. Import it from here.
 
 The timings depend on the machine and on its load: this module measures, it never asserts.
 
@@ -33,20 +38,26 @@ The timings depend on the machine and on its load: this module measures, it neve
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import subprocess
 import sys
 import time
+import warnings
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pandas as pd
 
 from imututorial.arm import ArmCalibration, ArmInput, SegmentSignals
-from imututorial.errors import ConfigurationError
+from imututorial.errors import ConfigurationError, FallbackWarning
+
+if TYPE_CHECKING:  # pragma: no cover
+    from imututorial.io.recording import DataSet
 
 __all__ = [
     "CLOCKS",
@@ -61,6 +72,7 @@ __all__ = [
     "state_size",
     "tile_arm",
     "time_method",
+    "time_methods",
     "time_peer",
     "timing_arm",
     "twin_timing_arm",
@@ -139,14 +151,16 @@ def tile_arm(arm: ArmInput, n: int) -> ArmInput:
 
 
 def timing_arm(dataset, run: str = "L_SF", *, seconds: float = 60.0) -> ArmInput:
-    """One arm of a data set (:class:`imututorial.pipelines.reproduce.DataSet`), calibrated as
+    """One arm of a data set (:class:`imututorial.io.recording.DataSet`), calibrated as
     :func:`imututorial.pipelines.reproduce.reproduce` calibrates it, tiled to ``seconds`` of
     data."""
-    from imututorial.calibration import arm_input, calibrate_arm
-    from imututorial.pipelines.reproduce import SEGMENTS, _unit
+    # lazy: keeps this module's import light
+    from imututorial.calibration import arm_input, calibrate_arm, segment_units
+    from imututorial.pipelines.reproduce import SEGMENTS
 
     side = run.split("_")[0]
-    segments = tuple(s for s in SEGMENTS if _unit(side, s) in dataset.analysis.imu)
+    units = segment_units(side)
+    segments = tuple(s for s in SEGMENTS if units[s] in dataset.analysis.imu)
     cal = calibrate_arm(
         dataset.static, dataset.calibration, dataset.analysis, side, segments=segments
     )
@@ -164,6 +178,7 @@ def broad_arm(trial, samples: int | None = None) -> ArmInput:
     are the rest means, the N-pose covariances the rest covariances. It is a timing input: an
     estimate on it means nothing as an arm (both segments are the same unit).
     """
+    # lazy: keeps this module's import light
     from imututorial.pipelines.broad import references
 
     acc, gyr, mag = (np.asarray(a, dtype=float) for a in (trial.acc, trial.gyr, trial.mag))
@@ -351,6 +366,7 @@ def is_per_segment(name: str) -> bool:
     """Whether the registered method ``name`` runs one filter per unit (methods 1-3:
     :attr:`~imututorial.methods.base.MethodSpec.per_segment`) rather than one filter for the
     arm (methods 4-6)."""
+    # lazy: the methods import numba
     from imututorial.methods import METHODS
 
     return METHODS[name].per_segment
@@ -371,6 +387,7 @@ def time_method(
     """One row of :func:`speed_table`: the method ``name`` with ``engine`` (its default if
     ``None``) and ``preset`` on ``arm``; per segment-sample or per arm-sample
     (:func:`is_per_segment`)."""
+    # lazy: the methods import numba
     from imututorial.methods import METHODS
 
     if name not in METHODS:
@@ -428,6 +445,7 @@ def speed_table(
     ``ratio_to_vqf`` is each row's ``us_per_sample`` over VQF's (offline) in this same call;
     NaN when VQF is not among ``peers``. Columns: :data:`COLUMNS`.
     """
+    # lazy: the methods import numba
     from imututorial.methods import METHODS
 
     peer_names = list(PEERS) if peers is None else list(peers)
@@ -481,6 +499,43 @@ def speed_table(
     return table
 
 
+def time_methods(
+    dataset: DataSet,
+    run: str = "L_SF",
+    *,
+    seconds: float = 60.0,
+    methods=None,
+    repeat: int = 1,
+) -> pd.DataFrame:
+    """Time of every method on ``seconds`` of one arm's data (every preset, each method's
+    default engine; the best of ``repeat``, CPU time: :func:`best_time`).
+
+    The run's samples are repeated to reach the length (speed does not depend on the motion;
+    :func:`timing_arm`); ``x_real_time`` is the recorded duration over the computing time. The
+    per-sample table beside published filters, every engine, is :func:`speed_table`.
+    """
+    # lazy: the methods import numba
+    from imututorial.methods import METHODS
+
+    arm = timing_arm(dataset, run, seconds=seconds)
+    seconds = arm.n_samples * arm.dt
+    rows = []
+    for name in methods or list(METHODS):
+        spec = METHODS[name]
+        for preset, make in spec.presets.items():
+            params = make()
+            best = best_time(lambda spec=spec, params=params: spec.track(arm, params), repeat)
+            rows.append(
+                {
+                    "method": spec.label,
+                    "preset": preset,
+                    "seconds": best,
+                    "x_real_time": seconds / best,
+                }
+            )
+    return pd.DataFrame(rows)
+
+
 # --------------------------------------------------------------------------------------------
 # JIT compilation, in fresh processes
 # --------------------------------------------------------------------------------------------
@@ -512,10 +567,7 @@ def twin_timing_arm(seconds: float) -> ArmInput:
     the L_SF run of twin subject 0 (only that run simulated; the left arm, 100 Hz), calibrated
     and tiled to ``seconds`` (:func:`timing_arm`). The twin's planar magnetometer-fit
     fallback warning is not shown."""
-    import dataclasses
-    import warnings
-
-    from imututorial.errors import FallbackWarning
+    # lazy: keeps this module's import light; the twin is slow to import
     from imututorial.pipelines.reproduce import twin_dataset
     from imututorial.twin import TwinConfig
 
@@ -537,6 +589,7 @@ def warm_engines(methods: Iterable[str] | None = None, *, seconds: float = 2.0) 
     with a warm cache this takes only the load. Returns the wall-clock seconds per method
     (kernels shared by several methods count at the first that calls them).
     """
+    # lazy: the methods import numba
     from imututorial.methods import METHODS
 
     names = list(METHODS if methods is None else methods)
@@ -576,6 +629,7 @@ def jit_times(
     is the time to import :mod:`imututorial.methods` (numba included). An empty table when no
     method offers ``engine``.
     """
+    # lazy: the methods import numba
     from imututorial.methods import METHODS
 
     cache = Path(cache_dir)
