@@ -90,8 +90,6 @@ ALLOWED: set[str] = {
     "lazy :: booktools.execute → json",
     "lazy :: booktools.execute → multiprocessing",
     "lazy :: booktools.execute → shutil",
-    "lazy :: calibration → rotations.attitude",
-    "lazy :: calibration → rotations.quaternion",
     "lazy :: cli → dataclasses",
     "lazy :: cli → json",
     "lazy :: cli → tempfile",

@@ -74,7 +74,7 @@ def _elbow_run(cfg):
     ds = twin_dataset(cfg)
     with pytest.warns(Warning):  # the elbow-only session does not determine the ellipsoids
         cal = C.calibrate_arm(ds.static, ds.calibration, ds.analysis, "L")
-    rows = C._segment_rows(ds.analysis, "L_EF")
+    rows = np.asarray(ds.analysis.segments["L_EF"])
     ua = ds.analysis.imu["L_upper_arm"].with_drops_filled().select(rows)
     fa = ds.analysis.imu["L_lower_arm"].with_drops_filled().select(rows)
     tr = ds.truth  # scoring only: the elbow axis in each unit's frame
