@@ -70,8 +70,6 @@ HEAVY = {
 
 #: Known violations, ``importer → target`` (see the module docstring): may only shrink.
 ALLOWED: set[str] = {
-    "lazy :: calibration → rotations.attitude",
-    "lazy :: calibration → rotations.quaternion",
     "lazy :: exercises._answers → calibration.camera",
     "lazy :: exercises._answers → methods.m1_kf_quest",
     "lazy :: exercises._answers → methods.m2_quat_ekf",
@@ -377,10 +375,8 @@ MODULE_LINES = 900
 
 #: Known functions and modules over the limits (``path:name`` / ``path``): may only shrink.
 LONG: set[str] = {
-    "imututorial/calibration/__init__.py",
-    "imututorial/calibration/__init__.py:calibrate_arm",
-    "imututorial/calibration/__init__.py:fit_ellipsoid",
-    "imututorial/calibration/__init__.py:hinge_axes",
+    "imututorial/calibration/_hinge.py:hinge_axes",
+    "imututorial/calibration/_magnetic.py:fit_ellipsoid",
     "imututorial/io/chain.py:chain_from_dict",
     "imututorial/methods/m1_kf_quest/__init__.py:orientation",
     "imututorial/methods/m2_quat_ekf/__init__.py:orientation",
