@@ -160,7 +160,7 @@ RUNS: dict[str, RunProtocol] = {
 
 def data_dir() -> Path:
     """The project's ``data/`` folder (published tables and other small committed data)."""
-    return Path(__file__).resolve().parent.parent / "data"
+    return Path(__file__).resolve().parents[2] / "data"
 
 
 #: The sidecar describing every file of ``data/`` (Frictionless Data Package, Table Schemas).
