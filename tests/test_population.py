@@ -529,8 +529,9 @@ def test_every_method_chapter_shows_the_population_section():
     for path in chapters:
         text = path.read_text()
         assert text.count("\n## Beside the other methods, over a population\n") == 1, path.name
-        assert text.count("compare_methods(") == 1, path.name
-        assert "cache_dir=CHAPTER_CACHE_DIR" in text, path.name
+        assert text.count("population_section(") == 1, path.name
+        assert "compare_methods(" not in text, path.name
+        assert "cache_dir=CHAPTER_CACHE_DIR)" in text, path.name
     # the comparison chapter reads the same population (no focus method), not one of its own
     text = (book / "all-methods.md").read_text()
     assert text.count("compare_methods(None, cache_dir=CHAPTER_CACHE_DIR)") == 1
@@ -538,8 +539,63 @@ def test_every_method_chapter_shows_the_population_section():
     # method 6 (beyond the paper) reads the same population, beside method 4
     text = (book / "method6-smoother.md").read_text()
     assert text.count("\n## Beside method 4, over a population\n") == 1
-    assert text.count('compare_methods("m6", cache_dir=CHAPTER_CACHE_DIR)') == 1
+    assert text.count('paired_section("m6", ("m4", "paper"), prefix="pm6", cache_dir=') == 1
+    assert "cache_dir=CHAPTER_CACHE_DIR)" in text and "compare_methods(" not in text
     assert (book / CHAPTER_CACHE_DIR).resolve() == book.parent / "_build" / "population-cache"
+
+
+def test_the_chapters_section_shows_and_glues_the_cached_comparison(comparison, cache_dir, capsys):
+    """The method chapters' section (imututorial.booktools.population) reads the comparison
+    back and glues what it says, from the same library calls a chapter made itself."""
+    from imututorial.booktools.population import paired_section, population_section
+
+    c = comparison
+    s = population_section("m4", cache_dir=cache_dir, **CMP)
+    assert s.comparison.cached and s.comparison.cache_file == c.cache_file
+    titles = [t for t, _ in s.tables]
+    assert titles[0].startswith("E (mm) and C against the Vicon wrist") and titles[2] is None
+    pd.testing.assert_frame_equal(s.tables[0][1], c.table("vicon"))
+    pd.testing.assert_frame_equal(s.tables[1][1], c.table("truth"))
+    pd.testing.assert_frame_equal(s.tables[3][1], c.oracle_table())
+    assert list(s.tables[2][1].index.names) == ["method", "preset", "vs"]
+    assert s.glue == {
+        "pc_4_paper": c.standing("4", preset="paper").describe(),
+        "pc_4_authors_code": c.standing("4", preset="authors_code").describe(),
+        "pc_oracle": c.describe_oracle("4"),
+        "pc_n": "2",
+        "pc_slow": "2",
+        "pc_fast": "1",
+        "pc_failures": "0",
+    }
+    assert s.header == (
+        "2 subjects, runs L_EF with 2 slow and 1 fast repetitions; read back from this "
+        f"build's cache ({c.seconds:.0f} s of computation)"
+    )
+    # a method without an oracle preset: no oracle table, no pc_oracle
+    s1 = population_section("m1", cache_dir=cache_dir, **CMP)
+    assert len(s1.tables) == 3 and "pc_oracle" not in s1.glue and "pc_1_paper" in s1.glue
+    s1.show()
+    shown = capsys.readouterr().out
+    assert shown.startswith(s1.header + "\n") and titles[1] in shown
+    # method 6 beside method 4's paper preset, subject by subject
+    p = paired_section("m6", ("m4", "paper"), prefix="pm6", cache_dir=cache_dir, **CMP)
+    pair = c.paired("4", "paper", "6", "offline", reference="truth")
+    avg = pair.loc["mean of runs"]
+    assert list(p.tables[1][1].columns[:2]) == ["n", "method 4"]
+    assert p.comparison.cached and p.comparison.focus == ("6",)
+    pd.testing.assert_frame_equal(p.tables[0][1], p.comparison.table("truth", beyond=True))
+    assert p.glue == {
+        "pm6_n": "2",
+        "pm6_slow": "2",
+        "pm6_fast": "1",
+        "pm6_subjects": f"{int(avg.n)}",
+        "pm6_m4": f"{avg.a:.1f}",
+        "pm6_m6": f"{avg.b:.1f}",
+        "pm6_diff": f"{avg.diff_mean:.1f}",
+        "pm6_diff_ci": f"{avg.diff_lo:.1f} to {avg.diff_hi:.1f}",
+        "pm6_describe": c.describe_paired("4", "paper", "6", "offline"),
+        "pm6_failures": "0",
+    }
 
 
 def test_a_method_that_fails_everywhere_stays_in_the_comparison(monkeypatch):

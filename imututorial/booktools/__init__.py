@@ -1,3 +1,4 @@
 """The book's machinery: chapter execution (:mod:`~imututorial.booktools.execute`), the
-embedded rerun viewer (:mod:`~imututorial.booktools.viewer`) and page hooks
-(:mod:`~imututorial.booktools.pages`)."""
+embedded rerun viewer (:mod:`~imututorial.booktools.viewer`), page hooks
+(:mod:`~imututorial.booktools.pages`) and the method chapters' population section
+(:mod:`~imututorial.booktools.population`)."""
