@@ -101,7 +101,11 @@ def test_summary_is_mean_sd_and_the_t_interval_of_the_mean():
         summarize(df.iloc[:0])
 
 
-def test_bad_arguments_are_refused():
+def test_bad_arguments_are_refused(monkeypatch):
+    from imututorial.pipelines import population
+
+    # nothing listens on port 9: refused after the wait, whatever its length (10 s by default)
+    monkeypatch.setattr(population, "_SCHEDULER_TIMEOUT_S", 1)
     with pytest.raises(ConfigurationError, match="at least 2 subjects"):
         evaluate(subjects=1, progress=False)
     with pytest.raises(ConfigurationError, match="unknown method"):
@@ -231,7 +235,9 @@ def test_cli_help_lists_evaluate():
 def test_oracle_preset_beside_the_defaults_per_subject():
     """``preset="oracle"``: method 4 gets each subject's true geometry, method 1 (no oracle
     variant) its paper preset, and the rows and the Markdown say which each ran."""
-    kw = dict(subjects=2, methods=["m1", "m4"], runs=["L_EF"], seed=SEED, config=_small())
+    # the subjects perform only the run evaluated
+    elbow = _small().replace(motion=dataclasses.replace(_small().motion, runs=("L_EF",)))
+    kw = dict(subjects=2, methods=["m1", "m4"], runs=["L_EF"], seed=SEED, config=elbow)
     oracle = evaluate(preset="oracle", progress=False, **kw)
     paper = evaluate(preset="paper", progress=False, **kw)
     m1, m4 = METHODS["m1"].label, METHODS["m4"].label
@@ -445,12 +451,17 @@ def test_a_stale_cache_is_not_reused(comparison, tmp_path, monkeypatch):
     path = tmp_path / comparison.cache_file.name
     shutil.copy(comparison.cache_file, path)
     assert compare_methods(jobs=1, cache_dir=tmp_path, **CMP).cached
-    calls = []
+    calls, done = [], {}
     real = population._comparison_task
 
     def counted(args):
         calls.append(args[2])
-        return real(args)
+        done[args[2]] = real(args)
+        return done[args[2]]
+
+    def replayed(args):  # what counted computed for this subject: the call is what is tested
+        calls.append(args[2])
+        return done[args[2]]
 
     monkeypatch.setattr(population, "_comparison_task", counted)
     # the code changed: the same settings give another key, so another file, computed anew
@@ -460,7 +471,7 @@ def test_a_stale_cache_is_not_reused(comparison, tmp_path, monkeypatch):
     assert json.loads(fresh.cache_file.read_text())["key"]["code"] == "other code"
     pd.testing.assert_frame_equal(fresh.per_subject, comparison.per_subject, check_exact=True)
     monkeypatch.undo()
-    monkeypatch.setattr(population, "_comparison_task", counted)
+    monkeypatch.setattr(population, "_comparison_task", replayed)
     # a file at the right place whose stored key differs (e.g. written by other code) is
     # computed again and overwritten, and so is an unreadable one
     payload = json.loads(path.read_text())

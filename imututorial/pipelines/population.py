@@ -311,6 +311,10 @@ def _progress(total: int, enabled: bool):
     return tqdm(total=total, desc="subjects", disable=not enabled)
 
 
+#: Seconds to wait for a Dask scheduler to answer before refusing it.
+_SCHEDULER_TIMEOUT_S = 10
+
+
 def _run_tasks(func, tasks, *, jobs: int, scheduler: str | None, progress: bool) -> dict:
     """``func(task)`` for every task, serially, with joblib (``jobs``) or on a Dask scheduler;
     ``func`` returns ``(subject index, result)``. Returns ``{index: result}``."""
@@ -322,7 +326,7 @@ def _run_tasks(func, tasks, *, jobs: int, scheduler: str | None, progress: bool)
             from distributed import Client, as_completed
 
             try:
-                client = Client(scheduler, timeout="10s")
+                client = Client(scheduler, timeout=f"{_SCHEDULER_TIMEOUT_S}s")
             except (OSError, TimeoutError) as exc:
                 raise ConfigurationError(
                     f"--scheduler {scheduler}: cannot reach a Dask scheduler there ({exc})"
