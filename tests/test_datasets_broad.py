@@ -372,15 +372,28 @@ def test_cli_check_says_which_sections_are_skipped(
 
 @pytest.mark.notebooks
 def test_chapter_runs_broad_section_from_the_cache(broad_cache: Path) -> None:
-    from test_notebooks import execute, glued
+    """The method 3 chapter with BROAD in a cache and no reference copy. When the default
+    cache holds the chapter's trials (in ``make test``: filled by ``make data-from-shared``,
+    the same ``fetch broad --from-dir`` as ``broad_cache``), a fresh build of the book has
+    executed the chapter in exactly that situation (the look-up reads the cache first; the
+    strict build of ``make test`` also switches the reference off), so that execution is read
+    back (tests/test_notebooks.py); otherwise the chapter is executed here on ``broad_cache``."""
+    from test_notebooks import built_execution, execute, glued
 
-    env = {
-        "IMUTUTORIAL_DATA": str(broad_cache),
-        "IMUTUTORIAL_REFERENCE_DATA": "",
-        "PYTHONPATH": str(ROOT),
-    }
-    nb = execute(ROOT / "book" / "method3-complementary.md", env)
-    values = glued(nb)
+    chapter = ROOT / "book" / "method3-complementary.md"
+    (trials,) = [n.trials for n in datasets.BOOK_NEEDS if n.sections[0].startswith("Method 3")]
+    # _no_reference: the default cache only
+    reused = built_execution(chapter) if find("broad", trials=trials) is not None else None
+    if reused is not None:
+        nb, values = reused
+    else:
+        env = {
+            "IMUTUTORIAL_DATA": str(broad_cache),
+            "IMUTUTORIAL_REFERENCE_DATA": "",
+            "PYTHONPATH": str(ROOT),
+        }
+        nb = execute(chapter, env)
+        values = glued(nb)
     outputs = "".join(str(o.get("text", "")) for cell in nb.cells for o in cell.get("outputs", []))
     assert "BROAD (trials" not in outputs, "the BROAD section was skipped"
     assert float(values["broad_m3"]) > 0 and float(values["broad_vqf"]) > 0
