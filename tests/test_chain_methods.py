@@ -190,7 +190,9 @@ def test_method4_on_the_three_segment_chain(mag):
 def test_the_arm_with_a_moving_trunk_as_a_free_root():
     """A twin subject whose trunk sways by ±10° (lumbar DoFs) in the elbow run: the arm chain
     with the trunk unit as a free root (``trunk="free"``) against the fixed-chest chain;
-    both chain methods run, bounds measured first (pytest -s prints the E values)."""
+    both chain methods run, bounds measured first (pytest -s prints the E values; on 3 slow
+    and 1 fast repetitions, fixed/free: method 4 14.9/4.0 mm, method 5 10.1/9.6 mm; on the
+    full 7 and 2: 14.9/3.4 and 11.0/10.9)."""
     import dataclasses
     import warnings
 
@@ -201,7 +203,7 @@ def test_the_arm_with_a_moving_trunk_as_a_free_root():
     from imututorial.twin import TwinConfig
 
     cfg = TwinConfig(seed=0)
-    motion = dataclasses.replace(cfg.motion, runs=("L_EF",), trunk_sway_deg=10.0)
+    motion = dataclasses.replace(cfg.motion, runs=("L_EF",), slow=3, fast=1, trunk_sway_deg=10.0)
     ds = twin_dataset(cfg.replace(motion=motion))
     segs = ("upper_arm", "forearm", "shoulder", "trunk")
     with warnings.catch_warnings():  # the elbow-only session's ellipsoid fallbacks

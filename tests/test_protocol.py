@@ -198,11 +198,13 @@ VARIANTS = {
 
 @pytest.mark.parametrize("variant", list(VARIANTS))
 def test_renamed_and_retimed_sessions_score_as_read_natively(variant, tmp_path: Path):
+    # the session as recorded is scored on the paper's three runs; a retimed one on the elbow
+    # run, the only run it performs (the others would be simulated and never read)
+    runs = ("L_EF",) if variant != "as recorded" else ("L_EF", "L_SF", "L_SA")
     native_dir = tmp_path / "twin"
-    native = twin_dataset(_config(**VARIANTS[variant]), native_dir)
+    native = twin_dataset(_config(runs=runs, **VARIANTS[variant]), native_dir)
     renamed = load_dataset(_as_authors_names(native_dir, tmp_path / "ups"))
     assert renamed.kind == "real" and renamed.analysis.path.name == "UpS10.mat"
-    runs = ("L_EF",) if variant != "as recorded" else ("L_EF", "L_SF", "L_SA")
     a, b = _E(native, runs), _E(renamed, runs)
     for key in a:
         assert abs(a[key] - b[key]) <= 2.0, (key, a[key], b[key])

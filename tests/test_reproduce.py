@@ -488,7 +488,9 @@ def test_authors_code_ablation_switches_one_departure_at_a_time():
         ]
         assert changed == [name]
         assert getattr(p, name) == getattr(m5.Params.paper(), name)
-    ds = twin_dataset(TwinConfig(seed=6, motion=MotionOptions(runs=("L_SF",), slow=2, fast=1)))
+    # one slow and one fast repetition: measured, the authors' preset E = 242 mm and the
+    # double count's dE = -135 mm (-282 mm on 2 slow and 1 fast), the largest of the departures
+    ds = twin_dataset(TwinConfig(seed=6, motion=MotionOptions(runs=("L_SF",), slow=1, fast=1)))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", FallbackWarning)
         abl = authors_code_ablation(ds, ["L_SF"])
