@@ -206,7 +206,8 @@ def test_the_cache_key_covers_every_file_with_compiled_code(tmp_path, monkeypatc
     monkeypatch.setattr(_kernels, "__file__", str(copy / "_kernels" / "__init__.py"))
     base = _kernels._cache_dir()
     compiled = [p for p in copy.rglob("*.py") if b"njit" in p.read_bytes()]
-    assert {p.relative_to(copy).parts[0] for p in compiled} >= {"_kernels", "_fast"}
+    homes = {p.relative_to(copy).parts[0] for p in compiled}
+    assert "_kernels" in homes and {"m1_kf_quest", "m4_chain_ekf", "m5_dh_ukf"} <= homes
     (copy / "m9_new").mkdir()
     engine = copy / "m9_new" / "_fast.py"
     engine.write_text("from imututorial.methods._kernels.linalg import njit\n")
