@@ -428,3 +428,41 @@ def test_functions_and_modules_a_screen_or_two_long():
     gone = sorted(key for key in LONG if key not in found)
     assert not new, "too long (split into named steps):\n  " + "\n  ".join(new)
     assert not gone, "mended, take out of LONG:\n  " + "\n  ".join(gone)
+
+
+def test_the_complexity_ratchet_lists_only_todays_offenders():
+    """ruff's C901 (complexity over 15) and PLR0915 (over 60 statements) are on, with the files
+    that still have such a function named in ``pyproject.toml``'s per-file ignores: a file that no
+    longer needs its entry must lose it (the list may only shrink). The compiled loops
+    (``methods/*/_fast.py``, ``methods/_kernels``) are exempt: their limit is the length above."""
+    import shutil
+    import subprocess
+    import sys
+    import tomllib
+
+    ruff = shutil.which("ruff", path=str(Path(sys.executable).parent)) or shutil.which("ruff")
+    if ruff is None:
+        import pytest
+
+        pytest.skip("ruff is not installed beside this interpreter")
+    config = tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))
+    lint = config["tool"]["ruff"]["lint"]
+    assert {"C901", "PLR0915"} <= set(lint["select"])
+    listed = {
+        path
+        for path, codes in lint.get("per-file-ignores", {}).items()
+        if {"C901", "PLR0915"} & set(codes) and "*" not in path
+    }
+    found = subprocess.run(
+        [ruff, "check", "--select", "C901,PLR0915", "--output-format", "concise", "--no-cache",
+         "--config", "lint.per-file-ignores = {}", "imututorial"],
+        capture_output=True, text=True, cwd=ROOT, check=False,
+    ).stdout  # fmt: skip
+    offenders = {
+        line.split(":", 1)[0]
+        for line in found.splitlines()
+        if line.startswith("imututorial/") and "/_fast.py:" not in line and "/_kernels/" not in line
+    }
+    assert not offenders - listed, f"new offenders: {sorted(offenders - listed)}"
+    mended = sorted(listed - offenders)
+    assert not mended, f"mended, take out of per-file-ignores: {mended}"
