@@ -38,7 +38,7 @@ book: $(STAMP)
 # The chapters are executed once, BOOK_JOBS at a time (default: the cores, at most 4), by
 # imututorial.booktools.execute into _build/.jupyter_cache, and the build takes their outputs
 # from there (IMUTUTORIAL_BOOK_EXECUTED). The strict build leaves the executed notebooks in
-# _build/jupyter_execute; tests/test_notebooks.py reads them instead of executing the chapters
+# _build/jupyter_execute; tests/book/test_notebooks.py reads them instead of executing the chapters
 # again (and executes a chapter itself when there is no fresh build of it). Built before pytest:
 # tests may read _build/html, and pytest does not delete it. The data come from the cache only
 # (filled from ../shared where it exists, as `imututorial fetch --from-dir` would for a reader):

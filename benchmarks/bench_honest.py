@@ -32,7 +32,7 @@ RUNS = ("L_EF", "L_SF", "L_SA")
 
 
 def one_seed(seed: int) -> list[dict]:
-    # a wide-angle head camera that sees the left forearm unit (as tests/test_method4.py)
+    # a wide-angle head camera that sees the left forearm unit (as tests/methods/test_m4.py)
     cfg = TwinConfig(seed=seed, camera=CameraModel(focal_px=500.0, tilt_deg=60.0))
     cfg = cfg.replace(motion=dataclasses.replace(cfg.motion, runs=RUNS))
     with tempfile.TemporaryDirectory() as tmp:

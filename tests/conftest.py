@@ -14,8 +14,10 @@ import pytest
 from imututorial.io.recording import Session, read_session
 from imututorial.io.results import StoredResults, read_stored_results
 
-#: ``../shared`` beside the checkout (``<checkout>/tests/conftest.py`` -> ``<checkout>/..``).
-SHARED_DIR = Path(__file__).resolve().parents[2] / "shared"
+#: The checkout (``<checkout>/tests/conftest.py`` -> ``<checkout>``): the tests' one root.
+ROOT = Path(__file__).resolve().parents[1]
+#: ``../shared`` beside the checkout.
+SHARED_DIR = ROOT.parent / "shared"
 UPS1_NAME = "UpS1.mat"
 RESULTS_NAME = "model_res_290715_1314.mat"
 

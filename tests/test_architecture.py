@@ -28,7 +28,8 @@ import ast
 from collections import defaultdict
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
+from tests.conftest import ROOT
+
 PACKAGE = ROOT / "imututorial"
 
 #: Rooms, low to high; rooms with the same number are siblings and never import each other.

@@ -13,8 +13,8 @@ from pathlib import Path
 import pytest
 
 from imututorial._moved import MOVED
+from tests.conftest import ROOT
 
-ROOT = Path(__file__).resolve().parents[1]
 OLD = re.compile(
     r"(?<![\w.])(" + "|".join(re.escape(o) for o in sorted(MOVED, key=len, reverse=True)) + r")\b"
 )

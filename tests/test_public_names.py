@@ -8,11 +8,12 @@ from __future__ import annotations
 import csv
 import importlib
 from collections import defaultdict
-from pathlib import Path
 
 import pytest
 
-FROZEN = Path(__file__).parent / "data" / "public_names.csv"
+from tests.conftest import ROOT
+
+FROZEN = ROOT / "tests" / "data" / "public_names.csv"
 
 
 def _frozen() -> dict[str, set[str]]:

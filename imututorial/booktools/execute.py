@@ -28,7 +28,7 @@ build of this book keeps one core busy for minutes. This module splits that in t
 myst-nb 1.4 in cache mode writes each chapter to ``_build/jupyter_execute/`` as it read it,
 without outputs; at the end of the build, failed or not, the extension writes the executed
 notebooks there instead (:func:`restore_executed`), so that folder holds the executed chapters
-in both modes (tests/test_notebooks.py reads it). Either way every number of the book is
+in both modes (tests/book/test_notebooks.py reads it). Either way every number of the book is
 computed from the code and data it is published with.
 """
 

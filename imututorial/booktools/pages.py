@@ -1,6 +1,6 @@
 """Sphinx extension: two fixes so that every page of the built book loads without a console error.
 
-Registered in ``_config.yml`` (``sphinx: extra_extensions``); tests/test_browser.py checks the
+Registered in ``_config.yml`` (``sphinx: extra_extensions``); tests/book/test_browser.py checks the
 result in a real browser. With Jupyter Book 1.0.4 (Sphinx 7.4, sphinx-book-theme 1.3,
 pydata-sphinx-theme 0.17, sphinx-thebe 0.3.1) every page otherwise logs two errors:
 

@@ -26,8 +26,8 @@ is aligned with the root's (the N-pose of the arm models,
 :func:`imututorial.methods.m5_dh_ukf.arm_chain`).
 
 The paper's 7- and 5-DoF arms and the authors' 5-DoF arm are instances
-(:func:`imututorial.methods.m5_dh_ukf.arm_chain`); ``tests/test_joint_chain.py`` checks their
-kinematics against the Denavit–Hartenberg tables of method 5 and the recursion against finite
+(:func:`imututorial.methods.m5_dh_ukf.arm_chain`); ``tests/methods/test_joint_chain.py`` checks
+their kinematics against the Denavit–Hartenberg tables of method 5 and the recursion against finite
 differences.
 """
 
@@ -578,7 +578,7 @@ def unit_measurement_jacobian(problem: ChainProblem, x: np.ndarray, packs: list 
     ``∂h/∂x`` (dim_z, 3n): forward-mode differentiation of the Newton–Euler recursion (every
     rotation, rate, acceleration and lever arm carries its partial derivatives, propagated by
     the product and cross-product rules; ``∂Rot(a, q)/∂q = Rot(a, q) [a]×``). Returns
-    ``(h, H)``; ``tests/test_joint_chain.py`` compares ``H`` with finite differences.
+    ``(h, H)``; ``tests/methods/test_joint_chain.py`` compares ``H`` with finite differences.
 
     ``packs``: a list that receives, per unit, the predicted gravity-up ``R_wsᵀ g ẑ`` and
     field ``R_wsᵀ m₀`` in the sensor frame, each packed with its derivatives as (3, 1 + 3n)

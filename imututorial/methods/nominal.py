@@ -6,7 +6,7 @@ protocol's *nominal* mounting. Everything else a method needs (where exactly a u
 its segment, how far it is from the bone, how the shoulder girdle follows the humerus, where
 the head camera is) comes from published anthropometry, stated here once with its source, and
 is shared by methods 3-5. Nothing here is read from, or copied from, the digital twin: the
-twin is the measuring instrument (``tests/test_methods_honest.py`` checks that no default
+twin is the measuring instrument (``tests/methods/test_honest.py`` checks that no default
 equals a twin constant of the same quantity). The truth-fed variant of a method is its
 ``Params.oracle(truth)`` preset, built from a twin truth file.
 

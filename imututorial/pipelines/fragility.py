@@ -45,8 +45,8 @@ The factors (:func:`default_factors`, MATLAB 1-based inclusive windows like
 The evaluation reuses :func:`imututorial.evaluation.alignment.align` for every alignment and
 :func:`imututorial.evaluation.metrics.cycle_windows` for the cycles; E and C of many aligned
 trajectories are computed in one vectorised pass that equals
-:func:`imututorial.evaluation.metrics.evaluate` (``tests/test_fragility.py`` checks it setting by
-setting).
+:func:`imututorial.evaluation.metrics.evaluate` (``tests/pipelines/test_fragility.py`` checks it
+setting by setting).
 """
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """Kernels the fast engines share: numba copies of library helpers and filterpy's KF steps.
 
 Every function here copies one original (named in its docstring) and
-``tests/test_fast_kernels.py`` checks that the two agree. Arrays are C-contiguous float64;
+``tests/methods/test_fast_kernels.py`` checks that the two agree. Arrays are C-contiguous float64;
 vectors are 1-D (filterpy's column vectors become 1-D arrays).
 """
 

@@ -9,7 +9,7 @@ with its forward-mode Jacobian (gyro, accelerometer, heading, camera), the camer
 the re-initialisation after a numerical failure and the NIS ring buffer. Setup (calibration,
 trunk and head filters, inputs) and assembly are shared with the filterpy engine.
 
-Where the arithmetic differs (the results agree to rounding; ``tests/test_method4.py`` and the
+Where the arithmetic differs (the results agree to rounding; ``tests/methods/test_m4.py`` and the
 contract test compare the two engines):
 
 * the prediction uses the block-diagonal structure of ``F`` (3 × 3 per joint) and computes P on

@@ -30,7 +30,7 @@ the chapter reads); ``"fast"`` (the default) runs the same arithmetic as one com
 ``(λ+n)P`` with the same jitter, Eq. 22 on every point, filterpy's weights and update, the
 gain through a Cholesky factor of ``S``). Both share the setup (``_setup``: model,
 mountings, R, the input checks) and the assembly of the Trajectory; they agree to rounding
-(``tests/test_methods_contract.py``). With the authors' preset ``S`` is ill-conditioned in
+(``tests/methods/test_contract.py``). With the authors' preset ``S`` is ill-conditioned in
 the first samples (x₀ = 0 and the authors' tiny R; condition numbers of order 1e7 measured on
 the contract test's twin run): there the reference itself moves by a few 1e-9 rad when
 numpy's inverse is replaced by scipy's, and the engines differ by a few 1e-10 rad (below

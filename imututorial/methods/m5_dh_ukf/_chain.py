@@ -212,7 +212,7 @@ def arm_chain_units(
     (``f · link + δ · z_s`` in the segment frame); the Earth field per unit is
     ``R_segment_sensor · m_npose`` (the N-pose is the zero configuration, the fixed trunk the
     world). ``track_chain(chain, units, arm.dt, params, m_world=m_world)`` then equals
-    :func:`track` with the paper preset (``tests/test_chain_methods.py``).
+    :func:`track` with the paper preset (``tests/methods/test_chain_methods.py``).
 
     ``trunk="free"``: the trunk unit (``arm.segments["trunk"]``) becomes the free root
     (:func:`arm_chain`), its rotation from :func:`imututorial.calibration.unit_in_npose_frame`

@@ -309,7 +309,7 @@ def arm_chain(
     pronation); ``"paper_5dof"`` the same from the shoulder centre; ``"authors_5dof"`` the
     shoulder in the authors' order (s·x abduction, −s·z rotation, −y flexion), the elbow as
     above. :func:`imututorial.methods.joint_chain.chain_model` of it has the kinematics of
-    the DH table (``tests/test_joint_chain.py``): joint angles, positions and link frames up
+    the DH table (``tests/methods/test_joint_chain.py``): joint angles, positions and link frames up
     to each link's constant DH frame rotation.
 
     ``trunk="free"``: the trunk is a free root carrying the trunk unit (``unit: trunk``), its

@@ -25,8 +25,9 @@ from imututorial.cli import main
 from imututorial.errors import ConfigurationError, DataNotFoundError, VerificationError
 from imututorial.io import datasets
 from imututorial.io.datasets import RemoteFile, fetch_zenodo, git_blob_sha1, zenodo_record
+from tests.conftest import ROOT
 
-SHARED_DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
+SHARED_DATA = ROOT.parent / "shared" / "data"
 DOI = "10.3390/s17061257"
 
 

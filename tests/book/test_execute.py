@@ -12,8 +12,8 @@ import pytest
 
 from imututorial.booktools import execute as book_execute
 from imututorial.errors import ConfigurationError
+from tests.conftest import ROOT
 
-ROOT = Path(__file__).resolve().parents[1]
 FRONT = """---
 jupytext:
   text_representation:

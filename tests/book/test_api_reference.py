@@ -9,13 +9,12 @@ from __future__ import annotations
 import importlib
 import pkgutil
 import re
-from pathlib import Path
 
 import yaml
 
 import imututorial
+from tests.conftest import ROOT
 
-ROOT = Path(__file__).resolve().parents[1]
 API = ROOT / "book" / "api.md"
 #: Modules left out of the reference on purpose (shadowed by a function of the same name:
 #: ``imututorial.twin.simulate`` is the function; its module's public names are re-exported

@@ -14,11 +14,12 @@ import pytest
 from imututorial.errors import ConfigurationError
 from imututorial.io import datasets
 from imututorial.pipelines import broad
+from tests.conftest import ROOT
 
 #: BROAD through the one look-up (the cache first, then the reference copy beside the checkout).
 BROAD_ROOT = datasets.find("broad", trials=[2]) or Path("BROAD-not-available")
 TRIAL02 = BROAD_ROOT / "data_hdf5" / "02_undisturbed_slow_rotation_B.hdf5"
-BENCH = Path(__file__).resolve().parents[1] / "benchmarks" / "bench_broad.py"
+BENCH = ROOT / "benchmarks" / "bench_broad.py"
 #: Trial 02 rests for its first 11449 samples (0-based, the first movement sample is 11449),
 #: then rotates slowly; its first 20000 samples hold 8551 scored ones.
 N_HEAD = 20000

@@ -1,7 +1,7 @@
 """The UpS reader's time-order and plausible-range checks (imututorial.io.validation), on UpS1.
 
 Bad input is built from the real static recording UpS1: read with scipy, change one value,
-write with savemat (as in tests/test_recording.py).
+write with savemat (as in tests/io/test_recording.py).
 """
 
 from __future__ import annotations

@@ -5,6 +5,7 @@ from __future__ import annotations
 import pytest
 
 from imututorial import exercises
+from tests.conftest import ROOT
 
 
 def test_checks_are_registered():
@@ -28,9 +29,8 @@ def test_quaternion_rotation_z90():
 def _exercise_sections() -> dict[str, str]:
     """Chapter file name → text of its ``## Exercises`` section (up to the next ``## ``)."""
     import re
-    from pathlib import Path
 
-    book = Path(__file__).resolve().parents[1] / "book"
+    book = ROOT / "book"
     out = {}
     for path in sorted(book.glob("*.md")):
         m = re.search(r"^## Exercises\n(.*?)(?=^## |\Z)", path.read_text(), re.S | re.M)

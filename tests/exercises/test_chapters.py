@@ -1,6 +1,6 @@
 """The exercise checks of the data and twin chapters accept right answers and explain wrong
 ones (expected answers computed here with the library). The method checks are tested in
-tests/test_exercises_methods.py."""
+tests/exercises/test_methods.py."""
 
 from __future__ import annotations
 
@@ -14,8 +14,9 @@ from imututorial import conventions, exercises, twin
 from imututorial.exercises import chapters
 from imututorial.io import datasets
 from imututorial.rotations import quaternion
+from tests.conftest import ROOT
 
-DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
+DATA = ROOT.parent / "shared" / "data"
 
 CHAPTER_CHECKS = tuple(n for n in chapters.__all__ if n.startswith("check_"))
 

@@ -28,10 +28,10 @@ from imututorial.booktools.execute import chapters
 from imututorial.evaluation.experiment import PaperTables, reproduce_stored
 from imututorial.io import datasets
 from imututorial.io.results import read_stored_results
+from tests.conftest import ROOT
 
 pytestmark = pytest.mark.notebooks
 
-ROOT = Path(__file__).resolve().parents[1]
 BOOK = ROOT / "book"
 #: Where Jupyter Book 1 (myst-nb) writes the notebooks it executed: ``<docname>.ipynb`` and the
 #: glued values as ``<docname>.glue.json``.
@@ -158,7 +158,7 @@ def test_a_fresh_build_is_reused_and_a_stale_one_is_not(tmp_path: Path, monkeypa
 
 
 def test_every_toc_entry_exists_and_chapters_found():
-    # chapters() refuses a table of contents with a missing file (tests/test_book_execute.py)
+    # chapters() refuses a table of contents with a missing file (tests/book/test_execute.py)
     assert {p.name for p in CHAPTERS} >= {"conventions.md", "paper-numbers.md"}
 
 

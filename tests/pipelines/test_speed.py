@@ -10,7 +10,6 @@ import dataclasses
 import subprocess
 import sys
 import warnings
-from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
@@ -20,8 +19,7 @@ import pytest
 from imututorial.errors import ConfigurationError
 from imututorial.methods import METHODS
 from imututorial.pipelines import speed
-
-ROOT = Path(__file__).resolve().parents[1]
+from tests.conftest import ROOT
 
 
 def _still_unit(n: int = 400, dt: float = 0.01, seed: int = 0):

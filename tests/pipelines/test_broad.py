@@ -17,13 +17,14 @@ from imututorial.errors import ConfigurationError, DataFormatError, DataNotFound
 from imututorial.io import datasets
 from imututorial.pipelines import broad
 from imututorial.rotations import quaternion as quat
+from tests.conftest import ROOT
 
 #: BROAD through the one look-up (the cache first, then the reference copy beside the checkout);
 #: these tests read trial 01 as MATLAB and trial 02 as HDF5, as the reference copy holds them.
 BROAD_ROOT = datasets.find("broad", trials=[1, 2]) or Path("BROAD-not-available")
 HDF5_TRIAL = BROAD_ROOT / "data_hdf5" / "02_undisturbed_slow_rotation_B.hdf5"
 MAT_TRIAL = BROAD_ROOT / "data_mat" / "01_undisturbed_slow_rotation_A.mat"
-BENCH = Path(__file__).resolve().parents[1] / "benchmarks" / "bench_broad.py"
+BENCH = ROOT / "benchmarks" / "bench_broad.py"
 
 needs_broad = pytest.mark.skipif(
     not (HDF5_TRIAL.is_file() and MAT_TRIAL.is_file()),

@@ -1,7 +1,7 @@
 """The realistic twin subject: each error source does what its documentation says.
 
 Expected values are derived here from the truth file and from scipy rotations, independently of
-the generator's formulas (as in ``tests/test_twin.py``); the twin's code only produces data.
+the generator's formulas (as in ``tests/twin/test_twin.py``); the twin's code only produces data.
 """
 
 from __future__ import annotations

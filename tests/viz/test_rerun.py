@@ -17,8 +17,9 @@ from imututorial.errors import ConfigurationError, DataFormatError
 from imututorial.io.recording import Session, read_session
 from imututorial.twin import TwinConfig, read_truth, simulate_all, write_sessions
 from imututorial.viz.rerun import save_session_recording
+from tests.conftest import ROOT
 
-SHARED_DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
+SHARED_DATA = ROOT.parent / "shared" / "data"
 LIMBS = (
     "R_Shoulder",
     "Pelvis",

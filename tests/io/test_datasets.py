@@ -38,8 +38,9 @@ from imututorial.io.datasets import (
     import_from_dir,
     locate,
 )
+from tests.conftest import ROOT
 
-SHARED_DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
+SHARED_DATA = ROOT.parent / "shared" / "data"
 needs_shared = pytest.mark.skipif(
     not SHARED_DATA.is_dir(),
     reason=f"the authors' files are not available at {SHARED_DATA}",

@@ -11,8 +11,9 @@ import pandas as pd
 import pytest
 
 from imututorial.cli import build_parser, main
+from tests.conftest import ROOT
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = ROOT
 
 
 def _one_error_line(err: str) -> str:

@@ -8,7 +8,7 @@ import pytest
 from imututorial import exercises
 from imututorial.io import survey
 
-# Counted by hand in the paper's Table A1 (see tests/test_survey.py for the transcription).
+# Counted by hand in the paper's Table A1 (see tests/io/test_survey.py for the transcription).
 UPPER_LIMB_KALMAN = 16  # KF: 32 95 50 54 87; EKF: 45 66 108 51; UKF: 49 53 77 47 78 110 90
 UPPER_LIMB_TWO_UNITS = {32, 54, 87, 49, 39, 53, 77, 44, 70, 78}
 

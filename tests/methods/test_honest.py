@@ -33,8 +33,9 @@ from imututorial.twin import TwinConfig
 from imututorial.twin import sensors as twin_sensors
 from imututorial.twin.body import Anthropometry, Body
 from imututorial.twin.config import CameraModel, ImuErrors, MotionOptions
+from tests.conftest import ROOT
 
-METHODS_DIR = Path(__file__).resolve().parents[1] / "imututorial" / "methods"
+METHODS_DIR = ROOT / "imututorial" / "methods"
 SEGMENTS = ("upper_arm", "forearm", "shoulder", "trunk", "head")
 WIDE = {"focal_px": 500.0, "tilt_deg": 60.0}  # a camera that sees the left forearm unit
 

@@ -12,7 +12,6 @@ only for movements of one DoF at a time; their accuracy is reported, not bounded
 from __future__ import annotations
 
 import dataclasses
-from pathlib import Path
 from types import MappingProxyType
 
 import numpy as np
@@ -32,8 +31,9 @@ from imututorial.pipelines.reproduce import protocol_for, twin_dataset
 from imututorial.rotations.so3 import vee
 from imututorial.twin import TwinConfig
 from imututorial.twin.body import Body, forward
+from tests.conftest import ROOT
 
-RESULTS = Path(__file__).resolve().parents[2] / "shared" / "data" / "model_res_290715_1314.mat"
+RESULTS = ROOT.parent / "shared" / "data" / "model_res_290715_1314.mat"
 RUNS = ("L_EF", "L_SF", "L_SA")
 SEG = ("upper_arm", "forearm", "shoulder")
 HP = np.pi / 2

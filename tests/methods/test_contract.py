@@ -5,7 +5,7 @@ Trajectory, unit quaternions, finite values, determinism, inputs left untouched,
 equality (running in two halves with the returned state equals one run) for the causal ones
 (with a fixed lag: on the final outputs, the provisional ones as the continued call revises
 them).
-The accuracy the book quotes is checked in tests/test_methods_accuracy.py.
+The accuracy the book quotes is checked in tests/methods/test_accuracy.py.
 """
 
 from __future__ import annotations

@@ -32,6 +32,7 @@ from imututorial.pipelines.population import (
     write_population,
 )
 from imututorial.twin.config import profile
+from tests.conftest import ROOT
 
 SEED = 5
 SETS = ["motion.slow=2", "motion.fast=1"]
@@ -530,11 +531,10 @@ def test_compare_methods_refuses_bad_arguments():
 def test_every_method_chapter_shows_the_population_section():
     """The same section in each method chapter, from the one library function and its cache
     (the chapters execute in ``book/``, the cache is the checkout's ``_build``)."""
-    from pathlib import Path
 
     from imututorial.pipelines.population import CHAPTER_CACHE_DIR
 
-    book = Path(__file__).resolve().parents[1] / "book"
+    book = ROOT / "book"
     chapters = sorted(book.glob("method[1-5]-*.md"))
     assert len(chapters) == 5
     for path in chapters:

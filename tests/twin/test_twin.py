@@ -16,7 +16,6 @@ from __future__ import annotations
 import dataclasses
 import os
 import stat
-from pathlib import Path
 
 import h5py
 import numpy as np
@@ -37,11 +36,12 @@ from imututorial.twin import (
     write_sessions,
 )
 from imututorial.twin.sensors import mounts
+from tests.conftest import ROOT
 
 G = 9.81
 H = 0.01  # s, 100 Hz
 DEG = np.pi / 180
-SHARED_DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
+SHARED_DATA = ROOT.parent / "shared" / "data"
 SMALL_RUNS = ("L_EF", "L_SA")
 ARM_UNITS = ("L_upper_arm", "L_lower_arm", "R_upper_arm", "R_lower_arm")
 ALL_UNITS = (

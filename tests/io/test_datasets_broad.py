@@ -13,7 +13,6 @@ import warnings
 from pathlib import Path
 
 import pytest
-from test_datasets import Server, _publish, server  # noqa: F401  (the loopback server fixture)
 
 from imututorial.cli import main
 from imututorial.errors import (
@@ -25,8 +24,9 @@ from imututorial.errors import (
 from imututorial.io import datasets
 from imututorial.io.datasets import BROAD_FILES, broad_names, fetch, find, import_from_dir
 from imututorial.pipelines import broad
+from tests.conftest import ROOT
+from tests.io.test_datasets import Server, _publish, server  # noqa: F401  (the loopback server fixture)
 
-ROOT = Path(__file__).resolve().parents[1]
 SHARED_BROAD = ROOT.parent / "shared" / "datasets" / "broad"
 needs_broad = pytest.mark.skipif(
     not (SHARED_BROAD / "registry.csv").is_file(),
@@ -378,8 +378,9 @@ def test_chapter_runs_broad_section_from_the_cache(broad_cache: Path) -> None:
     the same ``fetch broad --from-dir`` as ``broad_cache``), a fresh build of the book has
     executed the chapter in exactly that situation (the look-up reads the cache first; the
     strict build of ``make test`` also switches the reference off), so that execution is read
-    back (tests/test_notebooks.py); otherwise the chapter is executed here on ``broad_cache``."""
-    from test_notebooks import built_execution, execute, glued
+    back (tests/book/test_notebooks.py); otherwise the chapter is executed here on
+    ``broad_cache``."""
+    from tests.book.test_notebooks import built_execution, execute, glued
 
     chapter = ROOT / "book" / "method3-complementary.md"
     (trials,) = [n.trials for n in datasets.BOOK_NEEDS if n.sections[0].startswith("Method 3")]
