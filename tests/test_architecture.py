@@ -381,7 +381,6 @@ LONG: set[str] = {
     "imututorial/calibration/__init__.py:calibrate_arm",
     "imututorial/calibration/__init__.py:fit_ellipsoid",
     "imututorial/calibration/__init__.py:hinge_axes",
-    "imututorial/io/chain.py:chain_from_dict",
     "imututorial/methods/m1_kf_quest/__init__.py:orientation",
     "imututorial/methods/m2_quat_ekf/__init__.py:orientation",
     "imututorial/methods/m3_complementary/__init__.py:orientation",

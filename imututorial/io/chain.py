@@ -217,6 +217,15 @@ def chain_from_dict(doc: Any, path: str | Path = "<chain>") -> Chain:
     items = doc.get("segments")
     if not isinstance(items, list) or not items:
         raise DataFormatError(path, "segments", "missing or empty: expected a list of segments")
+    raw = _named_items(path, items)
+    order = _parents_first(path, raw)
+    segments = {name: _segment(path, name, *raw[name]) for name in order}
+    return Chain(path, MappingProxyType(segments))
+
+
+def _named_items(path: Path, items: list) -> dict[str, tuple[str, Mapping[str, Any]]]:
+    """Segment name → (``segments[i]``, the item) of the document's list, each item's keys,
+    name and unit checked (names and units unique) and every parent a segment of the list."""
     raw: dict[str, tuple[str, Mapping[str, Any]]] = {}
     units: dict[str, str] = {}
     for i, item in enumerate(items):
@@ -247,7 +256,12 @@ def chain_from_dict(doc: Any, path: str | Path = "<chain>") -> Chain:
             raise DataFormatError(
                 path, f"{where}.parent", f"{parent!r} is not a segment ({', '.join(raw)})"
             )
-    # parent-before-child order; a cycle leaves segments unplaced
+    return raw
+
+
+def _parents_first(path: Path, raw: Mapping[str, tuple[str, Mapping[str, Any]]]) -> list[str]:
+    """The segment names in parent-before-child order; a cycle leaves segments unplaced, which
+    is an error."""
     order: list[str] = []
     placed: set[str] = set()
     while len(order) < len(raw):
@@ -261,55 +275,66 @@ def chain_from_dict(doc: Any, path: str | Path = "<chain>") -> Chain:
             raise DataFormatError(path, "segments", f"the parents of {left} form a cycle")
         order.extend(ready)
         placed.update(ready)
-    segments: dict[str, Segment] = {}
-    for name in order:
-        where, item = raw[name]
-        length = item.get("length_m")
-        if length is not None:
-            ok = isinstance(length, (int, float)) and not isinstance(length, bool)
-            if not ok or not np.isfinite(length) or length <= 0:
-                raise DataFormatError(
-                    path, f"{where}.length_m", f"{length!r}: expected a positive length in m"
-                )
-            length = float(length)
-        placement = item.get("placement") or {}
-        placement = _keys(path, f"{where}.placement", placement, _PLACEMENT_KEYS)
-        R = _rotation(path, f"{where}.placement", placement)
-        axis = _vec(path, f"{where}.placement.axis", placement.get("axis", [0.0, 0.0, -1.0]))
-        axis_sensor = None
-        if "axis_sensor" in placement:
-            if "axis" in placement:
-                raise DataFormatError(
-                    path, f"{where}.placement", "give axis or axis_sensor, not both"
-                )
-            axis_sensor = _vec(path, f"{where}.placement.axis_sensor", placement["axis_sensor"])
-            axis_sensor = axis_sensor / np.linalg.norm(axis_sensor)
-        position = None
-        if "position_m" in placement:
-            try:
-                position = np.asarray(placement["position_m"], dtype=float)
-            except (TypeError, ValueError):
-                position = np.zeros(0)
-            if position.shape != (3,) or not np.isfinite(position).all():
-                raise DataFormatError(
-                    path,
-                    f"{where}.placement.position_m",
-                    f"expected a list of 3 numbers (m), got {placement['position_m']!r}",
-                )
-        if placement and item.get("unit") is None:
-            raise DataFormatError(path, f"{where}.placement", "a placement needs a unit")
-        segments[name] = Segment(
-            name=name,
-            parent=item.get("parent"),
-            length_m=length,
-            unit=item.get("unit"),
-            R_segment_sensor=R,
-            axis_segment=axis / np.linalg.norm(axis),
-            axis_sensor=axis_sensor,
-            joint=_joint(path, f"{where}.joint", item.get("joint"), item.get("parent") is None),
-            position_m=position,
+    return order
+
+
+def _segment(path: Path, name: str, where: str, item: Mapping[str, Any]) -> Segment:
+    """The :class:`Segment` of one checked item (``where``: ``segments[i]``, for the messages):
+    its length, placement and joint."""
+    length = item.get("length_m")
+    if length is not None:
+        ok = isinstance(length, (int, float)) and not isinstance(length, bool)
+        if not ok or not np.isfinite(length) or length <= 0:
+            raise DataFormatError(
+                path, f"{where}.length_m", f"{length!r}: expected a positive length in m"
+            )
+        length = float(length)
+    placement = item.get("placement") or {}
+    placement = _keys(path, f"{where}.placement", placement, _PLACEMENT_KEYS)
+    R = _rotation(path, f"{where}.placement", placement)
+    axis = _vec(path, f"{where}.placement.axis", placement.get("axis", [0.0, 0.0, -1.0]))
+    axis_sensor = _axis_sensor(path, where, placement)
+    position = _position(path, where, placement)
+    if placement and item.get("unit") is None:
+        raise DataFormatError(path, f"{where}.placement", "a placement needs a unit")
+    return Segment(
+        name=name,
+        parent=item.get("parent"),
+        length_m=length,
+        unit=item.get("unit"),
+        R_segment_sensor=R,
+        axis_segment=axis / np.linalg.norm(axis),
+        axis_sensor=axis_sensor,
+        joint=_joint(path, f"{where}.joint", item.get("joint"), item.get("parent") is None),
+        position_m=position,
+    )
+
+
+def _axis_sensor(path: Path, where: str, placement: Mapping[str, Any]) -> np.ndarray | None:
+    """The placement's ``axis_sensor`` (unit length), or ``None`` when it gives none."""
+    if "axis_sensor" not in placement:
+        return None
+    if "axis" in placement:
+        raise DataFormatError(path, f"{where}.placement", "give axis or axis_sensor, not both")
+    axis_sensor = _vec(path, f"{where}.placement.axis_sensor", placement["axis_sensor"])
+    return axis_sensor / np.linalg.norm(axis_sensor)
+
+
+def _position(path: Path, where: str, placement: Mapping[str, Any]) -> np.ndarray | None:
+    """The placement's ``position_m`` (3 finite numbers), or ``None`` when it gives none."""
+    if "position_m" not in placement:
+        return None
+    try:
+        position = np.asarray(placement["position_m"], dtype=float)
+    except (TypeError, ValueError):
+        position = np.zeros(0)
+    if position.shape != (3,) or not np.isfinite(position).all():
+        raise DataFormatError(
+            path,
+            f"{where}.placement.position_m",
+            f"expected a list of 3 numbers (m), got {placement['position_m']!r}",
         )
-    return Chain(path, MappingProxyType(segments))
+    return position
 
 
 def read_chain(path: str | Path) -> Chain:
