@@ -397,7 +397,6 @@ LONG: set[str] = {
     "imututorial/pipelines/population.py:compare_methods",
     "imututorial/pipelines/reproduce.py",
     "imututorial/pipelines/reproduce.py:reproduce",
-    "imututorial/pipelines/tracking.py:calibrate_chain",
 }
 
 

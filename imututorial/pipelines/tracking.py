@@ -227,75 +227,118 @@ def calibrate_chain(
             f"{MIN_REST_ROWS}"
         )
     rest = slice(0, n_rest)
-    units: dict[str, UnitCalibration] = {}
-    for seg, unit in chain.units.items():
-        if unit not in table.units:
-            raise DataFormatError(
-                table.path,
-                f"{unit}_acc_x",
-                f"unit {unit!r} of segment {seg!r} ({chain.path.name}) is not in the file "
-                f"(units: {', '.join(table.units)})",
-            )
-        u = table.units[unit]
-        acc, gyro = np.asarray(u.acc[rest]), np.asarray(u.gyro[rest])
-        if check_rest:
-            still = detect_rest(gyro, acc, dt=table.dt)
-            if still.mean() < REST_FRACTION:
-                raise DataFormatError(
-                    table.path,
-                    f"{unit}_gyro",
-                    f"unit {unit!r} is not at rest during the first {rest_s:g} s (only "
-                    f"{100 * still.mean():.0f} % of rows at rest by calibration.detect_rest): "
-                    "expected a static rest at the start (or give a shorter rest_s)",
-                )
-        if u.mag is None:
-            mag_cal = MagCalibration.identity("no magnetometer in the file")
-            m_rest, cov_mag = None, np.full((3, 3), np.nan)
-        else:
-            if mag_offset == "fit":
-                try:
-                    mag_cal = fit_ellipsoid(np.asarray(u.mag))
-                except ConfigurationError as exc:
-                    raise ConfigurationError(f"magnetometer of unit {unit!r}: {exc}") from exc
-            else:
-                mag_cal = MagCalibration.identity("mag_offset='none': the file's field as is")
-            m = mag_cal.apply(np.asarray(u.mag[rest]), soft=False)
-            m_rest, cov_mag = m.mean(axis=0), np.cov(m, rowvar=False)
-        units[unit] = UnitCalibration(
-            unit=unit,
-            g_rest=acc.mean(axis=0),
-            m_rest=m_rest,
-            gyro_bias=gyro_bias_at_rest(gyro),
-            cov=MappingProxyType(
-                {
-                    "acc": np.cov(acc, rowvar=False),
-                    "mag": cov_mag,
-                    "gyro": np.cov(gyro, rowvar=False),
-                }
-            ),
-            mag_calibration=mag_cal,
-        )
+    units = {
+        unit: _unit_at_rest(table, chain, seg, unit, rest, rest_s, mag_offset, check_rest)
+        for seg, unit in chain.units.items()
+    }
     if not units:
         raise DataFormatError(chain.path, "segments", "no segment names a unit")
-    with_mag = [u for u in units.values() if u.m_rest is not None]
-    if dip_deg is None and with_mag:
-        angles = [
-            math.degrees(
-                math.acos(
-                    np.clip(
-                        u.g_rest @ u.m_rest / (np.linalg.norm(u.g_rest) * np.linalg.norm(u.m_rest)),
-                        -1.0,
-                        1.0,
-                    )
-                )
-            )
-            for u in with_mag
-        ]
-        dip_deg = float(np.mean(angles)) - 90.0
+    if dip_deg is None:
+        dip_deg = _dip_at_rest(units)
     m_ref = None
     if dip_deg is not None:
         d = math.radians(dip_deg)
         m_ref = np.array([0.0, math.cos(d), -math.sin(d)])
+    R, link = _placements(table, chain, units, hinge_placement)
+    return ChainCalibration(
+        g_ref=np.array([0.0, 0.0, 1.0]),
+        m_ref=m_ref,
+        dip_deg=float("nan") if dip_deg is None else float(dip_deg),
+        rest=rest,
+        units=MappingProxyType(units),
+        R_segment_sensor=MappingProxyType(R),
+        link_sensor=MappingProxyType(link),
+    )
+
+
+def _unit_at_rest(
+    table: ImuTable,
+    chain: Chain,
+    seg: str,
+    unit: str,
+    rest: slice,
+    rest_s: float,
+    mag_offset: str,
+    check_rest: bool,
+) -> UnitCalibration:
+    """The :class:`UnitCalibration` of the unit on segment ``seg`` from the ``rest`` rows (see
+    :func:`calibrate_chain`): checked to be at rest, its magnetometer calibrated as
+    ``mag_offset`` says."""
+    if unit not in table.units:
+        raise DataFormatError(
+            table.path,
+            f"{unit}_acc_x",
+            f"unit {unit!r} of segment {seg!r} ({chain.path.name}) is not in the file "
+            f"(units: {', '.join(table.units)})",
+        )
+    u = table.units[unit]
+    acc, gyro = np.asarray(u.acc[rest]), np.asarray(u.gyro[rest])
+    if check_rest:
+        still = detect_rest(gyro, acc, dt=table.dt)
+        if still.mean() < REST_FRACTION:
+            raise DataFormatError(
+                table.path,
+                f"{unit}_gyro",
+                f"unit {unit!r} is not at rest during the first {rest_s:g} s (only "
+                f"{100 * still.mean():.0f} % of rows at rest by calibration.detect_rest): "
+                "expected a static rest at the start (or give a shorter rest_s)",
+            )
+    if u.mag is None:
+        mag_cal = MagCalibration.identity("no magnetometer in the file")
+        m_rest, cov_mag = None, np.full((3, 3), np.nan)
+    else:
+        if mag_offset == "fit":
+            try:
+                mag_cal = fit_ellipsoid(np.asarray(u.mag))
+            except ConfigurationError as exc:
+                raise ConfigurationError(f"magnetometer of unit {unit!r}: {exc}") from exc
+        else:
+            mag_cal = MagCalibration.identity("mag_offset='none': the file's field as is")
+        m = mag_cal.apply(np.asarray(u.mag[rest]), soft=False)
+        m_rest, cov_mag = m.mean(axis=0), np.cov(m, rowvar=False)
+    return UnitCalibration(
+        unit=unit,
+        g_rest=acc.mean(axis=0),
+        m_rest=m_rest,
+        gyro_bias=gyro_bias_at_rest(gyro),
+        cov=MappingProxyType(
+            {
+                "acc": np.cov(acc, rowvar=False),
+                "mag": cov_mag,
+                "gyro": np.cov(gyro, rowvar=False),
+            }
+        ),
+        mag_calibration=mag_cal,
+    )
+
+
+def _dip_at_rest(units: Mapping[str, UnitCalibration]) -> float | None:
+    """The magnetic dip (deg, positive downwards): the mean angle between the rest's gravity and
+    field of every unit with a magnetometer, minus 90°; ``None`` when no unit has one."""
+    with_mag = [u for u in units.values() if u.m_rest is not None]
+    if not with_mag:
+        return None
+    angles = [
+        math.degrees(
+            math.acos(
+                np.clip(
+                    u.g_rest @ u.m_rest / (np.linalg.norm(u.g_rest) * np.linalg.norm(u.m_rest)),
+                    -1.0,
+                    1.0,
+                )
+            )
+        )
+        for u in with_mag
+    ]
+    return float(np.mean(angles)) - 90.0
+
+
+def _placements(
+    table: ImuTable, chain: Chain, units: Mapping[str, UnitCalibration], hinge_placement: bool
+) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+    """Segment → ``R_segment_sensor`` (the chain's, or from the gyros on a hinge with
+    ``hinge_placement``) and segment → the link vector in its unit's frame (m): the chain's
+    ``axis_sensor``, else the segment axis through the placement, else hanging at the rest."""
     R, link = {}, {}
     for name, seg in chain.segments.items():
         if seg.R_segment_sensor is not None:
@@ -314,15 +357,7 @@ def calibrate_chain(
             g = units[seg.unit].g_rest
             direction = -g / np.linalg.norm(g)  # hangs at the rest
         link[name] = seg.length_m * direction
-    return ChainCalibration(
-        g_ref=np.array([0.0, 0.0, 1.0]),
-        m_ref=m_ref,
-        dip_deg=float("nan") if dip_deg is None else float(dip_deg),
-        rest=rest,
-        units=MappingProxyType(units),
-        R_segment_sensor=MappingProxyType(R),
-        link_sensor=MappingProxyType(link),
-    )
+    return R, link
 
 
 def _hinge_placement(table, chain, name, units, R) -> np.ndarray | None:
