@@ -638,13 +638,14 @@ def _m1_E(monkeypatch, profile_name: str, preset: str, floor: bool) -> tuple[flo
     import imututorial.pipelines.reproduce as rp
     from imututorial.pipelines.budget import SHORT_RECORDING
     from imututorial.pipelines.population import memory_dataset, subject_config
+    from imututorial.pipelines.reproduce import _run  # where reproduce finds preset_params
     from imututorial.twin import profile
 
     cfg = profile(profile_name)
     short = {**SHORT_RECORDING, "runs": ("L_EF",)}
     cfg = cfg.replace(motion=dataclasses.replace(cfg.motion, **short))
     data = memory_dataset(subject_config(cfg, 0, 0))
-    given = rp.preset_params
+    given = _run.preset_params
 
     def params(spec, name, dataset, side):
         p, got = given(spec, name, dataset, side)
@@ -652,10 +653,10 @@ def _m1_E(monkeypatch, profile_name: str, preset: str, floor: bool) -> tuple[flo
             p = dataclasses.replace(p, acc_noise_floor=None, mag_noise_floor=None)
         return p, got
 
-    monkeypatch.setattr(rp, "preset_params", params)
+    monkeypatch.setattr(_run, "preset_params", params)
     with pytest.warns():  # the short session's magnetometer fits fall back (noted)
         result = rp.reproduce(data, ["m1"], ["L_EF"], preset=preset, progress=False)
-    monkeypatch.setattr(rp, "preset_params", given)
+    monkeypatch.setattr(_run, "preset_params", given)
     return result.evaluations[0].evaluation.E, result.noise["L_EF"]
 
 
