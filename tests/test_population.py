@@ -417,12 +417,13 @@ def test_the_comparison_is_the_same_with_two_workers(comparison):
 
 
 def test_a_cached_comparison_is_reused(comparison, cache_dir, monkeypatch):
-    from imututorial.pipelines import population
+    from imututorial.pipelines.population import _chapters
 
     def boom(args):
         raise AssertionError("computed again")
 
-    monkeypatch.setattr(population, "_comparison_task", boom)
+    # the part whose compare_methods computes the subjects
+    monkeypatch.setattr(_chapters, "_comparison_task", boom)
     again = compare_methods("m1", jobs=1, cache_dir=cache_dir, **CMP)  # another focus
     assert again.cached and again.cache_file == comparison.cache_file
     assert again.seconds == comparison.seconds and again.focus == ("1",)
@@ -440,27 +441,27 @@ def test_a_stale_cache_is_not_reused(comparison, tmp_path, monkeypatch):
     import json
     import shutil
 
-    from imututorial.pipelines import population
+    from imututorial.pipelines.population import _cache, _chapters
 
     path = tmp_path / comparison.cache_file.name
     shutil.copy(comparison.cache_file, path)
     assert compare_methods(jobs=1, cache_dir=tmp_path, **CMP).cached
     calls = []
-    real = population._comparison_task
+    real = _chapters._comparison_task
 
     def counted(args):
         calls.append(args[2])
         return real(args)
 
-    monkeypatch.setattr(population, "_comparison_task", counted)
+    monkeypatch.setattr(_chapters, "_comparison_task", counted)
     # the code changed: the same settings give another key, so another file, computed anew
-    monkeypatch.setattr(population, "code_fingerprint", lambda: "other code")
+    monkeypatch.setattr(_cache, "code_fingerprint", lambda: "other code")  # the key's
     fresh = compare_methods(jobs=1, cache_dir=tmp_path, **CMP)
     assert not fresh.cached and calls == [0, 1] and fresh.cache_file != path
     assert json.loads(fresh.cache_file.read_text())["key"]["code"] == "other code"
     pd.testing.assert_frame_equal(fresh.per_subject, comparison.per_subject, check_exact=True)
     monkeypatch.undo()
-    monkeypatch.setattr(population, "_comparison_task", counted)
+    monkeypatch.setattr(_chapters, "_comparison_task", counted)
     # a file at the right place whose stored key differs (e.g. written by other code) is
     # computed again and overwritten, and so is an unreadable one
     payload = json.loads(path.read_text())
