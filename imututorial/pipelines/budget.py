@@ -142,8 +142,8 @@ def _sta_coupling_fields() -> tuple[str, ...]:
     return tuple(f for fields in SoftTissue.COUPLING.values() for f in fields)
 
 
-def _sources() -> tuple[Source, ...]:
-    cfg = "imututorial.twin.config"
+def _imu_sources(cfg: str) -> tuple[Source, ...]:
+    """The sensors' own errors: noise and bias, and the magnetic disturbance."""
     return (
         Source(
             "sensor",
@@ -157,6 +157,12 @@ def _sources() -> tuple[Source, ...]:
             {"imu.disturbance": None},
             f"{cfg}.DESK",
         ),
+    )
+
+
+def _body_sources(cfg: str) -> tuple[Source, ...]:
+    """The body and the units on it: mounting, placement, the N-pose, soft tissue, lengths."""
+    return (
         Source(
             "mounting",
             "sensor-to-segment calibration error (mounting off nominal)",
@@ -204,6 +210,12 @@ def _sources() -> tuple[Source, ...]:
             {"subject.carrying_angle_deg": (0.0, 0.0)},
             f"{cfg}.SubjectModel.carrying_angle_deg",
         ),
+    )
+
+
+def _reference_sources(cfg: str) -> tuple[Source, ...]:
+    """The references the estimates are compared with or aided by: Vicon and the camera."""
+    return (
         Source(
             "vicon_cluster",
             "Vicon cluster placement (cluster origin off the unit)",
@@ -243,6 +255,12 @@ def _sources() -> tuple[Source, ...]:
             },
             f"{cfg}.CameraModel",
         ),
+    )
+
+
+def _protocol_sources(cfg: str) -> tuple[Source, ...]:
+    """The protocol: the N/T-pose convention and the tempo of the repetitions."""
+    return (
         Source(
             "npose_convention",
             "N/T-pose convention drawn per subject (palms forward in N for about half)",
@@ -255,6 +273,17 @@ def _sources() -> tuple[Source, ...]:
             {"motion.slow_move_s": 0.8, "motion.fast_move_s": 0.4, "motion.move_sd": 0.0},
             f"{cfg}.TwinConfig.realistic (the stored L_EF Vicon run)",
         ),
+    )
+
+
+def _sources() -> tuple[Source, ...]:
+    """Every error source, in the budget's order (that of :data:`SOURCES`)."""
+    cfg = "imututorial.twin.config"
+    return (
+        *_imu_sources(cfg),
+        *_body_sources(cfg),
+        *_reference_sources(cfg),
+        *_protocol_sources(cfg),
     )
 
 
@@ -526,8 +555,41 @@ def budget(
 
     The result for a seed does not depend on ``jobs``.
     """
-    from tqdm import tqdm
+    names, run_list, configs, pairs = _checked(
+        subjects, sources, methods, runs, jobs=jobs, preset=preset, motion=motion, noise=noise
+    )
+    subject_noise: dict[int, Any] = dict.fromkeys(range(subjects))
+    if noise == "baseline":
+        baseline = [(configs["realistic"], seed, i, run_list) for i in range(subjects)]
+        subject_noise.update(_run_all(_noise_task, baseline, jobs))
+    tasks = [
+        (label, cfg, seed, i, names, run_list, preset, subject_noise[i])
+        for label, cfg in configs.items()
+        for i in range(subjects)
+    ]
+    per_subject, fails, fallbacks = _evaluate_configs(tasks, configs, jobs, progress)
+    deltas = _deltas(per_subject, pairs)
+    summary = _summary(deltas, per_subject)
+    failures = pd.DataFrame(fails, columns=["config", "subject", "method", "error"])
+    settings = {
+        "subjects": subjects,
+        "seed": seed,
+        "sources": list(SOURCES) if sources is None else list(sources),
+        "methods": names,
+        "runs": run_list,
+        "preset": preset,
+        "motion": dict(motion or {}),
+        "configs": len(configs),
+        "jobs": jobs,
+        "fallback_warnings": fallbacks,
+        "noise": noise,
+    }
+    return BudgetResult(per_subject, deltas, summary, pairs, failures, settings)
 
+
+def _checked(subjects, sources, methods, runs, *, jobs, preset, motion, noise):
+    """The budget's arguments checked: ``(method names, runs, configs, pairs)``, the configs
+    and pairs of :func:`budget_configs`."""
     # lazy: the methods import numba; keeps this module's import light
     from imututorial.methods import METHODS
     from imututorial.pipelines.reproduce import ORACLE, PAPER_RUNS
@@ -553,28 +615,30 @@ def budget(
         )
     if noise not in ("baseline", "own"):
         raise ConfigurationError(f"noise must be 'baseline' or 'own', not {noise!r}")
+    return names, run_list, configs, pairs
 
-    def run_all(func, items):
-        if jobs == 1:
-            return map(func, items)
-        from joblib import Parallel, delayed  # lazy: joblib only for parallel budgets
 
-        par = Parallel(n_jobs=jobs, return_as="generator_unordered")
-        return par(delayed(func)(t) for t in items)
+def _run_all(func, items, jobs: int):
+    """``func`` over ``items``: serially (lazily, as ``map``) or with joblib, in the order
+    the workers finish."""
+    if jobs == 1:
+        return map(func, items)
+    from joblib import Parallel, delayed  # lazy: joblib only for parallel budgets
 
-    subject_noise: dict[int, Any] = dict.fromkeys(range(subjects))
-    if noise == "baseline":
-        baseline = [(configs["realistic"], seed, i, run_list) for i in range(subjects)]
-        subject_noise.update(run_all(_noise_task, baseline))
-    tasks = [
-        (label, cfg, seed, i, names, run_list, preset, subject_noise[i])
-        for label, cfg in configs.items()
-        for i in range(subjects)
-    ]
+    par = Parallel(n_jobs=jobs, return_as="generator_unordered")
+    return par(delayed(func)(t) for t in items)
+
+
+def _evaluate_configs(tasks, configs, jobs: int, progress: bool):
+    """Every (configuration, subject) task evaluated: ``(per_subject, failures, fallbacks)``,
+    the per-subject table in one column and row order whatever the order the workers finished
+    in, the failure records, and the number of calibration fallbacks."""
+    from tqdm import tqdm
+
     rows: list[dict] = []
     fails: list[dict] = []
     with tqdm(total=len(tasks), desc="budget (configs × subjects)", disable=not progress) as bar:
-        results = run_all(_task, tasks)
+        results = _run_all(_task, tasks, jobs)
         fallbacks = 0
         for label, _, r, f, n_notes in results:
             rows += [{"config": label, **x} for x in r]
@@ -593,23 +657,7 @@ def budget(
     per_subject = per_subject.sort_values(
         ["config", "subject"], key=lambda c: c.map(order) if c.name == "config" else c
     ).reset_index(drop=True)
-    deltas = _deltas(per_subject, pairs)
-    summary = _summary(deltas, per_subject)
-    failures = pd.DataFrame(fails, columns=["config", "subject", "method", "error"])
-    settings = {
-        "subjects": subjects,
-        "seed": seed,
-        "sources": list(SOURCES) if sources is None else list(sources),
-        "methods": names,
-        "runs": run_list,
-        "preset": preset,
-        "motion": dict(motion or {}),
-        "configs": len(configs),
-        "jobs": jobs,
-        "fallback_warnings": fallbacks,
-        "noise": noise,
-    }
-    return BudgetResult(per_subject, deltas, summary, pairs, failures, settings)
+    return per_subject, fails, fallbacks
 
 
 def _run_averaged(result: BudgetResult, reference: str, background: str) -> pd.DataFrame:
