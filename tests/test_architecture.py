@@ -393,7 +393,6 @@ LONG: set[str] = {
     "imututorial/methods/m4_chain_ekf/_reference.py:loop",
     "imututorial/methods/m5_dh_ukf/_chain.py:track_chain",
     "imututorial/methods/m5_dh_ukf/_model.py:arm_model",
-    "imututorial/pipelines/fragility.py:compute",
     "imututorial/pipelines/reproduce.py",
     "imututorial/pipelines/reproduce.py:reproduce",
     "imututorial/pipelines/tracking.py:calibrate_chain",

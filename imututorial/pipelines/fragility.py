@@ -62,10 +62,12 @@ import numpy as np
 import pandas as pd
 
 from imututorial.errors import ConfigurationError
-from imututorial.evaluation.alignment import Alignment, Mode, align
+from imututorial.evaluation.alignment import Mode, align
 from imututorial.evaluation.metrics import cycle_windows
 from imututorial.io.paper import TRIALS, RunProtocol, published_table1, published_table2
 from imututorial.io.results import StoredResults
+
+from ._fragility_indices import _batch_indices, _lagged, _window
 
 __all__ = [
     "FACTORS",
@@ -358,74 +360,6 @@ def joint_settings(
     return pd.DataFrame(rows)
 
 
-def _window(lohi: tuple[int, int]) -> np.ndarray:
-    return np.arange(lohi[0] - 1, lohi[1])
-
-
-def _lagged(y: np.ndarray, lag: int) -> np.ndarray:
-    """``y`` re-timed: row ``k`` is sample ``k + lag`` (clipped to the record)."""
-    n = y.shape[0]
-    return y[np.clip(np.arange(n) + lag, 0, n - 1)]
-
-
-def _squared_errors(x: np.ndarray, y: np.ndarray, als: Sequence[Alignment]) -> np.ndarray:
-    """``‖(x_k − x0) − R (y_k − y0)‖²`` for every sample k and alignment: (n, B).
-
-    Expanded, the squared distance is a fixed linear function of 17 per-sample features of
-    ``(x_k, y_k)`` with coefficients set by ``(R, x0, y0)``, so all alignments of one
-    estimate are a single matrix product.
-    """
-    cx, cy = x.mean(axis=0), y.mean(axis=0)  # shift both: smaller numbers, same distances
-    u, w = x - cx, y - cy
-    feats = np.hstack(
-        [
-            ((u**2).sum(axis=1) + (w**2).sum(axis=1))[:, None],
-            u,
-            w,
-            (u[:, :, None] * w[:, None, :]).reshape(-1, 9),
-            np.ones((u.shape[0], 1)),
-        ]
-    )
-    r = np.stack([a.rotation for a in als])  # (B, 3, 3)
-    x0 = np.stack([a.reference_origin for a in als]) - cx
-    y0 = np.stack([a.estimate_origin for a in als]) - cy
-    ry0 = np.einsum("bij,bj->bi", r, y0)
-    rtx0 = np.einsum("bji,bj->bi", r, x0)
-    coef = np.hstack(
-        [
-            np.ones((len(als), 1)),
-            2.0 * (ry0 - x0),
-            2.0 * (rtx0 - y0),
-            -2.0 * r.reshape(-1, 9),
-            ((x0**2).sum(axis=1) + (y0**2).sum(axis=1) - 2.0 * (x0 * ry0).sum(axis=1))[:, None],
-        ]
-    )
-    return np.maximum(feats @ coef.T, 0.0)
-
-
-def _window_correlations(
-    x: np.ndarray, y: np.ndarray, rotations: np.ndarray, samples: slice
-) -> np.ndarray:
-    """Mean per-axis Pearson correlation of ``x`` and ``R y`` over ``samples``: (B,).
-
-    Equals ``metrics.correlation_per_axis(x, (y − y0) Rᵀ).mean()`` for each rotation (a
-    correlation ignores the origins); computed from the window's covariances.
-    """
-    dv = x[samples] - x[samples].mean(axis=0)
-    dw = y[samples] - y[samples].mean(axis=0)
-    svv = (dv**2).sum(axis=0)  # (3,)
-    svw = dv.T @ dw  # (3, 3)
-    sww = dw.T @ dw
-    cov = np.einsum("baj,aj->ba", rotations, svw)
-    var = np.einsum("baj,jk,bak->ba", rotations, sww, rotations)
-    den = np.sqrt(svv[None, :] * var)
-    if np.any(den <= 1e-12 * max(1.0, float(np.abs(dv).max() * np.abs(dw).max()))):
-        raise ConfigurationError(
-            "a coordinate is constant in a window: its correlation is undefined"
-        )
-    return (cov / den).mean(axis=1)
-
-
 def compute(
     results: StoredResults,
     settings: Sequence[Setting],
@@ -441,7 +375,7 @@ def compute(
     and mode); the indices are those of :func:`imututorial.evaluation.metrics.evaluate` (E, C over
     the
     compared samples, and over the cycles of :func:`imututorial.evaluation.metrics.cycle_windows`),
-    computed for many alignments at once (see ``_squared_errors``).
+    computed for many alignments at once (see ``_fragility_indices``).
 
     Parameters
     ----------
@@ -466,6 +400,40 @@ def compute(
     """
     from tqdm.auto import tqdm
 
+    settings = list(settings)
+    run = _checked(results, settings, methods)
+    x = results.reference_wrist_mm
+    n_cycles = len(run.npidxs) - 2
+    lagged, alignments = _alignments(results, methods, settings, progress)
+    windows = _compared_windows(run, settings)
+    cols = ["E", "C", "rms"] + [f"E_c{c + 1}" for c in range(n_cycles)]
+    cols += [f"C_c{c + 1}" for c in range(n_cycles)]
+    out = np.empty((len(settings), len(methods), len(cols)))
+    proper = np.empty((len(settings), len(methods)), dtype=bool)
+    batches = _batches(settings, len(methods), chunk)
+    for mi, lag, c0, idx in tqdm(batches, desc="batches", disable=not progress, leave=False):
+        m = methods[mi]
+        y = lagged[m, lag]
+        als = [alignments[_alignment_key(m, settings[i], run)] for i in idx]
+        proper[idx, mi] = [a.proper for a in als]
+        out[idx, mi, :] = _batch_indices(x, y, als, windows[c0])
+    frames = []
+    for mi, m in enumerate(methods):
+        f = pd.DataFrame(out[:, mi, :], columns=cols)
+        f.insert(0, "method", m)
+        f.insert(0, "setting", np.arange(len(settings)))
+        f.insert(5, "proper", proper[:, mi])
+        frames.append(f)
+    return (
+        pd.concat(frames, ignore_index=True)
+        .sort_values(["setting", "method"], kind="stable")
+        .reset_index(drop=True)
+    )
+
+
+def _checked(results: StoredResults, settings: list[Setting], methods: Sequence[str]):
+    """The run of ``results``, after checking that it has cycles, that it stores ``methods``
+    and that every setting fits it (:meth:`Setting.check`)."""
     run = results.run
     if run.npidxs is None:
         raise ConfigurationError(f"run {run.name}: no rest moments (npidxs), no cycles")
@@ -474,17 +442,25 @@ def compute(
         raise ConfigurationError(
             f"methods {unknown} are not in {results.path} (stored: {', '.join(results.methods)})"
         )
-    settings = list(settings)
     n = results.n_samples
     for s in settings:
         s.check(run, n)
+    return run
+
+
+def _alignment_key(m: str, s: Setting, run: RunProtocol) -> tuple:
+    """What the alignment of method ``m`` under setting ``s`` depends on."""
+    return (m, s.lag, s.fit(run), s.model_npose, s.reference_window, s.reflection)
+
+
+def _alignments(results: StoredResults, methods, settings, progress: bool):
+    """``(lagged, alignments)``: each method's estimate re-timed by each lag of ``settings``
+    (``(method, lag)`` → array), and one alignment per distinct :func:`_alignment_key`."""
+    from tqdm.auto import tqdm
+
+    run = results.run
     x = results.reference_wrist_mm
-    n_cycles = len(run.npidxs) - 2
-
-    def key(m: str, s: Setting) -> tuple:
-        return (m, s.lag, s.fit(run), s.model_npose, s.reference_window, s.reflection)
-
-    keys = sorted({key(m, s) for m in methods for s in settings}, key=repr)
+    keys = sorted({_alignment_key(m, s, run) for m in methods for s in settings}, key=repr)
     lagged = {
         (m, lag): _lagged(results.methods[m].wrist_mm, lag)
         for m, lag in {(k[0], k[1]) for k in keys}
@@ -500,55 +476,32 @@ def compute(
             fit=_window(fit),
             mode=mode,
         )
+    return lagged, alignments
 
-    # windows of each first compared sample: the compared samples, then cycles 1..P-1
+
+def _compared_windows(run: RunProtocol, settings) -> dict[int, list[slice]]:
+    """Per first compared sample of ``settings``: the compared samples, then cycles 1..P-1."""
     windows = {}
     for c0 in sorted({s.compare_from for s in settings}):
         cyc = cycle_windows(run.npidxs, c0)[1:]
         windows[c0] = [slice(c0 - 1, run.compidxs[1])] + [
             slice(c0 - 1 + int(w[0]), c0 + int(w[-1])) for w in cyc
         ]
+    return windows
 
-    cols = ["E", "C", "rms"] + [f"E_c{c + 1}" for c in range(n_cycles)]
-    cols += [f"C_c{c + 1}" for c in range(n_cycles)]
-    out = np.empty((len(settings), len(methods), len(cols)))
-    proper = np.empty((len(settings), len(methods)), dtype=bool)
+
+def _batches(settings, n_methods: int, chunk: int) -> list[tuple]:
+    """``(method index, lag, first compared sample, setting indices)``: the settings of one
+    lag and first compared sample, ``chunk`` at a time, per method."""
     groups: dict[tuple[int, int], list[int]] = {}
     for i, s in enumerate(settings):
         groups.setdefault((s.lag, s.compare_from), []).append(i)
-    batches = [
+    return [
         (mi, lag, c0, idx[j : j + chunk])
-        for mi in range(len(methods))
+        for mi in range(n_methods)
         for (lag, c0), idx in sorted(groups.items())
         for j in range(0, len(idx), chunk)
     ]
-    for mi, lag, c0, idx in tqdm(batches, desc="batches", disable=not progress, leave=False):
-        m = methods[mi]
-        y = lagged[m, lag]
-        als = [alignments[key(m, settings[i])] for i in idx]
-        wins = windows[c0]
-        e2 = _squared_errors(x, y, als)  # (n, B)
-        e = np.sqrt(e2)
-        rot = np.stack([a.rotation for a in als])
-        proper[idx, mi] = [a.proper for a in als]
-        vals = [e[wins[0]].mean(axis=0)]
-        vals.append(_window_correlations(x, y, rot, wins[0]))
-        vals.append(np.sqrt(e2[wins[0]].mean(axis=0)))
-        vals += [e[w].mean(axis=0) for w in wins[1:]]
-        vals += [_window_correlations(x, y, rot, w) for w in wins[1:]]
-        out[idx, mi, :] = np.stack(vals, axis=1)
-    frames = []
-    for mi, m in enumerate(methods):
-        f = pd.DataFrame(out[:, mi, :], columns=cols)
-        f.insert(0, "method", m)
-        f.insert(0, "setting", np.arange(len(settings)))
-        f.insert(5, "proper", proper[:, mi])
-        frames.append(f)
-    return (
-        pd.concat(frames, ignore_index=True)
-        .sort_values(["setting", "method"], kind="stable")
-        .reset_index(drop=True)
-    )
 
 
 # ------------------------------------------------------------------------------------------
