@@ -15,7 +15,8 @@ The rules (``book/api.md`` groups the modules the same way):
    ``x._y``) only between the modules of one package; a private *module or package*
    (``methods._kernels``) only from inside the package that holds it.
 5. **Imports inside functions** only for a method's dispatch to its ``_fast`` engine, the
-   commands of ``cli``, ``booktools``' Sphinx hooks, and heavy third-party libraries.
+   commands of ``cli``, and heavy libraries: third-party ones (``HEAVY``) and the rooms of ours
+   that are slow to import (``SLOW_ROOMS``, measured), from another room.
 
 Each violation prints as ``file:line → target``. ``ALLOWED`` holds the violations that are
 known and not yet mended: it may only shrink (an entry that is no longer a violation fails the
@@ -69,61 +70,21 @@ HEAVY = {
     "jupyter_cache", "sphinx", "docutils", "IPython", "myst_nb", "filterpy", "psutil",
 }  # fmt: skip
 
-#: Known violations, ``importer → target`` (see the module docstring): may only shrink.
-ALLOWED: set[str] = {
-    "lazy :: exercises._answers → calibration.camera",
-    "lazy :: exercises._answers → methods.m1_kf_quest",
-    "lazy :: exercises._answers → methods.m2_quat_ekf",
-    "lazy :: exercises._answers → methods.m3_complementary",
-    "lazy :: exercises._answers → methods.m4_chain_ekf",
-    "lazy :: exercises._answers → methods.m5_dh_ukf",
-    "lazy :: exercises._answers → methods.m6_smoother",
-    "lazy :: exercises._answers → pipelines.reproduce",
-    "lazy :: exercises.chain → methods.m5_dh_ukf",
-    "lazy :: exercises.chapters → io.datasets",
-    "lazy :: exercises.concepts → methods",
-    "lazy :: exercises.concepts → methods.kinematics",
-    "lazy :: exercises.inputs → calibration.camera",
-    "lazy :: exercises.inputs → pipelines.reproduce",
-    "lazy :: exercises.limits → pipelines.budget",
-    "lazy :: exercises.limits → pipelines.population",
-    "lazy :: exercises.own → pipelines.tracking",
-    "lazy :: pipelines.budget → methods",
-    "lazy :: pipelines.budget → pipelines.reproduce",
-    "lazy :: pipelines.budget → viz.plots",
-    "lazy :: pipelines.population._chapters → methods",
-    "lazy :: pipelines.population._chapters → pipelines.reproduce",
-    "lazy :: pipelines.population._compare → methods",
-    "lazy :: pipelines.population._evaluate → methods",
-    "lazy :: pipelines.population._evaluate → pipelines.reproduce",
-    "lazy :: pipelines.population._subjects → calibration.camera",
-    "lazy :: pipelines.population._subjects → twin",
-    "lazy :: pipelines.population._subjects → twin.config",
-    "lazy :: pipelines.population._subjects → twin.writer",
-    "lazy :: pipelines.population._write → viz.plots",
-    "lazy :: pipelines.protocol → io.datasets",
-    "lazy :: pipelines.reproduce._ablation → methods.m5_dh_ukf",
-    "lazy :: pipelines.reproduce._calibration → calibration.camera",
-    "lazy :: pipelines.reproduce._data → calibration.camera",
-    "lazy :: pipelines.reproduce._data → twin",
-    "lazy :: pipelines.reproduce._outputs → methods",
-    "lazy :: pipelines.reproduce._outputs → viz.plots",
-    "lazy :: pipelines.reproduce._run → calibration.camera",
-    "lazy :: pipelines.reproduce._run → methods",
-    "lazy :: pipelines.reproduce._subject → methods.oracle",
-    "lazy :: pipelines.reproduce._truth → methods",
-    "lazy :: pipelines.speed → calibration",
-    "lazy :: pipelines.speed → methods",
-    "lazy :: pipelines.speed → pipelines.broad",
-    "lazy :: pipelines.speed → pipelines.reproduce",
-    "lazy :: pipelines.speed → twin",
-    "lazy :: pipelines.tracking → methods",
-    "lazy :: pipelines.tracking → methods.joint_chain",
-    "lazy :: pipelines.tracking → methods.m4_chain_ekf",
-    "lazy :: pipelines.tracking → methods.m5_dh_ukf",
-    "lazy :: pipelines.tracking → pipelines.broad",
-    "lazy :: pipelines.tracking → viz.rerun",
+#: Rooms of ours that are slow to import, so that a function may import them when it needs them
+#: (rule 5, as for the heavy third-party libraries), keeping the importer light. Seconds to import
+#: each after numpy and ``imututorial``, best of three, measured when the rule was written:
+#: methods 0.9 (filterpy, scipy.stats; any method module imports the registry), twin 0.5
+#: (scipy), viz 0.4-0.8 (matplotlib, rerun), pipelines 0.4-1.3 (they import the methods). The
+#: others (calibration 0.04, calibration.camera 0.04, io.datasets 0.08) are imported at the top.
+SLOW_ROOMS = {
+    "imututorial.methods",
+    "imututorial.twin",
+    "imututorial.viz",
+    "imututorial.pipelines",
 }
+
+#: Known violations, ``importer → target`` (see the module docstring): may only shrink.
+ALLOWED: set[str] = set()
 
 
 def module_name(path: Path) -> str:
@@ -356,10 +317,21 @@ def test_imports_inside_functions_are_the_allowed_kinds():
         a = room(imp.importer)
         if a == "imututorial.methods" and ("._fast" in target or "._kernels" in target):
             continue  # a method's dispatch to its compiled engine (and the compiled QUEST)
+        if room(target) in SLOW_ROOMS and (
+            room(target) != a or _other_pipeline(imp.importer, target)
+        ):
+            continue  # a room that is slow to import, from another room (or another pipeline)
         if a in ("imututorial.cli", "imututorial.booktools"):
             continue
         bad.append((f"{imp.importer} → {target}", imp))
     _check("lazy", bad)
+
+
+def _other_pipeline(importer: str, target: str) -> bool:
+    """Whether two modules are different pipelines (each slow to import: they import the
+    methods), so that one may import the other when it needs it."""
+    top = [m.split(".")[:3] for m in (importer, target)]
+    return top[0][:2] == top[1][:2] == ["imututorial", "pipelines"] and top[0] != top[1]
 
 
 def _stdlib_and_numpy():

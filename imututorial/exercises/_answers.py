@@ -15,6 +15,7 @@ import functools
 import numpy as np
 
 from imututorial.calibration import arm_input
+from imututorial.calibration.camera import with_camera
 from imututorial.conventions import GRAVITY
 from imututorial.evaluation.experiment import evaluate_wrist
 from imututorial.exercises.inputs import METHOD_RUNS, SETTLE, method_arm, method_twin
@@ -256,7 +257,6 @@ M4_RUN = "L_SF"
 @functools.lru_cache(maxsize=4)
 def m4_aids(disturbance: bool = True, against: str = "truth") -> dict:
     # lazy: a slow import (measured); the methods import numba
-    from imututorial.calibration.camera import with_camera
     from imututorial.methods import m4_chain_ekf as m4
 
     tw = _twin(disturbance=disturbance)

@@ -31,6 +31,7 @@ from imututorial.exercises.inputs import (
     method_arm,
     method_twin,
 )
+from imututorial.io import datasets
 from imututorial.io.recording import IMU_COLUMNS, VICON_COLUMNS, read_session
 from imututorial.io.results import read_stored_results
 from imututorial.rotations import quaternion
@@ -82,7 +83,6 @@ def _tol(expected: float, rel: float, floor: float) -> float:
 @functools.lru_cache(maxsize=1)
 def _ups1():
     # lazy: requests and the registries
-    from imututorial.io import datasets
 
     path = datasets.find(UPS1_FILE)
     return None if path is None else read_session(path)
@@ -129,7 +129,6 @@ def check_vicon_xyzw_angles(angles_deg) -> Feedback:
 @functools.lru_cache(maxsize=1)
 def _results():
     # lazy: requests and the registries
-    from imututorial.io import datasets
 
     path = datasets.find(RESULTS_FILE)
     return None if path is None else read_stored_results(path)

@@ -23,6 +23,7 @@ import numpy as np
 
 from imututorial import twin
 from imututorial.calibration import arm_input, calibrate_arm, segment_units
+from imututorial.calibration.camera import camera_calibration, camera_for_run, with_camera
 from imututorial.exercises.base import Feedback, number
 from imututorial.twin.sensors import earth_field
 
@@ -159,7 +160,6 @@ def method_arm(run: str, tw: MethodTwin | None = None):
 @functools.lru_cache(maxsize=16)
 def _method_arm(run: str, tw: MethodTwin):
     # lazy: a slow import (measured); keeps this module's import light
-    from imututorial.calibration.camera import camera_calibration, camera_for_run, with_camera
     from imututorial.pipelines.reproduce import SEGMENTS
 
     d = tw.data

@@ -42,7 +42,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from imututorial.errors import ConfigurationError, DataFormatError, DataNotFoundError
-from imututorial.io.datasets import known_file
+from imututorial.io import datasets  # known_file looked up at call time (tests patch it)
 from imututorial.io.files import temp_file_beside
 
 __all__ = [
@@ -224,4 +224,4 @@ def is_authors_recording(path: str | os.PathLike[str]) -> bool:
     blob SHA-1 equals the registry's (:data:`imututorial.io.datasets.FILES`), whatever the file's
     name. A path that is not a file is not."""
 
-    return known_file(path) == "UpS10.mat"
+    return datasets.known_file(path) == "UpS10.mat"

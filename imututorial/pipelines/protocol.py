@@ -40,6 +40,7 @@ import pandas as pd
 
 from imututorial.calibration import detect_rest, segment_units
 from imututorial.errors import ConfigurationError, FallbackWarning
+from imututorial.io import datasets  # known_file looked up at call time (tests patch it)
 from imututorial.io.paper import RUNS, TRIALS, RunProtocol
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -532,11 +533,10 @@ def authors_sessions(dataset: DataSet) -> dict[str, bool]:
     """Which of ``dataset``'s sessions are the authors' own files, by content (the git blob
     SHA-1 of the recordings registry), not by name: ``{"calibration": …, "analysis": …}``."""
     # lazy: requests and the registries
-    from imututorial.io.datasets import known_file
 
     return {
-        "calibration": known_file(dataset.calibration.path) == "UpS4.mat",
-        "analysis": known_file(dataset.analysis.path) == "UpS10.mat",
+        "calibration": datasets.known_file(dataset.calibration.path) == "UpS4.mat",
+        "analysis": datasets.known_file(dataset.analysis.path) == "UpS10.mat",
     }
 
 

@@ -54,6 +54,7 @@ import numpy as np
 import pandas as pd
 
 from imututorial.arm import ArmCalibration, ArmInput, SegmentSignals
+from imututorial.calibration import arm_input, calibrate_arm, segment_units
 from imututorial.errors import ConfigurationError, FallbackWarning
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -155,7 +156,6 @@ def timing_arm(dataset, run: str = "L_SF", *, seconds: float = 60.0) -> ArmInput
     :func:`imututorial.pipelines.reproduce.reproduce` calibrates it, tiled to ``seconds`` of
     data."""
     # lazy: keeps this module's import light
-    from imututorial.calibration import arm_input, calibrate_arm, segment_units
     from imututorial.pipelines.reproduce import SEGMENTS
 
     side = run.split("_")[0]

@@ -6,6 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
+from imututorial.calibration.camera import camera_from_struct
 from imututorial.errors import ConfigurationError
 from imututorial.io.recording import DataSet, session_from_struct
 
@@ -44,7 +45,6 @@ def memory_dataset(config):
     tape-measured ones (:func:`imututorial.twin.writer.measured_lengths`).
     """
     # lazy: a slow import (measured); the twin is slow to import
-    from imututorial.calibration.camera import camera_from_struct
     from imututorial.twin import simulate_all
     from imututorial.twin.writer import measured_lengths, session_struct, truth_dict
 

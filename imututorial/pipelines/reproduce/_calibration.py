@@ -15,6 +15,11 @@ from imututorial.calibration import (
     npose_heading_difference,
     segment_units,
 )
+from imututorial.calibration.camera import (
+    camera_calibration,
+    camera_calibration_from_truth,
+    camera_for_run,
+)
 from imututorial.errors import ConfigurationError, FallbackWarning
 from imututorial.io.paper import RunProtocol
 from imututorial.io.recording import DataSet
@@ -44,7 +49,6 @@ class _Cameras:
         """``None`` without camera observations, or without a calibration of the camera
         (session files of an older twin: no ``q.cam.intrinsics``; the caller notes it)."""
         # lazy: a slow import (measured)
-        from imututorial.calibration.camera import camera_calibration, camera_calibration_from_truth
 
         cam = dataset.camera.get("analysis")
         if cam is None:
@@ -61,7 +65,6 @@ class _Cameras:
 
     def for_run(self, dataset: DataSet, run: str, side: str):
         # lazy: a slow import (measured)
-        from imututorial.calibration.camera import camera_for_run
 
         return camera_for_run(
             self.analysis,

@@ -5,6 +5,7 @@ from __future__ import annotations
 import tempfile
 from pathlib import Path
 
+from imututorial.calibration.camera import read_camera
 from imututorial.errors import ConfigurationError, DataNotFoundError
 from imututorial.io.lengths import LENGTHS_FILE, read_lengths
 from imututorial.io.recording import DataSet, read_session
@@ -52,7 +53,6 @@ def load_dataset(
                 "the real sessions or 'imututorial twin --out DIR' for the twin"
             )
     # lazy: a slow import (measured)
-    from imututorial.calibration.camera import read_camera
 
     sessions = [read_session(p) for p in paths]
     camera = {"calibration": read_camera(paths[1]), "analysis": read_camera(paths[2])}

@@ -9,6 +9,7 @@ from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 
 from imututorial.calibration import NPOSE_CONVENTIONS, NoiseSettings, arm_input
+from imututorial.calibration.camera import with_camera
 from imututorial.errors import ConfigurationError, FallbackWarning
 from imututorial.evaluation.alignment import Mode
 from imututorial.evaluation.experiment import PaperTables, WristEvaluation, evaluate_wrist
@@ -338,7 +339,6 @@ class _Jobs:
         """The run's :class:`~imututorial.arm.ArmInput` with every calibrated unit, and the
         head camera's observations when there are (the truth's calibration for ``oracle``)."""
         # lazy: a slow import (measured)
-        from imututorial.calibration.camera import with_camera
 
         segments = tuple(cal.units)
         arm = arm_input(self.dataset.analysis, run, cal, segments=segments)
