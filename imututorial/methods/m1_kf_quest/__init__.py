@@ -429,6 +429,63 @@ def orientation(
     p._check()
     if not (np.isfinite(dt) and dt > 0):
         raise ConfigurationError(f"dt must be a positive number of seconds, got {dt}")
+    run = _setup(signals, g_ref, m_ref, p, cov_acc, cov_mag, dt, gyro_bias, state, field_norm)
+    x, P, start = _start(run, p, dt, state)
+    fast = None
+    if engine == "fast":
+        from . import _fast as fast
+    # the compiled loop takes every state a run makes; one made by hand may not fit it
+    loop = _filter_loop if fast is None or fast.supports(P) is not None else fast.filter_loop
+    x, P, gate_state = loop(
+        x, P, run.A, run.z, run.usable, run.Q, run.R, run.R_g, run.gate, start, run.xs, run.ptr,
+        run.used,
+    )  # fmt: skip
+    q, held = _attitude(run, p, state, fast)
+    n = signals.n_samples
+    n_before = 0 if state is None else state.n_steps
+    if n:
+        new_state = State(
+            x.copy(), P.copy(), q[-1].copy(), run.gyro[-1].copy(), n_before + n, gate_state
+        )
+    else:
+        new_state = state
+    diagnostics = {
+        "g": run.xs[:, :3],
+        "m": run.xs[:, 3:],
+        "P_trace": run.ptr,
+        "held": held,
+        "mag_used": run.used,
+    }
+    return q, new_state, diagnostics
+
+
+@dataclass(eq=False)
+class _Run:
+    """The setup of one :func:`orientation` call, for either engine: the inputs as the loop
+    takes them and the arrays it fills (``xs``, ``ptr``, ``used``, row by row)."""
+
+    acc: np.ndarray
+    gyro: np.ndarray
+    mag: np.ndarray | None
+    use_mag: bool
+    up: tuple[float, float, float]
+    north: tuple[float, float, float]
+    refs: np.ndarray
+    z: np.ndarray
+    usable: np.ndarray
+    A: np.ndarray
+    Q: np.ndarray
+    R: np.ndarray
+    R_g: np.ndarray
+    gate: MagGate | None
+    xs: np.ndarray
+    ptr: np.ndarray
+    used: np.ndarray
+
+
+def _setup(signals, g_ref, m_ref, p: Params, cov_acc, cov_mag, dt, gyro_bias, state, field_norm):
+    """The measurements ``z = [ã; m̃]`` (the field where usable), ``Q``, ``R``, the magnetic
+    gate, the transitions ``A`` and the attitude's references of one run."""
     acc, gyro, mag = signals.acc, signals.gyro, signals.mag
     n = signals.n_samples
     if p.use_gyro_bias:
@@ -464,77 +521,68 @@ def orientation(
             None if state is None else state.gate,
         )
     R_g = R[:3, :3].copy()
+    A = _transitions(_step_rates(gyro, p, state), dt, p.discretization)
+    return _Run(
+        acc, gyro, mag, use_mag, up, north, refs, z, usable, A, Q, R, R_g, gate,
+        np.empty((n, 6)), np.empty(n), np.zeros(n, dtype=bool),
+    )  # fmt: skip
 
-    # the rate that drives the step into sample j (row j of A; row 0 unused at a fresh start)
+
+def _step_rates(gyro: np.ndarray, p: Params, state: State | None) -> np.ndarray:
+    """The rate that drives the step into sample j (row j of ``A``; row 0 unused at a fresh
+    start), by ``p.gyro_sample``."""
     if p.gyro_sample == "current":
-        omega = gyro
-    else:
-        first = gyro[:1] if state is None else state.gyro[None, :]
-        omega = np.concatenate([first, gyro[:-1]]) if n else gyro
-        if p.gyro_sample == "midpoint":
-            omega = 0.5 * (omega + gyro)
-    A = _transitions(omega, dt, p.discretization)
+        return gyro
+    n = gyro.shape[0]
+    first = gyro[:1] if state is None else state.gyro[None, :]
+    omega = np.concatenate([first, gyro[:-1]]) if n else gyro
+    if p.gyro_sample == "midpoint":
+        omega = 0.5 * (omega + gyro)
+    return omega
 
-    xs = np.empty((n, 6))
-    ptr = np.empty(n)
-    start = 0
-    used = np.zeros(n, dtype=bool)
-    if state is None:
-        if n == 0:
-            raise ConfigurationError("m1: an empty run needs a state to continue from")
-        x = z[0].copy()
-        if not usable[0]:
-            # 6D (or no field yet): a horizontal stand-in for the field, turned by the gyro
-            q0 = aided_attitude((1.0, 0.0, 0.0, 0.0), tuple(acc[0].tolist()), None, up, north)
-            x[3:] = rotate_inverse(q0, north)
-        elif gate is not None:
-            gate.accept(tuple(mag[0].tolist()), _unit3(x[:3]))
-        used[0] = usable[0]
-        P = (p.kproc * dt if p.p0 is None else p.p0) * np.eye(6)
-        xs[0] = x
-        ptr[0] = np.trace(P)
-        start = 1
-    else:
-        x = np.array(state.x, dtype=float)
-        P = np.array(state.P, dtype=float)
-    fast = None
-    if engine == "fast":
-        from . import _fast as fast
-    # the compiled loop takes every state a run makes; one made by hand may not fit it
-    loop = _filter_loop if fast is None or fast.supports(P) is not None else fast.filter_loop
-    x, P, gate_state = loop(x, P, A, z, usable, Q, R, R_g, gate, start, xs, ptr, used)
 
-    n_before = 0 if state is None else state.n_steps
-    if p.aiding == "quest" and use_mag:
+def _start(run: _Run, p: Params, dt: float, state: State | None):
+    """The filter before its first step: ``(x, P, start)``. A fresh run starts at the first
+    measurement (row 0 filled; in 6D, or without a field yet, a horizontal stand-in for the
+    field, turned by the gyro), a continued one at ``state``."""
+    if state is not None:
+        return np.array(state.x, dtype=float), np.array(state.P, dtype=float), 0
+    if run.z.shape[0] == 0:
+        raise ConfigurationError("m1: an empty run needs a state to continue from")
+    x = run.z[0].copy()
+    if not run.usable[0]:
+        q0 = aided_attitude(
+            (1.0, 0.0, 0.0, 0.0), tuple(run.acc[0].tolist()), None, run.up, run.north
+        )
+        x[3:] = rotate_inverse(q0, run.north)
+    elif run.gate is not None:
+        run.gate.accept(tuple(run.mag[0].tolist()), _unit3(x[:3]))
+    run.used[0] = run.usable[0]
+    P = (p.kproc * dt if p.p0 is None else p.p0) * np.eye(6)
+    run.xs[0] = x
+    run.ptr[0] = np.trace(P)
+    return x, P, 1
+
+
+def _attitude(run: _Run, p: Params, state: State | None, fast):
+    """The attitude of the filtered ``[g; m]``: QUEST (``p.aiding="quest"``, 9D) or the
+    decoupled TRIAD; ``(q, held)``."""
+    if p.aiding == "quest" and run.use_mag:
         if fast is not None:
             from imututorial.methods._kernels.quest import quest_sequence as sequence
         else:
             sequence = quest_sequence
-        q, held = sequence(
-            np.stack([xs[:, :3], xs[:, 3:]], axis=1),
-            refs,
+        n_before = 0 if state is None else state.n_steps
+        return sequence(
+            np.stack([run.xs[:, :3], run.xs[:, 3:]], axis=1),
+            run.refs,
             np.array(p.quest_weights),
             continuity=p.continuity,
             parallel_threshold=p.parallel_threshold,
             start_index=max(0, 1 - n_before),
             q_previous=None if state is None else state.q,
         )
-    else:
-        q, held = _decoupled(xs, up, north, None if state is None else state.q, fast)
-    if n:
-        new_state = State(
-            x.copy(), P.copy(), q[-1].copy(), gyro[-1].copy(), n_before + n, gate_state
-        )
-    else:
-        new_state = state
-    diagnostics = {
-        "g": xs[:, :3],
-        "m": xs[:, 3:],
-        "P_trace": ptr,
-        "held": held,
-        "mag_used": used,
-    }
-    return q, new_state, diagnostics
+    return _decoupled(run.xs, run.up, run.north, None if state is None else state.q, fast)
 
 
 def _filter_loop(x, P, A, z, usable, Q, R, R_g, gate, start, xs, ptr, used):

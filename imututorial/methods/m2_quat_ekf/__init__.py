@@ -656,6 +656,45 @@ def orientation(
     p._check()
     if not (np.isfinite(dt) and dt > 0):
         raise ConfigurationError(f"dt must be a positive number of seconds, got {dt}")
+    loop, q_ref = _setup(
+        signals, g_ref, m_ref, p, cov_gyro, dt, g_npose, m_npose, gyro_bias, state, engine
+    )
+    if engine == "fast":
+        from . import _fast as fast
+
+        x, P, acc_lp, gate_state = fast.filter_loop(loop)
+    else:
+        x, P, acc_lp, gate_state = _filter_loop(loop)
+
+    q_filter = loop.xs[:, 3:]
+    q = q_filter if q_ref is None else quaternion.multiply(q_ref, q_filter)
+    n, z = signals.n_samples, loop.z
+    if n:
+        new_state = State(
+            x.copy(),
+            P.copy(),
+            z[-1, 3:].copy(),
+            (0 if state is None else state.n_steps) + n,
+            gate_state,
+            None if acc_lp is None else np.array(acc_lp),
+        )
+    else:
+        new_state = state
+    diagnostics = {
+        "omega": loop.xs[:, :3],
+        "q_filter": q_filter,
+        "q_measured": z[:, 3:],
+        "P_trace": loop.ptr,
+        "held": loop.held,
+    }
+    return q, new_state, diagnostics
+
+
+def _setup(signals, g_ref, m_ref, p: Params, cov_gyro, dt, g_npose, m_npose, gyro_bias, state,
+           engine):  # fmt: skip
+    """The :class:`_Loop` of one :func:`orientation` call (the measurements, the noise, the
+    magnetic gate, the low-pass, the filter before its first step) and ``q_ref`` (``None``
+    against the world's references)."""
     acc, gyro, mag = signals.acc, signals.gyro, signals.mag
     n = signals.n_samples
     use_mag = p.magnetometer and mag is not None
@@ -673,57 +712,14 @@ def orientation(
     if cov_gyro.shape != (3, 3) or not np.isfinite(cov_gyro).all():
         raise ConfigurationError(f"cov_gyro: expected a finite (3, 3) matrix, got {cov_gyro.shape}")
     weights = np.array(p.quest_weights)
-    if m_ref is None:
-        m_ref = horizontal_reference(g_ref, None)[1]
-    world = np.stack([np.asarray(g_ref, float).reshape(3), np.asarray(m_ref, float).reshape(3)])
-    if p.quest_reference == "npose":
-        if m_npose is None and not use_mag and g_npose is not None:
-            m_npose = horizontal_reference(g_npose, None)[1]  # 6D: the stand-in, as m_ref
-        if g_npose is None or m_npose is None:
-            raise ConfigurationError(
-                "m2: quest_reference='npose' needs g_npose and m_npose (or use 'world')"
-            )
-        ref = np.stack(
-            [np.asarray(g_npose, float).reshape(3), np.asarray(m_npose, float).reshape(3)]
-        )
-        if p.aiding == "decoupled" or not use_mag:
-            # the aiding's own rule (gravity exact, the field for the heading only): filtering
-            # against the N-pose vectors then q_ref is then the same as against the world's
-            up_w, north_w = horizontal_reference(world[0], world[1])
-            q_ref = triad_gravity_first(ref[:1], ref[1:], up_w, north_w)[0]
-            if not np.isfinite(q_ref).all():
-                raise ConfigurationError("m2: the N-pose field is parallel to its gravity")
-        else:
-            q_ref = quest(ref, world, weights)
-    else:
-        ref = world
-        q_ref = None
-
-    n_before = 0 if state is None else state.n_steps
-    held = np.zeros(n, dtype=bool)
-    if per_sample:  # built from the prediction in the loop (row 0: the fresh start)
+    ref, q_ref = _references(p, g_ref, m_ref, g_npose, m_npose, use_mag, weights)
+    if per_sample:  # built from the prediction in the loop
         up, north = horizontal_reference(ref[0], ref[1] if use_mag else None)
-        q_meas = np.empty((n, 4))
-        if n and state is None:
-            first = None if not use_mag or missing else tuple(mag[0].tolist())
-            if first is not None and p.aiding == "quest":
-                q_meas[0] = quest(np.stack([acc[0], mag[0]]), ref, weights)
-            else:
-                q_meas[0] = aided_attitude((1.0, 0.0, 0.0, 0.0), tuple(acc[0]), first, up, north)
     else:
-        if engine == "fast":
-            from imututorial.methods._kernels.quest import quest_sequence as sequence
-        else:
-            sequence = quest_sequence
-        q_meas, held = sequence(
-            np.stack([acc, mag], axis=1),
-            ref,
-            weights,
-            continuity=p.continuity,
-            parallel_threshold=p.parallel_threshold,
-            start_index=max(0, p.continuity_start - n_before),
-            q_previous=None if state is None else state.q_measured,
-        )
+        up, north = (0.0, 0.0, 1.0), (1.0, 0.0, 0.0)
+    held, q_meas = _measurements(
+        acc, mag, p, ref, weights, per_sample, use_mag, missing, up, north, state, engine
+    )
     z = np.concatenate([gyro, q_meas], axis=1)
     gate = None
     if per_sample and use_mag and p.mag_rejection:
@@ -741,53 +737,87 @@ def orientation(
     R = p.measurement_noise(dt, cov_gyro)
     xs = np.empty((n, 7))
     ptr = np.empty(n)
-    start = 0
-    if state is None:
-        if n == 0:
-            raise ConfigurationError("m2: an empty run needs a state to continue from")
-        x = z[0].copy()
-        P = p.p0 * np.eye(7)
-        xs[0] = x
-        ptr[0] = np.trace(P)
-        start = 1
-        if gate is not None:
-            gate.accept(tuple(mag[0].tolist()), rotate_inverse(tuple(z[0, 3:]), up))
-    else:
-        x = np.array(state.x, dtype=float)
-        P = np.array(state.P, dtype=float)
+    x, P, start = _start(p, z, xs, ptr, gate, mag, up, state)
     loop = _Loop(
         p, dt, x, P, Q, R, z, gyro, acc, mag if use_mag else None, held, xs, ptr, start,
-        per_sample, use_mag, ref, weights, up if per_sample else (0.0, 0.0, 1.0),
-        north if per_sample else (1.0, 0.0, 0.0), acc_alpha, acc_lp, gate,
+        per_sample, use_mag, ref, weights, up, north, acc_alpha, acc_lp, gate,
     )  # fmt: skip
-    if engine == "fast":
-        from . import _fast as fast
+    return loop, q_ref
 
-        x, P, acc_lp, gate_state = fast.filter_loop(loop)
-    else:
-        x, P, acc_lp, gate_state = _filter_loop(loop)
 
-    q_filter = xs[:, 3:]
-    q = q_filter if q_ref is None else quaternion.multiply(q_ref, q_filter)
-    if n:
-        new_state = State(
-            x.copy(),
-            P.copy(),
-            z[-1, 3:].copy(),
-            n_before + n,
-            gate_state,
-            None if acc_lp is None else np.array(acc_lp),
+def _references(p: Params, g_ref, m_ref, g_npose, m_npose, use_mag: bool, weights):
+    """``(ref, q_ref)``: the vectors QUEST and the aiding measure against (the N-pose's or the
+    world's) and the rotation of the N-pose frame into the world (``None`` for the world's)."""
+    if m_ref is None:
+        m_ref = horizontal_reference(g_ref, None)[1]
+    world = np.stack([np.asarray(g_ref, float).reshape(3), np.asarray(m_ref, float).reshape(3)])
+    if p.quest_reference != "npose":
+        return world, None
+    if m_npose is None and not use_mag and g_npose is not None:
+        m_npose = horizontal_reference(g_npose, None)[1]  # 6D: the stand-in, as m_ref
+    if g_npose is None or m_npose is None:
+        raise ConfigurationError(
+            "m2: quest_reference='npose' needs g_npose and m_npose (or use 'world')"
         )
+    ref = np.stack([np.asarray(g_npose, float).reshape(3), np.asarray(m_npose, float).reshape(3)])
+    if p.aiding == "decoupled" or not use_mag:
+        # the aiding's own rule (gravity exact, the field for the heading only): filtering
+        # against the N-pose vectors then q_ref is then the same as against the world's
+        up_w, north_w = horizontal_reference(world[0], world[1])
+        q_ref = triad_gravity_first(ref[:1], ref[1:], up_w, north_w)[0]
+        if not np.isfinite(q_ref).all():
+            raise ConfigurationError("m2: the N-pose field is parallel to its gravity")
     else:
-        new_state = state
-    diagnostics = {
-        "omega": xs[:, :3],
-        "q_filter": q_filter,
-        "q_measured": z[:, 3:],
-        "P_trace": ptr,
-        "held": held,
-    }
-    return q, new_state, diagnostics
+        q_ref = quest(ref, world, weights)
+    return ref, q_ref
+
+
+def _measurements(acc, mag, p: Params, ref, weights, per_sample, use_mag, missing, up, north,
+                  state, engine):  # fmt: skip
+    """``(held, q_measured)``: QUEST of every sample up front, or, with the per-sample
+    measurement (built from the prediction in the loop), only row 0 of a fresh start."""
+    n = acc.shape[0]
+    if per_sample:
+        held = np.zeros(n, dtype=bool)
+        q_meas = np.empty((n, 4))
+        if n and state is None:
+            first = None if not use_mag or missing else tuple(mag[0].tolist())
+            if first is not None and p.aiding == "quest":
+                q_meas[0] = quest(np.stack([acc[0], mag[0]]), ref, weights)
+            else:
+                q_meas[0] = aided_attitude((1.0, 0.0, 0.0, 0.0), tuple(acc[0]), first, up, north)
+        return held, q_meas
+    if engine == "fast":
+        from imututorial.methods._kernels.quest import quest_sequence as sequence
+    else:
+        sequence = quest_sequence
+    n_before = 0 if state is None else state.n_steps
+    q_meas, held = sequence(
+        np.stack([acc, mag], axis=1),
+        ref,
+        weights,
+        continuity=p.continuity,
+        parallel_threshold=p.parallel_threshold,
+        start_index=max(0, p.continuity_start - n_before),
+        q_previous=None if state is None else state.q_measured,
+    )
+    return held, q_meas
+
+
+def _start(p: Params, z, xs, ptr, gate, mag, up, state):
+    """The filter before its first step, ``(x, P, start)``: a fresh run starts at the first
+    measurement (row 0 of ``xs``, ``ptr`` filled), a continued one at ``state``."""
+    if state is not None:
+        return np.array(state.x, dtype=float), np.array(state.P, dtype=float), 0
+    if z.shape[0] == 0:
+        raise ConfigurationError("m2: an empty run needs a state to continue from")
+    x = z[0].copy()
+    P = p.p0 * np.eye(7)
+    xs[0] = x
+    ptr[0] = np.trace(P)
+    if gate is not None:
+        gate.accept(tuple(mag[0].tolist()), rotate_inverse(tuple(z[0, 3:]), up))
+    return x, P, 1
 
 
 def track(
