@@ -163,17 +163,7 @@ def orientation(
     """
     check_engine(_ENGINE_OWNER, engine, ENGINES)
     p = Params() if params is None else params
-    if not (isinstance(dt, float | int) and math.isfinite(dt) and dt > 0):
-        raise ConfigurationError(f"dt must be a positive number of seconds, got {dt!r}")
-    dt = float(dt)
-    if state is not None and p.prefilter == "authors":
-        raise ConfigurationError(
-            "prefilter='authors' is the non-causal zero-phase filtfilt of youngmodel.m: each "
-            "output depends on the whole run, so a run cannot be continued from a state. "
-            "Process the run in one call, or use prefilter='causal' (or None)."
-        )
-    if state is not None and not isinstance(state, SegmentState):
-        raise ConfigurationError(f"state must be a SegmentState, got {type(state).__name__}")
+    dt = _check_call(p, dt, state)
     refs = _check_refs(g_ref, m_ref)
     n = signals.n_samples
     gyro = np.array(signals.gyro, dtype=float)
@@ -181,63 +171,25 @@ def orientation(
         gyro = gyro - np.asarray(gyro_bias, dtype=float).reshape(3)
     acc = np.asarray(signals.acc, dtype=float)
     mag = None if signals.mag is None else np.asarray(signals.mag, dtype=float)
-    if p.variant == "pure" and any(x is not None for x in (a_lin, lever_arm, a_parent)):
-        raise ConfigurationError("the pure variant takes no a_lin, lever_arm or a_parent")
-    if p.variant == "perfect":
-        if a_lin is None and lever_arm is None:
-            raise ConfigurationError(
-                "the perfect variant needs the linear acceleration: pass a_lin (n, 3) or the "
-                "lever_arm (3,) of the unit (and a_parent for a child segment)"
-            )
-        if a_lin is not None and (lever_arm is not None or a_parent is not None):
-            raise ConfigurationError("pass either a_lin or lever_arm (+ a_parent), not both")
+    _check_variant(p, a_lin, lever_arm, a_parent)
     if n == 0:
         e4, e3 = np.empty((0, 4)), np.empty((0, 3))
         return SegmentEstimate(e4, e4, np.zeros(0, bool), e3, e3, None, state)
 
     omega, omega_dot, omega_prev, hist, zi_g, zi_d = _rates(gyro, p, dt, state)
     dq = _increments(omega, omega_prev, p, dt)
+    g_star, lin, a_rot = _gravity_estimate(p, acc, omega, omega_dot, a_lin, lever_arm, a_parent)
 
-    rotate_in_loop = False
-    a_rot = None
-    if p.variant == "perfect":
-        if a_lin is not None:
-            lin = _series(a_lin, n, "a_lin")
-        else:
-            o = np.asarray(lever_arm, dtype=float).reshape(3)
-            lin = _chain_term(omega, omega_dot, o)
-            if a_parent is not None:
-                a_par = _series(a_parent, n, "a_parent")
-                if p.parent_acceleration == "authors":
-                    lin = lin + a_par
-                else:
-                    rotate_in_loop = True
-                    a_rot = a_par
-        g_star = acc - lin
-    else:
-        lin = None
-        g_star = acc
-
-    fresh = state is None
     gain = p.gain(dt)
-    gate_state = None
-    acc_lp = None
-    rest = None
+    gate_state = acc_lp = rest = None
     use_mag = p.magnetometer and mag is not None
     missing = use_mag and not (np.isfinite(mag).all() and np.linalg.norm(mag, axis=1).min() > 0)
-    if engine == "fast":
-        from . import _fast
-
-        aided, rotated = _fast.aided, _fast.rotated
-        fuse, sequence = _fast.fuse, _fast.quest_sequence
-    else:
-        aided, rotated = _reference._loop_aided, _reference._loop_rotated
-        fuse, sequence = _reference._loop_fuse, quest_sequence
+    aided, rotated, fuse, sequence = _loops(engine)
     if not use_mag or missing or p.aiding == "decoupled" or p.mag_rejection:
         q, qq, held, gate_state, acc_lp, rest = aided(
             g_star, mag if use_mag else None, a_rot, refs, dq, p, state, gain, dt, omega
         )
-    elif rotate_in_loop:
+    elif a_rot is not None:  # the parent's acceleration rotated with the prediction
         q, qq, held = rotated(g_star, mag, a_rot, refs, dq, p, state, gain)
     else:
         q, qq, held = _quest_then_fuse(g_star, mag, refs, dq, p, state, gain, sequence, fuse)
@@ -249,12 +201,73 @@ def orientation(
             omega_history=hist,
             zi_gyro=zi_g,
             zi_omega_dot=zi_d,
-            n_samples=(0 if fresh else state.n_samples) + n,
+            n_samples=(0 if state is None else state.n_samples) + n,
             gate=gate_state,
             acc_lp=acc_lp,
             rest=rest,
         )
     return SegmentEstimate(q, qq, held, omega, omega_dot, lin, new_state)
+
+
+def _check_call(p: Params, dt, state) -> float:
+    """``dt`` as a float, after the checks of the period and of a state to continue from."""
+    if not (isinstance(dt, float | int) and math.isfinite(dt) and dt > 0):
+        raise ConfigurationError(f"dt must be a positive number of seconds, got {dt!r}")
+    if state is not None and p.prefilter == "authors":
+        raise ConfigurationError(
+            "prefilter='authors' is the non-causal zero-phase filtfilt of youngmodel.m: each "
+            "output depends on the whole run, so a run cannot be continued from a state. "
+            "Process the run in one call, or use prefilter='causal' (or None)."
+        )
+    if state is not None and not isinstance(state, SegmentState):
+        raise ConfigurationError(f"state must be a SegmentState, got {type(state).__name__}")
+    return float(dt)
+
+
+def _check_variant(p: Params, a_lin, lever_arm, a_parent) -> None:
+    """The linear-acceleration inputs the variant takes (pure: none; perfect: one form)."""
+    if p.variant == "pure" and any(x is not None for x in (a_lin, lever_arm, a_parent)):
+        raise ConfigurationError("the pure variant takes no a_lin, lever_arm or a_parent")
+    if p.variant == "perfect":
+        if a_lin is None and lever_arm is None:
+            raise ConfigurationError(
+                "the perfect variant needs the linear acceleration: pass a_lin (n, 3) or the "
+                "lever_arm (3,) of the unit (and a_parent for a child segment)"
+            )
+        if a_lin is not None and (lever_arm is not None or a_parent is not None):
+            raise ConfigurationError("pass either a_lin or lever_arm (+ a_parent), not both")
+
+
+def _gravity_estimate(p: Params, acc, omega, omega_dot, a_lin, lever_arm, a_parent):
+    """Eq. 15: ``(g*, a_lin, a_rot)``, ``g* = ã`` (pure) or ``ã − a_lin`` (perfect, Eq. 16 from
+    the lever arm or as given); ``a_rot``: the parent's acceleration in the reference frame,
+    to be rotated with the prediction inside the loop (``parent_acceleration="rotated"``),
+    else ``None``."""
+    if p.variant != "perfect":
+        return acc, None, None
+    n = acc.shape[0]
+    a_rot = None
+    if a_lin is not None:
+        lin = _series(a_lin, n, "a_lin")
+    else:
+        o = np.asarray(lever_arm, dtype=float).reshape(3)
+        lin = _chain_term(omega, omega_dot, o)
+        if a_parent is not None:
+            a_par = _series(a_parent, n, "a_parent")
+            if p.parent_acceleration == "authors":
+                lin = lin + a_par
+            else:
+                a_rot = a_par
+    return acc - lin, lin, a_rot
+
+
+def _loops(engine: str):
+    """The engine's loops: ``(aided, rotated, fuse, quest_sequence)``."""
+    if engine == "fast":
+        from . import _fast
+
+        return _fast.aided, _fast.rotated, _fast.fuse, _fast.quest_sequence
+    return _reference._loop_aided, _reference._loop_rotated, _reference._loop_fuse, quest_sequence
 
 
 def _quest_then_fuse(g_star, mag, refs, dq, p: Params, state, gain: float, sequence, fuse):
@@ -323,14 +336,6 @@ def track(
     p_ua, p_fa = p_ua_mm / MM_PER_M, p_fa_mm / MM_PER_M
     f_ua, f_fa = p.lever_arm_fraction
     q_ref = {seg: _npose_to_reference(p, cal, seg) for seg in ("upper_arm", "forearm")}
-
-    def bias(seg):
-        if not p.use_gyro_bias:
-            return None
-        if seg not in cal.gyro_bias:
-            raise ConfigurationError(f"use_gyro_bias: calibration has no gyro bias for {seg!r}")
-        return cal.gyro_bias[seg]
-
     perfect = p.variant == "perfect"
     ua = orientation(
         arm.segments["upper_arm"],
@@ -340,19 +345,10 @@ def track(
         dt=arm.dt,
         state=None if state is None else state.upper_arm,
         lever_arm=f_ua * p_ua if perfect else None,
-        gyro_bias=bias("upper_arm"),
+        gyro_bias=_gyro_bias(p, cal, "upper_arm"),
         engine=engine,
     )
     q_ua = quat.multiply(q_ref["upper_arm"], ua.q)
-    a_parent = None
-    if perfect:
-        a_elbow = _chain_term(ua.omega, ua.omega_dot, p_ua)  # upper-arm frame
-        if p.parent_acceleration == "rotated":
-            # into the forearm's reference (its N-pose sensor frame): R(q_ref_fa)ᵀ R(q_ua) a
-            q_fa_ref_ua = quat.multiply(quat.conjugate(q_ref["forearm"]), q_ua)
-            a_parent = quat.rotate(q_fa_ref_ua, a_elbow)
-        else:
-            a_parent = a_elbow
     fa = orientation(
         arm.segments["forearm"],
         cal.g_npose["forearm"],
@@ -361,8 +357,8 @@ def track(
         dt=arm.dt,
         state=None if state is None else state.forearm,
         lever_arm=f_fa * p_fa if perfect else None,
-        a_parent=a_parent,
-        gyro_bias=bias("forearm"),
+        a_parent=_elbow_acceleration(p, ua, q_ua, q_ref["forearm"], p_ua) if perfect else None,
+        gyro_bias=_gyro_bias(p, cal, "forearm"),
         engine=engine,
     )
     q_fa = quat.multiply(q_ref["forearm"], fa.q)
@@ -389,6 +385,27 @@ def track(
         diagnostics=MappingProxyType(diag),
         final_state=final,
     )
+
+
+def _gyro_bias(p: Params, cal, seg: str) -> np.ndarray | None:
+    """The calibration's gyro bias of ``seg`` if ``p.use_gyro_bias`` (required then)."""
+    if not p.use_gyro_bias:
+        return None
+    if seg not in cal.gyro_bias:
+        raise ConfigurationError(f"use_gyro_bias: calibration has no gyro bias for {seg!r}")
+    return cal.gyro_bias[seg]
+
+
+def _elbow_acceleration(p: Params, ua, q_ua: np.ndarray, q_ref_fa: np.ndarray, p_ua):
+    """The forearm's parent term (perfect variant): the upper arm's acceleration at the elbow,
+    ``(S(ω̇) + S(ω)²) p⁰_ua``, rotated into the forearm's reference (its N-pose sensor frame)
+    with the estimates, or in the upper-arm frame as the authors (``parent_acceleration``)."""
+    a_elbow = _chain_term(ua.omega, ua.omega_dot, p_ua)  # upper-arm frame
+    if p.parent_acceleration != "rotated":
+        return a_elbow
+    # R(q_ref_fa)ᵀ R(q_ua) a
+    q_fa_ref_ua = quat.multiply(quat.conjugate(q_ref_fa), q_ua)
+    return quat.rotate(q_fa_ref_ua, a_elbow)
 
 
 def _npose_to_reference(p: Params, cal, seg: str) -> np.ndarray:
