@@ -58,17 +58,33 @@ def track_chain(
     pb = chain_problem(
         chain, units, m_world=m_world, root_position=root_position, rest_samples=rest_samples
     )
+    heading = pb.m0 is not None and p.use_heading
+    ekf = _filter(p, pb, dt, heading)
+    exceed, diverged, n_done = _start(ekf, p, pb, state)
+    X, diagnostics, diverged = _loop(ekf, p, pb, heading, exceed, diverged, n_done)
+    values = X[:, 0::3]
+    q_seg, q_sensor, joints = chain_outputs(pb, values)
+    final = State(ekf.x.copy(), ekf.P.copy(), None, None, n_done + X.shape[0], exceed, diverged)
+    return ChainTrajectory(
+        method="m4",
+        dofs=pb.model.chain.names,
+        values=values,
+        rates=X[:, 1::3],
+        q_world_segment=q_seg,
+        q_world_sensor=q_sensor,
+        joints_m=joints,
+        diagnostics=MappingProxyType(diagnostics),
+        final_state=final,
+    )
+
+
+def _filter(p: Params, pb, dt: float, heading: bool) -> ExtendedKalmanFilter:
+    """filterpy's EKF with the chain's motion model (Eq. 17 per DoF: white jerk, ``F``, ``Q``)
+    and the measurement noise ``R`` (gyro, accelerometer in g, then one heading per unit)."""
     model = pb.model
     nd = model.n_dofs
     nx = 3 * nd
-    n = pb.Z.shape[0]
-    k = pb.per_unit  # 9 with a magnetometer (the field is reduced to one heading angle), 6
     nu = len(pb.segments)
-    heading = pb.m0 is not None and p.use_heading
-    # z per unit: gyro (rad/s), accelerometer (g); then one heading (rad) per unit
-    rows = np.concatenate([np.arange(i * k, i * k + 6) for i in range(nu)])
-    z_imu = pb.Z[:, rows]
-    mags = [pb.Z[:, i * k + 6 : i * k + 9] for i in range(nu)] if pb.m0 is not None else []
     dim_z = 6 * nu + (nu if heading else 0)
     r_diag = np.tile(np.r_[[p.gyro_noise**2] * 3, [(p.acc_noise / GRAVITY) ** 2] * 3], nu)
     if heading:
@@ -84,9 +100,16 @@ def track_chain(
     for i, rev in enumerate(model.chain.revolute):
         psd = p.chain_jerk_psd if rev else p.chain_position_jerk_psd
         Q[3 * i : 3 * i + 3, 3 * i : 3 * i + 3] = psd * Qb
-    angle_idx = 3 * model.angle_dofs
     ekf = ExtendedKalmanFilter(dim_x=nx, dim_z=dim_z)
     ekf.F, ekf.Q, ekf.R = F, Q, R
+    return ekf
+
+
+def _start(ekf: ExtendedKalmanFilter, p: Params, pb, state: State | None):
+    """The filter before its first step (the prior about the rest's zero configuration, or
+    ``state``): sets ``ekf.x``, ``ekf.P``; returns ``(exceed, diverged, n_done)``."""
+    nd = pb.model.n_dofs
+    nx = 3 * nd
     if state is None:
         x0 = np.zeros(nx)
         x0[0::3] = pb.x0_values
@@ -101,7 +124,24 @@ def track_chain(
         exceed, diverged = np.array(state.exceed, dtype=bool), bool(state.diverged)
         n_done = state.n_samples
     ekf._I = np.eye(nx)
-    bound = p.nis_factor * _chi2(dim_z, p.nis_probability)
+    return exceed, diverged, n_done
+
+
+def _loop(ekf: ExtendedKalmanFilter, p: Params, pb, heading: bool, exceed, diverged, n_done):
+    """The filter over the run: predict, the units' measurement with its analytic Jacobian
+    (and the heading pseudo-measurements), update, the NIS test (a failed step is undone and
+    flagged). Fills ``exceed`` in place; returns the states ``X`` (n, 3·DoFs), the
+    diagnostics and whether the filter has diverged."""
+    n = pb.Z.shape[0]
+    nx = ekf.x.shape[0]
+    k = pb.per_unit  # 9 with a magnetometer (the field is reduced to one heading angle), 6
+    nu = len(pb.segments)
+    # z per unit: gyro (rad/s), accelerometer (g); then one heading (rad) per unit
+    keep = np.concatenate([np.arange(i * k, i * k + 6) for i in range(nu)])
+    z_imu = pb.Z[:, keep]
+    mags = [pb.Z[:, i * k + 6 : i * k + 9] for i in range(nu)] if pb.m0 is not None else []
+    angle_idx = 3 * pb.model.angle_dofs
+    bound = p.nis_factor * _chi2(ekf.dim_z, p.nis_probability)
 
     def hjac(x, h_H):
         return h_H[1]
@@ -127,7 +167,6 @@ def track_chain(
             try:
                 packs: list = []
                 h, H = unit_measurement_jacobian(pb, ekf.x, packs)
-                keep = np.concatenate([np.arange(i * k, i * k + 6) for i in range(nu)])
                 h, H = h[keep], H[keep]
                 z = z_imu[j]
                 if heading:
@@ -162,19 +201,5 @@ def track_chain(
             X[j] = ekf.x
             P_diag[j] = np.diag(ekf.P)
             div[j] = diverged
-    values = X[:, 0::3]
-    q_seg, q_sensor, joints = chain_outputs(pb, values)
-    final = State(ekf.x.copy(), ekf.P.copy(), None, None, n_done + n, exceed, diverged)
-    return ChainTrajectory(
-        method="m4",
-        dofs=model.chain.names,
-        values=values,
-        rates=X[:, 1::3],
-        q_world_segment=q_seg,
-        q_world_sensor=q_sensor,
-        joints_m=joints,
-        diagnostics=MappingProxyType(
-            {"P_diag": P_diag, "nis": nis, "rejected": rejected, "diverged": div}
-        ),
-        final_state=final,
-    )
+    diagnostics = {"P_diag": P_diag, "nis": nis, "rejected": rejected, "diverged": div}
+    return X, diagnostics, diverged
