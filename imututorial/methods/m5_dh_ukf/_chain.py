@@ -88,14 +88,35 @@ def track_chain(
     pb = chain_problem(
         chain, units, m_world=m_world, root_position=root_position, rest_samples=rest_samples
     )
-    model = pb.model
-    k = pb.per_unit // 3
-    nd = model.n_dofs
+    ukf, sqrt_fn, angle_idx = _filter(p, pb, dt)
+    diverged, nis_window, n_done = _start(ukf, p, pb, state)
+    xs, P_diag, nis, rejected = _loop(ukf, pb.Z, sqrt_fn)
+    div, diverged, nis_window = _divergence(
+        nis, P_diag, rejected, angle_idx, p, pb.Z.shape[1], diverged, nis_window
+    )
+    values = xs[:, 0::3]
+    q_seg, q_sensor, joints = chain_outputs(pb, values)
     n = pb.Z.shape[0]
-    dim_x, dim_z = 3 * nd, pb.Z.shape[1]
-    Z = pb.Z
+    final = State(ukf.x.copy(), ukf.P.copy(), "chain", n_done + n, diverged, nis_window)
+    return ChainTrajectory(
+        method="m5",
+        dofs=pb.model.chain.names,
+        values=values,
+        rates=xs[:, 1::3],
+        q_world_segment=q_seg,
+        q_world_sensor=q_sensor,
+        joints_m=joints,
+        diagnostics=MappingProxyType(
+            {"P_diag": P_diag, "nis": nis, "rejected": rejected, "diverged": div}
+        ),
+        final_state=final,
+    )
 
-    # R: each unit's rest covariances (acc in g²) plus the model errors and the floor
+
+def _measurement_noise(p: Params, pb, dt: float) -> np.ndarray:
+    """``R``: each unit's rest covariances (acc in g²) plus the model errors and the floor."""
+    k = pb.per_unit // 3
+    dim_z = pb.Z.shape[1]
     blocks = []
     for iu, c in enumerate(pb.cov):
         norm = float(np.linalg.norm(pb.m0[iu])) if pb.m0 is not None else None
@@ -113,8 +134,16 @@ def track_chain(
     R = np.zeros((dim_z, dim_z))
     for i, b in enumerate(blocks):
         R[3 * i : 3 * i + 3, 3 * i : 3 * i + 3] = 0.5 * (b + b.T)
+    return R
 
-    # process: Eq. 17 per DoF, revolute and prismatic noise
+
+def _filter(p: Params, pb, dt: float):
+    """The batched UKF of the chain: the process (Eq. 17 per DoF, revolute and prismatic
+    noise), the sigma points, the units' measurements; ``(ukf, sqrt_fn, angle_idx)``."""
+    model = pb.model
+    nd = model.n_dofs
+    dim_x, dim_z = 3 * nd, pb.Z.shape[1]
+    R = _measurement_noise(p, pb, dt)
     F1 = np.array([[1.0, dt, 0.5 * dt * dt], [0.0, 1.0, dt], [0.0, 0.0, 1.0]])
     F = np.kron(np.eye(nd), F1)
     qp = [p.q_process if rev else p.q_process_position for rev in model.chain.revolute]
@@ -143,18 +172,30 @@ def track_chain(
         state_add=state_add,
     )
     ukf.Q, ukf.R = Q, R
+    return ukf, sqrt_fn, angle_idx
+
+
+def _start(ukf: BatchedUKF, p: Params, pb, state: State | None):
+    """The filter before its first step (``p0`` about the rest's zero configuration, or
+    ``state``): sets ``ukf.x``, ``ukf.P``; returns ``(diverged, nis_window, n_done)``."""
+    dim_x = 3 * pb.model.n_dofs
     if state is None:
         x0 = np.zeros(dim_x)
         x0[0::3] = pb.x0_values
         ukf.x = x0
         ukf.P = p.p0 * np.eye(dim_x)
-        diverged, nis_window, n_done = False, np.zeros(0), 0
-    else:
-        if state.model != "chain" or state.x.shape != (dim_x,):
-            raise ConfigurationError("track_chain: state is not from this chain")
-        ukf.x, ukf.P = np.array(state.x, dtype=float), np.array(state.P, dtype=float)
-        diverged, nis_window, n_done = state.diverged, state.nis_window, state.n_samples
+        return False, np.zeros(0), 0
+    if state.model != "chain" or state.x.shape != (dim_x,):
+        raise ConfigurationError("track_chain: state is not from this chain")
+    ukf.x, ukf.P = np.array(state.x, dtype=float), np.array(state.P, dtype=float)
+    return state.diverged, state.nis_window, state.n_samples
 
+
+def _loop(ukf: BatchedUKF, Z: np.ndarray, sqrt_fn):
+    """The filter over the rows of ``Z``: predict, update, the covariance regularised; a step
+    that fails keeps the prediction (flagged ``rejected``). Returns ``(xs, P_diag, nis,
+    rejected)``."""
+    n, dim_x = Z.shape[0], ukf.x.shape[0]
     xs = np.empty((n, dim_x))
     P_diag = np.empty((n, dim_x))
     nis = np.full(n, np.nan)
@@ -179,26 +220,7 @@ def track_chain(
             ukf.x, ukf.P = xp, Pp
         xs[j] = ukf.x
         P_diag[j] = np.diag(ukf.P)
-    div, diverged, nis_window = _divergence(
-        nis, P_diag, rejected, angle_idx, p, dim_z, diverged, nis_window
-    )
-
-    values = xs[:, 0::3]
-    q_seg, q_sensor, joints = chain_outputs(pb, values)
-    final = State(ukf.x.copy(), ukf.P.copy(), "chain", n_done + n, diverged, nis_window)
-    return ChainTrajectory(
-        method="m5",
-        dofs=model.chain.names,
-        values=values,
-        rates=xs[:, 1::3],
-        q_world_segment=q_seg,
-        q_world_sensor=q_sensor,
-        joints_m=joints,
-        diagnostics=MappingProxyType(
-            {"P_diag": P_diag, "nis": nis, "rejected": rejected, "diverged": div}
-        ),
-        final_state=final,
-    )
+    return xs, P_diag, nis, rejected
 
 
 def arm_chain_units(
