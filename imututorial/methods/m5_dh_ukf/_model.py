@@ -200,92 +200,114 @@ def arm_model(
     if side not in ("L", "R"):
         raise ConfigurationError(f"side must be 'L' or 'R', got {side!r}")
     mirror = side == "R"
-    hp = _HALF_PI
     if model == "authors_5dof":
-        chain = DHChain(
-            np.array([0.0, -hp, hp, hp, hp]),
-            np.array([0.0, 0.0, 0.0, 0.0, lf_m]),
-            np.array([0.0, 0.0, la_m, 0.0, 0.0]),
-            np.array([hp, hp, 0.0, hp, hp]),
-            AUTHORS_T0,
-            mirror,
-        )
-        return ArmModel(
-            model,
-            chain,
-            ("abduction", "rotation", "flexion", "elbow_flexion", "pronation"),
-            {"upper_arm": (3, 0, 3), "forearm": (5, 4, 5)},
-            0,
-            3,
-            5,
-            np.array([0.0, 0.0, 0.0, 0.0, -hp]),
-            np.array([hp, 0.0, 0.0, 0.0, 0.0]),
-            {
-                "abduction": ("shoulder_abduction", 1.0),
-                "rotation": ("shoulder_rotation", 1.0),
-                "flexion": ("shoulder_flexion", 1.0),
-                "elbow_flexion": ("elbow_flexion", 1.0),
-                "pronation": ("pronation", 1.0),
-            },
-        )
-    names7 = (
-        "sc_elevation",
-        "sc_retraction",
-        "shoulder_flexion",
-        "shoulder_abduction",
-        "shoulder_rotation",
-        "elbow_flexion",
-        "pronation",
-    )
+        return _authors_5dof(la_m, lf_m, mirror)
     if model == "paper_7dof":
-        cx, cy, cz = (float(c) for c in clavicle_offset_m)
-        chain = DHChain(
-            np.array([0.0, hp, hp, hp, hp, 0.0, 0.0]),
-            np.array([0.0, cz, cx, 0.0, la_m, 0.0, lf_m]),
-            np.array([0.0, -cy, 0.0, 0.0, 0.0, 0.0, 0.0]),
-            np.array([-hp, -hp, -hp, hp, -hp, hp, 0.0]),
-            AUTHORS_T0,
-            mirror,
-        )
-        tpose = np.zeros(7)
-        tpose[3] = hp
-        return ArmModel(
-            model,
-            chain,
-            names7,
-            {"shoulder": (2, 0, 3), "upper_arm": (5, 3, 5), "forearm": (7, 5, 7)},
-            3,
-            5,
-            7,
-            np.zeros(7),
-            tpose,
-            {n: (n, 1.0) for n in names7},
-        )
+        return _paper_7dof(la_m, lf_m, mirror, clavicle_offset_m)
     if model == "paper_5dof":
-        chain = DHChain(
-            np.array([hp, hp, hp, 0.0, 0.0]),
-            np.array([0.0, 0.0, la_m, 0.0, lf_m]),
-            np.zeros(5),
-            np.array([-hp, hp, -hp, hp, 0.0]),
-            np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]]),
-            mirror,
-        )
-        tpose = np.zeros(5)
-        tpose[1] = hp
-        return ArmModel(
-            model,
-            chain,
-            names7[2:],
-            {"upper_arm": (3, 0, 3), "forearm": (5, 3, 5)},
-            0,
-            3,
-            5,
-            np.zeros(5),
-            tpose,
-            {n: (n, 1.0) for n in names7[2:]},
-        )
+        return _paper_5dof(la_m, lf_m, mirror)
     raise ConfigurationError(
         f"unknown method-5 model {model!r}; known: authors_5dof, paper_7dof, paper_5dof"
+    )
+
+
+#: The joint names of the paper's 7-DoF model (the 5-DoF model's are the last five).
+_NAMES_7 = (
+    "sc_elevation",
+    "sc_retraction",
+    "shoulder_flexion",
+    "shoulder_abduction",
+    "shoulder_rotation",
+    "elbow_flexion",
+    "pronation",
+)
+
+
+def _authors_5dof(la_m: float, lf_m: float, mirror: bool) -> ArmModel:
+    """The authors' 5-DoF DH table (their ``T0``, shoulder at the base)."""
+    hp = _HALF_PI
+    chain = DHChain(
+        np.array([0.0, -hp, hp, hp, hp]),
+        np.array([0.0, 0.0, 0.0, 0.0, lf_m]),
+        np.array([0.0, 0.0, la_m, 0.0, 0.0]),
+        np.array([hp, hp, 0.0, hp, hp]),
+        AUTHORS_T0,
+        mirror,
+    )
+    return ArmModel(
+        "authors_5dof",
+        chain,
+        ("abduction", "rotation", "flexion", "elbow_flexion", "pronation"),
+        {"upper_arm": (3, 0, 3), "forearm": (5, 4, 5)},
+        0,
+        3,
+        5,
+        np.array([0.0, 0.0, 0.0, 0.0, -hp]),
+        np.array([hp, 0.0, 0.0, 0.0, 0.0]),
+        {
+            "abduction": ("shoulder_abduction", 1.0),
+            "rotation": ("shoulder_rotation", 1.0),
+            "flexion": ("shoulder_flexion", 1.0),
+            "elbow_flexion": ("elbow_flexion", 1.0),
+            "pronation": ("pronation", 1.0),
+        },
+    )
+
+
+def _paper_7dof(la_m: float, lf_m: float, mirror: bool, clavicle_offset_m) -> ArmModel:
+    """The paper's 7-DoF model: the sternoclavicular joint (2 DoFs) at the clavicle offset,
+    then the shoulder, elbow and forearm."""
+    hp = _HALF_PI
+    cx, cy, cz = (float(c) for c in clavicle_offset_m)
+    chain = DHChain(
+        np.array([0.0, hp, hp, hp, hp, 0.0, 0.0]),
+        np.array([0.0, cz, cx, 0.0, la_m, 0.0, lf_m]),
+        np.array([0.0, -cy, 0.0, 0.0, 0.0, 0.0, 0.0]),
+        np.array([-hp, -hp, -hp, hp, -hp, hp, 0.0]),
+        AUTHORS_T0,
+        mirror,
+    )
+    tpose = np.zeros(7)
+    tpose[3] = hp
+    return ArmModel(
+        "paper_7dof",
+        chain,
+        _NAMES_7,
+        {"shoulder": (2, 0, 3), "upper_arm": (5, 3, 5), "forearm": (7, 5, 7)},
+        3,
+        5,
+        7,
+        np.zeros(7),
+        tpose,
+        {n: (n, 1.0) for n in _NAMES_7},
+    )
+
+
+def _paper_5dof(la_m: float, lf_m: float, mirror: bool) -> ArmModel:
+    """The paper's model without the sternoclavicular joint (shoulder at the base)."""
+    hp = _HALF_PI
+    chain = DHChain(
+        np.array([hp, hp, hp, 0.0, 0.0]),
+        np.array([0.0, 0.0, la_m, 0.0, lf_m]),
+        np.zeros(5),
+        np.array([-hp, hp, -hp, hp, 0.0]),
+        np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]]),
+        mirror,
+    )
+    tpose = np.zeros(5)
+    tpose[1] = hp
+    names = _NAMES_7[2:]
+    return ArmModel(
+        "paper_5dof",
+        chain,
+        names,
+        {"upper_arm": (3, 0, 3), "forearm": (5, 3, 5)},
+        0,
+        3,
+        5,
+        np.zeros(5),
+        tpose,
+        {n: (n, 1.0) for n in names},
     )
 
 
