@@ -192,6 +192,56 @@ def hinge_axes(
     ConfigurationError
         Shapes that do not match, non-finite rates, or fewer than 50 rows with motion.
     """
+    a, b, rows = _moving_rows(gyro1, gyro2, gyro_bias1, gyro_bias2, min_rate, max_samples)
+    j1, j2, rms, it = _best_of_starts(a, b, max_iter, tol)
+    exc, std = _excitation(a, b, j1, j2, rms)
+    j1, j2, score, sign_from, how = _signs(a, b, j1, j2, rows, acc1, acc2, reference1)
+    return HingeAxes(
+        j1=j1,
+        j2=j2,
+        rms=rms,
+        n_samples=int(rows.size),
+        excitation=exc,
+        std_deg=std,
+        determined=(std[0] <= max_std_deg, std[1] <= max_std_deg),
+        sign_score=score,
+        sign_from=sign_from,
+        sign_determined=score >= min_sign_score,
+        absolute_sign=how,
+        iterations=it,
+    )
+
+
+def _signs(a, b, j1, j2, rows, acc1, acc2, reference1):
+    """The axes' signs: the relative one from the projected specific forces (else the rates),
+    the common one from ``reference1`` (else the convention); ``(j1, j2, score, sign_from,
+    absolute_sign)``."""
+    # relative sign: the projected specific forces (else rates) must agree
+    if acc1 is not None and acc2 is not None:
+        f1 = np.asarray(acc1, dtype=float)[rows]
+        f2 = np.asarray(acc2, dtype=float)[rows]
+        score = _correlation(f1 @ j1, f2 @ j2)
+        sign_from = "accelerometers"
+    else:
+        score = _correlation(a @ j1, b @ j2)
+        sign_from = "gyroscopes"
+    if score < 0:
+        j2, score = -j2, -score
+    if reference1 is not None:
+        ref = np.asarray(reference1, dtype=float).reshape(3)
+        flip = j1 @ ref < 0
+        how = "reference"
+    else:
+        flip = j1[np.argmax(np.abs(j1))] < 0
+        how = "convention"
+    if flip:
+        j1, j2 = -j1, -j2
+    return j1, j2, score, sign_from, how
+
+
+def _moving_rows(gyro1, gyro2, gyro_bias1, gyro_bias2, min_rate: float, max_samples: int):
+    """The bias-corrected rates of the rows where a unit turns (at most ``max_samples``,
+    evenly thinned): ``(w1, w2, rows)``, after the checks of :func:`hinge_axes`."""
     w1 = np.asarray(gyro1, dtype=float)
     w2 = np.asarray(gyro2, dtype=float)
     if w1.ndim != 2 or w1.shape[1] != 3 or w1.shape != w2.shape:
@@ -216,7 +266,12 @@ def hinge_axes(
         )
     if rows.size > max_samples:
         rows = rows[np.linspace(0, rows.size - 1, max_samples).round().astype(int)]
-    a, b = w1[rows], w2[rows]
+    return w1[rows], w2[rows], rows
+
+
+def _best_of_starts(a: np.ndarray, b: np.ndarray, max_iter: int, tol: float):
+    """Gauss–Newton from 36 starts on the two spheres; the solution with the smallest
+    residual, ``(j1, j2, rms, iterations)``."""
     best = None
     for phi in (-0.6, 0.6):
         for theta in (0.0, 2.1, 4.2):
@@ -225,55 +280,24 @@ def hinge_axes(
                     res = _hinge_gauss_newton(a, b, (phi, theta, phi2, theta2), max_iter, tol)
                     if best is None or res[2] < best[2] - 1e-12:
                         best = res
-    j1, j2, rms, it = best
-    # excitation: the smallest singular value of each axis' Jacobian block per √n (rad/s):
-    # how much the residual changes per radian of axis error in the least-excited direction
+    return best
+
+
+def _excitation(a: np.ndarray, b: np.ndarray, j1: np.ndarray, j2: np.ndarray, rms: float):
+    """``(excitation, std_deg)`` per axis: the smallest singular value of each axis' Jacobian
+    block per √n (rad/s), i.e. how much the residual changes per radian of axis error in the
+    least-excited direction, and the standard deviation (degrees) it gives the axis."""
+    n = a.shape[0]
     _, d1p, d1t = _spherical(*_angles(j1))
     _, d2p, d2t = _spherical(*_angles(j2))
     g1 = _norm_cross(a, j1)[1]
     g2 = _norm_cross(b, j2)[1]
     exc = tuple(
-        float(np.linalg.svd(np.column_stack([g @ dp, g @ dt]), compute_uv=False)[-1])
-        / np.sqrt(rows.size)
+        float(np.linalg.svd(np.column_stack([g @ dp, g @ dt]), compute_uv=False)[-1]) / np.sqrt(n)
         for g, dp, dt in ((g1, d1p, d1t), (g2, d2p, d2t))
     )
-    std = tuple(
-        float(np.degrees(rms / (e * np.sqrt(rows.size)))) if e > 0 else float("inf") for e in exc
-    )
-    # relative sign: the projected specific forces (else rates) must agree
-    if acc1 is not None and acc2 is not None:
-        f1 = np.asarray(acc1, dtype=float)[rows]
-        f2 = np.asarray(acc2, dtype=float)[rows]
-        score = _correlation(f1 @ j1, f2 @ j2)
-        sign_from = "accelerometers"
-    else:
-        score = _correlation(a @ j1, b @ j2)
-        sign_from = "gyroscopes"
-    if score < 0:
-        j2, score = -j2, -score
-    if reference1 is not None:
-        ref = np.asarray(reference1, dtype=float).reshape(3)
-        flip = j1 @ ref < 0
-        how = "reference"
-    else:
-        flip = j1[np.argmax(np.abs(j1))] < 0
-        how = "convention"
-    if flip:
-        j1, j2 = -j1, -j2
-    return HingeAxes(
-        j1=j1,
-        j2=j2,
-        rms=rms,
-        n_samples=int(rows.size),
-        excitation=exc,
-        std_deg=std,
-        determined=(std[0] <= max_std_deg, std[1] <= max_std_deg),
-        sign_score=score,
-        sign_from=sign_from,
-        sign_determined=score >= min_sign_score,
-        absolute_sign=how,
-        iterations=it,
-    )
+    std = tuple(float(np.degrees(rms / (e * np.sqrt(n)))) if e > 0 else float("inf") for e in exc)
+    return exc, std
 
 
 def sensor_to_segment_from_axis(
