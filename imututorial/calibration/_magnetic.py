@@ -119,40 +119,9 @@ def fit_ellipsoid(
             f"fit_ellipsoid: {n} non-zero readings, need at least {max(min_samples, 9)} "
             "to determine the 9 ellipsoid parameters"
         )
-    mu = m.mean(axis=0)
-    d = m - mu
-    scale = float(np.sqrt((d**2).sum(axis=1).mean()))
-    if scale <= 1e-9 * max(1.0, float(np.linalg.norm(mu))):
-        raise ConfigurationError(
-            "fit_ellipsoid: all readings are identical (the unit did not move)"
-        )
-    x = d / scale
-    spread = np.sqrt(np.clip(np.linalg.eigvalsh(np.cov(x, rowvar=False)), 0, None))
-    ratio = spread[0] / spread[-1]
-    if ratio < min_spread:
-        shape = "linear" if spread[1] < min_spread * spread[-1] else "planar"
-        raise ConfigurationError(
-            f"fit_ellipsoid: the readings are nearly {shape} "
-            f"(principal spread ratio {ratio:.3g} < {min_spread}): the unit did not rotate "
-            "about enough axes during the recording for an ellipsoid to be determined"
-        )
-    X, Y, Z = x.T
-    D = np.column_stack([X * X, Y * Y, Z * Z, 2 * X * Y, 2 * X * Z, 2 * Y * Z, 2 * X, 2 * Y, 2 * Z])
-    sv = np.linalg.svd(D, compute_uv=False)
-    if sv[-1] <= 1e-10 * sv[0]:
-        raise ConfigurationError(
-            "fit_ellipsoid: the design matrix is rank deficient (degenerate motion)"
-        )
-    v, *_ = np.linalg.lstsq(D, np.ones(n), rcond=None)
-    A33 = np.array([[v[0], v[3], v[4]], [v[3], v[1], v[5]], [v[4], v[5], v[2]]])
-    try:
-        c_n = -np.linalg.solve(A33, v[6:9])
-    except np.linalg.LinAlgError as exc:
-        raise ConfigurationError(
-            "fit_ellipsoid: singular quadric: the readings do not determine an ellipsoid"
-        ) from exc
-    k = 1.0 + c_n @ A33 @ c_n
-    M = A33 / k  # (x - c)ᵀ M (x - c) = 1 in the scaled coordinates
+    mu, scale, x = _centred(m, "fit_ellipsoid")
+    _check_spread(x, min_spread)
+    M, c_n = _ellipsoid_matrix(x)
     lam, V = np.linalg.eigh(M)
     if not np.all(lam > 0):
         raise ConfigurationError(
@@ -183,6 +152,66 @@ def fit_ellipsoid(
     return MagCalibration(offset, W, radius, radii_sorted, n, resid, True, "")
 
 
+def _centred(m: np.ndarray, who: str) -> tuple[np.ndarray, float, np.ndarray]:
+    """``(mean, scale, x)``: the readings centred on their mean and scaled to unit RMS norm
+    (for the conditioning of the algebraic fit)."""
+    mu = m.mean(axis=0)
+    d = m - mu
+    scale = float(np.sqrt((d**2).sum(axis=1).mean()))
+    if scale <= 1e-9 * max(1.0, float(np.linalg.norm(mu))):
+        raise ConfigurationError(f"{who}: all readings are identical (the unit did not move)")
+    return mu, scale, d / scale
+
+
+def _check_spread(x: np.ndarray, min_spread: float) -> None:
+    """Readings near a line or a plane determine no ellipsoid (``min_spread`` of
+    :func:`fit_ellipsoid`)."""
+    spread = np.sqrt(np.clip(np.linalg.eigvalsh(np.cov(x, rowvar=False)), 0, None))
+    ratio = spread[0] / spread[-1]
+    if ratio < min_spread:
+        shape = "linear" if spread[1] < min_spread * spread[-1] else "planar"
+        raise ConfigurationError(
+            f"fit_ellipsoid: the readings are nearly {shape} "
+            f"(principal spread ratio {ratio:.3g} < {min_spread}): the unit did not rotate "
+            "about enough axes during the recording for an ellipsoid to be determined"
+        )
+
+
+def _design(x: np.ndarray) -> np.ndarray:
+    """The design matrix of the algebraic quadric (one row per reading, 9 columns)."""
+    X, Y, Z = x.T
+    return np.column_stack(
+        [X * X, Y * Y, Z * Z, 2 * X * Y, 2 * X * Z, 2 * Y * Z, 2 * X, 2 * Y, 2 * Z]
+    )
+
+
+def _quadric(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(A₃₃, centre)`` of the quadric's coefficients ``v`` (``np.linalg.LinAlgError`` for a
+    singular ``A₃₃``)."""
+    A33 = np.array([[v[0], v[3], v[4]], [v[3], v[1], v[5]], [v[4], v[5], v[2]]])
+    return A33, -np.linalg.solve(A33, v[6:9])
+
+
+def _ellipsoid_matrix(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The algebraic least-squares quadric through the scaled readings ``x``: ``(M, c)`` with
+    ``(x − c)ᵀ M (x − c) = 1``."""
+    D = _design(x)
+    sv = np.linalg.svd(D, compute_uv=False)
+    if sv[-1] <= 1e-10 * sv[0]:
+        raise ConfigurationError(
+            "fit_ellipsoid: the design matrix is rank deficient (degenerate motion)"
+        )
+    v, *_ = np.linalg.lstsq(D, np.ones(x.shape[0]), rcond=None)
+    try:
+        A33, c_n = _quadric(v)
+    except np.linalg.LinAlgError as exc:
+        raise ConfigurationError(
+            "fit_ellipsoid: singular quadric: the readings do not determine an ellipsoid"
+        ) from exc
+    k = 1.0 + c_n @ A33 @ c_n
+    return A33 / k, c_n
+
+
 def fit_offset(mag: np.ndarray, *, min_samples: int = 50) -> MagCalibration:
     """The authors' magnetometer calibration: the centre of the algebraic ellipsoid, only.
 
@@ -211,17 +240,10 @@ def fit_offset(mag: np.ndarray, *, min_samples: int = 50) -> MagCalibration:
     n = m.shape[0]
     if n < max(min_samples, 9):
         raise ConfigurationError(f"fit_offset: {n} non-zero readings, need {max(min_samples, 9)}")
-    mu = m.mean(axis=0)
-    d = m - mu
-    scale = float(np.sqrt((d**2).sum(axis=1).mean()))
-    if scale <= 1e-9 * max(1.0, float(np.linalg.norm(mu))):
-        raise ConfigurationError("fit_offset: all readings are identical (the unit did not move)")
-    X, Y, Z = (d / scale).T
-    D = np.column_stack([X * X, Y * Y, Z * Z, 2 * X * Y, 2 * X * Z, 2 * Y * Z, 2 * X, 2 * Y, 2 * Z])
-    v, *_ = np.linalg.lstsq(D, np.ones(n), rcond=None)
-    A33 = np.array([[v[0], v[3], v[4]], [v[3], v[1], v[5]], [v[4], v[5], v[2]]])
+    mu, scale, x = _centred(m, "fit_offset")
+    v, *_ = np.linalg.lstsq(_design(x), np.ones(n), rcond=None)
     try:
-        c_n = -np.linalg.solve(A33, v[6:9])
+        A33, c_n = _quadric(v)
     except np.linalg.LinAlgError as exc:
         raise ConfigurationError("fit_offset: singular quadric, no centre") from exc
     k = 1.0 + c_n @ A33 @ c_n
