@@ -376,18 +376,9 @@ MODULE_LINES = 900
 
 #: Known functions and modules over the limits (``path:name`` / ``path``): may only shrink.
 LONG: set[str] = {
-    "imututorial/calibration/_hinge.py:hinge_axes",
-    "imututorial/calibration/_magnetic.py:fit_ellipsoid",
     "imututorial/io/chain.py:chain_from_dict",
-    "imututorial/methods/m1_kf_quest/__init__.py:orientation",
-    "imututorial/methods/m2_quat_ekf/__init__.py:orientation",
-    "imututorial/methods/m3_complementary/__init__.py:orientation",
-    "imututorial/methods/m3_complementary/__init__.py:track",
     "imututorial/methods/m3_complementary/_reference.py:_loop_aided",
-    "imututorial/methods/m4_chain_ekf/_chain.py:track_chain",
     "imututorial/methods/m4_chain_ekf/_reference.py:loop",
-    "imututorial/methods/m5_dh_ukf/_chain.py:track_chain",
-    "imututorial/methods/m5_dh_ukf/_model.py:arm_model",
     "imututorial/pipelines/budget.py:_sources",
     "imututorial/pipelines/budget.py:budget",
     "imututorial/pipelines/fragility.py:compute",

@@ -526,13 +526,11 @@ class _Loop:
 
 def _filter_loop(c: _Loop):
     """The filter from row ``c.start`` on with filterpy's EKF: predict with :func:`transition`,
-    the per-sample measurement if ``c.per_sample`` (QUEST of the sample, or the aided
-    attitude of the prediction, the magnetic gate, the acceleration low-pass), the sign
+    the per-sample measurement if ``c.per_sample`` (``_sample_measurement``), the sign
     match, the update with ``[gyro; q]`` and the renormalisation, the heading update (decoupled
     aiding). Returns ``(x, P, acc_lp, gate_state)``."""
-    p, z, acc, mag, held, xs, ptr = c.params, c.z, c.acc, c.mag, c.held, c.xs, c.ptr
-    up, north, ref, weights, acc_lp = c.up, c.north, c.ref, c.weights, c.acc_lp
-    gate, acc_alpha = c.gate, c.acc_alpha
+    p, z, xs, ptr, up, north = c.params, c.z, c.xs, c.ptr, c.up, c.north
+    gate, acc_lp = c.gate, c.acc_lp
     quest_fuse = p.aiding == "quest"
     ekf = _YunEKF(c.dt, p)
     ekf.Q = c.Q
@@ -545,37 +543,7 @@ def _filter_loop(c: _Loop):
         ekf.predict()
         heading = None
         if c.per_sample:
-            xq = ekf.x[3:]
-            qp = tuple((xq / math.sqrt(float(xq @ xq))).tolist())
-            m = None
-            if c.use_mag:
-                m = tuple(mag[j].tolist())
-                nm = m[0] * m[0] + m[1] * m[1] + m[2] * m[2]
-                if not (nm > 0.0 and math.isfinite(nm)):
-                    m = None
-                elif gate is not None and not gate.accept(m, rotate_inverse(qp, up)):
-                    m = None
-            qm = None
-            if m is not None and quest_fuse:
-                b = np.stack([acc[j], mag[j]])
-                bu = b / np.linalg.norm(b, axis=1, keepdims=True)
-                if abs(float(bu[0] @ bu[1])) <= p.parallel_threshold:
-                    qm = quest(b, ref, weights)
-                else:
-                    m = None
-            if qm is None:
-                a_j = tuple(acc[j].tolist())
-                if acc_alpha:  # low-passed in the reference frame (acc_lowpass_tau)
-                    aw = rotate(qp, a_j)
-                    if acc_lp is None:
-                        acc_lp = list(aw)
-                    else:
-                        acc_lp = [acc_lp[i] + acc_alpha * (aw[i] - acc_lp[i]) for i in range(3)]
-                    a_j = rotate_inverse(qp, tuple(acc_lp))
-                # inclination first; the heading as a second update (see the docstring)
-                qm = aided_attitude(qp, a_j, None, up, north)
-                heading = m
-            held[j] = m is None
+            qm, heading, acc_lp = _sample_measurement(c, j, ekf.x[3:], acc_lp, quest_fuse)
             z[j, 3:] = qm
         zj = z[j]
         xq = ekf.x
@@ -597,6 +565,46 @@ def _filter_loop(c: _Loop):
         xs[j] = x
         ptr[j] = np.trace(ekf.P)
     return ekf.x, ekf.P, acc_lp, None if gate is None else gate.state
+
+
+def _sample_measurement(c: _Loop, j: int, xq: np.ndarray, acc_lp, quest_fuse: bool):
+    """The quaternion measurement of row ``j`` built in the loop: QUEST of the sample (quest
+    aiding, the field usable and accepted by the gate, not parallel to gravity), else the
+    prediction ``xq`` with its inclination set by the (low-passed) accelerometer, the field
+    kept for the heading update. Sets ``c.held[j]``; returns ``(q, heading, acc_lp)``."""
+    p, acc, mag, up, north = c.params, c.acc, c.mag, c.up, c.north
+    qp = tuple((xq / math.sqrt(float(xq @ xq))).tolist())
+    m = None
+    if c.use_mag:
+        m = tuple(mag[j].tolist())
+        nm = m[0] * m[0] + m[1] * m[1] + m[2] * m[2]
+        if not (nm > 0.0 and math.isfinite(nm)):
+            m = None
+        elif c.gate is not None and not c.gate.accept(m, rotate_inverse(qp, up)):
+            m = None
+    qm = None
+    heading = None
+    if m is not None and quest_fuse:
+        b = np.stack([acc[j], mag[j]])
+        bu = b / np.linalg.norm(b, axis=1, keepdims=True)
+        if abs(float(bu[0] @ bu[1])) <= p.parallel_threshold:
+            qm = quest(b, c.ref, c.weights)
+        else:
+            m = None
+    if qm is None:
+        a_j = tuple(acc[j].tolist())
+        if c.acc_alpha:  # low-passed in the reference frame (acc_lowpass_tau)
+            aw = rotate(qp, a_j)
+            if acc_lp is None:
+                acc_lp = list(aw)
+            else:
+                acc_lp = [acc_lp[i] + c.acc_alpha * (aw[i] - acc_lp[i]) for i in range(3)]
+            a_j = rotate_inverse(qp, tuple(acc_lp))
+        # inclination first; the heading as a second update (see the docstring)
+        qm = aided_attitude(qp, a_j, None, up, north)
+        heading = m
+    c.held[j] = m is None
+    return qm, heading, acc_lp
 
 
 def orientation(
@@ -692,7 +700,7 @@ def orientation(
 
 def _setup(signals, g_ref, m_ref, p: Params, cov_gyro, dt, g_npose, m_npose, gyro_bias, state,
            engine):  # fmt: skip
-    """The :class:`_Loop` of one :func:`orientation` call (the measurements, the noise, the
+    """The ``_Loop`` of one :func:`orientation` call (the measurements, the noise, the
     magnetic gate, the low-pass, the filter before its first step) and ``q_ref`` (``None``
     against the world's references)."""
     acc, gyro, mag = signals.acc, signals.gyro, signals.mag
