@@ -352,20 +352,15 @@ FUNCTION_LINES = 100
 COMPILED_FUNCTION_LINES = 300
 MODULE_LINES = 900
 
-#: Known functions and modules over the limits (``path:name`` / ``path``): may only shrink.
-LONG: set[str] = {
-    "imututorial/calibration/_hinge.py:hinge_axes",
-    "imututorial/calibration/_magnetic.py:fit_ellipsoid",
-    "imututorial/methods/m1_kf_quest/__init__.py:orientation",
-    "imututorial/methods/m2_quat_ekf/__init__.py:orientation",
-    "imututorial/methods/m3_complementary/__init__.py:orientation",
-    "imututorial/methods/m3_complementary/__init__.py:track",
+#: The filters' own per-sample loops in the reference engines (the filterpy code the chapters
+#: read): like the compiled loops, one body, under the compiled limit.
+FILTER_LOOPS = {
     "imututorial/methods/m3_complementary/_reference.py:_loop_aided",
-    "imututorial/methods/m4_chain_ekf/_chain.py:track_chain",
     "imututorial/methods/m4_chain_ekf/_reference.py:loop",
-    "imututorial/methods/m5_dh_ukf/_chain.py:track_chain",
-    "imututorial/methods/m5_dh_ukf/_model.py:arm_model",
 }
+
+#: Known functions and modules over the limits (``path:name`` / ``path``): may only shrink.
+LONG: set[str] = set()
 
 
 def _compiled(node: ast.AST) -> bool:
@@ -381,7 +376,8 @@ def _long_functions() -> dict[str, str]:
         for node in ast.walk(tree):
             if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
                 lines = node.end_lineno - node.lineno + 1
-                limit = COMPILED_FUNCTION_LINES if _compiled(node) else FUNCTION_LINES
+                loop = _compiled(node) or f"{rel}:{node.name}" in FILTER_LOOPS
+                limit = COMPILED_FUNCTION_LINES if loop else FUNCTION_LINES
                 if lines > limit:
                     found[f"{rel}:{node.name}"] = (
                         f"{rel}:{node.lineno} {node.name} ({lines} > {limit})"
@@ -398,6 +394,12 @@ def test_functions_and_modules_a_screen_or_two_long():
     gone = sorted(key for key in LONG if key not in found)
     assert not new, "too long (split into named steps):\n  " + "\n  ".join(new)
     assert not gone, "mended, take out of LONG:\n  " + "\n  ".join(gone)
+    for key in FILTER_LOOPS:  # each exemption still names a loop over the plain limit
+        path, name = key.split(":")
+        tree = ast.parse((ROOT / path).read_text(encoding="utf-8"))
+        sizes = [n.end_lineno - n.lineno + 1 for n in ast.walk(tree)
+                 if isinstance(n, ast.FunctionDef) and n.name == name]  # fmt: skip
+        assert sizes and max(sizes) > FUNCTION_LINES, f"take {key} out of FILTER_LOOPS"
 
 
 def test_the_complexity_ratchet_lists_only_todays_offenders():
