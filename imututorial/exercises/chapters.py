@@ -20,11 +20,10 @@ import numpy as np
 from imututorial import conventions, twin
 from imututorial.evaluation.experiment import evaluate_wrist, reproduce_stored
 from imututorial.evaluation.metrics import cycle_windows, evaluate
-from imututorial.exercises import _answers
+from imututorial.exercises import _answers, inputs
 from imututorial.exercises.base import Feedback, close, register
 from imututorial.exercises.base import number as _number
 from imututorial.exercises.inputs import (
-    SETTLE,
     MethodTwin,
     compare_dict,
     hints,
@@ -35,6 +34,9 @@ from imututorial.io import datasets
 from imututorial.io.recording import IMU_COLUMNS, VICON_COLUMNS, read_session
 from imututorial.io.results import read_stored_results
 from imututorial.rotations import quaternion
+
+#: samples skipped at the start of a run (filter start-up), as in the method chapters
+SETTLE = inputs.SETTLE
 
 __all__ = [
     "SETTLE",

@@ -1,5 +1,6 @@
-"""Matplotlib figures of the paper's Section 4 (Figures 7 and 8), and :func:`figure_png`, the
-PNG bytes of any figure (for the atomic writers of :mod:`imututorial.io.files`)."""
+"""Matplotlib figures of the paper's Section 4 (Figures 7 and 8), and
+:func:`~imututorial.viz.plots.figure_png`, the PNG bytes of any figure (for the atomic writers
+of :mod:`imututorial.io.files`)."""
 
 from __future__ import annotations
 

@@ -110,11 +110,10 @@ from types import MappingProxyType
 
 from imututorial.methods.base import ArmInput, MethodSpec, Trajectory, check_engine, register
 from imututorial.methods.joint_chain import ChainTrajectory, ChainUnit
+from imututorial.methods.m5_dh_ukf import _model
 from imututorial.methods.m5_dh_ukf._chain import arm_chain_units, track_chain
 from imututorial.methods.m5_dh_ukf._engine import State, _assemble, _setup, fit_mounting
 from imututorial.methods.m5_dh_ukf._model import (
-    AUTHORS_T0,
-    NOMINAL_CLAVICLE_M,
     ArmModel,
     DHChain,
     SensorModel,
@@ -130,6 +129,12 @@ from imututorial.methods.m5_dh_ukf._params import (
 )
 from imututorial.methods.m5_dh_ukf._reference import _loop_filterpy
 from imututorial.methods.m5_dh_ukf._ukf import BatchedUKF
+
+#: The authors' root rotation (base frame x = subject's right, y = forward, z = up).
+AUTHORS_T0 = _model.AUTHORS_T0
+#: The nominal sternoclavicular joint → shoulder centre (``nominal.CLAVICLE_MM``, trunk frame
+#: x forward, y left, z up) in the DH base frame (x = subject's right, y forward, z up), m.
+NOMINAL_CLAVICLE_M: tuple[float, float, float] = _model.NOMINAL_CLAVICLE_M
 
 __all__ = [
     "AUTHORS_T0",

@@ -194,7 +194,7 @@ def arm_model(
     clavicle_offset_m: tuple[float, float, float] | None = None,
 ) -> ArmModel:
     """The DH arm models of the module doc (lengths in m; ``clavicle_offset_m`` in the base
-    frame, default the nominal :data:`NOMINAL_CLAVICLE_M`)."""
+    frame, default the nominal :data:`~imututorial.methods.m5_dh_ukf.NOMINAL_CLAVICLE_M`)."""
     if clavicle_offset_m is None:
         clavicle_offset_m = NOMINAL_CLAVICLE_M
     if side not in ("L", "R"):

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 from typing import Final
 
-from imututorial.io.recording import DataSet
+from imututorial.io.recording import DataSet as DataSet  # kept: documented in io.recording
 
 from . import _calibration, _data, _subject, _windows, _wrist
 from ._ablation import authors_code_ablation
@@ -75,7 +75,6 @@ __all__ = [
     "GIRDLE_SMOOTHING_S",
     "ORACLE",
     "WRISTS",
-    "DataSet",
     "Reproduction",
     "aligned_arms",
     "arm_frames",
