@@ -3,14 +3,18 @@
 Runs against ``_build/html`` (``make test`` builds the book strictly before pytest), served by
 a 127.0.0.1 HTTP server in a thread. Every request to any other host is recorded and aborted.
 
-* every page (``PAGE_BATCH`` at a time, each in a tab of its own): loads with no console
-  error, requests nothing but the local server, has its math typeset by the offline MathJax
-  (``mjx-container``), loads every image, shows no unrendered glue;
+* every page (at most ``PAGE_BATCH`` at once, each in a tab of its own; the next starts as
+  soon as the oldest is checked): loads with no console error, requests nothing but the local
+  server, has its math typeset by the offline MathJax (``mjx-container``), loads every image,
+  shows no unrendered glue; a page whose visit failed (a timeout) is visited once more, alone,
+  and only the second failure counts (the retries are listed in the report);
 * every embedded rerun viewer: the click loads the viewer, which fetches its recording
-  (HTTP 200). Software rendering on 2 cores draws only after 10-45 s, so the full check (a
-  screenshot of the viewer is not blank: enough pixels in the recordings' colours in the 3-D
-  view) runs on two pages only, a method chapter and the paper-numbers chapter; their
-  screenshots are written to ``_build/screenshots/``;
+  (HTTP 200), in the same visit as the page's checks. Software rendering on 2 cores draws only
+  after 10-45 s, so the full check (after the viewer's own READY message, screenshots of the
+  viewer until it is not blank, i.e. enough pixels in the recordings' colours in the 3-D view,
+  and two consecutive ones are equal: the viewer plays the recording back, and is paused)
+  runs on two pages only, a method chapter and the paper-numbers chapter; their screenshots
+  are written to ``_build/screenshots/``;
 * the search page finds "QUEST".
 
 Without ``_build/html`` the tests skip (fail when the environment variable ``CI`` is set: CI
@@ -28,6 +32,7 @@ import os
 import re
 import threading
 import time
+from collections import deque
 from pathlib import Path
 from urllib.parse import parse_qs, urlsplit
 
@@ -62,7 +67,7 @@ CHROMIUM_ARGS = [
 CANVAS_PAGES = ("book/method1-kf-quest.html", "book/paper-numbers.html")
 #: Pages loaded at once by the page check, each in a tab of its own: a page spends much of its
 #: load waiting (scripts, MathJax's fonts, images), so a few overlap well on two cores.
-PAGE_BATCH = 4
+PAGE_BATCH = 3
 #: Milliseconds a page of a batch may take to load, and then to typeset its math.
 PAGE_TIMEOUT_MS = 60_000
 #: Seconds allowed for a viewer to fetch its recording, and then to draw it.
@@ -76,7 +81,7 @@ MIN_COLOURED_PIXELS = 150
 PALETTE = np.array([c for k, c in _COLORS.items() if k != "Vicon"], dtype=float)
 GLUE_LEFTOVER = re.compile(r"\{glue(?::\w+)?\}|:glue:|glue:text")
 
-REPORT: dict = {"pages": {}, "viewers": {}}
+REPORT: dict = {"pages": {}, "viewers": {}, "retried": {}}
 
 
 def _pages() -> list[str]:
@@ -185,6 +190,20 @@ class Visit:
     def close(self):
         self.context.close()
 
+    def findings(self) -> dict:
+        """What was recorded since the last call (and is forgotten now): requests to other
+        hosts, HTTP errors, console and request errors, the number of requests."""
+        out = {
+            "foreign": sorted(set(self.foreign)),
+            "http_errors": {u: s for u, s in self.responses.items() if s >= 400},
+            "errors": list(self.errors),
+            "requests": len(self.requests),
+        }
+        for recorded in (self.foreign, self.errors, self.requests):
+            recorded.clear()
+        self.responses.clear()
+        return out
+
     def assert_clean(self, what: str):
         assert not self.foreign, f"{what}: requests to other hosts: {sorted(set(self.foreign))}"
         bad = {u: s for u, s in self.responses.items() if s >= 400}
@@ -212,58 +231,146 @@ def _inspect(visit: Visit, path: str, built: Path) -> dict:
             return imgs.filter(i => !(i.naturalWidth > 0)).map(i => i.currentSrc || i.src);
         }"""
     )
+    # late scripts (and their console errors): the fonts are loaded and the page's main thread
+    # is idle (Playwright's "networkidle" was tried: it missed on a few pages per run, with no
+    # request in flight, until its timeout)
+    page.evaluate(
+        """async (ms) => {
+            await document.fonts.ready;
+            await new Promise(r => requestIdleCallback(r, { timeout: ms }));
+        }""",
+        PAGE_TIMEOUT_MS,
+    )
     return {
         "has_math": has_math,
         "math": page.locator("mjx-container").count(),
         "images": page.evaluate("() => document.images.length"),
         "broken": broken,
         "leftover": GLUE_LEFTOVER.findall(page.inner_text("body")),
+        **visit.findings(),
     }
 
 
-@pytest.fixture(scope="module")
-def page_checks(built, server, browser) -> dict[str, dict]:
-    """Every page visited, PAGE_BATCH at a time (one tab each, in a context of its own): for
-    each, what test_page asserts, or the error that stopped its inspection."""
-    checks: dict[str, dict] = {}
-    pages = _pages()
-    for k in range(0, len(pages), PAGE_BATCH):
-        started = time.perf_counter()
-        visits = {path: Visit(browser, server) for path in pages[k : k + PAGE_BATCH]}
+def _load_viewer(visit: Visit, path: str, built: Path, k: int):
+    """Click the ``k``-th viewer of the page: (its iframe, the recording's URL, seconds from the
+    click to the recording's response); asserts that the response is a 200."""
+    page = visit.page
+    box = page.locator(".imututorial-rerun").nth(k)
+    rrd = box.get_attribute("data-rrd")
+    assert (built / rrd).is_file(), f"{path}: {rrd} is not published at the HTML root"
+    assert page.locator("iframe").count() == k, "a viewer loaded before its click"
+    expected = f"{visit.base}/{rrd}"
+    clicked = time.perf_counter()
+    with page.expect_response(lambda r: r.url == expected, timeout=FETCH_TIMEOUT_S * 1000) as got:
+        box.locator("button").click()
+    frame_el = box.locator("iframe")
+    url = parse_qs(urlsplit(frame_el.get_attribute("src")).query)["url"][0]
+    assert url == expected, f"{path}: viewer opened on {url}"
+    status = got.value.status
+    assert status == 200, f"{path}: {url} returned {status}"
+    return frame_el, url, time.perf_counter() - clicked
+
+
+def _fetch_viewers(visit: Visit, path: str, built: Path) -> dict:
+    """Every viewer of a page whose checks are done: clicked, its recording fetched."""
+    boxes = visit.page.locator(".imututorial-rerun").count()
+    assert boxes >= 1, f"{path}: no embedded viewer"
+    fetched = [round(_load_viewer(visit, path, built, k)[2], 1) for k in range(boxes)]
+    return {"fetched_s": max(fetched), "check": "recording fetched", **visit.findings()}
+
+
+def _check(visit: Visit, path: str, built: Path, fetch: bool) -> dict:
+    check = _inspect(visit, path, built)
+    if fetch:
         try:
-            failed = {}
-            for path, visit in visits.items():
+            check["viewer"] = _fetch_viewers(visit, path, built)
+        except AssertionError as exc:  # reported by test_viewer; a timeout is retried
+            check["viewer"] = {"failed": str(exc)}
+    return check
+
+
+class PageChecks:
+    """Every page visited, at most ``PAGE_BATCH`` at once (one tab each, in a context of its
+    own; a new one starts as soon as the oldest is checked): for each, what test_page asserts,
+    or the error that stopped its inspection. A page whose visit failed (a timeout) is visited
+    once more, alone, and only the second failure counts. The viewers of the pages that are
+    not in _canvas_pages() are clicked in the same visit (test_viewer reads the result); the
+    visits of the canvas pages are kept open for test_viewer."""
+
+    def __init__(self, built: Path, server: str, browser):
+        self.built, self.server, self.browser = built, server, browser
+        self.checks: dict[str, dict] = {}
+        self.held: dict[str, Visit] = {}
+        self.canvas = set(_canvas_pages())
+        self.fetch = set(_viewer_pages()) - self.canvas
+
+    def _start(self, path: str):
+        visit = Visit(self.browser, self.server)
+        try:
+            visit.page.goto(f"{self.server}/{path}", wait_until="commit")
+        except Exception:
+            visit.close()
+            raise
+        return visit
+
+    def _finish(self, path: str, visit: Visit, started: float) -> dict:
+        try:
+            check = _check(visit, path, self.built, path in self.fetch)
+        except Exception:
+            visit.close()
+            raise
+        # the pages overlap: the time is since this page's navigation started
+        check["seconds"] = round(time.perf_counter() - started, 1)
+        if path in self.canvas:
+            self.held[path] = visit
+        else:
+            visit.close()
+        return check
+
+    def run(self, pages: list[str]) -> None:
+        waiting, open_, failed = deque(pages), deque(), {}
+        while waiting or open_:
+            while waiting and len(open_) < PAGE_BATCH:
+                path = waiting.popleft()
                 try:
-                    visit.page.goto(f"{server}/{path}", wait_until="commit")
-                except Exception as exc:  # reported by this page's test, the others go on
+                    open_.append((path, time.perf_counter(), self._start(path)))
+                except Exception as exc:  # retried below
                     failed[path] = f"{type(exc).__name__}: {exc}"
-            for path, visit in visits.items():
-                if path in failed:
-                    checks[path] = {"failed": failed[path]}
-                    continue
+            if open_:
+                path, started, visit = open_.popleft()
                 try:
-                    checks[path] = _inspect(visit, path, built)
-                except Exception as exc:  # a timeout: reported by this page's test
-                    checks[path] = {"failed": f"{type(exc).__name__}: {exc}"}
-                # the batch's pages load together: the time is since the batch started
-                checks[path]["seconds_in_batch"] = round(time.perf_counter() - started, 1)
-            # late console errors (scripts that run after load)
-            next(iter(visits.values())).page.wait_for_timeout(300)
-            for path, visit in visits.items():
-                checks[path]["foreign"] = sorted(set(visit.foreign))
-                checks[path]["http_errors"] = {u: c for u, c in visit.responses.items() if c >= 400}
-                checks[path]["errors"] = list(visit.errors)
-                checks[path]["requests"] = len(visit.requests)
-        finally:
-            for visit in visits.values():
-                visit.close()
-    return checks
+                    self.checks[path] = self._finish(path, visit, started)
+                except Exception as exc:  # retried below
+                    failed[path] = f"{type(exc).__name__}: {exc}"
+        for path, first in failed.items():
+            started = time.perf_counter()
+            try:
+                self.checks[path] = self._finish(path, self._start(path), started)
+            except Exception as exc:  # reported by this page's test
+                self.checks[path] = {"failed": f"{type(exc).__name__}: {exc}"}
+            self.checks[path]["retried"] = first
+
+    def close(self) -> None:
+        for visit in self.held.values():
+            visit.close()
+
+
+@pytest.fixture(scope="module")
+def page_checks(built, server, browser):
+    checks = PageChecks(built, server, browser)
+    try:
+        checks.run(_pages())
+        yield checks
+    finally:
+        checks.close()
 
 
 @pytest.mark.parametrize("path", _ids(_pages()))
 def test_page(path, page_checks):
     """Loads cleanly, math typeset, images loaded, no glue left over."""
-    check = page_checks[path]
+    check = page_checks.checks[path]
+    if "retried" in check:
+        REPORT["retried"][path] = check["retried"]
     assert "failed" not in check, f"{path}: {check.get('failed')}"
     assert not check["foreign"], f"{path}: requests to other hosts: {check['foreign']}"
     assert not check["http_errors"], f"{path}: HTTP errors {check['http_errors']}"
@@ -274,7 +381,7 @@ def test_page(path, page_checks):
     )
     if check["has_math"]:
         assert check["math"] > 0, f"{path}: math in the source but nothing typeset"
-    keys = ("seconds_in_batch", "math", "images", "requests")
+    keys = ("seconds", "math", "images", "requests")
     REPORT["pages"][path] = {k: check[k] for k in keys}
 
 
@@ -290,58 +397,100 @@ def _coloured_pixels(png: bytes) -> tuple[int, float]:
     return int((distance.min(axis=-1) < 30).sum()), float(rgb.mean(axis=2).std())
 
 
+#: Marks an iframe whose viewer has started: rerun's index.html posts "READY" to the parent.
+_READY_LISTENER = """() => window.addEventListener("message", e => {
+    if (e.data !== "READY") return;
+    for (const f of document.querySelectorAll("iframe.imututorial-rerun-frame"))
+        if (f.contentWindow === e.source) f.dataset.viewerReady = "1";
+})"""
+
+
+def _draw(visit: Visit, path: str, built: Path) -> dict:
+    """The first viewer of a loaded page, clicked, checked down to its drawn canvas: screenshots
+    until the recordings' colours are drawn and two consecutive ones are equal (the viewer plays
+    the recording back when it has loaded: it is paused with Space once seen to change)."""
+    page = visit.page
+    assert page.locator(".imututorial-rerun").count() >= 1, f"{path}: no embedded viewer"
+    page.evaluate(_READY_LISTENER)
+    clicked = time.perf_counter()
+    frame_el, url, fetched = _load_viewer(visit, path, built, 0)
+    page.locator("iframe[data-viewer-ready]").wait_for(
+        state="attached", timeout=FETCH_TIMEOUT_S * 1000
+    )
+    ready = time.perf_counter() - clicked
+    frame_el.scroll_into_view_if_needed()
+    canvas = page.frame_locator("iframe.imututorial-rerun-frame").first.locator("canvas")
+    previous, coloured, std, pauses = None, 0, 0.0, 0
+    while True:
+        png = frame_el.screenshot(timeout=DRAW_TIMEOUT_S * 1000)
+        coloured, std = _coloured_pixels(png)
+        if coloured >= MIN_COLOURED_PIXELS and png == previous:
+            break
+        assert time.perf_counter() - clicked < FETCH_TIMEOUT_S + DRAW_TIMEOUT_S, (
+            f"{path}: the viewer of {url} drew nothing that settled (coloured pixels "
+            f"{coloured}, std {std:.1f}, paused {pauses} times)"
+        )
+        if coloured >= MIN_COLOURED_PIXELS and previous is not None:
+            canvas.press("Space")  # play/pause: the next screenshot is the new reference
+            pauses, previous = pauses + 1, None
+        else:
+            previous = png if coloured >= MIN_COLOURED_PIXELS else None
+    assert std > 10, f"{path}: the viewer is nearly uniform (std {std:.1f})"
+    SCREENSHOTS.mkdir(parents=True, exist_ok=True)
+    (SCREENSHOTS / f"{Path(path).stem}-viewer.png").write_bytes(png)
+    return {
+        "fetched_s": round(fetched, 1),
+        "ready_s": round(ready, 1),
+        "drawn_s": round(time.perf_counter() - clicked, 1),
+        "coloured": coloured,
+        "pauses": pauses,
+        "check": "canvas",
+        **visit.findings(),
+    }
+
+
+def _canvas_check(page_checks: PageChecks, path: str) -> dict:
+    """_draw on the page's visit of the page checks (a new visit without one); a timeout is
+    retried once in a new visit."""
+    built, first = page_checks.built, None
+    for attempt in range(2):
+        visit = page_checks.held.pop(path, None)
+        if visit is None:
+            visit = Visit(page_checks.browser, page_checks.server)
+            visit.goto(path)
+        try:
+            record = _draw(visit, path, built)
+            break
+        except AssertionError:
+            raise
+        except Exception as exc:
+            if attempt:
+                raise
+            first = f"{type(exc).__name__}: {exc}"
+        finally:
+            visit.close()
+    if first:
+        record["retried"] = first
+    return record
+
+
 @pytest.mark.parametrize("path", _ids(_viewer_pages()))
-def test_viewer(path, built, server, browser):
+def test_viewer(path, page_checks):
     """The click loads the viewer, which fetches the recording; on two pages it draws."""
     started = time.perf_counter()
-    visit = Visit(browser, server)
-    record: dict = {}
-    try:
-        visit.goto(path)
-        page = visit.page
-        boxes = page.locator(".imututorial-rerun")
-        assert boxes.count() >= 1, f"{path}: no embedded viewer"
-        for k in range(boxes.count()):
-            box = boxes.nth(k)
-            rrd = box.get_attribute("data-rrd")
-            assert (built / rrd).is_file(), f"{path}: {rrd} is not published at the HTML root"
-            assert page.locator("iframe").count() == k, "a viewer loaded before its click"
-            box.locator("button").click()
-            frame_el = box.locator("iframe")
-            frame_el.wait_for(state="attached", timeout=10_000)
-            src = frame_el.get_attribute("src")
-            url = parse_qs(urlsplit(src).query)["url"][0]
-            assert url == f"{server}/{rrd}", f"{path}: viewer opened on {url}"
-            clicked = time.perf_counter()
-            while url not in visit.responses:
-                assert time.perf_counter() - clicked < FETCH_TIMEOUT_S, (
-                    f"{path}: the viewer did not fetch {rrd} within {FETCH_TIMEOUT_S:.0f} s"
-                )
-                page.wait_for_timeout(500)
-            assert visit.responses[url] == 200, f"{path}: {url} returned {visit.responses[url]}"
-            record["fetched_s"] = round(time.perf_counter() - clicked, 1)
-            if path in _canvas_pages():
-                frame_el.scroll_into_view_if_needed()
-                coloured, std = 0, 0.0
-                while coloured < MIN_COLOURED_PIXELS:
-                    assert time.perf_counter() - clicked < FETCH_TIMEOUT_S + DRAW_TIMEOUT_S, (
-                        f"{path}: the viewer of {rrd} drew nothing (coloured pixels {coloured}, "
-                        f"std {std:.1f})"
-                    )
-                    page.wait_for_timeout(2000)
-                    coloured, std = _coloured_pixels(frame_el.screenshot())
-                page.wait_for_timeout(2000)  # let the time series finish drawing
-                coloured, std = _coloured_pixels(frame_el.screenshot())
-                record.update(drawn_s=round(time.perf_counter() - clicked, 1), coloured=coloured)
-                assert std > 10, f"{path}: the viewer is nearly uniform (std {std:.1f})"
-                SCREENSHOTS.mkdir(parents=True, exist_ok=True)
-                page.screenshot(path=str(SCREENSHOTS / f"{Path(path).stem}-viewer.png"))
-        visit.assert_clean(path)
-        record["seconds"] = round(time.perf_counter() - started, 1)
-        record["check"] = "canvas" if path in _canvas_pages() else "recording fetched"
-        REPORT["viewers"][path] = record
-    finally:
-        visit.close()
+    if path in page_checks.canvas:
+        record = _canvas_check(page_checks, path)
+    else:
+        check = page_checks.checks[path]
+        assert "failed" not in check, f"{path}: {check['failed']}"
+        record = check["viewer"]
+    assert "failed" not in record, record["failed"]
+    assert not record["foreign"], f"{path}: requests to other hosts: {record['foreign']}"
+    assert not record["http_errors"], f"{path}: HTTP errors {record['http_errors']}"
+    assert not record["errors"], f"{path}: " + "\n".join(record["errors"])
+    keys = ("fetched_s", "ready_s", "drawn_s", "coloured", "pauses", "check", "retried")
+    REPORT["viewers"][path] = {k: record[k] for k in keys if k in record}
+    REPORT["viewers"][path]["seconds"] = round(time.perf_counter() - started, 1)
 
 
 def test_every_recording_is_embedded(built):
