@@ -65,8 +65,8 @@ CHROMIUM_ARGS = [
 #: a method chapter and the paper-numbers chapter (which has a recording only with the
 #: authors' data; another chapter's viewer stands in without it, see _canvas_pages).
 CANVAS_PAGES = ("book/method1-kf-quest.html", "book/paper-numbers.html")
-#: Pages loaded at once by the page check, each in a tab of its own: a page spends much of its
-#: load waiting (scripts, MathJax's fonts, images), so a few overlap well on two cores.
+#: Pages open at once in the page check, each in a tab of its own (the next is opened as soon
+#: as the oldest is checked): on two cores three keep both busy while one is being inspected.
 PAGE_BATCH = 3
 #: Milliseconds a page of a batch may take to load, and then to typeset its math.
 PAGE_TIMEOUT_MS = 60_000
