@@ -3,7 +3,7 @@
 The only way truth reaches a method: ``m4_chain_ekf.Params.oracle(truth)`` and
 ``m5_dh_ukf.Params.oracle(truth)`` take the flat mapping of a twin truth file (what
 :func:`imututorial.twin.read_truth` returns and
-:attr:`imututorial.pipelines.reproduce.DataSet.truth` holds: ``"group/name" -> array``) and replace
+:attr:`imututorial.io.recording.DataSet.truth` holds: ``"group/name" -> array``) and replace
 the nominal geometry of
 :mod:`imututorial.methods.nominal` by the subject's. This module reads data; it does not
 import the twin. The oracle shows what a perfect model buys; the honest results are the
@@ -69,7 +69,7 @@ def _get(truth: Mapping, key: str) -> np.ndarray:
     if key not in truth:
         raise ConfigurationError(
             f"oracle preset: the truth mapping has no {key!r} (a twin truth file of the "
-            "analysis session is needed: imututorial.pipelines.reproduce.DataSet.truth)"
+            "analysis session is needed: imututorial.io.recording.DataSet.truth)"
         )
     return np.asarray(truth[key], dtype=float)
 

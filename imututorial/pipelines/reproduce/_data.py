@@ -24,7 +24,8 @@ def load_dataset(
 
     The subject's segment lengths are read from the ``lengths.csv`` beside the analysis
     session when there is one (:func:`imututorial.io.lengths.read_lengths`: columns
-    ``side,segment,length_mm``, rows ``L,upper_arm,312`` …) into :attr:`DataSet.lengths`.
+    ``side,segment,length_mm``, rows ``L,upper_arm,312`` …) into
+    :attr:`~imututorial.io.recording.DataSet.lengths`.
 
     Raises
     ------

@@ -53,9 +53,9 @@ def session_lengths(
 
     In this order: ``lengths_mm`` (``(upper arm, forearm)`` for both arms, or a mapping side →
     pair; checked to be plausible, :func:`imututorial.io.lengths.check_lengths`), else the
-    data set's ``lengths.csv`` (:attr:`DataSet.lengths`), else the authors' 280/265 mm when
-    the analysis session is the authors' ``UpS10.mat`` recognised by content
-    (:func:`imututorial.io.lengths.is_authors_recording`, whatever the file is called), else
+    data set's ``lengths.csv`` (:attr:`~imututorial.io.recording.DataSet.lengths`), else the
+    authors' 280/265 mm when the analysis session is the authors' ``UpS10.mat`` recognised by
+    content (:func:`imututorial.io.lengths.is_authors_recording`, whatever the file is called), else
     Winter's segment-length fractions of a 1.69 m stature
     (:func:`imututorial.io.lengths.anthropometric_lengths`) with a
     :class:`~imututorial.errors.FallbackWarning` naming what was assumed.
