@@ -55,8 +55,10 @@ if TYPE_CHECKING:  # pragma: no cover - an annotation only: the readers stay fre
 __all__ = [
     "IMU_COLUMNS",
     "LIMB_MATRIX_COLUMNS",
+    "UNITS",
     "UPS_LABELS",
     "VICON_COLUMNS",
+    "VICON_OBJECTS",
     "DataSet",
     "ImuStream",
     "Session",
@@ -84,6 +86,24 @@ IMU_COLUMNS: Mapping[str, Any] = MappingProxyType(
         "host_time_us": 62,  # µs since the Unix epoch
     }
 )
+#: The Vicon objects of the authors' files, in their order; the first nine are the IMUs of the
+#: same names (:data:`UNITS`), the last two are markers on the back and the pelvis.
+VICON_OBJECTS: tuple[str, ...] = (
+    "cam_imu",
+    "L_lower_arm",
+    "Trunk",
+    "R_upper_arm",
+    "R_lower_arm",
+    "R_Shoulder",
+    "L_upper_arm",
+    "L_Shoulder",
+    "Pelvis",
+    "Back_vic",
+    "Pelvis_vic",
+)
+#: The nine IMUs of the authors' sessions, in their files' order.
+UNITS: tuple[str, ...] = VICON_OBJECTS[:9]
+
 #: Channel names of ``q.imu.labels`` (column c of a limb matrix carries ``UPS_LABELS[c]``).
 UPS_LABELS: tuple[str, ...] = (
     "timestamp", "magx", "magy", "magz", "accx", "accy", "accz", "acc2x", "acc2y", "acc2z",

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from imututorial.conventions import GRAVITY
+from imututorial.io.recording import VICON_OBJECTS
 from imututorial.twin.body import Anthropometry, SegmentState, rotation_about
 from imututorial.twin.config import ImuErrors, MagneticDisturbance
 
@@ -42,19 +43,7 @@ LIMB_SENSOR_IDS: dict[str, str] = {
     "L_Shoulder": "GDVFNDU",
 }
 #: Vicon objects in the real files' order; the first nine sit on the units of the same name.
-CLUSTERS: tuple[str, ...] = (
-    "cam_imu",
-    "L_lower_arm",
-    "Trunk",
-    "R_upper_arm",
-    "R_lower_arm",
-    "R_Shoulder",
-    "L_upper_arm",
-    "L_Shoulder",
-    "Pelvis",
-    "Back_vic",
-    "Pelvis_vic",
-)
+CLUSTERS: tuple[str, ...] = VICON_OBJECTS
 
 
 def _frame(x: tuple[float, float, float], z: tuple[float, float, float]) -> np.ndarray:

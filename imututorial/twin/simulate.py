@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from imututorial.conventions import DT, MM_PER_M, SAMPLE_RATE_HZ
-from imututorial.io.recording import IMU_COLUMNS, LIMB_MATRIX_COLUMNS
+from imututorial.io.recording import IMU_COLUMNS, LIMB_MATRIX_COLUMNS, UNITS
 from imututorial.rotations import so3
 from imututorial.rotations.quaternion import conjugate, multiply
 from imututorial.twin.body import Body, SegmentState, forward, rotation_about
@@ -85,17 +85,7 @@ TABLE_STEP_M = (0.008, 0.095)
 
 def _table_layout(rng: np.random.Generator) -> dict[str, tuple[np.ndarray, float]]:
     """Units lying in a row on the table (as in UpS1): position (m) and yaw of each."""
-    order = [
-        "cam_imu",
-        "L_lower_arm",
-        "Trunk",
-        "R_upper_arm",
-        "R_lower_arm",
-        "R_Shoulder",
-        "L_upper_arm",
-        "L_Shoulder",
-        "Pelvis",
-    ]
+    order = list(UNITS)
     out = {}
     for i, limb in enumerate(order):
         x0, y0, z0 = TABLE_ORIGIN_M

@@ -18,6 +18,7 @@ import pytest
 import scipy.io
 
 from imututorial.errors import DataFormatError, DataNotFoundError
+from imututorial.io import recording
 from imututorial.io.matfile import load_mat
 from imututorial.io.recording import (
     IMU_COLUMNS,
@@ -40,19 +41,7 @@ LIMB_IDS = {
     "L_lower_arm": "ZOBROGT",
     "L_Shoulder": "GDVFNDU",
 }
-VICON_OBJECTS = [
-    "cam_imu",
-    "L_lower_arm",
-    "Trunk",
-    "R_upper_arm",
-    "R_lower_arm",
-    "R_Shoulder",
-    "L_upper_arm",
-    "L_Shoulder",
-    "Pelvis",
-    "Back_vic",
-    "Pelvis_vic",
-]
+VICON_OBJECTS = list(recording.VICON_OBJECTS)  # the real files' order
 #: The Vicon objects sitting on the IMUs (the two ``*_vic`` objects are extra markers).
 BODY_CLUSTERS = VICON_OBJECTS[:9]
 

@@ -15,24 +15,13 @@ import pandas as pd
 import pytest
 
 from imututorial.errors import ConfigurationError, DataFormatError, DataNotFoundError
+from imututorial.io import recording
 from imututorial.io.paper import RUNS
 from imututorial.io.results import STORED_METHODS, StoredResults, read_stored_results
 
 N = 1601
 NPIDXS = [1, 272, 394, 529, 661, 779, 906, 1034, 1147, 1271, 1601]
-VICON_OBJECTS = [
-    "cam_imu",
-    "L_lower_arm",
-    "Trunk",
-    "R_upper_arm",
-    "R_lower_arm",
-    "R_Shoulder",
-    "L_upper_arm",
-    "L_Shoulder",
-    "Pelvis",
-    "Back_vic",
-    "Pelvis_vic",
-]
+VICON_OBJECTS = list(recording.VICON_OBJECTS)  # the real files' order
 #: CSV prefix of each method in L_EF_wrist_trajectories.csv
 CSV_PREFIX = {"5": "method5", "4": "method4"}
 H5_BASE = {"5": "resdata2/pep/Pep_or", "4": "resdata2/Bleser/or"}
