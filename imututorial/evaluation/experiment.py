@@ -19,7 +19,8 @@ import pandas as pd
 from imututorial.errors import ConfigurationError
 from imututorial.evaluation.alignment import Alignment, Mode, align
 from imututorial.evaluation.metrics import Evaluation, evaluate
-from imututorial.io.files import atomic_write_text, markdown_table
+from imututorial.io.files import markdown_table
+from imututorial.io.outputs import OutputFolder
 from imututorial.io.paper import TRIALS, RunProtocol, published_table1, published_table2
 from imututorial.io.results import StoredResults
 
@@ -338,14 +339,26 @@ class PaperTables:
                         )
         return pd.DataFrame(rows)
 
-    def write(self, out_dir: str | Path) -> list[Path]:
-        """Write ``table1``/``table2`` as CSV and Markdown into ``out_dir`` (atomically)."""
-        out = Path(out_dir)
-        out.mkdir(parents=True, exist_ok=True)
-        written = []
+    def files(self) -> dict[str, bytes]:
+        """``table1``/``table2`` as CSV and Markdown: file name → content."""
+        files = {}
         for name, df in (("table1", self.table1), ("table2", self.table2)):
             df = df.drop(columns=["E_decimals", "C_decimals"])
-            written.append(atomic_write_text(out / f"{name}.csv", df.to_csv(index=False)))
+            files[f"{name}.csv"] = df.to_csv(index=False).encode("utf-8")
             text = markdown_table(formatted(getattr(self, name)))
-            written.append(atomic_write_text(out / f"{name}.md", text + "\n"))
-        return written
+            files[f"{name}.md"] = (text + "\n").encode("utf-8")
+        return files
+
+    def write(
+        self, out_dir: str | Path, *, force: bool = True, force_hint: str = "force=True"
+    ) -> list[Path]:
+        """Write :meth:`files` into ``out_dir``, all at once.
+
+        Through :class:`imututorial.io.outputs.OutputFolder`: earlier outputs in ``out_dir``
+        are replaced where ``force`` (the default); any file imututorial did not write there
+        stops it before anything is written.
+        """
+        with OutputFolder(out_dir, force=force, force_hint=force_hint) as folder:
+            for name, data in self.files().items():
+                folder.write_bytes(name, data)
+        return folder.written

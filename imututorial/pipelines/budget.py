@@ -59,7 +59,8 @@ import numpy as np
 import pandas as pd
 
 from imututorial.errors import ConfigurationError, FallbackWarning
-from imututorial.io.files import atomic_write_bytes, markdown_table
+from imututorial.io.files import markdown_table
+from imututorial.io.outputs import OutputFolder
 from imututorial.pipelines.population import (
     SUBJECT_COLUMNS,
     evaluate_subject,
@@ -794,11 +795,19 @@ def _markdown(result: BudgetResult, reference: str = "vicon") -> str:
     return "\n".join(lines)
 
 
-def write_budget(result: BudgetResult, out_dir: str | Path) -> list[Path]:
+def write_budget(
+    result: BudgetResult,
+    out_dir: str | Path,
+    *,
+    force: bool = True,
+    force_hint: str = "force=True",
+) -> list[Path]:
     """``budget_per_subject.csv``, ``budget_deltas.csv``, ``budget_summary.csv`` (with a
     Frictionless ``datapackage.json`` describing their columns), ``budget_summary.md``,
     ``budget_tornado.png`` and the failures (if any). Every file is built in memory first and
-    written atomically."""
+    written at once through :class:`imututorial.io.outputs.OutputFolder` (earlier outputs
+    replaced where ``force``; a file imututorial did not write in ``out_dir`` stops it before
+    anything is written)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -834,6 +843,7 @@ def write_budget(result: BudgetResult, out_dir: str | Path) -> list[Path]:
     files["budget_summary.md"] = _markdown(result).encode()
     fig = plot_tornado(result)
     files["budget_tornado.png"] = figure_png(fig)
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    return [atomic_write_bytes(out / n, data) for n, data in files.items()]
+    with OutputFolder(out_dir, force=force, force_hint=force_hint) as folder:
+        for n, data in files.items():
+            folder.write_bytes(n, data)
+    return folder.written

@@ -35,8 +35,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import shutil
-import tempfile
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -58,6 +56,7 @@ from imututorial.conventions import MM_PER_M
 from imututorial.errors import ConfigurationError, DataFormatError
 from imututorial.io.chain import Chain
 from imututorial.io.imu_table import ImuTable
+from imututorial.io.outputs import OutputFolder
 from imututorial.rotations import quaternion as quat
 
 __all__ = [
@@ -671,22 +670,23 @@ def _csv(header: Mapping[str, str], cols: Mapping[str, np.ndarray]) -> str:
 
 
 def write_outputs(
-    track: ChainTrack, out: str | Path, *, source: str = "", force: bool = False
+    track: ChainTrack,
+    out: str | Path,
+    *,
+    source: str = "",
+    force: bool = False,
+    force_hint: str = "force=True",
 ) -> list[Path]:
-    """Write ``track`` into the folder ``out`` (module docstring), atomically.
+    """Write ``track`` into the folder ``out`` (module docstring), all at once.
 
-    ``out`` must not exist unless ``force`` (then it is replaced as a whole, only after the new
-    folder is complete). Returns the files written.
+    Through :class:`imututorial.io.outputs.OutputFolder`: ``out`` must be missing or empty,
+    or, with ``force``, hold only earlier outputs (its manifest's files), which are replaced
+    once the new files are complete; any other file in ``out`` stops it before anything is
+    written. Returns the files written.
     """
     # lazy: pandas (kept out of this module's import)
     from imututorial.viz.rerun import save_chain_recording
 
-    out = Path(out)
-    if out.exists() and not force:
-        raise ConfigurationError(f"{out} exists: pass --force (force=True) to replace it")
-    if out.exists() and not out.is_dir():
-        raise ConfigurationError(f"{out} exists and is not a folder")
-    out.parent.mkdir(parents=True, exist_ok=True)
     header = {
         "method": track.method,
         "params": repr(track.params),
@@ -696,8 +696,7 @@ def write_outputs(
     if track.six_d:
         header["world"] = "z up; heading relative to the start"
         header["mode"] = SIX_D_NOTE
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
-    try:
+    with OutputFolder(out, force=force, force_hint=force_hint) as folder:
         cols: dict[str, np.ndarray] = {"time": track.time}
         for name, q in track.q_world_sensor.items():
             for j, ax in enumerate("wxyz"):
@@ -710,14 +709,14 @@ def write_outputs(
             "columns": "<segment>_q*: unit -> world (w, x, y, z); <segment>_segment_q*: "
             "segment -> world",
         }
-        (tmp / "orientations.csv").write_text(_csv(orient_head, cols), encoding="utf-8")
+        folder.write_text("orientations.csv", _csv(orient_head, cols))
         if track.joints:
             pos: dict[str, np.ndarray] = {"time": track.time}
             for name, (_, distal) in track.joints.items():
                 for j, ax in enumerate("xyz"):
                     pos[f"{name}_distal_{ax}_m"] = distal[:, j]
             pos_head = {**header, "columns": "distal joint of each segment, m, root at origin"}
-            (tmp / "positions.csv").write_text(_csv(pos_head, pos), encoding="utf-8")
+            folder.write_text("positions.csv", _csv(pos_head, pos))
         if track.rmse:
             rows = [{"segment": k, **dict(v)} for k, v in track.rmse.items()]
             import pandas as pd
@@ -729,10 +728,10 @@ def write_outputs(
             }
             text = "".join(f"# {k}: {v}\n" for k, v in err_head.items())
             text += pd.DataFrame(rows).to_csv(index=False)
-            (tmp / "errors.csv").write_text(text, encoding="utf-8")
+            folder.write_text("errors.csv", text)
         errs = {k: np.degrees(v["total"]) for k, v in track.errors.items()}
         save_chain_recording(
-            tmp / "track.rrd",
+            folder.file("track.rrd"),
             track.time,
             track.q_world_sensor,
             joints=track.joints,
@@ -740,16 +739,4 @@ def write_outputs(
             errors_deg=errs,
             recording_name=f"track-{track.method}",
         )
-        names = sorted(p.name for p in tmp.iterdir())
-        if out.exists():
-            old = out.with_name(f".{out.name}.old")
-            shutil.rmtree(old, ignore_errors=True)
-            out.rename(old)
-            tmp.rename(out)
-            shutil.rmtree(old, ignore_errors=True)
-        else:
-            tmp.rename(out)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-    return [out / n for n in names]
+    return sorted(folder.written)

@@ -23,6 +23,7 @@ import numpy as np
 from imututorial.errors import ConfigurationError, DataFormatError, DataNotFoundError
 from imututorial.io.files import temp_file_beside
 from imututorial.io.lengths import LENGTHS_FILE, SegmentLengths, write_lengths
+from imututorial.io.outputs import OutputFolder
 from imututorial.io.recording import UPS_LABELS
 from imututorial.twin.sensors import LIMB_SENSOR_IDS
 from imututorial.twin.simulate import TwinSession
@@ -165,25 +166,25 @@ def write_session(
 
 
 def write_sessions(
-    sessions: dict[str, TwinSession], directory: str | Path, *, overwrite: bool = False
+    sessions: dict[str, TwinSession],
+    directory: str | Path,
+    *,
+    overwrite: bool = False,
+    force_hint: str = "overwrite=True",
 ) -> list[Path]:
     """Write every session and the folder's ``lengths.csv``
-    (:func:`imututorial.twin.writer.measured_lengths` of the analysis session; refusing
-    before writing anything if a target exists)."""
-    out = output_folder(directory)
-    lengths_path = out / LENGTHS_FILE
-    if not overwrite:
+    (:func:`imututorial.twin.writer.measured_lengths` of the analysis session) into
+    ``directory``, all at once through :class:`imututorial.io.outputs.OutputFolder`:
+    ``directory`` must be missing or empty, or, with ``overwrite``, hold only earlier outputs
+    of imututorial (replaced once the new files are complete); any other file there stops it
+    before anything is written."""
+    with OutputFolder(directory, force=overwrite, force_hint=force_hint) as folder:
         for s in sessions.values():
-            for p in (out / f"{s.name}.mat", out / f"{s.name}_truth.h5"):
-                _check_target(p, overwrite)
+            for p in write_session(s, folder.staging, overwrite=True):
+                folder.file(p.name)
         if "analysis" in sessions:
-            _check_target(lengths_path, overwrite)
-    paths: list[Path] = []
-    for s in sessions.values():
-        paths += write_session(s, out, overwrite=overwrite)
-    if "analysis" in sessions:
-        paths.append(write_lengths(lengths_path, measured_lengths(sessions["analysis"])))
-    return paths
+            write_lengths(folder.file(LENGTHS_FILE), measured_lengths(sessions["analysis"]))
+    return folder.written
 
 
 def read_truth(path: str | Path) -> dict[str, np.ndarray]:

@@ -126,7 +126,9 @@ def test_write_four_files_atomically(tables: PaperTables, tmp_path: Path) -> Non
     written = tables.write(out)
     names = ["table1.csv", "table1.md", "table2.csv", "table2.md"]
     assert [p.name for p in written] == names
-    assert sorted(p.name for p in out.iterdir()) == sorted(names)  # no temp files left
+    # no temp files left; the manifest lists what was written
+    assert sorted(p.name for p in out.iterdir()) == sorted([*names, "imututorial-manifest.json"])
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["paper-tables"]
     t1 = pd.read_csv(out / "table1.csv", dtype={"method": str})
     assert list(t1.columns) == [
         "method",

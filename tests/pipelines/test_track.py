@@ -81,6 +81,7 @@ def test_hand_written_csv_end_to_end(own_files, tmp_path: Path, capsys) -> None:
     assert "400 samples at 100 Hz" in printed and "upper: RMSE total" in printed
     assert sorted(p.name for p in out.iterdir()) == [
         "errors.csv",
+        "imututorial-manifest.json",
         "orientations.csv",
         "positions.csv",
         "track.rrd",

@@ -8,7 +8,8 @@ import numpy as np
 import pandas as pd
 
 from imututorial.errors import ConfigurationError
-from imututorial.io.files import atomic_write_bytes, atomic_write_text, markdown_table
+from imututorial.io.files import markdown_table
+from imututorial.io.outputs import OutputFolder
 
 from ._evaluate import REFERENCES, PopulationResult
 
@@ -107,9 +108,17 @@ def plot_population(result, reference: str = "vicon", preset: str | None = None)
     return fig
 
 
-def write_population(result: PopulationResult, out_dir: str | Path) -> list[Path]:
+def write_population(
+    result: PopulationResult,
+    out_dir: str | Path,
+    *,
+    force: bool = True,
+    force_hint: str = "force=True",
+) -> list[Path]:
     """``population_per_subject.csv``, ``population_summary.csv``/``.md``, the failures (if
-    any) and ``population_E.png``; every file written atomically."""
+    any) and ``population_E.png``, written all at once through
+    :class:`imututorial.io.outputs.OutputFolder` (earlier outputs replaced where ``force``;
+    a file imututorial did not write in ``out_dir`` stops it before anything is written)."""
 
     import matplotlib
 
@@ -118,19 +127,13 @@ def write_population(result: PopulationResult, out_dir: str | Path) -> list[Path
     # lazy: matplotlib
     from imututorial.viz.plots import figure_png
 
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    written = [
-        atomic_write_text(
-            out / "population_per_subject.csv", result.per_subject.to_csv(index=False)
-        ),
-        atomic_write_text(out / "population_summary.csv", result.summary.to_csv(index=False)),
-        atomic_write_text(out / "population_summary.md", _markdown(result)),
-    ]
-    if len(result.failures):
-        written.append(
-            atomic_write_text(out / "population_failures.csv", result.failures.to_csv(index=False))
-        )
     fig = plot_population(result)
-    written.append(atomic_write_bytes(out / "population_E.png", figure_png(fig, dpi=120)))
-    return written
+    png = figure_png(fig, dpi=120)
+    with OutputFolder(out_dir, force=force, force_hint=force_hint) as folder:
+        folder.write_text("population_per_subject.csv", result.per_subject.to_csv(index=False))
+        folder.write_text("population_summary.csv", result.summary.to_csv(index=False))
+        folder.write_text("population_summary.md", _markdown(result))
+        if len(result.failures):
+            folder.write_text("population_failures.csv", result.failures.to_csv(index=False))
+        folder.write_bytes("population_E.png", png)
+    return folder.written

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from imututorial.io.files import atomic_write_bytes, atomic_write_text
+from imututorial.io.outputs import OutputFolder
 from imututorial.io.paper import TRIALS
 from imututorial.pipelines.protocol import windows_table
 
@@ -12,8 +12,17 @@ from ._result import Reproduction
 from ._wrist import vicon_wrist
 
 
-def write_outputs(result: Reproduction, out_dir: str | Path) -> list[Path]:
-    """Tables 1 and 2 (CSV + Markdown, beside the paper) and Figures 6, 7 and 8 (PNG)."""
+def write_outputs(
+    result: Reproduction,
+    out_dir: str | Path,
+    *,
+    force: bool = True,
+    force_hint: str = "force=True",
+) -> list[Path]:
+    """Tables 1 and 2 (CSV + Markdown, beside the paper), the windows and Figures 6, 7 and 8
+    (PNG), written all at once through :class:`imututorial.io.outputs.OutputFolder` (earlier
+    outputs replaced where ``force``; a file imututorial did not write in ``out_dir`` stops it
+    before anything is written)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -27,11 +36,10 @@ def write_outputs(result: Reproduction, out_dir: str | Path) -> list[Path]:
         plot_error_over_time,
     )
 
-    out = Path(out_dir)
-    written = result.tables.write(out)
+    files = result.tables.files()
     # the windows every number above rests on, beside Table 1
     windows = windows_table(result.protocols, result.dataset.analysis.sample_rate)
-    written.append(atomic_write_text(out / "windows.csv", windows.to_csv(index=False)))
+    files["windows.csv"] = windows.to_csv(index=False).encode("utf-8")
     efe = {e.method: e for e in result.evaluations if e.run == TRIALS["EFE"]}
     if efe:
         # Figure 6: the alignment, for the last method (method 5 in the authors' main.m)
@@ -41,7 +49,7 @@ def write_outputs(result: Reproduction, out_dir: str | Path) -> list[Path]:
         )
         axes = plot_alignment(ev, vicon_wrist(result.trajectories[(name, ev.run)], ev.wrist))
         png = figure_png(axes[0].figure, dpi=120)
-        written.append(atomic_write_bytes(out / "figure6_alignment.png", png))
+        files["figure6_alignment.png"] = png
 
         for name, fn in (
             ("figure7_error_over_time", plot_error_over_time),
@@ -50,5 +58,8 @@ def write_outputs(result: Reproduction, out_dir: str | Path) -> list[Path]:
             if name == "figure8_cycles" and any(e.evaluation.periods.empty for e in efe.values()):
                 continue
             png = figure_png(fn(efe).figure, dpi=120)
-            written.append(atomic_write_bytes(out / f"{name}.png", png))
-    return written
+            files[f"{name}.png"] = png
+    with OutputFolder(out_dir, force=force, force_hint=force_hint) as folder:
+        for name, data in files.items():
+            folder.write_bytes(name, data)
+    return folder.written
