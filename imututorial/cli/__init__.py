@@ -1,7 +1,10 @@
 """The ``imututorial`` command line.
 
 Every command reports bad input as one line ``imututorial: error: ...`` (no traceback) and
-exits with status 2; success exits 0.
+exits with status 2; success exits 0. Arguments are checked before any work (their rules are in
+``imututorial.cli._args``), ``--out`` included: a command writes into a folder of its own
+(:class:`imututorial.io.outputs.OutputFolder`), and ``--force`` replaces only what an earlier
+run wrote there.
 
 Each command is a module of this package (:mod:`imututorial.cli.fetch` for ``imututorial
 fetch``): its ``HELP`` line and ``DESCRIPTION``, ``add_arguments(parser)`` beside ``run(args)``.
@@ -17,7 +20,9 @@ import argparse
 import sys
 from collections.abc import Sequence
 
+from imututorial import __version__
 from imututorial.cli import (
+    _args,
     budget,
     evaluate,
     fetch,
@@ -53,13 +58,20 @@ def build_parser() -> argparse.ArgumentParser:
     argparse.ArgumentParser
         The parser; a parsed command line's ``func`` is its command's ``run``.
     """
-    parser = argparse.ArgumentParser(
+    parser = _args.Parser(
         prog="imututorial",
         description="IMU upper-limb motion tracking: reproduce Filippeschi et al. (2017).",
+        formatter_class=_args.HelpFormatter,
     )
+    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
     for name, command in COMMANDS.items():
-        command_parser = sub.add_parser(name, help=command.HELP, description=command.DESCRIPTION)
+        command_parser = sub.add_parser(
+            name,
+            help=command.HELP,
+            description=command.DESCRIPTION,
+            formatter_class=_args.HelpFormatter,
+        )
         command.add_arguments(command_parser)
         command_parser.set_defaults(func=command.run)
     return parser
@@ -90,7 +102,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         sys.stderr.close()
         return 0
     except OSError as exc:  # a folder that cannot be written, a full disk, ...
-        print(f"imututorial: error: {exc}", file=sys.stderr)
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"imututorial: error: {where}{exc.strerror or exc}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
         print("imututorial: interrupted", file=sys.stderr)
