@@ -53,8 +53,8 @@ def _number(text: str, kind: type) -> int | float:
     return value
 
 
-def seed(text: str) -> int:
-    """A random seed: an integer ≥ 0 (``--seed``)."""
+def non_negative_int(text: str) -> int:
+    """An integer ≥ 0 (``--seed``, ``--retries``)."""
     try:
         value = int(text)
     except ValueError:
@@ -137,6 +137,19 @@ def scheduler_address(text: str) -> str:
     return text if sep else f"tcp://{text}"
 
 
+def add_jobs(parser: argparse.ArgumentParser, *aliases: str) -> None:
+    """``--jobs`` — worker processes of a study (``--workers`` is another name for it)."""
+    parser.add_argument(
+        "--jobs",
+        *aliases,
+        dest="jobs",
+        type=jobs,
+        default=1,
+        metavar="N",
+        help="worker processes: N >= 1, or -1 for every core",
+    )
+
+
 def add_force(parser: argparse.ArgumentParser, *aliases: str) -> None:
     """``--force`` — replace the outputs of an earlier run in ``--out`` (only those)."""
     parser.add_argument(
@@ -169,7 +182,7 @@ def add_selection_args(parser: argparse.ArgumentParser) -> None:
 
 def add_study_seed(parser: argparse.ArgumentParser) -> None:
     """``--seed`` of a study over twin subjects (each subject's seed derives from it)."""
-    parser.add_argument("--seed", type=seed, default=0, help="study seed, >= 0")
+    parser.add_argument("--seed", type=non_negative_int, default=0, help="study seed, >= 0")
 
 
 def add_no_progress(parser: argparse.ArgumentParser) -> None:

@@ -23,8 +23,8 @@ DESCRIPTION = (
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Add the options of ``imututorial budget`` to ``parser``."""
-    parser.add_argument("--subjects", type=int, default=10, help="number of subjects (default 10)")
-    parser.add_argument("--workers", type=int, default=1, help="worker processes (-1: every core)")
+    parser.add_argument("--subjects", type=_args.count, default=10, help="number of subjects")
+    _args.add_jobs(parser, "--workers")
     _args.add_selection_args(parser)
     parser.add_argument(
         "--sources",
@@ -48,6 +48,7 @@ def run(args: argparse.Namespace) -> int:
     from imututorial.pipelines.budget import SHORT_RECORDING, budget, top_sources, write_budget
     from imututorial.pipelines.reproduce import PAPER_RUNS
 
+    _args.check_out(args)  # before any work
     methods = args.methods.split(",") if args.methods else None
     runs = args.runs.split(",") if args.runs else list(PAPER_RUNS)
     sources = args.sources.split(",") if args.sources else None
@@ -59,13 +60,13 @@ def run(args: argparse.Namespace) -> int:
         methods,
         runs,
         seed=args.seed,
-        jobs=args.workers,
+        jobs=args.jobs,
         preset=args.preset,
         motion=motion,
         progress=not args.no_progress,
     )
     elapsed = time.perf_counter() - t0
-    written = write_budget(result, args.out)
+    written = write_budget(result, args.out, force=args.force, force_hint="--force")
     print(
         f"{args.subjects} subject(s) × {result.settings['configs']} twin configurations, "
         f"{elapsed:.1f} s; the three sources that add the most to E per method "

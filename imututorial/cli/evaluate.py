@@ -26,12 +26,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         choices=("realistic", "ideal", "noise-free"),
         help="twin profile (default: realistic)",
     )
-    parser.add_argument("--subjects", type=int, default=20, help="number of subjects (default 20)")
+    parser.add_argument("--subjects", type=_args.count, default=20, help="number of subjects")
     _args.add_selection_args(parser)
     _args.add_study_seed(parser)
-    parser.add_argument("--jobs", type=int, default=1, help="worker processes (-1: every core)")
+    _args.add_jobs(parser)
     parser.add_argument(
-        "--scheduler", metavar="tcp://HOST:PORT", help="a Dask distributed scheduler to use"
+        "--scheduler",
+        type=_args.scheduler_address,
+        metavar="tcp://HOST:PORT",
+        help="a Dask distributed scheduler to use (HOST:PORT means tcp://HOST:PORT)",
     )
     parser.add_argument(
         "--preset",
@@ -55,6 +58,7 @@ def run(args: argparse.Namespace) -> int:
 
     from imututorial.pipelines.population import evaluate, write_population
 
+    _args.check_out(args)  # before any work
     args.noise_free = False
     runs_arg, args.runs = args.runs, None  # the subjects perform every run; these are evaluated
     config = _args.twin_config_from_args(args)
@@ -75,7 +79,7 @@ def run(args: argparse.Namespace) -> int:
     )
     elapsed = time.perf_counter() - t0
     study.settings["profile"] = args.profile + (" with --set" if args.set else "")
-    written = write_population(study, args.out)
+    written = write_population(study, args.out, force=args.force, force_hint="--force")
     s = study.summary
     cols = ["reference", "method", "run", "n", "E_mm_mean", "E_mm_sd", "C_mean", "C_sd"]
     if "preset" in s:  # the preset each method ran (oracle: paper without an oracle variant)

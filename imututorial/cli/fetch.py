@@ -4,9 +4,10 @@ from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 
 from imututorial.cli import _args
-from imututorial.errors import ConfigurationError, ImututorialError
+from imututorial.errors import ConfigurationError, DataNotFoundError, ImututorialError
 
 #: The line under ``imututorial --help``.
 HELP = "download and verify the data sets: the authors' recordings and BROAD"
@@ -31,7 +32,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--format",
         choices=("hdf5", "mat", "both"),
         default="hdf5",
-        help="BROAD trial format (default hdf5)",
+        help="BROAD trial format",
     )
     parser.add_argument(
         "--cache", help="cache folder (default: $IMUTUTORIAL_DATA or data/recordings)"
@@ -50,7 +51,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--zenodo-api", metavar="URL", help="Zenodo API base (default: zenodo.org)")
     parser.add_argument("--record", metavar="ID", help="the Zenodo record to use, if several match")
-    parser.add_argument("--retries", type=int, default=3, help="retries per file (default 3)")
+    parser.add_argument(
+        "--retries", type=_args.non_negative_int, default=3, help="retries per file, >= 0"
+    )
     _args.add_no_progress(parser)
     parser.add_argument(
         "--check",
@@ -95,18 +98,20 @@ def _fetch_plan(args: argparse.Namespace) -> list[tuple[str, list[str] | None]]:
     return plan
 
 
-def _print_check() -> int:
-    """Print what the book finds, and which of its sections will be skipped; 0 if all found."""
+def _print_check(cache: str | None) -> int:
+    """Print what the book finds (in ``cache``, given as --cache, else the default cache, then
+    the reference folders), and which of its sections will be skipped; 0 if all found."""
     from imututorial.io import datasets
 
     missing = 0
     for need in datasets.BOOK_NEEDS:
-        found = datasets.find(need.name, trials=need.trials)
+        found = datasets.find(need.name, trials=need.trials, cache=cache)
         if found is not None:
             print(f"found {need.label}: {found}")
             continue
         missing += 1
-        print(f"MISSING {need.label}: {datasets.explain_missing(need.name, trials=need.trials)}")
+        why = datasets.explain_missing(need.name, trials=need.trials, cache=cache)
+        print(f"MISSING {need.label}: {why}")
         print("  these sections of the book will be skipped: " + "; ".join(need.sections))
     if missing == 0:
         print("Every data set the book uses is available: no section will be skipped.")
@@ -118,12 +123,12 @@ def run(args: argparse.Namespace) -> int:
     from imututorial.io import datasets
 
     if args.check:
-        return _print_check()
+        return _print_check(args.cache)
     failed = 0
     plan = _fetch_plan(args)
     for key, names in plan:
         try:
-            _fetch_one(args, datasets.DATASETS[key], names)
+            failed += _fetch_one(args, datasets.DATASETS[key], names)
         except ImututorialError as exc:
             if len(plan) == 1:
                 raise
@@ -132,7 +137,8 @@ def run(args: argparse.Namespace) -> int:
     return 2 if failed else 0
 
 
-def _fetch_one(args: argparse.Namespace, dataset, names: list[str] | None) -> None:
+def _fetch_one(args: argparse.Namespace, dataset, names: list[str] | None) -> int:
+    """Fetch or import one data set; 1 if a file was rejected (each named on stderr), else 0."""
     from imututorial.io import datasets
 
     if args.source == "zenodo":
@@ -146,7 +152,16 @@ def _fetch_one(args: argparse.Namespace, dataset, names: list[str] | None) -> No
         )
         print(f"Zenodo record {report.record.id}: {report.record.title} ({report.record.url})")
     elif args.from_dir:
-        report = datasets.import_from_dir(args.from_dir, names, cache=args.cache, dataset=dataset)
+        report = datasets.import_from_dir(
+            args.from_dir, names, cache=args.cache, dataset=dataset, strict=False
+        )
+        if not len(report) and not report.rejected:
+            empty = not any(Path(args.from_dir).iterdir())
+            raise DataNotFoundError(
+                f"--from-dir {args.from_dir}: no file of the {dataset.key!r} data set there ("
+                + ("the folder is empty" if empty else f"looked for {_some(report.missing)}")
+                + ")"
+            )
     else:
         if dataset.licence:
             print(dataset.notice().rstrip())
@@ -180,4 +195,19 @@ def _fetch_one(args: argparse.Namespace, dataset, names: list[str] | None) -> No
         print(dataset.notice().rstrip())
     if report.notice is not None:
         print(f"Source, licence and citation written to {report.notice}")
+    for message in report.rejected.values():
+        print(f"imututorial: error: {message}; not imported", file=sys.stderr)
     print(f"{dataset.key}: {len(report)} files verified in {report.root}")
+    if report.rejected:
+        print(
+            f"{dataset.key}: {len(report.rejected)} file(s) of {args.from_dir} did not verify "
+            "and were not imported (listed above)"
+        )
+    return 1 if report.rejected else 0
+
+
+def _some(names: list[str]) -> str:
+    """``a, b, c`` or ``a, b, c, ... (N files)``, for a message."""
+    if len(names) <= 3:
+        return ", ".join(names)
+    return ", ".join(names[:3]) + f", ... ({len(names)} files)"

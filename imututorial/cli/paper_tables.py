@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from imututorial.cli import _args
 from imututorial.errors import DataNotFoundError
 
 RESULTS_FILE = "model_res_290715_1314.mat"
@@ -23,6 +24,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--out", default="_build/paper-tables", help="output folder for CSV/Markdown"
     )
+    _args.add_force(parser)
     parser.add_argument(
         "--mode",
         choices=("best", "proper", "improper"),
@@ -54,10 +56,11 @@ def run(args: argparse.Namespace) -> int:
     from imututorial.evaluation.experiment import PaperTables, formatted, reproduce_stored
     from imututorial.io.results import read_stored_results
 
+    _args.check_out(args)  # before any work
     path = _results_path(args.results)
     results = read_stored_results(path)
     tables = PaperTables.from_evaluations(reproduce_stored(results, mode=args.mode))
-    written = tables.write(args.out)
+    written = tables.write(args.out, force=args.force, force_hint="--force")
     with pd.option_context("display.width", 120, "display.max_columns", 20):
         print(f"Regenerated from the authors' stored results: {path}")
         print(f"Run {results.run.name}: {results.run.movement}; alignment mode '{args.mode}'.\n")

@@ -74,6 +74,7 @@ def run(args: argparse.Namespace) -> int:
     from imututorial.pipelines.reproduce import PAPER_RUNS, load_dataset, reproduce, write_outputs
 
     lengths = parse_lengths(args.lengths) if args.lengths is not None else None
+    _args.check_out(args)  # before any work
     dataset = load_dataset(args.data)
     methods = args.methods.split(",") if args.methods else None
     runs = args.runs.split(",") if args.runs else PAPER_RUNS
@@ -93,7 +94,7 @@ def run(args: argparse.Namespace) -> int:
         )
     for note in result.notes:
         print(f"imututorial: warning: {note}", file=sys.stderr)
-    written = write_outputs(result, args.out)
+    written = write_outputs(result, args.out, force=args.force, force_hint="--force")
     print(
         f"{dataset.kind} data set: {dataset.analysis.path.parent}; preset '{args.preset}'; "
         f"N/T-pose convention '{result.npose_convention}'"

@@ -30,7 +30,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--method",
         default="m3-pure",
         choices=("m1", "m2", "m3-pure", "m3-perfect", "m4", "m5"),
-        help="registry name of a per-segment method (default m3-pure), or a chain method "
+        help="registry name of a per-segment method (default: m3-pure), or a chain method "
         "(m4, m5: the whole chain at once; every unit needs its placement rotation and the "
         "rest must be the chain's zero configuration)",
     )
@@ -44,11 +44,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--set", action="append", metavar="NAME=VALUE", help="override a parameter (repeatable)"
     )
     parser.add_argument(
-        "--out", required=True, help="output folder (must not exist unless --force)"
+        "--out", required=True, help="output folder (missing or empty, unless --force)"
     )
-    parser.add_argument("--force", action="store_true", help="replace an existing output folder")
-    parser.add_argument("--rest-s", type=float, default=1.0, help="initial rest, s (default 1)")
-    parser.add_argument("--dip-deg", type=float, help="magnetic dip, deg (default: from the rest)")
+    _args.add_force(parser)
+    parser.add_argument(
+        "--rest-s", type=_args.positive_seconds, default=1.0, help="initial rest, s"
+    )
+    parser.add_argument(
+        "--dip-deg",
+        type=_args.dip_deg,
+        help="magnetic dip, deg, -90..90 (negative south of the magnetic equator; default: "
+        "from the rest)",
+    )
     parser.add_argument(
         "--mag-offset",
         choices=("none", "fit"),
@@ -93,8 +100,23 @@ def run(args: argparse.Namespace) -> int:
     )
 
     out = Path(args.out)
-    if out.exists() and not args.force:  # before any work
-        raise ConfigurationError(f"--out {out} exists: pass --force to replace it")
+    _args.check_out(args)  # before any work
+    base = method_params(args.method, args.preset)
+    overrides = {}
+    fields = [f.name for f in dataclasses.fields(base)]
+    for item in args.set or []:
+        key, sep, text = item.partition("=")
+        key = key.strip()
+        if not sep or key not in fields:
+            raise ConfigurationError(
+                f"--set {item!r}: expected NAME=VALUE with NAME a parameter of {args.method} "
+                f"({', '.join(fields)})"
+            )
+        overrides[key] = _args.set_value("--set", key, text, base, key)
+    try:
+        params = method_params(args.method, args.preset, overrides)
+    except (TypeError, ValueError) as exc:
+        raise ConfigurationError(f"--set: {exc}") from None
     chain = read_chain(args.chain)
     with warnings.catch_warnings():  # the repairs are printed below, one line each
         warnings.simplefilter("ignore", DataRepairWarning)
@@ -104,19 +126,6 @@ def run(args: argparse.Namespace) -> int:
             resample=args.resample,
             out_of_range=args.out_of_range,
         )
-    base = method_params(args.method, args.preset)
-    overrides = {}
-    fields = {f.name: getattr(base, f.name) for f in dataclasses.fields(base)}
-    for item in args.set or []:
-        key, sep, text = item.partition("=")
-        key = key.strip()
-        if not sep or key not in fields:
-            raise ConfigurationError(
-                f"--set {item!r}: expected NAME=VALUE with NAME a parameter of {args.method} "
-                f"({', '.join(fields)})"
-            )
-        overrides[key] = _args.parse_value(text, fields[key])
-    params = method_params(args.method, args.preset, overrides)
     cal = calibrate_chain(
         table,
         chain,
@@ -126,7 +135,9 @@ def run(args: argparse.Namespace) -> int:
         hinge_placement=args.hinge_placement,
     )
     result = track_chain(table, chain, cal, args.method, params)
-    written = write_outputs(result, out, source=str(Path(args.data)), force=args.force)
+    written = write_outputs(
+        result, out, source=str(Path(args.data)), force=args.force, force_hint="--force"
+    )
     print(
         f"{Path(args.data).name}: {table.n_samples} samples at {table.rate_hz:.6g} Hz, units "
         f"{', '.join(table.units)}; chain {Path(args.chain).name}: "

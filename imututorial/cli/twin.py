@@ -22,7 +22,7 @@ DESCRIPTION = (
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Add the options of ``imututorial twin`` to ``parser``."""
     parser.add_argument("--out", required=True, help="output folder")
-    parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    parser.add_argument("--seed", type=_args.non_negative_int, default=0, help="random seed, >= 0")
     parser.add_argument("--noise-free", action="store_true", help="switch every error source off")
     parser.add_argument(
         "--profile",
@@ -46,20 +46,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="GROUP.FIELD=VALUE",
         help="override any setting (repeatable)",
     )
-    parser.add_argument("--overwrite", action="store_true", help="replace existing files")
+    _args.add_force(parser, "--overwrite")
 
 
 def run(args: argparse.Namespace) -> int:
     """Run ``imututorial twin`` with the parsed ``args``; the exit status."""
     from imututorial.twin import simulate_all, write_sessions
-    from imututorial.twin.writer import output_folder
 
-    output_folder(args.out)  # a file given as --out: one-line error before simulating
+    _args.check_out(args)  # before simulating
     config = _args.twin_config_from_args(args)
     t0 = time.perf_counter()
     sessions = simulate_all(config)
     t1 = time.perf_counter()
-    paths = write_sessions(sessions, args.out, overwrite=args.overwrite)
+    paths = write_sessions(sessions, args.out, overwrite=args.force, force_hint="--force")
     t2 = time.perf_counter()
     for s in sessions.values():
         print(

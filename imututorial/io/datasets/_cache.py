@@ -54,6 +54,9 @@ class FetchReport(dict[str, Path]):
         citation), else ``None``.
     unregistered : list of str
         Files a Zenodo record offers that are not in the registry (not fetched).
+    rejected : dict[str, str]
+        Files :func:`import_from_dir` found but did not import (``strict=False``): name → the
+        one-line reason (wrong size or hash).
     """
 
     def __init__(self) -> None:
@@ -65,6 +68,7 @@ class FetchReport(dict[str, Path]):
         self.root: Path | None = None
         self.notice: Path | None = None
         self.unregistered: list[str] = []
+        self.rejected: dict[str, str] = {}
 
     @property
     def paths(self) -> dict[str, Path]:

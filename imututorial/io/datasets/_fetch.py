@@ -230,6 +230,7 @@ def import_from_dir(
     cache: str | os.PathLike[str] | None = None,
     files: Mapping[str, RemoteFile] | None = None,
     dataset: str | Dataset | None = None,
+    strict: bool = True,
 ) -> FetchReport:
     """Copy files of a data set the user already has into the cache, after verifying them.
 
@@ -250,20 +251,26 @@ def import_from_dir(
         Registry to use instead of the data set's.
     dataset
         ``"recordings"`` (default), ``"broad"`` or a :class:`Dataset`, as for :func:`fetch`.
+    strict
+        ``True`` (default): a file that does not verify stops the import before anything is
+        copied. ``False``: every file that verifies is imported, and those that do not are
+        listed in ``.rejected`` (``imututorial fetch --from-dir`` does this).
 
     Returns
     -------
     FetchReport
         Mapping of each available name to its path in the cache; ``.downloaded`` lists the files
-        copied, ``.cached`` those already in the cache with the right hash and ``.missing`` the
-        registry files not found in ``directory`` (only when ``names`` is ``None``).
+        copied, ``.cached`` those already in the cache with the right hash, ``.missing`` the
+        registry files not found in ``directory`` (only when ``names`` is ``None``) and
+        ``.rejected`` those found that did not verify (only when ``strict`` is ``False``).
 
     Raises
     ------
     DataNotFoundError
         If ``directory`` does not exist, or a file named explicitly in ``names`` is not in it.
     VerificationError
-        If a file found has the wrong size or hash; nothing is copied at all then.
+        If a file found has the wrong size or hash and ``strict``; nothing is copied at all
+        then.
     ConfigurationError
         For an unknown name or a cache location that cannot be created.
     """
@@ -290,7 +297,11 @@ def import_from_dir(
         source = found[0]
         problem = _problem(source, remote, full=True)
         if problem is not None:
-            raise _verification_error(source, remote, problem)
+            error = _verification_error(source, remote, problem)
+            if strict:
+                raise error
+            report.rejected[remote.name] = str(error)
+            continue
         plan.append((remote, source))
 
     target_dir = _dataset_dir(cache, source_set)
