@@ -325,7 +325,8 @@ def _typed(text: str, hint):
                 return choice
         raise ValueError(text)
     if origin in (typing.Union, types.UnionType):
-        for arg in sorted(args, key=lambda a: a is str):  # text last: it takes anything
+        # none first (a path or a text would take "none"), text last (it takes anything)
+        for arg in sorted(args, key=lambda a: (a is not type(None), a is str)):
             try:
                 return _typed(text, arg)
             except (TypeError, ValueError):
