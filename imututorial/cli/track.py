@@ -7,7 +7,7 @@ import warnings
 from pathlib import Path
 
 from imututorial.cli import _args
-from imututorial.errors import ConfigurationError
+from imututorial.errors import ConfigurationError, ImututorialError
 
 #: The line under ``imututorial --help``.
 HELP = "run a method on your own recording (plain CSV/HDF5 table + CHAIN.yaml)"
@@ -20,6 +20,13 @@ DESCRIPTION = (
     "(gyro bias, reference vectors). Writes OUT/orientations.csv, positions.csv (where the "
     "chain gives lengths), errors.csv (where the file has references) and track.rrd."
 )
+
+
+#: The reader's hints (its keyword arguments) → this command's flags.
+_READER_HINTS = {
+    "read_imu_table(..., nan='interpolate')": "--interpolate-nan",
+    "read_imu_table(..., resample=True)": "--resample",
+}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -120,12 +127,19 @@ def run(args: argparse.Namespace) -> int:
     chain = read_chain(args.chain)
     with warnings.catch_warnings():  # the repairs are printed below, one line each
         warnings.simplefilter("ignore", DataRepairWarning)
-        table = read_imu_table(
-            args.data,
-            nan="interpolate" if args.interpolate_nan else "error",
-            resample=args.resample,
-            out_of_range=args.out_of_range,
-        )
+        try:
+            table = read_imu_table(
+                args.data,
+                nan="interpolate" if args.interpolate_nan else "error",
+                resample=args.resample,
+                out_of_range=args.out_of_range,
+            )
+        except ImututorialError as exc:  # the reader's hints name its keywords: name the flags
+            text = str(exc)
+            for api, flag in _READER_HINTS.items():
+                text = text.replace(api, flag)
+            exc.args = (text,)
+            raise
     cal = calibrate_chain(
         table,
         chain,

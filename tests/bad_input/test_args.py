@@ -173,3 +173,25 @@ def test_version(tmp_path: Path) -> None:
 
     result = run_cli(["--version"], cwd=tmp_path)
     assert result.code == 0 and result.out.strip() == f"imututorial {__version__}"
+
+
+@pytest.mark.parametrize(
+    ("edit", "flag"),
+    [("nan", "--interpolate-nan"), ("jitter", "--resample")],
+)
+def test_track_hints_name_the_flag(tmp_path: Path, edit: str, flag: str) -> None:
+    argv = _command("track", tmp_path)
+    data = tmp_path / "mine.csv"
+    lines = data.read_text(encoding="utf-8").splitlines()
+    if edit == "nan":
+        lines[100] = lines[100].replace(",9.81,", ",nan,")
+    else:
+        for k in range(50, 250, 7):  # timestamps off the grid by a third of a sample
+            t, rest = lines[k].split(",", 1)
+            lines[k] = f"{float(t) + 0.0033:.4f},{rest}"
+    data.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    snap = Snapshot(tmp_path)
+    result = run_cli([*argv, "--out", "o"], cwd=tmp_path)
+    line = result.assert_error(contains=["mine.csv", flag])
+    assert "read_imu_table" not in line and "=True" not in line
+    snap.assert_unchanged()

@@ -819,11 +819,12 @@ def test_real_driven_left_elbow():
 def test_write_sessions_refuses_to_overwrite(small, written):
     out, paths = written
     before = {p: (p.read_bytes(), os.stat(p).st_mtime_ns) for p in paths}
-    with pytest.raises(ConfigurationError, match="exists"):
+    with pytest.raises(ConfigurationError, match="earlier run.*overwrite=True"):
         write_sessions(small, out)
     for p, (content, mtime) in before.items():
         assert p.read_bytes() == content and os.stat(p).st_mtime_ns == mtime
-    assert sorted(out.iterdir()) == sorted(paths)  # no temporary file left behind
+    # no temporary file left behind; the manifest lists what was written
+    assert sorted(out.iterdir()) == sorted([*paths, out / "imututorial-manifest.json"])
 
 
 def test_write_sessions_checks_every_target_before_writing(small, tmp_path):
