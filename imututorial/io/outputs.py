@@ -29,6 +29,7 @@ import threading
 from pathlib import Path
 from types import TracebackType
 
+import imututorial
 from imututorial.errors import ConfigurationError
 from imututorial.io.files import current_umask
 
@@ -299,9 +300,7 @@ class OutputFolder:
             {"name": n, "size": (staging / n).stat().st_size, "sha256": _sha256(staging / n)}
             for n in self._names
         ]
-        from imututorial import __version__
-
-        manifest = {"written_by": f"imututorial {__version__}", "files": files}
+        manifest = {"written_by": f"imututorial {imututorial.__version__}", "files": files}
         (staging / MANIFEST_NAME).write_text(json.dumps(manifest, indent=2) + "\n", "utf-8")
         check_output_folder(self.out, force=self.force, force_hint=self.force_hint)
         with _sigint_deferred():

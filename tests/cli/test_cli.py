@@ -36,6 +36,7 @@ def test_paper_tables(results_path: Path, tmp_path: Path, capsys) -> None:
     assert "4 more agree only if the paper truncated" in text
     assert "75.72" in text and "89.26" in text and "136.89" in text
     assert sorted(p.name for p in out.iterdir()) == [
+        "imututorial-manifest.json",
         "table1.csv",
         "table1.md",
         "table2.csv",

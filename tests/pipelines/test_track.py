@@ -117,7 +117,7 @@ def test_refuses_to_overwrite_unless_forced(own_files, tmp_path: Path, capsys) -
     capsys.readouterr()
     assert _run(*args, "--set", "tau=4") == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "exists" in err[0] and "--force" in err[0]
+    assert len(err) == 1 and "earlier run" in err[0] and "--force" in err[0]
     assert (out / "orientations.csv").read_text() == before
     assert _run(*args, "--set", "tau=4", "--force") == 0
     assert "tau=4.0" in (out / "orientations.csv").read_text()

@@ -819,7 +819,7 @@ def test_real_driven_left_elbow():
 def test_write_sessions_refuses_to_overwrite(small, written):
     out, paths = written
     before = {p: (p.read_bytes(), os.stat(p).st_mtime_ns) for p in paths}
-    with pytest.raises(ConfigurationError, match="earlier run.*overwrite=True"):
+    with pytest.raises(ConfigurationError, match=r"earlier run.*overwrite=True"):
         write_sessions(small, out)
     for p, (content, mtime) in before.items():
         assert p.read_bytes() == content and os.stat(p).st_mtime_ns == mtime

@@ -234,9 +234,8 @@ def import_from_dir(
 ) -> FetchReport:
     """Copy files of a data set the user already has into the cache, after verifying them.
 
-    Each file is looked up as ``directory/<name>``, then as ``directory/<path>`` (a copy of
-    the repository), then under its aliases. Every file found is verified *before* anything is
-    copied; the source files are only read.
+    Each file is looked up as ``directory/<name>``, ``directory/<path>`` (a copy of the
+    repository), then its aliases; every one is verified before any is copied (read only).
 
     Parameters
     ----------
@@ -253,24 +252,21 @@ def import_from_dir(
         ``"recordings"`` (default), ``"broad"`` or a :class:`Dataset`, as for :func:`fetch`.
     strict
         ``True`` (default): a file that does not verify stops the import before anything is
-        copied. ``False``: every file that verifies is imported, and those that do not are
-        listed in ``.rejected`` (``imututorial fetch --from-dir`` does this).
+        copied. ``False``: every good file is imported, the others listed in ``.rejected``.
 
     Returns
     -------
     FetchReport
         Mapping of each available name to its path in the cache; ``.downloaded`` lists the files
         copied, ``.cached`` those already in the cache with the right hash, ``.missing`` the
-        registry files not found in ``directory`` (only when ``names`` is ``None``) and
-        ``.rejected`` those found that did not verify (only when ``strict`` is ``False``).
+        registry files not in ``directory`` (``names`` ``None``), ``.rejected`` (not ``strict``).
 
     Raises
     ------
     DataNotFoundError
         If ``directory`` does not exist, or a file named explicitly in ``names`` is not in it.
     VerificationError
-        If a file found has the wrong size or hash and ``strict``; nothing is copied at all
-        then.
+        If a file found has the wrong size or hash (``strict``); nothing is copied at all then.
     ConfigurationError
         For an unknown name or a cache location that cannot be created.
     """
@@ -296,14 +292,12 @@ def import_from_dir(
             continue
         source = found[0]
         problem = _problem(source, remote, full=True)
-        if problem is not None:
-            error = _verification_error(source, remote, problem)
-            if strict:
-                raise error
-            report.rejected[remote.name] = str(error)
-            continue
-        plan.append((remote, source))
-
+        if problem is None:
+            plan.append((remote, source))
+        elif strict:
+            raise _verification_error(source, remote, problem)
+        else:
+            report.rejected[remote.name] = str(_verification_error(source, remote, problem))
     target_dir = _dataset_dir(cache, source_set)
     report.root = target_dir
     if plan:
