@@ -160,7 +160,8 @@ def test_write_four_files_atomically(tables: PaperTables, tmp_path: Path) -> Non
     assert "| 5 | 9 | 136.89 | 136.9 | rounded | 0.947 | 0.94 | truncated |" in md2
     # rewriting replaces the files in place, still without leftovers
     tables.write(out)
-    assert sorted(p.name for p in out.iterdir()) == sorted(names)
+    assert sorted(p.name for p in out.iterdir()) == sorted([*names, "imututorial-manifest.json"])
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["paper-tables"]
 
 
 def test_formatted_without_agreement_keeps_the_values(tables: PaperTables) -> None:

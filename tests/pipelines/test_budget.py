@@ -187,7 +187,8 @@ def test_cli_writes_the_complete_output(tmp_path, capsys):
         "budget_tornado.png",
         "datapackage.json",
     }
-    assert {p.name for p in out.iterdir()} == names  # no temporary file left behind
+    # no temporary file left behind; the manifest lists what was written
+    assert {p.name for p in out.iterdir()} == {*names, "imututorial-manifest.json"}
     printed = capsys.readouterr().out
     assert "vicon_lag" in printed and "Written:" in printed
     summary = pd.read_csv(out / "budget_summary.csv")

@@ -453,8 +453,8 @@ def test_written_files_get_the_users_umask(small, tmp_path):
     assert [p.suffix for p in paths] == [".mat", ".h5"]
     assert {stat.S_IMODE(p.stat().st_mode) for p in paths} == {0o640}  # not mkstemp's 0600
     assert sorted(p.name for p in (tmp_path / "new" / "folder").iterdir()) == sorted(
-        p.name for p in paths
-    )  # no temporary file left
+        [*(p.name for p in paths), "imututorial-manifest.json"]
+    )  # no temporary file left; the manifest lists what was written
 
 
 def test_writing_into_a_file_is_a_clear_error(small, tmp_path):
