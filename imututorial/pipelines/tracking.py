@@ -25,7 +25,8 @@ The pipeline of ``imututorial track``: a recording in the plain table format
    (:func:`imututorial.pipelines.broad.orientation_errors`: total, heading, inclination; RMSE in
    degrees over the scored rows, no heading offset removed);
 4. :func:`write_outputs`: ``orientations.csv``, ``positions.csv``, ``errors.csv`` and
-   ``track.rrd`` in one folder, written atomically (a temporary folder renamed into place).
+   ``track.rrd`` in one folder, written through :class:`imututorial.io.outputs.OutputFolder`
+   (staged beside it, moved into place when complete, with a manifest of what was written).
 
 Method 3-perfect's lever arms follow the method's own rule (the link along −ĝ at the rest, as
 its N-pose): use it only for segments that hang at the initial rest.
