@@ -195,3 +195,38 @@ def test_track_hints_name_the_flag(tmp_path: Path, edit: str, flag: str) -> None
     line = result.assert_error(contains=["mine.csv", flag])
     assert "read_imu_table" not in line and "=True" not in line
     snap.assert_unchanged()
+
+
+@pytest.mark.parametrize("command", ["twin", "paper-tables"])
+def test_out_on_a_read_only_disk_is_refused_before_any_work(tmp_path: Path, command: str) -> None:
+    """On a read-only tmpfs in a mount namespace of its own (the user may be root)."""
+    import shutil
+    import subprocess
+    import sys
+
+    from tests.conftest import ROOT
+
+    if shutil.which("unshare") is None or shutil.which("mount") is None:
+        pytest.skip("no unshare/mount: cannot make a read-only disk here")
+    disk = tmp_path / "disk"
+    disk.mkdir()
+    shell = 'mount -t tmpfs -o ro,size=64k tmpfs "$1" || exit 77; shift; exec "$@"'
+    argv = [sys.executable, "-m", "imututorial", command, "--out", str(disk / "run")]
+    for how in (["unshare", "-m"], ["unshare", "-rm"]):
+        proc = subprocess.run(
+            [*how, "sh", "-c", shell, "sh", str(disk), *argv],
+            capture_output=True,
+            text=True,
+            timeout=120,
+            check=False,
+            cwd=tmp_path,
+            env={"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin:/usr/sbin:/sbin"},
+        )
+        if proc.returncode != 77 and "unshare:" not in proc.stderr:
+            break
+    else:
+        pytest.skip(f"mounting a read-only tmpfs is not allowed here: {proc.stderr.strip()[:200]}")
+    lines = [line for line in proc.stderr.splitlines() if line.strip()]
+    assert proc.returncode == 2 and len(lines) == 1, proc.stderr
+    assert lines[0].startswith("imututorial: error: --out ") and "cannot write" in lines[0]
+    assert "Read-only file system" in lines[0] and proc.stdout == ""
