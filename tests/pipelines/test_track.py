@@ -81,6 +81,7 @@ def test_hand_written_csv_end_to_end(own_files, tmp_path: Path, capsys) -> None:
     assert "400 samples at 100 Hz" in printed and "upper: RMSE total" in printed
     assert sorted(p.name for p in out.iterdir()) == [
         "errors.csv",
+        "imututorial-manifest.json",
         "orientations.csv",
         "positions.csv",
         "track.rrd",
@@ -116,7 +117,7 @@ def test_refuses_to_overwrite_unless_forced(own_files, tmp_path: Path, capsys) -
     capsys.readouterr()
     assert _run(*args, "--set", "tau=4") == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "exists" in err[0] and "--force" in err[0]
+    assert len(err) == 1 and "earlier run" in err[0] and "--force" in err[0]
     assert (out / "orientations.csv").read_text() == before
     assert _run(*args, "--set", "tau=4", "--force") == 0
     assert "tau=4.0" in (out / "orientations.csv").read_text()

@@ -453,8 +453,8 @@ def test_written_files_get_the_users_umask(small, tmp_path):
     assert [p.suffix for p in paths] == [".mat", ".h5"]
     assert {stat.S_IMODE(p.stat().st_mode) for p in paths} == {0o640}  # not mkstemp's 0600
     assert sorted(p.name for p in (tmp_path / "new" / "folder").iterdir()) == sorted(
-        p.name for p in paths
-    )  # no temporary file left
+        [*(p.name for p in paths), "imututorial-manifest.json"]
+    )  # no temporary file left; the manifest lists what was written
 
 
 def test_writing_into_a_file_is_a_clear_error(small, tmp_path):
@@ -819,11 +819,12 @@ def test_real_driven_left_elbow():
 def test_write_sessions_refuses_to_overwrite(small, written):
     out, paths = written
     before = {p: (p.read_bytes(), os.stat(p).st_mtime_ns) for p in paths}
-    with pytest.raises(ConfigurationError, match="exists"):
+    with pytest.raises(ConfigurationError, match=r"earlier run.*overwrite=True"):
         write_sessions(small, out)
     for p, (content, mtime) in before.items():
         assert p.read_bytes() == content and os.stat(p).st_mtime_ns == mtime
-    assert sorted(out.iterdir()) == sorted(paths)  # no temporary file left behind
+    # no temporary file left behind; the manifest lists what was written
+    assert sorted(out.iterdir()) == sorted([*paths, out / "imututorial-manifest.json"])
 
 
 def test_write_sessions_checks_every_target_before_writing(small, tmp_path):

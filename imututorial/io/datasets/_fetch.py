@@ -230,12 +230,12 @@ def import_from_dir(
     cache: str | os.PathLike[str] | None = None,
     files: Mapping[str, RemoteFile] | None = None,
     dataset: str | Dataset | None = None,
+    strict: bool = True,
 ) -> FetchReport:
     """Copy files of a data set the user already has into the cache, after verifying them.
 
-    Each file is looked up as ``directory/<name>``, then as ``directory/<path>`` (a copy of
-    the repository), then under its aliases. Every file found is verified *before* anything is
-    copied; the source files are only read.
+    Each file is looked up as ``directory/<name>``, ``directory/<path>`` (a copy of the
+    repository), then its aliases; every one is verified before any is copied (read only).
 
     Parameters
     ----------
@@ -250,20 +250,23 @@ def import_from_dir(
         Registry to use instead of the data set's.
     dataset
         ``"recordings"`` (default), ``"broad"`` or a :class:`Dataset`, as for :func:`fetch`.
+    strict
+        ``True`` (default): a file that does not verify stops the import before anything is
+        copied. ``False``: every good file is imported, the others listed in ``.rejected``.
 
     Returns
     -------
     FetchReport
         Mapping of each available name to its path in the cache; ``.downloaded`` lists the files
-        copied, ``.cached`` those already in the cache with the right hash and ``.missing`` the
-        registry files not found in ``directory`` (only when ``names`` is ``None``).
+        copied, ``.cached`` those already in the cache with the right hash, ``.missing`` the
+        registry files not in ``directory`` (``names`` ``None``), ``.rejected`` (not ``strict``).
 
     Raises
     ------
     DataNotFoundError
         If ``directory`` does not exist, or a file named explicitly in ``names`` is not in it.
     VerificationError
-        If a file found has the wrong size or hash; nothing is copied at all then.
+        If a file found has the wrong size or hash (``strict``); nothing is copied at all then.
     ConfigurationError
         For an unknown name or a cache location that cannot be created.
     """
@@ -289,10 +292,12 @@ def import_from_dir(
             continue
         source = found[0]
         problem = _problem(source, remote, full=True)
-        if problem is not None:
+        if problem is None:
+            plan.append((remote, source))
+        elif strict:
             raise _verification_error(source, remote, problem)
-        plan.append((remote, source))
-
+        else:
+            report.rejected[remote.name] = str(_verification_error(source, remote, problem))
     target_dir = _dataset_dir(cache, source_set)
     report.root = target_dir
     if plan:
