@@ -118,11 +118,15 @@ _M1_VARIANTS = {
 }
 
 
-@functools.lru_cache(maxsize=2)
-def m1_variants(segment: str = "forearm") -> dict:
+#: the run of the variants exercise: the one where the three variants are told apart best
+M1_VARIANTS_RUN = "L_SA"
+
+
+@functools.lru_cache(maxsize=4)
+def m1_variants(segment: str = "forearm", run: str = M1_VARIANTS_RUN) -> dict:
     p = _m1().Params.paper()
     return {
-        k: segment_error("m1", dataclasses.replace(p, **c), "L_SF", segment)
+        k: segment_error("m1", dataclasses.replace(p, **c), run, segment)
         for k, c in _M1_VARIANTS.items()
     }
 
@@ -181,8 +185,12 @@ def m2_r_quat(segment: str = "forearm") -> dict:
     }
 
 
+#: the run of the continuity exercise: on L_EF and L_SA the rule never acts on the forearm
+M2_CONTINUITY_RUN = "L_SF"
+
+
 @functools.lru_cache(maxsize=4)
-def m2_continuity(run: str = "L_SA", segment: str = "forearm") -> dict:
+def m2_continuity(run: str = M2_CONTINUITY_RUN, segment: str = "forearm") -> dict:
     p = _m2().Params.paper()
     return {
         c: segment_error("m2", dataclasses.replace(p, continuity=c), run, segment)

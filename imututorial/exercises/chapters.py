@@ -21,11 +21,12 @@ from imututorial import conventions, twin
 from imututorial.evaluation.experiment import evaluate_wrist, reproduce_stored
 from imututorial.evaluation.metrics import cycle_windows, evaluate
 from imututorial.exercises import _answers, inputs
-from imututorial.exercises.base import Feedback, close, register
+from imututorial.exercises.base import Answers, Feedback, Wrong, close, how_far, register
 from imututorial.exercises.base import number as _number
 from imututorial.exercises.inputs import (
     MethodTwin,
     compare_dict,
+    dict_answers,
     hints,
     method_arm,
     method_twin,
@@ -90,7 +91,29 @@ def _ups1():
     return None if path is None else read_session(path)
 
 
-@register
+@functools.lru_cache(maxsize=1)
+def _xyzw_angles() -> tuple[dict, dict]:
+    """Per Vicon object of UpS1: the angle (°) read as (x, y, z, w), and read rightly."""
+    expected, right = {}, {}
+    for name, cl in _ups1().vicon.items():
+        q = quaternion.normalize(cl.q_wb.mean(axis=0))
+        misread = conventions.wxyz_from_xyzw(q)
+        expected[name] = float(np.degrees(quaternion.angle_between(misread, quaternion.identity())))
+        right[name] = float(np.degrees(quaternion.angle_between(q, quaternion.identity())))
+    return expected, right
+
+
+def _vicon_xyzw_answers():
+    if _ups1() is None:
+        return None
+    expected, right = _xyzw_angles()
+    a = dict_answers(expected, rel=0.0, floor=1.0, others={"read rightly": (right, "right order")})
+    wrong = {k: w for k, w in a.wrong.items() if k not in ("swapped", "mean of the branches")}
+    # the objects lie on the table: their angles are all about the same, not branches
+    return dataclasses.replace(a, wrong=wrong, branches=())
+
+
+@register(answers=_vicon_xyzw_answers)
 def check_vicon_xyzw_angles(angles_deg) -> Feedback:
     """Conventions, exercise 2: rotation angle (°) of every Vicon object of UpS1 read as xyzw.
 
@@ -100,12 +123,7 @@ def check_vicon_xyzw_angles(angles_deg) -> Feedback:
     session = _ups1()
     if session is None:
         return _missing(UPS1_FILE)
-    expected, right = {}, {}
-    for name, cl in session.vicon.items():
-        q = quaternion.normalize(cl.q_wb.mean(axis=0))
-        misread = conventions.wxyz_from_xyzw(q)
-        expected[name] = float(np.degrees(quaternion.angle_between(misread, quaternion.identity())))
-        right[name] = float(np.degrees(quaternion.angle_between(q, quaternion.identity())))
+    expected, right = _xyzw_angles()
     fb = compare_dict(angles_deg, expected, what="angle", rel=0.0, floor=1.0)
     if fb.ok:
         return Feedback(
@@ -141,7 +159,28 @@ def _stored(mode: str):
     return reproduce_stored(_results(), mode=mode)
 
 
-@register
+def _alignment_modes_answers():
+    if _results() is None:
+        return None
+    ep = _stored("proper")["4"].evaluation.E
+    ei = _stored("improper")["4"].evaluation.E
+    m5p, m5i = _stored("proper")["5"].evaluation.E, _stored("improper")["5"].evaluation.E
+    return Answers(
+        right=(ep, ei),
+        wrong={
+            "swapped": Wrong("swapped", (ei, ep)),
+            "method 5": Wrong("method 5", (m5p, m5i)),
+            "metres": Wrong("metres", (ep / 1000.0, ei / 1000.0)),
+            "µm": Wrong("factor 1000", (ep * 1000.0, ei)),
+            "improper for both": Wrong("E_proper", (ei, ei)),
+            "zero": Wrong("zero", (0.0, ei)),
+        },
+        expected=(ep, ei),
+        branches=({"proper": (ep, 0.01), "improper": (ei, 0.01)},),
+    )
+
+
+@register(answers=_alignment_modes_answers)
 def check_alignment_modes(E_proper, E_improper) -> Feedback:
     """Paper numbers, exercise 1: *E* (mm) of method 4 with ``mode="proper"`` and ``"improper"``."""
     if _results() is None:
@@ -166,7 +205,9 @@ def check_alignment_modes(E_proper, E_improper) -> Feedback:
             other = _stored("proper" if name == "E_proper" else "improper")["5"].evaluation.E
             if abs(got - other) <= tol:
                 return Feedback(False, f"{name} is method 5's E: the exercise is on method 4")
-            return Feedback(False, f"{name} = {got:.4g} mm, expected about {exp:.4g} mm")
+            if got == 0:
+                return Feedback(False, f"{name} is zero: E is a mean distance, never zero here")
+            return Feedback(False, f"{name} is {how_far(got, exp, tol)}")
     return Feedback(
         True, f"Right: E = {ep:.3f} mm (proper) and {ei:.3f} mm (improper) for method 4."
     )
@@ -183,7 +224,33 @@ def _fast_cycles() -> tuple[float, float, np.ndarray]:
     return e.E, e.C, idx
 
 
-@register
+@functools.lru_cache(maxsize=1)
+def _periods_7_8() -> float:
+    ev = _stored("best")["5"]
+    run = _results().run
+    win = cycle_windows(run.npidxs, run.compidxs[0])
+    return evaluate(ev.reference_mm, ev.aligned_mm, samples=ev.samples[np.concatenate(win[7:9])]).E
+
+
+def _fast_cycles_answers():
+    if _results() is None:
+        return None
+    E, C, _ = _fast_cycles()
+    whole = _stored("best")["5"].evaluation
+    return Answers(
+        right=(E, C),
+        wrong={
+            "whole run E": Wrong("whole run", (whole.E, C)),
+            "whole run C": Wrong("whole run", (E, whole.C)),
+            "periods 7 and 8": Wrong("periods 7 and 8", (_periods_7_8(), C)),
+            "E off": Wrong("E_fast", (1.25 * E, C)),
+            "C off": Wrong("C_fast", (E, C - 0.05)),
+        },
+        expected=(E, C),
+    )
+
+
+@register(answers=_fast_cycles_answers)
 def check_fast_cycles(E_fast, C_fast) -> Feedback:
     """Paper numbers, exercise 2: *E* (mm) and *C* of method 5 on periods 8 and 9 together.
 
@@ -205,33 +272,51 @@ def check_fast_cycles(E_fast, C_fast) -> Feedback:
     if abs(a - E) > 0.05:
         if abs(a - ev.evaluation.E) <= 0.05:
             return Feedback(False, "E_fast is E over the whole run: use only periods 8 and 9")
-        run = _results().run
-        win = cycle_windows(run.npidxs, run.compidxs[0])
-        e78 = evaluate(ev.reference_mm, ev.aligned_mm, samples=ev.samples[np.concatenate(win[7:9])])
-        if abs(a - e78.E) <= 0.05:
+        if abs(a - _periods_7_8()) <= 0.05:
             return Feedback(
                 False,
                 "you took periods 7 and 8 (windows[7:9]): period 0 is the lead-in, so periods "
                 "8 and 9 are windows[8:10]",
             )
-        return Feedback(False, f"E_fast = {a:.4g} mm, expected about {E:.4g} mm")
+        return Feedback(False, f"E_fast is {how_far(a, E, 0.05)}")
     if abs(c - C) > 1e-3:
         if abs(c - ev.evaluation.C) <= 1e-3:
             return Feedback(False, "C_fast is C over the whole run: use only periods 8 and 9")
-        return Feedback(False, f"C_fast = {c:.4g}, expected about {C:.4g}")
+        return Feedback(False, f"C_fast is {how_far(c, C, 1e-3)}")
     worse = "worse" if E > ev.evaluation.E else "not worse"
     return Feedback(
         True, f"Right: E = {E:.2f} mm, C = {C:.3f} on the fast cycles ({worse} than the run's)."
     )
 
 
-@register
+def _cluster_vectors() -> np.ndarray:
+    v = _results().vicon
+    return v["L_upper_arm"].position_mm - v["L_lower_arm"].position_mm
+
+
+def _cluster_distance_answers():
+    if _results() is None:
+        return None
+    vec = _cluster_vectors()
+    d = np.linalg.norm(vec, axis=1)
+    return Answers(
+        right=(d,),
+        wrong={
+            "metres": Wrong("metres", (d / 1000.0,)),
+            "the vector": Wrong("norm", (vec,)),
+            "one axis": Wrong("distance", (np.abs(vec[:, 0]),)),
+            "the mean": Wrong("one value per sample", (float(d.mean()),)),
+        },
+        expected=(float(d.mean()), float(d.min()), float(d.max())),
+    )
+
+
+@register(answers=_cluster_distance_answers)
 def check_cluster_distance(distance_mm) -> Feedback:
     """Paper numbers, exercise 3: per-sample distance (mm) of the two arm clusters' origins."""
     if _results() is None:
         return _missing(RESULTS_FILE)
-    v = _results().vicon
-    d = np.linalg.norm(v["L_upper_arm"].position_mm - v["L_lower_arm"].position_mm, axis=1)
+    d = np.linalg.norm(_cluster_vectors(), axis=1)
     try:
         a = np.asarray(distance_mm, dtype=float)
     except (TypeError, ValueError):
@@ -242,6 +327,10 @@ def check_cluster_distance(distance_mm) -> Feedback:
         return Feedback(False, f"distance_mm: expected one value per sample, shape {d.shape}")
     if np.allclose(a * 1000.0, d, atol=0.5):
         return Feedback(False, "these look like metres: the Vicon positions are in mm")
+    if np.all(a <= d + 0.5) and np.mean(np.abs(a - d)) > 0.5:
+        return Feedback(
+            False, "too short at some samples: the distance is the norm of the 3-D difference"
+        )
     fb = close(a, d, atol=0.5, what="the distance", unit=" mm")
     if fb.ok:
         return Feedback(
@@ -265,7 +354,24 @@ def _npose_sweep(zero_based: bool = False) -> tuple[np.ndarray, np.ndarray]:
     return starts, np.array(E)
 
 
-@register
+def _npose_sweep_answers():
+    if _results() is None:
+        return None
+    _, exp = _npose_sweep()
+    _, zb = _npose_sweep(True)
+    return Answers(
+        right=(exp,),
+        wrong={
+            "0-based": Wrong("0-based", (zb,)),
+            "reversed": Wrong("reverse", (exp[::-1],)),
+            "one value": Wrong("E (entry", (np.full_like(exp, exp.mean()),)),
+            "too few": Wrong("eight values", (exp[:-1],)),
+        },
+        expected=tuple(exp),
+    )
+
+
+@register(answers=_npose_sweep_answers)
 def check_npose_sweep(E) -> Feedback:
     """Paper numbers, exercise 4: *E* (mm) of method 5 for ``model_npose=(s + 1, s + 3)``.
 
@@ -280,13 +386,15 @@ def check_npose_sweep(E) -> Feedback:
     except (TypeError, ValueError):
         return Feedback(False, f"E: expected {starts.size} numbers, got {E!r}")
     if a.shape != exp.shape:
-        return Feedback(False, f"E: expected {starts.size} values (s = 0, 50, …, 350)")
+        return Feedback(False, "E: expected eight values (s = 0, 50, …, 350)")
     fb = close(a, exp, atol=0.01, what="E", unit=" mm")
     if fb.ok:
         return Feedback(True, f"Right: E from {exp.max():.1f} down to {exp.min():.1f} mm.")
     _, zb = _npose_sweep(True)
     if np.allclose(a, zb, atol=0.01) and not np.allclose(zb, exp, atol=0.01):
         return Feedback(False, "your windows start at s, 0-based: model_npose is 1-based (s + 1)")
+    if np.allclose(a[::-1], exp, atol=0.01):
+        return Feedback(False, "the values are in reverse order: s = 0 first")
     return fb
 
 
@@ -314,7 +422,22 @@ def _gyro_bias_truth(seed: int) -> tuple[float, float]:
     return float(err[-1]), float(err_id[-1])
 
 
-@register
+def _gyro_bias_drift_answers():
+    exp, from_identity = _gyro_bias_truth(0)
+    return Answers(
+        right=(exp,),
+        wrong={
+            "radians": Wrong("radians", (float(np.radians(exp)),)),
+            "from the identity": Wrong("identity", (from_identity,)),
+            "zero": Wrong("zero", (0.0,)),
+            "25 % too high": Wrong("too high", (1.25 * exp,)),
+            "other seed": Wrong("final error", (_gyro_bias_truth(1)[0],)),
+        },
+        expected=(exp,),
+    )
+
+
+@register(answers=_gyro_bias_drift_answers)
 def check_gyro_bias_drift(final_error_deg, seed: int = 0) -> Feedback:
     """Twin chapter, exercise 1: orientation error (°) at the end of L_EF, gyroscope bias only.
 
@@ -335,13 +458,13 @@ def check_gyro_bias_drift(final_error_deg, seed: int = 0) -> Feedback:
         return Feedback(
             False, "you started from the identity: start from the true orientation at row 0"
         )
-    return Feedback(
-        False, f"final error {a:.3g}°, expected about {exp:.3g}° (tolerance {tol:.2g}°)"
-    )
+    if a == 0:
+        return Feedback(False, "zero: did the bias reach the config (imu.gyro_bias)?")
+    return Feedback(False, f"the final error is {how_far(a, exp, tol)}: is the seed {seed}?")
 
 
 @functools.lru_cache(maxsize=2)
-def _disturbed(seed: int) -> tuple[frozenset, frozenset]:
+def _disturbed(seed: int) -> tuple[frozenset, frozenset, frozenset]:
     cfg = twin.TwinConfig(seed=seed)
     dist = twin.MagneticDisturbance()
     s = twin.simulate(cfg)
@@ -355,10 +478,22 @@ def _disturbed(seed: int) -> tuple[frozenset, frozenset]:
             allowed.add(unit)
         if w.max() * strength > 1.0:
             required.add(unit)
-    return frozenset(required), frozenset(allowed)
+    return frozenset(required), frozenset(allowed), frozenset(s.imu)
 
 
-@register
+def _disturbed_units_answers():
+    required, allowed, every = _disturbed(7)
+    never = sorted(every - allowed)
+    req = sorted(required)
+    wrong = {
+        "none": Wrong("also pass", ([],)),
+        "one missing": Wrong("also pass", (req[1:],)),
+        "every unit": Wrong("never come near", (req + never,)),
+    }
+    return Answers(right=(req,), wrong=wrong, expected=(float(len(req)),))
+
+
+@register(answers=_disturbed_units_answers)
 def check_disturbed_units(units, seed: int = 7) -> Feedback:
     """Twin chapter, exercise 2: the units whose field changes (by > 1 unit) in the disturbance.
 
@@ -371,13 +506,18 @@ def check_disturbed_units(units, seed: int = 7) -> Feedback:
         got = {str(u) for u in units}
     except TypeError:
         return Feedback(False, f"units: expected a list of unit names, got {units!r}")
-    required, allowed = _disturbed(int(seed))
+    required, allowed, _ = _disturbed(int(seed))
     missing = sorted(required - got)
     extra = sorted(got - allowed)
     if extra:
         return Feedback(False, f"{extra} never come near the disturbance (centre and radius)")
     if missing:
-        return Feedback(False, f"{missing} also pass through the disturbed region")
+        n = len(missing)
+        return Feedback(
+            False,
+            f"{'one more unit' if n == 1 else f'{n} more units'} also pass through the "
+            "disturbed region: compare each unit's path with the centre and the radius",
+        )
     return Feedback(True, f"Right: {', '.join(sorted(required)) or 'none'}.")
 
 
@@ -394,7 +534,21 @@ def _lag_distance(lag: int) -> tuple[float, float]:
     return float(d.mean()), float(d.max())
 
 
-@register
+def _vicon_lag_error_answers():
+    exp, peak = _lag_distance(3)
+    return Answers(
+        right=(exp,),
+        wrong={
+            "metres": Wrong("metres", (exp / 1000.0,)),
+            "the maximum": Wrong("maximum", (peak,)),
+            "zero": Wrong("zero", (0.0,)),
+            "other lag": Wrong("mean distance", (_lag_distance(1)[0],)),
+        },
+        expected=(exp, peak),
+    )
+
+
+@register(answers=_vicon_lag_error_answers)
 def check_vicon_lag_error(mean_mm, lag_samples: int = 3) -> Feedback:
     """Twin chapter, exercise 3: mean distance (mm) between lagged and exact Vicon wrist.
 
@@ -414,7 +568,7 @@ def check_vicon_lag_error(mean_mm, lag_samples: int = 3) -> Feedback:
         return Feedback(False, "that is the maximum: give the mean over the run")
     if abs(a) <= 1e-9:
         return Feedback(False, "zero: did the lag reach the config (vicon.lag_samples)?")
-    return Feedback(False, f"mean distance {a:.3g} mm, expected about {exp:.3g} mm")
+    return Feedback(False, f"the mean distance is {how_far(a, exp, tol)}")
 
 
 # ------------------------------------------------------------------------------- methods 1-3
@@ -426,9 +580,17 @@ def _upper_arm(message_of: str = "forearm"):
 
 
 _FA = {"rel": 0.02, "floor": 0.05}
+#: the same library call on the same twin: a tight tolerance tells the variants apart
+_TIGHT = {"rel": 0.002, "floor": 0.01}
 
 
-@register
+def _m1_gain_answers():
+    return dict_answers(
+        _answers.m1_gain(), others={"kg only": (_answers.m1_gain(True), "kg only")}
+    )
+
+
+@register(answers=_m1_gain_answers)
 def check_m1_gain_scaling(errors) -> Feedback:
     """Method 1, exercise 1: mean forearm error (°) on L_SF of :func:`method_twin` per factor.
 
@@ -446,7 +608,14 @@ def check_m1_gain_scaling(errors) -> Feedback:
                                 "kg and km together")])  # fmt: skip
 
 
-@register
+def _m1_disturbance_answers():
+    clean = _answers.m1_disturbance(False)
+    return dict_answers(
+        _answers.m1_disturbance(), others={"no disturbance": (clean, "without the disturbance")}
+    )
+
+
+@register(answers=_m1_disturbance_answers)
 def check_m1_disturbance(errors) -> Feedback:
     """Method 1, exercise 2: mean error (°) per preset with the magnetic disturbance.
 
@@ -470,22 +639,62 @@ def check_m1_disturbance(errors) -> Feedback:
     )
 
 
-@register
+def _m1_variants_answers():
+    other = "L_SF" if _answers.M1_VARIANTS_RUN != "L_SF" else "L_EF"
+    return dict_answers(
+        _answers.m1_variants(),
+        **_TIGHT,
+        others={
+            "upper arm": (_answers.m1_variants("upper_arm"), "upper arm"),
+            "other run": (_answers.m1_variants(run=other), f"{other} run"),
+        },
+    )
+
+
+@register(answers=_m1_variants_answers)
 def check_m1_variants(errors) -> Feedback:
-    """Method 1, exercise 3: mean forearm error (°) on L_SF of :func:`method_twin`.
+    """Method 1, exercise 3: mean forearm error (°) on L_SA of :func:`method_twin`.
 
     ``errors``: dict ``"paper"`` (the preset), ``"exact"`` (``discretization="exact"``),
     ``"current"`` (``gyro_sample="current"``) → forearm error.
     """
     exp = _answers.m1_variants()
-    fb = compare_dict(errors, exp, what="forearm error", **_FA)
+    fb = compare_dict(errors, exp, what="forearm error", **_TIGHT)
     if fb.ok:
         spread = max(exp.values()) - min(exp.values())
         return Feedback(True, f"Right: the variants differ by {spread:.2f}° at most.")
-    return hints(errors, fb, [(lambda: _answers.m1_variants("upper_arm"), _upper_arm())], **_FA)
+    run = _answers.M1_VARIANTS_RUN
+    return hints(
+        errors,
+        fb,
+        [
+            (lambda: _answers.m1_variants("upper_arm"), _upper_arm()),
+            *(
+                (lambda r=r: _answers.m1_variants(run=r), f"that is the {r} run: use {run}")
+                for r in inputs.METHOD_RUNS
+                if r != run
+            ),
+        ],
+        **_TIGHT,
+    )
 
 
-@register
+def _m1_held_answers():
+    on, off = _answers.m1_held()
+    a = dict_answers(
+        on,
+        rel=0.0,
+        floor=0.5,
+        radians=False,
+        others={"continuity off": (off, "continuity=False")},
+    )
+    wrong = dict(a.wrong)
+    if not any(off.values()):  # nothing is held with the rule off: zero is that mistake
+        wrong.pop("zero")
+    return dataclasses.replace(a, wrong=wrong)
+
+
+@register(answers=_m1_held_answers)
 def check_m1_held(held) -> Feedback:
     """Method 1, exercise 4: samples held per segment (``diag["held"].sum()``) on L_SA.
 
@@ -493,29 +702,67 @@ def check_m1_held(held) -> Feedback:
     ``continuity=True`` on :func:`method_twin` (true world directions as references).
     """
     on, off = _answers.m1_held()
-    fb = compare_dict(held, on, what="held samples", unit="", rel=0.0, floor=0.5, radians=False)
+    tol = {"unit": "", "rel": 0.0, "floor": 0.5, "radians": False}
+    fb = compare_dict(held, on, what="held samples", **tol)
     if fb.ok:
         return Feedback(True, f"Right: {on} samples held.")
-    if isinstance(held, Mapping) and compare_dict(held, off, what="h", rel=0, floor=0.5).ok:
+    if isinstance(held, Mapping) and compare_dict(held, off, what="h", **tol).ok:
         return Feedback(False, "these are the counts with continuity=False (nothing is held)")
     return fb
 
 
-@register
+def _m2_jacobian_answers():
+    return dict_answers(
+        _answers.m2_jacobian(),
+        **_TIGHT,
+        others={"upper arm": (_answers.m2_jacobian("upper_arm"), "upper arm")},
+    )
+
+
+@register(answers=_m2_jacobian_answers)
 def check_m2_full_jacobian(errors) -> Feedback:
     """Method 2, exercise 1: forearm error (°) on L_SF with ``jacobian="transition"``/``"full"``.
 
     ``errors``: dict ``"transition"``/``"full"`` → forearm error with ``m2.Params.paper()``.
     """
     exp = _answers.m2_jacobian()
-    fb = compare_dict(errors, exp, what="forearm error", **_FA)
+    fb = compare_dict(errors, exp, what="forearm error", **_TIGHT)
     if fb.ok:
         return Feedback(True, f"Right: the cross term changes the error by "
                         f"{abs(exp['full'] - exp['transition']):.2f}°.")  # fmt: skip
-    return hints(errors, fb, [(lambda: _answers.m2_jacobian("upper_arm"), _upper_arm())], **_FA)
+    return hints(
+        errors, fb, [(lambda: _answers.m2_jacobian("upper_arm"), _upper_arm())], **_TIGHT
+    )
 
 
-@register
+def _m2_tau_answers():
+    exp, raised = _answers.m2_tau(), _answers.m2_tau(_answers.Q_OMEGA_RAISED)
+    first = dict_answers(
+        exp,
+        **_FA,
+        others={
+            "decay off": (_answers.m2_tau(1.0, False), "omega_decay=False"),
+            "raised for the preset": (raised, "q_omega raised"),
+            "upper arm": (_answers.m2_tau(segment="upper_arm"), "upper arm"),
+        },
+    )
+    wrong = {f"errors: {k}": Wrong(w.says, (*w.args, raised)) for k, w in first.wrong.items()}
+    wrong["raised: the preset's"] = Wrong("multiply q_omega", (exp, exp))
+    wrong["raised: decay off"] = Wrong(
+        "omega_decay=False", (exp, _answers.m2_tau(_answers.Q_OMEGA_RAISED, False))
+    )
+    keys = list(raised)
+    wrong["raised: swapped"] = Wrong("swapped", (exp, dict(zip(keys, list(raised.values())[::-1]))))
+    tol = {k: max(_FA["floor"], _FA["rel"] * abs(v)) for k, v in raised.items()}
+    return Answers(
+        right=(exp, raised),
+        wrong=wrong,
+        expected=(*exp.values(), *raised.values()),
+        branches=(*first.branches, {k: (v, tol[k]) for k, v in raised.items()}),
+    )
+
+
+@register(answers=_m2_tau_answers)
 def check_m2_tau(errors, raised) -> Feedback:
     """Method 2, exercise 2: forearm error (°) on L_EF per ``tau`` (0.05, 0.5, 5 s).
 
@@ -572,29 +819,76 @@ def check_m2_tau(errors, raised) -> Feedback:
     )
 
 
-@register
+def _m2_r_quat_answers():
+    return dict_answers(
+        _answers.m2_r_quat(),
+        **_TIGHT,
+        others={"upper arm": (_answers.m2_r_quat("upper_arm"), "upper arm")},
+    )
+
+
+@register(answers=_m2_r_quat_answers)
 def check_m2_r_quat(errors) -> Feedback:
     """Method 2, exercise 3: forearm error (°) on L_EF with ``r_quat`` × 1, 0.1, 0.01, 0.001."""
-    fb = compare_dict(errors, _answers.m2_r_quat(), what="forearm error", **_FA)
-    return hints(errors, fb, [(lambda: _answers.m2_r_quat("upper_arm"), _upper_arm())], **_FA)
+    fb = compare_dict(errors, _answers.m2_r_quat(), what="forearm error", **_TIGHT)
+    return hints(
+        errors, fb, [(lambda: _answers.m2_r_quat("upper_arm"), _upper_arm())], **_TIGHT
+    )
 
 
-@register
+def _m2_continuity_answers():
+    run = _answers.M2_CONTINUITY_RUN
+    others = {
+        f"{r} run": (_answers.m2_continuity(r), f"the {r} run") for r in inputs.METHOD_RUNS if r != run
+    }
+    others["upper arm"] = (_answers.m2_continuity(segment="upper_arm"), "upper arm")
+    return dict_answers(_answers.m2_continuity(), **_FA, others=others)
+
+
+@register(answers=_m2_continuity_answers)
 def check_m2_continuity(errors) -> Feedback:
-    """Method 2, exercise 4 (twin part): forearm error (°) on L_SA, ``continuity`` True/False."""
+    """Method 2, exercise 4 (twin part): forearm error (°) on L_SF, ``continuity`` True/False."""
+    run = _answers.M2_CONTINUITY_RUN
     fb = compare_dict(errors, _answers.m2_continuity(), what="forearm error", **_FA)
     return hints(
         errors,
         fb,
         [
-            (lambda: _answers.m2_continuity("L_SF"), "that is the L_SF run: use L_SA"),
+            *(
+                (lambda r=r: _answers.m2_continuity(r), f"that is the {r} run: use {run}")
+                for r in inputs.METHOD_RUNS
+                if r != run
+            ),
             (lambda: _answers.m2_continuity(segment="upper_arm"), _upper_arm()),
         ],
         **_FA,
     )
 
 
-@register
+def _swap_variants(errors: Mapping) -> dict:
+    return {(("perfect" if v == "pure" else "pure"), k): e for (v, k), e in errors.items()}
+
+
+def _m3_k_answers():
+    exp = _answers.m3_k()
+    a = dict_answers(
+        exp,
+        **_FA,
+        others={
+            "pure and perfect swapped": (_swap_variants(exp), "pure and perfect are swapped"),
+            "L_EF run": (_answers.m3_k("L_EF"), "L_EF run"),
+        },
+    )
+    # the branches the exercise compares: the two variants at every k, the k of each variant
+    tol = {key: max(_FA["floor"], _FA["rel"] * abs(v)) for key, v in exp.items()}
+    at_k = tuple({v: (exp[(v, k)], tol[(v, k)]) for v in ("pure", "perfect")} for k in _answers.KS)
+    per_variant = tuple(
+        {k: (exp[(v, k)], tol[(v, k)]) for k in _answers.KS} for v in ("pure", "perfect")
+    )
+    return dataclasses.replace(a, branches=at_k + per_variant)
+
+
+@register(answers=_m3_k_answers)
 def check_m3_k_sweep(errors) -> Feedback:
     """Method 3, exercise 1: forearm error (°) on L_SF per ``(variant, k)``.
 
@@ -616,7 +910,24 @@ def check_m3_k_sweep(errors) -> Feedback:
                   **_FA)  # fmt: skip
 
 
-@register
+def _m3_lever_arm_answers():
+    exp = np.array(_answers.true_fractions())
+    a = _answers._twin().config.anthropometry
+    return Answers(
+        right=(tuple(exp),),
+        wrong={
+            "sign": Wrong("wrong sign", (tuple(-exp),)),
+            "swapped": Wrong("swapped", (tuple(exp[::-1]),)),
+            "not divided": Wrong("divide", ((exp[0] * a.forearm * 1000, exp[1] * a.upper_arm * 1000),)),
+            "complement": Wrong("distance", (tuple(1.0 - exp),)),
+            "zero": Wrong("off", ((0.0, 0.0),)),
+        },
+        expected=tuple(exp),
+        branches=({"forearm": (exp[0], 0.01), "upper arm": (exp[1], 0.01)},),
+    )
+
+
+@register(answers=_m3_lever_arm_answers)
 def check_m3_lever_arm(lever_arm_fraction) -> Feedback:
     """Method 3, exercise 2: the twin's true ``lever_arm_fraction`` ``(forearm, upper arm)``.
 
@@ -638,10 +949,29 @@ def check_m3_lever_arm(lever_arm_fraction) -> Feedback:
         return Feedback(False, "swapped: the order is (forearm, upper arm)")
     if np.any(a > 1.5):
         return Feedback(False, "a fraction of the segment length is below 1: divide by the length")
-    return Feedback(False, f"expected about ({exp[0]:.2f}, {exp[1]:.2f})")
+    if np.allclose(1.0 - a, exp, atol=0.01):
+        return Feedback(
+            False, "that is the distance from the distal joint: measure from the proximal one"
+        )
+    worst = int(np.argmax(np.abs(a - exp)))
+    name = ("the forearm's", "the upper arm's")[worst]
+    return Feedback(False, f"{name} fraction is off: it is {how_far(a[worst], exp[worst], 0.01)}")
 
 
-@register
+def _m3_no_linear_acceleration_answers():
+    return dict_answers(
+        _answers.m3_linear_acceleration(),
+        **_TIGHT,
+        others={
+            "with linear acceleration": (
+                _answers.m3_linear_acceleration(True),
+                "with linear acceleration",
+            )
+        },
+    )
+
+
+@register(answers=_m3_no_linear_acceleration_answers)
 def check_m3_no_linear_acceleration(errors) -> Feedback:
     """Method 3, exercise 3: forearm error (°) on L_EF per variant, no linear acceleration.
 
@@ -649,7 +979,7 @@ def check_m3_no_linear_acceleration(errors) -> Feedback:
     ``method_twin(linear_acceleration=False)`` with ``m3.Params.paper(variant)``.
     """
     without = _answers.m3_linear_acceleration()
-    fb = compare_dict(errors, without, what="forearm error", **_FA)
+    fb = compare_dict(errors, without, what="forearm error", **_TIGHT)
     if fb.ok:
         gap = abs(without["pure"] - without["perfect"])
         return Feedback(True, f"Right: pure and perfect are {gap:.2f}° apart now.")
@@ -662,11 +992,15 @@ def check_m3_no_linear_acceleration(errors) -> Feedback:
                 "these are with linear acceleration: use linear_acceleration=False",
             )
         ],
-        **_FA,
+        **_TIGHT,
     )
 
 
-@register
+def _m3_causal_answers():
+    return dict_answers(_answers.m3_causal(), **_FA)
+
+
+@register(answers=_m3_causal_answers)
 def check_m3_causal(errors) -> Feedback:
     """Method 3, exercise 4: forearm error (°) on L_EF, authors' perfect, zero-phase vs causal.
 

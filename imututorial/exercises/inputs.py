@@ -24,7 +24,7 @@ import numpy as np
 from imututorial import twin
 from imututorial.calibration import arm_input, calibrate_arm, segment_units
 from imututorial.calibration.camera import camera_calibration, camera_for_run, with_camera
-from imututorial.exercises.base import Feedback, number
+from imututorial.exercises.base import Answers, Feedback, Wrong, how_far, number
 from imututorial.twin.sensors import earth_field
 
 __all__ = [
@@ -32,6 +32,7 @@ __all__ = [
     "SETTLE",
     "MethodTwin",
     "compare_dict",
+    "dict_answers",
     "hints",
     "method_arm",
     "method_twin",
@@ -81,24 +82,78 @@ def compare_dict(
     bad = np.abs(got - exp) > tol
     if not bad.any():
         return Feedback(True, f"Right: {what} agrees for every entry.")
-    if radians and np.all(np.abs(np.degrees(got) - exp) <= tol):
-        return Feedback(False, f"{what}: these look like radians; give degrees")
-    if len(keys) > 1 and np.all(np.abs(got[::-1] - exp) <= tol):
-        return Feedback(False, f"{what}: the values are in reverse order of the keys (swapped?)")
-    order = np.argsort(exp)
-    if len(keys) > 1 and np.all(np.abs(np.sort(got) - exp[order]) <= tol[order]):
-        return Feedback(False, f"{what}: the right values, but under the wrong keys (swapped?)")
-    if len(keys) > 1 and np.ptp(exp) > 2 * tol.max() and np.ptp(got) <= tol.min():
-        return Feedback(
-            False,
-            f"{what}: every entry is {got[0]:.3g}{unit}, but they should differ: does the "
-            "parameter you vary reach the filter (dataclasses.replace on the Params)?",
-        )
+    why = _likely_mistake(got, exp, tol, radians)
+    if why:
+        return Feedback(False, f"{what}: {why}")
     i = int(np.argmax(bad))
-    return Feedback(
-        False,
-        f"{what}[{keys[i]!r}] is {got[i]:.3g}{unit}, expected about {exp[i]:.3g}{unit} "
-        f"(tolerance {tol[i]:.2g}{unit})",
+    return Feedback(False, f"{what}[{keys[i]!r}] is {how_far(got[i], exp[i], tol[i])}")
+
+
+def _likely_mistake(got: np.ndarray, exp: np.ndarray, tol: np.ndarray, radians: bool) -> str:
+    """The likely cause of a wrong answer (entries in key order), or ``""``."""
+
+    def near(values) -> bool:
+        return bool(np.all(np.abs(values - exp) <= tol))
+
+    many = len(exp) > 1
+    if np.all(got == 0) and np.any(np.abs(exp) > tol):
+        return "every entry is zero: did the computation run (and reach the answer)?"
+    if radians and near(np.degrees(got)):
+        return "these look like radians; give degrees"
+    if np.any(np.abs(exp) > tol) and near(-got):
+        return "right magnitude, wrong sign (every entry)"
+    if many and near(got[::-1]):
+        return "the values are in reverse order of the keys (swapped?)"
+    order = np.argsort(exp)
+    if many and np.all(np.abs(np.sort(got) - exp[order]) <= tol[order]):
+        return "the right values, but under the wrong keys (swapped?)"
+    if many and np.ptp(exp) > tol.max() and np.ptp(got) <= tol.min():
+        return (
+            "every entry is the same, but they should differ: does the parameter you vary "
+            "reach the filter (dataclasses.replace on the Params)?"
+        )
+    return ""
+
+
+def dict_answers(
+    expected: Mapping[Any, float],
+    *,
+    rel: float = 0.05,
+    floor: float = 0.3,
+    radians: bool = True,
+    sign: bool = False,
+    others: Mapping[str, tuple[Mapping[Any, float], str]] | None = None,
+    **_unused,
+) -> Answers:
+    """The :class:`~imututorial.exercises.base.Answers` of a check of ``{key: number}``.
+
+    The generic wrong answers (computed from ``expected``): the values in reverse order, the
+    mean of the entries everywhere, zero everywhere, every entry 25 % too high, radians for
+    degrees (``radians``), the sign flipped (``sign``); ``others``: name → (the values a
+    specific mistake gives, a word of its message). The entries are one group of branches,
+    each with its tolerance ``max(floor, rel · |value|)``.
+    """
+    exp = {k: float(v) for k, v in expected.items()}
+    keys = list(exp)
+    mean = float(np.mean(list(exp.values())))
+    wrong = {
+        "zero": Wrong("zero", (dict.fromkeys(keys, 0.0),)),
+        "25 % too high": Wrong("too high", ({k: 1.25 * v for k, v in exp.items()},)),
+    }
+    if len(keys) > 1:
+        wrong["swapped"] = Wrong("swapped", (dict(zip(keys, list(exp.values())[::-1])),))
+        wrong["mean of the branches"] = Wrong("differ", (dict.fromkeys(keys, mean),))
+    if radians:
+        wrong["radians"] = Wrong("radians", ({k: float(np.radians(v)) for k, v in exp.items()},))
+    if sign:
+        wrong["sign"] = Wrong("sign", ({k: -v for k, v in exp.items()},))
+    for name, (values, says) in (others or {}).items():
+        wrong[name] = Wrong(says, (dict(values),))
+    return Answers(
+        right=(exp,),
+        wrong=wrong,
+        expected=tuple(exp.values()),
+        branches=({k: (v, max(floor, rel * abs(v))) for k, v in exp.items()},),
     )
 
 

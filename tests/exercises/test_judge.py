@@ -1,0 +1,100 @@
+"""Every registered check judges: its right answer passes, each plausible wrong answer listed
+next to it fails with a message that names the mistake and never contains an expected value,
+and the expected values it tells apart differ by more than its tolerance."""
+
+from __future__ import annotations
+
+import inspect
+import math
+import re
+
+import numpy as np
+import pytest
+
+from imututorial import exercises
+from imututorial.exercises import base
+
+NAMES = exercises.available()
+_NUMBER = re.compile(r"(?<![\w.])\d+(?:\.\d+)?(?:e[-+]?\d+)?(?!\.?\w)(?!\s?%)")
+
+
+def _answers(name):
+    a = base.answers(name)
+    if a is None:
+        pytest.skip(f"{name}: its data (the authors' files) are not available")
+    return a
+
+
+def _spellings(x: float) -> set[str]:
+    """``x`` at 1-6 significant digits, as it is and in the usual other units."""
+    out = set()
+    for v in {x, x * 1000.0, x / 1000.0, math.radians(x), math.degrees(x), 100.0 * x}:
+        if not math.isfinite(v) or v == 0.0:
+            continue
+        for n in range(1, 7):
+            s = f"{abs(v):.{n}g}"
+            out |= {s, f"{float(s):.12f}".rstrip("0").rstrip(".")}
+    return out
+
+
+def _numbers(text: str) -> set[str]:
+    """The numbers in ``text`` (not parts of names, not percentages), as written."""
+    return set(_NUMBER.findall(text))
+
+
+def _stated(name: str) -> set[str]:
+    """Numbers of the exercise's own statement (the check's docstring and defaults)."""
+    fn = getattr(exercises, name)
+    text = (inspect.getdoc(fn) or "") + str(inspect.signature(fn))
+    return _numbers(text)
+
+
+def test_every_check_lists_its_wrong_answers():
+    missing = [n for n in NAMES if n not in base._ANSWERS]
+    assert not missing, f"checks with no wrong answers listed: {missing}"
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_the_right_answer_passes(name):
+    a = _answers(name)
+    fb = exercises.check(name, *a.right, **a.kwargs)
+    assert fb.ok, f"{name}: the right answer fails: {fb.message}"
+    assert a.wrong, f"{name}: no wrong answers listed"
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_every_wrong_answer_fails_and_says_why(name):
+    a = _answers(name)
+    secrets = set()
+    for x in a.expected:
+        secrets |= _spellings(float(x))
+    stated = _stated(name)
+    for mistake, w in a.wrong.items():
+        fb = exercises.check(name, *w.args, **{**a.kwargs, **w.kwargs})
+        assert not fb.ok, f"{name}: the wrong answer {mistake!r} passes: {fb.message}"
+        assert w.says.lower() in fb.message.lower(), (
+            f"{name}, {mistake!r}: the message does not say {w.says!r}: {fb.message}"
+        )
+        leaked = (_numbers(fb.message) - stated) & secrets
+        assert not leaked, f"{name}, {mistake!r}: the message gives {leaked} away: {fb.message}"
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_the_branches_differ_by_more_than_the_tolerance(name):
+    a = _answers(name)
+    for group in a.branches:
+        items = list(group.items())
+        for i, (ki, (vi, ti)) in enumerate(items):
+            for kj, (vj, tj) in items[i + 1 :]:
+                assert abs(vi - vj) > max(ti, tj), (
+                    f"{name}: the branches {ki!r} and {kj!r} are within the tolerance "
+                    f"({vi:.6g} and {vj:.6g}, tolerance {max(ti, tj):.3g})"
+                )
+
+
+def test_the_leak_test_sees_a_leak():
+    secrets = _spellings(19.5778)
+    assert _numbers("off: expected about 19.58°") & secrets
+    assert _numbers("expected 0.0195778 m") & secrets
+    assert not _numbers("more than 10 % too high, on L_SF") & secrets
+    assert np.isclose(float(next(iter(_numbers("is 0.3417 rad")))), math.radians(19.5778), 1e-3)
