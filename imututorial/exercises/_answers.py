@@ -162,8 +162,9 @@ def m2_jacobian(segment: str = "forearm") -> dict:
 
 
 TAUS = (0.05, 0.5, 5.0)
-#: the factor on ``q_omega`` of the second half of the τ exercise
-Q_OMEGA_RAISED = 1e4
+#: the factor on ``q_omega`` of the second half of the τ exercise (at 1e4 the three τ agree
+#: within 0.02°: the exercise could not tell them apart)
+Q_OMEGA_RAISED = 1e2
 
 
 @functools.lru_cache(maxsize=8)
@@ -347,6 +348,10 @@ M5_PECULIARITIES = {
     "position_output": {"position_output": "unscented"},
     "angles_output": {"angles_output": "lagged"},
 }
+
+
+#: the choices that move the wrist: ``initial`` and ``angles_output`` leave *E* as it is
+M5_MOVES_WRIST = ("double_count", "lever_arm", "position_output")
 
 
 @functools.lru_cache(maxsize=2)

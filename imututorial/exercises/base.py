@@ -137,13 +137,13 @@ def how_far(got: float, expected: float, tol: float) -> str:
     """How far ``got`` is from ``expected``, in words that do not give ``expected`` away.
 
     The direction and a bracket of the relative error ("too high by more than 10 %"), or,
-    where the expected value is about zero, the multiple of the tolerance.
+    where the expected value is within the tolerance of zero, the direction alone (and
+    whether it is more than 10 tolerances away).
     """
     if abs(expected) <= tol:
         k = abs(got - expected) / tol if tol > 0 else float("inf")
-        return "should be about zero, yours is " + (
-            "more than 10 times the tolerance away" if k > 10 else "beyond the tolerance"
-        )
+        side = "too high" if got > expected else "too low"
+        return f"{side}, by more than 10 times the tolerance" if k > 10 else f"{side}"
     if got * expected < 0 and abs(abs(got) - abs(expected)) <= tol:
         return "right magnitude, wrong sign"
     if got * expected < 0:

@@ -12,14 +12,15 @@ true wrist relative to the true shoulder, aligned with ``mode="proper"``, as
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Mapping
 
 import numpy as np
 
 from imututorial.exercises import _answers
-from imututorial.exercises.base import Feedback, register
+from imututorial.exercises.base import Answers, Feedback, Wrong, how_far, register
 from imututorial.exercises.base import number as _number
-from imututorial.exercises.inputs import compare_dict, hints
+from imututorial.exercises.inputs import compare_dict, dict_answers, hints
 
 __all__ = [
     "check_all_disturbance_growth",
@@ -35,10 +36,24 @@ __all__ = [
 
 _MM = {"unit": " mm", "rel": 0.02, "floor": 0.05, "radians": False}
 _CAMERA_MM = {**_MM, "rel": 0.002, "floor": 0.01}
+#: the seed study's means are the same library calls on the same twins: close methods (a
+#: few hundredths of a mm apart) are told apart
+_SEED_MM = {**_MM, "rel": 1e-4, "floor": 1e-3}
 
 
 # ------------------------------------------------------------------------------- method 4
-@register
+def _m4_camera_heading_answers():
+    return dict_answers(
+        _answers.m4_aids(),
+        **_CAMERA_MM,
+        others={
+            "no disturbance": (_answers.m4_aids(disturbance=False), "without the disturbance"),
+            "against Vicon": (_answers.m4_aids(against="vicon"), "Vicon"),
+        },
+    )
+
+
+@register(answers=_m4_camera_heading_answers)
 def check_m4_camera_heading(errors) -> Feedback:
     """Method 4, exercise 1: *E* (mm) against the truth on L_SF with the magnetic disturbance.
 
@@ -78,7 +93,14 @@ def check_m4_camera_heading(errors) -> Feedback:
     )
 
 
-@register
+def _m4_camera_gate_answers():
+    rej, used, _ = _answers.m4_gate()
+    return dict_answers(
+        rej, rel=0.0, floor=0.5, radians=False, others={"frames used": (used, "frames used")}
+    )
+
+
+@register(answers=_m4_camera_gate_answers)
 def check_m4_camera_gate(rejected) -> Feedback:
     """Method 4, exercise 2: camera frames rejected on L_SF of ``method_twin()`` per gate.
 
@@ -106,7 +128,20 @@ def check_m4_camera_gate(rejected) -> Feedback:
 
 
 # ------------------------------------------------------------------------------- method 6
-@register
+def _m6_streaming_answers():
+    whole, provisional = _answers.m6_streaming()
+    return Answers(
+        right=(whole,),
+        wrong={
+            "provisional": Wrong("provisional", (provisional,)),
+            "a sample short": Wrong("shape", (whole[:-1],)),
+            "state not passed": Wrong("final_state", (whole + 1.0,)),
+            "metres": Wrong("metres", (whole / 1000.0,)),
+        },
+    )
+
+
+@register(answers=_m6_streaming_answers)
 def check_m6_streaming(wrist_mm) -> Feedback:
     """Method 6, exercise 4: the wrist (n, 3) mm of ``Params.sliding(0.25)`` on
     ``method_arm("L_SF")`` run in pieces of 100 samples, each continued with the last one's
@@ -133,10 +168,12 @@ def check_m6_streaming(wrist_mm) -> Feedback:
             "these are the pieces' first outputs: the last samples of each piece are "
             "provisional; replace them with the next piece's diagnostics['revised_wrist_mm']",
         )
+    if np.allclose(got * 1000.0, whole, atol=1e-3):
+        return Feedback(False, "these look like metres: the wrist is in mm")
     return Feedback(
         False,
-        f"differs from one run by up to {np.abs(got - whole).max():.3g} mm: pass each "
-        "piece the previous piece's final_state, with the same Params",
+        "differs from one run: pass each piece the previous piece's final_state, with the "
+        "same Params",
     )
 
 
@@ -145,7 +182,23 @@ def _pinhole_error(Z: float, X: float, dZ: float, fx: float) -> float:
     return abs(fx * X / (Z + dZ) - (fx * X / Z - fx * X / Z**2 * dZ))
 
 
-@register
+def _pinhole_expected(X_m=0.1, dZ_m=0.05, fx=500.0) -> tuple[dict, dict]:
+    depths = (2.0, 0.5, 0.1)
+    exact = {Z: _pinhole_error(Z, X_m, dZ_m, fx) for Z in depths}
+    return exact, {Z: fx * X_m * dZ_m**2 / Z**3 for Z in depths}
+
+
+def _m4_pinhole_answers():
+    exact, second = _pinhole_expected()
+    a = dict_answers(
+        exact, rel=0.01, floor=1e-4, radians=False,
+        others={"second order": (second, "second-order")},
+    )  # fmt: skip
+    # the sign of the error is not a mistake: the size is asked for
+    return dataclasses.replace(a, right=({Z: -e for Z, e in exact.items()},))
+
+
+@register(answers=_m4_pinhole_answers)
 def check_m4_pinhole_linearisation(
     errors_px, X_m: float = 0.1, dZ_m: float = 0.05, fx: float = 500.0
 ) -> Feedback:
@@ -154,8 +207,7 @@ def check_m4_pinhole_linearisation(
     ``errors_px``: dict depth ``Z`` (m) → ``|u(Z + dZ) − u(Z) − ∂u/∂Z · dZ|`` for a point at
     ``X = X_m`` in the camera frame, ``u = fx · X / Z + cx``, depths 2, 0.5 and 0.1 m.
     """
-    depths = (2.0, 0.5, 0.1)
-    exp = {Z: _pinhole_error(Z, X_m, dZ_m, fx) for Z in depths}
+    exp, second_order = _pinhole_expected(X_m, dZ_m, fx)
     if isinstance(errors_px, Mapping):
         try:
             errors_px = {float(k): v for k, v in errors_px.items()}
@@ -178,7 +230,6 @@ def check_m4_pinhole_linearisation(
             f"Right: {exp[2.0]:.3g} px at 2 m but {exp[0.1]:.3g} px at 0.1 m: the error grows "
             "like 1/Z³, so Eq. 19's linearisation fails as the unit approaches the camera plane.",
         )
-    second_order = {Z: fx * X_m * dZ_m**2 / Z**3 for Z in depths}
     return hints(
         errors_px,
         fb,
@@ -195,7 +246,20 @@ def check_m4_pinhole_linearisation(
 
 
 # ------------------------------------------------------------------------------- method 5
-@register
+def _m5_clavicle_answers():
+    exp = _answers.m5_models()
+    authors = _answers.m5_models(("paper_7dof", "authors_5dof"))
+    return dict_answers(
+        exp,
+        **_MM,
+        others={
+            "authors' 5-DoF": (dict(zip(M5_KEYS, authors.values(), strict=True)), "authors_5dof"),
+            "against Vicon": (_answers.m5_models(against="vicon"), "Vicon"),
+        },
+    )
+
+
+@register(answers=_m5_clavicle_answers)
 def check_m5_clavicle(errors) -> Feedback:
     """Method 5, exercise 1: *E* (mm) against the truth on L_SF per model.
 
@@ -239,17 +303,36 @@ def check_m5_clavicle(errors) -> Feedback:
 M5_KEYS = _answers.M5_MODELS
 
 
-@register
+#: the same library call on the same twin: the small effects of lever_arm and
+#: position_output (thousandths of a mm) are told apart
+_M5_TIGHT = {**_MM, "rel": 1e-6, "floor": 1e-4}
+
+
+def _moving(values: dict) -> dict:
+    """``paper`` and the authors' choices that move the wrist (the others leave E as it is)."""
+    return {k: values[k] for k in ("paper", *_answers.M5_MOVES_WRIST)}
+
+
+def _m5_peculiarities_answers():
+    return dict_answers(
+        _moving(_answers.m5_peculiarities()),
+        **_M5_TIGHT,
+        others={"L_SA run": (_moving(_answers.m5_peculiarities("L_SA")), "L_SA run")},
+    )
+
+
+@register(answers=_m5_peculiarities_answers)
 def check_m5_peculiarities(errors) -> Feedback:
     """Method 5, exercise 2: *E* (mm) against the truth on L_SF, one authors' choice at a time.
 
     ``errors``: dict ``"paper"`` (``m5.Params.paper()``) and, each switched on alone in it,
     ``"double_count"`` (``double_count=True``), ``"lever_arm"`` (``"sensor_x"``),
-    ``"initial"`` (``"zero"``), ``"position_output"`` (``"unscented"``) and
-    ``"angles_output"`` (``"lagged"``) → *E* on ``method_arm("L_SF")``.
+    ``"position_output"`` (``"unscented"``) → *E* on ``method_arm("L_SF")``
+    (``"initial"``, ``"zero"``, and ``"angles_output"``, ``"lagged"``, leave *E* as it is:
+    entries for them are not judged).
     """
-    exp = _answers.m5_peculiarities()
-    fb = compare_dict(errors, exp, what="E against the truth", **_MM)
+    exp = _moving(_answers.m5_peculiarities())
+    fb = compare_dict(errors, exp, what="E against the truth", **_M5_TIGHT)
     if fb.ok:
         costs = {k: v - exp["paper"] for k, v in exp.items() if k != "paper"}
         worst = max(costs, key=costs.get)
@@ -260,16 +343,42 @@ def check_m5_peculiarities(errors) -> Feedback:
         fb,
         [
             (
-                lambda: _answers.m5_peculiarities("L_SA"),
+                lambda: _moving(_answers.m5_peculiarities("L_SA")),
                 "that is the L_SA run: use L_SF (then compare the two runs)",
             )
         ],
-        rel=0.02,
-        floor=0.05,
+        **_M5_TIGHT,
     )
 
 
-@register
+def _sigma_weights(alpha: float, n: int) -> tuple[float, float, float]:
+    """``(W_c0, W_m0, sqrt(n + λ))`` of the scaled sigma points, ``m5.Params.paper()``'s β, κ."""
+    # lazy: the methods import numba
+    from imututorial.methods import m5_dh_ukf as m5
+
+    p = m5.Params.paper()
+    lam = alpha**2 * (n + p.kappa) - n
+    return lam / (n + lam) + 1.0 - alpha**2 + p.beta, lam / (n + lam), float(np.sqrt(n + lam))
+
+
+def _m5_alpha_answers():
+    wc, wm, spread = _sigma_weights(1e-3, 21)
+    wc15 = _sigma_weights(1e-3, 15)[0]
+    wc1 = _sigma_weights(1.0, 21)[0]
+    return Answers(
+        right=(wc, spread),
+        wrong={
+            "W_m0": Wrong("W_m0", (wm, spread)),
+            "n = 15": Wrong("n = 15", (wc15, spread)),
+            "spread squared": Wrong("square root", (wc, spread**2)),
+            "the weight of alpha = 1": Wrong("W_c0 is", (wc1, spread)),
+            "spread off": Wrong("spread is", (wc, 1.25 * spread)),
+        },
+        expected=(wc, spread, wm),
+    )
+
+
+@register(answers=_m5_alpha_answers)
 def check_m5_alpha(Wc0, spread, alpha: float = 1e-3, n_joints: int = 7) -> Feedback:
     """Method 5, exercise 3: the centre weight ``W_c0`` and the sigma-point spread for ``alpha``.
 
@@ -289,25 +398,24 @@ def check_m5_alpha(Wc0, spread, alpha: float = 1e-3, n_joints: int = 7) -> Feedb
         return s
     p = m5.Params.paper()
     n = 3 * int(n_joints)
-    lam = alpha**2 * (n + p.kappa) - n
-    exp_w = lam / (n + lam) + 1.0 - alpha**2 + p.beta
-    exp_s = float(np.sqrt(n + lam))
+    exp_w, exp_m, exp_s = _sigma_weights(alpha, n)
     if not np.isclose(w, exp_w, rtol=1e-6, atol=1e-9):
-        if np.isclose(w, lam / (n + lam), rtol=1e-6, atol=1e-9):
+        if np.isclose(w, exp_m, rtol=1e-6, atol=1e-9):
             return Feedback(False, "that is W_m0, the mean weight; W_c0 adds 1 − α² + β")
         for other in {15, int(n_joints)} - {n}:
-            lam_o = alpha**2 * (other + p.kappa) - other
-            if np.isclose(w, lam_o / (other + lam_o) + 1.0 - alpha**2 + p.beta, rtol=1e-6):
+            if np.isclose(w, _sigma_weights(alpha, other)[0], rtol=1e-6):
                 return Feedback(
                     False,
                     f"that is W_c0 for n = {other}: the 7-DoF state has three entries per "
                     f"joint, n = {n}",
                 )
-        return Feedback(False, f"W_c0 = {w:.6g}, expected {exp_w:.6g} (α = {alpha:g}, n = {n})")
+        if np.isclose(w, _sigma_weights(1.0, n)[0], rtol=1e-6) and alpha != 1.0:
+            return Feedback(False, "W_c0 is the weight for α = 1: use the exercise's α")
+        return Feedback(False, f"W_c0 is {how_far(w, exp_w, 1e-6 * abs(exp_w) + 1e-9)}")
     if not np.isclose(s, exp_s, rtol=1e-4):
-        if np.isclose(s, n + lam, rtol=1e-4):
+        if np.isclose(s, exp_s**2, rtol=1e-4):
             return Feedback(False, "that is n + λ: the spread is its square root")
-        return Feedback(False, f"spread = {s:.4g}, expected {exp_s:.4g}")
+        return Feedback(False, f"the spread is {how_far(s, exp_s, 1e-4 * exp_s)}")
     w1 = (1.0 * (n + p.kappa) - n) / (n + p.kappa) + p.beta
     return Feedback(
         True,
@@ -317,7 +425,18 @@ def check_m5_alpha(Wc0, spread, alpha: float = 1e-3, n_joints: int = 7) -> Feedb
 
 
 # --------------------------------------------------------------------------- all methods
-@register
+def _all_disturbance_growth_answers():
+    return dict_answers(
+        _answers.disturbance_growth(),
+        rel=0.05,
+        floor=0.05,
+        radians=False,
+        sign=True,
+        others={"the disturbed E": (_answers.table1_E(True), "disturbed E")},
+    )
+
+
+@register(answers=_all_disturbance_growth_answers)
 def check_all_disturbance_growth(growth) -> Feedback:
     """All methods, exercise 1: growth of the mean Table-1 *E* (mm) with the disturbance.
 
@@ -349,7 +468,33 @@ def check_all_disturbance_growth(growth) -> Feedback:
     )
 
 
-@register
+def _all_seed_spread_answers():
+    exp = _answers.seed_spread()
+    seed0 = _answers.seed_E(0)
+    std = {
+        k: float(np.std([_answers.seed_E(s)[k] for s in _answers.SEEDS])) for k in exp
+    }  # fmt: skip
+    first = next(iter(exp))
+    tol = {k: max(_SEED_MM["floor"], _SEED_MM["rel"] * abs(v[0])) for k, v in exp.items()}
+    return Answers(
+        right=(exp,),
+        wrong={
+            "seed 0 alone": Wrong("seed 0", ({k: (seed0[k], 0.0) for k in exp},)),
+            "standard deviation": Wrong(
+                "standard deviation", ({k: (v[0], std[k]) for k, v in exp.items()},)
+            ),
+            "a method missing": Wrong("missing", ({k: v for k, v in exp.items() if k != first},)),
+            "mean and range swapped": Wrong(
+                "mean E", ({k: (v[1], v[0]) for k, v in exp.items()},)
+            ),
+            "the range off": Wrong("range of E", ({k: (v[0], 2 * v[1] + 1.0) for k, v in exp.items()},)),
+        },
+        expected=tuple(x for v in exp.values() for x in v),
+        branches=({k: (v[0], tol[k]) for k, v in exp.items()},),
+    )
+
+
+@register(answers=_all_seed_spread_answers)
 def check_all_seed_spread(stats) -> Feedback:
     """All methods, exercise 2: mean and range of *E* (mm) over three seeds, per method.
 
@@ -372,13 +517,13 @@ def check_all_seed_spread(stats) -> Feedback:
         return Feedback(False, "each entry is a pair (mean, max − min)")
     means = {k: v[0] for k, v in pairs.items()}
     ranges = {k: v[1] for k, v in pairs.items()}
-    fb = compare_dict(means, {k: v[0] for k, v in exp.items()}, what="mean E", **_MM)
+    fb = compare_dict(means, {k: v[0] for k, v in exp.items()}, what="mean E", **_SEED_MM)
     if not fb.ok:
         single = _answers.seed_E(0)
         if compare_dict(means, single, what="", rel=0.02, floor=0.05).ok:
             return Feedback(False, "these are the E of seed 0 alone: average over seeds 0, 1, 2")
         return fb
-    fb = compare_dict(ranges, {k: v[1] for k, v in exp.items()}, what="range of E", **_MM)
+    fb = compare_dict(ranges, {k: v[1] for k, v in exp.items()}, what="range of E", **_SEED_MM)
     if not fb.ok:
         std = {
             k: float(np.std([_answers.seed_E(s)[k] for s in _answers.SEEDS])) for k in exp

@@ -581,7 +581,7 @@ def _upper_arm(message_of: str = "forearm"):
 
 _FA = {"rel": 0.02, "floor": 0.05}
 #: the same library call on the same twin: a tight tolerance tells the variants apart
-_TIGHT = {"rel": 0.002, "floor": 0.01}
+_TIGHT = {"rel": 0.001, "floor": 0.005}
 
 
 def _m1_gain_answers():
@@ -611,7 +611,9 @@ def check_m1_gain_scaling(errors) -> Feedback:
 def _m1_disturbance_answers():
     clean = _answers.m1_disturbance(False)
     return dict_answers(
-        _answers.m1_disturbance(), others={"no disturbance": (clean, "without the disturbance")}
+        _answers.m1_disturbance(),
+        **_TIGHT,
+        others={"no disturbance": (clean, "without the disturbance")},
     )
 
 
@@ -622,7 +624,7 @@ def check_m1_disturbance(errors) -> Feedback:
     ``errors``: dict ``"paper"``/``"authors_code"`` → mean error over the three runs and both
     segments of ``method_twin(disturbance=True)``.
     """
-    fb = compare_dict(errors, _answers.m1_disturbance(), what="mean error")
+    fb = compare_dict(errors, _answers.m1_disturbance(), what="mean error", **_TIGHT)
     if fb.ok:
         return Feedback(
             True, "Right: now compare with method_twin() (no disturbance) for each preset."
@@ -636,6 +638,7 @@ def check_m1_disturbance(errors) -> Feedback:
                 "these are the errors without the disturbance: use disturbance=True",
             )
         ],
+        **_TIGHT,
     )
 
 
@@ -739,7 +742,7 @@ def _m2_tau_answers():
     exp, raised = _answers.m2_tau(), _answers.m2_tau(_answers.Q_OMEGA_RAISED)
     first = dict_answers(
         exp,
-        **_FA,
+        **_TIGHT,
         others={
             "decay off": (_answers.m2_tau(1.0, False), "omega_decay=False"),
             "raised for the preset": (raised, "q_omega raised"),
@@ -753,7 +756,7 @@ def _m2_tau_answers():
     )
     keys = list(raised)
     wrong["raised: swapped"] = Wrong("swapped", (exp, dict(zip(keys, list(raised.values())[::-1]))))
-    tol = {k: max(_FA["floor"], _FA["rel"] * abs(v)) for k, v in raised.items()}
+    tol = {k: max(_TIGHT["floor"], _TIGHT["rel"] * abs(v)) for k, v in raised.items()}
     return Answers(
         right=(exp, raised),
         wrong=wrong,
@@ -767,10 +770,10 @@ def check_m2_tau(errors, raised) -> Feedback:
     """Method 2, exercise 2: forearm error (°) on L_EF per ``tau`` (0.05, 0.5, 5 s).
 
     ``errors``: dict τ → error with ``m2.Params.paper()`` (the decay of Eq. 10 on) and
-    ``tau=τ``; ``raised``: the same with ``q_omega`` multiplied by 1e4.
+    ``tau=τ``; ``raised``: the same with ``q_omega`` multiplied by 100.
     """
     exp = _answers.m2_tau()
-    fb = compare_dict(errors, exp, what="forearm error (errors)", **_FA)
+    fb = compare_dict(errors, exp, what="forearm error (errors)", **_TIGHT)
     fb = hints(
         errors,
         fb,
@@ -786,12 +789,12 @@ def check_m2_tau(errors, raised) -> Feedback:
             ),
             (lambda: _answers.m2_tau(segment="upper_arm"), _upper_arm()),
         ],
-        **_FA,
+        **_TIGHT,
     )
     if not fb.ok:
         return fb
     exp_r = _answers.m2_tau(_answers.Q_OMEGA_RAISED)
-    fb = compare_dict(raised, exp_r, what="forearm error (raised)", **_FA)
+    fb = compare_dict(raised, exp_r, what="forearm error (raised)", **_TIGHT)
     fb = hints(
         raised,
         fb,
@@ -802,10 +805,10 @@ def check_m2_tau(errors, raised) -> Feedback:
             ),
             (
                 lambda: _answers.m2_tau(),
-                "raised: these are with the preset's q_omega: multiply q_omega by 1e4",
+                "raised: these are with the preset's q_omega: multiply q_omega by 100",
             ),
         ],
-        **_FA,
+        **_TIGHT,
     )
     if not fb.ok:
         return fb
@@ -873,14 +876,14 @@ def _m3_k_answers():
     exp = _answers.m3_k()
     a = dict_answers(
         exp,
-        **_FA,
+        **_TIGHT,
         others={
             "pure and perfect swapped": (_swap_variants(exp), "pure and perfect are swapped"),
             "L_EF run": (_answers.m3_k("L_EF"), "L_EF run"),
         },
     )
     # the branches the exercise compares: the two variants at every k, the k of each variant
-    tol = {key: max(_FA["floor"], _FA["rel"] * abs(v)) for key, v in exp.items()}
+    tol = {key: max(_TIGHT["floor"], _TIGHT["rel"] * abs(v)) for key, v in exp.items()}
     at_k = tuple({v: (exp[(v, k)], tol[(v, k)]) for v in ("pure", "perfect")} for k in _answers.KS)
     per_variant = tuple(
         {k: (exp[(v, k)], tol[(v, k)]) for k in _answers.KS} for v in ("pure", "perfect")
@@ -896,7 +899,7 @@ def check_m3_k_sweep(errors) -> Feedback:
     ``"perfect"`` and k in 10, 25, 50, 100, 200, 400.
     """
     exp = _answers.m3_k()
-    fb = compare_dict(errors, exp, what="forearm error", **_FA)
+    fb = compare_dict(errors, exp, what="forearm error", **_TIGHT)
     if fb.ok:
         best = {v: min(_answers.KS, key=lambda k, v=v: exp[(v, k)]) for v in ("pure", "perfect")}
         return Feedback(
@@ -904,10 +907,10 @@ def check_m3_k_sweep(errors) -> Feedback:
         )
     if isinstance(errors, Mapping) and set(errors) == set(exp):
         swapped = {(("perfect" if v == "pure" else "pure"), k): e for (v, k), e in errors.items()}
-        if compare_dict(swapped, exp, what="", **_FA).ok:
+        if compare_dict(swapped, exp, what="", **_TIGHT).ok:
             return Feedback(False, "pure and perfect are swapped")
     return hints(errors, fb, [(lambda: _answers.m3_k("L_EF"), "that is the L_EF run: use L_SF")],
-                  **_FA)  # fmt: skip
+                  **_TIGHT)  # fmt: skip
 
 
 def _m3_lever_arm_answers():

@@ -7,6 +7,8 @@ filterpy where the chapter uses them), never typed in.
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from imututorial import twin
@@ -14,7 +16,7 @@ from imututorial.calibration import fit_ellipsoid
 from imututorial.conventions import DT
 from imututorial.evaluation.alignment import align
 from imututorial.evaluation.metrics import evaluate
-from imututorial.exercises.base import Feedback, close, register
+from imututorial.exercises.base import Answers, Feedback, Wrong, close, how_far, register
 from imututorial.exercises.base import number as _number
 from imututorial.io.recording import IMU_COLUMNS
 from imututorial.rotations import quaternion
@@ -60,7 +62,22 @@ def exercise_trajectory(n: int = 400) -> np.ndarray:
 
 
 # ---------------------------------------------------------------- kinematics and constraints
-@register
+def _gimbal_lock_answers():
+    a = np.array([30.0, -90.0, 10.0])
+    # at a pitch of −90° only yaw + roll matters: move 20° from one to the other
+    b, kept_difference = a + [20.0, 0.0, -20.0], a + [20.0, 0.0, 20.0]
+    return Answers(
+        right=(a, b),
+        wrong={
+            "the same triple": Wrong("the same", (a, a.copy())),
+            "yaw − roll kept": Wrong("apart", (a, kept_difference)),
+            "other pitch": Wrong("pitch", (a, b + [0.0, 90.0, 0.0])),
+            "radians": Wrong("pitch", (np.radians(a), np.radians(b))),
+        },
+    )
+
+
+@register(answers=_gimbal_lock_answers)
 def check_gimbal_lock_pair(triple_a, triple_b, pitch_deg: float = -90.0) -> Feedback:
     """Kinematics, exercise 1: two different ZYX triples (deg) at the given pitch, same rotation."""
     from scipy.spatial.transform import Rotation
@@ -93,7 +110,27 @@ def check_gimbal_lock_pair(triple_a, triple_b, pitch_deg: float = -90.0) -> Feed
     return Feedback(True, "Right: different angles, one rotation (the gimbal lock).")
 
 
-@register
+def _slerp_ends() -> tuple[np.ndarray, np.ndarray]:
+    return quaternion.identity(), -quaternion.exp(np.radians([120.0, 0.0, 0.0]))
+
+
+def _slerp_answers():
+    p, end = _slerp_ends()
+    mid = quaternion.slerp(p, end, 0.5)
+    return Answers(
+        right=(mid,),
+        wrong={
+            "the long way": Wrong("long way", (quaternion.normalize(p + end),)),
+            "not normalised": Wrong("unit norm", (2.0 * mid,)),
+            "the identity": Wrong("rotates by", (p,)),
+            "the end": Wrong("rotates by", (end,)),
+            "a quarter": Wrong("rotates by", (quaternion.slerp(p, end, 0.25),)),
+        },
+        expected=(*mid, 60.0),
+    )
+
+
+@register(answers=_slerp_answers)
 def check_slerp_midpoint(q_mid) -> Feedback:
     """Kinematics, exercise 2: the slerp midpoint between the identity and −q(120° about x)."""
     q = _vector(q_mid, 4, "q_mid")
@@ -103,8 +140,7 @@ def check_slerp_midpoint(q_mid) -> Feedback:
         return Feedback(
             False, f"a rotation quaternion has unit norm; yours has {np.linalg.norm(q):.4f}"
         )
-    p = quaternion.identity()
-    end = -quaternion.exp(np.radians([120.0, 0.0, 0.0]))
+    p, end = _slerp_ends()
     expected = quaternion.slerp(p, end, 0.5)
     naive = quaternion.normalize(p + end)
     if quaternion.angle_between(q, expected) < 1e-3:
@@ -116,9 +152,11 @@ def check_slerp_midpoint(q_mid) -> Feedback:
             "round (to −120° about x) because the two quaternions have opposite signs; flip "
             "the sign of q first, or use quaternion.slerp",
         )
-    angle = np.degrees(quaternion.angle_between(q, p))
+    angle = float(np.degrees(quaternion.angle_between(q, p)))
     return Feedback(
-        False, f"your quaternion rotates by {angle:.1f}° from the identity, not 60° about x"
+        False,
+        f"your quaternion rotates by {angle:.0f}° from the identity: the midpoint turns half "
+        "as far as the end, about the same axis, on the shorter arc",
     )
 
 
@@ -134,7 +172,21 @@ def _dh_expected_mm(shoulder_flexion_deg: float, elbow_flexion_deg: float) -> np
     return 1000.0 * states["L_clavicle"].R[0].T @ (wrist - shoulder)
 
 
-@register
+def _dh_wrist_answers():
+    w = _dh_expected_mm(90.0, 90.0)
+    return Answers(
+        right=(w,),
+        wrong={
+            "metres": Wrong("millimetres", (w / 1000.0,)),
+            "sign": Wrong("frame", (-w,)),
+            "elbow straight": Wrong("frame", (_dh_expected_mm(90.0, 0.0),)),
+            "zero": Wrong("frame", (np.zeros(3),)),
+        },
+        expected=tuple(w),
+    )
+
+
+@register(answers=_dh_wrist_answers)
 def check_dh_wrist(
     wrist_mm, shoulder_flexion_deg: float = 90.0, elbow_flexion_deg: float = 90.0
 ) -> Feedback:
@@ -155,17 +207,35 @@ def check_dh_wrist(
 
 
 # ---------------------------------------------------------------- sensor fusion
-@register
+def _gyro_drift_deg(bias_rad_s: float = 0.006, duration_s: float = 60.0) -> float:
+    n = round(duration_s / DT) + 1
+    gyro = np.zeros((n, 3))
+    gyro[:, 0] = bias_rad_s
+    q = quaternion.integrate_sequence(quaternion.identity(), gyro, DT)
+    return float(np.degrees(quaternion.angle_between(q[-1], q[0])))
+
+
+def _gyro_drift_answers():
+    e = _gyro_drift_deg()
+    return Answers(
+        right=(e,),
+        wrong={
+            "radians": Wrong("radians", (float(np.radians(e)),)),
+            "zero": Wrong("drift", (0.0,)),
+            "one minute in seconds": Wrong("drift", (_gyro_drift_deg(0.006, 1.0),)),
+            "twice": Wrong("too high", (2 * e,)),
+        },
+        expected=(e,),
+    )
+
+
+@register(answers=_gyro_drift_answers)
 def check_gyro_drift(angle_deg, bias_rad_s: float = 0.006, duration_s: float = 60.0) -> Feedback:
     """Sensor fusion, exercise 1: the orientation error of integrating a constant bias."""
     a = _number(angle_deg, "angle_deg")
     if isinstance(a, Feedback):
         return a
-    n = round(duration_s / DT) + 1
-    gyro = np.zeros((n, 3))
-    gyro[:, 0] = bias_rad_s
-    q = quaternion.integrate_sequence(quaternion.identity(), gyro, DT)
-    expected = float(np.degrees(quaternion.angle_between(q[-1], q[0])))
+    expected = _gyro_drift_deg(bias_rad_s, duration_s)
     if abs(a - np.radians(expected)) < 1e-3:
         return Feedback(False, "that is the angle in radians: give degrees")
     fb = close(a, expected, atol=0.05, what="the drift", unit="°")
@@ -174,14 +244,9 @@ def check_gyro_drift(angle_deg, bias_rad_s: float = 0.006, duration_s: float = 6
     return fb
 
 
-@register
-def check_kf_steady_gain(K, q_deg: float = 0.5, r_deg: float = 5.0) -> Feedback:
-    """Sensor fusion, exercise 2: the steady-state gain of the 1-D tilt Kalman filter."""
+def _steady_gain(q_deg: float = 0.5, r_deg: float = 5.0) -> float:
     from filterpy.kalman import KalmanFilter
 
-    k = _number(K, "K")
-    if isinstance(k, Feedback):
-        return k
     kf = KalmanFilter(dim_x=1, dim_z=1)
     kf.x, kf.P = np.zeros((1, 1)), np.array([[np.radians(r_deg) ** 2]])
     kf.F, kf.H = np.eye(1), np.eye(1)
@@ -189,7 +254,30 @@ def check_kf_steady_gain(K, q_deg: float = 0.5, r_deg: float = 5.0) -> Feedback:
     for _ in range(10_000):
         kf.predict()
         kf.update(np.zeros(1))
-    expected = float(kf.K[0, 0])
+    return float(kf.K[0, 0])
+
+
+def _kf_steady_gain_answers():
+    K = _steady_gain()
+    return Answers(
+        right=(K,),
+        wrong={
+            "k = 1/K": Wrong("1/K", (1.0 / K,)),
+            "Q/R": Wrong("steady-state gain", ((0.5 / 5.0) ** 2,)),
+            "the first gain": Wrong("steady-state gain", (0.5,)),
+            "zero": Wrong("steady-state gain", (0.0,)),
+        },
+        expected=(K, 1.0 / K),
+    )
+
+
+@register(answers=_kf_steady_gain_answers)
+def check_kf_steady_gain(K, q_deg: float = 0.5, r_deg: float = 5.0) -> Feedback:
+    """Sensor fusion, exercise 2: the steady-state gain of the 1-D tilt Kalman filter."""
+    k = _number(K, "K")
+    if isinstance(k, Feedback):
+        return k
+    expected = _steady_gain(q_deg, r_deg)
     if abs(k - 1.0 / expected) < 0.05 * (1.0 / expected):
         return Feedback(False, "that is the complementary filter's k = 1/K; give the gain K itself")
     fb = close(k, expected, atol=1e-4, what="the steady-state gain")
@@ -200,63 +288,124 @@ def check_kf_steady_gain(K, q_deg: float = 0.5, r_deg: float = 5.0) -> Feedback:
     return fb
 
 
-@register
-def check_unscented_mean(mean, mu_deg: float = 45.0, sigma_deg: float = 30.0) -> Feedback:
-    """Sensor fusion, exercise 3: the unscented-transform mean of cos θ, θ ~ N(μ, σ²)."""
+def _unscented(mu_deg: float = 45.0, sigma_deg: float = 30.0) -> tuple[float, float, float]:
+    """The unscented mean of cos θ, the exact mean and the linearised one (cos μ)."""
     from filterpy.kalman import MerweScaledSigmaPoints, unscented_transform
 
-    m = _number(mean, "mean")
-    if isinstance(m, Feedback):
-        return m
     mu, sigma = np.radians(mu_deg), np.radians(sigma_deg)
     points = MerweScaledSigmaPoints(1, alpha=1.0, beta=2.0, kappa=2.0)
     chi = points.sigma_points(np.array([mu]), np.array([[sigma**2]]))
     expected = float(unscented_transform(np.cos(chi), points.Wm, points.Wc)[0][0])
-    exact = float(np.cos(mu) * np.exp(-(sigma**2) / 2))
-    if abs(m - np.cos(mu)) < 1e-4 and abs(expected - np.cos(mu)) > 1e-4:
-        return Feedback(
-            False, f"{m:.4f} is cos μ, the linearised (EKF) mean; the sigma points give more"
-        )
+    return expected, float(np.cos(mu) * np.exp(-(sigma**2) / 2)), float(np.cos(mu))
+
+
+def _unscented_answers():
+    ut, exact, linear = _unscented()
+    return Answers(
+        right=(ut,),
+        wrong={
+            "cos μ": Wrong("cos μ", (linear,)),
+            "degrees into cos": Wrong("unscented mean", (float(np.cos(45.0)),)),
+            "zero": Wrong("unscented mean", (0.0,)),
+        },
+        expected=(ut, exact),
+    )
+
+
+@register(answers=_unscented_answers)
+def check_unscented_mean(mean, mu_deg: float = 45.0, sigma_deg: float = 30.0) -> Feedback:
+    """Sensor fusion, exercise 3: the unscented-transform mean of cos θ, θ ~ N(μ, σ²)."""
+    m = _number(mean, "mean")
+    if isinstance(m, Feedback):
+        return m
+    expected, exact, linear = _unscented(mu_deg, sigma_deg)
+    if abs(m - linear) < 1e-4 and abs(expected - linear) > 1e-4:
+        return Feedback(False, "that is cos μ, the linearised (EKF) mean; the sigma points give more")
     fb = close(m, expected, atol=5e-4, what="the unscented mean")
     if fb.ok:
         return Feedback(
             True,
-            f"Right: {expected:.4f} (exact {exact:.4f}, linearised {np.cos(mu):.4f}).",
+            f"Right: {expected:.4f} (exact {exact:.4f}, linearised {linear:.4f}).",
         )
     return fb
 
 
 # ---------------------------------------------------------------- common issues
-@register
+def _wrist_displacements(
+    delta_deg: float = 10.0, lf_mm: float = 265.0, la_mm: float = 280.0
+) -> tuple[float, float]:
+    """The wrist's displacement (mm) with the forearm link turned by δ, and the whole arm."""
+    import imututorial.methods  # noqa: F401  (imported before kinematics: import cycle)
+    from imututorial.methods.kinematics import forward_kinematics
+
+    q = quaternion.identity((1,))
+    p_ua, p_fa = np.array([0.0, 0.0, -la_mm]), np.array([0.0, 0.0, -lf_mm])
+    turn = quaternion.exp(np.radians([delta_deg, 0.0, 0.0]))
+    turned = quaternion.rotate(turn, p_fa)
+    _, w0 = forward_kinematics(q, q, p_ua, p_fa)
+    _, w1 = forward_kinematics(q, q, p_ua, turned)
+    _, w_arm = forward_kinematics(q, q, quaternion.rotate(turn, p_ua), turned)
+    return float(np.linalg.norm(w1 - w0)), float(np.linalg.norm(w_arm - w0))
+
+
+def _calibration_wrist_error_answers():
+    forearm, arm = _wrist_displacements()
+    return Answers(
+        right=(forearm,),
+        wrong={
+            "the whole arm": Wrong("whole arm", (arm,)),
+            "the upper arm's length": Wrong("wrist displacement", (_wrist_displacements(10.0, 280.0)[0],)),
+            "radians for degrees": Wrong("wrist displacement", (265.0 * 10.0,)),
+            "metres": Wrong("wrist displacement", (forearm / 1000.0,)),
+        },
+        expected=(forearm,),
+    )
+
+
+@register(answers=_calibration_wrist_error_answers)
 def check_calibration_wrist_error(
     error_mm, delta_deg: float = 10.0, lf_mm: float = 265.0, la_mm: float = 280.0
 ) -> Feedback:
     """Common issues, exercise 1: the wrist displacement of a forearm link rotated by δ."""
-    import imututorial.methods  # noqa: F401  (imported before kinematics: import cycle)
-    from imututorial.methods.kinematics import forward_kinematics
-
     e = _number(error_mm, "error_mm")
     if isinstance(e, Feedback):
         return e
-    q = quaternion.identity((1,))
-    p_ua, p_fa = np.array([0.0, 0.0, -la_mm]), np.array([0.0, 0.0, -lf_mm])
-    turned = quaternion.rotate(quaternion.exp(np.radians([delta_deg, 0.0, 0.0])), p_fa)
-    _, w0 = forward_kinematics(q, q, p_ua, p_fa)
-    _, w1 = forward_kinematics(q, q, p_ua, turned)
-    expected = float(np.linalg.norm(w1 - w0))
+    expected, whole_arm = _wrist_displacements(delta_deg, lf_mm, la_mm)
     fb = close(e, expected, atol=0.5, what="the wrist displacement", unit=" mm")
     if fb.ok:
         return Feedback(True, f"Right: {expected:.1f} mm, the chord 2·lf·sin(δ/2).")
-    turned_ua = quaternion.rotate(quaternion.exp(np.radians([delta_deg, 0.0, 0.0])), p_ua)
-    _, w_arm = forward_kinematics(q, q, turned_ua, turned)
-    if abs(e - float(np.linalg.norm(w_arm - w0))) <= 0.5:
+    if abs(e - whole_arm) <= 0.5:
         return Feedback(
             False, "that is the whole arm turned by δ: rotate only the forearm link vector"
         )
     return fb
 
 
-@register
+@functools.lru_cache(maxsize=2)
+def _hard_iron(seed: int = 3, unit: str = "L_lower_arm") -> tuple[np.ndarray, np.ndarray] | None:
+    """The fitted magnetometer centre of the unit and its true hard iron (None: no unit)."""
+    analysis = twin.simulate(twin.TwinConfig(seed=seed), "analysis")
+    if unit not in analysis.imu:
+        return None
+    fit = fit_ellipsoid(analysis.imu[unit][:, IMU_COLUMNS["mag"]])
+    return fit.offset, analysis.truth[f"units/{unit}/hard_iron"]
+
+
+def _hard_iron_answers():
+    fit, true = _hard_iron()
+    return Answers(
+        right=(fit,),
+        wrong={
+            "the true offset": Wrong("true offset", (true,)),
+            "zero": Wrong("fitted centre", (np.zeros(3),)),
+            "sign": Wrong("fitted centre", (-fit,)),
+            "another unit's": Wrong("fitted centre", (_hard_iron(3, "L_upper_arm")[0],)),
+        },
+        expected=(*fit, *true),
+    )
+
+
+@register(answers=_hard_iron_answers)
 def check_hard_iron_offset(offset, seed: int = 3, unit: str = "L_lower_arm") -> Feedback:
     """Common issues, exercise 2: the fitted magnetometer centre of a twin unit.
 
@@ -266,17 +415,16 @@ def check_hard_iron_offset(offset, seed: int = 3, unit: str = "L_lower_arm") -> 
     o = _vector(offset, 3, "offset")
     if isinstance(o, Feedback):
         return o
-    analysis = twin.simulate(twin.TwinConfig(seed=seed), "analysis")
-    if unit not in analysis.imu:
+    found = _hard_iron(int(seed), str(unit))
+    if found is None:
         return Feedback(False, f"the twin has no unit {unit!r}")
-    fit = fit_ellipsoid(analysis.imu[unit][:, IMU_COLUMNS["mag"]])
-    true = analysis.truth[f"units/{unit}/hard_iron"]
-    fb = close(o, fit.offset, atol=0.05, what="the fitted centre", unit=" units")
+    fit, true = found
+    fb = close(o, fit, atol=0.05, what="the fitted centre", unit=" units")
     if fb.ok:
         return Feedback(
             True,
-            f"Right: the centre is {np.round(fit.offset, 2)}; the true hard iron is "
-            f"{np.round(true, 2)}, {np.linalg.norm(fit.offset - true):.2f} units away "
+            f"Right: the centre is {np.round(fit, 2)}; the true hard iron is "
+            f"{np.round(true, 2)}, {np.linalg.norm(fit - true):.2f} units away "
             "(noise, soft iron and the orientations the unit visited limit the fit).",
         )
     if np.allclose(o, true, atol=0.05):
@@ -290,7 +438,30 @@ def check_hard_iron_offset(offset, seed: int = 3, unit: str = "L_lower_arm") -> 
     )
 
 
-@register
+def _lag_error_mm(amplitude_mm: float = 200.0, frequency_hz: float = 1.0, lag_samples: int = 3):
+    t = np.linspace(0.0, 1.0 / frequency_hz, 100_001)
+    tau = lag_samples * DT
+    x = amplitude_mm * np.sin(2 * np.pi * frequency_hz * t)
+    x_lag = amplitude_mm * np.sin(2 * np.pi * frequency_hz * (t - tau))
+    return float(np.abs(x - x_lag).max())
+
+
+def _lag_error_answers():
+    e = _lag_error_mm()
+    return Answers(
+        right=(e,),
+        wrong={
+            "half": Wrong("half", (e / 2.0,)),
+            "A times the lag": Wrong("lag", (200.0 * 3 * DT,)),
+            "A times the samples": Wrong("lag", (200.0 * 3.0,)),
+            "one sample": Wrong("largest error", (_lag_error_mm(lag_samples=1),)),
+            "zero": Wrong("largest error", (0.0,)),
+        },
+        expected=(e,),
+    )
+
+
+@register(answers=_lag_error_answers)
 def check_lag_error(
     error_mm, amplitude_mm: float = 200.0, frequency_hz: float = 1.0, lag_samples: int = 3
 ) -> Feedback:
@@ -298,11 +469,8 @@ def check_lag_error(
     e = _number(error_mm, "error_mm")
     if isinstance(e, Feedback):
         return e
-    t = np.linspace(0.0, 1.0 / frequency_hz, 100_001)
     tau = lag_samples * DT
-    x = amplitude_mm * np.sin(2 * np.pi * frequency_hz * t)
-    x_lag = amplitude_mm * np.sin(2 * np.pi * frequency_hz * (t - tau))
-    expected = float(np.abs(x - x_lag).max())
+    expected = _lag_error_mm(amplitude_mm, frequency_hz, lag_samples)
     fb = close(e, expected, atol=0.5, what="the largest error", unit=" mm")
     if fb.ok:
         return Feedback(True, f"Right: {expected:.1f} mm, 2A·sin(π f τ), at the fastest point.")
@@ -320,7 +488,26 @@ def check_lag_error(
 
 
 # ---------------------------------------------------------------- assessment
-@register
+def _scaled(scale: float = 0.7, offset_mm=(0.0, 20.0, 0.0)):
+    x = exercise_trajectory()
+    return evaluate(x, scale * x + np.asarray(offset_mm, dtype=float))
+
+
+def _scaled_indices_answers():
+    ev, shifted = _scaled(), _scaled(1.0)
+    return Answers(
+        right=(ev.E, ev.C),
+        wrong={
+            "the shift alone": Wrong("E is", (shifted.E, ev.C)),
+            "C as the scale": Wrong("C is", (ev.E, 0.7)),
+            "E in metres": Wrong("E is", (ev.E / 1000.0, ev.C)),
+            "swapped": Wrong("E is", (ev.C, ev.E)),
+        },
+        expected=(ev.E, ev.C),
+    )
+
+
+@register(answers=_scaled_indices_answers)
 def check_scaled_indices(E, C, scale: float = 0.7, offset_mm=(0.0, 20.0, 0.0)) -> Feedback:
     """Assessment, exercise 1: E and C of a scaled and shifted copy of the trajectory."""
     e = _number(E, "E")
@@ -329,8 +516,7 @@ def check_scaled_indices(E, C, scale: float = 0.7, offset_mm=(0.0, 20.0, 0.0)) -
     c = _number(C, "C")
     if isinstance(c, Feedback):
         return c
-    x = exercise_trajectory()
-    ev = evaluate(x, scale * x + np.asarray(offset_mm, dtype=float))
+    ev = _scaled(scale, offset_mm)
     fb_e = close(e, ev.E, atol=0.05, what="E", unit=" mm")
     if not fb_e.ok:
         return fb_e
@@ -343,7 +529,29 @@ def check_scaled_indices(E, C, scale: float = 0.7, offset_mm=(0.0, 20.0, 0.0)) -
     )
 
 
-@register
+def _aligned(angle_deg: float = 15.0) -> tuple[float, float]:
+    """E of the rotated trajectory before and after the alignment."""
+    x = exercise_trajectory()
+    z = quaternion.rotate(quaternion.exp(np.radians([0.0, 0.0, angle_deg])), x)
+    al = align(z, x, estimate_npose=slice(0, 10), reference_npose=slice(0, 10), mode="proper")
+    return evaluate(x, z).E, evaluate(al.reference(x), al.apply(z)).E
+
+
+def _alignment_absorbs_answers():
+    before, after = _aligned()
+    return Answers(
+        right=(before, after),
+        wrong={
+            "not aligned": Wrong("E after", (before, before)),
+            "swapped": Wrong("E before", (after, before)),
+            "other angle": Wrong("E before", (_aligned(30.0)[0], after)),
+            "metres": Wrong("E before", (before / 1000.0, after)),
+        },
+        expected=(before,),
+    )
+
+
+@register(answers=_alignment_absorbs_answers)
 def check_alignment_absorbs(E_before, E_after, angle_deg: float = 15.0) -> Feedback:
     """Assessment, exercise 2: E of a rotated trajectory before and after the alignment."""
     b = _number(E_before, "E_before")
@@ -352,18 +560,14 @@ def check_alignment_absorbs(E_before, E_after, angle_deg: float = 15.0) -> Feedb
     a = _number(E_after, "E_after")
     if isinstance(a, Feedback):
         return a
-    x = exercise_trajectory()
-    z = quaternion.rotate(quaternion.exp(np.radians([0.0, 0.0, angle_deg])), x)
-    before = evaluate(x, z).E
-    al = align(z, x, estimate_npose=slice(0, 10), reference_npose=slice(0, 10), mode="proper")
-    after = evaluate(al.reference(x), al.apply(z)).E
+    before, after = _aligned(angle_deg)
     fb = close(b, before, atol=0.05, what="E before the alignment", unit=" mm")
     if not fb.ok:
         return fb
     if abs(a - after) > 0.05:
         return Feedback(
             False,
-            f"E after the alignment is off by {abs(a - after):.3g} mm: align the rotated "
+            f"E after the alignment is {how_far(a, after, 0.05)}: align the rotated "
             "estimate onto the original (estimate first, reference second) and evaluate the "
             "aligned estimate against alignment.reference(x)",
         )
@@ -372,7 +576,24 @@ def check_alignment_absorbs(E_before, E_after, angle_deg: float = 15.0) -> Feedb
     )
 
 
-@register
+def _cluster_offset_answers():
+    a = Anthropometry()
+    mount = mounts(a)["L_lower_arm"]
+    d = 1000.0 * float(np.linalg.norm(np.asarray(mount.position) - np.array([0.0, 0.0, -a.forearm])))
+    along = 1000.0 * (a.forearm + mount.position[2])
+    return Answers(
+        right=(d,),
+        wrong={
+            "metres": Wrong("metres", (d / 1000.0,)),
+            "along the forearm": Wrong("along", (along,)),
+            "from the elbow": Wrong("the distance", (1000.0 * float(np.linalg.norm(mount.position)),)),
+            "zero": Wrong("the distance", (0.0,)),
+        },
+        expected=(d, along),
+    )
+
+
+@register(answers=_cluster_offset_answers)
 def check_cluster_offset(distance_mm, side: str = "L") -> Feedback:
     """Assessment, exercise 3: distance of the forearm marker cluster from the wrist centre."""
     d = _number(distance_mm, "distance_mm")

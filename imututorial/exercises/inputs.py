@@ -138,7 +138,10 @@ def dict_answers(
     mean = float(np.mean(list(exp.values())))
     wrong = {
         "zero": Wrong("zero", (dict.fromkeys(keys, 0.0),)),
-        "25 % too high": Wrong("too high", ({k: 1.25 * v for k, v in exp.items()},)),
+        "25 % too high": Wrong(
+            "too high",
+            ({k: v + max(0.25 * abs(v), 3 * max(floor, rel * abs(v))) for k, v in exp.items()},),
+        ),
     }
     if len(keys) > 1:
         wrong["swapped"] = Wrong("swapped", (dict(zip(keys, list(exp.values())[::-1])),))

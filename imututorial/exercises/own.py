@@ -13,8 +13,8 @@ from functools import lru_cache
 
 import numpy as np
 
-from imututorial.exercises.base import Feedback, register
-from imututorial.exercises.inputs import compare_dict
+from imututorial.exercises.base import Answers, Feedback, Wrong, register
+from imututorial.exercises.inputs import compare_dict, dict_answers
 from imututorial.io.chain import chain_from_dict
 from imututorial.io.imu_table import table_from_arrays
 from imututorial.rotations import quaternion as quat
@@ -32,7 +32,25 @@ def _true_hinge_axis_in_mid_unit() -> np.ndarray:
     return M.T @ np.array([0.0, 0.0, 1.0])
 
 
-@register
+def _hinge_axis_answers():
+    true = _true_hinge_axis_in_mid_unit()
+    other = np.cross(true, [1.0, 0.0, 0.0] if abs(true[0]) < 0.9 else [0.0, 1.0, 0.0])
+    tilted = true * np.cos(np.radians(5.0)) + other / np.linalg.norm(other) * np.sin(
+        np.radians(5.0)
+    )
+    return Answers(
+        right=(-2.0 * true,),  # any length, either sign
+        wrong={
+            "perpendicular": Wrong("from the hinge", (other,)),
+            "5° off": Wrong("from the hinge", (tilted,)),
+            "zero": Wrong("zero", (np.zeros(3),)),
+            "two numbers": Wrong("three numbers", (true[:2],)),
+        },
+        expected=tuple(true),
+    )
+
+
+@register(answers=_hinge_axis_answers)
 def check_own_hinge_axis(axis) -> Feedback:
     """*Tracking your own recordings*, exercise 1: the hinge axis in the mid unit's frame.
 
@@ -94,7 +112,12 @@ def _hinge_angle_rmse() -> dict[str, float]:
     return out
 
 
-@register
+def _hinge_angle_answers():
+    exp = _hinge_angle_rmse()
+    return dict_answers(exp, rel=0.05, floor=0.02)
+
+
+@register(answers=_hinge_angle_answers)
 def check_own_hinge_angle(rmse) -> Feedback:
     """*Tracking your own recordings*, exercise 2: the hinge angle from tracked orientations.
 

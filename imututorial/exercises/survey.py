@@ -6,14 +6,16 @@ Every expected answer is computed here from the paper's Tables A1 and A2 as load
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import re
 from collections.abc import Iterable
 
+import numpy as np
 import pandas as pd
 
-from imututorial.exercises.base import Feedback, close, register
-from imututorial.exercises.inputs import compare_dict
+from imututorial.exercises.base import Answers, Feedback, Wrong, close, register
+from imututorial.exercises.inputs import compare_dict, dict_answers
 from imututorial.io import survey
 from imututorial.io.survey import load_table_a1
 
@@ -59,28 +61,12 @@ def _listing(refs: Iterable[int]) -> str:
     return ", ".join(f"[{r}]" for r in sorted(refs))
 
 
-@register
-def check_survey_kalman_upper_limb(n) -> Feedback:
-    """The survey in numbers, exercise 1: the number of upper-limb methods of Table A1 whose
-    sensor fusion uses a Kalman filter of any kind (KF, EKF or UKF).
-
-    Parameters
-    ----------
-    n
-        Your count.
-    """
+def _kalman_counts() -> tuple[int, dict[int, str]]:
+    """The count of upper-limb Kalman methods, and the counts of the usual mistakes."""
     a1 = survey.load_table_a1()
     upper = _upper(a1)
     uses = a1["sensor_fusion"].map(lambda c: bool(KALMAN_TERMS & set(c)))
     expected = int((upper & uses).sum())
-    answer = _as_int(n)
-    if answer is None:
-        return Feedback(False, f"expected a whole number of methods, got {n!r}")
-    if answer == expected:
-        return Feedback(
-            True,
-            f"Right: {expected} of the {int(upper.sum())} upper-limb methods use a KF, EKF or UKF.",
-        )
     hints = {
         int((upper & a1["sensor_fusion"].map(lambda c: "KF" in c)).sum()): (
             "you counted only the plain 'KF'; EKF and UKF are Kalman filters too"
@@ -92,6 +78,36 @@ def check_survey_kalman_upper_limb(n) -> Feedback:
         ),
     }
     hints.pop(expected, None)
+    return expected, hints
+
+
+def _kalman_answers():
+    expected, hints = _kalman_counts()
+    wrong = {f"count {k}": Wrong(v[:20], (k,)) for k, v in hints.items()}
+    wrong["one more"] = Wrong("is not it", (expected + 1,))
+    wrong["not a whole number"] = Wrong("whole number", (expected + 0.5,))
+    return Answers(right=(expected,), wrong=wrong, expected=(float(expected),))
+
+
+@register(answers=_kalman_answers)
+def check_survey_kalman_upper_limb(n) -> Feedback:
+    """The survey in numbers, exercise 1: the number of upper-limb methods of Table A1 whose
+    sensor fusion uses a Kalman filter of any kind (KF, EKF or UKF).
+
+    Parameters
+    ----------
+    n
+        Your count.
+    """
+    expected, hints = _kalman_counts()
+    answer = _as_int(n)
+    if answer is None:
+        return Feedback(False, f"expected a whole number of methods, got {n!r}")
+    if answer == expected:
+        n_upper = int(_upper(survey.load_table_a1()).sum())
+        return Feedback(
+            True, f"Right: {expected} of the {n_upper} upper-limb methods use a KF, EKF or UKF."
+        )
     if answer in hints:
         return Feedback(False, f"{answer} is not it: {hints[answer]}.")
     return Feedback(
@@ -102,7 +118,33 @@ def check_survey_kalman_upper_limb(n) -> Feedback:
     )
 
 
-@register
+def _rmse_medians() -> tuple[tuple[float, float], tuple[float, float]]:
+    a1 = survey.load_table_a1()
+    omc = a1["validation"].map(lambda v: "OMC" in v)
+    deg = a1["rmse_deg"]
+    with_deg = deg.notna()
+    return (
+        (float(deg[omc & with_deg].median()), float(deg[~omc & with_deg].median())),
+        (float(deg[omc & with_deg].mean()), float(deg[~omc & with_deg].mean())),
+    )
+
+
+def _rmse_answers():
+    (a, b), (ma, mb) = _rmse_medians()
+    return Answers(
+        right=(a, b),
+        wrong={
+            "swapped": Wrong("swapped", (b, a)),
+            "the means": Wrong("means", (ma, mb)),
+            "the other median off": Wrong("other median", (a, 1.25 * b + 0.1)),
+            "radians": Wrong("OMC median", (float(np.radians(a)), float(np.radians(b)))),
+        },
+        expected=(a, b),
+        branches=({"OMC": (a, 0.01), "other": (b, 0.01)},),
+    )
+
+
+@register(answers=_rmse_answers)
 def check_survey_rmse_by_reference(omc_median, other_median) -> Feedback:
     """The survey in numbers, exercise 2: the median ``rmse_deg`` of the methods validated
     against optical motion capture (``"OMC"`` in the Validation list) and of the other
@@ -143,7 +185,32 @@ def check_survey_rmse_by_reference(omc_median, other_median) -> Feedback:
     return result
 
 
-@register
+def _two_unit_sets() -> tuple[set[int], set[int], dict[int, int]]:
+    """The answer, the upper-limb references and every reference's unit count."""
+    a1 = survey.load_table_a1()
+    counts = {int(r["ref"]): survey.sensor_count(r) for _, r in a1.iterrows()}
+    upper = {int(r) for r in a1.loc[_upper(a1), "ref"]}
+    return {r for r in upper if counts[r] == 2}, upper, counts
+
+
+def _two_unit_answers():
+    expected, upper, counts = _two_unit_sets()
+    right = sorted(expected)
+    not_upper = min(r for r, c in counts.items() if c == 2 and r not in upper)
+    three = min(r for r in upper if counts[r] != 2)
+    return Answers(
+        right=([f"[{r}]" for r in right],),
+        wrong={
+            "one missing": Wrong("missing", (right[1:],)),
+            "a lower-limb method": Wrong("not upper-limb", (right + [not_upper],)),
+            "another count": Wrong("units", (right + [three],)),
+            "not in the table": Wrong("not references", (right + [max(counts) + 1],)),
+            "unreadable": Wrong("expected reference numbers", ("two units",)),
+        },
+    )
+
+
+@register(answers=_two_unit_answers)
 def check_survey_two_unit_upper_limb(refs) -> Feedback:
     """The survey in numbers, exercise 3: the reference numbers of the upper-limb methods of
     Table A1 that use exactly two inertial units (:func:`imututorial.io.survey.sensor_count`).
@@ -153,10 +220,7 @@ def check_survey_two_unit_upper_limb(refs) -> Feedback:
     refs
         Your reference numbers (ints, or strings such as ``"[49]"``), in any order.
     """
-    a1 = survey.load_table_a1()
-    counts = {int(r["ref"]): survey.sensor_count(r) for _, r in a1.iterrows()}
-    upper = {int(r) for r in a1.loc[_upper(a1), "ref"]}
-    expected = {r for r in upper if counts[r] == 2}
+    expected, upper, counts = _two_unit_sets()
     answer = _refs(refs)
     if answer is None:
         return Feedback(False, f"expected reference numbers such as 49 or '[49]', got {refs!r}")
@@ -178,7 +242,27 @@ def check_survey_two_unit_upper_limb(refs) -> Feedback:
     return Feedback(False, "Not yet: " + "; ".join(problems) + ".")
 
 
-@register
+def _validation_abbreviations() -> set[str]:
+    a2 = survey.load_table_a2()
+    listed = a2[a2["category"].map(lambda c: "validation" in c)]
+    return {s.strip() for a in listed["abbreviation"] for s in a.split("/") if s.strip()}
+
+
+def _glossary_answers():
+    expected = sorted(_validation_abbreviations())
+    upper = next(a for a in expected if a.upper() != a and a.upper() not in expected)
+    return Answers(
+        right=(expected,),
+        wrong={
+            "one missing": Wrong("missing", (expected[1:],)),
+            "wrong case": Wrong("case", ([a for a in expected if a != upper] + [upper.upper()],)),
+            "an extra one": Wrong("not listed", (expected + ["IMU"],)),
+            "one string": Wrong("missing", (", ".join(expected),)),
+        },
+    )
+
+
+@register(answers=_glossary_answers)
 def check_glossary_validation_abbreviations(abbreviations) -> Feedback:
     """Glossary, exercise: the abbreviations that Table A2 lists under the category
     Validation (case sensitive, one entry per spelling: ``"opt/OPT"`` counts as two).
@@ -188,9 +272,7 @@ def check_glossary_validation_abbreviations(abbreviations) -> Feedback:
     abbreviations
         Your abbreviations, in any order.
     """
-    a2 = survey.load_table_a2()
-    listed = a2[a2["category"].map(lambda c: "validation" in c)]
-    expected = {s.strip() for a in listed["abbreviation"] for s in a.split("/") if s.strip()}
+    expected = _validation_abbreviations()
     if isinstance(abbreviations, str):
         abbreviations = [abbreviations]
     try:
@@ -219,27 +301,45 @@ def check_glossary_validation_abbreviations(abbreviations) -> Feedback:
     return Feedback(False, "Not yet: " + "; ".join(problems) + ".")
 
 
-@register
-def check_scope_lower_limb_medical(n) -> Feedback:
-    """What the survey covers, exercise 1: methods of Table A1 that track the lower limbs
-    and name a medical application."""
+def _lower_medical() -> tuple[int, int, int]:
+    """The count, the count of every lower-limb method, and of the exact word "medical"."""
     a1 = load_table_a1()
     lower = a1.body.map(lambda b: "lower limbs" in b)
     medical = a1.application.map(lambda a: any(x.startswith("medical") for x in a))
-    want = int((lower & medical).sum())
+    exact = int((lower & a1.application.map(lambda a: "medical" in a)).sum())
+    return int((lower & medical).sum()), int(lower.sum()), exact
+
+
+def _lower_medical_answers():
+    want, every, exact = _lower_medical()
+    wrong = {
+        "every lower-limb method": Wrong("every lower-limb", (every,)),
+        "one more": Wrong("not the count", (want + 1,)),
+        "not a number": Wrong("expected a count", ("many",)),
+    }
+    if exact != want:
+        wrong["the exact word"] = Wrong("prefix", (exact,))
+    return Answers(right=(want,), wrong=wrong, expected=(float(want),))
+
+
+@register(answers=_lower_medical_answers)
+def check_scope_lower_limb_medical(n) -> Feedback:
+    """What the survey covers, exercise 1: methods of Table A1 that track the lower limbs
+    and name a medical application."""
+    want, every, exact = _lower_medical()
     try:
         n = int(n)
     except (TypeError, ValueError):
         return Feedback(False, f"expected a count (an integer), got {n!r}")
     if n == want:
         return Feedback(True, f"Right: {want} methods.")
-    if n == int(lower.sum()):
+    if n == every:
         return Feedback(
             False,
             "that counts every lower-limb method: keep only those whose "
             "application starts with 'medical'",
         )
-    if n == int((lower & a1.application.map(lambda a: "medical" in a)).sum()):
+    if n == exact:
         return Feedback(
             False,
             "some applications read 'medical: gait' etc.: match the prefix, not the exact word",
@@ -263,7 +363,26 @@ def _upper_share_by_period(a1: pd.DataFrame) -> tuple[dict, dict, dict]:
     return as_dict(share), as_dict(count), as_dict(of_all)
 
 
-@register
+def _upper_share_answers():
+    share, count, of_all = _upper_share_by_period(survey.load_table_a1())
+    tol = {"rel": 0.0, "floor": 0.005, "radians": False}
+    a = dict_answers(
+        share,
+        **tol,
+        others={
+            "percentages": ({k: 100 * v for k, v in share.items()}, "percentages"),
+            "counts": (count, "counts"),
+            "shares of all": (of_all, "shares of all"),
+        },
+    )
+    wrong = dict(a.wrong)
+    wrong["other periods"] = Wrong("the periods start", ({k + 1: v for k, v in share.items()},))
+    # the periods are not alternatives the exercise tells apart: two of them have the same
+    # share (0.4), as with periods of three or five years; confusing them changes nothing
+    return dataclasses.replace(a, wrong=wrong, branches=())
+
+
+@register(answers=_upper_share_answers)
 def check_scope_upper_limb_share(shares) -> Feedback:
     """What the survey covers, exercise 2: the share of upper-limb methods per four-year period.
 

@@ -29,11 +29,12 @@ def _spellings(x: float) -> set[str]:
     """``x`` at 1-6 significant digits, as it is and in the usual other units."""
     out = set()
     for v in {x, x * 1000.0, x / 1000.0, math.radians(x), math.degrees(x), 100.0 * x}:
-        if not math.isfinite(v) or v == 0.0:
+        if not math.isfinite(v) or abs(v) < 1e-9:
             continue
         for n in range(1, 7):
             s = f"{abs(v):.{n}g}"
-            out |= {s, f"{float(s):.12f}".rstrip("0").rstrip(".")}
+            plain = f"{float(s):.12f}".rstrip("0").rstrip(".")
+            out |= {s} | ({plain} if float(plain) else set())
     return out
 
 

@@ -117,10 +117,10 @@ def test_m1_variants_and_held():
         "exact": {"discretization": "exact"},
         "current": {"gyro_sample": "current"},
     }
-    errs = {k: err("m1", dataclasses.replace(p, **c), "L_SF") for k, c in variants.items()}
+    errs = {k: err("m1", dataclasses.replace(p, **c), "L_SA") for k, c in variants.items()}
     assert exercises.check_m1_variants(errs).ok
     upper = {
-        k: err("m1", dataclasses.replace(p, **c), "L_SF", "upper_arm") for k, c in variants.items()
+        k: err("m1", dataclasses.replace(p, **c), "L_SA", "upper_arm") for k, c in variants.items()
     }
     rejects(exercises.check_m1_variants(upper), "upper arm")
     rejects(exercises.check_m1_variants(_plus(errs, 1.0)))
@@ -161,7 +161,7 @@ def test_m2_tau_actually_varies_tau():
         base = dataclasses.replace(p, q_omega=p.q_omega * q_factor, omega_decay=decay)
         return {t: err("m2", dataclasses.replace(base, tau=t), "L_EF") for t in taus}
 
-    errors, raised = sweep(), sweep(1e4)
+    errors, raised = sweep(), sweep(1e2)
     assert max(errors.values()) - min(errors.values()) > 1.0  # τ matters: the check can tell
     assert exercises.check_m2_tau(errors, raised).ok
     # the old, gameable exercise: decay off, so τ has no effect and any equal numbers passed
@@ -180,10 +180,12 @@ def test_m2_r_quat_and_continuity():
     r = {f: err("m2", dataclasses.replace(p, r_quat=p.r_quat * f), "L_EF") for f in factors}
     assert exercises.check_m2_r_quat(r).ok
     rejects(exercises.check_m2_r_quat({k: np.radians(v) for k, v in r.items()}), "radians")
-    cont = {c: err("m2", dataclasses.replace(p, continuity=c), "L_SA") for c in (True, False)}
+    cont = {c: err("m2", dataclasses.replace(p, continuity=c), "L_SF") for c in (True, False)}
     assert exercises.check_m2_continuity(cont).ok
-    sf = {c: err("m2", dataclasses.replace(p, continuity=c), "L_SF") for c in (True, False)}
-    rejects(exercises.check_m2_continuity(sf), "L_SA")
+    # the rule acts on L_SF: the two branches differ by far more than the tolerance
+    assert abs(cont[True] - cont[False]) > 1.0
+    sa = {c: err("m2", dataclasses.replace(p, continuity=c), "L_SA") for c in (True, False)}
+    rejects(exercises.check_m2_continuity(sa), "L_SA")
     rejects(exercises.check_m2_continuity(_plus(cont)))
 
 
