@@ -24,6 +24,7 @@ from imututorial.exercises.concepts import *  # noqa: F403
 # chapter modules (each adds its check_* functions to this namespace)
 from imututorial.exercises.foundations import *  # noqa: F403
 from imututorial.exercises.limits import *  # noqa: F403
+from imututorial.exercises.orientation import *  # noqa: F403
 from imututorial.exercises.own import *  # noqa: F403
 from imututorial.exercises.survey import *  # noqa: F403
 

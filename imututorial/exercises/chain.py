@@ -484,10 +484,10 @@ def _all_seed_spread_answers():
                 "standard deviation", ({k: (v[0], std[k]) for k, v in exp.items()},)
             ),
             "a method missing": Wrong("missing", ({k: v for k, v in exp.items() if k != first},)),
-            "mean and range swapped": Wrong(
-                "mean E", ({k: (v[1], v[0]) for k, v in exp.items()},)
+            "mean and range swapped": Wrong("mean E", ({k: (v[1], v[0]) for k, v in exp.items()},)),
+            "the range off": Wrong(
+                "range of E", ({k: (v[0], 2 * v[1] + 1.0) for k, v in exp.items()},)
             ),
-            "the range off": Wrong("range of E", ({k: (v[0], 2 * v[1] + 1.0) for k, v in exp.items()},)),
         },
         expected=tuple(x for v in exp.values() for x in v),
         branches=({k: (v[0], tol[k]) for k, v in exp.items()},),

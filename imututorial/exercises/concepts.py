@@ -65,13 +65,13 @@ def exercise_trajectory(n: int = 400) -> np.ndarray:
 def _gimbal_lock_answers():
     a = np.array([30.0, -90.0, 10.0])
     # at a pitch of −90° only yaw + roll matters: move 20° from one to the other
-    b, kept_difference = a + [20.0, 0.0, -20.0], a + [20.0, 0.0, 20.0]
+    b, kept_difference = [*a, 20.0, 0.0, -20.0], [*a, 20.0, 0.0, 20.0]
     return Answers(
         right=(a, b),
         wrong={
             "the same triple": Wrong("the same", (a, a.copy())),
             "yaw − roll kept": Wrong("apart", (a, kept_difference)),
-            "other pitch": Wrong("pitch", (a, b + [0.0, 90.0, 0.0])),
+            "other pitch": Wrong("pitch", (a, [*b, 0.0, 90.0, 0.0])),
             "radians": Wrong("pitch", (np.radians(a), np.radians(b))),
         },
     )
@@ -320,7 +320,9 @@ def check_unscented_mean(mean, mu_deg: float = 45.0, sigma_deg: float = 30.0) ->
         return m
     expected, exact, linear = _unscented(mu_deg, sigma_deg)
     if abs(m - linear) < 1e-4 and abs(expected - linear) > 1e-4:
-        return Feedback(False, "that is cos μ, the linearised (EKF) mean; the sigma points give more")
+        return Feedback(
+            False, "that is cos μ, the linearised (EKF) mean; the sigma points give more"
+        )
     fb = close(m, expected, atol=5e-4, what="the unscented mean")
     if fb.ok:
         return Feedback(
@@ -354,7 +356,9 @@ def _calibration_wrist_error_answers():
         right=(forearm,),
         wrong={
             "the whole arm": Wrong("whole arm", (arm,)),
-            "the upper arm's length": Wrong("wrist displacement", (_wrist_displacements(10.0, 280.0)[0],)),
+            "the upper arm's length": Wrong(
+                "wrist displacement", (_wrist_displacements(10.0, 280.0)[0],)
+            ),
             "radians for degrees": Wrong("wrist displacement", (265.0 * 10.0,)),
             "metres": Wrong("wrist displacement", (forearm / 1000.0,)),
         },
@@ -579,14 +583,18 @@ def check_alignment_absorbs(E_before, E_after, angle_deg: float = 15.0) -> Feedb
 def _cluster_offset_answers():
     a = Anthropometry()
     mount = mounts(a)["L_lower_arm"]
-    d = 1000.0 * float(np.linalg.norm(np.asarray(mount.position) - np.array([0.0, 0.0, -a.forearm])))
+    d = 1000.0 * float(
+        np.linalg.norm(np.asarray(mount.position) - np.array([0.0, 0.0, -a.forearm]))
+    )
     along = 1000.0 * (a.forearm + mount.position[2])
     return Answers(
         right=(d,),
         wrong={
             "metres": Wrong("metres", (d / 1000.0,)),
             "along the forearm": Wrong("along", (along,)),
-            "from the elbow": Wrong("the distance", (1000.0 * float(np.linalg.norm(mount.position)),)),
+            "from the elbow": Wrong(
+                "the distance", (1000.0 * float(np.linalg.norm(mount.position)),)
+            ),
             "zero": Wrong("the distance", (0.0,)),
         },
         expected=(d, along),

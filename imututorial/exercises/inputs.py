@@ -144,7 +144,8 @@ def dict_answers(
         ),
     }
     if len(keys) > 1:
-        wrong["swapped"] = Wrong("swapped", (dict(zip(keys, list(exp.values())[::-1])),))
+        reverse = dict(zip(keys, list(exp.values())[::-1], strict=True))
+        wrong["swapped"] = Wrong("swapped", (reverse,))
         wrong["mean of the branches"] = Wrong("differ", (dict.fromkeys(keys, mean),))
     if radians:
         wrong["radians"] = Wrong("radians", ({k: float(np.radians(v)) for k, v in exp.items()},))

@@ -166,7 +166,9 @@ def _doubling_answers():
             "zero": Wrong("zero", ({"normal": 0.0, "double": 0.0},)),
             "double as normal": Wrong("double", ({"normal": normal, "double": normal},)),
             "against Vicon": Wrong("Vicon", ({"normal": vn, "double": vd},)),
-            "E itself": Wrong("E itself", ({"normal": e["normal"][ref], "double": e["double"][ref]},)),
+            "E itself": Wrong(
+                "E itself", ({"normal": e["normal"][ref], "double": e["double"][ref]},)
+            ),
             "a list": Wrong("expected a dict", ([normal, double],)),
         },
         expected=(normal, double),

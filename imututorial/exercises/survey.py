@@ -202,9 +202,9 @@ def _two_unit_answers():
         right=([f"[{r}]" for r in right],),
         wrong={
             "one missing": Wrong("missing", (right[1:],)),
-            "a lower-limb method": Wrong("not upper-limb", (right + [not_upper],)),
-            "another count": Wrong("units", (right + [three],)),
-            "not in the table": Wrong("not references", (right + [max(counts) + 1],)),
+            "a lower-limb method": Wrong("not upper-limb", ([*right, not_upper],)),
+            "another count": Wrong("units", ([*right, three],)),
+            "not in the table": Wrong("not references", ([*right, max(counts) + 1],)),
             "unreadable": Wrong("expected reference numbers", ("two units",)),
         },
     )
@@ -256,7 +256,7 @@ def _glossary_answers():
         wrong={
             "one missing": Wrong("missing", (expected[1:],)),
             "wrong case": Wrong("case", ([a for a in expected if a != upper] + [upper.upper()],)),
-            "an extra one": Wrong("not listed", (expected + ["IMU"],)),
+            "an extra one": Wrong("not listed", ([*expected, "IMU"],)),
             "one string": Wrong("missing", (", ".join(expected),)),
         },
     )

@@ -15,7 +15,11 @@ from imututorial import exercises
 from imututorial.exercises import base
 
 NAMES = exercises.available()
-_NUMBER = re.compile(r"(?<![\w.])\d+(?:\.\d+)?(?:e[-+]?\d+)?(?!\.?\w)(?!\s?%)")
+# a number as written: not part of a name ("L_SF", "m1", "'3-pure'", "1e4" of a key is
+# kept) and not a percentage ("10 %" says how far, not where)
+_NUMBER = re.compile(
+    r"(?<![\w.'\"])(?<!\w-)\d+(?:\.\d+)?(?:e[-+]?\d+)?(?!\.?\w)(?!['\"])(?!-\w)(?!\s?%)"
+)
 
 
 def _answers(name):
@@ -98,4 +102,5 @@ def test_the_leak_test_sees_a_leak():
     assert _numbers("off: expected about 19.58°") & secrets
     assert _numbers("expected 0.0195778 m") & secrets
     assert not _numbers("more than 10 % too high, on L_SF") & secrets
+    assert _numbers("methods ['1', '3-pure'], E -19.58 mm.") == {"19.58"}
     assert np.isclose(float(next(iter(_numbers("is 0.3417 rad")))), math.radians(19.5778), 1e-3)

@@ -56,7 +56,7 @@ def test_rmse_by_reference(a1: pd.DataFrame) -> None:
     )
     assert not means.ok and "means" in means.message
     off = exercises.check_survey_rmse_by_reference(want_omc, want_other + 1)
-    assert not off.ok and "other median is off" in off.message
+    assert not off.ok and "other median is too high" in off.message
     assert not exercises.check_survey_rmse_by_reference("a", "b").ok
 
 

@@ -220,7 +220,7 @@ def test_exercise_check_budget_all_row(small):
     right = (e.xs("realistic") - e.xs("all off")).groupby(level="method").mean().to_dict()
     assert right.keys() == {"1"}
     fb = check_budget_all_row(small, right)
-    assert fb.ok and "the same as the budget's 'all' row" in fb.message
+    assert fb.ok and "compare it with the budget's 'all' row" in fb.message
     flipped = {m: -v for m, v in right.items()}
     assert "sign is flipped" in check_budget_all_row(small, flipped).message
     assert not check_budget_all_row(small, {"2": 1.0})
