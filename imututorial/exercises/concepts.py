@@ -65,13 +65,13 @@ def exercise_trajectory(n: int = 400) -> np.ndarray:
 def _gimbal_lock_answers():
     a = np.array([30.0, -90.0, 10.0])
     # at a pitch of −90° only yaw + roll matters: move 20° from one to the other
-    b, kept_difference = [*a, 20.0, 0.0, -20.0], [*a, 20.0, 0.0, 20.0]
+    b, kept_difference = a + np.array([20.0, 0.0, -20.0]), a + np.array([20.0, 0.0, 20.0])
     return Answers(
         right=(a, b),
         wrong={
             "the same triple": Wrong("the same", (a, a.copy())),
             "yaw − roll kept": Wrong("apart", (a, kept_difference)),
-            "other pitch": Wrong("pitch", (a, [*b, 0.0, 90.0, 0.0])),
+            "other pitch": Wrong("pitch", (a, b + np.array([0.0, 90.0, 0.0]))),
             "radians": Wrong("pitch", (np.radians(a), np.radians(b))),
         },
     )
@@ -155,7 +155,7 @@ def check_slerp_midpoint(q_mid) -> Feedback:
     angle = float(np.degrees(quaternion.angle_between(q, p)))
     return Feedback(
         False,
-        f"your quaternion rotates by {angle:.0f}° from the identity: the midpoint turns half "
+        f"your quaternion rotates by {angle:.1f}° from the identity: the midpoint turns half "
         "as far as the end, about the same axis, on the shorter arc",
     )
 
