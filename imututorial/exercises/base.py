@@ -160,7 +160,7 @@ def how_far(got: float, expected: float, tol: float) -> str:
 def close(answer, expected, *, atol: float, what: str, unit: str = "") -> Feedback:
     """Helper: compare a number (or array) with the expected one within ``atol``.
 
-    A wrong answer's message says how far the worst entry is (:func:`how_far`), never the
+    A wrong answer's message says how far the worst entry is (``how_far``), never the
     expected value.
     """
     try:

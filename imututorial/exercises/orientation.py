@@ -52,7 +52,7 @@ def _m1_gain_answers():
 
 @register(answers=_m1_gain_answers)
 def check_m1_gain_scaling(errors) -> Feedback:
-    """Method 1, exercise 1: mean forearm error (°) on L_SF of :func:`method_twin` per factor.
+    """Method 1, exercise 1: mean forearm error (°) on L_SF of ``method_twin()`` per factor.
 
     ``errors``: dict factor → error, factors 1e-3, 1, 1e3, 1e6 multiplying both ``kg`` and
     ``km`` of ``m1.Params.paper()``.
@@ -116,7 +116,7 @@ def _m1_variants_answers():
 
 @register(answers=_m1_variants_answers)
 def check_m1_variants(errors) -> Feedback:
-    """Method 1, exercise 3: mean forearm error (°) on L_SA of :func:`method_twin`.
+    """Method 1, exercise 3: mean forearm error (°) on L_SA of ``method_twin()``.
 
     ``errors``: dict ``"paper"`` (the preset), ``"exact"`` (``discretization="exact"``),
     ``"current"`` (``gyro_sample="current"``) → forearm error.
@@ -162,7 +162,7 @@ def check_m1_held(held) -> Feedback:
     """Method 1, exercise 4: samples held per segment (``diag["held"].sum()``) on L_SA.
 
     ``held``: dict ``"upper_arm"``/``"forearm"`` → count, ``m1.Params.paper()`` with
-    ``continuity=True`` on :func:`method_twin` (true world directions as references).
+    ``continuity=True`` on ``method_twin()`` (true world directions as references).
     """
     on, off = _answers.m1_held()
     tol = {"unit": "", "rel": 0.0, "floor": 0.5, "radians": False}
