@@ -15,6 +15,21 @@ from imututorial.exercises import chapters
 from imututorial.io import datasets
 from imututorial.rotations import quaternion
 from tests.conftest import ROOT
+from tests.exercises.judge import judged
+
+#: The checks this file judges (tests.exercises.judge): it computes their answers.
+JUDGED = (
+    "check_alignment_modes",
+    "check_cluster_distance",
+    "check_disturbed_units",
+    "check_fast_cycles",
+    "check_gyro_bias_drift",
+    "check_lag_error",
+    "check_npose_sweep",
+    "check_vicon_lag_error",
+    "check_vicon_xyzw_angles",
+)
+test_judge_right, test_judge_wrong, test_judge_branches = judged(JUDGED)
 
 DATA = ROOT.parent / "shared" / "data"
 

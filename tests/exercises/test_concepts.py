@@ -7,6 +7,23 @@ import numpy as np
 from imututorial import exercises
 from imututorial.exercises.concepts import exercise_trajectory
 from imututorial.rotations import quaternion
+from tests.exercises.judge import judged
+
+#: The checks this file judges (tests.exercises.judge): it computes their answers.
+JUDGED = (
+    "check_alignment_absorbs",
+    "check_calibration_wrist_error",
+    "check_cluster_offset",
+    "check_dh_wrist",
+    "check_gimbal_lock_pair",
+    "check_gyro_drift",
+    "check_hard_iron_offset",
+    "check_kf_steady_gain",
+    "check_scaled_indices",
+    "check_slerp_midpoint",
+    "check_unscented_mean",
+)
+test_judge_right, test_judge_wrong, test_judge_branches = judged(JUDGED)
 
 CONCEPT_CHECKS = (
     "check_alignment_absorbs",

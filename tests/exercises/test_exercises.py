@@ -6,6 +6,11 @@ import pytest
 
 from imututorial import exercises
 from tests.conftest import ROOT
+from tests.exercises.judge import judged
+
+#: The checks this file judges (tests.exercises.judge): it computes their answers.
+JUDGED = ("check_quaternion_rotation_z90",)
+test_judge_right, test_judge_wrong, test_judge_branches = judged(JUDGED)
 
 
 def test_checks_are_registered():

@@ -24,6 +24,33 @@ from imututorial.methods import m3_complementary as m3
 from imututorial.methods import m4_chain_ekf as m4
 from imututorial.methods import m5_dh_ukf as m5
 from imututorial.pipelines.reproduce import protocol_for, reproduce
+from tests.exercises.judge import judged
+
+#: The checks this file judges (tests.exercises.judge): it computes their answers.
+JUDGED = (
+    "check_all_disturbance_growth",
+    "check_all_seed_spread",
+    "check_m1_disturbance",
+    "check_m1_gain_scaling",
+    "check_m1_held",
+    "check_m1_variants",
+    "check_m2_continuity",
+    "check_m2_full_jacobian",
+    "check_m2_r_quat",
+    "check_m2_tau",
+    "check_m3_causal",
+    "check_m3_k_sweep",
+    "check_m3_lever_arm",
+    "check_m3_no_linear_acceleration",
+    "check_m4_camera_gate",
+    "check_m4_camera_heading",
+    "check_m4_pinhole_linearisation",
+    "check_m5_alpha",
+    "check_m5_clavicle",
+    "check_m5_peculiarities",
+    "check_m6_streaming",
+)
+test_judge_right, test_judge_wrong, test_judge_branches = judged(JUDGED)
 
 RUNS = ("L_EF", "L_SF", "L_SA")
 UNITS = {"upper_arm": "L_upper_arm", "forearm": "L_lower_arm"}

@@ -8,6 +8,14 @@ import numpy as np
 from imututorial import exercises
 from imututorial.calibration import hinge_axes
 from imututorial.twin import three_segment
+from tests.exercises.judge import judged
+
+#: The checks this file judges (tests.exercises.judge): it computes their answers.
+JUDGED = (
+    "check_own_hinge_angle",
+    "check_own_hinge_axis",
+)
+test_judge_right, test_judge_wrong, test_judge_branches = judged(JUDGED)
 
 
 def test_own_hinge_axis_accepts_the_estimate_and_explains_wrong_ones():

@@ -7,6 +7,18 @@ import pytest
 
 from imututorial import exercises
 from imututorial.io import survey
+from tests.exercises.judge import judged
+
+#: The checks this file judges (tests.exercises.judge): it computes their answers.
+JUDGED = (
+    "check_glossary_validation_abbreviations",
+    "check_scope_lower_limb_medical",
+    "check_scope_upper_limb_share",
+    "check_survey_kalman_upper_limb",
+    "check_survey_rmse_by_reference",
+    "check_survey_two_unit_upper_limb",
+)
+test_judge_right, test_judge_wrong, test_judge_branches = judged(JUDGED)
 
 # Counted by hand in the paper's Table A1 (see tests/io/test_survey.py for the transcription).
 UPPER_LIMB_KALMAN = 16  # KF: 32 95 50 54 87; EKF: 45 66 108 51; UKF: 49 53 77 47 78 110 90

@@ -18,6 +18,14 @@ from imututorial.pipelines.population import evaluate_subject, subject_config
 from imututorial.twin import simulate_all
 from imututorial.twin.config import profile
 from imututorial.twin.subject import draw_subject
+from tests.exercises.judge import judged
+
+#: The checks this file judges (tests.exercises.judge): it computes their answers.
+JUDGED = (
+    "check_budget_all_row",
+    "check_soft_tissue_doubling",
+)
+test_judge_right, test_judge_wrong, test_judge_branches = judged(JUDGED)
 
 RUNS = ("L_EF",)
 SHORT = {**bd.SHORT_RECORDING, "runs": RUNS}
