@@ -4,8 +4,8 @@ The rules (``book/api.md`` groups the modules the same way):
 
 1. **Layers, low to high**: core (``errors``, ``conventions``, ``arm``) → ``rotations`` → ``io`` →
    {``calibration`` | ``twin`` | ``evaluation``} → ``methods`` → ``viz`` → ``pipelines`` →
-   {``booktools`` | ``exercises``} → ``cli``. A module imports its own package and lower layers
-   only; the rooms inside ``{ }`` never import each other.
+   {``booktools`` | ``exercises`` | ``course``} → ``cli``. A module imports its own package and
+   lower layers only; the rooms inside ``{ }`` never import each other.
 2. **Forbidden pairs**: ``methods``, ``calibration`` and ``evaluation`` never import ``twin`` (a
    method knows only what a real user knows); ``methods`` never imports ``evaluation`` (a method
    never sees the reference); rerun and matplotlib only in ``viz``, ``pipelines`` and
@@ -50,6 +50,7 @@ LAYERS = {
     "imututorial.pipelines": 6,
     "imututorial.booktools": 7,
     "imututorial.exercises": 7,
+    "imututorial.course": 7,
     "imututorial.cli": 8,
 }
 FORBIDDEN = {
@@ -68,6 +69,7 @@ HEAVY = {
     "numba", "rerun", "matplotlib", "vqf", "imufusion", "ahrs", "requests", "pooch",
     "joblib", "dask", "distributed", "scipy", "pandas", "tqdm", "nbformat", "nbclient",
     "jupyter_cache", "sphinx", "docutils", "IPython", "myst_nb", "filterpy", "psutil",
+    "nbgrader", "traitlets",
 }  # fmt: skip
 
 #: Rooms of ours that are slow to import, so that a function may import them when it needs them

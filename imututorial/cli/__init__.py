@@ -19,6 +19,7 @@ from collections.abc import Sequence
 
 from imututorial.cli import (
     budget,
+    course,
     evaluate,
     fetch,
     paper_tables,
@@ -42,6 +43,7 @@ COMMANDS = {
     "budget": budget,
     "view": view,
     "track": track,
+    "course": course,
 }
 
 
