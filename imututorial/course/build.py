@@ -23,7 +23,9 @@ import sys
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 
+import imututorial
 from imututorial.course.catalog import CHAPTERS, POINTS_CSV
+from imututorial.course.notebooks import solutions_notebook, source_notebook, student_notebook
 from imututorial.errors import ConfigurationError, DataFormatError, DataNotFoundError
 
 __all__ = ["CONFIG", "build", "nbgrader_api", "read_roster", "tools_on_path"]
@@ -59,20 +61,22 @@ def read_roster(path: str | Path) -> list[str]:
     with path.open(newline="", encoding="utf-8-sig") as f:
         reader = csv.DictReader(f)
         if "id" not in (reader.fieldnames or []):
-            raise DataFormatError(f"{path}: expected a column 'id', got {reader.fieldnames}")
+            raise DataFormatError(path, None, f"expected a column 'id', got {reader.fieldnames}")
         ids = []
         for line, row in enumerate(reader, start=2):
             sid = (row["id"] or "").strip()
             if not _ID.match(sid):
                 raise DataFormatError(
-                    f"{path}, line {line}, column id: expected letters, digits, '.', '_' or "
-                    f"'-' (a folder name), got {sid!r}"
+                    path,
+                    None,
+                    f"line {line}, column id: expected letters, digits, '.', '_' or '-' "
+                    f"(a folder name), got {sid!r}",
                 )
             if sid in ids:
-                raise DataFormatError(f"{path}, line {line}, column id: {sid!r} appears twice")
+                raise DataFormatError(path, None, f"line {line}, column id: {sid!r} appears twice")
             ids.append(sid)
     if not ids:
-        raise DataFormatError(f"{path}: the roster lists no student")
+        raise DataFormatError(path, None, "the roster lists no student")
     return ids
 
 
@@ -85,8 +89,6 @@ def tools_on_path() -> Iterator[None]:
     notebooks must import the same ``imututorial`` as the command that grades them, whatever
     the working folder. Both variables are restored after.
     """
-    import imututorial
-
     before = {k: os.environ.get(k) for k in ("PATH", "PYTHONPATH")}
     package_root = str(Path(imututorial.__file__).resolve().parents[1])
     for key, first in (("PATH", str(Path(sys.executable).parent)), ("PYTHONPATH", package_root)):
@@ -185,12 +187,6 @@ def build(
 
 
 def _write_chapters(out: Path, names, students, timeout: int, written: dict) -> None:
-    from imututorial.course.notebooks import (
-        solutions_notebook,
-        source_notebook,
-        student_notebook,
-    )
-
     nbformat = _nbformat()
     api = nbgrader_api(out, timeout)
     for chapter in names:
