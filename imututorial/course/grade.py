@@ -111,6 +111,16 @@ def _note(autograded, check: str, timeout: int) -> str:
     return test or "the check failed"
 
 
+def _failure(result: dict) -> str:
+    """The most telling line of a failed nbgrader step (its log's last error, else the trace)."""
+    lines = [_ANSI.sub("", x).strip() for x in (result.get("log") or "").splitlines()]
+    errors = [x for x in lines if x.startswith("[ERROR]") and "see the the above" not in x]
+    trace = [x for x in (result.get("error") or "").strip().splitlines() if x.strip()]
+    return (errors[-1].removeprefix("[ERROR]").strip() if errors else "") or (
+        trace[-1].strip() if trace else "nbgrader failed"
+    )
+
+
 def _score(work: Path, chapter: str, sid: str, gid: str) -> float:
     from nbgrader.api import Gradebook
 
@@ -140,11 +150,12 @@ def _grade_one(api, work: Path, course: Path, sub: Path, sid: str, chapter: str,
     os.environ[GRADING_STUDENT] = sid
     try:
         result = api.autograde(chapter, sid, force=True, create=True)
+        if not result["success"]:  # once more: a kernel that died or started too slowly
+            result = api.autograde(chapter, sid, force=True, create=True)
     finally:
         os.environ.pop(GRADING_STUDENT, None)
     if not result["success"]:
-        err = (result.get("error") or "").strip().splitlines()
-        why = err[-1] if err else "nbgrader failed"
+        why = _failure(result)
         return {c: (0.0, f"the notebook could not be graded ({why})") for c in checks}, None
     autograded = nbformat.read(work / "autograded" / sid / chapter / f"{chapter}.ipynb", 4)
     out = {}
