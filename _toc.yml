@@ -33,6 +33,9 @@ parts:
   - caption: Your own data
     chapters:
       - file: book/own-recordings
+  - caption: Teaching
+    chapters:
+      - file: book/teaching
   - caption: Reference
     chapters:
       - file: book/api
