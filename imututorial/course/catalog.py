@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["CHAPTERS", "POINTS_CSV", "Exercise", "points"]
+__all__ = ["CHAPTERS", "POINTS_CSV", "TITLES", "Exercise", "points"]
 
 #: The table of points per exercise.
 POINTS_CSV = Path(__file__).with_name("points.csv")
