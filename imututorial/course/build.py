@@ -31,6 +31,8 @@ from imututorial.errors import ConfigurationError, DataFormatError, DataNotFound
 __all__ = ["CONFIG", "build", "nbgrader_api", "read_roster", "tools_on_path"]
 
 #: ``nbgrader_config.py`` of a course folder (``{timeout}``: seconds per cell when graded).
+#:
+#: :meta hide-value:
 CONFIG = """\
 # nbgrader settings of the course built by `imututorial course build`
 c = get_config()  # noqa: F821

@@ -21,7 +21,9 @@ import numpy as np
 
 __all__ = ["CHAPTERS", "POINTS_CSV", "TITLES", "Exercise", "points"]
 
-#: The table of points per exercise.
+#: The table of points per exercise (``points.csv`` beside this module).
+#:
+#: :meta hide-value:
 POINTS_CSV = Path(__file__).with_name("points.csv")
 
 
@@ -230,6 +232,8 @@ ASSESSMENT = [
 ]
 
 #: Chapter (the book page's name) → its exercises, in the book's order.
+#:
+#: :meta hide-value:
 CHAPTERS: dict[str, list[Exercise]] = {
     "sensor-fusion": SENSOR_FUSION,
     "common-issues": COMMON_ISSUES,

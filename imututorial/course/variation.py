@@ -73,7 +73,7 @@ def grading_student(default: str) -> str:
     ----------
     default : str
         The id written in the notebook, used when no grading run has set
-        :data:`GRADING_STUDENT`.
+        :data:`imututorial.course.variation.GRADING_STUDENT`.
 
     Returns
     -------
