@@ -30,7 +30,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="comma-separated chapters (default: sensor-fusion,common-issues,assessment)",
     )
     build.add_argument(
-        "--timeout", type=int, default=30, help="seconds a cell may run when graded (default 30)"
+        "--timeout", type=int, default=60, help="seconds a cell may run when graded (default 60)"
     )
     grade = sub.add_parser(
         "grade", help="autograde a folder of submissions", description=DESCRIPTION
@@ -41,7 +41,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--course", help="the course folder (default: the folder holding SUBMISSIONS)"
     )
     grade.add_argument(
-        "--timeout", type=int, default=30, help="seconds a cell may run (default 30)"
+        "--timeout", type=int, help="seconds a cell may run (default: the course's, set at build)"
     )
     grade.add_argument("--overwrite", action="store_true", help="replace the CSV and feedback/")
     _args.add_no_progress(grade)

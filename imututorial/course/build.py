@@ -148,7 +148,7 @@ def build(
     out: str | Path,
     roster: str | Path | None = None,
     chapters: Sequence[str] | None = None,
-    timeout: int = 30,
+    timeout: int = 60,
 ) -> dict[str, list[Path]]:
     """Write the course folder ``out`` (see the module's docstring).
 

@@ -174,7 +174,15 @@ def _grade_one(api, work: Path, course: Path, sub: Path, sid: str, chapter: str,
     return out, page if page.is_file() else None
 
 
-def _prepare(submissions: Path, csv_path: Path, course: Path | None, timeout: int, overwrite: bool):
+def _course_timeout(course: Path) -> int:
+    config = course / "nbgrader_config.py"
+    if not config.is_file():
+        return 60
+    found = re.search(r"^c\.Execute\.timeout = (\d+)$", config.read_text("utf-8"), re.M)
+    return int(found.group(1)) if found else 60
+
+
+def _prepare(submissions: Path, csv_path: Path, course: Path | None, timeout, overwrite: bool):
     if not submissions.is_dir():
         raise DataNotFoundError(f"{submissions}: no such folder of submissions")
     course = course if course is not None else submissions.resolve().parent
@@ -193,6 +201,8 @@ def _prepare(submissions: Path, csv_path: Path, course: Path | None, timeout: in
         raise DataNotFoundError(
             f"{submissions}: expected one folder per student (ID/CHAPTER/CHAPTER.ipynb), found none"
         )
+    if timeout is None:
+        timeout = _course_timeout(course)
     if timeout <= 0:
         raise ConfigurationError(f"--timeout: expected a positive number of seconds, got {timeout}")
     feedback = csv_path.parent / "feedback"
@@ -203,14 +213,14 @@ def _prepare(submissions: Path, csv_path: Path, course: Path | None, timeout: in
             raise ConfigurationError(f"{feedback}: exists already (give --overwrite to replace it)")
     if csv_path.exists() and csv_path.is_dir():
         raise ConfigurationError(f"-o {csv_path}: is a folder, expected a CSV file name")
-    return course, chapters, students, feedback
+    return course, chapters, students, feedback, timeout
 
 
 def grade(
     submissions: str | Path,
     csv_path: str | Path,
     course: str | Path | None = None,
-    timeout: int = 30,
+    timeout: int | None = None,
     overwrite: bool = False,
     progress=None,
 ) -> list[Grade]:
@@ -224,8 +234,9 @@ def grade(
         The grades CSV to write; the feedback goes to ``feedback/`` beside it.
     course : str or Path, optional
         The course folder; default: the folder that holds ``submissions``.
-    timeout : int
-        Seconds a cell may run before it is interrupted (its part then scores 0).
+    timeout : int, optional
+        Seconds a cell may run before it is interrupted (its part then scores 0); default: the
+        course's (``c.Execute.timeout`` in its ``nbgrader_config.py``, written at build), else 60.
     overwrite : bool
         Replace an existing CSV and feedback folder.
     progress : callable, optional
@@ -237,7 +248,7 @@ def grade(
         One per student and exercise, in the CSV's order.
     """
     submissions, csv_path = Path(submissions), Path(csv_path)
-    course, chapters, students, feedback = _prepare(
+    course, chapters, students, feedback, timeout = _prepare(
         submissions, csv_path, Path(course) if course is not None else None, timeout, overwrite
     )
     pts = points()
