@@ -129,6 +129,12 @@ def nbgrader_api(root: Path, timeout: int):
     config.CourseDirectory.course_id = "imututorial"
     config.ClearSolutions.code_stub = {"python": "# your answer here"}
     config.Execute.timeout = int(timeout)
+    # nbgrader's own default for Python kernels, and the kernels' start-up warnings kept off
+    # the grader's output
+    config.Execute.extra_arguments = [
+        "--HistoryManager.hist_file=:memory:",
+        "--IPKernelApp.log_level=ERROR",
+    ]
     config.NbGraderAPI.log_level = "ERROR"
     return NbGraderAPI(coursedir=CourseDirectory(config=config), config=config)
 
