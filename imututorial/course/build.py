@@ -26,9 +26,14 @@ from pathlib import Path
 import imututorial
 from imututorial.course.catalog import CHAPTERS, POINTS_CSV
 from imututorial.course.notebooks import solutions_notebook, source_notebook, student_notebook
-from imututorial.errors import ConfigurationError, DataFormatError, DataNotFoundError
+from imututorial.errors import (
+    ConfigurationError,
+    DataFormatError,
+    DataNotFoundError,
+    ImututorialError,
+)
 
-__all__ = ["CONFIG", "build", "nbgrader_api", "read_roster", "tools_on_path"]
+__all__ = ["CONFIG", "build", "nbgrader_api", "read_roster", "require_nbgrader", "tools_on_path"]
 
 #: ``nbgrader_config.py`` of a course folder (``{timeout}``: seconds per cell when graded).
 #:
@@ -105,6 +110,17 @@ def tools_on_path() -> Iterator[None]:
                 os.environ[key] = value
 
 
+def require_nbgrader() -> None:
+    """Raise one clear error, before any work, when nbgrader is not installed."""
+    try:
+        import nbgrader.apps  # noqa: F401
+    except ImportError as exc:
+        raise ImututorialError(
+            f"the course kit needs nbgrader ({exc}): install the project's environment.lock, "
+            "or pip install 'nbgrader>=0.9,<0.10'"
+        ) from None
+
+
 def nbgrader_api(root: Path, timeout: int):
     """An nbgrader API on the course folder ``root``, quiet, with ``timeout`` s per cell.
 
@@ -120,6 +136,7 @@ def nbgrader_api(root: Path, timeout: int):
     nbgrader.apps.NbGraderAPI
         The API.
     """
+    require_nbgrader()
     from nbgrader.apps import NbGraderAPI
     from nbgrader.coursedir import CourseDirectory
     from traitlets.config import Config
@@ -179,6 +196,7 @@ def build(
     students = read_roster(roster) if roster is not None else []
     if timeout <= 0:
         raise ConfigurationError(f"--timeout: expected a positive number of seconds, got {timeout}")
+    require_nbgrader()
     if out.exists() and (not out.is_dir() or any(out.iterdir())):
         raise ConfigurationError(
             f"{out}: expected a folder that does not exist yet or is empty (a course is never "

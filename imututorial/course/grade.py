@@ -25,7 +25,7 @@ import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
-from imututorial.course.build import nbgrader_api, tools_on_path
+from imututorial.course.build import nbgrader_api, require_nbgrader, tools_on_path
 from imututorial.course.catalog import CHAPTERS, points
 from imututorial.course.variation import GRADING_STUDENT
 from imututorial.errors import ConfigurationError, DataNotFoundError
@@ -201,6 +201,7 @@ def _prepare(submissions: Path, csv_path: Path, course: Path | None, timeout, ov
         raise DataNotFoundError(
             f"{submissions}: expected one folder per student (ID/CHAPTER/CHAPTER.ipynb), found none"
         )
+    require_nbgrader()
     if timeout is None:
         timeout = _course_timeout(course)
     if timeout <= 0:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 import pytest
@@ -92,3 +93,17 @@ def test_grade_a_folder_without_students(tmp_path: Path) -> None:
     result = run_cli(["course", "grade", "course/submitted", "-o", "out/g.csv"], cwd=tmp_path)
     result.assert_error(contains=["submitted", "found none"])
     snap.assert_unchanged()
+
+
+@pytest.mark.parametrize("command", ["build", "grade"])
+def test_without_nbgrader_one_line_before_any_work(tmp_path: Path, monkeypatch, command) -> None:
+    _course(tmp_path)
+    monkeypatch.setitem(sys.modules, "nbgrader.apps", None)  # as if not installed
+    snap = Snapshot(tmp_path)
+    argv = (
+        ["build", "out"] if command == "build" else ["grade", "course/submitted", "-o", "out/g.csv"]
+    )
+    result = run_cli(["course", *argv], cwd=tmp_path)
+    result.assert_error(contains=["nbgrader", "environment.lock"])
+    snap.assert_unchanged()
+    assert not (tmp_path / "out").exists()
