@@ -196,7 +196,9 @@ def _prepare(submissions: Path, csv_path: Path, course: Path | None, timeout, ov
             f"{course}: expected a course folder (imututorial course build) with source/CHAPTER/"
             "CHAPTER.ipynb and release/CHAPTER/CHAPTER.ipynb; give it with --course"
         )
-    students = sorted(p.name for p in submissions.iterdir() if p.is_dir())
+    students = sorted(
+        p.name for p in submissions.iterdir() if p.is_dir() and not p.name.startswith(".")
+    )  # not .ipynb_checkpoints
     if not students:
         raise DataNotFoundError(
             f"{submissions}: expected one folder per student (ID/CHAPTER/CHAPTER.ipynb), found none"
