@@ -69,7 +69,7 @@ HEAVY = {
     "numba", "rerun", "matplotlib", "vqf", "imufusion", "ahrs", "requests", "pooch",
     "joblib", "dask", "distributed", "scipy", "pandas", "tqdm", "nbformat", "nbclient",
     "jupyter_cache", "sphinx", "docutils", "IPython", "myst_nb", "filterpy", "psutil",
-    "nbgrader", "traitlets",
+    "nbgrader", "traitlets", "alembic",
 }  # fmt: skip
 
 #: Rooms of ours that are slow to import, so that a function may import them when it needs them

@@ -33,7 +33,15 @@ from imututorial.errors import (
     ImututorialError,
 )
 
-__all__ = ["CONFIG", "build", "nbgrader_api", "read_roster", "require_nbgrader", "tools_on_path"]
+__all__ = [
+    "CONFIG",
+    "alembic_head",
+    "build",
+    "nbgrader_api",
+    "nbgrader_session",
+    "read_roster",
+    "require_nbgrader",
+]
 
 #: ``nbgrader_config.py`` of a course folder (``{timeout}``: seconds per cell when graded).
 #:
@@ -87,22 +95,49 @@ def read_roster(path: str | Path) -> list[str]:
     return ids
 
 
-@contextlib.contextmanager
-def tools_on_path() -> Iterator[None]:
-    """Inside: this Python's scripts first on ``PATH``, this package first on ``PYTHONPATH``.
+def alembic_head() -> str:
+    """The head revision of nbgrader's gradebook schema, read in-process.
 
-    nbgrader calls the ``alembic`` script of its environment by name (a virtual environment's
-    Python run by its path leaves its ``bin`` off ``PATH``), and the kernels that run the
-    notebooks must import the same ``imututorial`` as the command that grades them, whatever
-    the working folder. Both variables are restored after.
+    nbgrader asks for it by running the ``alembic`` command in a subprocess each time it
+    creates a gradebook (seconds on a loaded machine); this reads the same migration scripts
+    (``tests/course`` checks that the two agree).
+
+    Returns
+    -------
+    str
+        The revision id that nbgrader writes into a new gradebook.
     """
+    import nbgrader
+    from alembic.config import Config as AlembicConfig
+    from alembic.script import ScriptDirectory
+
+    config = AlembicConfig()
+    config.set_main_option("script_location", str(Path(nbgrader.__file__).parent / "alembic"))
+    return ScriptDirectory.from_config(config).get_current_head()
+
+
+@contextlib.contextmanager
+def nbgrader_session() -> Iterator[None]:
+    """Inside: nbgrader set up to run here, whatever the environment; all restored after.
+
+    This Python's scripts come first on ``PATH`` (nbgrader calls the ``alembic`` script of its
+    environment by name, and a virtual environment's Python run by its path leaves its ``bin``
+    off ``PATH``), this package first on ``PYTHONPATH`` (the kernels that run the notebooks
+    import the same ``imututorial`` as the command, whatever the working folder), and a new
+    gradebook's schema revision is read in-process (:func:`alembic_head`).
+    """
+    import nbgrader.api
+
     before = {k: os.environ.get(k) for k in ("PATH", "PYTHONPATH")}
     package_root = str(Path(imututorial.__file__).resolve().parents[1])
     for key, first in (("PATH", str(Path(sys.executable).parent)), ("PYTHONPATH", package_root)):
         os.environ[key] = os.pathsep.join([first, *filter(None, [before[key]])])
+    subprocess_head = nbgrader.api.get_alembic_version
+    nbgrader.api.get_alembic_version = alembic_head
     try:
         yield
     finally:
+        nbgrader.api.get_alembic_version = subprocess_head
         for key, value in before.items():
             if value is None:
                 os.environ.pop(key, None)
@@ -207,7 +242,7 @@ def build(
     (out / "nbgrader_config.py").write_text(CONFIG.format(timeout=timeout), encoding="utf-8")
     shutil.copyfile(POINTS_CSV, out / "points.csv")
     (out / "submitted").mkdir()
-    with tools_on_path():
+    with nbgrader_session():
         _write_chapters(out, names, students, timeout, written)
     return written
 

@@ -25,7 +25,7 @@ import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
-from imututorial.course.build import nbgrader_api, require_nbgrader, tools_on_path
+from imututorial.course.build import nbgrader_api, nbgrader_session, require_nbgrader
 from imututorial.course.catalog import CHAPTERS, points
 from imututorial.course.variation import GRADING_STUDENT
 from imututorial.errors import ConfigurationError, DataNotFoundError
@@ -259,7 +259,7 @@ def grade(
     pages: dict[str, dict[str, Path | None]] = {s: {} for s in students}
     with (
         tempfile.TemporaryDirectory(prefix="imututorial-grade-") as tmp,
-        tools_on_path(),
+        nbgrader_session(),
         warnings.catch_warnings(),
     ):
         warnings.simplefilter("ignore")  # nbgrader's SQLAlchemy session warnings

@@ -62,3 +62,16 @@ def test_a_solution_passes_for_its_student_and_fails_for_another(chapter, exerci
     assert check(exercise.check, *answers, **mine).ok
     copied = check(exercise.check, *answers, **other)
     assert not copied.ok, "a copied answer must fail for another student's parameters"
+
+
+def test_the_in_process_schema_revision_is_nbgraders_own():
+    pytest.importorskip("nbgrader")
+    import nbgrader.api
+
+    from imututorial.course.build import alembic_head, nbgrader_session
+
+    by_subprocess = nbgrader.api.get_alembic_version
+    with nbgrader_session():  # PATH holds this environment's alembic script
+        assert nbgrader.api.get_alembic_version is alembic_head
+        assert alembic_head() == by_subprocess()  # the copy kept for speed equals nbgrader's
+    assert nbgrader.api.get_alembic_version is by_subprocess  # restored
