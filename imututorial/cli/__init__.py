@@ -24,6 +24,7 @@ from imututorial import __version__
 from imututorial.cli import (
     _args,
     budget,
+    course,
     evaluate,
     fetch,
     paper_tables,
@@ -47,6 +48,7 @@ COMMANDS = {
     "budget": budget,
     "view": view,
     "track": track,
+    "course": course,
 }
 
 
