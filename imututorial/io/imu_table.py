@@ -93,6 +93,7 @@ import numpy as np
 
 from imututorial.conventions import GRAVITY
 from imututorial.errors import ConfigurationError, DataFormatError, DataNotFoundError
+from imututorial.io import contract
 from imututorial.io.files import atomic_write_bytes
 from imututorial.io.validation import (
     ACC_LIMIT_M_S2,
@@ -225,6 +226,7 @@ def _read_csv(path: Path) -> tuple[dict[str, str], dict[str, np.ndarray], _Where
                     meta[key.strip()] = value.strip()
     except UnicodeDecodeError as exc:
         raise DataFormatError(path, None, "not a UTF-8 text (CSV) file") from exc
+    _check_separators(path, n_meta)
     try:
         df = pd.read_csv(path, skiprows=n_meta, dtype=str, skipinitialspace=True)
     except (pd.errors.ParserError, pd.errors.EmptyDataError) as exc:
@@ -247,6 +249,34 @@ def _read_csv(path: Path) -> tuple[dict[str, str], dict[str, np.ndarray], _Where
         v[text.str.lower().isin(["-inf"]).to_numpy()] = -np.inf
         cols[str(name).strip()] = v
     return meta, cols, where
+
+
+def _check_separators(path: Path, n_meta: int) -> None:
+    """One clear line for a table written with another locale's conventions: columns
+    separated by ``;`` or tabs, or decimal commas (more fields in a row than in the header)."""
+    with path.open("r", encoding="utf-8") as fh:
+        lines = [line.rstrip("\r\n") for _, line in zip(range(n_meta + 2), fh, strict=False)]
+    if len(lines) <= n_meta:
+        return
+    header = lines[n_meta]
+    for sep, name in ((";", "semicolons"), ("\t", "tabs")):
+        if "," not in header and sep in header:
+            raise DataFormatError(
+                path,
+                None,
+                f"line {n_meta + 1}: the columns are separated by {name}: expected ',' "
+                "between columns and '.' as the decimal mark (save the table as CSV with a "
+                "comma separator)",
+            )
+    if len(lines) > n_meta + 1:
+        n_head, n_row = header.count(",") + 1, lines[n_meta + 1].count(",") + 1
+        if n_row > n_head:
+            raise DataFormatError(
+                path,
+                None,
+                f"line {n_meta + 2} has {n_row} fields, the header {n_head}: this looks like "
+                "decimal commas; expected '.' as the decimal mark and ',' between columns",
+            )
 
 
 def _read_hdf5(path: Path) -> tuple[dict[str, str], dict[str, np.ndarray], _Where]:
@@ -465,7 +495,7 @@ def _check_time(path, where, cols, units, resample, tolerance, repairs):
     steps = np.diff(t)
     dt = float(np.median(steps))
     rel = np.abs(steps - dt) / dt
-    gaps = np.flatnonzero(steps >= GAP_FACTOR * dt) + 1
+    gaps = np.array([r for f in contract.check_time("all", t, 1.0 / dt) for r in f.rows], int)
     jitter = float(rel.max())
     if gaps.size or jitter > tolerance:
         if not resample:
@@ -518,26 +548,21 @@ def _check_units(path, meta, unit, acc, gyro, acc_cols, gyro_cols, repairs):
     if gyro_unit == "deg/s":
         gyro = np.radians(gyro)
         repairs.append(Repair("units_converted", f"{unit}_gyro", (), "declared deg/s; to rad/s"))
-    med = float(np.median(np.linalg.norm(acc, axis=1)))
-    if not 0.5 * GRAVITY <= med <= 2.0 * GRAVITY:
-        hint = (
-            ": this looks like g (declare '# acc_unit: g' to convert)" if 0.5 <= med <= 2.0 else ""
-        )
-        raise DataFormatError(
-            path,
-            f"{acc_cols[0]}..{acc_cols[-1][-1]}",
-            f"median |acc| is {med:.4g}: expected about {GRAVITY} (m/s², specific force){hint}",
-        )
-    peak = float(np.quantile(np.abs(gyro).max(axis=1), 0.99))
-    if peak > GYRO_LIMIT_RAD_S:
-        raise DataFormatError(
-            path,
-            f"{gyro_cols[0]}..{gyro_cols[-1][-1]}",
-            f"99th percentile of |gyro| is {peak:.4g}, beyond any unit's full scale in rad/s "
-            f"({GYRO_LIMIT_RAD_S:.4g} = 2000 °/s): this looks like deg/s (declare "
-            "'# gyro_unit: deg/s' to convert)",
-        )
     return acc, gyro
+
+
+#: What the contract's errors suggest for a table (its metadata can declare the units).
+_HINTS = {
+    "acc_in_g": "declare '# acc_unit: g' to convert",
+    "gyro_in_deg_s": "declare '# gyro_unit: deg/s' to convert",
+    "mag_zero": "or leave out the unit's _mag columns to track it without a magnetometer",
+}
+
+
+def _contract_columns(chans) -> dict[str, str]:
+    return {
+        ch: f"{chans[ch][0]}..{chans[ch][-1][-1]}" for ch in ("acc", "gyro", "mag") if ch in chans
+    }
 
 
 def _check_range(path, where, unit, name, a, limit, out_of_range, repairs, x):
@@ -686,11 +711,15 @@ def _validated(path, meta, cols, where, nan, max_nan_run, resample, jitter_toler
         acc, gyro = _check_units(
             path, meta, unit, get("acc"), get("gyro"), chans["acc"], chans["gyro"], repairs
         )
+        names = _contract_columns(chans)
+        contract.raise_first(path, contract.check_units(unit, acc, gyro, names), _HINTS)
         acc = _check_range(path, where, unit, "acc", acc, ACC_LIMIT_M_S2, out_of_range, repairs, t)
         gyro = _check_range(
             path, where, unit, "gyro", gyro, GYRO_LIMIT_RAD_S, out_of_range, repairs, t
         )
         mag = get("mag") if "mag" in chans else None
+        found = contract.check_unit(unit, time=t, acc=acc, gyro=gyro, mag=mag, columns=names)
+        contract.raise_first(path, found, _HINTS)
         q = None
         if "quat" in chans:
             q = _check_quat(path, where, meta, unit, get("quat"), f"{unit}_quat")

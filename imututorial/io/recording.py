@@ -37,6 +37,7 @@ import numpy as np
 
 from imututorial.conventions import SAMPLE_RATE_HZ, q_ws_from_onboard, wxyz_from_vicon
 from imututorial.errors import ConfigurationError, DataFormatError
+from imututorial.io import contract
 from imututorial.io.matfile import load_mat
 from imututorial.io.validation import (
     ACC_LIMIT_M_S2,
@@ -496,6 +497,10 @@ def _checked_stream(
                 f"(f = {SAMPLE_RATE_HZ:g} Hz)",
             )
         )
+    rows = np.flatnonzero(live)
+    cols = {name: _column(s.limb, name) for name in ("acc", "gyro", "mag")}
+    units = contract.check_units(s.limb, s.acc[rows], s.gyro[rows], cols)
+    contract.raise_first(path, units, _HINTS)
     for name, limit in _RANGED.items():
         a = getattr(s, name)
         bad = out_of_range_rows(a, limit) & live
@@ -528,11 +533,46 @@ def _checked_stream(
             repairs.append(
                 Repair("out_of_range_kept", what, tuple(int(r) for r in rows), detail + "; kept")
             )
+    _contract(path, s, rows, arrays)
     if not arrays:
         return s
     fields = {k: getattr(s, k) for k in _IMU_ARRAYS}
     fields.update({k: _readonly(v) for k, v in arrays.items()})
     return ImuStream(s.limb, s.sensor_id, **fields)
+
+
+#: What the contract's errors suggest for an UpS session (the format has no unit metadata).
+_HINTS = {
+    "acc_in_g": "the UpS format stores m/s²: multiply the accelerometer columns by 9.81",
+    "gyro_in_deg_s": "the UpS format stores rad/s: convert the gyroscope columns",
+}
+
+
+def _column(limb: str, name: str) -> str:
+    cols = IMU_COLUMNS[name]
+    if isinstance(cols, int):
+        return f"q.imu.{limb} (column {cols + 1}, {name})"
+    return f"q.imu.{limb} (columns {cols.start + 1}-{cols.stop}, {name})"
+
+
+def _contract(path: Path, s: ImuStream, rows: np.ndarray, arrays: dict[str, np.ndarray]) -> None:
+    """The input contract's channel and time checks (:mod:`imututorial.io.contract`) on the
+    rows that are not drops, after this reader's repairs (``arrays``)."""
+    get = {k: arrays.get(k, getattr(s, k)) for k in ("time", "acc", "gyro", "mag")}
+    findings = contract.check_unit(
+        s.limb,
+        time=get["time"][rows],
+        acc=get["acc"][rows],
+        gyro=get["gyro"][rows],
+        mag=get["mag"][rows],
+        columns={name: _column(s.limb, name) for name in ("acc", "gyro", "mag")},
+        rows=rows,
+    )
+    contract.raise_first(path, findings)
+    gaps = contract.check_time(
+        s.limb, get["time"][rows], SAMPLE_RATE_HZ, rows=rows, column=_column(s.limb, "time")
+    )
+    contract.raise_first(path, gaps)
 
 
 def _as_names(path: Path, value: Any, field_name: str) -> list[str]:

@@ -16,7 +16,7 @@ from typing import Any, Final
 import numpy as np
 
 from imututorial.errors import DataFormatError, DataNotFoundError
-from imututorial.io import signals
+from imututorial.io import contract, signals
 
 BROAD_RATE_HZ: Final[float] = 2000.0 / 7.0
 
@@ -168,13 +168,26 @@ def _as_movement(path: Path, value: np.ndarray, n: int) -> np.ndarray:
     return arr.astype(bool)
 
 
+def _check_contract(path: Path, arrays: dict[str, np.ndarray], rate: float) -> None:
+    """The input contract of every reader (:mod:`imututorial.io.contract`): units, zero and
+    frozen channels (BROAD's rows are uniform samples, without time stamps to check)."""
+    cols = {"acc": "imu_acc", "gyro": "imu_gyr", "mag": "imu_mag"}
+    acc, gyro, mag = arrays["imu_acc"], arrays["imu_gyr"], arrays["imu_mag"]
+    contract.raise_first(path, contract.check_units("imu", acc, gyro, cols))
+    time = np.arange(acc.shape[0]) / rate
+    found = contract.check_unit("imu", time=time, acc=acc, gyro=gyro, mag=mag, columns=cols)
+    contract.raise_first(path, found)
+
+
 def read_trial(path: str | Path) -> BroadTrial:
     """Read one BROAD trial from a ``.hdf5`` (h5py) or ``.mat`` (scipy) file.
 
     Raises :class:`~imututorial.errors.DataNotFoundError` if the file does not exist and
     :class:`~imututorial.errors.DataFormatError` (naming the file and field) if its content is
     not a BROAD trial: missing fields, wrong shapes, non-finite IMU samples, non-unit reference
-    quaternions, a movement mask that is not boolean, a bad sampling rate.
+    quaternions, a movement mask that is not boolean, a bad sampling rate, or IMU samples that
+    break the input contract of :mod:`imututorial.io.contract` (units, zero or frozen
+    channels).
     """
     path = Path(path)
     if not path.is_file():
@@ -219,6 +232,7 @@ def read_trial(path: str | Path) -> BroadTrial:
             )
     movement = _as_movement(path, raw["movement"], n)
     rate = _as_rate(path, rate_raw)
+    _check_contract(path, arrays, rate)
     stem = path.stem
     prefix = stem.split("_", 1)[0]
     number = int(prefix) if prefix.isdigit() else -1
