@@ -1,7 +1,8 @@
 """The ``imututorial`` command line.
 
 Every command reports bad input as one line ``imututorial: error: ...`` (no traceback) and
-exits with status 2; success exits 0.
+exits with status 2, and every repair or fallback as one line ``imututorial: warning: ...``;
+success exits 0.
 
 Each command is a module of this package (:mod:`imututorial.cli.fetch` for ``imututorial
 fetch``): its ``HELP`` line and ``DESCRIPTION``, ``add_arguments(parser)`` beside ``run(args)``.
@@ -27,7 +28,7 @@ from imututorial.cli import (
     twin,
     view,
 )
-from imututorial.errors import ImututorialError
+from imututorial.errors import ImututorialError, install_warning_format
 
 #: Command name → its module (``HELP``, ``DESCRIPTION``, ``add_arguments``, ``run``), in the
 #: order of ``imututorial --help``.
@@ -78,8 +79,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     int
         0 on success; 2 for bad input (an :class:`~imututorial.errors.ImututorialError`,
         printed as one line ``imututorial: error: ...``), 1 for a file system error, 130 when
-        interrupted; a closed output pipe ends quietly with 0.
+        interrupted; a closed output pipe ends quietly with 0. Every repair and fallback
+        shows as one line ``imututorial: warning: ...`` on stderr
+        (:func:`~imututorial.errors.install_warning_format`).
     """
+    install_warning_format()
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args) or 0)

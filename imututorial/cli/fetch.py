@@ -98,12 +98,13 @@ def _fetch_plan(args: argparse.Namespace) -> list[tuple[str, list[str] | None]]:
 def _print_check() -> int:
     """Print what the book finds, and which of its sections will be skipped; 0 if all found."""
     from imututorial.io import datasets
+    from imututorial.io.files import shown_path
 
     missing = 0
     for need in datasets.BOOK_NEEDS:
         found = datasets.find(need.name, trials=need.trials)
         if found is not None:
-            print(f"found {need.label}: {found}")
+            print(f"found {need.label}: {shown_path(found)}")
             continue
         missing += 1
         print(f"MISSING {need.label}: {datasets.explain_missing(need.name, trials=need.trials)}")

@@ -33,14 +33,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def _results_path(explicit: str | None) -> Path:
     from imututorial.io import datasets
+    from imututorial.io.files import shown_path
 
     if explicit:
         return Path(explicit)
     found = datasets.find(RESULTS_FILE)
     if found is None:
         raise DataNotFoundError(
-            f"{RESULTS_FILE} not found in {datasets.cache_dir()} or the reference folders "
-            f"{[str(d) for d in datasets.reference_data_dirs()]}: run 'imututorial fetch "
+            f"{RESULTS_FILE} not found in {shown_path(datasets.cache_dir())} or the reference "
+            f"folders {[shown_path(d) for d in datasets.reference_data_dirs()]}: run "
+            "'imututorial fetch "
             f"{RESULTS_FILE}', or 'imututorial fetch --from-dir DIR' if you have it, or pass "
             "--results PATH"
         )
@@ -52,6 +54,7 @@ def run(args: argparse.Namespace) -> int:
     import pandas as pd
 
     from imututorial.evaluation.experiment import PaperTables, formatted, reproduce_stored
+    from imututorial.io.files import shown_path
     from imututorial.io.results import read_stored_results
 
     path = _results_path(args.results)
@@ -59,7 +62,7 @@ def run(args: argparse.Namespace) -> int:
     tables = PaperTables.from_evaluations(reproduce_stored(results, mode=args.mode))
     written = tables.write(args.out)
     with pd.option_context("display.width", 120, "display.max_columns", 20):
-        print(f"Regenerated from the authors' stored results: {path}")
+        print(f"Regenerated from the authors' stored results: {shown_path(path)}")
         print(f"Run {results.run.name}: {results.run.movement}; alignment mode '{args.mode}'.\n")
         print("Table 1 (whole trial), ours beside the paper's:")
         print(formatted(tables.table1).to_string(index=False))

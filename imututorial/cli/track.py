@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import warnings
 from pathlib import Path
 
 from imututorial.cli import _args
@@ -83,7 +82,6 @@ def run(args: argparse.Namespace) -> int:
 
     from imututorial.io.chain import read_chain
     from imututorial.io.imu_table import read_imu_table
-    from imututorial.io.validation import DataRepairWarning
     from imututorial.pipelines.tracking import (
         SIX_D_NOTE,
         calibrate_chain,
@@ -96,14 +94,13 @@ def run(args: argparse.Namespace) -> int:
     if out.exists() and not args.force:  # before any work
         raise ConfigurationError(f"--out {out} exists: pass --force to replace it")
     chain = read_chain(args.chain)
-    with warnings.catch_warnings():  # the repairs are printed below, one line each
-        warnings.simplefilter("ignore", DataRepairWarning)
-        table = read_imu_table(
-            args.data,
-            nan="interpolate" if args.interpolate_nan else "error",
-            resample=args.resample,
-            out_of_range=args.out_of_range,
-        )
+    # each repair shows as one line 'imututorial: warning: ...' (a DataRepairWarning)
+    table = read_imu_table(
+        args.data,
+        nan="interpolate" if args.interpolate_nan else "error",
+        resample=args.resample,
+        out_of_range=args.out_of_range,
+    )
     base = method_params(args.method, args.preset)
     overrides = {}
     fields = {f.name: getattr(base, f.name) for f in dataclasses.fields(base)}
@@ -132,8 +129,6 @@ def run(args: argparse.Namespace) -> int:
         f"{', '.join(table.units)}; chain {Path(args.chain).name}: "
         f"{', '.join(chain.segments)}; method {args.method} (preset {args.preset})"
     )
-    for r in table.repairs:
-        print(f"repair: {r}")
     dip = "no magnetometer" if cal.m_ref is None else f"magnetic dip {cal.dip_deg:.2f}°"
     print(f"rest {args.rest_s:g} s; {dip}")
     if result.six_d:

@@ -36,7 +36,8 @@ from pathlib import Path
 import numpy as np
 
 from imututorial.conventions import GRAVITY
-from imututorial.errors import DataFormatError
+from imututorial.errors import DataFormatError, ImututorialWarning
+from imututorial.io.files import shown_path
 
 __all__ = [
     "ACC_LIMIT_M_S2",
@@ -56,8 +57,9 @@ GYRO_LIMIT_RAD_S: float = math.radians(2000.0)
 ACC_LIMIT_M_S2: float = 16.0 * GRAVITY
 
 
-class DataRepairWarning(UserWarning):
-    """A reader changed the data it read (a named :class:`Repair`; see ``repairs``)."""
+class DataRepairWarning(ImututorialWarning):
+    """A reader changed the data it read (a named :class:`Repair`; see ``repairs``); shown as
+    one line ``imututorial: warning: ...`` (:func:`imututorial.errors.format_warning`)."""
 
 
 @dataclass(frozen=True)
@@ -98,9 +100,10 @@ def describe_rows(rows: Sequence[int] | np.ndarray, shown: int = 5) -> str:
 
 
 def announce(path: str | Path, repairs: Sequence[Repair], *, stacklevel: int = 3) -> None:
-    """Issue one :class:`DataRepairWarning` per repair, naming the file."""
+    """Issue one :class:`DataRepairWarning` per repair, naming the file (as
+    :func:`~imututorial.io.files.shown_path` shows it)."""
     for r in repairs:
-        warnings.warn(f"{Path(path)}: {r}", DataRepairWarning, stacklevel=stacklevel)
+        warnings.warn(f"{shown_path(path)}: {r}", DataRepairWarning, stacklevel=stacklevel)
 
 
 def out_of_range_rows(a: np.ndarray, limit: float) -> np.ndarray:

@@ -11,6 +11,7 @@ import pandas as pd
 import pytest
 
 from imututorial.cli import build_parser, main
+from imututorial.io.files import shown_path
 from tests.conftest import ROOT
 
 REPO = ROOT
@@ -30,7 +31,7 @@ def test_paper_tables(results_path: Path, tmp_path: Path, capsys) -> None:
     captured = capsys.readouterr()
     text = captured.out
     assert captured.err == ""
-    assert f"Regenerated from the authors' stored results: {results_path}" in text
+    assert f"Regenerated from the authors' stored results: {shown_path(results_path)}" in text
     assert "Table 1 (whole trial)" in text and "Table 2 (cycles 1-9)" in text
     assert "36 of 40 cells round to the paper's printed value" in text
     assert "4 more agree only if the paper truncated" in text
