@@ -56,6 +56,7 @@ from imututorial.calibration import (
 )
 from imututorial.conventions import MM_PER_M
 from imututorial.errors import ConfigurationError, DataFormatError
+from imututorial.io import contract
 from imututorial.io.chain import Chain
 from imututorial.io.imu_table import ImuTable
 from imututorial.rotations import quaternion as quat
@@ -212,7 +213,8 @@ def calibrate_chain(
     Raises
     ------
     DataFormatError
-        A unit of the chain is not in the file, or is not at rest during the rest.
+        A unit of the chain is not in the file, or is not at rest during the rest, or the
+        recording is shorter than the rest.
     ConfigurationError
         A bad option, or too short a rest.
     """
@@ -220,6 +222,13 @@ def calibrate_chain(
         raise ConfigurationError(f"rest_s must be a positive duration in s, got {rest_s!r}")
     if mag_offset not in ("none", "fit"):
         raise ConfigurationError(f"mag_offset must be 'none' or 'fit', not {mag_offset!r}")
+    contract.check_duration(
+        table.path,
+        table.time,
+        table.dt,
+        rest_s,
+        f"the {rest_s:g} s rest at its start that the calibration needs (rest_s, track --rest-s)",
+    )
     n_rest = min(table.n_samples, round(rest_s / table.dt))
     if n_rest < MIN_REST_ROWS:
         raise ConfigurationError(

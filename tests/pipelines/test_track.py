@@ -257,6 +257,9 @@ def test_6d_run_equals_the_method_without_its_magnetometer(tmp_path: Path) -> No
     gyro = np.zeros((n, 3))
     gyro[150:250] = [0.4, -0.2, 0.3]
     acc = np.tile([0.0, 0.0, 9.81], (n, 1)) + 0.01 * rng.standard_normal((n, 3))
+    # a live gyroscope's noise: identical rates for 1 s while the accelerometer does not turn
+    # would be a frozen gyroscope (imututorial.io.contract)
+    gyro += 1e-3 * rng.standard_normal((n, 3))
     mag = np.tile([0.0, 20.0, -34.64], (n, 1))
     units = {"u": {"acc": acc, "gyro": gyro, "mag": mag}}
     with_mag = read_imu_table(write_imu_table(tmp_path / "m.csv", t, units))
