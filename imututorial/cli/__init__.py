@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import warnings
 from collections.abc import Sequence
 
 from imututorial.cli import (
@@ -28,7 +29,12 @@ from imututorial.cli import (
     twin,
     view,
 )
-from imututorial.errors import ImututorialError, install_warning_format
+from imututorial.errors import (
+    ImututorialError,
+    ImututorialWarning,
+    format_warning,
+    install_warning_format,
+)
 
 #: Command name → its module (``HELP``, ``DESCRIPTION``, ``add_arguments``, ``run``), in the
 #: order of ``imututorial --help``.
@@ -85,6 +91,26 @@ def main(argv: Sequence[str] | None = None) -> int:
     """
     install_warning_format()
     args = build_parser().parse_args(argv)
+    with warnings.catch_warnings():
+        warnings.showwarning = _shown_on_stderr(warnings.showwarning)
+        return _run(args)
+
+
+def _shown_on_stderr(previous):
+    """A :func:`warnings.showwarning` that prints the package's warnings on stderr as one line
+    (wherever ``previous``, e.g. a test runner's recorder, would have put them) and hands
+    every other warning to ``previous``."""
+
+    def show(message, category, filename, lineno, file=None, line=None):
+        if isinstance(category, type) and issubclass(category, ImututorialWarning):
+            print(format_warning(message, category, filename, lineno), end="", file=sys.stderr)
+        else:
+            previous(message, category, filename, lineno, file, line)
+
+    return show
+
+
+def _run(args: argparse.Namespace) -> int:
     try:
         return int(args.func(args) or 0)
     except ImututorialError as exc:
