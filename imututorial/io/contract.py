@@ -387,9 +387,9 @@ def check_time(
             "time_gap",
             unit,
             column,
-            f"{gaps.size} gap(s) in time, {int(lost.sum())} row(s) missing (the first "
-            f"{float(t[first + 1] - t[first]):.4g} s after 0-based row {int(idx[first])} at "
-            f"{float(t[first]):.6g} s, about {int(lost[0])} row(s) at {rate_hz:.6g} Hz): the "
+            f"{gaps.size} gap(s) in time, {int(lost.sum())} row(s) missing (the first: a step "
+            f"of {float(t[first + 1] - t[first]):.4g} s after 0-based row {int(idx[first])}, "
+            f"at {float(t[first]):.6g} s, about {int(lost[0])} row(s) at {rate_hz:.6g} Hz): the "
             "recording lost samples, and a filter would step across the gap as if no time had "
             "passed; expected one row per sample period",
             tuple(int(idx[g + 1]) for g in gaps),

@@ -74,6 +74,10 @@ listed in :attr:`ImuTable.repairs` and announced as a
   <imututorial.io.validation>`): interpolated (``out_of_range="interpolate"``, default; repair
   ``out_of_range_interpolated``), rejected (``"error"``) or kept (``"keep"``, repair
   ``out_of_range_kept``);
+* **zero or frozen channels**: a magnetometer row of (0, 0, 0), or a channel frozen (identical
+  rows) while the unit turned: error (:mod:`imututorial.io.contract`, the input contract the
+  unit and gap checks above also come from, shared with the other readers);
+* a CSV whose columns are separated by ``;`` or tabs, or with decimal commas: error;
 * reference quaternions whose norm is not 1 (±1 %): error.
 """
 

@@ -19,7 +19,12 @@ Checks (shared with :mod:`imututorial.io.imu_table` through :mod:`imututorial.io
   :mod:`imututorial.io.validation` (±16 g, ±2000 °/s) are interpolated from the neighbouring rows
   (``out_of_range="interpolate"``, the default; repair ``out_of_range_interpolated``),
   rejected (``"error"``) or kept and only reported (``"keep"``, repair
-  ``out_of_range_kept``).
+  ``out_of_range_kept``);
+* the **input contract** of every reader (:mod:`imututorial.io.contract`), on the rows that
+  are not drops: an accelerometer in g, a gyroscope in deg/s (checked before the range
+  repair, so that deg/s is not taken for thousands of spikes), a gap in the sensor clock
+  (rows lost), a magnetometer reading zero, and a channel frozen while the unit turned are
+  errors naming the file, the limb, the columns and the likely cause.
 
 Every repair is listed in :attr:`Session.repairs` and announced as a
 :class:`~imututorial.io.validation.DataRepairWarning`.
