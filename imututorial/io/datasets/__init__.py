@@ -31,8 +31,9 @@ Safety rules
 * A file already in the cache with the right hash is used as it is (reported as ``cached``).
 * A file in the cache with a **wrong** hash (for instance a file the user put there by hand) is
   never overwritten or deleted: once a verified replacement is ready, the old file is renamed to
-  ``<name>.corrupt-<YYYYmmddTHHMMSS>`` beside it, a :class:`UserWarning` is issued and the new
-  location is listed in :attr:`FetchReport.moved_aside`. If the replacement cannot be obtained,
+  ``<name>.corrupt-<YYYYmmddTHHMMSS>`` beside it, an
+  :class:`~imututorial.errors.ImututorialWarning` (a UserWarning) is issued and the new location
+  is listed in :attr:`FetchReport.moved_aside`. If the replacement cannot be obtained,
   the old file stays where it was.
 * Files found by :func:`import_from_dir` are read, never modified.
 * :func:`find` never returns a BROAD folder in which a registered file fails verification.

@@ -18,8 +18,8 @@ with warnings.catch_warnings():
     warnings.filterwarnings("ignore", message="IProgress not found")
     import pooch
 
-from imututorial.errors import ConfigurationError
-from imututorial.io.files import temp_file_beside
+from imututorial.errors import ConfigurationError, ImututorialWarning
+from imututorial.io.files import shown_path, temp_file_beside
 
 from ._registry import NOTICE_FILE, Dataset
 from ._verify import _remember
@@ -157,11 +157,12 @@ def _install(tmp: Path, target: Path, sha1: str, report: FetchReport, name: str)
         os.rename(target, aside)
         report.moved_aside[name] = aside
         message = (
-            f"{target} did not match the registered git blob SHA-1; it was kept as {aside} "
-            "and replaced by a verified copy (delete it if you do not need it)"
+            f"{shown_path(target)} did not match the registered git blob SHA-1; it was kept as "
+            f"{shown_path(aside)} and replaced by a verified copy (delete it if you do not need "
+            "it)"
         )
         logger.warning(message)
-        warnings.warn(message, UserWarning, stacklevel=3)
+        warnings.warn(message, ImututorialWarning, stacklevel=3)
     os.replace(tmp, target)
     _remember(target, sha1)
 
