@@ -249,6 +249,8 @@ def check_units(
     out); ``columns`` as for :func:`check_unit`. Returns the findings (empty: plausible).
     """
     cols = {ch: f"{unit} {ch}" for ch in ("acc", "gyro")} | dict(columns or {})
+    if np.shape(acc)[0] == 0:  # no rows: the readers' own checks say so
+        return []
     out = _acc_units(unit, np.asarray(acc, dtype=float), cols["acc"])
     return out or _gyro_units(unit, np.asarray(gyro, dtype=float), cols["gyro"])
 

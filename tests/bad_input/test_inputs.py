@@ -3,6 +3,17 @@
 The UpS path (``reproduce``) reads edited copies of one twin data set (written once for the
 module); the table path (``track``) reads CSV files written here. Every case asserts the exit
 code, one line, and that no file outside the output folder changed.
+
+Before the input contract (measured on a twin of seed 0, L_EF only, ``reproduce --methods m1
+--runs L_EF``: E 22.2 mm, C 0.903 on the clean copy), each UpS case ran to the end without a
+word: acc in g E 21.7 mm; gyro in deg/s "repaired" as 1,034 + 4 × 213 out-of-range samples,
+E 257 mm, C 0.305; 100 rows missing E 35.1 mm, C 0.815; the forearm's magnetometer frozen
+E 75.5 mm, C 0.738, or zero E 37.7 mm (cycle 9: 76.0 mm against 14.3). On the table path a
+frozen magnetometer and a 0.5-s recording ran silently, a zero magnetometer ended in
+"body_vectors: contains zero vectors" after a raw RuntimeWarning, a semicolon separator in
+"field 'time;u_acc_x;...'" and decimal commas in "time repeats with different values", and a
+repair printed "repair: ..." on stdout; acc in g, gyro in deg/s and a gap were already one
+line each.
 """
 
 from __future__ import annotations
