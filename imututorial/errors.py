@@ -8,7 +8,7 @@ Every repair and fallback is a subclass of :class:`ImututorialWarning` and shows
 ``imututorial: warning: <message>``, without the package's source path and line that Python
 prints for a warning: :func:`install_warning_format` (run when :mod:`imututorial` is
 imported, so the same in the command line, the book's chapters and your own scripts) makes
-:func:`warnings.formatwarning` print the package's warnings so, and every other warning as
+``warnings.formatwarning`` print the package's warnings so, and every other warning as
 before.
 """
 
@@ -93,7 +93,7 @@ _ORIGINAL_FORMAT = warnings.formatwarning
 
 
 def format_warning(message, category, filename, lineno, line=None) -> str:
-    """:func:`warnings.formatwarning` that shows an :class:`ImututorialWarning` as one line
+    """``warnings.formatwarning`` that shows an :class:`ImututorialWarning` as one line
     ``imututorial: warning: <message>`` (no source path or line number) and every other
     warning as Python does."""
     if isinstance(category, type) and issubclass(category, ImututorialWarning):
@@ -102,7 +102,7 @@ def format_warning(message, category, filename, lineno, line=None) -> str:
 
 
 def install_warning_format() -> None:
-    """Make :func:`warnings.formatwarning` :func:`format_warning` (idempotent; a formatter
+    """Make ``warnings.formatwarning`` :func:`format_warning` (idempotent; a formatter
     installed by someone else is kept for the other warnings)."""
     global _ORIGINAL_FORMAT
     if warnings.formatwarning is not format_warning:

@@ -97,7 +97,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def _shown_on_stderr(previous):
-    """A :func:`warnings.showwarning` that prints the package's warnings on stderr as one line
+    """A ``warnings.showwarning`` that prints the package's warnings on stderr as one line
     (wherever ``previous``, e.g. a test runner's recorder, would have put them) and hands
     every other warning to ``previous``."""
 

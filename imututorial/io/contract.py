@@ -10,26 +10,26 @@ that no interpolation can undo (a wrong unit of the whole file, lost samples, a 
 so a repair would hand a method data that only look right. The repairs that *are* safe stay
 where they were (:mod:`imututorial.io.validation`):
 
-==================================  ============  ===============================================
-finding (``Finding.kind``)          ends in       remarks
-==================================  ============  ===============================================
-accelerometer in g (``acc_in_g``)   error         a table converts a declared ``# acc_unit: g``
-                                                  (repair ``units_converted``)
-acc norm implausible (``acc_norm``) error         neither m/s² nor g: wrong column, dead sensor
-gyro in deg/s (``gyro_in_deg_s``)   error         a table converts a declared
-                                                  ``# gyro_unit: deg/s`` (``units_converted``)
-gap in time (``time_gap``)          error         a table's ``resample=True`` (``track
-                                                  --resample``) interpolates (``resampled``)
-zero magnetometer (``mag_zero``)    error         the sensor was off or not read
-frozen channel                      error         identical rows while the unit turned
-                                                  (``mag_frozen``, ``acc_frozen``,
-                                                  ``gyro_frozen``)
-recording shorter than its rest     error         :func:`check_duration` (``track --rest-s``)
-isolated samples beyond full scale  named repair  ``out_of_range_interpolated`` (both readers)
-time going backwards (UpS)          named repair  ``backwards_time_replaced``
-dropped rows (UpS driver)           named repair  the pipelines' ``with_drops_filled``
-duplicated rows, NaN runs, jitter   named repair  :mod:`~imututorial.io.imu_table`
-==================================  ============  ===============================================
+===================================  =============  =============================================
+finding (``Finding.kind``)           ends in        remarks
+===================================  =============  =============================================
+accelerometer in g (``acc_in_g``)    error          a table converts a declared ``# acc_unit: g``
+                                                    (repair ``units_converted``)
+implausible norm (``acc_norm``)      error          neither m/s² nor g: wrong column, dead sensor
+gyro in deg/s (``gyro_in_deg_s``)    error          a table converts a declared
+                                                    ``# gyro_unit: deg/s`` (``units_converted``)
+gap in time (``time_gap``)           error          a table's ``resample=True`` (``track
+                                                    --resample``) interpolates (``resampled``)
+zero magnetometer (``mag_zero``)     error          the sensor was off or not read
+frozen channel                       error          identical rows while the unit turned
+                                                    (``mag_frozen``, ``acc_frozen``,
+                                                    ``gyro_frozen``)
+recording shorter than its rest      error          :func:`check_duration` (``track --rest-s``)
+isolated samples beyond full scale   named repair   ``out_of_range_interpolated`` (both readers)
+time going backwards (UpS)           named repair   ``backwards_time_replaced``
+dropped rows (UpS driver)            named repair   the pipelines' ``with_drops_filled``
+duplicated rows, NaN runs, jitter    named repair   :mod:`~imututorial.io.imu_table`
+===================================  =============  =============================================
 
 Thresholds (physical, never a value of a subject or a sample number)
     * **accelerometer**: the median norm of a recording of a body-worn unit is within a
