@@ -19,6 +19,7 @@ line each.
 from __future__ import annotations
 
 import math
+import os
 import shutil
 import subprocess
 import sys
@@ -287,7 +288,7 @@ def test_warnings_show_as_one_line_wherever_the_package_is_imported(tmp_path: Pa
     done = subprocess.run(
         [sys.executable, "-c", _WARN],
         cwd=tmp_path,
-        env={"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin"},
+        env={**os.environ, "PYTHONPATH": str(ROOT)},
         capture_output=True,
         text=True,
         timeout=120,
