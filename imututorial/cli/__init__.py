@@ -1,7 +1,8 @@
 """The ``imututorial`` command line.
 
 Every command reports bad input as one line ``imututorial: error: ...`` (no traceback) and
-exits with status 2; success exits 0. Arguments are checked before any work (their rules are in
+exits with status 2, and every repair or fallback as one line ``imututorial: warning: ...``;
+success exits 0. Arguments are checked before any work (their rules are in
 ``imututorial.cli._args``), ``--out`` included: a command writes into a folder of its own
 (:class:`imututorial.io.outputs.OutputFolder`), and ``--force`` replaces only what an earlier
 run wrote there.
@@ -18,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import warnings
 from collections.abc import Sequence
 
 from imututorial import __version__
@@ -33,7 +35,12 @@ from imututorial.cli import (
     twin,
     view,
 )
-from imututorial.errors import ImututorialError
+from imututorial.errors import (
+    ImututorialError,
+    ImututorialWarning,
+    format_warning,
+    install_warning_format,
+)
 
 #: Command name → its module (``HELP``, ``DESCRIPTION``, ``add_arguments``, ``run``), in the
 #: order of ``imututorial --help``.
@@ -92,9 +99,32 @@ def main(argv: Sequence[str] | None = None) -> int:
     int
         0 on success; 2 for bad input (an :class:`~imututorial.errors.ImututorialError`,
         printed as one line ``imututorial: error: ...``), 1 for a file system error, 130 when
-        interrupted; a closed output pipe ends quietly with 0.
+        interrupted; a closed output pipe ends quietly with 0. Every repair and fallback
+        shows as one line ``imututorial: warning: ...`` on stderr
+        (:func:`~imututorial.errors.install_warning_format`).
     """
+    install_warning_format()
     args = build_parser().parse_args(argv)
+    with warnings.catch_warnings():
+        warnings.showwarning = _shown_on_stderr(warnings.showwarning)
+        return _run(args)
+
+
+def _shown_on_stderr(previous):
+    """A ``warnings.showwarning`` that prints the package's warnings on stderr as one line
+    (wherever ``previous``, e.g. a test runner's recorder, would have put them) and hands
+    every other warning to ``previous``."""
+
+    def show(message, category, filename, lineno, file=None, line=None):
+        if isinstance(category, type) and issubclass(category, ImututorialWarning):
+            print(format_warning(message, category, filename, lineno), end="", file=sys.stderr)
+        else:
+            previous(message, category, filename, lineno, file, line)
+
+    return show
+
+
+def _run(args: argparse.Namespace) -> int:
     try:
         return int(args.func(args) or 0)
     except ImututorialError as exc:

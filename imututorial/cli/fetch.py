@@ -102,12 +102,13 @@ def _print_check(cache: str | None) -> int:
     """Print what the book finds (in ``cache``, given as --cache, else the default cache, then
     the reference folders), and which of its sections will be skipped; 0 if all found."""
     from imututorial.io import datasets
+    from imututorial.io.files import shown_path
 
     missing = 0
     for need in datasets.BOOK_NEEDS:
         found = datasets.find(need.name, trials=need.trials, cache=cache)
         if found is not None:
-            print(f"found {need.label}: {found}")
+            print(f"found {need.label}: {shown_path(found)}")
             continue
         missing += 1
         why = datasets.explain_missing(need.name, trials=need.trials, cache=cache)

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import warnings
 from pathlib import Path
 
 from imututorial.cli import _args
@@ -97,7 +96,6 @@ def run(args: argparse.Namespace) -> int:
 
     from imututorial.io.chain import read_chain
     from imututorial.io.imu_table import read_imu_table
-    from imututorial.io.validation import DataRepairWarning
     from imututorial.pipelines.tracking import (
         SIX_D_NOTE,
         calibrate_chain,
@@ -125,21 +123,20 @@ def run(args: argparse.Namespace) -> int:
     except (TypeError, ValueError) as exc:
         raise ConfigurationError(f"--set: {exc}") from None
     chain = read_chain(args.chain)
-    with warnings.catch_warnings():  # the repairs are printed below, one line each
-        warnings.simplefilter("ignore", DataRepairWarning)
-        try:
-            table = read_imu_table(
-                args.data,
-                nan="interpolate" if args.interpolate_nan else "error",
-                resample=args.resample,
-                out_of_range=args.out_of_range,
-            )
-        except ImututorialError as exc:  # the reader's hints name its keywords: name the flags
-            text = str(exc)
-            for api, flag in _READER_HINTS.items():
-                text = text.replace(api, flag)
-            exc.args = (text,)
-            raise
+    # each repair shows as one line 'imututorial: warning: ...' (a DataRepairWarning)
+    try:
+        table = read_imu_table(
+            args.data,
+            nan="interpolate" if args.interpolate_nan else "error",
+            resample=args.resample,
+            out_of_range=args.out_of_range,
+        )
+    except ImututorialError as exc:  # the reader's hints name its keywords: name the flags
+        text = str(exc)
+        for api, flag in _READER_HINTS.items():
+            text = text.replace(api, flag)
+        exc.args = (text,)
+        raise
     cal = calibrate_chain(
         table,
         chain,
@@ -157,8 +154,6 @@ def run(args: argparse.Namespace) -> int:
         f"{', '.join(table.units)}; chain {Path(args.chain).name}: "
         f"{', '.join(chain.segments)}; method {args.method} (preset {args.preset})"
     )
-    for r in table.repairs:
-        print(f"repair: {r}")
     dip = "no magnetometer" if cal.m_ref is None else f"magnetic dip {cal.dip_deg:.2f}°"
     print(f"rest {args.rest_s:g} s; {dip}")
     if result.six_d:

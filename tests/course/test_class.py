@@ -102,7 +102,8 @@ def test_the_sample_class_grades(graded):
     assert {r["max_score"] for r in rows} == {"3"}
     notes = {(r["student"], r["check"]): r["note"] for r in rows}
     assert notes[("s001", first)] == notes[("s001", second)] == "passed"
-    assert "off by" in notes[("s002", second)]
+    # the check's own verdict on a copied answer: how far off, never the expected value
+    assert "too high" in notes[("s002", second)] or "too low" in notes[("s002", second)]
     assert notes[("s003", first)].startswith("the answer cell raised ZeroDivisionError")
     assert "edited" in notes[("s003", second)]
 
