@@ -8,7 +8,7 @@ import os
 import shutil
 import time
 import warnings
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -42,7 +42,45 @@ def _downloader(url: str, progress: bool, timeout: float) -> Any:
     )
 
 
-def _transfer_error(exc: BaseException, url: str, attempts: int) -> DownloadError:
+def _causes(exc: BaseException) -> Iterator[BaseException]:
+    """``exc``, the exceptions in its ``args`` and its causes, depth first, each once."""
+    seen: set[int] = set()
+    todo = [exc]
+    while todo:
+        e = todo.pop()
+        if id(e) in seen:
+            continue
+        seen.add(id(e))
+        yield e
+        todo += [a for a in e.args if isinstance(a, BaseException)]
+        todo += [c for c in (e.__cause__, e.__context__) if c is not None]
+
+
+def _what_happened(exc: BaseException, timeout: float | None) -> str:
+    """What a failed transfer saw, in words: the bytes received before the connection closed,
+    or how long the server sent nothing; else the exception itself."""
+    import http.client
+
+    import requests  # imported lazily, as pooch does
+
+    for e in _causes(exc):
+        if isinstance(e, http.client.IncompleteRead):  # urllib3's: counts; http.client's: bytes
+            got = e.partial if isinstance(e.partial, int) else len(e.partial)
+            total = f" of {got + e.expected:,}" if isinstance(e.expected, int) else ""
+            return f"the connection closed after {got:,}{total} bytes"
+    if isinstance(exc, requests.ConnectTimeout) and timeout is not None:
+        return f"no answer to the connection within {timeout:g} s (timeout={timeout:g})"
+    timed_out = isinstance(exc, requests.Timeout | TimeoutError) or any(
+        "timed out" in str(e).lower() for e in _causes(exc)
+    )
+    if timed_out and timeout is not None:
+        return f"no data for {timeout:g} s (the server stalled; timeout={timeout:g})"
+    return f"{type(exc).__name__}: {exc}"
+
+
+def _transfer_error(
+    exc: BaseException, url: str, attempts: int, timeout: float | None = None
+) -> DownloadError:
     import requests  # imported lazily, as pooch does
 
     tries = f"{attempts} attempt{'s' if attempts != 1 else ''}"
@@ -54,7 +92,7 @@ def _transfer_error(exc: BaseException, url: str, attempts: int) -> DownloadErro
         if status == 404:
             detail += " (the file does not exist at this address; check base_url)"
     else:
-        detail = f"{type(exc).__name__}: {exc}"
+        detail = " ".join(_what_happened(exc, timeout).split())  # one line
     error = DownloadError(f"could not download {url}: {detail}, after {tries}")
     error.url = url  # type: ignore[attr-defined]
     error.status = status  # type: ignore[attr-defined]
@@ -93,7 +131,7 @@ def _download(
             ftplib.Error,
         ) as exc:
             if attempt == attempts:
-                raise _transfer_error(exc, url, attempts) from exc
+                raise _transfer_error(exc, url, attempts, timeout) from exc
             wait = min(retry_wait * 2 ** (attempt - 1), _MAX_RETRY_WAIT)
             logger.info("download of %s failed (%s); retrying in %.1f s", url, exc, wait)
             time.sleep(wait)
@@ -176,8 +214,10 @@ def fetch(
         For an unknown name, a negative ``retries`` or ``timeout``, an unsupported URL scheme or
         a cache location that cannot be created.
     DownloadError
-        If a file cannot be downloaded after the retries; the message names the URL and, for an
-        HTTP error, the status (e.g. ``HTTP 404``).
+        If a file cannot be downloaded after the retries; the one-line message names the URL
+        and what happened: for an HTTP error the status (e.g. ``HTTP 404``), for a transfer cut
+        short the bytes received before the connection closed, for a stalled server the
+        seconds without data (``timeout``). The partial file is removed.
     VerificationError
         If a downloaded file has the wrong size or hash; the message names the file and the
         expected and actual hashes. Nothing is left under the file's name in the cache.
