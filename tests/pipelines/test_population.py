@@ -106,7 +106,7 @@ def test_bad_arguments_are_refused(monkeypatch):
     from imututorial.pipelines import population
 
     # nothing listens on port 9: refused after the wait, whatever its length (10 s by default)
-    monkeypatch.setattr(population._evaluate, "_SCHEDULER_TIMEOUT_S", 1)
+    monkeypatch.setattr(population._stream, "SCHEDULER_TIMEOUT_S", 1)
     with pytest.raises(ConfigurationError, match="at least 2 subjects"):
         evaluate(subjects=1, progress=False)
     with pytest.raises(ConfigurationError, match="unknown method"):

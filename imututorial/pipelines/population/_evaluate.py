@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -12,6 +13,7 @@ import pandas as pd
 from imututorial.errors import ConfigurationError, ImututorialError
 
 from ._stats import summarize
+from ._stream import CHUNK_MAX, Collect, run_tasks
 from ._subjects import (
     SUBJECT_COLUMNS,
     _base_config,
@@ -164,44 +166,21 @@ def _progress(total: int, enabled: bool):
     return tqdm(total=total, desc="subjects", disable=not enabled)
 
 
-#: Seconds to wait for a Dask scheduler to answer before refusing it.
-_SCHEDULER_TIMEOUT_S = 10
-
-
-def _run_tasks(func, tasks, *, jobs: int, scheduler: str | None, progress: bool) -> dict:
-    """``func(task)`` for every task, serially, with joblib (``jobs``) or on a Dask scheduler;
-    ``func`` returns ``(subject index, result)``. Returns ``{index: result}``."""
-    if jobs == 0:
-        raise ConfigurationError("jobs must be >= 1 or -1 (every core)")
+def _run_tasks(func, tasks, *, jobs: int, scheduler: str | None, progress: bool, keep=None):
+    """``func(task)`` for every task, serially, with joblib (``jobs``) or on a Dask scheduler
+    in balanced chunks (:func:`~imututorial.pipelines.population._stream.run_tasks`); ``func``
+    returns ``(subject index, result)``. Each finished batch of pairs goes to ``keep``; without
+    one, the results are returned as ``{index: result}``."""
     results: dict = {}
     with _progress(len(tasks), progress) as bar:
-        if scheduler is not None:
-            from distributed import Client, as_completed
-
-            try:
-                client = Client(scheduler, timeout=f"{_SCHEDULER_TIMEOUT_S}s")
-            except (OSError, TimeoutError) as exc:
-                raise ConfigurationError(
-                    f"--scheduler {scheduler}: cannot reach a Dask scheduler there ({exc})"
-                ) from None
-            with client:
-                futures = client.map(func, tasks, pure=False)
-                for fut in as_completed(futures):
-                    i, res = fut.result()
-                    results[i] = res
-                    bar.update()
-        elif jobs == 1:
-            for t in tasks:
-                i, res = func(t)
-                results[i] = res
-                bar.update()
-        else:
-            from joblib import Parallel, delayed
-
-            par = Parallel(n_jobs=jobs, return_as="generator_unordered")
-            for i, res in par(delayed(func)(t) for t in tasks):
-                results[i] = res
-                bar.update()
+        run_tasks(
+            func,
+            tasks,
+            jobs=jobs,
+            scheduler=scheduler,
+            keep=results.update if keep is None else keep,
+            bar=bar,
+        )
     return results
 
 
@@ -218,6 +197,7 @@ def evaluate(
     preset: str = "authors_code",
     mode: str = "proper",
     progress: bool = True,
+    stream_to: str | Path | None = None,
 ) -> PopulationResult:
     """Evaluate ``methods`` on ``runs`` over ``subjects`` twin subjects of ``profile``.
 
@@ -242,9 +222,19 @@ def evaluate(
     preset, mode
         Parameter preset of every method, and the rotation the alignment may use
         (``"proper"``: our methods are aligned with a rotation, not a reflection).
+    progress
+        Show a progress bar of the subjects.
+    stream_to
+        A folder to write the finished subjects' rows to as they arrive
+        (``subjects-FIRST-LAST.csv``, ``failures-FIRST-LAST.csv`` when a method failed), so
+        that the study holds no more than a batch of subjects until the end, and a study cut
+        short keeps those it finished; the tables returned are read back from these files (the
+        same bit for bit as without them). ``None``: kept in memory.
 
     The results are the same for a seed whatever ``jobs`` or the scheduler: every subject is
-    computed from its own seed alone, and the rows are sorted by subject.
+    computed from its own seed alone, and the rows are sorted by subject. On a scheduler the
+    subjects go in balanced chunks of a few subjects each, two chunks per worker thread in
+    flight; a chunk whose worker dies is computed again on another.
     """
     # lazy: the methods import numba; keeps this module's import light
     from imututorial.methods import METHODS
@@ -268,11 +258,10 @@ def evaluate(
     if jobs == 0:
         raise ConfigurationError("jobs must be >= 1 or -1 (every core)")
     tasks = [(base, seed, i, names, run_list, preset, mode) for i in range(subjects)]
-    results = _run_tasks(_task, tasks, jobs=jobs, scheduler=scheduler, progress=progress)
-    rows = [r for i in sorted(results) for r in results[i][0]]
-    fails = [f for i in sorted(results) for f in results[i][1]]
-    per_subject = pd.DataFrame(rows)
-    failures = pd.DataFrame(fails, columns=["subject", "method", "error"])
+    # on Dask every finished chunk is written at once; here, batches of CHUNK_MAX subjects
+    keep = Collect(stream_to, flush_at=1 if scheduler is not None else CHUNK_MAX)
+    _run_tasks(_task, tasks, jobs=jobs, scheduler=scheduler, progress=progress, keep=keep)
+    per_subject, failures = keep.tables(["subject", "method", "error"])
     settings = {
         "profile": profile if config is None else "custom",
         "subjects": subjects,
