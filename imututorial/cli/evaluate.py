@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import time
+from pathlib import Path
 
 from imututorial.cli import _args
 
@@ -16,6 +17,11 @@ DESCRIPTION = (
     "subjects (CSV, Markdown, a figure). Subjects run in parallel with --jobs, or on a Dask "
     "scheduler with --scheduler; the results for a seed are the same either way."
 )
+
+
+#: The folder of ``--out`` that holds the finished subjects of a study on a scheduler until
+#: its tables are written (a study cut short leaves them there).
+PARTS = "population_parts"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -60,6 +66,8 @@ def run(args: argparse.Namespace) -> int:
     config = _args.twin_config_from_args(args)
     methods = args.methods.split(",") if args.methods else None
     runs = runs_arg.split(",") if runs_arg else None
+    # on a scheduler (a study of any size) the finished subjects go to disk as they arrive
+    parts = Path(args.out) / PARTS if args.scheduler else None
     t0 = time.perf_counter()
     study = evaluate(
         args.profile,
@@ -72,10 +80,16 @@ def run(args: argparse.Namespace) -> int:
         config=config,
         preset=args.preset,
         progress=not args.no_progress,
+        stream_to=parts,
     )
     elapsed = time.perf_counter() - t0
     study.settings["profile"] = args.profile + (" with --set" if args.set else "")
     written = write_population(study, args.out)
+    if parts is not None:  # the study's tables are written: the parts are no longer needed
+        for part in [*parts.glob("subjects-*.jsonl"), *parts.glob("failures-*.jsonl")]:
+            part.unlink()
+        if not any(parts.iterdir()):
+            parts.rmdir()
     s = study.summary
     cols = ["reference", "method", "run", "n", "E_mm_mean", "E_mm_sd", "C_mean", "C_sd"]
     if "preset" in s:  # the preset each method ran (oracle: paper without an oracle variant)

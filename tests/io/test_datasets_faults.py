@@ -9,6 +9,7 @@ the next request or the test's teardown sets.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import threading
 from collections.abc import Iterator
@@ -79,12 +80,10 @@ def _handler(state: Faulty):
     return Handler
 
 
-@pytest.fixture
-def faulty(monkeypatch: pytest.MonkeyPatch) -> Iterator[Faulty]:
-    for var in ("http_proxy", "HTTP_PROXY", "https_proxy", "HTTPS_PROXY", "all_proxy", "ALL_PROXY"):
-        monkeypatch.delenv(var, raising=False)
-    monkeypatch.setenv("NO_PROXY", "127.0.0.1,localhost")
-    state = Faulty(data=os.urandom(80_000), plan=["serve"])
+@contextlib.contextmanager
+def serve(state: Faulty) -> Iterator[Faulty]:
+    """``state``'s server on 127.0.0.1 (port 0) in a thread, until the block ends; a stalled
+    handler is released then."""
     httpd = ThreadingHTTPServer(("127.0.0.1", 0), _handler(state))
     httpd.daemon_threads = True
     state.base_url = f"http://127.0.0.1:{httpd.server_address[1]}/"
@@ -99,6 +98,20 @@ def faulty(monkeypatch: pytest.MonkeyPatch) -> Iterator[Faulty]:
         httpd.shutdown()
         httpd.server_close()
         thread.join(timeout=5)
+
+
+def no_proxy(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Requests to 127.0.0.1 go straight to it, whatever proxy the environment names."""
+    for var in ("http_proxy", "HTTP_PROXY", "https_proxy", "HTTPS_PROXY", "all_proxy", "ALL_PROXY"):
+        monkeypatch.delenv(var, raising=False)
+    monkeypatch.setenv("NO_PROXY", "127.0.0.1,localhost")
+
+
+@pytest.fixture
+def faulty(monkeypatch: pytest.MonkeyPatch) -> Iterator[Faulty]:
+    no_proxy(monkeypatch)
+    with serve(Faulty(data=os.urandom(80_000), plan=["serve"])) as state:
+        yield state
 
 
 def _registry(state: Faulty) -> dict[str, RemoteFile]:

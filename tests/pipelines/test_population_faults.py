@@ -136,6 +136,7 @@ def test_on_dask_the_chunks_are_bounded_in_flight_and_written_as_they_arrive(ser
         protocol="tcp://",
         host="127.0.0.1",
         dashboard_address=None,
+        worker_dashboard_address=None,
     ) as cluster:
         cluster.scheduler.add_plugin(_plugin(watch))
         dask = _study(6, scheduler=cluster.scheduler_address, stream_to=tmp_path / "parts")
@@ -170,6 +171,7 @@ def test_a_study_whose_worker_is_killed_mid_run_completes_bit_identical(serial, 
             processes=True,
             host="127.0.0.1",
             dashboard_address=None,
+            worker_dashboard_address=None,
         ) as cluster,
     ):
         assert cluster.scheduler_address.startswith("tcp://127.0.0.1:")
@@ -199,3 +201,35 @@ def test_a_study_whose_worker_is_killed_mid_run_completes_bit_identical(serial, 
         assert (tmp_path / "disturbed" / name).read_bytes() == (
             tmp_path / "serial" / name
         ).read_bytes()
+
+
+def test_cli_evaluate_on_a_scheduler_streams_and_then_tidies_its_parts(serial, tmp_path, capsys):
+    from distributed import LocalCluster
+
+    from imututorial.cli import main
+    from imututorial.cli.evaluate import PARTS
+
+    out = tmp_path / "out"
+    args = ["evaluate", "--profile", "ideal", "--subjects", "6", "--methods", "m1"]
+    args += ["--runs", "L_EF", "--seed", str(SEED), "--out", str(out), "--no-progress"]
+    for s in ("motion.slow=1", "motion.fast=1", 'motion.runs=["L_EF"]'):
+        args += ["--set", s]
+    with (
+        LocalCluster(
+            n_workers=1,
+            threads_per_worker=1,
+            processes=False,
+            protocol="tcp://",
+            host="127.0.0.1",
+            dashboard_address=None,
+            worker_dashboard_address=None,
+        ) as cluster,
+        warnings.catch_warnings(),
+    ):
+        warnings.simplefilter("ignore", FallbackWarning)
+        assert main([*args, "--scheduler", cluster.scheduler_address]) == 0
+    capsys.readouterr()
+    write_population(serial, tmp_path / "serial")
+    name = "population_per_subject.csv"
+    assert (out / name).read_bytes() == (tmp_path / "serial" / name).read_bytes()
+    assert not (out / PARTS).exists()
