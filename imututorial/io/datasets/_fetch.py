@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import ftplib
+import http.client
 import logging
 import os
 import shutil
@@ -59,8 +60,6 @@ def _causes(exc: BaseException) -> Iterator[BaseException]:
 def _what_happened(exc: BaseException, timeout: float | None) -> str:
     """What a failed transfer saw, in words: the bytes received before the connection closed,
     or how long the server sent nothing; else the exception itself."""
-    import http.client
-
     import requests  # imported lazily, as pooch does
 
     for e in _causes(exc):
@@ -215,9 +214,8 @@ def fetch(
         a cache location that cannot be created.
     DownloadError
         If a file cannot be downloaded after the retries; the one-line message names the URL
-        and what happened: for an HTTP error the status (e.g. ``HTTP 404``), for a transfer cut
-        short the bytes received before the connection closed, for a stalled server the
-        seconds without data (``timeout``). The partial file is removed.
+        and what happened: the HTTP status (e.g. ``HTTP 404``), the bytes received before the
+        connection closed, or the seconds without data (``timeout``); no partial file is kept.
     VerificationError
         If a downloaded file has the wrong size or hash; the message names the file and the
         expected and actual hashes. Nothing is left under the file's name in the cache.
