@@ -75,10 +75,11 @@ def _on_dask(func, tasks, scheduler: str, keep: Callable, bar) -> None:
             chunk = what.pop(fut.key)
             try:
                 pairs = fut.result()
-            except KilledWorker as exc:
+            except KilledWorker:
                 raise ImututorialError(
-                    f"subjects {chunk[0]}-{chunk[-1]}: every Dask worker that ran them died "
-                    f"({exc}); the study stops (see the workers' logs: memory limit?)"
+                    f"subjects {chunk[0]}-{chunk[-1]}: every Dask worker that ran them died, "
+                    "more often than the scheduler allows (distributed.scheduler.allowed-"
+                    "failures); the study stops: see the workers' logs (a memory limit?)"
                 ) from None
             fut.release()
             keep(pairs)
