@@ -13,6 +13,7 @@ from __future__ import annotations
 import dataclasses
 import multiprocessing
 import os
+import re
 import signal
 import threading
 import warnings
@@ -34,6 +35,9 @@ dask = pytest.importorskip("dask")
 pytest.importorskip("distributed")
 
 SEED = 11
+#: Subjects of every study here: enough that a subject is still running on one worker when the
+#: other finishes its first, and that a study has more chunks than are let in flight.
+N = 4
 
 
 def _tiny():
@@ -113,15 +117,15 @@ def test_chunks_are_balanced_contiguous_and_cover_every_subject(n, threads):
 # ----------------------------------------------------------------------------- streaming
 @pytest.fixture(scope="module")
 def serial():
-    return _study(6)
+    return _study(N)
 
 
 def test_streamed_results_equal_the_ones_kept_in_memory(serial, tmp_path):
-    streamed = _study(6, stream_to=tmp_path / "parts")
+    streamed = _study(N, stream_to=tmp_path / "parts")
     _same(streamed, serial)
     # batches named by their first and last subject
     names = sorted(p.name for p in (tmp_path / "parts").iterdir())
-    assert names == ["subjects-000000-000005.jsonl"]
+    assert names == ["subjects-000000-000003.jsonl"]
     assert not any(p.suffix == ".tmp" or p.name.startswith(".") for p in tmp_path.rglob("*"))
 
 
@@ -139,9 +143,9 @@ def test_on_dask_the_chunks_are_bounded_in_flight_and_written_as_they_arrive(ser
         worker_dashboard_address=None,
     ) as cluster:
         cluster.scheduler.add_plugin(_plugin(watch))
-        dask = _study(6, scheduler=cluster.scheduler_address, stream_to=tmp_path / "parts")
+        dask = _study(N, scheduler=cluster.scheduler_address, stream_to=tmp_path / "parts")
     _same(dask, serial)
-    chunks = balanced_chunks(6, 1)
+    chunks = balanced_chunks(N, 1)
     window = max(2, WINDOW_PER_THREAD * 1)
     assert watch.submitted == len(chunks) > window
     assert watch.most <= window
@@ -190,10 +194,10 @@ def test_a_study_whose_worker_is_killed_mid_run_completes_bit_identical(serial, 
 
         killer = threading.Thread(target=kill_a_busy_worker, daemon=True)
         killer.start()
-        disturbed = _study(6, scheduler=cluster.scheduler_address, stream_to=tmp_path / "parts")
+        disturbed = _study(N, scheduler=cluster.scheduler_address, stream_to=tmp_path / "parts")
         killer.join(timeout=30)
     assert killed, "no worker was busy after the first finished subject"
-    assert sorted(set(disturbed.per_subject.subject)) == list(range(6))
+    assert sorted(set(disturbed.per_subject.subject)) == list(range(N))
     _same(disturbed, serial)
     write_population(serial, tmp_path / "serial")
     write_population(disturbed, tmp_path / "disturbed")
@@ -210,7 +214,7 @@ def test_cli_evaluate_on_a_scheduler_streams_and_then_tidies_its_parts(serial, t
     from imututorial.cli.evaluate import PARTS
 
     out = tmp_path / "out"
-    args = ["evaluate", "--profile", "ideal", "--subjects", "6", "--methods", "m1"]
+    args = ["evaluate", "--profile", "ideal", "--subjects", str(N), "--methods", "m1"]
     args += ["--runs", "L_EF", "--seed", str(SEED), "--out", str(out), "--no-progress"]
     for s in ("motion.slow=1", "motion.fast=1", 'motion.runs=["L_EF"]'):
         args += ["--set", s]
@@ -233,3 +237,50 @@ def test_cli_evaluate_on_a_scheduler_streams_and_then_tidies_its_parts(serial, t
     name = "population_per_subject.csv"
     assert (out / name).read_bytes() == (tmp_path / "serial" / name).read_bytes()
     assert not (out / PARTS).exists()
+
+
+@pytest.mark.usefixtures("serial")  # this process warm: the forked worker starts so
+def test_a_chunk_whose_workers_all_die_stops_the_study_in_one_line():
+    from distributed import LocalCluster
+
+    from imututorial.errors import ImututorialError
+
+    started = threading.Event()
+
+    class Started:
+        def transition(self, key, start, finish, *args, **kwargs):
+            if finish == "processing":
+                started.set()
+
+    watch = _Watch()
+    watch.transition = Started().transition  # the event: a subject handed to a worker
+    with (
+        dask.config.set(
+            {
+                "distributed.worker.multiprocessing-method": _START_METHOD,
+                "distributed.scheduler.allowed-failures": 0,  # one death is too many
+            }
+        ),
+        LocalCluster(
+            n_workers=1,
+            threads_per_worker=1,
+            processes=True,
+            host="127.0.0.1",
+            dashboard_address=None,
+            worker_dashboard_address=None,
+        ) as cluster,
+    ):
+        cluster.scheduler.add_plugin(_plugin(watch))
+
+        def kill_the_worker():
+            started.wait()
+            nanny = next(iter(cluster.workers.values()))
+            os.kill(nanny.process.process.pid, signal.SIGKILL)
+
+        threading.Thread(target=kill_the_worker, daemon=True).start()
+        with pytest.raises(ImututorialError) as info:
+            _study(N, scheduler=cluster.scheduler_address)
+    message = str(info.value)
+    assert "\n" not in message
+    assert re.match(r"subjects \d+-\d+: ", message), message
+    assert "every Dask worker that ran them died" in message
