@@ -3,7 +3,11 @@
 from __future__ import annotations
 
 import argparse
+import shutil
+import sys
+import tempfile
 import time
+from pathlib import Path
 
 from imututorial.cli import _args
 
@@ -16,6 +20,12 @@ DESCRIPTION = (
     "subjects (CSV, Markdown, a figure). Subjects run in parallel with --jobs, or on a Dask "
     "scheduler with --scheduler; the results for a seed are the same either way."
 )
+
+
+#: The prefix of the folder, made new beside ``--out``, that holds the finished subjects of a
+#: study on a scheduler until its tables are written (a study cut short leaves it there, and
+#: says so); beside and not inside ``--out``, which holds only what the outputs' manifest lists.
+PARTS = ".parts-"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -64,22 +74,21 @@ def run(args: argparse.Namespace) -> int:
     config = _args.twin_config_from_args(args)
     methods = args.methods.split(",") if args.methods else None
     runs = runs_arg.split(",") if runs_arg else None
+    # on a scheduler (a study of any size) the finished subjects go to disk as they arrive
+    parts = _parts_folder(Path(args.out)) if args.scheduler else None
     t0 = time.perf_counter()
-    study = evaluate(
-        args.profile,
-        args.subjects,
-        methods,
-        runs,
-        seed=args.seed,
-        jobs=args.jobs,
-        scheduler=args.scheduler,
-        config=config,
-        preset=args.preset,
-        progress=not args.no_progress,
-    )
+    try:
+        study = _evaluate(evaluate, args, methods, runs, config, parts)
+    except BaseException:
+        if parts is not None:
+            warn = "imututorial: warning: the study stopped; the subjects it finished are kept in"
+            print(f"{warn} {parts}", file=sys.stderr)
+        raise
     elapsed = time.perf_counter() - t0
     study.settings["profile"] = args.profile + (" with --set" if args.set else "")
     written = write_population(study, args.out, force=args.force, force_hint="--force")
+    if parts is not None:  # the study's tables are written: the parts are no longer needed
+        shutil.rmtree(parts)
     s = study.summary
     cols = ["reference", "method", "run", "n", "E_mm_mean", "E_mm_sd", "C_mean", "C_sd"]
     if "preset" in s:  # the preset each method ran (oracle: paper without an oracle variant)
@@ -95,3 +104,27 @@ def run(args: argparse.Namespace) -> int:
         print(study.failures.to_string(index=False))
     print("\nWritten: " + ", ".join(str(p) for p in written))
     return 0
+
+
+def _parts_folder(out: Path) -> Path:
+    """A new folder beside ``out`` (``out`` itself holds only the outputs' manifest's files)."""
+    parent = out.resolve().parent
+    parent.mkdir(parents=True, exist_ok=True)
+    return Path(tempfile.mkdtemp(prefix=f"{out.name}{PARTS}", dir=parent))
+
+
+def _evaluate(evaluate, args: argparse.Namespace, methods, runs, config, parts):
+    """The study of ``imututorial evaluate``, streamed to ``parts`` (on a scheduler)."""
+    return evaluate(
+        args.profile,
+        args.subjects,
+        methods,
+        runs,
+        seed=args.seed,
+        jobs=args.jobs,
+        scheduler=args.scheduler,
+        config=config,
+        preset=args.preset,
+        progress=not args.no_progress,
+        stream_to=parts,
+    )
