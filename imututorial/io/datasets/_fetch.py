@@ -223,9 +223,8 @@ def fetch(
     Notes
     -----
     Files are processed in order; those obtained before an error stay in the cache (verified).
-    A file in the cache with a wrong hash is renamed to ``<name>.corrupt-<timestamp>`` only
-    once a verified replacement has been downloaded; an
-    :class:`~imututorial.errors.ImututorialWarning` says so.
+    A cached file with a wrong hash is renamed to ``<name>.corrupt-<timestamp>`` only once a
+    verified replacement is in; an :class:`~imututorial.errors.ImututorialWarning` says so.
     """
     source = _dataset(dataset)
     registry = source.files if files is None else files
