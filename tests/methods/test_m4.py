@@ -650,3 +650,21 @@ def test_both_engines_check_the_input(ideal, engine):
         m4.track(cam.with_camera(arm, camera), engine=engine)
     with pytest.raises(ConfigurationError, match="engine"):
         m4.track(arm, engine="numba")
+
+
+@pytest.mark.parametrize("side", ["L", "R"])
+def test_compiled_kinematics_equals_the_original(real, side):
+    """The fast engine's outputs go through a compiled copy of the chain's frames and points
+    (``_fast.kinematics``): the numpy original's values to rounding, on any angles."""
+    from imututorial.methods.m4_chain_ekf import _engine, _fast
+
+    arm = real.arm("L_EF")
+    model = m4.engine_setup(arm, m4.Params.paper(), None, "fast").model
+    model = dataclasses.replace(model, side=side)
+    rng = np.random.default_rng(3)
+    X = rng.uniform(-3.0, 3.0, size=(200, 15))
+    R_WT = rotation_about(rng.normal(size=3), rng.uniform(-3.0, 3.0, size=200))
+    want = _engine.kinematics(X[:, 0::3], model, R_WT)
+    got = _fast.kinematics(X[:, 0::3], model, R_WT)
+    for w, g in zip(want, got, strict=True):
+        np.testing.assert_allclose(g, w, rtol=1e-12, atol=1e-14)

@@ -86,9 +86,10 @@ with numba) and ``_chain`` (:func:`track_chain`).
 
 **The engine seam (the seam method 6 builds on).** :func:`track` is :func:`engine_setup`, then
 :func:`engine_loop`, then the assembly (:func:`outputs`, :func:`loop_diagnostics`,
-:func:`final_state`). Method 6 (:mod:`imututorial.methods.m6_smoother`) runs the same setup and
-loop, asks the loop for every sample's posterior covariance (``keep_P``), smooths the states
-and builds its outputs with :func:`outputs`: these five functions and the two types they pass
+:func:`final_state`; :func:`engine_frames` the engine's kinematics for :func:`outputs`). Method 6
+(:mod:`imututorial.methods.m6_smoother`) runs the same setup and loop, asks the loop for every
+sample's posterior covariance (``keep_P``), smooths the states and builds its outputs with
+:func:`outputs`: these six functions and the two types they pass
 (:class:`Setup`, :class:`Loop`) are public for it, and kept stable.
 """
 
@@ -114,6 +115,7 @@ from imututorial.methods.m4_chain_ekf._engine import (
     assemble,
     calibrate,
     final_state,
+    kinematics,
     loop_diagnostics,
     outputs,
 )
@@ -144,6 +146,7 @@ __all__ = [
     "calibrate",
     "camera_noise",
     "chain_rotations",
+    "engine_frames",
     "engine_loop",
     "engine_setup",
     "final_state",
@@ -187,6 +190,20 @@ def engine_loop(s: Setup, engine: str, *, keep_P: bool = False) -> Loop:
 
         return _fast.loop(s, keep_P=keep_P)
     return _reference.loop(s, keep_P=keep_P)
+
+
+def engine_frames(engine: str):
+    """The chain kinematics :func:`outputs` uses with ``engine`` (its ``frames``): for
+    ``"fast"`` a compiled copy of the numpy original the ``"filterpy"`` engine uses (the
+    package's private ``_fast``; the same values to rounding), so that the outputs of
+    :func:`track` and those method 6 builds with :func:`outputs` agree bit for bit per
+    engine."""
+    check_engine(_ENGINE_OWNER, engine, ENGINES)
+    if engine == "fast":
+        from imututorial.methods.m4_chain_ekf import _fast
+
+        return _fast.kinematics
+    return kinematics
 
 
 def track(
@@ -233,7 +250,7 @@ def track(
     """
     check_engine(_ENGINE_OWNER, engine, ENGINES)
     s = engine_setup(arm, params, state, engine)
-    return assemble(s, engine_loop(s, engine))
+    return assemble(s, engine_loop(s, engine), frames=engine_frames(engine))
 
 
 register(

@@ -393,32 +393,50 @@ def setup(
     )
 
 
+def kinematics(angles: np.ndarray, model: ArmModel, R_WT: np.ndarray) -> tuple[np.ndarray, ...]:
+    """The chain's frames and points in W from joint angles (n, 5) and the trunk orientation
+    ``R_WT`` (n, 3, 3): ``(R_WU, R_WF, elbow, wrist, shoulder)``, the upper-arm and forearm
+    units' orientations ``R_WT R_TU R_ua``, ``R_WT R_TF R_fa`` (n, 3, 3) and the chain's
+    elbow, wrist and shoulder joint (relative to the chain root, m) (n, 3) in W
+    (:func:`chain_rotations`; the fast engine has a compiled copy)."""
+    R_TC, R_TU, R_TF = chain_rotations(angles, model)
+    elbow_T, wrist_T = _chain_positions(R_TU, R_TF, model)
+    return (
+        R_WT @ R_TU @ model.R_ua,
+        R_WT @ R_TF @ model.R_fa,
+        (R_WT @ elbow_T[..., None])[..., 0],
+        (R_WT @ wrist_T[..., None])[..., 0],
+        (R_WT @ (R_TC @ model.clavicle)[..., None])[..., 0],
+    )
+
+
 def outputs(
-    X: np.ndarray, model: ArmModel, R_WT: np.ndarray, p: Params, method: str = "method 4"
+    X: np.ndarray,
+    model: ArmModel,
+    R_WT: np.ndarray,
+    p: Params,
+    method: str = "method 4",
+    *,
+    frames=kinematics,
 ) -> dict[str, np.ndarray]:
     """Orientations, elbow, wrist and the Vicon-comparison points from the states ``X``
     (n, 15) and the trunk orientation ``R_WT`` (n, 3, 3): ``joint_angles`` (n, 5) rad,
     ``q_upper_arm``, ``q_forearm`` (n, 4), ``elbow_mm``, ``wrist_mm``, ``shoulder_mm``,
     ``wrist_root_mm`` (n, 3) in W; ``method`` names the method in the error raised for
-    non-finite positions. The seam method 6 builds on (it builds its outputs from its smoothed
+    non-finite positions; ``frames``: :func:`kinematics` or its compiled copy (the same
+    values to rounding). The seam method 6 builds on (it builds its outputs from its smoothed
     states)."""
     angles = X[:, 0::3]
-    R_TC, R_TU, R_TF = chain_rotations(angles, model)
-    q_ua = quat.from_matrix(R_WT @ R_TU @ model.R_ua)
-    q_fa = quat.from_matrix(R_WT @ R_TF @ model.R_fa)
-    if p.positions == "authors":
-        elbow_T, wrist_T = positions_from_angles(angles, model, authors=True)
-    else:
-        elbow_T, wrist_T = _chain_positions(R_TU, R_TF, model)
-    elbow = (R_WT @ elbow_T[..., None])[..., 0]
-    wrist = (R_WT @ wrist_T[..., None])[..., 0]
+    R_WU, R_WF, elbow, wrist, shoulder = frames(angles, model, R_WT)
+    q_ua = quat.from_matrix(R_WU)
+    q_fa = quat.from_matrix(R_WF)
     # the shoulder joint relative to the chain root (the sternoclavicular joint), moved by
     # the girdle; the authors' BleserAng2Pos positions have no girdle
     if p.positions == "authors":
-        shoulder_T = np.zeros_like(wrist_T)
-    else:
-        shoulder_T = R_TC @ model.clavicle
-    shoulder = (R_WT @ shoulder_T[..., None])[..., 0]
+        elbow_T, wrist_T = positions_from_angles(angles, model, authors=True)
+        elbow = (R_WT @ elbow_T[..., None])[..., 0]
+        wrist = (R_WT @ wrist_T[..., None])[..., 0]
+        shoulder = np.zeros_like(wrist)
     if not (np.isfinite(elbow).all() and np.isfinite(wrist).all()):  # pragma: no cover
         raise ConfigurationError(f"{method} produced non-finite positions")
     return {
@@ -466,9 +484,10 @@ def loop_diagnostics(out: Loop) -> dict[str, np.ndarray]:
     }
 
 
-def assemble(s: Setup, out: Loop) -> Trajectory:
-    """The Trajectory from the loop's output: orientations, positions, diagnostics, state."""
-    o = outputs(out.X, s.model, s.R_WT, s.p)
+def assemble(s: Setup, out: Loop, frames=kinematics) -> Trajectory:
+    """The Trajectory from the loop's output: orientations, positions, diagnostics, state
+    (``frames``: see :func:`outputs`)."""
+    o = outputs(out.X, s.model, s.R_WT, s.p, frames=frames)
     diag = loop_diagnostics(out)
     diag["joint_rates"] = out.X[:, 1::3]
     diag["R_W_trunk"] = np.asarray(s.R_WT)

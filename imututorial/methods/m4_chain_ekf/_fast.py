@@ -720,3 +720,83 @@ def loop(s, keep_P=False):
         X, P_diag, innov, cam_innov, nis, nis_ratio, nis_frac, cam_d2, cam_rejected, chol,
         failure, div_out, lock_w, x, P, exceed, bool(diverged), P_post if keep_P else None,
     )  # fmt: skip
+
+
+@_inner
+def _mul3(A, B, out):
+    """``out = A B`` (3 × 3)."""
+    for i in range(3):
+        for k in range(3):
+            out[i, k] = A[i, 0] * B[0, k] + A[i, 1] * B[1, k] + A[i, 2] * B[2, k]
+
+
+@_inner
+def _rot_into(axis, phi, out):
+    """``_model._rot(axis, phi)`` into ``out``."""
+    c, s = math.cos(phi), math.sin(phi)
+    i1, i2 = (axis + 1) % 3, (axis + 2) % 3
+    for i in range(3):
+        for k in range(3):
+            out[i, k] = 0.0
+    out[axis, axis] = 1.0
+    out[i1, i1] = c
+    out[i1, i2] = -s
+    out[i2, i1] = s
+    out[i2, i2] = c
+
+
+@njit
+def _kinematics(q, M, axis, sign, R_WT, R_ua, R_fa, clavicle, la, lf, R_WU, R_WF, el, wr, sh):
+    """``_engine.kinematics`` per sample from the joint angles ``q`` (n, 5) (the chain
+    angles ``M q[j]``)."""
+    r = np.empty((7, 3, 3))
+    th = np.empty(7)
+    C, U, F = np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3))
+    T1, T2 = np.empty((3, 3)), np.empty((3, 3))
+    for j in range(q.shape[0]):
+        for k in range(7):
+            t = 0.0
+            for i in range(5):
+                t += q[j, i] * M[k, i]
+            th[k] = t
+        for k in range(7):
+            _rot_into(axis[k], sign[k] * th[k], r[k])
+        _mul3(r[0], r[1], C)  # R_TC
+        _mul3(C, r[2], T1)
+        _mul3(T1, r[3], T2)
+        _mul3(T2, r[4], U)  # R_TU
+        _mul3(U, r[5], T1)
+        _mul3(T1, r[6], F)  # R_TF
+        W = R_WT[j]
+        _mul3(W, U, T1)
+        _mul3(T1, R_ua, R_WU[j])
+        _mul3(W, F, T1)
+        _mul3(T1, R_fa, R_WF[j])
+        for i in range(3):
+            e = U[i, 2] * -la  # R_TU (0, 0, −la), and the forearm's (0, 0, −lf) after it
+            T2[0, i] = e
+            T2[1, i] = e + F[i, 2] * -lf
+            T2[2, i] = C[i, 0] * clavicle[0] + C[i, 1] * clavicle[1] + C[i, 2] * clavicle[2]
+        for i in range(3):
+            el[j, i] = W[i, 0] * T2[0, 0] + W[i, 1] * T2[0, 1] + W[i, 2] * T2[0, 2]
+            wr[j, i] = W[i, 0] * T2[1, 0] + W[i, 1] * T2[1, 1] + W[i, 2] * T2[1, 2]
+            sh[j, i] = W[i, 0] * T2[2, 0] + W[i, 1] * T2[2, 1] + W[i, 2] * T2[2, 2]
+
+
+def kinematics(angles, model, R_WT):
+    """The compiled copy of ``_engine.kinematics`` (the same values to rounding; the
+    ``frames`` of ``_engine.outputs``)."""
+    q = np.ascontiguousarray(angles, dtype=float)
+    ax = _axes(model.side)
+    axis = np.array([a for a, _ in ax], dtype=np.int64)
+    sign = np.array([sg for _, sg in ax], dtype=float)
+    n = q.shape[0]
+    R_WU, R_WF = np.empty((n, 3, 3)), np.empty((n, 3, 3))
+    el, wr, sh = np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3))
+    f64 = np.ascontiguousarray
+    _kinematics(
+        q, f64(model.M, dtype=float), axis, sign, f64(R_WT, dtype=float),
+        f64(model.R_ua, dtype=float), f64(model.R_fa, dtype=float),
+        f64(model.clavicle, dtype=float), float(model.la), float(model.lf), R_WU, R_WF, el, wr, sh,
+    )  # fmt: skip
+    return R_WU, R_WF, el, wr, sh

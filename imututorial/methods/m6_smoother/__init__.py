@@ -438,11 +438,12 @@ def track(
         raise ConfigurationError(f"state must be a m6_smoother.State, got {type(state)}")
     fp = p.filter
     fw = forward_pass(arm, fp, None if state is None else state.filter, engine=engine)
+    frames = m4.engine_frames(engine)
     n = fw.x.shape[0]
     lag = round(p.lag_s / float(arm.dt))
     forward_keys = ("nis", "innovation_norm", "camera_rejected", "numerical_failure", "diverged")
     diag: dict[str, Any] = {key: fw.diagnostics[key] for key in forward_keys}
-    filtered = m4.outputs(fw.x, fw.model, fw.R_WT, fp, "method 6")
+    filtered = m4.outputs(fw.x, fw.model, fw.R_WT, fp, "method 6", frames=frames)
     diag["filtered_joint_angles"] = filtered["joint_angles"]
     diag["filtered_wrist_mm"] = filtered["wrist_mm"]
     final = None
@@ -450,7 +451,7 @@ def track(
         xs, Ps = rts(fw.x, fw.P, fw.F, fw.Q, fw.broken)
         diag["P_diag"] = np.diagonal(Ps, axis1=1, axis2=2).copy()
         diag["lag_samples"] = (n - 1 - np.arange(n)).astype(float)
-        out = m4.outputs(xs, fw.model, fw.R_WT, fp, "method 6")
+        out = m4.outputs(xs, fw.model, fw.R_WT, fp, "method 6", frames=frames)
     else:
         m = 0 if state is None else state.x_post.shape[0]
         # the previous call's provisional samples lead the window of this one
@@ -468,7 +469,7 @@ def track(
         # trunk orientations come with the state)
         keys = ("joint_angles", "q_upper_arm", "q_forearm", "elbow_mm", "wrist_mm")
         if m:
-            rev = m4.outputs(xs_all[:m], fw.model, state.R_WT, fp, "method 6")
+            rev = m4.outputs(xs_all[:m], fw.model, state.R_WT, fp, "method 6", frames=frames)
         else:
             widths = {"joint_angles": 5, "q_upper_arm": 4, "q_forearm": 4}
             rev = {k: np.zeros((0, widths.get(k, 3))) for k in keys}
@@ -483,7 +484,7 @@ def track(
             broken=b_all[len(b_all) - keep :].copy(),
             R_WT=np.array(R_all[len(R_all) - keep :]),
         )
-        out = m4.outputs(xs, fw.model, fw.R_WT, fp, "method 6")
+        out = m4.outputs(xs, fw.model, fw.R_WT, fp, "method 6", frames=frames)
     diag["shoulder_mm"] = out["shoulder_mm"]
     diag["wrist_root_mm"] = out["wrist_root_mm"]
     diag["R_W_trunk"] = fw.R_WT
