@@ -6,6 +6,7 @@ Usage::
         [--out _build/benchmarks] [--no-jit]
     .venv/bin/python benchmarks/bench_speed.py --scaling [--quick] [--minutes 1 10 100]
         [--subjects 2 4 16 64] [--max-call 300] [--jobs 2]
+    .venv/bin/python benchmarks/bench_speed.py --all [--quick]     # the table, then the scaling
 
 **The table** (one process, one run): every published filter of
 :data:`imututorial.pipelines.speed.PEERS` (VQF offline and online, Fusion, the pure-Python Madgwick
@@ -26,9 +27,15 @@ a shared machine a long call's wall-clock time grows with the other processes' l
 estimator whose probe call predicts more than ``--budget`` seconds per call is timed on a prefix
 of the input (the ``samples`` column): this is how the pure-Python ``ahrs`` filters and the
 filterpy engines are timed on a shorter slice.
+Each row's peak memory per sample (``peak_bytes_per_sample``) is
+:func:`imututorial.pipelines.speed.peak_bytes` of one more, untimed call on the timed samples.
 JIT compile time is measured separately (:func:`imututorial.pipelines.speed.jit_times`): a fresh
 process with an empty ``NUMBA_CACHE_DIR`` (compile), then a second fresh process (cache load).
-Writes ``speed.csv``, ``speed_jit.csv`` and ``speed.png`` into ``--out``.
+The run ends with the one table (:func:`imututorial.pipelines.speed.speed_summary`: cost,
+ratio to VQF, peak memory per sample, compile time), which the all-methods chapter shows
+(:func:`imututorial.booktools.speed.cost_table` reads ``speed.csv`` and ``speed_jit.csv``).
+Writes ``speed.csv``, ``speed_jit.csv``, ``speed_summary.csv`` and ``speed.png`` into
+``--out``.
 
 **The scaling run** (``--scaling``): each method × engine (paper preset) on 1, 10 and 100
 minutes of the twin arm (the 30-s realistic arm tiled, 100 Hz), each length in a fresh
@@ -131,7 +138,13 @@ def _plot_table(table: pd.DataFrame) -> bytes:
 
 def run_table(args) -> None:
     from imututorial.methods import METHODS
-    from imututorial.pipelines.speed import is_per_segment, jit_times, speed_table
+    from imututorial.pipelines.speed import (
+        MEMORY_COLUMN,
+        is_per_segment,
+        jit_times,
+        speed_summary,
+        speed_table,
+    )
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -159,6 +172,7 @@ def run_table(args) -> None:
                 budget_s=budget,
                 clock=args.clock,
                 progress=True,
+                memory=True,
             )
         )
     seconds = 5.0 if args.quick else 30.0
@@ -174,6 +188,7 @@ def run_table(args) -> None:
             budget_s=budget,
             clock=args.clock,
             progress=True,
+            memory=True,
         )
     )
     table = pd.concat(tables, ignore_index=True)
@@ -189,6 +204,7 @@ def run_table(args) -> None:
                 "us_per_sample": "{:.2f}".format,
                 "ratio_to_vqf": "{:.1f}".format,
                 "x_real_time": "{:.0f}".format,
+                MEMORY_COLUMN: "{:.0f}".format,
             },
         )
     )
@@ -196,6 +212,7 @@ def run_table(args) -> None:
         atomic_write_text(out / "speed.csv", table.to_csv(index=False)),
         atomic_write_bytes(out / "speed.png", _plot_table(table)),
     ]
+    jit = None
     if args.no_jit:
         print("\nJIT compile time: not measured (--no-jit)")
     else:
@@ -216,6 +233,25 @@ def run_table(args) -> None:
                 f"{jit.cache_load_s.sum():.2f} s wall ({jit.cache_load_cpu_s.sum():.2f} s CPU)"
             )
         written.append(atomic_write_text(out / "speed_jit.csv", jit.to_csv(index=False)))
+    summary = speed_summary(table, jit)
+    print(
+        "\nThe one table: cost per sample (µs), ratio to VQF, peak memory per sample (bytes), "
+        "compile time (s CPU, fast engines):\n"
+    )
+    print(
+        summary.to_string(
+            index=False,
+            formatters={
+                "us_per_sample": "{:.2f}".format,
+                "ratio_to_vqf": "{:.1f}".format,
+                "x_real_time": "{:.0f}".format,
+                MEMORY_COLUMN: "{:.0f}".format,
+                "compile_cpu_s": "{:.1f}".format,
+            },
+            na_rep="",
+        )
+    )
+    written.append(atomic_write_text(out / "speed_summary.csv", summary.to_csv(index=False)))
     print("\nwrote", ", ".join(str(p) for p in written))
 
 
@@ -422,16 +458,17 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--out", default=str(DEFAULT_OUT))
     p.add_argument("--no-jit", action="store_true", help="skip the JIT compile measurement")
     p.add_argument("--scaling", action="store_true", help="the scaling run instead")
+    p.add_argument("--all", action="store_true", help="the table, then the scaling run")
     p.add_argument("--minutes", type=float, nargs="+", default=[1.0, 10.0, 100.0])
     p.add_argument("--subjects", type=int, nargs="*", default=[2, 4, 16, 64])
     p.add_argument("--max-call", type=float, default=300.0, help="longest predicted call (s)")
     p.add_argument("--jobs", type=int, default=2)
     p.add_argument("--engines", nargs="*", help="--scaling: only these engines (default: all)")
     args = p.parse_args(argv)
-    if args.scaling:
-        run_scaling(args)
-    else:
+    if not args.scaling:
         run_table(args)
+    if args.scaling or args.all:
+        run_scaling(args)
 
 
 if __name__ == "__main__":

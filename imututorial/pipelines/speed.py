@@ -39,11 +39,13 @@ The timings depend on the machine and on its load: this module measures, it neve
 from __future__ import annotations
 
 import dataclasses
+import gc
 import json
 import os
 import subprocess
 import sys
 import time
+import tracemalloc
 import warnings
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
@@ -63,12 +65,16 @@ if TYPE_CHECKING:  # pragma: no cover
 __all__ = [
     "CLOCKS",
     "COLUMNS",
+    "MEMORY_COLUMN",
     "PEERS",
+    "SUMMARY_COLUMNS",
     "Peer",
     "best_time",
     "broad_arm",
     "is_per_segment",
     "jit_times",
+    "peak_bytes",
+    "speed_summary",
     "speed_table",
     "state_size",
     "tile_arm",
@@ -94,6 +100,21 @@ COLUMNS: tuple[str, ...] = (
     "us_per_sample",
     "ratio_to_vqf",
     "x_real_time",
+)
+#: The column :func:`speed_table` adds with ``memory=True``.
+MEMORY_COLUMN = "peak_bytes_per_sample"
+#: Columns of :func:`speed_summary`: the one table of cost, memory and compile time.
+SUMMARY_COLUMNS: tuple[str, ...] = (
+    "estimator",
+    "engine",
+    "preset",
+    "per",
+    "data",
+    "us_per_sample",
+    "ratio_to_vqf",
+    "x_real_time",
+    MEMORY_COLUMN,
+    "compile_cpu_s",
 )
 #: The peer every ratio is taken to.
 REFERENCE_PEER = "vqf (offline)"
@@ -124,6 +145,26 @@ def best_time(call: Callable[[], object], repeat: int = 3, clock: str = "cpu") -
         call()
         best = min(best, read() - t0)
     return best
+
+
+def peak_bytes(call: Callable[[], object]) -> int:
+    """The peak of the memory Python and numpy allocate during one call of ``call``, above
+    what was allocated before it (bytes; :mod:`tracemalloc`, which sees every numpy array and
+    Python object, not the compiled kernels' stack). The call runs slower while traced: it is
+    not timed."""
+    gc.collect()
+    was = tracemalloc.is_tracing()
+    if not was:
+        tracemalloc.start()
+    try:
+        tracemalloc.reset_peak()
+        before, _ = tracemalloc.get_traced_memory()
+        call()
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        if not was:
+            tracemalloc.stop()
+    return max(0, peak - before)
 
 
 # --------------------------------------------------------------------------------------------
@@ -344,22 +385,26 @@ def time_peer(
     budget_s: float = 5.0,
     probe: int = 500,
     clock: str = "cpu",
+    memory: bool = False,
 ) -> dict:
-    """One row of :func:`speed_table` for the peer ``name`` of :data:`PEERS` on one unit."""
+    """One row of :func:`speed_table` for the peer ``name`` of :data:`PEERS` on one unit
+    (``memory``: with :data:`MEMORY_COLUMN`, :func:`peak_bytes` of one more call)."""
     if name not in PEERS:
         raise ConfigurationError(f"unknown peer {name!r}; choose from {list(PEERS)}")
     if signals.mag is None:
         raise ConfigurationError(f"peer {name!r}: the signals have no magnetometer (9D peers)")
     peer = PEERS[name]
+
+    def run(k):
+        return peer.run(signals.select(slice(0, k)), dt)
+
     n, seconds = _timed(
-        lambda k: peer.run(signals.select(slice(0, k)), dt),
-        signals.n_samples,
-        repeat=repeat,
-        budget_s=budget_s,
-        probe=probe,
-        clock=clock,
+        run, signals.n_samples, repeat=repeat, budget_s=budget_s, probe=probe, clock=clock
     )
-    return _row(name, peer.core, "", "sample", data, n, 1, repeat, clock, seconds, dt)
+    row = _row(name, peer.core, "", "sample", data, n, 1, repeat, clock, seconds, dt)
+    if memory:
+        row[MEMORY_COLUMN] = peak_bytes(lambda: run(n)) / n
+    return row
 
 
 def is_per_segment(name: str) -> bool:
@@ -383,10 +428,11 @@ def time_method(
     budget_s: float = 5.0,
     probe: int = 500,
     clock: str = "cpu",
+    memory: bool = False,
 ) -> dict:
     """One row of :func:`speed_table`: the method ``name`` with ``engine`` (its default if
     ``None``) and ``preset`` on ``arm``; per segment-sample or per arm-sample
-    (:func:`is_per_segment`)."""
+    (:func:`is_per_segment`; ``memory``: with :data:`MEMORY_COLUMN` per the same sample)."""
     # lazy: the methods import numba
     from imututorial.methods import METHODS
 
@@ -400,17 +446,19 @@ def time_method(
         raise ConfigurationError(f"method {name!r} has no preset {preset!r} ({list(spec.presets)})")
     params = spec.presets[preset]()
     per_segment = is_per_segment(name)
+
+    def run(k):
+        return spec.track(arm.select(slice(0, k)), params, engine=engine)
+
     n, seconds = _timed(
-        lambda k: spec.track(arm.select(slice(0, k)), params, engine=engine),
-        arm.n_samples,
-        repeat=repeat,
-        budget_s=budget_s,
-        probe=probe,
-        clock=clock,
+        run, arm.n_samples, repeat=repeat, budget_s=budget_s, probe=probe, clock=clock
     )
     divisor = len(ARM_SEGMENTS) if per_segment else 1
     per = "segment-sample" if per_segment else "arm-sample"
-    return _row(name, engine, preset, per, data, n, divisor, repeat, clock, seconds, arm.dt)
+    row = _row(name, engine, preset, per, data, n, divisor, repeat, clock, seconds, arm.dt)
+    if memory:
+        row[MEMORY_COLUMN] = peak_bytes(lambda: run(n)) / (n * divisor)
+    return row
 
 
 def state_size(final_state) -> int | None:
@@ -437,13 +485,16 @@ def speed_table(
     probe: int = 500,
     clock: str = "cpu",
     progress: bool = False,
+    memory: bool = False,
 ) -> pd.DataFrame:
     """The timing table on one input: the peers on one unit of ``arm`` (``peer_segment``),
     then every method of ``methods`` (all registered ones by default) × every engine it
     offers × every preset of ``presets`` it has (``None``: all its presets).
 
     ``ratio_to_vqf`` is each row's ``us_per_sample`` over VQF's (offline) in this same call;
-    NaN when VQF is not among ``peers``. Columns: :data:`COLUMNS`.
+    NaN when VQF is not among ``peers``. Columns: :data:`COLUMNS`, and with ``memory`` also
+    :data:`MEMORY_COLUMN`: the :func:`peak_bytes` of one more call on the timed samples, per
+    the row's sample.
     """
     # lazy: the methods import numba
     from imututorial.methods import METHODS
@@ -477,6 +528,7 @@ def speed_table(
                 budget_s=budget_s,
                 probe=probe,
                 clock=clock,
+                memory=memory,
             )
         else:
             _, name, engine, preset = task
@@ -490,13 +542,33 @@ def speed_table(
                 budget_s=budget_s,
                 probe=probe,
                 clock=clock,
+                memory=memory,
             )
         rows.append(row)
-    table = pd.DataFrame(rows, columns=list(COLUMNS))
+    table = pd.DataFrame(rows, columns=list(COLUMNS) + ([MEMORY_COLUMN] if memory else []))
     ref = table.loc[table.estimator == REFERENCE_PEER, "us_per_sample"]
     if len(ref):
         table["ratio_to_vqf"] = table.us_per_sample / float(ref.iloc[0])
     return table
+
+
+def speed_summary(table: pd.DataFrame, jit: pd.DataFrame | None = None) -> pd.DataFrame:
+    """The one table of cost, memory and compile time: :data:`SUMMARY_COLUMNS`.
+
+    ``table``: :func:`speed_table`'s rows (its :data:`MEMORY_COLUMN` NaN where absent);
+    ``jit``: :func:`jit_times` (its ``compile_cpu_s`` goes to each method's ``fast`` rows:
+    the CPU time of compiling the method's kernels on an empty cache; NaN elsewhere, and
+    where ``jit`` is ``None`` or does not list the method).
+    """
+    out = table.copy()
+    if MEMORY_COLUMN not in out:
+        out[MEMORY_COLUMN] = np.nan
+    out["compile_cpu_s"] = np.nan
+    if jit is not None and len(jit):
+        compile_s = dict(zip(jit.estimator, jit.compile_cpu_s, strict=True))
+        fast = out.engine == "fast"
+        out.loc[fast, "compile_cpu_s"] = out.loc[fast, "estimator"].map(compile_s)
+    return out.loc[:, list(SUMMARY_COLUMNS)].reset_index(drop=True)
 
 
 def time_methods(

@@ -216,7 +216,9 @@ def test_bench_speed_quick_smoke(tmp_path):
     )
     assert done.returncode == 0, done.stderr[-3000:]
     table = pd.read_csv(tmp_path / "speed.csv")
-    assert tuple(table.columns) == speed.COLUMNS
+    assert tuple(table.columns) == (*speed.COLUMNS, speed.MEMORY_COLUMN)
+    summary = pd.read_csv(tmp_path / "speed_summary.csv")
+    assert tuple(summary.columns) == speed.SUMMARY_COLUMNS
     for name, spec in METHODS.items():
         assert set(table.loc[table.estimator == name, "engine"]) == set(spec.engines)
     assert set(speed.PEERS) <= set(table.estimator)
