@@ -133,3 +133,29 @@ def test_measurement_jacobian_matches_finite_differences(mag):
         num[:, i] = (jc.unit_measurements(pb, x + e) - jc.unit_measurements(pb, x - e)) / (2 * eps)
     np.testing.assert_allclose(H, num, atol=1e-6)
     assert H.shape == (3 * 3 * (3 if mag else 2), 27)
+
+
+@pytest.mark.parametrize("mag", [True, False])
+def test_compiled_unit_measurements_equal_the_original(mag):
+    """Method 5's ``track_chain`` measures through a compiled copy of ``unit_measurements``
+    (``methods._kernels.chain``): the numpy original's values to rounding, on a free root with
+    position (prismatic DoFs), a hinge and a universal joint, units off the links."""
+    from imututorial.methods.m5_dh_ukf import _fast
+
+    chain = _moving_chain()
+    rng = np.random.default_rng(9)
+    units = {}
+    for s in ("a", "b", "c"):
+        q = rng.normal(size=4)
+        M = quat_matrix(q / np.linalg.norm(q))
+        f, m = np.tile([0.1, 0.2, 9.8], (5, 1)), np.tile([20.0, 1.0, -30.0], (5, 1))
+        units[s] = jc.ChainUnit(f, np.zeros((5, 3)), m, M, {}, rng.uniform(-0.1, 0.2, 3))
+    pb = jc.chain_problem(
+        chain, units, m_world=np.array([0.0, 20.0, -40.0]) if mag else None, root_position=True
+    )
+    assert not pb.model.chain.revolute.all()  # the root's position: prismatic DoFs
+    xs = rng.uniform(-2.0, 2.0, (40, 3 * pb.model.n_dofs))
+    hx = _fast.chain_measurement(pb)
+    want = jc.unit_measurements(pb, xs)
+    np.testing.assert_allclose(hx(xs), want, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(hx(xs[3]), want[3], rtol=1e-12, atol=1e-12)

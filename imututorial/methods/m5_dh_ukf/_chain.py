@@ -18,7 +18,6 @@ from imututorial.methods.joint_chain import (
     ChainUnit,
     chain_outputs,
     chain_problem,
-    unit_measurements,
 )
 from imututorial.methods.m5_dh_ukf._engine import (
     State,
@@ -156,9 +155,9 @@ def _filter(p: Params, pb, dt: float):
         dim_x, alpha=p.alpha, beta=p.beta, kappa=p.kappa, sqrt_method=sqrt_fn, subtract=residual_x
     )
 
-    def hx_batch(sig):
-        return unit_measurements(pb, sig)
+    from imututorial.methods.m5_dh_ukf import _fast  # the compiled unit_measurements
 
+    hx_batch = _fast.chain_measurement(pb)
     ukf = BatchedUKF(
         dim_x,
         dim_z,

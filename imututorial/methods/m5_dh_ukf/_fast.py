@@ -24,6 +24,7 @@ import numba
 import numpy as np
 
 from imututorial.conventions import GRAVITY
+from imututorial.methods._kernels.chain import chain_measurements
 from imututorial.methods._kernels.linalg import JIT, njit
 from imututorial.methods.m5_dh_ukf._engine import _UNSCENTED_CHUNK, _Loop, _UnscentedOutput
 
@@ -863,3 +864,25 @@ def loop(run):
         xs, x_prior, x_lag, P_diag, nis, jitter, rejected, x, P,
         *((unscented.el, unscented.wr, unscented.cov) if unscented is not None else ()),
     )  # fmt: skip
+
+
+def chain_measurement(pb):
+    """:func:`~imututorial.methods.m5_dh_ukf.track_chain`'s measurement function: the compiled
+    copy of ``joint_chain.unit_measurements`` for the chain problem ``pb``, rows of states."""
+    ch = pb.model.chain
+    f64 = np.ascontiguousarray
+    args = (
+        f64(ch.parent, dtype=np.int64), f64(ch.offset, dtype=float), f64(ch.axis, dtype=float),
+        f64(ch.revolute, dtype=np.bool_), f64(pb.frames, dtype=np.int64),
+        f64(pb.R_ss, dtype=float), f64(pb.levers, dtype=float),
+        np.zeros((0, 3)) if pb.m0 is None else f64(pb.m0, dtype=float),
+    )  # fmt: skip
+    dim_z = pb.Z.shape[1]
+
+    def hx(x):
+        rows = f64(np.atleast_2d(x), dtype=float)
+        out = np.empty((rows.shape[0], dim_z))
+        chain_measurements(rows, *args, out)
+        return out.reshape(*np.shape(x)[:-1], dim_z)
+
+    return hx
