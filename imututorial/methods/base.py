@@ -15,6 +15,12 @@ contract test checks it). A method lists its engines in :attr:`MethodSpec.engine
 first.
 
 Methods never read files, plot, or import rerun: they get arrays and return arrays.
+
+Memory: a causal ``track`` runs in chunks of ``chunk_samples`` samples of work
+(:data:`CHUNK_SAMPLES` by default), each continuing from the state the previous one returned
+(:func:`track_in_chunks`), so that its intermediate arrays (per-sample matrices, covariances)
+never span the whole run: its peak memory is a constant plus the returned arrays, whatever the
+recording's length. A split run equals one run exactly, so the chunk length changes no output.
 """
 
 from __future__ import annotations
@@ -31,6 +37,7 @@ from imututorial.errors import ConfigurationError
 from imututorial.methods import kinematics
 
 __all__ = [
+    "CHUNK_SAMPLES",
     "ENGINES",
     "METHODS",
     "ArmCalibration",
@@ -40,10 +47,18 @@ __all__ = [
     "Trajectory",
     "check_engine",
     "register",
+    "track_in_chunks",
 ]
 
 #: The engines a method may offer (see the module docstring).
 ENGINES = ("fast", "filterpy")
+
+#: Samples of work per chunk of a causal ``track`` (:func:`track_in_chunks`): a memory bound,
+#: not a window of the protocol (a chunk continues from the previous one's state, so the
+#: outputs do not depend on it). 4096 samples keep the largest method's per-chunk arrays
+#: (method 5, about 2.5 kB per sample) near 10 MB, and the per-chunk setup below 1 % of the
+#: work.
+CHUNK_SAMPLES = 4096
 
 
 @dataclass(frozen=True)
@@ -161,6 +176,108 @@ def track_segments(
         final_state=arm_state(states[root], states[distal]),
         authors_sign=authors_sign,
     )
+
+
+def track_in_chunks(
+    arm: ArmInput,
+    state: Any,
+    one: Callable[[ArmInput, Any], Trajectory],
+    *,
+    chunk_samples: int | None = CHUNK_SAMPLES,
+    causal: bool = True,
+) -> Trajectory:
+    """A method's ``track`` in chunks of ``chunk_samples`` samples, state carried over.
+
+    ``one(arm_chunk, state)`` is the method's track of one piece (setup, loop, assembly) from
+    ``state`` (``None``: a fresh start); it runs on ``arm.select`` of consecutive slices (views,
+    not copies), each from the ``final_state`` of the one before. The per-sample outputs (the
+    Trajectory's arrays and its diagnostics, each ``(n, ...)``) are allocated once for the whole
+    run and filled chunk by chunk, so the call's peak memory is the outputs plus one chunk's
+    work. A diagnostic ``revised_<key>`` of ``m`` rows (a fixed-lag method's final values of
+    the last ``m`` outputs before the call, which the previous call left provisional) of a
+    chunk replaces those rows of ``<key>`` (of the call's output, or of the call's own
+    ``revised_<key>`` where they precede it).
+
+    ``chunk_samples=None``, a run no longer than one chunk, or a non-``causal`` configuration
+    (every output depends on every sample: it cannot be continued from a state) run in one
+    piece, as ``one(arm, state)``. A split run equals one run exactly, so the chunk length
+    changes no output (tests/methods/test_contract.py).
+    """
+    if chunk_samples is not None and (
+        isinstance(chunk_samples, bool)
+        or not isinstance(chunk_samples, int | np.integer)
+        or chunk_samples < 1
+    ):
+        raise ConfigurationError(
+            f"chunk_samples must be a whole number of samples ≥ 1 or None, got {chunk_samples!r}"
+        )
+    n = arm.n_samples
+    if chunk_samples is None or not causal or n <= chunk_samples:
+        return one(arm, state)
+    first = one(arm.select(slice(0, chunk_samples)), state)
+    out = _ChunkedOutputs(first, n)
+    done = first.n_samples
+    last = first
+    while done < n:
+        stop = min(done + chunk_samples, n)
+        last = one(arm.select(slice(done, stop)), last.final_state)
+        out.add(last, done)
+        done = stop
+    return out.trajectory(last)
+
+
+_FIELDS = ("q_upper_arm", "q_forearm", "elbow_mm", "wrist_mm", "joint_angles")
+
+
+class _ChunkedOutputs:
+    """The whole run's per-sample outputs of :func:`track_in_chunks`, filled chunk by chunk."""
+
+    def __init__(self, first: Trajectory, n: int):
+        self.fields = {
+            f: _whole(getattr(first, f), n) for f in _FIELDS if getattr(first, f) is not None
+        }
+        diag = dict(first.diagnostics)
+        self.revised = {k: np.array(v) for k, v in diag.items() if k.startswith("revised_")}
+        self.diag = {k: _whole(v, n) for k, v in diag.items() if k not in self.revised}
+
+    def add(self, t: Trajectory, start: int) -> None:
+        stop = start + t.n_samples
+        for f, whole in self.fields.items():
+            whole[start:stop] = getattr(t, f)
+        for k, v in t.diagnostics.items():
+            if k.startswith("revised_"):
+                # rows start - len(v) .. start - 1 of the call; those before its first sample
+                # revise what the call itself returns as revised
+                key = k[len("revised_") :]
+                target = self.fields[key] if key in self.fields else self.diag[key]
+                lo = start - len(v)
+                if lo < 0:
+                    earlier = self.revised[k]
+                    earlier[len(earlier) + lo :] = v[:-lo]
+                target[max(lo, 0) : start] = v[max(-lo, 0) :]
+            else:
+                self.diag[k][start:stop] = v
+
+    def trajectory(self, last: Trajectory) -> Trajectory:
+        f = self.fields
+        return Trajectory(
+            method=last.method,
+            q_upper_arm=f["q_upper_arm"],
+            q_forearm=f["q_forearm"],
+            elbow_mm=f["elbow_mm"],
+            wrist_mm=f["wrist_mm"],
+            joint_angles=f.get("joint_angles"),
+            diagnostics=MappingProxyType({**self.diag, **self.revised}),
+            final_state=last.final_state,
+        )
+
+
+def _whole(first: np.ndarray, n: int) -> np.ndarray:
+    """An array of the whole run's ``n`` rows, the first chunk's rows copied in."""
+    a = np.asarray(first)
+    whole = np.empty((n, *a.shape[1:]), dtype=a.dtype)
+    whole[: a.shape[0]] = a
+    return whole
 
 
 _REGISTRY: dict[str, MethodSpec] = {}

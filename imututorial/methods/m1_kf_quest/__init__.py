@@ -51,12 +51,14 @@ from imututorial.methods.aiding import (
     triad_gravity_first,
 )
 from imututorial.methods.base import (
+    CHUNK_SAMPLES,
     ArmInput,
     MethodSpec,
     SegmentSignals,
     Trajectory,
     check_engine,
     register,
+    track_in_chunks,
     track_segments,
 )
 from imututorial.rotations.attitude import PARALLEL_THRESHOLD, quest_sequence, quest_weights
@@ -499,8 +501,8 @@ def _setup(signals, g_ref, m_ref, p: Params, cov_acc, cov_mag, dt, gyro_bias, st
             raise ConfigurationError("m1: a 9D run needs cov_mag (or magnetometer=False)")
         mag = np.asarray(mag, dtype=float)
         usable = np.isfinite(mag).all(axis=1) & (np.linalg.norm(mag, axis=1) > 0)
-        if field_norm is None and usable.any():
-            field_norm = float(np.median(np.linalg.norm(mag[usable], axis=1)))
+        if field_norm is None:
+            field_norm = _run_field_norm(mag)
     # the field block is never used in 6D
     R = p.measurement_noise(cov_acc, cov_mag if use_mag else None, dt, field_norm)
     Q = p.process_noise(dt)
@@ -621,6 +623,18 @@ def _field_norm(cal, seg: str) -> float | None:
     return n if np.isfinite(n) and n > 0 else None
 
 
+def _run_field_norm(mag: np.ndarray | None) -> float | None:
+    """The median norm of a run's usable field samples (finite, non-zero); ``None`` without
+    one."""
+    if mag is None:
+        return None
+    mag = np.asarray(mag, dtype=float)
+    usable = np.isfinite(mag).all(axis=1) & (np.linalg.norm(mag, axis=1) > 0)
+    if not usable.any():
+        return None
+    return float(np.median(np.linalg.norm(mag[usable], axis=1)))
+
+
 def _unit3(v: np.ndarray) -> tuple[float, float, float]:
     n = float(np.linalg.norm(v))
     if not n > 0:
@@ -652,6 +666,7 @@ def track(
     state: ArmState | None = None,
     *,
     engine: str = ENGINES[0],
+    chunk_samples: int | None = CHUNK_SAMPLES,
 ) -> Trajectory:
     """Method 1 on both arm segments, then the forward kinematics of Eq. 7.
 
@@ -659,11 +674,19 @@ def track(
     (``g_ref``, ``m_ref``: the reference unit on the table), with its N-pose covariances; the
     elbow and wrist (mm, relative to the shoulder, in that reference unit's frame) come from
     :func:`imututorial.methods.kinematics.forward_kinematics` with
-    :func:`imututorial.methods.kinematics.link_vectors`.
+    :func:`imututorial.methods.kinematics.link_vectors`. The run goes in chunks of
+    ``chunk_samples`` samples (:func:`imututorial.methods.base.track_in_chunks`; ``None``: one
+    piece), which changes no output.
     """
     check_engine(_ENGINE_OWNER, engine, ENGINES)
     p = Params() if params is None else params
     cal = arm.calibration
+    # the field norm of the noise floor is one number of the whole run, whatever the chunks
+    norms = {seg: _field_norm(cal, seg) for seg in SEGMENTS}
+    if p.magnetometer and p.mag_noise_floor is not None:
+        for seg in SEGMENTS:
+            if norms[seg] is None and seg in arm.segments:
+                norms[seg] = _run_field_norm(arm.segments[seg].mag)
 
     def one(seg: str, signals: SegmentSignals, seg_state: State | None):
         return orientation(
@@ -677,20 +700,23 @@ def track(
             gyro_bias=cal.gyro_bias.get(seg),
             state=seg_state,
             engine=engine,
-            field_norm=_field_norm(cal, seg),
+            field_norm=norms[seg],
         )
 
-    return track_segments(
-        SPEC_NAME,
-        arm,
-        state,
-        one,
-        segments=SEGMENTS,
-        needs=lambda c, seg: seg in c.cov_npose,
-        needs_what="N-pose covariance",
-        arm_state=ArmState,
-        authors_sign=p.authors_link_sign,
-    )
+    def piece(arm_piece: ArmInput, piece_state: ArmState | None) -> Trajectory:
+        return track_segments(
+            SPEC_NAME,
+            arm_piece,
+            piece_state,
+            one,
+            segments=SEGMENTS,
+            needs=lambda c, seg: seg in c.cov_npose,
+            needs_what="N-pose covariance",
+            arm_state=ArmState,
+            authors_sign=p.authors_link_sign,
+        )
+
+    return track_in_chunks(arm, state, piece, chunk_samples=chunk_samples)
 
 
 SPEC_NAME = "m1"

@@ -55,12 +55,14 @@ from imututorial.methods.aiding import (
     triad_gravity_first,
 )
 from imututorial.methods.base import (
+    CHUNK_SAMPLES,
     ArmInput,
     MethodSpec,
     SegmentSignals,
     Trajectory,
     check_engine,
     register,
+    track_in_chunks,
     track_segments,
 )
 from imututorial.rotations import quaternion
@@ -834,12 +836,16 @@ def track(
     state: ArmState | None = None,
     *,
     engine: str = ENGINES[0],
+    chunk_samples: int | None = CHUNK_SAMPLES,
 ) -> Trajectory:
     """Method 2 on both arm segments, then the forward kinematics of Eq. 7.
 
     Each segment runs :func:`orientation` with the calibration's N-pose vectors and gyro
     covariance, and the global reference ``g_ref``, ``m_ref`` (the reference unit on the
-    table); elbow and wrist in mm relative to the shoulder, in that unit's frame.
+    table); elbow and wrist in mm relative to the shoulder, in that unit's frame. The run goes
+    in chunks of ``chunk_samples`` samples
+    (:func:`imututorial.methods.base.track_in_chunks`; ``None``: one piece), which changes no
+    output.
     """
     check_engine(_ENGINE_OWNER, engine, ENGINES)
     p = Params() if params is None else params
@@ -860,17 +866,20 @@ def track(
             engine=engine,
         )
 
-    return track_segments(
-        SPEC_NAME,
-        arm,
-        state,
-        one,
-        segments=SEGMENTS,
-        needs=lambda c, seg: seg in c.cov_npose and seg in c.g_npose and seg in c.m_npose,
-        needs_what="N-pose data",
-        arm_state=ArmState,
-        authors_sign=p.authors_link_sign,
-    )
+    def piece(arm_piece: ArmInput, piece_state: ArmState | None) -> Trajectory:
+        return track_segments(
+            SPEC_NAME,
+            arm_piece,
+            piece_state,
+            one,
+            segments=SEGMENTS,
+            needs=lambda c, seg: seg in c.cov_npose and seg in c.g_npose and seg in c.m_npose,
+            needs_what="N-pose data",
+            arm_state=ArmState,
+            authors_sign=p.authors_link_sign,
+        )
+
+    return track_in_chunks(arm, state, piece, chunk_samples=chunk_samples)
 
 
 SPEC_NAME = "m2"

@@ -56,12 +56,14 @@ from imututorial.conventions import MM_PER_M
 from imututorial.errors import ConfigurationError
 from imututorial.methods.aiding import horizontal_reference, triad_gravity_first
 from imututorial.methods.base import (
+    CHUNK_SAMPLES,
     ArmInput,
     MethodSpec,
     SegmentSignals,
     Trajectory,
     check_engine,
     register,
+    track_in_chunks,
 )
 from imututorial.methods.kinematics import elbow_flexion_angle, forward_kinematics, link_vectors
 from imututorial.rotations import quaternion as quat
@@ -304,6 +306,7 @@ def track(
     state: State | None = None,
     *,
     engine: str = ENGINES[0],
+    chunk_samples: int | None = CHUNK_SAMPLES,
 ) -> Trajectory:
     """Method 3 on one arm: upper arm, then forearm, then forward kinematics (Eq. 7).
 
@@ -320,7 +323,9 @@ def track(
     (link vectors ``p⁰ = −l ĝ_N``: the physical arm, not the authors' point reflection).
     ``diagnostics``: per segment ``q_quest_*``, ``held_*``, ``a_lin_*`` (perfect), and
     ``elbow_angle`` (rad). ``final_state`` is ``None`` with the non-causal authors' prefilter.
-    ``engine``: as :func:`orientation`'s (both segments run on it).
+    ``engine``: as :func:`orientation`'s (both segments run on it). A causal run goes in
+    chunks of ``chunk_samples`` samples (:func:`imututorial.methods.base.track_in_chunks`;
+    ``None``: one piece), which changes no output; the authors' prefilter runs in one piece.
     """
     check_engine(_ENGINE_OWNER, engine, ENGINES)
     p = Params() if params is None else params
@@ -337,54 +342,59 @@ def track(
     f_ua, f_fa = p.lever_arm_fraction
     q_ref = {seg: _npose_to_reference(p, cal, seg) for seg in ("upper_arm", "forearm")}
     perfect = p.variant == "perfect"
-    ua = orientation(
-        arm.segments["upper_arm"],
-        cal.g_npose["upper_arm"],
-        cal.m_npose["upper_arm"],
-        p,
-        dt=arm.dt,
-        state=None if state is None else state.upper_arm,
-        lever_arm=f_ua * p_ua if perfect else None,
-        gyro_bias=_gyro_bias(p, cal, "upper_arm"),
-        engine=engine,
-    )
-    q_ua = quat.multiply(q_ref["upper_arm"], ua.q)
-    fa = orientation(
-        arm.segments["forearm"],
-        cal.g_npose["forearm"],
-        cal.m_npose["forearm"],
-        p,
-        dt=arm.dt,
-        state=None if state is None else state.forearm,
-        lever_arm=f_fa * p_fa if perfect else None,
-        a_parent=_elbow_acceleration(p, ua, q_ua, q_ref["forearm"], p_ua) if perfect else None,
-        gyro_bias=_gyro_bias(p, cal, "forearm"),
-        engine=engine,
-    )
-    q_fa = quat.multiply(q_ref["forearm"], fa.q)
-    elbow, wrist = forward_kinematics(q_ua, q_fa, p_ua_mm, p_fa_mm)
-    diag = {
-        "q_quest_upper_arm": ua.q_quest,
-        "q_quest_forearm": fa.q_quest,
-        "held_upper_arm": ua.held,
-        "held_forearm": fa.held,
-        "elbow_angle": elbow_flexion_angle(elbow, wrist),
-    }
-    if perfect:
-        diag["a_lin_upper_arm"] = ua.a_lin
-        diag["a_lin_forearm"] = fa.a_lin
-    final = None
-    if ua.state is not None and fa.state is not None:
-        final = State(ua.state, fa.state)
-    return Trajectory(
-        method=_method_name(p),
-        q_upper_arm=q_ua,
-        q_forearm=q_fa,
-        elbow_mm=elbow,
-        wrist_mm=wrist,
-        diagnostics=MappingProxyType(diag),
-        final_state=final,
-    )
+
+    def piece(arm_piece: ArmInput, piece_state: State | None) -> Trajectory:
+        ua = orientation(
+            arm_piece.segments["upper_arm"],
+            cal.g_npose["upper_arm"],
+            cal.m_npose["upper_arm"],
+            p,
+            dt=arm_piece.dt,
+            state=None if piece_state is None else piece_state.upper_arm,
+            lever_arm=f_ua * p_ua if perfect else None,
+            gyro_bias=_gyro_bias(p, cal, "upper_arm"),
+            engine=engine,
+        )
+        q_ua = quat.multiply(q_ref["upper_arm"], ua.q)
+        fa = orientation(
+            arm_piece.segments["forearm"],
+            cal.g_npose["forearm"],
+            cal.m_npose["forearm"],
+            p,
+            dt=arm_piece.dt,
+            state=None if piece_state is None else piece_state.forearm,
+            lever_arm=f_fa * p_fa if perfect else None,
+            a_parent=_elbow_acceleration(p, ua, q_ua, q_ref["forearm"], p_ua) if perfect else None,
+            gyro_bias=_gyro_bias(p, cal, "forearm"),
+            engine=engine,
+        )
+        q_fa = quat.multiply(q_ref["forearm"], fa.q)
+        elbow, wrist = forward_kinematics(q_ua, q_fa, p_ua_mm, p_fa_mm)
+        diag = {
+            "q_quest_upper_arm": ua.q_quest,
+            "q_quest_forearm": fa.q_quest,
+            "held_upper_arm": ua.held,
+            "held_forearm": fa.held,
+            "elbow_angle": elbow_flexion_angle(elbow, wrist),
+        }
+        if perfect:
+            diag["a_lin_upper_arm"] = ua.a_lin
+            diag["a_lin_forearm"] = fa.a_lin
+        final = None
+        if ua.state is not None and fa.state is not None:
+            final = State(ua.state, fa.state)
+        return Trajectory(
+            method=_method_name(p),
+            q_upper_arm=q_ua,
+            q_forearm=q_fa,
+            elbow_mm=elbow,
+            wrist_mm=wrist,
+            diagnostics=MappingProxyType(diag),
+            final_state=final,
+        )
+
+    causal = p.prefilter != "authors"
+    return track_in_chunks(arm, state, piece, chunk_samples=chunk_samples, causal=causal)
 
 
 def _gyro_bias(p: Params, cal, seg: str) -> np.ndarray | None:
@@ -455,9 +465,12 @@ def track_pure(
     state: State | None = None,
     *,
     engine: str = ENGINES[0],
+    chunk_samples: int | None = CHUNK_SAMPLES,
 ):
     """:func:`track` with the pure variant (default ``Params.paper("pure")``)."""
-    return track(arm, _with_variant(params, "pure"), state, engine=engine)
+    return track(
+        arm, _with_variant(params, "pure"), state, engine=engine, chunk_samples=chunk_samples
+    )
 
 
 def track_perfect(
@@ -466,9 +479,12 @@ def track_perfect(
     state: State | None = None,
     *,
     engine: str = ENGINES[0],
+    chunk_samples: int | None = CHUNK_SAMPLES,
 ):
     """:func:`track` with the perfect variant (default ``Params.paper("perfect")``)."""
-    return track(arm, _with_variant(params, "perfect"), state, engine=engine)
+    return track(
+        arm, _with_variant(params, "perfect"), state, engine=engine, chunk_samples=chunk_samples
+    )
 
 
 for _variant, _track in (("pure", track_pure), ("perfect", track_perfect)):

@@ -101,7 +101,15 @@ import numpy as np  # noqa: F401  (in the public types' annotations)
 
 from imututorial.conventions import GRAVITY, MM_PER_M  # noqa: F401  (the module's namespace)
 from imututorial.methods import m3_complementary as m3  # noqa: F401  (in State's annotations)
-from imututorial.methods.base import ArmInput, MethodSpec, Trajectory, check_engine, register
+from imututorial.methods.base import (
+    CHUNK_SAMPLES,
+    ArmInput,
+    MethodSpec,
+    Trajectory,
+    check_engine,
+    register,
+    track_in_chunks,
+)
 from imututorial.methods.m4_chain_ekf import _reference
 from imututorial.methods.m4_chain_ekf._chain import track_chain
 from imututorial.methods.m4_chain_ekf._engine import (
@@ -195,6 +203,7 @@ def track(
     state: State | None = None,
     *,
     engine: str = ENGINES[0],
+    chunk_samples: int | None = CHUNK_SAMPLES,
 ) -> Trajectory:
     """Method 4 on one arm (see the module docstring for the equations).
 
@@ -230,10 +239,18 @@ def track(
       re-initialised from the last good state, the outputs stay finite);
     * ``diverged`` (n,) bool: true from the sample the divergence was declared (sustained NIS
       beyond its bound, or a numerical failure); also ``final_state.diverged``.
+
+    The run goes in chunks of ``chunk_samples`` samples
+    (:func:`imututorial.methods.base.track_in_chunks`; ``None``: one piece), which changes no
+    output.
     """
     check_engine(_ENGINE_OWNER, engine, ENGINES)
-    s = engine_setup(arm, params, state, engine)
-    return assemble(s, engine_loop(s, engine))
+
+    def piece(arm_piece: ArmInput, piece_state: State | None) -> Trajectory:
+        s = engine_setup(arm_piece, params, piece_state, engine)
+        return assemble(s, engine_loop(s, engine))
+
+    return track_in_chunks(arm, state, piece, chunk_samples=chunk_samples)
 
 
 register(

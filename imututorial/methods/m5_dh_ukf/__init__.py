@@ -108,7 +108,15 @@ from __future__ import annotations
 
 from types import MappingProxyType
 
-from imututorial.methods.base import ArmInput, MethodSpec, Trajectory, check_engine, register
+from imututorial.methods.base import (
+    CHUNK_SAMPLES,
+    ArmInput,
+    MethodSpec,
+    Trajectory,
+    check_engine,
+    register,
+    track_in_chunks,
+)
 from imututorial.methods.joint_chain import ChainTrajectory, ChainUnit
 from imututorial.methods.m5_dh_ukf import _model
 from imututorial.methods.m5_dh_ukf._chain import arm_chain_units, track_chain
@@ -171,6 +179,7 @@ def track(
     state: State | None = None,
     *,
     engine: str = ENGINES[0],
+    chunk_samples: int | None = CHUNK_SAMPLES,
 ) -> Trajectory:
     """Method 5 on one arm and one run.
 
@@ -193,16 +202,25 @@ def track(
 
     ``engine``: ``"fast"`` (default, compiled loop) or ``"filterpy"`` (:class:`BatchedUKF`);
     the same trajectory to rounding (module doc).
+
+    The run goes in chunks of ``chunk_samples`` samples
+    (:func:`imututorial.methods.base.track_in_chunks`; ``None``: one piece), which changes no
+    output.
     """
     check_engine(_ENGINE_OWNER, engine, ENGINES)
-    run = _setup(arm, Params() if params is None else params, state)
-    if engine == "fast":
-        from imututorial.methods.m5_dh_ukf import _fast as fast
+    p = Params() if params is None else params
 
-        out = fast.loop(run)
-    else:
-        out = _loop_filterpy(run)
-    return _assemble(arm, run, out)
+    def piece(arm_piece: ArmInput, piece_state: State | None) -> Trajectory:
+        run = _setup(arm_piece, p, piece_state)
+        if engine == "fast":
+            from imututorial.methods.m5_dh_ukf import _fast as fast
+
+            out = fast.loop(run)
+        else:
+            out = _loop_filterpy(run)
+        return _assemble(arm_piece, run, out)
+
+    return track_in_chunks(arm, state, piece, chunk_samples=chunk_samples)
 
 
 register(

@@ -66,7 +66,15 @@ from imututorial.arm import SegmentSignals
 from imututorial.errors import ConfigurationError
 from imututorial.methods import m3_complementary as m3
 from imututorial.methods import m4_chain_ekf as m4
-from imututorial.methods.base import ArmInput, MethodSpec, Trajectory, check_engine, register
+from imututorial.methods.base import (
+    CHUNK_SAMPLES,
+    ArmInput,
+    MethodSpec,
+    Trajectory,
+    check_engine,
+    register,
+    track_in_chunks,
+)
 from imututorial.rotations import quaternion as quat
 
 #: engines of :func:`track` (:data:`~imututorial.methods.base.ENGINES`), the default first:
@@ -404,6 +412,7 @@ def track(
     state: State | None = None,
     *,
     engine: str = ENGINES[0],
+    chunk_samples: int | None = CHUNK_SAMPLES,
 ) -> Trajectory:
     """Method 6 on one arm: method 4's forward EKF, then the RTS (offline) or fixed-lag
     (sliding) smoother (see the module docstring). Inputs as
@@ -418,11 +427,17 @@ def track(
     * ``lag_samples`` (n,): the lag each output had (offline: ``n − 1 − k``);
     * ``provisional`` (n,) bool (sliding): outputs whose lag is shorter than ``L`` because
       the call ended; ``revised_joint_angles``, ``revised_q_upper_arm``,
-      ``revised_q_forearm``, ``revised_elbow_mm``, ``revised_wrist_mm`` (m, …): the final
-      values of the previous call's ``m`` provisional outputs (empty without a state);
+      ``revised_q_forearm``, ``revised_elbow_mm``, ``revised_wrist_mm``,
+      ``revised_shoulder_mm``, ``revised_wrist_root_mm``, ``revised_lag_samples``,
+      ``revised_provisional`` (m, …): the final values of the previous call's ``m``
+      provisional outputs (empty without a state);
     * the forward pass's ``nis``, ``innovation_norm``, ``camera_rejected``,
       ``numerical_failure`` and ``diverged``;
     * ``shoulder_mm``, ``wrist_root_mm`` as method 4 (the Vicon comparison).
+
+    The sliding smoother runs in chunks of ``chunk_samples`` samples
+    (:func:`imututorial.methods.base.track_in_chunks`; ``None``: one piece), which changes no
+    output; the offline one runs in one piece.
     """
     check_engine("m6", engine, ENGINES)
     p = Params() if params is None else params
@@ -436,6 +451,16 @@ def track(
         )
     if state is not None and not isinstance(state, State):
         raise ConfigurationError(f"state must be a m6_smoother.State, got {type(state)}")
+
+    def piece(arm_piece: ArmInput, piece_state: State | None) -> Trajectory:
+        return _track_piece(arm_piece, p, piece_state, engine)
+
+    causal = p.mode == "sliding"
+    return track_in_chunks(arm, state, piece, chunk_samples=chunk_samples, causal=causal)
+
+
+def _track_piece(arm: ArmInput, p: Params, state: State | None, engine: str) -> Trajectory:
+    """:func:`track` of one piece of a run (setup, forward pass, smoother, assembly)."""
     fp = p.filter
     fw = forward_pass(arm, fp, None if state is None else state.filter, engine=engine)
     n = fw.x.shape[0]
@@ -467,6 +492,7 @@ def track(
         # the previous call's provisional samples, with the lag this call adds (their own
         # trunk orientations come with the state)
         keys = ("joint_angles", "q_upper_arm", "q_forearm", "elbow_mm", "wrist_mm")
+        keys += ("shoulder_mm", "wrist_root_mm")
         if m:
             rev = m4.outputs(xs_all[:m], fw.model, state.R_WT, fp, "method 6")
         else:
@@ -474,6 +500,9 @@ def track(
             rev = {k: np.zeros((0, widths.get(k, 3))) for k in keys}
         for key in keys:
             diag[f"revised_{key}"] = rev[key]
+        i = np.arange(m)
+        diag["revised_lag_samples"] = (np.minimum(i + lag, n + m - 1) - i).astype(float)
+        diag["revised_provisional"] = i >= n + m - lag
         keep = min(lag, n + m)
         R_all = np.concatenate([state.R_WT, fw.R_WT]) if m else fw.R_WT
         final = State(
