@@ -18,7 +18,10 @@ DESCRIPTION = (
     "rad/s, optional <unit>_mag_x.., optional reference <unit>_quat_w..z); CHAIN is a "
     "CHAIN.yaml (see imututorial.io.chain). The first --rest-s seconds must be a static rest "
     "(gyro bias, reference vectors). Writes OUT/orientations.csv, positions.csv (where the "
-    "chain gives lengths), errors.csv (where the file has references) and track.rrd."
+    "chain gives lengths), errors.csv (where the file has references) and track.rrd. A "
+    "recording of more than an hour at 100 Hz (imututorial.pipelines.streaming.STREAM_ROWS "
+    "rows), or any with --stream, is read, tracked and written in pieces: track.h5 (HDF5: "
+    "the orientations and positions tables) and errors.csv, no track.rrd."
 )
 
 
@@ -70,6 +73,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--interpolate-nan", action="store_true", help="fill short NaN runs instead of failing"
     )
     parser.add_argument(
+        "--stream",
+        action="store_true",
+        help="read, track and write the recording in pieces (track.h5; automatic for a "
+        "recording of more than an hour at 100 Hz)",
+    )
+    parser.add_argument(
         "--out-of-range",
         choices=("interpolate", "error", "keep"),
         default="interpolate",
@@ -79,23 +88,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Run ``imututorial track`` with the parsed ``args``; the exit status."""
-    import dataclasses  # here, not at the top: with inspect, 30 ms of ``imututorial --help``
-
     from imututorial.io.chain import read_chain
     from imututorial.io.imu_table import read_imu_table
     from imututorial.io.validation import DataRepairWarning
-    from imututorial.pipelines.tracking import (
-        SIX_D_NOTE,
-        calibrate_chain,
-        method_params,
-        track_chain,
-        write_outputs,
-    )
+    from imututorial.pipelines.tracking import calibrate_chain, track_chain, write_outputs
 
     out = Path(args.out)
     if out.exists() and not args.force:  # before any work
         raise ConfigurationError(f"--out {out} exists: pass --force to replace it")
     chain = read_chain(args.chain)
+    if args.stream or _long(args.data):
+        return _run_streamed(args, chain)
     with warnings.catch_warnings():  # the repairs are printed below, one line each
         warnings.simplefilter("ignore", DataRepairWarning)
         table = read_imu_table(
@@ -104,6 +107,53 @@ def run(args: argparse.Namespace) -> int:
             resample=args.resample,
             out_of_range=args.out_of_range,
         )
+    params = _params(args)
+    cal = calibrate_chain(
+        table,
+        chain,
+        rest_s=args.rest_s,
+        dip_deg=args.dip_deg,
+        mag_offset=args.mag_offset,
+        hinge_placement=args.hinge_placement,
+    )
+    result = track_chain(table, chain, cal, args.method, params)
+    written = write_outputs(result, out, source=str(Path(args.data)), force=args.force)
+    what = (table.n_samples, table.rate_hz, table.units, table.repairs)
+    return _report(args, chain, what, cal, result.six_d, result.rmse, written)
+
+
+def _report(args, chain, what, cal, six_d: bool, rmse, written, streamed: bool = False) -> int:
+    """Print what ``imututorial track`` did (``what``: rows, rate, units, repairs); 0."""
+    from imututorial.pipelines.tracking import SIX_D_NOTE
+
+    n, rate, units, repairs = what
+    print(
+        f"{Path(args.data).name}: {n} samples at {rate:.6g} Hz, units "
+        f"{', '.join(units)}; chain {Path(args.chain).name}: "
+        f"{', '.join(chain.segments)}; method {args.method} (preset {args.preset})"
+        + ("; streamed" if streamed else "")
+    )
+    for r in repairs:
+        print(f"repair: {r}")
+    dip = "no magnetometer" if cal.m_ref is None else f"magnetic dip {cal.dip_deg:.2f}°"
+    print(f"rest {args.rest_s:g} s; {dip}")
+    if six_d:
+        print(SIX_D_NOTE)
+    for seg, e in rmse.items():
+        print(
+            f"{seg}: RMSE total {e['total_deg']:.3f}°, heading {e['heading_deg']:.3f}°, "
+            f"inclination {e['inclination_deg']:.3f}° over {e['n_scored']} samples"
+        )
+    print("Written: " + ", ".join(str(p) for p in written))
+    return 0
+
+
+def _params(args: argparse.Namespace):
+    """The method's ``Params``: the preset with the ``--set`` overrides (checked names)."""
+    import dataclasses  # here, not at the top: with inspect, 30 ms of ``imututorial --help``
+
+    from imututorial.pipelines.tracking import method_params
+
     base = method_params(args.method, args.preset)
     overrides = {}
     fields = {f.name: getattr(base, f.name) for f in dataclasses.fields(base)}
@@ -117,31 +167,44 @@ def run(args: argparse.Namespace) -> int:
             )
         overrides[key] = _args.parse_value(text, fields[key])
     params = method_params(args.method, args.preset, overrides)
-    cal = calibrate_chain(
-        table,
+    return params
+
+
+def _long(data: str) -> bool:
+    """Whether the recording at ``data`` is long enough to be streamed."""
+    from imututorial.io.imu_stream import count_rows
+    from imututorial.pipelines.streaming import STREAM_ROWS
+
+    return count_rows(data) > STREAM_ROWS
+
+
+def _run_streamed(args: argparse.Namespace, chain) -> int:
+    """``imututorial track`` in pieces (:func:`imututorial.pipelines.streaming.track_streamed`)."""
+    from imututorial.pipelines.streaming import track_streamed
+
+    for flag, on in (
+        ("--resample", args.resample),
+        ("--hinge-placement", args.hinge_placement),
+        ("--mag-offset fit", args.mag_offset == "fit"),
+    ):
+        if on:
+            raise ConfigurationError(
+                f"{flag} needs the whole recording in memory: not with a streamed run "
+                "(--stream, or a recording of more than "
+                "imututorial.pipelines.streaming.STREAM_ROWS rows)"
+            )
+    params = _params(args)
+    res = track_streamed(
+        args.data,
         chain,
+        args.method,
+        params,
+        args.out,
+        force=args.force,
         rest_s=args.rest_s,
         dip_deg=args.dip_deg,
-        mag_offset=args.mag_offset,
-        hinge_placement=args.hinge_placement,
+        nan="interpolate" if args.interpolate_nan else "error",
+        out_of_range=args.out_of_range,
     )
-    result = track_chain(table, chain, cal, args.method, params)
-    written = write_outputs(result, out, source=str(Path(args.data)), force=args.force)
-    print(
-        f"{Path(args.data).name}: {table.n_samples} samples at {table.rate_hz:.6g} Hz, units "
-        f"{', '.join(table.units)}; chain {Path(args.chain).name}: "
-        f"{', '.join(chain.segments)}; method {args.method} (preset {args.preset})"
-    )
-    for r in table.repairs:
-        print(f"repair: {r}")
-    dip = "no magnetometer" if cal.m_ref is None else f"magnetic dip {cal.dip_deg:.2f}°"
-    print(f"rest {args.rest_s:g} s; {dip}")
-    if result.six_d:
-        print(SIX_D_NOTE)
-    for seg, e in result.rmse.items():
-        print(
-            f"{seg}: RMSE total {e['total_deg']:.3f}°, heading {e['heading_deg']:.3f}°, "
-            f"inclination {e['inclination_deg']:.3f}° over {e['n_scored']} samples"
-        )
-    print("Written: " + ", ".join(str(p) for p in written))
-    return 0
+    what = (res.n_samples, res.rate_hz, res.units, res.repairs)
+    return _report(args, chain, what, res.calibration, res.six_d, res.rmse, res.written, True)

@@ -198,11 +198,12 @@ class ImuTable:
 class _Where:
     """Row descriptions for messages: 0-based data rows (and CSV lines)."""
 
-    def __init__(self, first_line: int | None):
+    def __init__(self, first_line: int | None, offset: int = 0):
         self.first_line = first_line
+        self.offset = offset  # the file's row of a piece's row 0 (a streamed read)
 
     def rows(self, rows) -> str:
-        rows = np.asarray(rows).ravel()
+        rows = np.asarray(rows).ravel() + self.offset
         text = f"0-based row(s) {describe_rows(rows)}"
         if self.first_line is not None and rows.size:
             text += f"; file line {int(rows[0]) + self.first_line}"
@@ -212,6 +213,17 @@ class _Where:
 def _read_csv(path: Path) -> tuple[dict[str, str], dict[str, np.ndarray], _Where]:
     import pandas as pd
 
+    meta, n_meta = _csv_meta(path)
+    try:
+        df = pd.read_csv(path, skiprows=n_meta, dtype=str, skipinitialspace=True)
+    except (pd.errors.ParserError, pd.errors.EmptyDataError) as exc:
+        raise DataFormatError(path, None, f"not a readable CSV table: {exc}") from exc
+    where = _Where(n_meta + 2)
+    return meta, _numeric_columns(path, df, where), where
+
+
+def _csv_meta(path: Path) -> tuple[dict[str, str], int]:
+    """The ``# key: value`` lines before a CSV table's header, and how many lines they are."""
     meta: dict[str, str] = {}
     n_meta = 0
     try:
@@ -225,11 +237,14 @@ def _read_csv(path: Path) -> tuple[dict[str, str], dict[str, np.ndarray], _Where
                     meta[key.strip()] = value.strip()
     except UnicodeDecodeError as exc:
         raise DataFormatError(path, None, "not a UTF-8 text (CSV) file") from exc
-    try:
-        df = pd.read_csv(path, skiprows=n_meta, dtype=str, skipinitialspace=True)
-    except (pd.errors.ParserError, pd.errors.EmptyDataError) as exc:
-        raise DataFormatError(path, None, f"not a readable CSV table: {exc}") from exc
-    where = _Where(n_meta + 2)
+    return meta, n_meta
+
+
+def _numeric_columns(path: Path, df, where: _Where) -> dict[str, np.ndarray]:
+    """The columns of a CSV table read as text (``df``), as numbers (an error names the first
+    cell that is not one)."""
+    import pandas as pd
+
     cols: dict[str, np.ndarray] = {}
     for name in df.columns:
         text = df[name].str.strip()
@@ -246,10 +261,13 @@ def _read_csv(path: Path) -> tuple[dict[str, str], dict[str, np.ndarray], _Where
         v[text.str.lower().isin(["inf"]).to_numpy()] = np.inf
         v[text.str.lower().isin(["-inf"]).to_numpy()] = -np.inf
         cols[str(name).strip()] = v
-    return meta, cols, where
+    return cols
 
 
-def _read_hdf5(path: Path) -> tuple[dict[str, str], dict[str, np.ndarray], _Where]:
+def _read_hdf5(
+    path: Path, rows: slice = slice(None)
+) -> tuple[dict[str, str], dict[str, np.ndarray], _Where]:
+    """The metadata and columns of an HDF5 table, its ``rows`` only (default: all)."""
     import h5py
 
     try:
@@ -261,7 +279,7 @@ def _read_hdf5(path: Path) -> tuple[dict[str, str], dict[str, np.ndarray], _Wher
         meta = {k: (v.decode() if isinstance(v, bytes) else str(v)) for k, v in fh.attrs.items()}
         if "time" not in fh or not isinstance(fh["time"], h5py.Dataset):
             raise DataFormatError(path, "time", "missing: expected a dataset 'time' (n,) in s")
-        cols["time"] = np.asarray(fh["time"][()], dtype=float).ravel()
+        cols["time"] = np.asarray(fh["time"][rows], dtype=float).ravel()
         for unit, grp in fh.items():
             if unit == "time":
                 continue
@@ -270,7 +288,7 @@ def _read_hdf5(path: Path) -> tuple[dict[str, str], dict[str, np.ndarray], _Wher
             for ch, axes in _AXES.items():
                 if ch not in grp:
                     continue
-                a = np.asarray(grp[ch][()])
+                a = np.asarray(grp[ch][rows])
                 if a.dtype.kind not in "fiu" or a.ndim != 2 or a.shape[1] != len(axes):
                     raise DataFormatError(
                         path, f"{unit}/{ch}", f"expected a numeric (n, {len(axes)}) dataset"
@@ -282,7 +300,7 @@ def _read_hdf5(path: Path) -> tuple[dict[str, str], dict[str, np.ndarray], _Wher
                     names = _quat_axes(path, f"{unit}/quat", order)
                 for j, ax in enumerate(names):
                     cols[f"{unit}_{ch}_{ax}"] = a[:, j]
-    return meta, cols, _Where(None)
+    return meta, cols, _Where(None, rows.start or 0)
 
 
 def _quat_axes(path: Path, where: str, order: str) -> str:

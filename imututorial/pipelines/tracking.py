@@ -151,6 +151,10 @@ class ChainTrack:
     six_d
         Run without the magnetometer: the heading is relative to the start (y is then not
         magnetic north), only the inclination errors are meaningful.
+    final_state
+        The method's state after the last row, to continue the run (``state=`` of
+        :func:`track_chain`): per-segment methods, ``(segment a, segment b)`` → the state of
+        that pair's run; chain methods, the chain filter's state.
     """
 
     method: str
@@ -163,6 +167,7 @@ class ChainTrack:
     rmse: Mapping[str, Mapping[str, float]]
     reference: Mapping[str, np.ndarray] = field(default_factory=dict)
     six_d: bool = False
+    final_state: Any = None
 
 
 #: What a 6D run's outputs say about its heading.
@@ -491,6 +496,7 @@ def track_chain(
     params: Any = None,
     *,
     scored: np.ndarray | None = None,
+    state: Any = None,
 ) -> ChainTrack:
     """Run a per-segment method on every unit of ``chain``, or a chain method on the whole
     chain (module docstring).
@@ -507,6 +513,10 @@ def track_chain(
         arbitrary initial heading).
     scored
         (n,) bool rows that count in the RMSE (default: every row with a reference).
+    state
+        The ``final_state`` of a previous call on the rows before ``table``'s (same chain,
+        calibration, method and params), to continue that run: a run split into pieces gives
+        the rows of one run.
 
     Raises
     ------
@@ -518,19 +528,23 @@ def track_chain(
     if not isinstance(p, spec.params):
         raise ConfigurationError(f"{method} takes {spec.params.__module__}.Params, got {type(p)}")
     if method in CHAIN_METHODS:
-        q_ws, q_wseg, joints = _track_whole_chain(table, chain, calibration, method, p)
+        q_ws, q_wseg, joints, final = _track_whole_chain(
+            table, chain, calibration, method, p, state
+        )
         six_d = any(table.units[u].mag is None for u in calibration.units)
         six_d = six_d or calibration.m_ref is None
     else:
         six_d = bool(six_d_units(table, chain, calibration)) or not p.magnetometer
         if six_d and p.magnetometer:
             p = dataclasses.replace(p, magnetometer=False)
-        q_ws, q_wseg, joints = _track_per_segment(table, chain, calibration, method, p, spec)
+        q_ws, q_wseg, joints, final = _track_per_segment(
+            table, chain, calibration, method, p, spec, state
+        )
     out = _with_errors(table, chain, method, p, q_ws, q_wseg, joints, scored)
-    return dataclasses.replace(out, six_d=six_d)
+    return dataclasses.replace(out, six_d=six_d, final_state=final)
 
 
-def _track_whole_chain(table, chain, calibration, method, p):
+def _track_whole_chain(table, chain, calibration, method, p, state=None):
     """A chain method (m4, m5) on the whole chain: orientations and joint centres."""
     # lazy: the methods import numba
     from imututorial.methods import m4_chain_ekf, m5_dh_ukf
@@ -563,20 +577,22 @@ def _track_whole_chain(table, chain, calibration, method, p):
     use_mag = len(m_world) == len(units)  # 6D unless every unit has a magnetometer
     fn = m5_dh_ukf.track_chain if method == "m5" else m4_chain_ekf.track_chain
     n_rest = calibration.rest.stop
-    res = fn(chain, units, table.dt, p, m_world=m_world if use_mag else None, rest_samples=n_rest)
+    m_world = m_world if use_mag else None
+    res = fn(chain, units, table.dt, p, m_world=m_world, rest_samples=n_rest, state=state)
     joints = {
         name: res.joints_m[name]
         for name, seg in chain.segments.items()
         if seg.length_m is not None and name in res.joints_m
     }
-    return dict(res.q_world_sensor), dict(res.q_world_segment), joints
+    return dict(res.q_world_sensor), dict(res.q_world_segment), joints, res.final_state
 
 
-def _track_per_segment(table, chain, calibration, method, p, spec):
+def _track_per_segment(table, chain, calibration, method, p, spec, states=None):
     """A per-segment method (m1-m3) on (parent, child) pairs: orientations, joint centres."""
     n = table.n_samples
     six_d = not p.magnetometer
     q_ws: dict[str, np.ndarray] = {}
+    final: dict[tuple[str, str], Any] = {}
     with_unit = [s for s in chain.segments.values() if s.unit is not None]
     for seg in with_unit:
         if seg.name in q_ws:
@@ -597,7 +613,8 @@ def _track_per_segment(table, chain, calibration, method, p, spec):
             ),
             _pair_calibration(calibration, chain, a, b, six_d),
         )
-        traj = spec.track(arm, p)
+        traj = spec.track(arm, p, None if states is None else states[(a, b)])
+        final[(a, b)] = traj.final_state
         q_ws[b] = np.asarray(traj.q_forearm if a != b else traj.q_upper_arm)
         if a != b and parent.parent is None and a not in q_ws:
             q_ws[a] = np.asarray(traj.q_upper_arm)  # a root: no parent term either way
@@ -618,7 +635,7 @@ def _track_per_segment(table, chain, calibration, method, p, spec):
         else:
             continue
         joints[name] = (prox, prox + quat.rotate(q_ws[name], calibration.link_sensor[name]))
-    return q_ws, q_wseg, joints
+    return q_ws, q_wseg, joints, final
 
 
 def _with_errors(table, chain, method, p, q_ws, q_wseg, joints, scored) -> ChainTrack:
@@ -687,49 +704,19 @@ def write_outputs(
     if out.exists() and not out.is_dir():
         raise ConfigurationError(f"{out} exists and is not a folder")
     out.parent.mkdir(parents=True, exist_ok=True)
-    header = {
-        "method": track.method,
-        "params": repr(track.params),
-        "source": source,
-        "world": "ENU (x east, y magnetic north, z up)",
-    }
-    if track.six_d:
-        header["world"] = "z up; heading relative to the start"
-        header["mode"] = SIX_D_NOTE
+    header = _output_header(track, source)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
     try:
-        cols: dict[str, np.ndarray] = {"time": track.time}
-        for name, q in track.q_world_sensor.items():
-            for j, ax in enumerate("wxyz"):
-                cols[f"{name}_q{ax}"] = q[:, j]
-        for name, q in track.q_world_segment.items():
-            for j, ax in enumerate("wxyz"):
-                cols[f"{name}_segment_q{ax}"] = q[:, j]
-        orient_head = {
-            **header,
-            "columns": "<segment>_q*: unit -> world (w, x, y, z); <segment>_segment_q*: "
-            "segment -> world",
-        }
+        orient, pos = _output_columns(track)
+        orient_head = {**header, "columns": _ORIENTATION_COLUMNS}
+        cols = {"time": track.time, **orient}
         (tmp / "orientations.csv").write_text(_csv(orient_head, cols), encoding="utf-8")
         if track.joints:
-            pos: dict[str, np.ndarray] = {"time": track.time}
-            for name, (_, distal) in track.joints.items():
-                for j, ax in enumerate("xyz"):
-                    pos[f"{name}_distal_{ax}_m"] = distal[:, j]
-            pos_head = {**header, "columns": "distal joint of each segment, m, root at origin"}
+            pos_head = {**header, "columns": _POSITION_COLUMNS}
+            pos = {"time": track.time, **pos}
             (tmp / "positions.csv").write_text(_csv(pos_head, pos), encoding="utf-8")
         if track.rmse:
-            rows = [{"segment": k, **dict(v)} for k, v in track.rmse.items()]
-            import pandas as pd
-
-            err_head = {
-                **header,
-                "errors": "BROAD-style: q_err = q_est * conj(q_ref), RMSE over rows with a "
-                "reference, deg, no heading offset removed",
-            }
-            text = "".join(f"# {k}: {v}\n" for k, v in err_head.items())
-            text += pd.DataFrame(rows).to_csv(index=False)
-            (tmp / "errors.csv").write_text(text, encoding="utf-8")
+            _write_errors(tmp / "errors.csv", header, track.rmse)
         errs = {k: np.degrees(v["total"]) for k, v in track.errors.items()}
         save_chain_recording(
             tmp / "track.rrd",
@@ -741,15 +728,75 @@ def write_outputs(
             recording_name=f"track-{track.method}",
         )
         names = sorted(p.name for p in tmp.iterdir())
-        if out.exists():
-            old = out.with_name(f".{out.name}.old")
-            shutil.rmtree(old, ignore_errors=True)
-            out.rename(old)
-            tmp.rename(out)
-            shutil.rmtree(old, ignore_errors=True)
-        else:
-            tmp.rename(out)
+        _move_into_place(tmp, out)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     return [out / n for n in names]
+
+
+#: The ``columns`` header line of ``orientations.csv`` (and of ``track.h5``'s orientations).
+_ORIENTATION_COLUMNS = (
+    "<segment>_q*: unit -> world (w, x, y, z); <segment>_segment_q*: segment -> world"
+)
+#: The ``columns`` header line of ``positions.csv``.
+_POSITION_COLUMNS = "distal joint of each segment, m, root at origin"
+
+
+def _output_header(track: ChainTrack, source: str) -> dict[str, str]:
+    """The ``# key: value`` lines every output file of ``track`` starts with."""
+    header = {
+        "method": track.method,
+        "params": repr(track.params),
+        "source": source,
+        "world": "ENU (x east, y magnetic north, z up)",
+    }
+    if track.six_d:
+        header["world"] = "z up; heading relative to the start"
+        header["mode"] = SIX_D_NOTE
+    return header
+
+
+def _output_columns(track: ChainTrack) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+    """The columns of ``orientations.csv`` and ``positions.csv`` (without ``time``)."""
+    orient: dict[str, np.ndarray] = {}
+    for name, q in track.q_world_sensor.items():
+        for j, ax in enumerate("wxyz"):
+            orient[f"{name}_q{ax}"] = q[:, j]
+    for name, q in track.q_world_segment.items():
+        for j, ax in enumerate("wxyz"):
+            orient[f"{name}_segment_q{ax}"] = q[:, j]
+    pos: dict[str, np.ndarray] = {}
+    for name, (_, distal) in track.joints.items():
+        for j, ax in enumerate("xyz"):
+            pos[f"{name}_distal_{ax}_m"] = distal[:, j]
+    return orient, pos
+
+
+def _write_errors(
+    path: Path, header: Mapping[str, str], rmse: Mapping[str, Mapping[str, float]]
+) -> None:
+    """``errors.csv``: the RMSE per segment under ``header``."""
+    import pandas as pd
+
+    err_head = {
+        **header,
+        "errors": "BROAD-style: q_err = q_est * conj(q_ref), RMSE over rows with a "
+        "reference, deg, no heading offset removed",
+    }
+    text = "".join(f"# {k}: {v}\n" for k, v in err_head.items())
+    rows = [{"segment": k, **dict(v)} for k, v in rmse.items()]
+    text += pd.DataFrame(rows).to_csv(index=False)
+    path.write_text(text, encoding="utf-8")
+
+
+def _move_into_place(tmp: Path, out: Path) -> None:
+    """Move the complete folder ``tmp`` to ``out``, replacing an ``out`` as a whole."""
+    if out.exists():
+        old = out.with_name(f".{out.name}.old")
+        shutil.rmtree(old, ignore_errors=True)
+        out.rename(old)
+        tmp.rename(out)
+        shutil.rmtree(old, ignore_errors=True)
+    else:
+        tmp.rename(out)
