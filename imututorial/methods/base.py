@@ -55,10 +55,11 @@ ENGINES = ("fast", "filterpy")
 
 #: Samples of work per chunk of a causal ``track`` (:func:`track_in_chunks`): a memory bound,
 #: not a window of the protocol (a chunk continues from the previous one's state, so the
-#: outputs do not depend on it). 4096 samples keep the largest method's per-chunk arrays
-#: (method 5, about 2.5 kB per sample) near 10 MB, and the per-chunk setup below 1 % of the
-#: work.
-CHUNK_SAMPLES = 4096
+#: outputs do not depend on it). At 16384 samples the largest method's per-chunk arrays
+#: (method 5, about 2 kB per sample beyond its outputs) stay near 35 MB, and the per-chunk
+#: setup (a few ms) costs the cheapest methods (1-3) under 10 % of their work; at 4096 it cost
+#: them 18-36 %.
+CHUNK_SAMPLES = 16384
 
 
 @dataclass(frozen=True)

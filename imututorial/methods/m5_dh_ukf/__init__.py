@@ -209,9 +209,10 @@ def track(
     """
     check_engine(_ENGINE_OWNER, engine, ENGINES)
     p = Params() if params is None else params
+    cache: dict = {}  # the units' models, fitted from the calibration once for all pieces
 
     def piece(arm_piece: ArmInput, piece_state: State | None) -> Trajectory:
-        run = _setup(arm_piece, p, piece_state)
+        run = _setup(arm_piece, p, piece_state, cache)
         if engine == "fast":
             from imututorial.methods.m5_dh_ukf import _fast as fast
 

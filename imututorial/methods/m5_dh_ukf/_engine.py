@@ -354,9 +354,10 @@ class _Loop:
 _UNSCENTED_CHUNK = 256
 
 
-def _setup(arm: ArmInput, p: Params, state: State | None) -> _Setup:
+def _setup(arm: ArmInput, p: Params, state: State | None, cache: dict | None = None) -> _Setup:
     """The model, the units, R, F, Q, the measurements and the initial state of :func:`track`
-    (the input checks of both engines)."""
+    (the input checks of both engines). ``cache``: one dict for the pieces of one run (the
+    units' models, fitted from the calibration alone, are then fitted once)."""
     if state is not None and not isinstance(state, State):
         raise ConfigurationError(f"state must be a m5_dh_ukf.State, got {type(state)}")
     cal = arm.calibration
@@ -380,7 +381,11 @@ def _setup(arm: ArmInput, p: Params, state: State | None) -> _Setup:
     for seg in segments:
         if seg not in arm.segments:
             raise ConfigurationError(f"method 5 ({model_name}) needs the {seg!r} signals")
-    sensors = _sensor_models(model, segments, arm, p)
+    sensors = None if cache is None else cache.get("sensors")
+    if sensors is None:
+        sensors = _sensor_models(model, segments, arm, p)
+        if cache is not None:
+            cache["sensors"] = sensors
     R = _noise(segments, arm, p)
     nj = model.n_joints
     dim_x = 3 * nj
