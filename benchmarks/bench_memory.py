@@ -234,7 +234,12 @@ def long_run(hours: float, method: str, out: Path, whole_hours: float = 0.5) -> 
     with tempfile.TemporaryDirectory(prefix="bench-memory-cli-") as tmp:
         tmp = Path(tmp)
         chain = tmp / "CHAIN.yaml"
-        chain.write_text(_CHAIN, encoding="utf-8")
+        text = _CHAIN
+        if method in ("m4", "m5"):  # the chain methods need every unit's placement
+            text = text.replace(
+                "length_m", "placement: {q_segment_sensor: [1, 0, 0, 0]}\n    length_m"
+            )
+        chain.write_text(text, encoding="utf-8")
         for h, modes in ((whole_hours, (False, True)), (hours, (True,))):
             data = tmp / f"rec-{h:g}h.h5"
             t0 = time.perf_counter()

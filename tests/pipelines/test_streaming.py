@@ -12,6 +12,7 @@ import pandas as pd
 import pytest
 
 from imututorial import cli
+from imututorial.errors import DataFormatError
 from imututorial.io.chain import chain_from_dict
 from imututorial.io.imu_stream import count_rows, read_imu_chunks
 from imututorial.io.imu_table import read_imu_table, write_imu_table
@@ -141,3 +142,27 @@ def test_the_command_streams_on_request(recording: Path, tmp_path: Path, capsys)
     q = pd.read_csv(whole / "orientations.csv", comment="#")
     with h5py.File(out / "track.h5", "r") as fh:
         np.testing.assert_array_equal(fh["orientations"][()], q.drop(columns="time").to_numpy())
+
+
+def test_a_bad_row_in_a_later_piece_is_named_by_its_file_row_and_nothing_is_written(
+    recording: Path, tmp_path: Path
+) -> None:
+    whole = read_imu_table(recording)
+    csv = tmp_path / "bad.csv"
+    acc = np.array(whole.units["a"].acc)
+    acc[350, 1] = np.nan  # in the third piece of 137 rows
+    units = {u: {"acc": s.acc, "gyro": s.gyro, "mag": s.mag} for u, s in whole.units.items()}
+    units["a"]["acc"] = acc
+    write_imu_table(csv, whole.time, units)
+    with pytest.raises(DataFormatError, match=r"a_acc_y.*row\(s\) 350; file line 353"):
+        list(read_imu_chunks(csv, chunk_rows=PIECE))
+    out = tmp_path / "out"
+    with pytest.raises(DataFormatError, match=r"row\(s\) 350"):
+        track_streamed(
+            csv, chain_from_dict(CHAIN), "m1", method_params("m1"), out, chunk_rows=PIECE
+        )
+    assert not out.exists() and not [p for p in tmp_path.iterdir() if p.name.startswith(".out")]
+    # interpolated within its piece, the repair names the file's rows
+    pieces = list(read_imu_chunks(csv, chunk_rows=PIECE, nan="interpolate"))
+    rows = [r.rows for p in pieces for r in p.repairs if r.kind == "nan_interpolated"]
+    assert rows == [(350,)]
