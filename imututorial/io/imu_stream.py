@@ -28,16 +28,16 @@ import numpy as np
 
 from imututorial.errors import ConfigurationError, DataFormatError, DataNotFoundError
 from imututorial.io.imu_table import (
-    _HDF5_SUFFIXES,
+    HDF5_SUFFIXES,
     JITTER_TOLERANCE,
     ImuTable,
-    _check_options,
-    _check_time,
-    _csv_meta,
-    _numeric_columns,
-    _read_hdf5,
-    _validated,
-    _Where,
+    RowNames,
+    check_options,
+    check_time,
+    csv_metadata,
+    numeric_columns,
+    read_hdf5_columns,
+    validated,
 )
 from imututorial.io.validation import DataRepairWarning, Repair
 
@@ -50,7 +50,7 @@ def count_rows(path: str | Path) -> int:
     path = Path(path)
     if not path.is_file():
         raise DataNotFoundError(f"{path}: no such file")
-    if path.suffix.lower() in _HDF5_SUFFIXES:
+    if path.suffix.lower() in HDF5_SUFFIXES:
         import h5py
 
         try:
@@ -58,7 +58,7 @@ def count_rows(path: str | Path) -> int:
                 return int(fh["time"].shape[0]) if "time" in fh else 0
         except OSError as exc:
             raise DataFormatError(path, None, f"not a readable HDF5 file ({exc})") from exc
-    _, n_meta = _csv_meta(path)
+    _, n_meta = csv_metadata(path)
     lines = 0
     last = b"\n"
     with path.open("rb") as fh:
@@ -71,7 +71,7 @@ def count_rows(path: str | Path) -> int:
 
 def _time_column(path: Path, chunk_rows: int) -> np.ndarray:
     """The whole time column (checked numbers)."""
-    if path.suffix.lower() in _HDF5_SUFFIXES:
+    if path.suffix.lower() in HDF5_SUFFIXES:
         import h5py
 
         try:
@@ -90,7 +90,7 @@ def _csv_pieces(path: Path, chunk_rows: int, usecols=None):
     """``(offset, columns)`` of consecutive pieces of a CSV table."""
     import pandas as pd
 
-    n_meta = _csv_meta(path)[1]
+    n_meta = csv_metadata(path)[1]
     pick = None if usecols is None else (lambda c: str(c).strip() in usecols)
     try:
         reader = pd.read_csv(
@@ -103,7 +103,7 @@ def _csv_pieces(path: Path, chunk_rows: int, usecols=None):
         )
         offset = 0
         for df in reader:
-            yield offset, _numeric_columns(path, df, _Where(n_meta + 2, offset))
+            yield offset, numeric_columns(path, df, RowNames(n_meta + 2, offset))
             offset += len(df)
     except (pd.errors.ParserError, pd.errors.EmptyDataError, ValueError) as exc:
         raise DataFormatError(path, None, f"not a readable CSV table: {exc}") from exc
@@ -131,21 +131,21 @@ def read_imu_chunks(
         As :func:`~imututorial.io.imu_table.read_imu_table`; a DataFormatError also for a
         recording that needs resampling or has duplicated rows.
     """
-    _check_options(nan, max_nan_run, jitter_tolerance, out_of_range)
+    check_options(nan, max_nan_run, jitter_tolerance, out_of_range)
     if isinstance(chunk_rows, bool) or not isinstance(chunk_rows, int) or chunk_rows < 2:
         raise ConfigurationError(f"chunk_rows must be a whole number ≥ 2, got {chunk_rows!r}")
     path = Path(path)
     if not path.is_file():
         raise DataNotFoundError(f"{path}: no such file")
     dt, time_repairs = _whole_time(path, chunk_rows, jitter_tolerance)
-    hdf5 = path.suffix.lower() in _HDF5_SUFFIXES
+    hdf5 = path.suffix.lower() in HDF5_SUFFIXES
     pieces = _hdf5_pieces(path, chunk_rows) if hdf5 else _csv_pieces(path, chunk_rows)
-    meta = _read_hdf5(path, slice(0, 0))[0] if hdf5 else _csv_meta(path)[0]
+    meta = read_hdf5_columns(path, slice(0, 0))[0] if hdf5 else csv_metadata(path)[0]
     for offset, cols in _no_short_tail(pieces):
-        where = _Where(None if hdf5 else _csv_meta(path)[1] + 2, offset)
+        where = RowNames(None if hdf5 else csv_metadata(path)[1] + 2, offset)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", DataRepairWarning)
-            piece = _validated(
+            piece = validated(
                 path, meta, cols, where, nan, max_nan_run, False, jitter_tolerance, out_of_range
             )
         repairs = [
@@ -176,7 +176,7 @@ def _no_short_tail(pieces):
 def _hdf5_pieces(path: Path, chunk_rows: int):
     n = count_rows(path)
     for a in range(0, n, chunk_rows):
-        _, cols, _ = _read_hdf5(path, slice(a, min(a + chunk_rows, n)))
+        _, cols, _ = read_hdf5_columns(path, slice(a, min(a + chunk_rows, n)))
         yield a, cols
 
 
@@ -185,9 +185,9 @@ def _whole_time(path: Path, chunk_rows: int, tolerance: float) -> tuple[float, l
     t = _time_column(path, chunk_rows)
     repairs: list[Repair] = []
     cols = {"time": t}
-    _, n_meta = (None, None) if path.suffix.lower() in _HDF5_SUFFIXES else _csv_meta(path)
-    where = _Where(None if n_meta is None else n_meta + 2)
-    dt = _check_time(path, where, cols, {}, False, tolerance, repairs)
+    _, n_meta = (None, None) if path.suffix.lower() in HDF5_SUFFIXES else csv_metadata(path)
+    where = RowNames(None if n_meta is None else n_meta + 2)
+    dt = check_time(path, where, cols, {}, False, tolerance, repairs)
     removed = [r for r in repairs if r.kind == "duplicate_rows_removed"]
     if removed:
         raise DataFormatError(

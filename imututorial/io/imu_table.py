@@ -125,7 +125,7 @@ _AXES = {"acc": "xyz", "gyro": "xyz", "mag": "xyz", "quat": "wxyz"}
 _COLUMN = re.compile(
     r"^(?P<unit>[A-Za-z0-9][A-Za-z0-9_\-]*?)_(?P<ch>acc|gyro|mag|quat)_(?P<ax>[wxyz0-3])$"
 )
-_HDF5_SUFFIXES = (".h5", ".hdf5")
+HDF5_SUFFIXES = (".h5", ".hdf5")
 #: ENU ← NWU (+90° about z) and ENU ← NED (180° about (1, 1, 0)/√2), scalar first.
 _Q_ENU_FROM = {
     "ENU": np.array([1.0, 0.0, 0.0, 0.0]),
@@ -195,7 +195,7 @@ class ImuTable:
 # --------------------------------------------------------------------------------------------
 # reading the raw columns
 # --------------------------------------------------------------------------------------------
-class _Where:
+class RowNames:
     """Row descriptions for messages: 0-based data rows (and CSV lines)."""
 
     def __init__(self, first_line: int | None, offset: int = 0):
@@ -210,19 +210,19 @@ class _Where:
         return text
 
 
-def _read_csv(path: Path) -> tuple[dict[str, str], dict[str, np.ndarray], _Where]:
+def _read_csv(path: Path) -> tuple[dict[str, str], dict[str, np.ndarray], RowNames]:
     import pandas as pd
 
-    meta, n_meta = _csv_meta(path)
+    meta, n_meta = csv_metadata(path)
     try:
         df = pd.read_csv(path, skiprows=n_meta, dtype=str, skipinitialspace=True)
     except (pd.errors.ParserError, pd.errors.EmptyDataError) as exc:
         raise DataFormatError(path, None, f"not a readable CSV table: {exc}") from exc
-    where = _Where(n_meta + 2)
-    return meta, _numeric_columns(path, df, where), where
+    where = RowNames(n_meta + 2)
+    return meta, numeric_columns(path, df, where), where
 
 
-def _csv_meta(path: Path) -> tuple[dict[str, str], int]:
+def csv_metadata(path: Path) -> tuple[dict[str, str], int]:
     """The ``# key: value`` lines before a CSV table's header, and how many lines they are."""
     meta: dict[str, str] = {}
     n_meta = 0
@@ -240,7 +240,7 @@ def _csv_meta(path: Path) -> tuple[dict[str, str], int]:
     return meta, n_meta
 
 
-def _numeric_columns(path: Path, df, where: _Where) -> dict[str, np.ndarray]:
+def numeric_columns(path: Path, df, where: RowNames) -> dict[str, np.ndarray]:
     """The columns of a CSV table read as text (``df``), as numbers (an error names the first
     cell that is not one)."""
     import pandas as pd
@@ -264,9 +264,9 @@ def _numeric_columns(path: Path, df, where: _Where) -> dict[str, np.ndarray]:
     return cols
 
 
-def _read_hdf5(
+def read_hdf5_columns(
     path: Path, rows: slice = slice(None)
-) -> tuple[dict[str, str], dict[str, np.ndarray], _Where]:
+) -> tuple[dict[str, str], dict[str, np.ndarray], RowNames]:
     """The metadata and columns of an HDF5 table, its ``rows`` only (default: all)."""
     import h5py
 
@@ -300,7 +300,7 @@ def _read_hdf5(
                     names = _quat_axes(path, f"{unit}/quat", order)
                 for j, ax in enumerate(names):
                     cols[f"{unit}_{ch}_{ax}"] = a[:, j]
-    return meta, cols, _Where(None, rows.start or 0)
+    return meta, cols, RowNames(None, rows.start or 0)
 
 
 def _quat_axes(path: Path, where: str, order: str) -> str:
@@ -434,7 +434,7 @@ def _nlerp(t: np.ndarray, q: np.ndarray, grid: np.ndarray) -> np.ndarray:
     return out / np.linalg.norm(out, axis=1, keepdims=True)
 
 
-def _check_time(path, where, cols, units, resample, tolerance, repairs):
+def check_time(path, where, cols, units, resample, tolerance, repairs):
     t = cols["time"]
     if not np.isfinite(t).all():
         rows = np.flatnonzero(~np.isfinite(t))
@@ -655,20 +655,20 @@ def read_imu_table(
     ConfigurationError
         An option value is not allowed.
     """
-    _check_options(nan, max_nan_run, jitter_tolerance, out_of_range)
+    check_options(nan, max_nan_run, jitter_tolerance, out_of_range)
     path = Path(path)
     if not path.is_file():
         raise DataNotFoundError(f"{path}: no such file")
-    if path.suffix.lower() in _HDF5_SUFFIXES:
-        meta, cols, where = _read_hdf5(path)
+    if path.suffix.lower() in HDF5_SUFFIXES:
+        meta, cols, where = read_hdf5_columns(path)
     else:
         meta, cols, where = _read_csv(path)
-    return _validated(
+    return validated(
         path, meta, cols, where, nan, max_nan_run, resample, jitter_tolerance, out_of_range
     )
 
 
-def _check_options(nan, max_nan_run, jitter_tolerance, out_of_range) -> None:
+def check_options(nan, max_nan_run, jitter_tolerance, out_of_range) -> None:
     if nan not in ("error", "interpolate"):
         raise ConfigurationError(f"nan must be 'error' or 'interpolate', not {nan!r}")
     if out_of_range not in ("interpolate", "error", "keep"):
@@ -681,7 +681,7 @@ def _check_options(nan, max_nan_run, jitter_tolerance, out_of_range) -> None:
         raise ConfigurationError(f"jitter_tolerance must be in (0, {GAP_FACTOR - 1})")
 
 
-def _validated(path, meta, cols, where, nan, max_nan_run, resample, jitter_tolerance, out_of_range):
+def validated(path, meta, cols, where, nan, max_nan_run, resample, jitter_tolerance, out_of_range):
     """The checks and repairs of the module docstring on the raw columns ``cols``."""
     units = _group_columns(path, cols, meta)
     n = cols["time"].size
@@ -691,9 +691,9 @@ def _validated(path, meta, cols, where, nan, max_nan_run, resample, jitter_toler
     repairs: list[Repair] = []
     sensor_cols = [c for ch in units.values() for k, v in ch.items() if k != "quat" for c in v]
     _check_nan(path, where, cols, sensor_cols, nan, max_nan_run, repairs)
-    dt = _check_time(path, where, cols, units, resample, jitter_tolerance, repairs)
+    dt = check_time(path, where, cols, units, resample, jitter_tolerance, repairs)
     if any(r.kind in ("resampled", "duplicate_rows_removed") for r in repairs):
-        where = _Where(None)  # rows no longer match the file's lines
+        where = RowNames(None)  # rows no longer match the file's lines
     t = cols["time"]
     out: dict[str, UnitSignals] = {}
     for unit, chans in units.items():
@@ -764,14 +764,14 @@ def table_from_arrays(
     optional, "quat": (n, 4) optional, w x y z}``; ``metadata`` as the file's (e.g.
     ``{"gyro_unit": "deg/s"}``); ``name`` stands for the file in messages.
     """
-    _check_options(nan, max_nan_run, jitter_tolerance, out_of_range)
+    check_options(nan, max_nan_run, jitter_tolerance, out_of_range)
     cols = {k: np.array(v) for k, v in _columns(time, units).items()}
     meta = {k: str(v) for k, v in (metadata or {}).items()}
-    return _validated(
+    return validated(
         Path(name),
         meta,
         cols,
-        _Where(None),
+        RowNames(None),
         nan,
         max_nan_run,
         resample,
@@ -806,7 +806,7 @@ def write_imu_table(
     t = cols["time"]
     meta = {"format": f"imututorial-imu-table {FORMAT_VERSION}", **dict(metadata or {})}
     path.parent.mkdir(parents=True, exist_ok=True)
-    if path.suffix.lower() in _HDF5_SUFFIXES:
+    if path.suffix.lower() in HDF5_SUFFIXES:
         import h5py
 
         fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)

@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 
 from imututorial.errors import ConfigurationError
+from imututorial.io.imu_stream import read_imu_chunks
 
 __all__ = ["STREAM_CHUNK_ROWS", "STREAM_ROWS", "StreamedTrack", "track_streamed"]
 
@@ -103,13 +104,12 @@ def track_streamed(
         As :func:`imututorial.io.imu_stream.read_imu_chunks`.
     """
     # lazy: the pipelines and the methods are slow to import
-    from imututorial.io.imu_stream import read_imu_chunks
     from imututorial.pipelines.tracking import (
-        _move_into_place,
-        _output_header,
-        _write_errors,
         calibrate_chain,
+        move_into_place,
+        output_header,
         track_chain,
+        write_errors,
     )
 
     out = Path(out)
@@ -147,9 +147,9 @@ def track_streamed(
         writer.close()
         rmse = {seg: _rmse(s) for seg, s in sums.items()}
         if rmse:
-            _write_errors(tmp / "errors.csv", _output_header(first, str(Path(data))), rmse)
+            write_errors(tmp / "errors.csv", output_header(first, str(Path(data))), rmse)
         names = sorted(p.name for p in tmp.iterdir())
-        _move_into_place(tmp, out)
+        move_into_place(tmp, out)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
@@ -172,21 +172,21 @@ class _Writer:
         import h5py
 
         from imututorial.pipelines.tracking import (
-            _ORIENTATION_COLUMNS,
-            _POSITION_COLUMNS,
-            _output_columns,
-            _output_header,
+            ORIENTATION_COLUMNS,
+            POSITION_COLUMNS,
+            output_columns,
+            output_header,
         )
 
-        self.columns = _output_columns
+        self.columns = output_columns
         self.fh = h5py.File(path, "w")
-        for k, v in _output_header(first, source).items():
+        for k, v in output_header(first, source).items():
             self.fh.attrs[k] = v
-        orient, pos = _output_columns(first)
+        orient, pos = output_columns(first)
         self.sets = {"time": self._dataset("time", None)}
         for name, cols, text in (
-            ("orientations", orient, _ORIENTATION_COLUMNS),
-            ("positions", pos, _POSITION_COLUMNS),
+            ("orientations", orient, ORIENTATION_COLUMNS),
+            ("positions", pos, POSITION_COLUMNS),
         ):
             if cols:
                 d = self._dataset(name, len(cols))

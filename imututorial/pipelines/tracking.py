@@ -704,19 +704,19 @@ def write_outputs(
     if out.exists() and not out.is_dir():
         raise ConfigurationError(f"{out} exists and is not a folder")
     out.parent.mkdir(parents=True, exist_ok=True)
-    header = _output_header(track, source)
+    header = output_header(track, source)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
     try:
-        orient, pos = _output_columns(track)
-        orient_head = {**header, "columns": _ORIENTATION_COLUMNS}
+        orient, pos = output_columns(track)
+        orient_head = {**header, "columns": ORIENTATION_COLUMNS}
         cols = {"time": track.time, **orient}
         (tmp / "orientations.csv").write_text(_csv(orient_head, cols), encoding="utf-8")
         if track.joints:
-            pos_head = {**header, "columns": _POSITION_COLUMNS}
+            pos_head = {**header, "columns": POSITION_COLUMNS}
             pos = {"time": track.time, **pos}
             (tmp / "positions.csv").write_text(_csv(pos_head, pos), encoding="utf-8")
         if track.rmse:
-            _write_errors(tmp / "errors.csv", header, track.rmse)
+            write_errors(tmp / "errors.csv", header, track.rmse)
         errs = {k: np.degrees(v["total"]) for k, v in track.errors.items()}
         save_chain_recording(
             tmp / "track.rrd",
@@ -728,7 +728,7 @@ def write_outputs(
             recording_name=f"track-{track.method}",
         )
         names = sorted(p.name for p in tmp.iterdir())
-        _move_into_place(tmp, out)
+        move_into_place(tmp, out)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
@@ -736,14 +736,14 @@ def write_outputs(
 
 
 #: The ``columns`` header line of ``orientations.csv`` (and of ``track.h5``'s orientations).
-_ORIENTATION_COLUMNS = (
+ORIENTATION_COLUMNS = (
     "<segment>_q*: unit -> world (w, x, y, z); <segment>_segment_q*: segment -> world"
 )
 #: The ``columns`` header line of ``positions.csv``.
-_POSITION_COLUMNS = "distal joint of each segment, m, root at origin"
+POSITION_COLUMNS = "distal joint of each segment, m, root at origin"
 
 
-def _output_header(track: ChainTrack, source: str) -> dict[str, str]:
+def output_header(track: ChainTrack, source: str) -> dict[str, str]:
     """The ``# key: value`` lines every output file of ``track`` starts with."""
     header = {
         "method": track.method,
@@ -757,7 +757,7 @@ def _output_header(track: ChainTrack, source: str) -> dict[str, str]:
     return header
 
 
-def _output_columns(track: ChainTrack) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+def output_columns(track: ChainTrack) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
     """The columns of ``orientations.csv`` and ``positions.csv`` (without ``time``)."""
     orient: dict[str, np.ndarray] = {}
     for name, q in track.q_world_sensor.items():
@@ -773,7 +773,7 @@ def _output_columns(track: ChainTrack) -> tuple[dict[str, np.ndarray], dict[str,
     return orient, pos
 
 
-def _write_errors(
+def write_errors(
     path: Path, header: Mapping[str, str], rmse: Mapping[str, Mapping[str, float]]
 ) -> None:
     """``errors.csv``: the RMSE per segment under ``header``."""
@@ -790,7 +790,7 @@ def _write_errors(
     path.write_text(text, encoding="utf-8")
 
 
-def _move_into_place(tmp: Path, out: Path) -> None:
+def move_into_place(tmp: Path, out: Path) -> None:
     """Move the complete folder ``tmp`` to ``out``, replacing an ``out`` as a whole."""
     if out.exists():
         old = out.with_name(f".{out.name}.old")

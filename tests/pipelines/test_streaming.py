@@ -18,9 +18,9 @@ from imututorial.io.imu_stream import count_rows, read_imu_chunks
 from imututorial.io.imu_table import read_imu_table, write_imu_table
 from imututorial.pipelines.streaming import track_streamed
 from imututorial.pipelines.tracking import (
-    _output_columns,
     calibrate_chain,
     method_params,
+    output_columns,
     track_chain,
 )
 from imututorial.rotations import quaternion as quat
@@ -71,7 +71,7 @@ def _whole(path: Path, method: str):
     table = read_imu_table(path)
     chain = chain_from_dict(CHAIN)
     res = track_chain(table, chain, calibrate_chain(table, chain), method)
-    return res, _output_columns(res)
+    return res, output_columns(res)
 
 
 @pytest.mark.parametrize("method", ["m1", "m2", "m3-pure", "m3-perfect", "m4", "m5"])
