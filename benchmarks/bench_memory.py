@@ -12,7 +12,7 @@ Usage::
 peak resident set size of the call (Linux's ``VmHWM`` reset just before it), beside the bytes
 of the arrays it returns, with ``chunk_samples=None`` (one piece: every intermediate array
 spans the run) and with the default :data:`imututorial.methods.base.CHUNK_SAMPLES`. Prints and
-writes ``memory.csv`` into ``--out``.
+writes ``memory_<minutes>min.csv`` into ``--out`` (``--chunked-only``: the chunked calls alone).
 
 **The long run** (``--cli-hours``): a synthetic recording of that many hours at 100 Hz (the
 twin arm's two units, the 30-s run tiled, written chunk by chunk into an HDF5 table in a
@@ -88,7 +88,9 @@ def _child(args: list[str], timeout: float) -> dict:
     return json.loads(line.removeprefix("MEM "))
 
 
-def per_method(minutes: float, methods: list[str] | None, out: Path) -> pd.DataFrame:
+def per_method(
+    minutes: float, methods: list[str] | None, out: Path, chunked_only: bool = False
+) -> pd.DataFrame:
     from tqdm.auto import tqdm
 
     from imututorial.methods import METHODS
@@ -110,7 +112,8 @@ def per_method(minutes: float, methods: list[str] | None, out: Path) -> pd.DataF
         ]
         for name, preset in tqdm(tasks, desc="memory", unit="preset"):
             row = {"method": name, "preset": preset, "samples": n}
-            for label, chunk in (("one_piece", "none"), ("chunked", str(CHUNK_SAMPLES))):
+            modes = [("one_piece", "none"), ("chunked", str(CHUNK_SAMPLES))]
+            for label, chunk in modes[1:] if chunked_only else modes:
                 r = _child([name, preset, str(n), str(path), chunk], timeout=3600)
                 row[f"{label}_peak_MB"] = r["growth"] / 2**20
                 row[f"{label}_B_per_sample"] = r["growth"] / n
@@ -122,7 +125,7 @@ def per_method(minutes: float, methods: list[str] | None, out: Path) -> pd.DataF
             rows.append(row)
     df = pd.DataFrame(rows)
     out.mkdir(parents=True, exist_ok=True)
-    (out / "memory.csv").write_text(df.to_csv(index=False), encoding="utf-8")
+    (out / f"memory_{minutes:g}min.csv").write_text(df.to_csv(index=False), encoding="utf-8")
     return df
 
 
@@ -130,6 +133,7 @@ def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--minutes", type=float, default=10.0, help="per-method run length")
     p.add_argument("--methods", nargs="*", help="only these registry names")
+    p.add_argument("--chunked-only", action="store_true", help="skip the one-piece calls")
     p.add_argument("--cli-hours", type=float, help="the long imututorial track run instead")
     p.add_argument("--cli-method", default="m3-pure", help="--cli-hours: the method")
     p.add_argument(
@@ -142,7 +146,7 @@ def main(argv: list[str] | None = None) -> None:
     if args.cli_hours:
         df = long_run(args.cli_hours, args.cli_method, out, args.whole_hours)
     else:
-        df = per_method(args.minutes, args.methods, out)
+        df = per_method(args.minutes, args.methods, out, args.chunked_only)
     print(df.to_string(index=False, float_format=lambda v: f"{v:.3g}"))
 
 
