@@ -55,10 +55,10 @@ ENGINES = ("fast", "filterpy")
 
 #: Samples of work per chunk of a causal ``track`` (:func:`track_in_chunks`): a memory bound,
 #: not a window of the protocol (a chunk continues from the previous one's state, so the
-#: outputs do not depend on it). At 16384 samples the largest method's per-chunk arrays
-#: (method 5, about 2 kB per sample beyond its outputs) stay near 35 MB, and the per-chunk
-#: setup (a few ms) costs the cheapest methods (1-3) under 10 % of their work; at 4096 it cost
-#: them 18-36 %.
+#: outputs do not depend on it). At 16384 samples a call's peak exceeds its outputs by a
+#: constant of 20-110 MB (methods 1-3 the least, method 6 sliding the most;
+#: ``benchmarks/bench_memory.py``), and the per-chunk setup (a few ms) costs the cheapest
+#: methods (1-3) under 10 % of their work; at 4096 it cost them 18-36 %.
 CHUNK_SAMPLES = 16384
 
 
