@@ -130,7 +130,7 @@ _AXES = {"acc": "xyz", "gyro": "xyz", "mag": "xyz", "quat": "wxyz"}
 _COLUMN = re.compile(
     r"^(?P<unit>[A-Za-z0-9][A-Za-z0-9_\-]*?)_(?P<ch>acc|gyro|mag|quat)_(?P<ax>[wxyz0-3])$"
 )
-_HDF5_SUFFIXES = (".h5", ".hdf5")
+HDF5_SUFFIXES = (".h5", ".hdf5")
 #: ENU ← NWU (+90° about z) and ENU ← NED (180° about (1, 1, 0)/√2), scalar first.
 _Q_ENU_FROM = {
     "ENU": np.array([1.0, 0.0, 0.0, 0.0]),
@@ -200,23 +200,36 @@ class ImuTable:
 # --------------------------------------------------------------------------------------------
 # reading the raw columns
 # --------------------------------------------------------------------------------------------
-class _Where:
+class RowNames:
     """Row descriptions for messages: 0-based data rows (and CSV lines)."""
 
-    def __init__(self, first_line: int | None):
+    def __init__(self, first_line: int | None, offset: int = 0):
         self.first_line = first_line
+        self.offset = offset  # the file's row of a piece's row 0 (a streamed read)
 
     def rows(self, rows) -> str:
-        rows = np.asarray(rows).ravel()
+        rows = np.asarray(rows).ravel() + self.offset
         text = f"0-based row(s) {describe_rows(rows)}"
         if self.first_line is not None and rows.size:
             text += f"; file line {int(rows[0]) + self.first_line}"
         return text
 
 
-def _read_csv(path: Path) -> tuple[dict[str, str], dict[str, np.ndarray], _Where]:
+def _read_csv(path: Path) -> tuple[dict[str, str], dict[str, np.ndarray], RowNames]:
     import pandas as pd
 
+    meta, n_meta = csv_metadata(path)
+    check_separators(path, n_meta)
+    try:
+        df = pd.read_csv(path, skiprows=n_meta, dtype=str, skipinitialspace=True)
+    except (pd.errors.ParserError, pd.errors.EmptyDataError) as exc:
+        raise DataFormatError(path, None, f"not a readable CSV table: {exc}") from exc
+    where = RowNames(n_meta + 2)
+    return meta, numeric_columns(path, df, where), where
+
+
+def csv_metadata(path: Path) -> tuple[dict[str, str], int]:
+    """The ``# key: value`` lines before a CSV table's header, and how many lines they are."""
     meta: dict[str, str] = {}
     n_meta = 0
     try:
@@ -230,12 +243,14 @@ def _read_csv(path: Path) -> tuple[dict[str, str], dict[str, np.ndarray], _Where
                     meta[key.strip()] = value.strip()
     except UnicodeDecodeError as exc:
         raise DataFormatError(path, None, "not a UTF-8 text (CSV) file") from exc
-    _check_separators(path, n_meta)
-    try:
-        df = pd.read_csv(path, skiprows=n_meta, dtype=str, skipinitialspace=True)
-    except (pd.errors.ParserError, pd.errors.EmptyDataError) as exc:
-        raise DataFormatError(path, None, f"not a readable CSV table: {exc}") from exc
-    where = _Where(n_meta + 2)
+    return meta, n_meta
+
+
+def numeric_columns(path: Path, df, where: RowNames) -> dict[str, np.ndarray]:
+    """The columns of a CSV table read as text (``df``), as numbers (an error names the first
+    cell that is not one)."""
+    import pandas as pd
+
     cols: dict[str, np.ndarray] = {}
     for name in df.columns:
         text = df[name].str.strip()
@@ -252,10 +267,10 @@ def _read_csv(path: Path) -> tuple[dict[str, str], dict[str, np.ndarray], _Where
         v[text.str.lower().isin(["inf"]).to_numpy()] = np.inf
         v[text.str.lower().isin(["-inf"]).to_numpy()] = -np.inf
         cols[str(name).strip()] = v
-    return meta, cols, where
+    return cols
 
 
-def _check_separators(path: Path, n_meta: int) -> None:
+def check_separators(path: Path, n_meta: int) -> None:
     """One clear line for a table written with another locale's conventions: columns
     separated by ``;`` or tabs, or decimal commas (more fields in a row than in the header)."""
     with path.open("r", encoding="utf-8") as fh:
@@ -283,7 +298,10 @@ def _check_separators(path: Path, n_meta: int) -> None:
             )
 
 
-def _read_hdf5(path: Path) -> tuple[dict[str, str], dict[str, np.ndarray], _Where]:
+def read_hdf5_columns(
+    path: Path, rows: slice = slice(None)
+) -> tuple[dict[str, str], dict[str, np.ndarray], RowNames]:
+    """The metadata and columns of an HDF5 table, its ``rows`` only (default: all)."""
     import h5py
 
     try:
@@ -295,7 +313,7 @@ def _read_hdf5(path: Path) -> tuple[dict[str, str], dict[str, np.ndarray], _Wher
         meta = {k: (v.decode() if isinstance(v, bytes) else str(v)) for k, v in fh.attrs.items()}
         if "time" not in fh or not isinstance(fh["time"], h5py.Dataset):
             raise DataFormatError(path, "time", "missing: expected a dataset 'time' (n,) in s")
-        cols["time"] = np.asarray(fh["time"][()], dtype=float).ravel()
+        cols["time"] = np.asarray(fh["time"][rows], dtype=float).ravel()
         for unit, grp in fh.items():
             if unit == "time":
                 continue
@@ -304,7 +322,7 @@ def _read_hdf5(path: Path) -> tuple[dict[str, str], dict[str, np.ndarray], _Wher
             for ch, axes in _AXES.items():
                 if ch not in grp:
                     continue
-                a = np.asarray(grp[ch][()])
+                a = np.asarray(grp[ch][rows])
                 if a.dtype.kind not in "fiu" or a.ndim != 2 or a.shape[1] != len(axes):
                     raise DataFormatError(
                         path, f"{unit}/{ch}", f"expected a numeric (n, {len(axes)}) dataset"
@@ -316,7 +334,7 @@ def _read_hdf5(path: Path) -> tuple[dict[str, str], dict[str, np.ndarray], _Wher
                     names = _quat_axes(path, f"{unit}/quat", order)
                 for j, ax in enumerate(names):
                     cols[f"{unit}_{ch}_{ax}"] = a[:, j]
-    return meta, cols, _Where(None)
+    return meta, cols, RowNames(None, rows.start or 0)
 
 
 def _quat_axes(path: Path, where: str, order: str) -> str:
@@ -450,7 +468,7 @@ def _nlerp(t: np.ndarray, q: np.ndarray, grid: np.ndarray) -> np.ndarray:
     return out / np.linalg.norm(out, axis=1, keepdims=True)
 
 
-def _check_time(path, where, cols, units, resample, tolerance, repairs):
+def check_time(path, where, cols, units, resample, tolerance, repairs):
     t = cols["time"]
     if not np.isfinite(t).all():
         rows = np.flatnonzero(~np.isfinite(t))
@@ -666,20 +684,20 @@ def read_imu_table(
     ConfigurationError
         An option value is not allowed.
     """
-    _check_options(nan, max_nan_run, jitter_tolerance, out_of_range)
+    check_options(nan, max_nan_run, jitter_tolerance, out_of_range)
     path = Path(path)
     if not path.is_file():
         raise DataNotFoundError(f"{path}: no such file")
-    if path.suffix.lower() in _HDF5_SUFFIXES:
-        meta, cols, where = _read_hdf5(path)
+    if path.suffix.lower() in HDF5_SUFFIXES:
+        meta, cols, where = read_hdf5_columns(path)
     else:
         meta, cols, where = _read_csv(path)
-    return _validated(
+    return validated(
         path, meta, cols, where, nan, max_nan_run, resample, jitter_tolerance, out_of_range
     )
 
 
-def _check_options(nan, max_nan_run, jitter_tolerance, out_of_range) -> None:
+def check_options(nan, max_nan_run, jitter_tolerance, out_of_range) -> None:
     if nan not in ("error", "interpolate"):
         raise ConfigurationError(f"nan must be 'error' or 'interpolate', not {nan!r}")
     if out_of_range not in ("interpolate", "error", "keep"):
@@ -692,7 +710,7 @@ def _check_options(nan, max_nan_run, jitter_tolerance, out_of_range) -> None:
         raise ConfigurationError(f"jitter_tolerance must be in (0, {GAP_FACTOR - 1})")
 
 
-def _validated(path, meta, cols, where, nan, max_nan_run, resample, jitter_tolerance, out_of_range):
+def validated(path, meta, cols, where, nan, max_nan_run, resample, jitter_tolerance, out_of_range):
     """The checks and repairs of the module docstring on the raw columns ``cols``."""
     units = _group_columns(path, cols, meta)
     n = cols["time"].size
@@ -702,9 +720,9 @@ def _validated(path, meta, cols, where, nan, max_nan_run, resample, jitter_toler
     repairs: list[Repair] = []
     sensor_cols = [c for ch in units.values() for k, v in ch.items() if k != "quat" for c in v]
     _check_nan(path, where, cols, sensor_cols, nan, max_nan_run, repairs)
-    dt = _check_time(path, where, cols, units, resample, jitter_tolerance, repairs)
+    dt = check_time(path, where, cols, units, resample, jitter_tolerance, repairs)
     if any(r.kind in ("resampled", "duplicate_rows_removed") for r in repairs):
-        where = _Where(None)  # rows no longer match the file's lines
+        where = RowNames(None)  # rows no longer match the file's lines
     t = cols["time"]
     out: dict[str, UnitSignals] = {}
     for unit, chans in units.items():
@@ -779,14 +797,14 @@ def table_from_arrays(
     optional, "quat": (n, 4) optional, w x y z}``; ``metadata`` as the file's (e.g.
     ``{"gyro_unit": "deg/s"}``); ``name`` stands for the file in messages.
     """
-    _check_options(nan, max_nan_run, jitter_tolerance, out_of_range)
+    check_options(nan, max_nan_run, jitter_tolerance, out_of_range)
     cols = {k: np.array(v) for k, v in _columns(time, units).items()}
     meta = {k: str(v) for k, v in (metadata or {}).items()}
-    return _validated(
+    return validated(
         Path(name),
         meta,
         cols,
-        _Where(None),
+        RowNames(None),
         nan,
         max_nan_run,
         resample,
@@ -821,7 +839,7 @@ def write_imu_table(
     t = cols["time"]
     meta = {"format": f"imututorial-imu-table {FORMAT_VERSION}", **dict(metadata or {})}
     path.parent.mkdir(parents=True, exist_ok=True)
-    if path.suffix.lower() in _HDF5_SUFFIXES:
+    if path.suffix.lower() in HDF5_SUFFIXES:
         import h5py
 
         fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
