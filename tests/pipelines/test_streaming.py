@@ -82,7 +82,11 @@ def test_streamed_equals_whole(recording: Path, tmp_path: Path, method: str) -> 
         recording, chain_from_dict(CHAIN), method, method_params(method), out, chunk_rows=PIECE
     )
     assert done.n_samples == N
-    assert sorted(p.name for p in out.iterdir()) == ["errors.csv", "track.h5"]
+    assert sorted(p.name for p in out.iterdir()) == [
+        "errors.csv",
+        "imututorial-manifest.json",
+        "track.h5",
+    ]
     with h5py.File(out / "track.h5", "r") as fh:
         np.testing.assert_array_equal(fh["time"][()], res.time)
         assert list(fh["orientations"].attrs["columns"]) == list(orient)
@@ -133,7 +137,11 @@ def test_the_command_streams_on_request(recording: Path, tmp_path: Path, capsys)
     printed = capsys.readouterr().out
     assert f"{N} samples at 100 Hz" in printed and "streamed" in printed
     assert "lower: RMSE total" in printed
-    assert sorted(p.name for p in out.iterdir()) == ["errors.csv", "track.h5"]
+    assert sorted(p.name for p in out.iterdir()) == [
+        "errors.csv",
+        "imututorial-manifest.json",
+        "track.h5",
+    ]
     whole = tmp_path / "whole"
     assert (
         cli.main(["track", "--data", str(recording), "--chain", str(chain), "--out", str(whole)])
