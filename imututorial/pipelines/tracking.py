@@ -790,4 +790,3 @@ def write_errors(
     rows = [{"segment": k, **dict(v)} for k, v in rmse.items()]
     text += pd.DataFrame(rows).to_csv(index=False)
     path.write_text(text, encoding="utf-8")
-
