@@ -691,6 +691,8 @@ def plot_tornado(result: BudgetResult, reference: str = "vicon", methods=None):
     to ``ideal`` (right, +ΔE), sorted by the first."""
     import matplotlib.pyplot as plt
 
+    from imututorial.viz.palette import NEUTRAL, color_for
+
     real = _run_averaged(result, reference, "realistic")
     ideal = _run_averaged(result, reference, "ideal")
     labels = list(dict.fromkeys(result.deltas.method))
@@ -704,9 +706,18 @@ def plot_tornado(result: BudgetResult, reference: str = "vicon", methods=None):
         r = r.sort_values("dE_mean_mm")
         i = i.loc[r.index]
         y = np.arange(len(r))
-        ax.barh(y, -r.dE_mean_mm, xerr=r.dE_sd_mm, color="tab:blue", label="removed from realistic")
-        ax.barh(y, i.dE_mean_mm, xerr=i.dE_sd_mm, color="tab:orange", label="added to ideal")
-        ax.axvline(0.0, color="0.2", lw=0.8)
+        c = color_for(m)
+        ax.barh(y, -r.dE_mean_mm, xerr=r.dE_sd_mm, color=c, label="removed from realistic")
+        ax.barh(
+            y,
+            i.dE_mean_mm,
+            xerr=i.dE_sd_mm,
+            color=c,
+            alpha=0.45,
+            hatch="//",
+            label="added to ideal",
+        )
+        ax.axvline(0.0, color=NEUTRAL, lw=0.8)
         ax.set_yticks(y, r.index if ax is axes[0][0] else [""] * len(y))
         ax.set_title(f"method {m}")
         ax.set_xlabel(f"change of E (mm), vs {reference} wrist")

@@ -30,6 +30,7 @@ from imututorial.errors import ConfigurationError, DataNotFoundError
 from imututorial.evaluation.experiment import WristEvaluation
 from imututorial.io.recording import Session
 from imututorial.rotations.quaternion import rotate
+from imututorial.viz.palette import CATEGORICAL, rgb_for
 
 # rerun is imported inside the functions that write a recording (or its blueprint), not here:
 # it takes about 1.5 s to import, which a page that only embeds a recording (``viewer``,
@@ -46,15 +47,8 @@ __all__ = [
     "viewer",
 ]
 
-_COLORS = {
-    "Vicon": (20, 20, 20),
-    "1": (31, 119, 180),
-    "2": (255, 127, 14),
-    "3-pure": (44, 160, 44),
-    "3-perfect": (188, 189, 34),
-    "4": (214, 39, 40),
-    "5": (148, 103, 189),
-}
+#: The series' colours (r, g, b), from the book's palette (imututorial.viz.palette).
+_COLORS = {key: rgb_for(key) for key in ("Vicon", "1", "2", "3-pure", "3-perfect", "4", "5", "6")}
 
 
 # ------------------------------------------------------------------------ blueprints
@@ -187,7 +181,7 @@ def save_wrist_recording(
         rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
         trail = max(1, round(trail_s / DT))
         for name, (color_key, xyz) in tracks.items():
-            color = _COLORS.get(color_key, (128, 128, 128))
+            color = rgb_for(color_key, (128, 128, 128))
             rec.log(
                 f"world/{name}/path",
                 rr.LineStrips3D([xyz], colors=[color], radii=0.001),
@@ -208,9 +202,7 @@ def save_wrist_recording(
             samples = ev.samples
             rec.log(
                 f"errors/method_{label}",
-                rr.SeriesLines(
-                    colors=[_COLORS.get(label, (128, 128, 128))], names=[f"method {label}"]
-                ),
+                rr.SeriesLines(colors=[rgb_for(label, (128, 128, 128))], names=[f"method {label}"]),
                 static=True,
             )
             rec.send_columns(
@@ -594,7 +586,7 @@ def save_arm_recording(
 
 def _arm_color(label: str) -> tuple[int, int, int]:
     """The colour of a method's arm (the reference's: Vicon's)."""
-    return _COLORS.get("Vicon" if label == "reference" else label, (128, 128, 128))
+    return rgb_for(label, (128, 128, 128))
 
 
 def _log_arm(rec, rr, label: str, elbow, wrist, t: np.ndarray, step: int) -> None:
@@ -727,7 +719,7 @@ def save_chain_recording(
 
 
 #: Colours of the chain's links (tab10).
-_PALETTE = np.array([(31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189)])
+_PALETTE = np.array([[int(c[i : i + 2], 16) for i in (1, 3, 5)] for c in CATEGORICAL])
 
 
 # ---------------------------------------------------------------- viewer in the book

@@ -76,6 +76,8 @@ def plot_population(result, reference: str = "vicon", preset: str | None = None)
     """
     import matplotlib.pyplot as plt
 
+    from imututorial.viz.palette import LIGHT, NEUTRAL, color_for
+
     if reference not in REFERENCES:
         raise ConfigurationError(f"reference {reference!r}: expected one of {REFERENCES}")
     df = result.per_subject[result.per_subject.reference == reference]
@@ -95,10 +97,11 @@ def plot_population(result, reference: str = "vicon", preset: str | None = None)
     for ax, run in zip(axes[0], runs, strict=True):
         tab = summ[summ.run == run]
         x = np.arange(len(tab))
-        ax.bar(x, tab.E_mm_mean, yerr=tab.E_mm_sd, color="0.85", edgecolor="0.3", capsize=3)
+        ax.bar(x, tab.E_mm_mean, yerr=tab.E_mm_sd, color=LIGHT, edgecolor=NEUTRAL, capsize=3)
         for k, method in enumerate(tab.method):
             e = df[(df.run == run) & (df.method == method)].E_mm.to_numpy()
-            ax.plot(np.full(e.size, x[k]) + np.linspace(-0.15, 0.15, e.size), e, ".", ms=4)
+            jitter = np.linspace(-0.15, 0.15, e.size)
+            ax.plot(x[k] + jitter, e, ".", ms=4, color=color_for(method))
         ax.set_xticks(x, tab.method, rotation=30, ha="right", rotation_mode="anchor")
         ax.set_xlabel("method")
         ax.set_title(run if preset is None else f"{run} ({preset} preset)")
