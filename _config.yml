@@ -71,6 +71,8 @@ sphinx:
     # parallel just before by `python -m imututorial.booktools.execute`; without it, force.
     - imututorial.booktools.execute
   config:
+    # Figures, tables and equations numbered (per chapter: html.use_multitoc_numbering).
+    numfig: true
     # autosummary writes one page per module into book/_api (git-ignored) at every build.
     autosummary_generate: true
     templates_path:
