@@ -38,18 +38,26 @@ parse:
 bibtex_bibfiles:
   - book/references.bib
 
+# The one URL of the repository: it drives the repository button and the launch buttons
+# (Binder, Colab), which stay hidden while it is empty (imututorial.booktools.reader).
+repository:
+  url: ""
+  branch: main
+
 html:
   use_issues_button: false
-  use_repository_button: false
+  use_repository_button: true
   use_edit_page_button: false
+  # .md source, .pdf (print) and the chapter as a .ipynb (written at build with jupytext)
+  use_download_button: true
   use_multitoc_numbering: true
   home_page_in_navbar: true
   extra_footer: "Every number in this book is computed when the book is built."
 
 launch_buttons:
   notebook_interface: classic
-  binderhub_url: ""
-  colab_url: ""
+  binderhub_url: "https://mybinder.org"
+  colab_url: "https://colab.research.google.com"
   thebe: false
 
 latex:
@@ -67,6 +75,9 @@ sphinx:
     - imututorial.booktools.viewer
     # Pages load without console errors (duplicate thebe script, empty theme mode).
     - imututorial.booktools.pages
+    # Each chapter as a .ipynb download, the repository and launch buttons from one URL,
+    # the palette of the plots in every page.
+    - imututorial.booktools.reader
     # With IMUTUTORIAL_BOOK_EXECUTED set (make book, make test): the chapters executed in
     # parallel just before by `python -m imututorial.booktools.execute`; without it, force.
     - imututorial.booktools.execute

@@ -10,8 +10,8 @@ silently different from the one on disk.
 Plausible ranges
     A sample whose magnitude on any axis exceeds a unit's full scale cannot be a measurement:
     it is a transmission or parsing error, and a single such sample spoils a whole run of a
-    filter that integrates the gyroscope (issue 10 reports a 10⁶ rad/s sample raising method
-    3's wrist error on the twin's EFE run from 26 to 86 mm, unannounced). The limits are
+    filter that integrates the gyroscope (one 10⁶ rad/s sample raised method 3's wrist error
+    on the twin's EFE run from 26 to 86 mm, unannounced). The limits are
     the largest full scales in common use for body-worn MEMS units, so they flag only what no
     such unit can report (the paper does not name the model of its units, so no datasheet of
     theirs gives a narrower range):

@@ -1,4 +1,4 @@
-"""The error budget of the paper's Sec. 4.3.4, quantified on the twin population (issue 13).
+"""The error budget of the paper's Sec. 4.3.4, quantified on the twin population.
 
 The paper lists the error sources it could not separate — sensor-to-segment calibration, soft
 tissue, magnetic disturbance, the body model and the Vicon reference. The twin
@@ -828,7 +828,7 @@ def write_budget(result: BudgetResult, out_dir: str | Path) -> list[Path]:
     package = {
         "profile": "tabular-data-package",
         "name": "imututorial-error-budget",
-        "description": "The error budget of imututorial.pipelines.budget (issue 13): "
+        "description": "The error budget of imututorial.pipelines.budget: "
         + json.dumps(result.settings, default=str),
         "resources": [
             {

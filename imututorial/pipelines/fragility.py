@@ -1,5 +1,5 @@
 """How fragile the published numbers are: E and C of the stored results under other analysis
-choices (issue 13, item 3).
+choices.
 
 The paper's Table 1 (EFE column) and Table 2 for methods 4 and 5 follow from the stored wrist
 trajectories and the Vicon record through a handful of choices the paper mentions only in
