@@ -15,6 +15,14 @@ a 127.0.0.1 HTTP server in a thread. Every request to any other host is recorded
   and two consecutive ones are equal: the viewer plays the recording back, and is paused)
   runs on two pages only, a method chapter and the paper-numbers chapter; their screenshots
   are written to ``_build/screenshots/``;
+* every page reads like a book (checked in the same visit): every image of a cell's output is
+  in a numbered figure with a caption; the page carries the plots' palette
+  (``<meta name="imututorial-palette">``, imututorial.booktools.reader) and no two series share
+  a colour; no table and no display equation is wider than the text column at 1366 px; the page
+  is no wider than a 390-px phone screen (the viewport is narrowed in the same visit and the
+  layout awaited with two animation frames); a chapter with code offers its ``.ipynb``, which
+  downloads as a notebook (nbformat parses and validates it); and no text refers to the
+  project's internals (``issue 13``, "our machines");
 * the search page finds "QUEST".
 
 Without ``_build/html`` the tests skip (fail when the environment variable ``CI`` is set: CI
@@ -39,7 +47,7 @@ from urllib.parse import parse_qs, urlsplit
 import numpy as np
 import pytest
 
-from imututorial.viz.rerun import _COLORS
+from imututorial.viz.palette import rgb_for
 from tests.conftest import ROOT
 
 pytestmark = pytest.mark.browser
@@ -78,7 +86,13 @@ DRAW_TIMEOUT_S = 90.0
 #: interface has none (its blue selection highlight is 44 away from the nearest, and the
 #: blueprint collapses the side panels anyway). Measured: an empty recording 0, method 1 >500.
 MIN_COLOURED_PIXELS = 150
-PALETTE = np.array([c for k, c in _COLORS.items() if k != "Vicon"], dtype=float)
+PALETTE = np.array(
+    [rgb_for(k) for k in ("1", "2", "3-pure", "3-perfect", "4", "5", "6")], dtype=float
+)
+#: The width of the desktop check (tables, equations) and of the phone check.
+DESKTOP_PX, PHONE_PX = 1366, 390
+#: Text that refers to the project's own bookkeeping instead of speaking to a reader.
+INTERNAL = re.compile(r"\bissues?[ \t]+#?\d+|\bour machines?\b", re.IGNORECASE)
 GLUE_LEFTOVER = re.compile(r"\{glue(?::\w+)?\}|:glue:|glue:text")
 
 REPORT: dict = {"pages": {}, "viewers": {}, "retried": {}}
@@ -156,7 +170,7 @@ class Visit:
 
     def __init__(self, browser, base: str):
         self.base = base
-        self.context = browser.new_context(viewport={"width": 1280, "height": 900})
+        self.context = browser.new_context(viewport={"width": DESKTOP_PX, "height": 900})
         self.page = self.context.new_page()
         self.requests: list[str] = []
         self.foreign: list[str] = []
@@ -241,14 +255,82 @@ def _inspect(visit: Visit, path: str, built: Path) -> dict:
         }""",
         PAGE_TIMEOUT_MS,
     )
+    body = page.inner_text("body")
     return {
         "has_math": has_math,
         "math": page.locator("mjx-container").count(),
         "images": page.evaluate("() => document.images.length"),
         "broken": broken,
-        "leftover": GLUE_LEFTOVER.findall(page.inner_text("body")),
+        "leftover": GLUE_LEFTOVER.findall(body),
+        "internal": sorted(set(INTERNAL.findall(body))),
+        **page.evaluate(_BOOK_JS),
+        "notebook": _notebook(visit, path, source),
+        "phone": _phone_width(page),
         **visit.findings(),
     }
+
+
+#: Figures, palette and widths at the desktop width, read in the page.
+_BOOK_JS = """() => {
+    const art = document.querySelector("article.bd-article") || document.body;
+    const cs = getComputedStyle(art);
+    const column = art.clientWidth - parseFloat(cs.paddingLeft) - parseFloat(cs.paddingRight);
+    const outputs = Array.from(art.querySelectorAll(".cell_output img"));
+    const uncaptioned = outputs.filter(i => {
+        const f = i.closest("figure");
+        return !(f && f.querySelector("figcaption"));
+    }).map(i => i.getAttribute("src"));
+    const figures = Array.from(art.querySelectorAll("figure"));
+    const unnumbered = figures.filter(f => !f.querySelector("figcaption .caption-number"))
+        .map(f => f.id || "(no id)");
+    const wide = sel => Array.from(art.querySelectorAll(sel))
+        .map(e => Math.round(e.getBoundingClientRect().width))
+        .filter(w => w > column + 1);
+    const meta = document.querySelector('meta[name="imututorial-palette"]');
+    return {
+        "figures": figures.length,
+        "uncaptioned": uncaptioned,
+        "unnumbered": unnumbered,
+        "column_px": Math.round(column),
+        "wide_tables": wide("table"),
+        "wide_equations": wide('mjx-container[display="true"] > mjx-math'),
+        "palette": meta ? meta.content : null,
+        "has_code": art.querySelector("div.cell") !== null,
+    };
+}"""
+
+
+def _phone_width(page) -> int:
+    """The page's width (px) once the viewport is a phone's and the layout has followed."""
+    page.set_viewport_size({"width": PHONE_PX, "height": 844})
+    width = page.evaluate(
+        """async () => {
+            await new Promise(r => requestAnimationFrame(() => requestAnimationFrame(r)));
+            return document.documentElement.scrollWidth;
+        }"""
+    )
+    page.set_viewport_size({"width": DESKTOP_PX, "height": 900})
+    return width
+
+
+def _notebook(visit: Visit, path: str, source: str):
+    """The page's ``.ipynb`` download, fetched and parsed: None without a link, else the
+    number of cells (or the error)."""
+    import nbformat
+
+    links = re.findall(r'href="([^"]+\.ipynb)"', source)
+    if not links:
+        return None
+    url = f"{visit.base}/{(Path(path).parent / links[0]).as_posix()}"
+    response = visit.page.request.get(url)
+    if response.status != 200:
+        return f"HTTP {response.status} for {links[0]}"
+    try:
+        notebook = nbformat.reads(response.text(), as_version=4)
+        nbformat.validate(notebook)
+    except Exception as exc:  # reported by test_page
+        return f"{links[0]}: {type(exc).__name__}: {exc}"
+    return len(notebook.cells)
 
 
 def _load_viewer(visit: Visit, path: str, built: Path, k: int):
@@ -381,8 +463,29 @@ def test_page(path, page_checks):
     )
     if check["has_math"]:
         assert check["math"] > 0, f"{path}: math in the source but nothing typeset"
-    keys = ("seconds", "math", "images", "requests")
+    _assert_reads_like_a_book(path, check)
+    keys = ("seconds", "math", "images", "requests", "figures", "notebook", "phone")
     REPORT["pages"][path] = {k: check[k] for k in keys}
+
+
+def _assert_reads_like_a_book(path: str, check: dict) -> None:
+    assert not check["uncaptioned"], f"{path}: figures without a caption: {check['uncaptioned']}"
+    assert not check["unnumbered"], f"{path}: figures without a number: {check['unnumbered']}"
+    assert check["palette"], f"{path}: no palette in the page (imututorial.booktools.reader)"
+    colours = dict(pair.split(":", 1) for pair in check["palette"].split(";"))
+    assert len(set(colours.values())) == len(colours), f"{path}: series share a colour: {colours}"
+    column = check["column_px"]
+    assert not check["wide_tables"], (
+        f"{path}: tables wider than the {column}-px column: {check['wide_tables']} px"
+    )
+    assert not check["wide_equations"], (
+        f"{path}: display equations wider than the {column}-px column: {check['wide_equations']} px"
+    )
+    assert check["phone"] <= PHONE_PX, f"{path}: {check['phone']} px wide on a {PHONE_PX}-px phone"
+    if check["has_code"]:
+        assert check["notebook"] is not None, f"{path}: a chapter without its .ipynb download"
+    assert not isinstance(check["notebook"], str), f"{path}: {check['notebook']}"
+    assert not check["internal"], f"{path}: text about the project's internals: {check['internal']}"
 
 
 def _coloured_pixels(png: bytes) -> tuple[int, float]:
