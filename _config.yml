@@ -46,7 +46,9 @@ repository:
 
 html:
   use_issues_button: false
-  use_repository_button: true
+  # switched on by imututorial.booktools.reader when repository.url is set (Jupyter Book
+  # refuses it without a URL)
+  use_repository_button: false
   use_edit_page_button: false
   # .md source, .pdf (print) and the chapter as a .ipynb (written at build with jupytext)
   use_download_button: true

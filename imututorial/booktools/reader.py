@@ -53,12 +53,14 @@ def write_notebook(source: str | Path, target: str | Path) -> Path:
 
 def _on_config_inited(app, config) -> None:
     options = dict(config.html_theme_options or {})
-    if not str(options.get("repository_url") or "").strip():
+    if str(options.get("repository_url") or "").strip():
+        options["use_repository_button"] = True
+    else:
         options["use_repository_button"] = False
         options["use_issues_button"] = False
         options["use_edit_page_button"] = False
         options["launch_buttons"] = {}
-        config.html_theme_options = options
+    config.html_theme_options = options
 
 
 def _on_page_context(app, pagename, templatename, context, doctree) -> None:
