@@ -43,7 +43,7 @@ METHOD_COLORS = {
 }
 #: Screen pixels per inch of the figures (matplotlib's default).
 SCREEN_DPI = 100
-#: Pixels per inch of saved images: twice the screen's, for high-density screens.
+#: Pixels per inch of saved images (twice the screen's, for high-density screens).
 SAVE_DPI = 2 * SCREEN_DPI
 
 
