@@ -27,7 +27,7 @@ COLUMNS = {
     "diverged": "diverged",
 }
 
-#: Decimals by the unit in the shown name (the first unit found; others: 3).
+#: Decimals by the unit in the shown name (the first unit found; 3 without a unit).
 DECIMALS = {"(mm)": 1, "(°)": 1, "(µs": 0, "(s)": 2}
 
 

@@ -47,8 +47,8 @@ OKABE_ITO = {
     "reddish purple": "#CC79A7",
 }
 
-#: One colour per series: the truth (Vicon, or the twin's true motion), methods 1 to 6, and
-#: the perfect-accelerometer variant of method 3.
+#: One colour per series, by label (the truth, Vicon or the twin's true motion; methods 1 to 6;
+#: the perfect-accelerometer variant of method 3).
 SERIES = {
     "truth": OKABE_ITO["black"],
     "1": OKABE_ITO["blue"],
@@ -65,8 +65,8 @@ NEUTRAL = "#999999"
 #: A light grey for what stands behind the data (bars under points, shaded spans).
 LIGHT = "#DDDDDD"
 
-#: The colour cycle of figures whose series are not methods (survey counts, error budgets): the
-#: palette without black, in the order of the methods.
+#: The colour cycle of figures whose series are not methods (survey counts, error budgets), the
+#: palette without black in the order of the methods.
 CATEGORICAL = tuple(SERIES[k] for k in ("1", "2", "3", "4", "5", "6", "3-perfect"))
 
 _ALIASES = {"vicon": "truth", "reference": "truth", "true": "truth", "3-pure": "3"}
