@@ -1,4 +1,4 @@
-"""The error budget of the paper's Sec. 4.3.4, quantified on the twin population (issue 13).
+"""The error budget of the paper's Sec. 4.3.4, quantified on the twin population.
 
 The paper lists the error sources it could not separate — sensor-to-segment calibration, soft
 tissue, magnetic disturbance, the body model and the Vicon reference. The twin
@@ -692,6 +692,8 @@ def plot_tornado(result: BudgetResult, reference: str = "vicon", methods=None):
     to ``ideal`` (right, +ΔE), sorted by the first."""
     import matplotlib.pyplot as plt
 
+    from imututorial.viz.palette import NEUTRAL, color_for
+
     real = _run_averaged(result, reference, "realistic")
     ideal = _run_averaged(result, reference, "ideal")
     labels = list(dict.fromkeys(result.deltas.method))
@@ -705,9 +707,18 @@ def plot_tornado(result: BudgetResult, reference: str = "vicon", methods=None):
         r = r.sort_values("dE_mean_mm")
         i = i.loc[r.index]
         y = np.arange(len(r))
-        ax.barh(y, -r.dE_mean_mm, xerr=r.dE_sd_mm, color="tab:blue", label="removed from realistic")
-        ax.barh(y, i.dE_mean_mm, xerr=i.dE_sd_mm, color="tab:orange", label="added to ideal")
-        ax.axvline(0.0, color="0.2", lw=0.8)
+        c = color_for(m)
+        ax.barh(y, -r.dE_mean_mm, xerr=r.dE_sd_mm, color=c, label="removed from realistic")
+        ax.barh(
+            y,
+            i.dE_mean_mm,
+            xerr=i.dE_sd_mm,
+            color=c,
+            alpha=0.45,
+            hatch="//",
+            label="added to ideal",
+        )
+        ax.axvline(0.0, color=NEUTRAL, lw=0.8)
         ax.set_yticks(y, r.index if ax is axes[0][0] else [""] * len(y))
         ax.set_title(f"method {m}")
         ax.set_xlabel(f"change of E (mm), vs {reference} wrist")
@@ -826,7 +837,7 @@ def write_budget(
     package = {
         "profile": "tabular-data-package",
         "name": "imututorial-error-budget",
-        "description": "The error budget of imututorial.pipelines.budget (issue 13): "
+        "description": "The error budget of imututorial.pipelines.budget: "
         + json.dumps(result.settings, default=str),
         "resources": [
             {
