@@ -6,7 +6,7 @@ Messages name the file, the field and what was expected.
 
 Every repair and fallback is a subclass of :class:`ImututorialWarning` and shows as one line
 ``imututorial: warning: <message>``, without the package's source path and line that Python
-prints for a warning: :func:`install_warning_format` (run when :mod:`imututorial` is
+prints for a warning: :func:`install_warning_format` (run when ``imututorial`` is
 imported, so the same in the command line, the book's chapters and your own scripts) makes
 ``warnings.formatwarning`` print the package's warnings so, and every other warning as
 before.

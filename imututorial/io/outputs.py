@@ -35,7 +35,7 @@ from imututorial.io.files import current_umask
 
 __all__ = ["MANIFEST_NAME", "OutputFolder", "check_output_folder", "read_manifest"]
 
-#: The manifest of an output folder: the files imututorial wrote there.
+#: The name of an output folder's manifest, which lists the files imututorial wrote there.
 MANIFEST_NAME = "imututorial-manifest.json"
 
 
@@ -175,7 +175,7 @@ def _sigint_deferred():
 class OutputFolder:
     """A context manager that writes files into ``out`` all at once (module docstring).
 
-    Inside the ``with`` block, write every file into :attr:`staging` (``folder.file(name)``
+    Inside the ``with`` block, write every file into ``staging`` (``folder.file(name)``
     gives the path for a writer that takes one, :meth:`write_bytes` and :meth:`write_text`
     write directly). When the block ends without an exception, the files move into ``out``
     with a new manifest; earlier outputs the new set does not hold are removed. When it

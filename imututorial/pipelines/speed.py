@@ -149,7 +149,7 @@ def best_time(call: Callable[[], object], repeat: int = 3, clock: str = "cpu") -
 
 def peak_bytes(call: Callable[[], object]) -> int:
     """The peak of the memory Python and numpy allocate during one call of ``call``, above
-    what was allocated before it (bytes; :mod:`tracemalloc`, which sees every numpy array and
+    what was allocated before it (bytes; ``tracemalloc``, which sees every numpy array and
     Python object, not the compiled kernels' stack). The call runs slower while traced: it is
     not timed."""
     gc.collect()

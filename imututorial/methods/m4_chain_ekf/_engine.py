@@ -423,7 +423,7 @@ def outputs(
     (n, 15) and the trunk orientation ``R_WT`` (n, 3, 3): ``joint_angles`` (n, 5) rad,
     ``q_upper_arm``, ``q_forearm`` (n, 4), ``elbow_mm``, ``wrist_mm``, ``shoulder_mm``,
     ``wrist_root_mm`` (n, 3) in W; ``method`` names the method in the error raised for
-    non-finite positions; ``frames``: :func:`kinematics` or its compiled copy (the same
+    non-finite positions; ``frames``: ``kinematics`` or its compiled copy (the same
     values to rounding). The seam method 6 builds on (it builds its outputs from its smoothed
     states)."""
     angles = X[:, 0::3]
