@@ -93,7 +93,9 @@ PALETTE = np.array(
 #: The width of the desktop check (tables, equations) and of the phone check.
 DESKTOP_PX, PHONE_PX = 1366, 390
 #: Text that refers to the project's own bookkeeping instead of speaking to a reader.
-INTERNAL = re.compile(r"\bissues?[ \t]+#?\d+|\bour machines?\b", re.IGNORECASE)
+#: "issue 13" within a line of prose (a space, not the tab between two table cells: a
+#: chapter called "Common issues" beside an exercise number is no internal reference)
+INTERNAL = re.compile(r"\bissues? +#?\d+|\bour machines?\b", re.IGNORECASE)
 GLUE_LEFTOVER = re.compile(r"\{glue(?::\w+)?\}|:glue:|glue:text")
 
 REPORT: dict = {"pages": {}, "viewers": {}, "retried": {}}
@@ -630,3 +632,8 @@ def test_search_finds_quest(built, server, browser):
         assert any("method1-kf-quest" in h for h in hits), f"search hits: {hits}"
     finally:
         visit.close()
+
+
+def test_the_internal_reference_pattern_reads_prose_not_table_cells():
+    assert INTERNAL.findall("as issue 13 asks, on our machines") == ["issue 13", "our machines"]
+    assert INTERNAL.findall("Common issues\t1\tAssessment\t2") == []
