@@ -68,7 +68,9 @@ def _same(a, b) -> None:
 
 class _Watch:
     """A scheduler plugin: sets ``finished`` at the first task in memory and counts the
-    study's tasks the scheduler holds at once (submitted and not yet released)."""
+    study's tasks in flight at once (submitted and not yet finished). Not "until forgotten":
+    the client's release of a finished future reaches the scheduler after its next
+    submission may, so that count can exceed the client's window by one under load."""
 
     def __init__(self):
         self.finished = threading.Event()
@@ -83,7 +85,7 @@ class _Watch:
                 self.held += 1
                 self.submitted += 1
                 self.most = max(self.most, self.held)
-            elif finish == "forgotten":
+            elif start == "processing" and finish in ("memory", "erred"):
                 self.held -= 1
         if finish == "memory":
             self.finished.set()
